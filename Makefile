@@ -1,0 +1,56 @@
+# pickbus: every target does its own set-up, so `make demo` and `make test` work on a fresh Debian machine.
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 ffmpeg
+STAMP_APT := $(VENV)/.apt-done
+STAMP_PIP := $(VENV)/.pip-done
+STAMP_ASSETS := $(VENV)/.assets-done
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+
+.PHONY: setup demo test bench proto proto-check lint typecheck lock clean
+
+setup: $(STAMP_ASSETS)
+
+$(STAMP_APT):
+	@mkdir -p $(VENV)
+	@if ! dpkg -s $(APT_PKGS) >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(APT_PKGS); \
+	  else echo "missing apt packages: sudo apt-get install $(APT_PKGS)"; exit 1; fi; fi
+	@touch $@
+
+$(STAMP_PIP): $(STAMP_APT) pyproject.toml constraints.txt
+	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade -c constraints.txt pip setuptools wheel
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
+	@touch $@
+
+$(STAMP_ASSETS): $(STAMP_PIP)
+	$(BIN)/pickbus setup
+	@touch $@
+
+demo: setup
+	$(BIN)/pickbus demo --out runs
+
+test: setup
+	$(BIN)/python -m pytest -q tests
+
+bench: setup
+	$(BIN)/pickbus bench bus --json
+
+proto: $(STAMP_PIP)
+	$(BIN)/python -m pickbus.protogen
+
+proto-check: $(STAMP_PIP)
+	$(BIN)/python -m pickbus.protogen --check
+
+typecheck: $(STAMP_PIP)
+	$(BIN)/mypy
+
+lock: $(STAMP_PIP)
+	$(BIN)/pip freeze --exclude-editable | sed '/^pickbus/d' > constraints.txt.new && mv constraints.txt.new constraints.txt
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache
