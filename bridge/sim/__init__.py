@@ -1,0 +1,1 @@
+"""The MuJoCo sim bridge: the challenge world, speaking only what the real robot speaks."""

@@ -1,0 +1,65 @@
+"""``pickbus`` console script: an explicit registry of verbs, each a module with
+``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only when their verb runs,
+so ``pickbus --help`` stays fast."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Protocol, Sequence, cast
+
+__all__ = ["main", "VERBS"]
+
+
+class VerbModule(Protocol):
+    HELP: str
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def run(self, args: argparse.Namespace) -> int: ...
+
+
+#: verb name -> (module, one-line help). The one place a verb is registered.
+VERBS: dict[str, tuple[str, str]] = {
+    "setup": ("pickbus.cli.setup", "fetch the robot model and generate AprilTag textures"),
+    "router": ("pickbus.cli.router", "run the embedded Zenoh router"),
+    "sim": ("pickbus.bridge.sim.node", "run the MuJoCo sim bridge (the challenge world on the bus)"),
+    "echo": ("pickbus.cli.echo", "print decoded messages on a key"),
+    "services": ("pickbus.cli.services", "list live services from their liveliness tokens"),
+    "send": ("pickbus.cli.send", "send a joint target or gripper command to a robot"),
+    "demo": ("pickbus.cli.demo", "run the demo job and write its outputs under runs/"),
+    "bench": ("pickbus.cli.bench", "benchmarks: pickbus bench <what> --json"),
+    "world": ("pickbus.cli.world", "show the world config or the world for a seed"),
+}
+
+
+def _load(verb: str) -> VerbModule:
+    module_name, _ = VERBS[verb]
+    return cast(VerbModule, importlib.import_module(module_name))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = argparse.ArgumentParser(
+        prog="pickbus",
+        description="pickbus: Panda pick-and-place cell over Zenoh. `pickbus VERB --help` for each verb.",
+    )
+    sub = top.add_subparsers(dest="verb", metavar="VERB")
+    for name, (_, help_text) in VERBS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in VERBS:
+        if argv and argv[0] not in ("-h", "--help"):
+            top.error(f"unknown verb {argv[0]!r}; valid verbs: {', '.join(VERBS)}")
+        top.print_help()
+        return 0 if argv else 2
+    verb = argv[0]
+    mod = _load(verb)
+    parser = argparse.ArgumentParser(prog=f"pickbus {verb}", description=mod.HELP)
+    mod.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    return int(mod.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

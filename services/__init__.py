@@ -1,0 +1,1 @@
+"""pickbus services (installed as ``pickbus.services``): one folder per service."""
