@@ -1,0 +1,15 @@
+"""The bus: typed Zenoh sessions, the key table, the bus clock and the embedded router.
+
+- :mod:`pickbus.bus.config`: one session config (loopback endpoints, multicast scouting off)
+- :mod:`pickbus.bus.keys`: the key table, the contract between services
+- :mod:`pickbus.bus.codec`: protobuf encoding with the type name as Zenoh schema
+- :mod:`pickbus.bus.node`: typed publishers, subscribers, queryables, liveliness, counters
+- :mod:`pickbus.bus.clock`: the bus clock (sim time when published, wall time otherwise)
+- :mod:`pickbus.bus.router`: the embedded router (eclipse-zenoh in router mode)
+"""
+
+from pickbus.bus.clock import BusClock
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node, Publisher, Subscriber
+
+__all__ = ["BusClock", "BusConfig", "Node", "Publisher", "Subscriber", "free_port"]

@@ -1,0 +1,63 @@
+"""Protobuf on Zenoh: encoding ``application/protobuf;<full type name>``.
+
+A sample is accepted only when its encoding names exactly the expected type and its bytes parse
+without unknown top-level fields; everything else raises :class:`DecodeError` with a reason
+(``wrong_type``, ``bad_encoding`` or ``decode_error``) that the node counts.
+"""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+import zenoh
+from google.protobuf.message import DecodeError as _PbDecodeError
+from google.protobuf.message import Message
+from google.protobuf.unknown_fields import UnknownFieldSet
+
+from pickbus.errors import DecodeError
+
+__all__ = ["PROTOBUF", "encoding_for", "schema_of", "encode", "decode", "DecodeFailure"]
+
+PROTOBUF = "application/protobuf"
+M = TypeVar("M", bound=Message)
+
+
+class DecodeFailure(DecodeError):
+    """A sample was rejected; ``reason`` is the counter name."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(f"{reason}: {message}")
+        self.reason = reason
+
+
+def encoding_for(cls: type[Message]) -> zenoh.Encoding:
+    """The Zenoh encoding for a message type: protobuf with the full type name as schema."""
+    return zenoh.Encoding.APPLICATION_PROTOBUF.with_schema(cls.DESCRIPTOR.full_name)
+
+
+def schema_of(encoding: str) -> tuple[str, str]:
+    """Split ``"application/protobuf;pickbus.v1.X"`` into (mime, schema)."""
+    mime, _, schema = encoding.partition(";")
+    return mime, schema
+
+
+def encode(msg: Message) -> bytes:
+    return msg.SerializeToString()
+
+
+def decode(payload: bytes, encoding: str, cls: type[M]) -> M:
+    """Decode ``payload`` as ``cls``; raise DecodeFailure when it is not exactly that type."""
+    mime, schema = schema_of(encoding)
+    want = cls.DESCRIPTOR.full_name
+    if mime != PROTOBUF:
+        raise DecodeFailure("bad_encoding", f"encoding {encoding!r}, expected {PROTOBUF};{want}")
+    if schema != want:
+        raise DecodeFailure("wrong_type", f"got {schema or 'no schema'}, expected {want}")
+    msg = cls()
+    try:
+        msg.ParseFromString(payload)
+    except (_PbDecodeError, ValueError, RuntimeError) as exc:
+        raise DecodeFailure("decode_error", f"{want}: {exc}") from None
+    if len(UnknownFieldSet(msg)):
+        raise DecodeFailure("decode_error", f"{want}: payload has fields unknown to this type")
+    return msg

@@ -1,0 +1,360 @@
+"""A service's presence on the bus: one Zenoh session, typed endpoints, a liveliness token,
+counters, a status publisher and the bus clock.
+
+Zenoh callbacks only decode and enqueue (or call a short handler); a bad sample is dropped with a
+rate-limited log line and a counter (``decode_error``, ``wrong_type``, ``bad_encoding``), never an
+exception that kills the service.
+
+>>> with Node("my-service") as node:                        # doctest: +SKIP
+...     pub = node.publisher("pickbus/default/me/out", JointState)
+...     sub = node.subscribe(key("joint_state", node.cell, arm="blue"), JointState)
+...     msg = sub.recv(timeout_s=1.0)
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from typing import Callable, Generic, Iterable, TypeVar
+
+import zenoh
+from google.protobuf.message import Message
+
+from pickbus import __version__
+from pickbus.bus import keys
+from pickbus.bus.clock import BusClock
+from pickbus.bus.codec import DecodeFailure, decode, encoding_for
+from pickbus.bus.config import BusConfig
+from pickbus.bus.counters import Counters
+from pickbus.errors import BusError, BusTimeout
+from pickbus.log import RateLimitedLog
+from pickbus.v1 import common_pb2
+
+__all__ = ["Node", "Publisher", "Subscriber", "Queryable"]
+
+M = TypeVar("M", bound=Message)
+Req = TypeVar("Req", bound=Message)
+Resp = TypeVar("Resp", bound=Message)
+
+_log = logging.getLogger("pickbus.bus")
+
+
+class Publisher(Generic[M]):
+    """Publishes messages of one type on one key, stamping their ``header`` if they have one."""
+
+    def __init__(self, node: "Node", key_expr: str, cls: type[M], *, drop_when_congested: bool) -> None:
+        self.key = key_expr
+        self.cls = cls
+        self._node = node
+        self._seq = 0
+        self._lock = threading.Lock()
+        cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
+        self._pub = node.session.declare_publisher(key_expr, encoding=encoding_for(cls), congestion_control=cc)
+        self._has_header = "header" in cls.DESCRIPTOR.fields_by_name
+
+    def put(self, msg: M, *, frame_id: str | None = None) -> int:
+        """Publish ``msg``; returns its sequence number. A header's ``stamp_ns`` left 0 gets bus time."""
+        if not isinstance(msg, self.cls):
+            raise TypeError(f"{self.key} carries {self.cls.DESCRIPTOR.full_name}, not {type(msg).__name__}")
+        with self._lock:
+            self._seq += 1
+            seq = self._seq
+            if self._has_header:
+                h: common_pb2.Header = getattr(msg, "header")
+                h.seq = seq
+                if h.stamp_ns == 0:
+                    h.stamp_ns = self._node.clock.now_ns()
+                h.wall_ns = time.time_ns()
+                if frame_id is not None:
+                    h.frame_id = frame_id
+            self._pub.put(msg.SerializeToString())
+        return seq
+
+    @property
+    def seq(self) -> int:
+        return self._seq
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Subscriber(Generic[M]):
+    """Typed subscriber. With a callback, calls it (errors counted, never raised); without, keeps a
+    bounded queue (oldest dropped and counted: latest wins) and the latest message."""
+
+    def __init__(
+        self,
+        node: "Node",
+        key_expr: str,
+        cls: type[M],
+        callback: Callable[[M], None] | None,
+        queue_size: int,
+        with_key: bool = False,
+    ) -> None:
+        self.key = key_expr
+        self.cls = cls
+        self._node = node
+        self._callback = callback
+        self._queue: collections.deque[M] = collections.deque(maxlen=max(1, queue_size))
+        self._cond = threading.Condition()
+        self._latest: M | None = None
+        self._latest_key: str = ""
+        self._latest_wall = 0.0
+        self.received = 0
+        self.dropped = 0
+        self.rejected = 0
+        self._sub = node.session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        node = self._node
+        try:
+            msg = decode(sample.payload.to_bytes(), str(sample.encoding), self.cls)
+        except DecodeFailure as exc:
+            self.rejected += 1
+            node.counters.inc(exc.reason)
+            node.ratelog.warning(f"{self.key}:{exc.reason}", "dropped sample", key=str(sample.key_expr),
+                                 reason=exc.reason, error=str(exc))
+            return
+        except Exception as exc:  # never let a callback thread die
+            node.counters.inc("decode_error")
+            node.ratelog.warning(f"{self.key}:internal", "dropped sample", key=str(sample.key_expr), error=repr(exc))
+            return
+        self.received += 1
+        node.counters.inc("received")
+        if self._callback is not None:
+            try:
+                self._callback(msg)
+            except Exception as exc:
+                node.counters.inc("handler_error")
+                node.ratelog.warning(f"{self.key}:handler", "handler failed", key=self.key, error=repr(exc))
+            with self._cond:
+                self._latest, self._latest_key, self._latest_wall = msg, str(sample.key_expr), time.monotonic()
+            return
+        with self._cond:
+            if len(self._queue) == self._queue.maxlen:
+                self.dropped += 1
+                node.counters.inc("dropped")
+            self._queue.append(msg)
+            self._latest, self._latest_key, self._latest_wall = msg, str(sample.key_expr), time.monotonic()
+            self._cond.notify_all()
+
+    def recv(self, timeout_s: float | None = None) -> M:
+        """Next queued message (oldest first); raises BusTimeout after ``timeout_s`` wall seconds."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._cond:
+            while not self._queue:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    raise BusTimeout(f"no {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
+                self._cond.wait(left)
+            return self._queue.popleft()
+
+    def drain(self) -> list[M]:
+        """Every queued message, oldest first, emptying the queue."""
+        with self._cond:
+            out = list(self._queue)
+            self._queue.clear()
+            return out
+
+    def latest(self, max_age_s: float | None = None) -> M | None:
+        """The most recent message, or None if none (or older than ``max_age_s`` wall seconds)."""
+        with self._cond:
+            if self._latest is None:
+                return None
+            if max_age_s is not None and time.monotonic() - self._latest_wall > max_age_s:
+                return None
+            return self._latest
+
+    @property
+    def latest_key(self) -> str:
+        return self._latest_key
+
+    def wait_latest(self, timeout_s: float, predicate: Callable[[M], bool] | None = None) -> M:
+        """Block until a message (satisfying ``predicate``) has arrived; returns it."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                m = self._latest
+                if m is not None and (predicate is None or predicate(m)):
+                    return m
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise BusTimeout(f"no matching {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
+                self._cond.wait(min(left, 0.05))
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()
+
+
+class Queryable(Generic[Req, Resp]):
+    """Answers typed requests; a bad request gets an error reply (and a counter), never a crash."""
+
+    def __init__(self, node: "Node", key_expr: str, req_cls: type[Req], resp_cls: type[Resp],
+                 handler: Callable[[Req], Resp]) -> None:
+        self.key = key_expr
+        self._node = node
+        self._req_cls = req_cls
+        self._resp_cls = resp_cls
+        self._handler = handler
+        self._enc = encoding_for(resp_cls)
+        self._q = node.session.declare_queryable(key_expr, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        node = self._node
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            enc = str(query.encoding) if query.encoding is not None else ""
+            req = decode(payload, enc, self._req_cls)
+        except DecodeFailure as exc:
+            node.counters.inc(exc.reason)
+            node.ratelog.warning(f"{self.key}:{exc.reason}", "bad request", key=self.key, error=str(exc))
+            query.reply_err(f"{exc.reason}: {exc}")
+            return
+        node.counters.inc("requests")
+        try:
+            resp = self._handler(req)
+        except Exception as exc:
+            node.counters.inc("handler_error")
+            node.ratelog.warning(f"{self.key}:handler", "handler failed", key=self.key, error=repr(exc))
+            query.reply_err(f"internal: {exc!r}")
+            return
+        query.reply(query.key_expr, resp.SerializeToString(), encoding=self._enc)
+
+    def undeclare(self) -> None:
+        self._q.undeclare()
+
+
+class Node:
+    """One service's bus session. Use as a context manager; :meth:`close` undeclares everything.
+
+    service: instance name, used for the liveliness token ``pickbus/<cell>/alive/<service>``.
+    clock: subscribe to the bus clock (sim time) so :attr:`clock` follows the sim.
+    """
+
+    def __init__(self, service: str, config: BusConfig | None = None, *, clock: bool = True,
+                 liveliness: bool = True) -> None:
+        self.service = service
+        self.config = config or BusConfig.from_env()
+        self.cell = self.config.cell
+        self.counters = Counters()
+        self.ratelog = RateLimitedLog(logging.getLogger(f"pickbus.{service}"))
+        self.clock = BusClock()
+        self._closed = False
+        self._started_wall = time.monotonic()
+        try:
+            self.session = zenoh.open(zenoh.Config.from_json5(self.config.zenoh_json()))
+        except Exception as exc:
+            raise BusError(f"cannot open the bus ({self.config.mode} to {','.join(self.config.connect)}): {exc}") from exc
+        self._token = (
+            self.session.liveliness().declare_token(keys.alive_key(self.cell, service)) if liveliness else None
+        )
+        self._clock_sub: Subscriber[common_pb2.Clock] | None = None
+        if clock:
+            self._clock_sub = self.subscribe(
+                keys.key("clock", self.cell), common_pb2.Clock, lambda c: self.clock.update(c.sim_time_ns)
+            )
+        self._status_stop = threading.Event()
+        self._status_thread: threading.Thread | None = None
+
+    # -- typed endpoints ---------------------------------------------------------------------
+    def publisher(self, key_expr: str, cls: type[M], *, drop_when_congested: bool = False) -> Publisher[M]:
+        return Publisher(self, key_expr, cls, drop_when_congested=drop_when_congested)
+
+    def subscribe(self, key_expr: str, cls: type[M], callback: Callable[[M], None] | None = None, *,
+                  queue_size: int = 64) -> Subscriber[M]:
+        return Subscriber(self, key_expr, cls, callback, queue_size)
+
+    def queryable(self, key_expr: str, req_cls: type[Req], resp_cls: type[Resp],
+                  handler: Callable[[Req], Resp]) -> Queryable[Req, Resp]:
+        return Queryable(self, key_expr, req_cls, resp_cls, handler)
+
+    def query(self, key_expr: str, request: Message, resp_cls: type[Resp], timeout_s: float = 2.0) -> Resp:
+        """Send ``request`` to the queryable on ``key_expr``; the first typed reply, or raise."""
+        replies = self.session.get(key_expr, payload=request.SerializeToString(),
+                                   encoding=encoding_for(type(request)), timeout=timeout_s)
+        errors: list[str] = []
+        for reply in replies:
+            if reply.ok is not None:
+                s = reply.ok
+                try:
+                    return decode(s.payload.to_bytes(), str(s.encoding), resp_cls)
+                except DecodeFailure as exc:
+                    errors.append(str(exc))
+            else:
+                errors.append(reply.err.payload.to_string() if reply.err is not None else "error")
+        if errors:
+            raise BusError(f"{key_expr}: {'; '.join(errors)}")
+        raise BusTimeout(f"no reply from {key_expr} within {timeout_s} s (is the service running?)")
+
+    # -- liveliness --------------------------------------------------------------------------
+    def live_services(self, timeout_s: float = 1.0) -> list[str]:
+        """Names of the services whose liveliness token is present in this cell."""
+        prefix = keys.alive_key(self.cell, "")
+        names = []
+        for reply in self.session.liveliness().get(prefix + "*", timeout=timeout_s):
+            if reply.ok is not None:
+                names.append(str(reply.ok.key_expr)[len(prefix):])
+        return sorted(set(names))
+
+    def watch_alive(self, service_glob: str, callback: Callable[[str, bool], None]) -> object:
+        """Call ``callback(service, alive)`` when a matching token appears or vanishes (with history)."""
+        prefix = keys.alive_key(self.cell, "")
+
+        def on(sample: zenoh.Sample) -> None:
+            name = str(sample.key_expr)[len(prefix):]
+            try:
+                callback(name, sample.kind == zenoh.SampleKind.PUT)
+            except Exception as exc:
+                self.counters.inc("handler_error")
+                self.ratelog.warning("alive", "liveliness handler failed", error=repr(exc))
+
+        return self.session.liveliness().declare_subscriber(prefix + service_glob, on, history=True)
+
+    # -- status ------------------------------------------------------------------------------
+    def status_message(self, state: int = common_pb2.ServiceStatus.RUNNING, phase: str = "",
+                       last_error: str = "", extra: Iterable[tuple[str, int]] = ()) -> common_pb2.ServiceStatus:
+        msg = common_pb2.ServiceStatus(service=self.service, state=state, phase=phase, last_error=last_error,
+                                       version=__version__, uptime_s=time.monotonic() - self._started_wall)
+        counts = self.counters.snapshot()
+        counts.update(dict(extra))
+        msg.counters.extend(common_pb2.Counter(name=k, value=v) for k, v in sorted(counts.items()))
+        return msg
+
+    def start_status(self, status_fn: Callable[[], common_pb2.ServiceStatus] | None = None,
+                     key_expr: str | None = None, period_s: float = 1.0) -> None:
+        """Publish ServiceStatus every ``period_s`` wall seconds on ``pickbus/<cell>/<service>/status``."""
+        pub = self.publisher(key_expr or keys.key("service_status", self.cell, service=self.service),
+                             common_pb2.ServiceStatus)
+        fn = status_fn or self.status_message
+
+        def loop() -> None:
+            while not self._status_stop.wait(period_s):
+                try:
+                    pub.put(fn())
+                except Exception as exc:
+                    self.ratelog.warning("status", "status publish failed", error=repr(exc))
+
+        self._status_thread = threading.Thread(target=loop, name=f"{self.service}-status", daemon=True)
+        self._status_thread.start()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._status_stop.set()
+        self.clock.close()
+        try:
+            if self._token is not None:
+                self._token.undeclare()
+            self.session.close()
+        except Exception as exc:  # closing must never raise at shutdown
+            _log.debug("close: %r", exc)
+
+    def __enter__(self) -> "Node":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,36 @@
+"""``pickbus router``: the embedded Zenoh router (router mode, multicast scouting off)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import threading
+
+from pickbus.bus.config import DEFAULT_ROUTER
+from pickbus.bus.router import Router
+from pickbus.log import kv, setup_logging
+
+HELP = "Run the embedded Zenoh router that every pickbus process connects to."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--listen", default=os.environ.get("PICKBUS_LISTEN", DEFAULT_ROUTER),
+                        help="endpoint(s) to listen on, comma-separated (env PICKBUS_LISTEN, default %(default)s)")
+    parser.add_argument("--log-level", default=None)
+    parser.add_argument("--log-format", default=None, choices=("json", "text"))
+
+
+def run(args: argparse.Namespace) -> int:
+    setup_logging("router", args.log_level, args.log_format)
+    log = logging.getLogger("pickbus.router")
+    endpoints = tuple(e for e in args.listen.split(",") if e)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    with Router(endpoints):
+        log.info("router listening", extra=kv(endpoints=list(endpoints)))
+        stop.wait()
+    log.info("router stopped")
+    return 0

@@ -1,0 +1,122 @@
+"""The typed bus between real processes: pub/sub, bad samples, queries, liveliness, clock."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import zenoh
+
+from pickbus.bus import keys
+from pickbus.bus.codec import encoding_for
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.errors import BusError, BusTimeout
+from pickbus.v1 import common_pb2, kinematics_pb2, robot_pb2
+
+
+def _settle() -> None:
+    time.sleep(0.3)  # let declarations propagate through the router
+
+
+def test_typed_pub_sub_stamps_header(bus: BusConfig) -> None:
+    with Node("a", bus) as a, Node("b", bus) as b:
+        sub = b.subscribe(f"pickbus/{bus.cell}/a/state", robot_pb2.JointState)
+        pub = a.publisher(f"pickbus/{bus.cell}/a/state", robot_pb2.JointState)
+        _settle()
+        for i in range(3):
+            pub.put(robot_pb2.JointState(position=[float(i)] * 7), frame_id="blue/panda_link0")
+        got = [sub.recv(timeout_s=2.0) for _ in range(3)]
+        assert [m.header.seq for m in got] == [1, 2, 3]
+        assert got[2].position[0] == 2.0
+        assert got[0].header.frame_id == "blue/panda_link0"
+        assert got[0].header.wall_ns > 0 and got[0].header.stamp_ns > 0
+
+
+def test_bad_samples_are_counted_not_fatal(bus: BusConfig) -> None:
+    k = f"pickbus/{bus.cell}/x/cmd"
+    with Node("rx", bus) as rx, Node("tx", bus) as tx:
+        sub = rx.subscribe(k, robot_pb2.JointTarget)
+        _settle()
+        # garbage bytes with the right encoding, a message of the wrong type, and plain bytes
+        tx.session.put(k, b"\xff\xff\xff garbage", encoding=encoding_for(robot_pb2.JointTarget))
+        tx.session.put(k, robot_pb2.GripperCommand(width=0.01).SerializeToString(),
+                       encoding=encoding_for(robot_pb2.GripperCommand))
+        tx.session.put(k, b"hello")
+        tx.publisher(k, robot_pb2.JointTarget).put(robot_pb2.JointTarget(command_id=7, position=[0.0] * 7))
+        good = sub.recv(timeout_s=2.0)
+        assert good.command_id == 7
+        c = rx.counters.snapshot()
+        assert c.get("decode_error") == 1 and c.get("wrong_type") == 1 and c.get("bad_encoding") == 1
+        assert sub.rejected == 3
+
+
+def test_bounded_queue_latest_wins(bus: BusConfig) -> None:
+    k = f"pickbus/{bus.cell}/q/x"
+    with Node("rx", bus) as rx, Node("tx", bus) as tx:
+        sub = rx.subscribe(k, common_pb2.Clock, queue_size=4)
+        pub = tx.publisher(k, common_pb2.Clock)
+        _settle()
+        for i in range(10):
+            pub.put(common_pb2.Clock(sim_time_ns=i))
+        deadline = time.monotonic() + 2
+        while sub.received < 10 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        q = sub.drain()
+        assert [m.sim_time_ns for m in q] == [6, 7, 8, 9]
+        assert sub.dropped == 6 and rx.counters.get("dropped") == 6
+
+
+def test_query_typed_and_errors(bus: BusConfig) -> None:
+    k = f"pickbus/{bus.cell}/svc/fk"
+    with Node("svc", bus) as svc, Node("cli", bus) as cli:
+        def handler(req: kinematics_pb2.FKRequest) -> kinematics_pb2.FKResponse:
+            if len(req.q) != 7:
+                return kinematics_pb2.FKResponse(code=kinematics_pb2.KIN_MALFORMED_REQUEST, message="need 7")
+            return kinematics_pb2.FKResponse(code=kinematics_pb2.KIN_OK)
+
+        svc.queryable(k, kinematics_pb2.FKRequest, kinematics_pb2.FKResponse, handler)
+        _settle()
+        ok = cli.query(k, kinematics_pb2.FKRequest(q=[0.0] * 7), kinematics_pb2.FKResponse)
+        assert ok.code == kinematics_pb2.KIN_OK
+        bad = cli.query(k, kinematics_pb2.FKRequest(q=[0.0]), kinematics_pb2.FKResponse)
+        assert bad.code == kinematics_pb2.KIN_MALFORMED_REQUEST
+        with pytest.raises(BusError, match="wrong_type"):
+            cli.query(k, robot_pb2.JointTarget(), kinematics_pb2.FKResponse)
+        with pytest.raises(BusTimeout):
+            cli.query(f"pickbus/{bus.cell}/nobody/here", kinematics_pb2.FKRequest(), kinematics_pb2.FKResponse,
+                      timeout_s=0.3)
+        assert svc.counters.get("wrong_type") == 1
+
+
+def test_liveliness_lists_services(bus: BusConfig) -> None:
+    with Node("alpha", bus) as watcher:
+        seen: list[tuple[str, bool]] = []
+        watcher.watch_alive("*", lambda name, alive: seen.append((name, alive)))
+        beta = Node("beta", bus)
+        _settle()
+        assert "beta" in watcher.live_services()
+        beta.close()
+        _settle()
+        assert "beta" not in watcher.live_services()
+        assert ("beta", True) in seen and ("beta", False) in seen
+
+
+def test_bus_clock_follows_sim_time(bus: BusConfig) -> None:
+    with Node("sim", bus, clock=False) as sim, Node("svc", bus) as svc:
+        assert svc.clock.source == "wall"
+        pub = sim.publisher(keys.key("clock", bus.cell), common_pb2.Clock)
+        _settle()
+        pub.put(common_pb2.Clock(sim_time_ns=5_000_000_000))
+        assert svc.clock.wait_for_sim(2.0)
+        time.sleep(0.1)
+        assert svc.clock.source == "sim" and svc.clock.now() == pytest.approx(5.0)
+        # sleeping 1 s of bus time ends only when sim time advances, however fast
+        import threading
+        done = threading.Event()
+        threading.Thread(target=lambda: (svc.clock.sleep(1.0), done.set()), daemon=True).start()
+        time.sleep(0.2)
+        assert not done.is_set()
+        for t in range(5_100_000_000, 6_200_000_000, 100_000_000):
+            pub.put(common_pb2.Clock(sim_time_ns=t))
+        assert done.wait(2.0)
