@@ -29,6 +29,13 @@ VERBS: dict[str, tuple[str, str]] = {
     "services": ("pickbus.cli.services", "list live services from their liveliness tokens"),
     "send": ("pickbus.cli.send", "send a joint target or gripper command to a robot"),
     "demo": ("pickbus.cli.demo", "run the demo job and write its outputs under runs/"),
+    "kinematics": ("pickbus.services.kinematics.service", "run the kinematics service (FK, IK, plan)"),
+    "gripper": ("pickbus.services.gripper.service", "run the gripper service (Franka Hand semantics)"),
+    "record": ("pickbus.services.recorder.service", "record the bus to an MCAP file"),
+    "play": ("pickbus.services.recorder.play", "replay an MCAP recording onto the bus"),
+    "inspect": ("pickbus.services.recorder.inspect", "summarise an MCAP recording"),
+    "mcap": ("pickbus.services.recorder.mcap_cli", "MCAP file tools (recover)"),
+    "keys": ("pickbus.cli.keys", "print the key table (the bus contract)"),
     "bench": ("pickbus.cli.bench", "benchmarks: pickbus bench <what> --json"),
     "world": ("pickbus.cli.world", "show the world config or the world for a seed"),
 }

@@ -1,0 +1,22 @@
+"""``pickbus keys``: the key table, the contract between services (also in the README)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pickbus.bus.keys import KEYS, markdown_table
+
+HELP = "Print the key table: key, type, direction, rate, producer, units."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--markdown", action="store_true", help="as the README's Markdown table")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.markdown:
+        print(markdown_table())
+        return 0
+    for k in KEYS:
+        print(f"{k.template:48s} {k.kind:6s} {k.msg_type:40s} {k.rate}")
+    return 0
