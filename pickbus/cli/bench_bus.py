@@ -1,0 +1,176 @@
+"""``pickbus bench bus``: round-trip latency of a small typed message between two processes through
+the embedded router, next to raw zenoh-python bytes on the same path in the same run, and image
+throughput (800x448 RGB8 CameraImage frames per second, decoded by the receiver).
+
+Three processes: a router, an echo responder, and this one. Typed and raw pings alternate in
+batches so both see the same machine load. JSON keys: rtt_p50_us, rtt_p99_us, raw_rtt_p50_us,
+raw_rtt_p99_us, overhead_ratio (rtt_p50_us / raw_rtt_p50_us), image_fps, image_mb_s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node
+from pickbus.v1 import camera_pb2, common_pb2, robot_pb2
+
+HELP = "Bus round-trip latency (typed vs raw zenoh, same run) and image throughput."
+
+W, H = 800, 448
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print a JSON object as the last line")
+    parser.add_argument("--pings", type=int, default=2000, help="round trips per variant (default %(default)s)")
+    parser.add_argument("--frames", type=int, default=150, help="image frames (default %(default)s)")
+    parser.add_argument("--responder", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--router", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--cell", default="bench", help=argparse.SUPPRESS)
+
+
+def _keys(cell: str) -> dict[str, str]:
+    b = f"pickbus/{cell}/bench"
+    return {"ping": f"{b}/ping", "pong": f"{b}/pong", "rping": f"{b}/raw_ping", "rpong": f"{b}/raw_pong",
+            "img": f"{b}/image", "img_done": f"{b}/image_done"}
+
+
+def _responder(args: argparse.Namespace) -> int:
+    """Echo typed pings (decode, re-encode), echo raw bytes, count decoded images."""
+    cfg = BusConfig(cell=args.cell, connect=(args.router,))
+    k = _keys(args.cell)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Node("bench-responder", cfg, clock=False) as node:
+        pong = node.publisher(k["pong"], robot_pb2.JointState)
+        node.subscribe(k["ping"], robot_pb2.JointState, lambda m: pong.put(m))
+        rpong = node.session.declare_publisher(k["rpong"])
+        node.session.declare_subscriber(k["rping"], lambda s: rpong.put(s.payload))
+        done = node.publisher(k["img_done"], common_pb2.Clock)
+        state = {"n": 0, "t0": 0.0}
+
+        def on_img(m: camera_pb2.CameraImage) -> None:
+            if state["n"] == 0:
+                state["t0"] = time.perf_counter()
+            state["n"] += 1
+            arr = np.frombuffer(m.data, dtype=np.uint8)
+            if arr.size != m.width * m.height * 3:
+                return
+            if state["n"] == int(m.header.frame_id or "0"):
+                el = time.perf_counter() - state["t0"]
+                done.put(common_pb2.Clock(sim_time_ns=int(el * 1e9), real_time_factor=float(state["n"])))
+
+        node.subscribe(k["img"], camera_pb2.CameraImage, on_img, queue_size=4)
+        print("ready", flush=True)
+        stop.wait()
+    return 0
+
+
+def _pct(a: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(a), q))
+
+
+def _measure(args: argparse.Namespace, router: str) -> dict[str, float]:
+    cfg = BusConfig(cell=args.cell, connect=(router,))
+    k = _keys(args.cell)
+    with Node("bench-client", cfg, clock=False) as node:
+        typed_rx = threading.Event()
+        raw_rx = threading.Event()
+        node.subscribe(k["pong"], robot_pb2.JointState, lambda m: typed_rx.set())
+        node.session.declare_subscriber(k["rpong"], lambda s: raw_rx.set())
+        ping = node.publisher(k["ping"], robot_pb2.JointState)
+        rping = node.session.declare_publisher(k["rping"])
+        msg = robot_pb2.JointState(position=[0.1] * 7, velocity=[0.0] * 7)
+        raw = msg.SerializeToString() + b"\0" * 24  # same size as the typed message with its header
+        time.sleep(0.5)
+        typed: list[float] = []
+        rawl: list[float] = []
+
+        def one_typed() -> float:
+            typed_rx.clear()
+            t0 = time.perf_counter()
+            ping.put(msg)
+            if not typed_rx.wait(2.0):
+                raise TimeoutError("typed ping lost")
+            return time.perf_counter() - t0
+
+        def one_raw() -> float:
+            raw_rx.clear()
+            t0 = time.perf_counter()
+            rping.put(raw)
+            if not raw_rx.wait(2.0):
+                raise TimeoutError("raw ping lost")
+            return time.perf_counter() - t0
+
+        for _ in range(50):  # warm-up
+            one_typed()
+            one_raw()
+        batch = 50
+        for _ in range(max(1, args.pings // batch)):
+            typed += [one_typed() for _ in range(batch)]
+            rawl += [one_raw() for _ in range(batch)]
+
+        # image throughput: publish frames as fast as the bus takes them (BLOCK congestion control)
+        done = node.subscribe(k["img_done"], common_pb2.Clock)
+        img_pub = node.publisher(k["img"], camera_pb2.CameraImage)
+        frame = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8).tobytes()
+        n = args.frames
+        for i in range(n):
+            img_pub.put(camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=W, height=H,
+                                               step=W * 3, data=frame), frame_id=str(n))
+        res = done.recv(timeout_s=60.0)
+        elapsed = res.sim_time_ns * 1e-9
+        fps = (n - 1) / elapsed if elapsed > 0 else float("nan")
+    us = 1e6
+    return {
+        "rtt_p50_us": _pct(typed, 50) * us,
+        "rtt_p99_us": _pct(typed, 99) * us,
+        "raw_rtt_p50_us": _pct(rawl, 50) * us,
+        "raw_rtt_p99_us": _pct(rawl, 99) * us,
+        "overhead_ratio": _pct(typed, 50) / _pct(rawl, 50),
+        "image_fps": fps,
+        "image_mb_s": fps * W * H * 3 / 1e6,
+        "pings": float(len(typed)),
+        "frames": float(n),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.responder:
+        return _responder(args)
+    router = f"tcp/127.0.0.1:{free_port()}"
+    env = dict(os.environ, PICKBUS_LOG_LEVEL="warning")
+    procs = [subprocess.Popen([sys.executable, "-m", "pickbus.cli.main", "router", "--listen", router], env=env)]
+    try:
+        time.sleep(0.5)
+        resp = subprocess.Popen([sys.executable, "-m", "pickbus.cli.main", "bench", "bus", "--responder",
+                                 "--router", router, "--cell", args.cell], env=env, stdout=subprocess.PIPE, text=True)
+        procs.append(resp)
+        if resp.stdout is None or resp.stdout.readline().strip() != "ready":
+            print("responder failed to start", file=sys.stderr)
+            return 1
+        out = _measure(args, router)
+    finally:
+        for p in reversed(procs):
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    print(f"typed rtt p50 {out['rtt_p50_us']:.0f} us  p99 {out['rtt_p99_us']:.0f} us")
+    print(f"raw   rtt p50 {out['raw_rtt_p50_us']:.0f} us  p99 {out['raw_rtt_p99_us']:.0f} us")
+    print(f"overhead ratio (typed p50 / raw p50) {out['overhead_ratio']:.2f}")
+    print(f"image throughput {out['image_fps']:.1f} frames/s ({out['image_mb_s']:.0f} MB/s) at {W}x{H} RGB8")
+    if args.json:
+        print(json.dumps({k: round(v, 3) for k, v in out.items()}))
+    return 0
