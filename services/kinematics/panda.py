@@ -1,0 +1,142 @@
+"""Franka Emika Panda constants: modified (Craig) DH, joint limits, tool offset.
+
+Every kinematics function takes a :class:`PandaModel` (default: the published values gathered in
+``challenge.md``), so that a world configuration can override any number without touching code.
+
+Frames: ``base`` is ``panda_link0``; ``link_i`` is the modified-DH frame of joint ``i`` (joint ``i``
+rotates about its z axis; these are the MuJoCo Menagerie ``link1..link7`` bodies); ``flange`` is
+0.107 m along z of ``link7``; ``tcp`` is ``tcp_offset_m`` past the flange along its z, rotated by
+``tcp_yaw_rad`` about z (the Menagerie ``hand`` body is the flange rotated by ``tcp_yaw_rad``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from functools import cached_property
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["PandaModel", "NEUTRAL_Q", "DOF"]
+
+DOF = 7
+
+#: Neutral ("ready") joint configuration, rad.
+NEUTRAL_Q: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+
+_F = tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class PandaModel:
+    """Kinematic and limit parameters of one Panda arm (SI units: m, rad, s).
+
+    ``dh_alpha[i]``, ``dh_a[i]``, ``dh_d[i]`` are alpha_{i-1}, a_{i-1}, d_i of joint ``i+1``
+    (modified DH, Craig): ``T_{i-1,i} = RotX(alpha) TransX(a) RotZ(q_i) TransZ(d)``.
+    """
+
+    dh_alpha: _F = (0.0, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2)
+    dh_a: _F = (0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088)
+    dh_d: _F = (0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0)
+    flange_d_m: float = 0.107
+    tcp_offset_m: float = 0.1034
+    tcp_yaw_rad: float = -math.pi / 4
+    q_lower: _F = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
+    q_upper: _F = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
+    v_max: _F = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+    a_max: _F = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+    j_max: _F = (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)
+    tau_max: _F = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+    q_neutral: _F = NEUTRAL_Q
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                if len(v) != DOF:
+                    raise ValueError(f"PandaModel.{f.name}: expected {DOF} values, got {len(v)}")
+                object.__setattr__(self, f.name, tuple(float(x) for x in v))
+            elif not math.isfinite(float(v)):
+                raise ValueError(f"PandaModel.{f.name} must be finite, got {v!r}")
+        if any(lo >= hi for lo, hi in zip(self.q_lower, self.q_upper)):
+            raise ValueError("PandaModel: every q_lower must be < q_upper")
+
+    # numpy views (cached; the dataclass is frozen so they never go stale)
+    @cached_property
+    def lower(self) -> NDArray[np.float64]:
+        """Joint lower limits, rad, (7,)."""
+        return np.array(self.q_lower)
+
+    @cached_property
+    def upper(self) -> NDArray[np.float64]:
+        """Joint upper limits, rad, (7,)."""
+        return np.array(self.q_upper)
+
+    @cached_property
+    def center(self) -> NDArray[np.float64]:
+        """Middle of each joint range, rad, (7,)."""
+        return (self.lower + self.upper) / 2
+
+    @cached_property
+    def vmax(self) -> NDArray[np.float64]:
+        """Velocity limits, rad/s, (7,)."""
+        return np.array(self.v_max)
+
+    @cached_property
+    def amax(self) -> NDArray[np.float64]:
+        """Acceleration limits, rad/s^2, (7,)."""
+        return np.array(self.a_max)
+
+    @cached_property
+    def jmax(self) -> NDArray[np.float64]:
+        """Jerk limits, rad/s^3, (7,)."""
+        return np.array(self.j_max)
+
+    @cached_property
+    def neutral(self) -> NDArray[np.float64]:
+        """Neutral configuration, rad, (7,)."""
+        return np.array(self.q_neutral)
+
+    @cached_property
+    def T_flange_tcp(self) -> NDArray[np.float64]:
+        """Tool transform flange -> TCP, (4, 4)."""
+        c, s = math.cos(self.tcp_yaw_rad), math.sin(self.tcp_yaw_rad)
+        return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, self.tcp_offset_m], [0, 0, 0, 1.0]])
+
+    @cached_property
+    def T_tcp_flange(self) -> NDArray[np.float64]:
+        """Inverse of :attr:`T_flange_tcp`, (4, 4)."""
+        T = self.T_flange_tcp
+        out = np.eye(4)
+        out[:3, :3] = T[:3, :3].T
+        out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+        return out
+
+    def within_limits(self, q: NDArray[np.float64], tol: float = 0.0) -> bool:
+        """True if every joint of ``q`` (7,) is inside ``[lower - tol, upper + tol]``."""
+        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+
+    def with_overrides(self, **kwargs: Any) -> "PandaModel":
+        """A copy with some fields replaced (validated)."""
+        return replace(self, **kwargs)
+
+    @classmethod
+    def from_world(cls, world: Any) -> "PandaModel":
+        """Build from a world configuration: a mapping or object with an optional ``robot`` /
+        ``panda`` section whose keys are this dataclass's field names. Missing keys keep the
+        ``challenge.md`` defaults; ``None`` gives the defaults."""
+        if world is None:
+            return cls()
+        section: Any = world
+        for key in ("robot", "panda"):
+            sub = section.get(key) if isinstance(section, Mapping) else getattr(section, key, None)
+            if sub is not None:
+                section = sub
+        kwargs: dict[str, Any] = {}
+        for f in fields(cls):
+            v = section.get(f.name) if isinstance(section, Mapping) else getattr(section, f.name, None)
+            if v is not None:
+                kwargs[f.name] = tuple(v) if isinstance(v, (list, tuple, np.ndarray)) else float(v)
+        return cls(**kwargs)
