@@ -1,0 +1,109 @@
+"""The hardware interface every robot bridge implements (sim today, a libfranka gateway later).
+
+In the spirit of LeRobot's Robot class: specs are readable before ``connect``; ``send_action``
+returns what was really applied (after clipping to limits), so the bus side can report it.
+All joint quantities are (7,) float64 arrays in the robot's base frame conventions; widths in m.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from pickbus.v1 import robot_pb2
+
+__all__ = ["RobotSpec", "Observation", "Action", "Applied", "RobotInterface", "Frame", "CameraInterface"]
+
+Vec = npt.NDArray[np.float64]
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotSpec:
+    """Limits and names of the arm (rad, rad/s, rad/s^2, rad/s^3; gripper width in m)."""
+
+    joint_names: tuple[str, ...]
+    lower: Vec
+    upper: Vec
+    max_velocity: Vec
+    max_acceleration: Vec
+    max_jerk: Vec
+    gripper_max_width: float
+    gripper_max_force: float
+    control_period_s: float
+
+
+class Observation(NamedTuple):
+    """One reading of the arm. ``stamp_ns`` on the robot's clock (sim time for the sim)."""
+
+    stamp_ns: int
+    q: Vec            # rad (7,)
+    dq: Vec           # rad/s (7,)
+    tau_ext: Vec      # N m (7,), zeros where unknown
+    gripper_width: float     # m
+    gripper_speed: float     # m/s
+    gripper_force: float     # N (commanded grasp force)
+    is_grasped: bool
+    gripper_moving: bool
+    gripper_command_id: int
+
+
+class Action(NamedTuple):
+    """A joint position reference for this control period (rad, (7,))."""
+
+    q_ref: Vec
+
+
+class Applied(NamedTuple):
+    """What the robot really applied: the (clipped) reference and whether clipping happened."""
+
+    q_ref: Vec
+    clipped: bool
+
+
+class RobotInterface(abc.ABC):
+    """One arm with its hand. Implementations: :class:`pickbus.bridge.sim.robot.SimRobot`."""
+
+    name: str
+
+    @property
+    @abc.abstractmethod
+    def spec(self) -> RobotSpec:
+        """Limits and names, available before :meth:`connect`."""
+
+    @abc.abstractmethod
+    def connect(self) -> None: ...
+
+    @abc.abstractmethod
+    def disconnect(self) -> None: ...
+
+    @property
+    @abc.abstractmethod
+    def is_connected(self) -> bool: ...
+
+    @abc.abstractmethod
+    def observe(self) -> Observation: ...
+
+    @abc.abstractmethod
+    def send_action(self, action: Action) -> Applied:
+        """Apply a joint position reference; never outside the position limits."""
+
+    @abc.abstractmethod
+    def send_gripper(self, cmd: robot_pb2.GripperCommand) -> None:
+        """Start a Franka Hand operation (move, grasp, stop, homing); validated by the caller."""
+
+
+class Frame(NamedTuple):
+    stamp_ns: int
+    rgb: npt.NDArray[np.uint8]   # (H, W, 3)
+
+
+class CameraInterface(abc.ABC):
+    """A camera with freshness-checked reads."""
+
+    @abc.abstractmethod
+    def read_latest(self, max_age_s: float) -> Frame | None:
+        """The newest frame if it is at most ``max_age_s`` old (robot clock), else None."""

@@ -1,0 +1,195 @@
+"""``pickbus sim``: the MuJoCo challenge world on the bus, speaking only what the robot speaks.
+
+Publishes, per arm (``pickbus/<cell>/robot/<arm>/...``): ``joint_state`` every physics step
+(500 Hz sim time at the default 2 ms step), ``gripper_state`` and ``motion_state`` at 50 Hz,
+``camera/image`` (800x448 RGB8 or JPEG, with intrinsics) at 30 Hz sim time, ``command_result``
+per command, ``status`` at 1 Hz. Per cell: ``clock`` (sim time, 200 Hz) and ground truth on
+``sim/truth`` (10 Hz) for the referee and tests only. Accepts ``joint_target``,
+``joint_trajectory``, ``stop``, ``gripper_command`` (see :mod:`pickbus.bridge.arm_channel`).
+
+Pacing: ``--speed 1`` real time, ``--speed 4`` four times faster, ``--speed max`` as fast as the
+machine goes. The published clock is what every service sleeps on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
+from pickbus.bridge.sim.physics import SimCell  # noqa: E402
+from pickbus.bridge.sim.robot import SimRobot  # noqa: E402
+from pickbus.bus import keys  # noqa: E402
+from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402
+from pickbus.log import kv  # noqa: E402
+from pickbus.service import ServiceRuntime, add_bus_args  # noqa: E402
+from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, sim_pb2  # noqa: E402
+from pickbus.world.config import WorldConfig, load_world  # noqa: E402
+
+HELP = "Run the MuJoCo challenge world and bridge it onto the bus (joint state, gripper, cameras, clock)."
+
+__all__ = ["SimBridge", "add_arguments", "run", "HELP"]
+
+
+def _speed(text: str) -> float:
+    if text in ("max", "0", "inf"):
+        return 0.0
+    v = float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError("speed must be > 0 or 'max'")
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    env = os.environ.get
+    parser.add_argument("--teams", default=env("PICKBUS_TEAMS", "blue"),
+                        help="arms to simulate: blue, red or red,blue (env PICKBUS_TEAMS, default %(default)s)")
+    parser.add_argument("--seed", type=int, default=int(env("PICKBUS_SEED", "0")), help="world seed (env PICKBUS_SEED)")
+    parser.add_argument("--speed", type=_speed, default=_speed(env("PICKBUS_SPEED", "1")),
+                        help="pacing: 1 = real time, 4 = 4x, max = as fast as possible (env PICKBUS_SPEED)")
+    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
+    parser.add_argument("--perturb", action="store_true", help="apply the hidden calibration perturbations")
+    parser.add_argument("--no-camera", dest="camera", action="store_false", help="do not render arm cameras")
+    parser.add_argument("--camera-rate", type=float, default=None, help="camera rate, Hz sim time (default: world config)")
+    parser.add_argument("--camera-encoding", choices=("rgb8", "jpeg", "png"), default="rgb8")
+    parser.add_argument("--overview-rate", type=float, default=0.0, help="overview camera rate, Hz (0 = off)")
+    parser.add_argument("--state-decimation", type=int, default=1, help="publish joint state every N steps")
+    parser.add_argument("--timestep", type=float, default=None, help="physics step, s (default: world config)")
+    parser.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (0 = run)")
+    add_bus_args(parser)
+
+
+class SimBridge:
+    """The sim loop: step physics, run each arm's channel, publish at the configured rates."""
+
+    def __init__(self, rt: ServiceRuntime, world: WorldConfig, args: argparse.Namespace) -> None:
+        self.rt = rt
+        self.world = world
+        self.args = args
+        self.teams = tuple(t.strip() for t in args.teams.split(",") if t.strip())
+        for t in self.teams:
+            if t not in keys.ARMS:
+                raise SystemExit(f"unknown team {t!r}; valid: {', '.join(keys.ARMS)}")
+        self.cell = SimCell(world, seed=args.seed, teams=self.teams, camera=args.camera, perturb=args.perturb,
+                            timestep=args.timestep or world.sim.timestep)
+        node = rt.node
+        self.robots = {t: SimRobot(self.cell, t, world) for t in self.teams}
+        for r in self.robots.values():
+            r.connect()
+        self.channels = {t: ArmChannel(node, r, t) for t, r in self.robots.items()}
+        c = node.cell
+        self.pub_clock = node.publisher(keys.key("clock", c), common_pb2.Clock)
+        self.pub_truth = node.publisher(keys.key("sim_truth", c), sim_pb2.SimTruth)
+        self.pub_overview = node.publisher(keys.key("overview_image", c), camera_pb2.CameraImage)
+        self.pub_cam = {t: node.publisher(keys.key("camera_image", c, arm=t), camera_pb2.CameraImage)
+                        for t in self.teams}
+        self.cam_rate = args.camera_rate or world.camera.rate_hz
+        self.rtf = 0.0
+
+    def _camera_msg(self, team: str, rgb: np.ndarray, stamp_ns: int) -> camera_pb2.CameraImage:
+        fx, fy, cx, cy, w, h = self.cell.camera_intrinsics(team)
+        msg = camera_pb2.CameraImage(width=w, height=h)
+        msg.header.stamp_ns = stamp_ns
+        msg.header.frame_id = f"{team}/camera"
+        enc = self.args.camera_encoding
+        if enc == "rgb8":
+            msg.encoding = camera_pb2.CameraImage.RGB8
+            msg.step = w * 3
+            msg.data = np.ascontiguousarray(rgb).tobytes()
+        else:
+            ok, buf = cv2.imencode(".jpg" if enc == "jpeg" else ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            msg.encoding = camera_pb2.CameraImage.JPEG if enc == "jpeg" else camera_pb2.CameraImage.PNG
+            msg.data = buf.tobytes()
+        msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy))
+        # the nominal calibration, as a real robot's calibration file would say (perturbations stay hidden)
+        T = self.world.T_ee_camera
+        msg.extrinsics.parent_frame_id = f"{team}/tcp"
+        msg.extrinsics.child_frame_id = f"{team}/camera"
+        msg.extrinsics.pose.CopyFrom(pose_from_matrix(T))
+        return msg
+
+    def _truth_msg(self, stamp_ns: int) -> sim_pb2.SimTruth:
+        msg = sim_pb2.SimTruth(turntable_angle_rad=self.cell.turntable_angle(),
+                               turntable_speed_rad_s=self.cell.turntable_speed(), seed=self.args.seed)
+        msg.header.stamp_ns = stamp_ns
+        msg.header.frame_id = "world"
+        for b in self.cell.truth():
+            kind = perception_pb2.STATIC if b.kind.value == "static" else perception_pb2.DYNAMIC
+            msg.blocks.add(block_id=b.name, kind=kind, team=b.team or "", pose=pose_from_pq(b.pos, b.quat_wxyz))
+        return msg
+
+    def run(self) -> None:
+        cell, args = self.cell, self.args
+        dt = cell.timestep
+        steps_per = lambda hz: max(1, int(round(1.0 / (hz * dt)))) if hz > 0 else 0  # noqa: E731
+        n_clock, n_slow, n_truth = steps_per(200.0), steps_per(50.0), steps_per(10.0)
+        n_cam = steps_per(self.cam_rate) if args.camera else 0
+        n_over = steps_per(args.overview_rate)
+        n_status = steps_per(1.0)
+        wall0 = time.monotonic()
+        sim0 = cell.time
+        rtf_wall, rtf_sim = wall0, sim0
+        step = 0
+        log = self.rt.log
+        log.info("sim running", extra=kv(teams=list(self.teams), seed=args.seed, dt=dt,
+                                          speed=args.speed or "max", camera=args.camera))
+        while not self.rt.stop.is_set():
+            stamp_ns = int(round(cell.time * 1e9))
+            for ch in self.channels.values():
+                ch.control_step()
+            if step % args.state_decimation == 0:
+                for ch in self.channels.values():
+                    ch.publish_joint_state(stamp_ns)
+            if step % n_slow == 0:
+                for ch in self.channels.values():
+                    ch.publish_gripper_state(stamp_ns)
+                    ch.publish_motion_state(stamp_ns)
+            if step % n_clock == 0:
+                self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns),
+                                                    sim_time_ns=stamp_ns, real_time_factor=self.rtf))
+            if n_cam and step % n_cam == 0:
+                for t in self.teams:
+                    self.pub_cam[t].put(self._camera_msg(t, cell.render_camera(t), stamp_ns))
+            if n_over and step % n_over == 0:
+                rgb = cell.render_overview()
+                h, w = rgb.shape[:2]
+                m = camera_pb2.CameraImage(width=w, height=h, step=w * 3, encoding=camera_pb2.CameraImage.RGB8,
+                                           data=rgb.tobytes())
+                m.header.stamp_ns = stamp_ns
+                m.header.frame_id = "overview"
+                self.pub_overview.put(m)
+            if step % n_truth == 0:
+                self.pub_truth.put(self._truth_msg(stamp_ns))
+            if step % n_status == 0:
+                now = time.monotonic()
+                if now > rtf_wall:
+                    self.rtf = (cell.time - rtf_sim) / (now - rtf_wall)
+                rtf_wall, rtf_sim = now, cell.time
+                for ch in self.channels.values():
+                    ch.publish_status(phase="running")
+            for r in self.robots.values():
+                r.step_hand(dt)
+            cell.step()
+            step += 1
+            if args.duration and cell.time - sim0 >= args.duration:
+                break
+            if args.speed > 0:
+                ahead = (cell.time - sim0) / args.speed - (time.monotonic() - wall0)
+                if ahead > 0.002:
+                    time.sleep(ahead)
+        log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step,
+                                          wall=round(time.monotonic() - wall0, 3)))
+
+
+def run(args: argparse.Namespace) -> int:
+    world = load_world(args.world) if args.world else load_world()
+    with ServiceRuntime("sim", args, clock=False) as rt:
+        SimBridge(rt, world, args).run()
+    return 0
