@@ -1,0 +1,77 @@
+"""``pickbus send``: command an arm from the shell (a separate process on the bus).
+
+  pickbus send joints --arm blue 0 -0.785 0 -2.356 0 1.571 0.785
+  pickbus send gripper --arm blue move 0.08
+  pickbus send gripper --arm blue grasp 0.05 --force 40
+  pickbus send stop --arm blue
+
+Waits for the bridge's ``command_result`` and prints it; exit code 0 if accepted, 3 if refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from google.protobuf import json_format
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.v1 import robot_pb2
+
+HELP = "Send a joint target, a gripper command or a stop to an arm and print the bridge's answer."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("what", choices=("joints", "gripper", "stop"))
+    parser.add_argument("values", nargs="*", help="joints: 7 angles (rad); gripper: move|grasp|stop|homing [width]")
+    parser.add_argument("--arm", default="blue", choices=keys.ARMS)
+    parser.add_argument("--speed", type=float, default=0.1, help="gripper speed, m/s")
+    parser.add_argument("--force", type=float, default=40.0, help="grasp force, N")
+    parser.add_argument("--velocity-scale", type=float, default=1.0)
+    parser.add_argument("--wait", action="store_true", help="joints: wait for ARRIVED")
+    parser.add_argument("--timeout", type=float, default=5.0, help="wall seconds to wait for the answer")
+    parser.add_argument("--cell", default=None)
+    parser.add_argument("--router", default=None)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = BusConfig.from_env(cell=args.cell, connect=args.router)
+    cid = time.time_ns() // 1000 % (1 << 53)
+    with Node("cli-send", cfg, liveliness=False) as node:
+        res = node.subscribe(keys.key("command_result", node.cell, arm=args.arm), robot_pb2.CommandResult)
+        motion = node.subscribe(keys.key("motion_state", node.cell, arm=args.arm), robot_pb2.MotionState)
+        time.sleep(0.3)
+        if args.what == "joints":
+            msg: robot_pb2.JointTarget | robot_pb2.GripperCommand | robot_pb2.StopCommand = robot_pb2.JointTarget(
+                command_id=cid, position=[float(v) for v in args.values], velocity_scale=args.velocity_scale)
+            node.publisher(keys.key("joint_target", node.cell, arm=args.arm), robot_pb2.JointTarget).put(msg)
+        elif args.what == "gripper":
+            mode = {"move": 1, "grasp": 2, "stop": 3, "homing": 4}.get(args.values[0] if args.values else "", 0)
+            width = float(args.values[1]) if len(args.values) > 1 else 0.0
+            msg = robot_pb2.GripperCommand(command_id=cid, mode=mode, width=width, speed=args.speed, force=args.force,
+                                           epsilon_inner=0.01, epsilon_outer=0.01)
+            node.publisher(keys.key("gripper_command", node.cell, arm=args.arm), robot_pb2.GripperCommand).put(msg)
+        else:
+            msg = robot_pb2.StopCommand(command_id=cid)
+            node.publisher(keys.key("stop", node.cell, arm=args.arm), robot_pb2.StopCommand).put(msg)
+        deadline = time.monotonic() + args.timeout
+        answer = None
+        while time.monotonic() < deadline:
+            try:
+                r = res.recv(timeout_s=max(0.01, deadline - time.monotonic()))
+            except Exception:
+                break
+            if r.command_id == cid:
+                answer = r
+                break
+        if answer is None:
+            print(json.dumps({"error": f"no answer from robot/{args.arm} within {args.timeout} s"}))
+            return 2
+        print(json.dumps(json_format.MessageToDict(answer)))
+        if answer.accepted and args.what == "joints" and args.wait:
+            m = motion.wait_latest(args.timeout * 6, lambda s: s.command_id == cid and s.phase == robot_pb2.MotionState.ARRIVED)
+            print(json.dumps(json_format.MessageToDict(m)))
+        return 0 if answer.accepted else 3
