@@ -121,8 +121,9 @@ class SimBridge:
         msg.header.stamp_ns = stamp_ns
         msg.header.frame_id = "world"
         for b in self.cell.truth():
-            kind = perception_pb2.STATIC if b.kind.value == "static" else perception_pb2.DYNAMIC
-            msg.blocks.add(block_id=b.name, kind=kind, team=b.team or "", pose=pose_from_pq(b.pos, b.quat_wxyz))
+            kind = perception_pb2.STATIC if b.kind == "static" else perception_pb2.DYNAMIC
+            msg.blocks.add(block_id=self.world.block(b.block_id).name, kind=kind, team=b.team or "",
+                           pose=pose_from_pq(b.pos, b.quat))
         return msg
 
     def run(self) -> None:
@@ -142,6 +143,7 @@ class SimBridge:
                                           speed=args.speed or "max", camera=args.camera))
         while not self.rt.stop.is_set():
             stamp_ns = int(round(cell.time * 1e9))
+            self.rt.node.clock.update(stamp_ns)  # the sim owns time: its own stamps are sim time
             for ch in self.channels.values():
                 ch.control_step()
             if step % args.state_decimation == 0:

@@ -45,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
     count = [0]
     with Node("echo", cfg, clock=False) as node:
         def on(sample: zenoh.Sample) -> None:
+            if done.is_set():
+                return
             mime, schema = schema_of(str(sample.encoding))
             out: dict[str, object] = {"key": str(sample.key_expr), "type": schema or mime}
             cls = message_class(schema) if mime == PROTOBUF else None

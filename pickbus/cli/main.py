@@ -64,7 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     mod = _load(verb)
     parser = argparse.ArgumentParser(prog=f"pickbus {verb}", description=mod.HELP)
     mod.add_arguments(parser)
-    args = parser.parse_args(argv[1:])
+    # verbs with free positional lists (e.g. `send joints 0 -0.7 ...`) allow options anywhere
+    args = parser.parse_intermixed_args(argv[1:]) if getattr(mod, "INTERMIXED", False) else parser.parse_args(argv[1:])
     return int(mod.run(args) or 0)
 
 

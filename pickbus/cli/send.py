@@ -21,6 +21,7 @@ from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.v1 import robot_pb2
 
+INTERMIXED = True
 HELP = "Send a joint target, a gripper command or a stop to an arm and print the bridge's answer."
 
 

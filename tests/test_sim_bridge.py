@@ -1,0 +1,235 @@
+"""The sim bridge as a separate process, driven over the bus like a real robot (issue: foundation).
+
+The sim runs as `pickbus sim` in its own process; this test process is another bus client. Ground
+truth is read from `sim/truth` here, which only tests and the referee may do.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Iterator
+
+import cv2
+import numpy as np
+import pytest
+
+from pickbus.bus import keys
+from pickbus.bus.codec import encoding_for
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.bus.transforms import matrix_from_pose
+from pickbus.v1 import camera_pb2, common_pb2, robot_pb2, sim_pb2
+from pickbus.world.config import load_world
+from pickbus.services.kinematics.ik import make_solver
+from pickbus.services.kinematics.poses import top_down_pose, wrap_grasp_yaw
+from tests.conftest import proc_env
+from tests.procs import Proc, start_proc
+
+ARM = "blue"
+WORLD = load_world()
+NEUTRAL = np.asarray(WORLD.panda.neutral)
+LOWER = np.asarray(WORLD.panda.joint_lower)
+UPPER = np.asarray(WORLD.panda.joint_upper)
+R = robot_pb2
+
+
+class Client:
+    """A test's view of one arm over the bus."""
+
+    def __init__(self, node: Node) -> None:
+        c = node.cell
+        self.node = node
+        self.js = node.subscribe(keys.key("joint_state", c, arm=ARM), R.JointState, queue_size=4)
+        self.gs = node.subscribe(keys.key("gripper_state", c, arm=ARM), R.GripperState, queue_size=4)
+        self.ms = node.subscribe(keys.key("motion_state", c, arm=ARM), R.MotionState, queue_size=4)
+        self.res = node.subscribe(keys.key("command_result", c, arm=ARM), R.CommandResult, queue_size=256)
+        self.truth = node.subscribe(keys.key("sim_truth", c), sim_pb2.SimTruth, queue_size=2)
+        self.status = node.subscribe(keys.key("robot_status", c, arm=ARM), common_pb2.ServiceStatus, queue_size=2)
+        self.cam = node.subscribe(keys.key("camera_image", c, arm=ARM), camera_pb2.CameraImage, queue_size=64)
+        self.pub_target = node.publisher(keys.key("joint_target", c, arm=ARM), R.JointTarget)
+        self.pub_grip = node.publisher(keys.key("gripper_command", c, arm=ARM), R.GripperCommand)
+        self.next_id = 1000
+
+    def result(self, cid: int, timeout_s: float = 20.0) -> R.CommandResult:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            r = self.res.recv(timeout_s=max(0.01, deadline - time.monotonic()))
+            if r.command_id == cid:
+                return r
+        raise TimeoutError(f"no result for command {cid}")
+
+    def move(self, q: np.ndarray, timeout_s: float = 60.0) -> R.JointState:
+        self.next_id += 1
+        cid = self.next_id
+        self.pub_target.put(R.JointTarget(command_id=cid, position=list(map(float, q))))
+        assert self.result(cid).accepted
+        self.ms.wait_latest(timeout_s, lambda m: m.command_id == cid and m.phase == R.MotionState.ARRIVED)
+        return self.js.wait_latest(5.0)
+
+    def gripper(self, mode: int, width: float, force: float = 40.0) -> R.GripperState:
+        self.next_id += 1
+        cid = self.next_id
+        self.pub_grip.put(R.GripperCommand(command_id=cid, mode=mode, width=width, speed=0.1, force=force,
+                                           epsilon_inner=0.008, epsilon_outer=0.008))
+        assert self.result(cid).accepted
+        time.sleep(0.05)
+        return self.gs.wait_latest(60.0, lambda g: g.command_id == cid and not g.is_moving)
+
+    def q(self) -> np.ndarray:
+        return np.asarray(self.js.wait_latest(5.0).position)
+
+
+@pytest.fixture(scope="module")
+def sim(router: str) -> Iterator[tuple[BusConfig, Proc]]:
+    bus = BusConfig(cell="simtest", connect=(router,))
+    proc = start_proc("sim", [sys.executable, "-m", "pickbus.cli.main", "sim", "--teams", ARM, "--seed", "3",
+                              "--speed", "max"], env=proc_env(bus))
+    with Node("probe", bus) as probe:
+        sub = probe.subscribe(keys.key("joint_state", bus.cell, arm=ARM), R.JointState)
+        try:
+            sub.recv(timeout_s=60.0)
+        except Exception:
+            proc.stop()
+            raise AssertionError("sim did not start:\n" + proc.log()[-3000:])
+    yield bus, proc
+    rc = proc.stop()
+    assert rc == 0, "sim did not shut down cleanly on SIGTERM:\n" + proc.log()[-3000:]
+
+
+@pytest.fixture(scope="module")
+def client(sim: tuple[BusConfig, Proc]) -> Iterator[Client]:
+    with Node("test-client", sim[0]) as node:
+        cl = Client(node)
+        time.sleep(0.5)
+        yield cl
+
+
+def test_joint_target_round_trip(client: Client) -> None:
+    goal = NEUTRAL + np.array([0.3, 0.2, -0.2, 0.3, 0.2, -0.3, 0.4])
+    js = client.move(goal)
+    assert np.max(np.abs(np.asarray(js.position) - goal)) < 3e-3
+    assert len(js.position) == 7 and js.header.stamp_ns > 0
+    client.move(NEUTRAL)
+
+
+def test_grasp_cube_and_lift(client: Client) -> None:
+    truth = client.truth.wait_latest(10.0)
+    blk = next(b for b in truth.blocks if b.team == ARM and b.kind == 1)
+    T_world_block = matrix_from_pose(blk.pose)
+    T_world_base = WORLD.T_world_base(ARM)
+    T_base_block = np.linalg.inv(T_world_base) @ T_world_block
+    # grasp across the two horizontal block axes: yaw of the horizontal axis most aligned with x/y
+    Rb = T_base_block[:3, :3]
+    horiz = [Rb[:, i] for i in range(3) if abs(Rb[2, i]) < 0.5]
+    yaw = wrap_grasp_yaw(float(np.arctan2(horiz[0][1], horiz[0][0])))
+    p = T_base_block[:3, 3]
+    ik = make_solver("production")
+    q = client.q()
+    hover = ik.solve(top_down_pose(p[0], p[1], p[2] + 0.15, yaw), q)
+    assert hover.ok, hover.message
+    client.gripper(R.GripperCommand.MOVE, 0.08)
+    client.move(hover.q)
+    down = ik.solve(top_down_pose(p[0], p[1], p[2], yaw), hover.q)
+    assert down.ok, down.message
+    client.move(down.q)
+    gs = client.gripper(R.GripperCommand.GRASP, WORLD.blocks.edge)
+    assert gs.is_grasped, f"not grasped, width {gs.width:.4f}"
+    z0 = blk.pose.position.z
+    lift = ik.solve(top_down_pose(p[0], p[1], p[2] + 0.10, yaw), down.q)
+    client.move(lift.q)
+    time.sleep(0.3)
+    after = client.truth.wait_latest(10.0, lambda t: t.header.stamp_ns > client.js.wait_latest(1).header.stamp_ns - 5e7)
+    b2 = next(b for b in after.blocks if b.block_id == blk.block_id)
+    assert b2.pose.position.z - z0 == pytest.approx(0.10, abs=0.01), "cube did not rise with the hand"
+    assert client.gs.wait_latest(2.0).is_grasped
+    # put it back down and let go
+    client.move(down.q)
+    client.gripper(R.GripperCommand.MOVE, 0.08)
+    client.move(hover.q)
+
+
+def test_camera_rate_resolution_and_tags(client: Client) -> None:
+    plat = WORLD.world_to_base(ARM, [*WORLD.teams[ARM].static_platform_xy, WORLD.platform.top_z])
+    ik = make_solver("production")
+    # camera 5 cm off the TCP: put the TCP so the camera looks down at the platform from ~0.4 m
+    view = ik.solve(top_down_pose(plat[0] - 0.05, plat[1], plat[2] + 0.45, 0.0), client.q())
+    assert view.ok, view.message
+    client.move(view.q)
+    client.cam.drain()
+    frames = [client.cam.recv(timeout_s=30.0) for _ in range(31)]
+    stamps = np.array([f.header.stamp_ns for f in frames]) * 1e-9
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    assert rate == pytest.approx(WORLD.camera.rate_hz, rel=0.05)
+    f = frames[-1]
+    assert (f.width, f.height, f.encoding) == (800, 448, camera_pb2.CameraImage.RGB8)
+    assert f.intrinsics.fx == pytest.approx(494, abs=2)
+    img = np.frombuffer(f.data, np.uint8).reshape(f.height, f.width, 3)
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11))
+    _, ids, _ = det.detectMarkers(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
+    assert ids is not None and len(ids) >= 1, "no AprilTag visible from above the static platform"
+    assert set(int(i) for i in ids.ravel()) <= set(WORLD.face_tags(WORLD.block_specs[4].block_id)) | set(range(0, 48))
+    client.move(NEUTRAL)
+
+
+def test_bad_input_is_refused_and_counted(client: Client) -> None:
+    node, c = client.node, client.node.cell
+    k_target = keys.key("joint_target", c, arm=ARM)
+    k_traj = keys.key("joint_trajectory", c, arm=ARM)
+    k_grip = keys.key("gripper_command", c, arm=ARM)
+    before = {x.name: x.value for x in client.status.wait_latest(5.0).counters}
+    node.session.put(k_target, b"\x08\xff\xff garbage", encoding=encoding_for(R.JointTarget))
+    node.session.put(k_target, R.GripperCommand(width=0.01).SerializeToString(), encoding=encoding_for(R.GripperCommand))
+    node.session.put(k_grip, b"not protobuf at all")
+    cases = {
+        "nan": (R.JointTarget(command_id=1, position=[float("nan")] + [0.0] * 6), R.NOT_FINITE),
+        "limit": (R.JointTarget(command_id=2, position=list(UPPER + 0.5)), R.POSITION_LIMIT),
+        "dof": (R.JointTarget(command_id=3, position=[0.0] * 5), R.WRONG_DOF),
+        "grip": (R.GripperCommand(command_id=4, mode=1, width=0.5, speed=0.1), R.GRIPPER_RANGE),
+    }
+    client.pub_target.put(cases["nan"][0])
+    client.pub_target.put(cases["limit"][0])
+    client.pub_target.put(cases["dof"][0])
+    client.pub_grip.put(cases["grip"][0])
+    q = client.q()
+    fast = R.JointTrajectory(command_id=5)
+    fast.points.add(position=list(q), time_from_start_s=0.0)
+    fast.points.add(position=list(np.clip(q + 1.0, LOWER, UPPER)), time_from_start_s=0.05)
+    node.publisher(k_traj, R.JointTrajectory).put(fast)
+    far = R.JointTrajectory(command_id=6)
+    far.points.add(position=list(np.clip(q + 0.5, LOWER, UPPER)), time_from_start_s=0.0)
+    far.points.add(position=list(q), time_from_start_s=2.0)
+    node.publisher(k_traj, R.JointTrajectory).put(far)
+    for cid, code in [(1, R.NOT_FINITE), (2, R.POSITION_LIMIT), (3, R.WRONG_DOF), (4, R.GRIPPER_RANGE),
+                      (5, R.VELOCITY_LIMIT), (6, R.START_TOO_FAR)]:
+        r = client.result(cid)
+        assert not r.accepted and r.code == code, (cid, R.RefusalCode.Name(r.code), r.message)
+        assert r.message
+    # counters in the bridge's status, and the arm never left its limits or moved
+    time.sleep(1.5)
+    after = {x.name: x.value for x in client.status.wait_latest(5.0).counters}
+    assert after.get("decode_error", 0) > before.get("decode_error", 0)
+    assert after.get("wrong_type", 0) > before.get("wrong_type", 0)
+    assert after.get("bad_encoding", 0) > before.get("bad_encoding", 0)
+    assert after.get("refused", 0) - before.get("refused", 0) >= 6
+    q_after = client.q()
+    assert np.all(q_after >= LOWER - 1e-3) and np.all(q_after <= UPPER + 1e-3)
+    assert np.max(np.abs(q_after - q)) < 0.01
+    # still alive and accepting good commands
+    client.move(NEUTRAL)
+
+
+def test_trajectory_preempted_and_stopped(client: Client) -> None:
+    q0 = client.q()
+    traj = R.JointTrajectory(command_id=77)
+    traj.points.add(position=list(q0), time_from_start_s=0.0)
+    traj.points.add(position=list(q0 + np.array([0.6, 0, 0, 0, 0, 0, 0])), time_from_start_s=3.0)
+    client.node.publisher(keys.key("joint_trajectory", client.node.cell, arm=ARM), R.JointTrajectory).put(traj)
+    assert client.result(77).accepted
+    client.ms.wait_latest(10.0, lambda m: m.command_id == 77 and m.progress > 0.2)
+    client.node.publisher(keys.key("stop", client.node.cell, arm=ARM), R.StopCommand).put(R.StopCommand(command_id=78))
+    assert client.result(78).accepted
+    client.ms.wait_latest(10.0, lambda m: m.command_id == 78 and m.phase == R.MotionState.STOPPED)
+    q_stop = client.q()
+    assert 0.05 < q_stop[0] - q0[0] < 0.6  # stopped part-way
+    client.move(NEUTRAL)
