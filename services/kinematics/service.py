@@ -1,0 +1,145 @@
+"""``pickbus kinematics``: the kinematics service on the bus.
+
+Queryables (request -> response, ``pickbus.v1`` messages; every response has a KinCode):
+
+- ``pickbus/<cell>/kinematics/fk``        FKRequest -> FKResponse (T_base_link1..7, flange, tcp)
+- ``pickbus/<cell>/kinematics/jacobian``  JacobianRequest -> JacobianResponse (6x7 at the TCP)
+- ``pickbus/<cell>/kinematics/ik``        IKRequest -> IKResponse (solvers: production, baseline)
+- ``pickbus/<cell>/kinematics/plan``      PlanRequest -> PlanResponse (limit-checked trajectory)
+
+Stateless and robot-independent (everything is in the robot's base frame), so one instance
+serves both arms. A malformed request (NaN, wrong sizes, non-orthonormal rotation) gets an error
+code and a counter, never an exception.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from pickbus.bus import keys
+from pickbus.bus.transforms import matrix_from_quat_wxyz, pose_from_matrix
+from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.v1 import kinematics_pb2 as K
+from pickbus.services.kinematics.fk import FRAME_NAMES, fk_frames, jacobian
+from pickbus.services.kinematics.ik import SOLVERS, IKCode, IKSolver, make_solver
+from pickbus.services.kinematics.panda import PandaModel
+
+HELP = "Run the kinematics service: FK, Jacobian, IK (baseline and production solvers) and planning."
+
+__all__ = ["KinematicsHandlers", "add_arguments", "run", "HELP"]
+
+_IK_CODES = {
+    IKCode.OK: K.KIN_OK,
+    IKCode.UNREACHABLE: K.KIN_UNREACHABLE,
+    IKCode.JOINT_LIMITS: K.KIN_JOINT_LIMITS,
+    IKCode.MALFORMED_POSE: K.KIN_MALFORMED_REQUEST,
+    IKCode.MALFORMED_SEED: K.KIN_MALFORMED_REQUEST,
+    IKCode.MAX_ITERATIONS: K.KIN_NO_CONVERGENCE,
+    IKCode.TIMEOUT: K.KIN_NO_CONVERGENCE,
+    IKCode.INTERNAL_ERROR: K.KIN_INTERNAL,
+}
+
+
+def _joint_vector(values: object, model: PandaModel, what: str) -> tuple[int, str, np.ndarray]:
+    q = np.asarray(list(values), dtype=float)  # type: ignore[call-overload]
+    if q.shape != (7,):
+        return K.KIN_MALFORMED_REQUEST, f"{what}: {q.size} values, expected 7", q
+    if not np.all(np.isfinite(q)):
+        return K.KIN_NOT_FINITE, f"{what}: not finite", q
+    return K.KIN_OK, "", q
+
+
+def _target_matrix(req: K.IKRequest) -> tuple[int, str, np.ndarray]:
+    p = req.target.position
+    T = np.eye(4)
+    T[:3, 3] = [p.x, p.y, p.z]
+    if len(req.rotation_matrix):
+        if len(req.rotation_matrix) != 9:
+            return K.KIN_MALFORMED_REQUEST, f"rotation_matrix has {len(req.rotation_matrix)} values, expected 9", T
+        T[:3, :3] = np.asarray(req.rotation_matrix, dtype=float).reshape(3, 3)
+    else:
+        o = req.target.orientation
+        qv = np.array([o.w, o.x, o.y, o.z])
+        if not np.all(np.isfinite(qv)):
+            return K.KIN_NOT_FINITE, "target orientation not finite", T
+        n = float(np.linalg.norm(qv))
+        if abs(n - 1.0) > 1e-3:
+            return K.KIN_NON_ORTHONORMAL, f"target quaternion norm {n:.4f} is not 1", T
+        T[:3, :3] = matrix_from_quat_wxyz(qv)
+    if not np.all(np.isfinite(T)):
+        return K.KIN_NOT_FINITE, "target pose not finite", T
+    R = T[:3, :3]
+    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+        return K.KIN_NON_ORTHONORMAL, "target rotation is not orthonormal (R^T R != I or det < 0)", T
+    return K.KIN_OK, "", T
+
+
+class KinematicsHandlers:
+    """The service's request handlers (usable without a bus, e.g. from tests)."""
+
+    def __init__(self, model: PandaModel | None = None) -> None:
+        self.model = model or PandaModel()
+        self.solvers: dict[str, IKSolver] = {name: make_solver(name, self.model) for name in SOLVERS}
+
+    def fk(self, req: K.FKRequest) -> K.FKResponse:
+        code, msg, q = _joint_vector(req.q, self.model, "q")
+        if code != K.KIN_OK:
+            return K.FKResponse(code=code, message=msg)
+        frames = fk_frames(q, self.model)
+        resp = K.FKResponse(code=K.KIN_OK, tcp=pose_from_matrix(frames[-1]))
+        for name, T in zip(FRAME_NAMES, frames):
+            resp.frames.add(parent_frame_id="panda_link0", child_frame_id=name, pose=pose_from_matrix(T))
+        return resp
+
+    def jacobian(self, req: K.JacobianRequest) -> K.JacobianResponse:
+        code, msg, q = _joint_vector(req.q, self.model, "q")
+        if code != K.KIN_OK:
+            return K.JacobianResponse(code=code, message=msg)
+        return K.JacobianResponse(code=K.KIN_OK, jacobian=jacobian(q, self.model).ravel().tolist())
+
+    def ik(self, req: K.IKRequest) -> K.IKResponse:
+        name = req.solver or "production"
+        solver = self.solvers.get(name)
+        if solver is None:
+            return K.IKResponse(code=K.KIN_UNKNOWN_SOLVER, solver=name,
+                                message=f"unknown solver {name!r}; valid: {', '.join(sorted(self.solvers))}")
+        code, msg, T = _target_matrix(req)
+        if code != K.KIN_OK:
+            return K.IKResponse(code=code, message=msg, solver=name)
+        code, msg, seed = _joint_vector(req.seed, self.model, "seed")
+        if code != K.KIN_OK:
+            return K.IKResponse(code=code, message=msg, solver=name)
+        res = solver.solve(T, seed, timeout_s=req.timeout_s if req.timeout_s > 0 else None)
+        out = K.IKResponse(code=_IK_CODES.get(res.code, K.KIN_INTERNAL), message=res.message, solver=name,
+                           iterations=res.iterations, solve_time_s=res.solve_time_s,
+                           pos_err_m=res.pos_err_m if math.isfinite(res.pos_err_m) else 0.0,
+                           rot_err_rad=res.rot_err_rad if math.isfinite(res.rot_err_rad) else 0.0)
+        if np.all(np.isfinite(res.q)):
+            out.q.extend(res.q.tolist())
+        return out
+
+    def plan(self, req: K.PlanRequest) -> K.PlanResponse:
+        from pickbus.services.kinematics.plan_service import plan_request
+
+        return plan_request(req, self)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_bus_args(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    handlers = KinematicsHandlers()
+    with ServiceRuntime("kinematics", args) as rt:
+        c = rt.node.cell
+        rt.node.queryable(keys.key("fk", c), K.FKRequest, K.FKResponse, handlers.fk)
+        rt.node.queryable(keys.key("jacobian", c), K.JacobianRequest, K.JacobianResponse, handlers.jacobian)
+        rt.node.queryable(keys.key("ik", c), K.IKRequest, K.IKResponse, handlers.ik)
+        rt.node.queryable(keys.key("plan", c), K.PlanRequest, K.PlanResponse, handlers.plan)
+        rt.wait()
+    return 0
+
+
