@@ -40,21 +40,27 @@ F64 = NDArray[np.float64]
 
 
 class _Consts(NamedTuple):
-    C: F64  # (7, 4, 4): RotX(alpha_{i-1}) TransX(a_{i-1}) per joint
-    d: F64  # (7,)
+    A: F64  # (7, 4, 4): T_{i-1,i} = cos(q_i) A_i + sin(q_i) B_i + K_i
+    B: F64
+    K: F64
     T_7_tcp: F64  # (4, 4): link7 -> tcp
     T_7_flange: F64  # (4, 4)
 
 
 @lru_cache(maxsize=16)
 def _consts(model: PandaModel) -> _Consts:
-    C = np.zeros((DOF, 4, 4))
-    for i, (alpha, a) in enumerate(zip(model.dh_alpha, model.dh_a)):
+    A = np.zeros((DOF, 4, 4))
+    B = np.zeros((DOF, 4, 4))
+    K = np.zeros((DOF, 4, 4))
+    for i, (alpha, a, d) in enumerate(zip(model.dh_alpha, model.dh_a, model.dh_d)):
         ca, sa = math.cos(alpha), math.sin(alpha)
-        C[i] = [[1, 0, 0, a], [0, ca, -sa, 0], [0, sa, ca, 0], [0, 0, 0, 1]]
+        # RotX(alpha) TransX(a) RotZ(q) TransZ(d)
+        A[i] = np.array([[1, 0, 0, 0], [0, ca, 0, 0], [0, sa, 0, 0], [0, 0, 0, 0]])
+        B[i] = np.array([[0, -1, 0, 0], [ca, 0, 0, 0], [sa, 0, 0, 0], [0, 0, 0, 0]])
+        K[i] = np.array([[0, 0, 0, a], [0, 0, -sa, -sa * d], [0, 0, ca, ca * d], [0, 0, 0, 1]])
     T_7_f = np.eye(4)
     T_7_f[2, 3] = model.flange_d_m
-    return _Consts(C, np.array(model.dh_d), T_7_f @ model.T_flange_tcp, T_7_f)
+    return _Consts(A, B, K, T_7_f @ model.T_flange_tcp, T_7_f)
 
 
 def _as_q(q: ArrayLike) -> F64:
@@ -71,27 +77,19 @@ def fk_frames(q: ArrayLike, model: PandaModel = DEFAULT_MODEL) -> F64:
     Raises ValueError on a wrong shape (this is a library function; callers validate input).
     """
     qa = _as_q(q)
-    single = qa.ndim == 1
-    qb = qa.reshape(-1, DOF)
     k = _consts(model)
-    n = qb.shape[0]
-    c, s = np.cos(qb), np.sin(qb)
-    Z = np.zeros((n, DOF, 4, 4))
-    Z[..., 0, 0] = c
-    Z[..., 0, 1] = -s
-    Z[..., 1, 0] = s
-    Z[..., 1, 1] = c
-    Z[..., 2, 2] = 1.0
-    Z[..., 2, 3] = k.d
-    Z[..., 3, 3] = 1.0
-    local = k.C @ Z  # (n, 7, 4, 4): T_{i-1,i}
-    out = np.empty((n, 9, 4, 4))
-    out[:, 0] = local[:, 0]
+    lead = qa.shape[:-1]
+    c = np.cos(qa)[..., None, None]
+    s = np.sin(qa)[..., None, None]
+    local = c * k.A + s * k.B + k.K  # (..., 7, 4, 4): T_{i-1,i}
+    out = np.empty(lead + (9, 4, 4))
+    out[..., 0, :, :] = local[..., 0, :, :]
+    prev = local[..., 0, :, :]
     for i in range(1, DOF):
-        out[:, i] = out[:, i - 1] @ local[:, i]
-    out[:, FLANGE] = out[:, 6] @ k.T_7_flange
-    out[:, TCP] = out[:, 6] @ k.T_7_tcp
-    return out[0] if single else out
+        prev = np.matmul(prev, local[..., i, :, :], out=out[..., i, :, :])
+    np.matmul(prev, k.T_7_flange, out=out[..., FLANGE, :, :])
+    np.matmul(prev, k.T_7_tcp, out=out[..., TCP, :, :])
+    return out
 
 
 def fk_tcp(q: ArrayLike, model: PandaModel = DEFAULT_MODEL) -> F64:

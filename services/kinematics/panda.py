@@ -14,10 +14,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 from functools import cached_property
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from pickbus.world.config import PandaConfig, WorldConfig
 
 __all__ = ["PandaModel", "NEUTRAL_Q", "DOF"]
 
@@ -123,20 +126,30 @@ class PandaModel:
         return replace(self, **kwargs)
 
     @classmethod
-    def from_world(cls, world: Any) -> "PandaModel":
-        """Build from a world configuration: a mapping or object with an optional ``robot`` /
-        ``panda`` section whose keys are this dataclass's field names. Missing keys keep the
-        ``challenge.md`` defaults; ``None`` gives the defaults."""
+    def from_world(cls, world: "WorldConfig | PandaConfig | None") -> "PandaModel":
+        """Build from the world configuration (:class:`pickbus.world.config.WorldConfig`, or its
+        ``panda`` section); ``None`` gives the ``challenge.md`` defaults. Raises ValueError if the
+        values are inconsistent (e.g. not 7 joints, or a DH table without the flange row)."""
         if world is None:
             return cls()
-        section: Any = world
-        for key in ("robot", "panda"):
-            sub = section.get(key) if isinstance(section, Mapping) else getattr(section, key, None)
-            if sub is not None:
-                section = sub
-        kwargs: dict[str, Any] = {}
-        for f in fields(cls):
-            v = section.get(f.name) if isinstance(section, Mapping) else getattr(section, f.name, None)
-            if v is not None:
-                kwargs[f.name] = tuple(v) if isinstance(v, (list, tuple, np.ndarray)) else float(v)
-        return cls(**kwargs)
+        p: Any = getattr(world, "panda", world)
+        dh = tuple(tuple(float(x) for x in row) for row in p.dh_modified)
+        if len(dh) != DOF + 1 or any(len(row) != 3 for row in dh):
+            raise ValueError(f"panda.dh_modified must have {DOF + 1} rows of [alpha, a, d]")
+        if dh[DOF][0] != 0.0 or dh[DOF][1] != 0.0:
+            raise ValueError("panda.dh_modified flange row must be [0, 0, d]")
+        return cls(
+            dh_alpha=tuple(r[0] for r in dh[:DOF]),
+            dh_a=tuple(r[1] for r in dh[:DOF]),
+            dh_d=tuple(r[2] for r in dh[:DOF]),
+            flange_d_m=dh[DOF][2],
+            tcp_offset_m=float(p.tcp_offset),
+            tcp_yaw_rad=float(p.tcp_yaw),
+            q_lower=tuple(p.joint_lower),
+            q_upper=tuple(p.joint_upper),
+            v_max=tuple(p.velocity_limit),
+            a_max=tuple(p.acceleration_limit),
+            j_max=tuple(p.jerk_limit),
+            tau_max=tuple(p.torque_limit),
+            q_neutral=tuple(p.neutral),
+        )

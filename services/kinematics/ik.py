@@ -1,0 +1,607 @@
+"""Inverse kinematics of the Panda TCP: one interface, two solvers, a registry.
+
+* :class:`BaselineIK` - the report's method (section 2.1): gradient steps
+  ``dq = alpha J+ e + (I - J+ J) b`` with the right pseudo-inverse ``J+ = J^T (J J^T)^-1`` and
+  the course's joint-centering task ``b = -rate * 2 (q - center) / (upper - lower)``, clipped to
+  the joint limits, stopped (as the course's ``IK_position_null``) when ``|dq| < min_step`` or
+  after ``max_steps``.
+* :class:`ProductionIK` - closed-form Panda IK with ``q7`` as the free parameter (up to 8
+  branches per ``q7``): ``q7`` swept, then refined, to minimise distance to the seed plus joint
+  centering; damped least squares (joint-clamped, random restarts) as a fallback.
+
+Every ``solve`` takes ``T_base_tcp`` (4, 4) and a seed (7,) and returns an :class:`IKResult`;
+bad input gives an error code, never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from enum import IntEnum
+from typing import ClassVar, NamedTuple, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pickbus.errors import ConfigError
+
+from .fk import DEFAULT_MODEL, fk_and_jacobian, fk_tcp
+from .panda import DOF, PandaModel
+from .poses import ORTHO_TOL, check_pose, pose_error
+
+__all__ = [
+    "IKCode",
+    "IKResult",
+    "IKSolver",
+    "BaselineIK",
+    "ProductionIK",
+    "SOLVERS",
+    "make_solver",
+    "analytic_ik",
+]
+
+F64 = NDArray[np.float64]
+
+
+class IKCode(IntEnum):
+    """Outcome of an IK request."""
+
+    OK = 0
+    UNREACHABLE = 1  # outside the workspace (no solution even ignoring joint limits)
+    JOINT_LIMITS = 2  # solutions exist only outside the joint limits
+    MALFORMED_POSE = 3  # wrong shape, NaN/inf, or non-orthonormal rotation
+    MALFORMED_SEED = 4  # wrong shape or NaN/inf
+    MAX_ITERATIONS = 5  # iterative solver ran out of iterations
+    TIMEOUT = 6  # time budget exhausted
+    INTERNAL_ERROR = 7  # a bug: the message has the exception
+
+
+class IKResult(NamedTuple):
+    """Answer of :meth:`IKSolver.solve`.
+
+    ``q`` (7,) rad: the solution when ``ok``; otherwise the solver's closest guess (inside the
+    limits), or all NaN for malformed input. ``pos_err_m`` / ``rot_err_rad``: residual between
+    ``FK(q)`` and the target (NaN for malformed input). ``solve_time_s``: wall time of the call.
+    """
+
+    ok: bool
+    code: IKCode
+    q: F64
+    pos_err_m: float
+    rot_err_rad: float
+    iterations: int
+    solve_time_s: float
+    message: str
+
+
+class _Attempt(NamedTuple):
+    code: IKCode
+    q: F64
+    iterations: int
+    message: str
+    residual: tuple[float, float] | None = None  # (m, rad) of FK(q) if the solver computed it
+
+
+def _nan_q() -> F64:
+    return np.full(DOF, np.nan)
+
+
+class IKSolver(ABC):
+    """Common interface: validation, reach pre-check, timing, residual, never-raise wrapper.
+
+    ``pos_tol_m`` / ``rot_tol_rad``: residual a solution must reach to be ``ok``.
+    ``timeout_s``: default time budget of one solve (``solve(..., timeout_s=)`` overrides).
+    ``ortho_tol``: accepted max |R^T R - I| of the target rotation.
+    """
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, model: PandaModel = DEFAULT_MODEL, *, pos_tol_m: float = 1e-4,
+                 rot_tol_rad: float = 1e-3, timeout_s: float = 1.0, ortho_tol: float = ORTHO_TOL) -> None:
+        self.model = model
+        self.pos_tol_m = float(pos_tol_m)
+        self.rot_tol_rad = float(rot_tol_rad)
+        self.timeout_s = float(timeout_s)
+        self.ortho_tol = float(ortho_tol)
+        a, d = model.dh_a, model.dh_d
+        self._shoulder_z = d[0]
+        #: farthest the link7 origin can be from the shoulder, m (straight arm + a7 offset).
+        self._reach_max = math.hypot(a[3], d[2]) + math.hypot(a[4], d[4]) + abs(a[6])
+
+    def solve(self, T_base_tcp_target: ArrayLike, q_seed: ArrayLike, *,
+              timeout_s: float | None = None) -> IKResult:
+        """Joint angles (7,) rad putting the TCP at ``T_base_tcp_target`` (4, 4), near ``q_seed``.
+
+        Never raises; see :class:`IKCode` for the failure codes. A seed outside the joint limits
+        is clipped into them (not an error). ``timeout_s`` <= 0 or None: the solver default.
+        """
+        t0 = time.perf_counter()
+        try:
+            return self._solve_checked(T_base_tcp_target, q_seed, timeout_s, t0)
+        except Exception as exc:  # noqa: BLE001 - the contract is "never raise"
+            return IKResult(False, IKCode.INTERNAL_ERROR, _nan_q(), math.nan, math.nan, 0,
+                            time.perf_counter() - t0, f"internal error: {type(exc).__name__}: {exc}")
+
+    def _fail(self, code: IKCode, msg: str, t0: float) -> IKResult:
+        return IKResult(False, code, _nan_q(), math.nan, math.nan, 0, time.perf_counter() - t0, msg)
+
+    def _solve_checked(self, T_in: ArrayLike, seed_in: ArrayLike, timeout_s: float | None,
+                       t0: float) -> IKResult:
+        chk = check_pose(T_in, self.ortho_tol)
+        if not chk.ok:
+            return self._fail(IKCode.MALFORMED_POSE, chk.message, t0)
+        try:
+            seed = np.array(seed_in, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            return self._fail(IKCode.MALFORMED_SEED, "seed is not numeric", t0)
+        if seed.shape != (DOF,) or not np.isfinite(seed).all():
+            return self._fail(IKCode.MALFORMED_SEED, "seed must be 7 finite joint angles (rad)", t0)
+        m = self.model
+        seed = np.minimum(np.maximum(seed, m.lower), m.upper)
+        T = np.asarray(T_in, dtype=np.float64)
+        T_flange = T @ m.T_tcp_flange
+        ox, oy, oz = (T_flange[:3, 3] - m.flange_d_m * T_flange[:3, 2]).tolist()
+        dist = math.sqrt(ox * ox + oy * oy + (oz - self._shoulder_z) ** 2)
+        if dist > self._reach_max + 1e-9:
+            perr, rerr = pose_error(fk_tcp(seed, m), T)
+            return IKResult(False, IKCode.UNREACHABLE, seed, perr, rerr, 0, time.perf_counter() - t0,
+                            f"target out of reach: link7 origin {dist:.3f} m from the shoulder "
+                            f"(max {self._reach_max:.3f} m)")
+        budget = self.timeout_s if timeout_s is None or timeout_s <= 0 else float(timeout_s)
+        att = self._solve(T, T_flange, seed, t0 + budget)
+        q = att.q
+        if not np.isfinite(q).all():
+            q, att = seed, att._replace(residual=None)
+        elif att.residual is None or bool(((q < m.lower) | (q > m.upper)).any()):
+            q, att = np.minimum(np.maximum(q, m.lower), m.upper), att._replace(residual=None)
+        perr, rerr = att.residual if att.residual is not None else pose_error(fk_tcp(q, m), T)
+        code, msg = att.code, att.message
+        if code == IKCode.OK and (perr > self.pos_tol_m or rerr > self.rot_tol_rad):
+            code, msg = IKCode.INTERNAL_ERROR, f"solution fails its own check ({perr:.2e} m, {rerr:.2e} rad)"
+        return IKResult(code == IKCode.OK, code, q, perr, rerr, att.iterations,
+                        time.perf_counter() - t0, msg)
+
+    @abstractmethod
+    def _solve(self, T_tcp: F64, T_flange: F64, seed: F64, deadline: float) -> _Attempt:
+        """Solve a validated request; ``seed`` is inside the limits; ``deadline`` is perf_counter()."""
+
+
+def _twist_error(T_cur: F64, T_tgt: F64) -> F64:
+    """Course ``displacement_and_axis``: [target - current position; R_cur vee(skew(R_cur^T R_tgt))]."""
+    e = np.empty(6)
+    e[:3] = T_tgt[:3, 3] - T_cur[:3, 3]
+    Rc = T_cur[:3, :3]
+    R = Rc.T @ T_tgt[:3, :3]
+    e[3:] = Rc @ (0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]))
+    return e
+
+
+class BaselineIK(IKSolver):
+    """The report's gradient IK with null-space joint centering (section 2.1), joint-clipped.
+
+    ``alpha``: step size on the primary task; ``center_rate``: gain of the course's centering
+    task; ``max_steps`` / ``min_step``: the course's termination rule (iterate until the step is
+    tiny). ``early_stop=True`` stops as soon as the tolerances are met instead (not the report's
+    rule; offered so benchmarks can compare fairly). Tolerances: the course's 1e-4 m, 1e-3 rad.
+    """
+
+    name = "baseline"
+
+    def __init__(self, model: PandaModel = DEFAULT_MODEL, *, alpha: float = 0.5,
+                 center_rate: float = 0.5, max_steps: int = 500, min_step: float = 1e-5,
+                 early_stop: bool = False, pos_tol_m: float = 1e-4, rot_tol_rad: float = 1e-3,
+                 timeout_s: float = 1.0) -> None:
+        super().__init__(model, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad, timeout_s=timeout_s)
+        self.alpha = float(alpha)
+        self.center_rate = float(center_rate)
+        self.max_steps = int(max_steps)
+        self.min_step = float(min_step)
+        self.early_stop = bool(early_stop)
+
+    def _solve(self, T_tcp: F64, T_flange: F64, seed: F64, deadline: float) -> _Attempt:
+        m = self.model
+        lo, hi, center, span = m.lower, m.upper, m.center, m.upper - m.lower
+        q = seed.copy()
+        eye = np.eye(DOF)
+        steps = 0
+        while True:
+            T_cur, J = fk_and_jacobian(q, m)
+            if self.early_stop:
+                perr, rerr = pose_error(T_cur, T_tcp)
+                if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
+                    break
+            e = _twist_error(T_cur, T_tcp)
+            J_pinv = J.T @ np.linalg.inv(J @ J.T)  # right pseudo-inverse J^T (J J^T)^-1
+            b = -self.center_rate * 2.0 * (q - center) / span
+            dq = self.alpha * (J_pinv @ e) + (eye - J_pinv @ J) @ b
+            if steps >= self.max_steps or float(np.linalg.norm(dq)) < self.min_step:
+                break
+            if time.perf_counter() > deadline:
+                return _Attempt(IKCode.TIMEOUT, q, steps, f"time budget exhausted after {steps} steps")
+            q = np.minimum(np.maximum(q + dq, lo), hi)
+            steps += 1
+        perr, rerr = pose_error(T_cur, T_tcp)
+        if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
+            return _Attempt(IKCode.OK, q, steps, "", (perr, rerr))
+        if steps >= self.max_steps:
+            return _Attempt(IKCode.MAX_ITERATIONS, q, steps,
+                            f"no convergence in {steps} steps ({perr:.2e} m, {rerr:.2e} rad)", (perr, rerr))
+        at_limit = bool(np.any((q <= lo + 1e-9) | (q >= hi - 1e-9)))
+        code = IKCode.JOINT_LIMITS if at_limit else IKCode.UNREACHABLE
+        return _Attempt(code, q, steps, f"stuck at {perr:.2e} m, {rerr:.2e} rad"
+                        + (" against a joint limit" if at_limit else ""), (perr, rerr))
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed-form IK with q7 as the free parameter.
+# ---------------------------------------------------------------------------------------------
+
+_PANDA_ALPHA = (0.0, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2)
+
+
+def _is_panda_structure(model: PandaModel) -> bool:
+    """The closed form needs the Panda's axis structure (any link lengths)."""
+    a, d = model.dh_a, model.dh_d
+    zero = (a[0], a[1], a[2], a[5], d[1], d[3], d[5], d[6])
+    return (all(abs(x - y) < 1e-12 for x, y in zip(model.dh_alpha, _PANDA_ALPHA))
+            and all(abs(x) < 1e-12 for x in zero))
+
+
+def analytic_ik(T_base_flange: F64, q7: ArrayLike, q1_singular: float = 0.0,
+                model: PandaModel = DEFAULT_MODEL) -> F64:
+    """All closed-form solutions for each given ``q7``, ignoring joint limits except for picking
+    the representation of q6 inside its range.
+
+    T_base_flange: (4, 4). q7: (G,) rad. Returns (G, 8, 7) rad; a branch without a real
+    solution is NaN. Branch index = 4 * elbow(q4 root) + 2 * wrist(q6 root) + shoulder(sign q2).
+    ``q1_singular`` is used for q1 when the upper arm is vertical (q2 = 0, only q1 + q3 fixed).
+
+    Geometry: the wrist centre W (joint 5 and 6 axes meet) is ``a7`` behind link7's origin
+    along x6; |shoulder - W| fixes q4 (two roots); the forearm axis z5 (perpendicular to z6)
+    must make with (shoulder - W) the in-plane angle that q4 implies, which fixes q6 (two
+    roots); that gives the link4 frame, hence q1..q3 (two shoulder signs) and q5.
+    """
+    a, d = model.dh_a, model.dh_d
+    a3, a4, a7, d1, d3, d5 = a[3], a[4], a[6], d[0], d[2], d[4]
+    q7a = np.asarray(q7, dtype=np.float64).reshape(-1)
+    G = q7a.shape[0]
+    R = T_base_flange[:3, :3]
+    o7 = T_base_flange[:3, 3] - model.flange_d_m * R[:, 2]
+    cs = np.empty((G, 2))
+    cs[:, 0] = np.cos(q7a)
+    cs[:, 1] = np.sin(q7a)
+    # [x6 | z6] = [c7 s7] @ [[r0, r1], [-r1, r0]]   (columns r_i of R_base_link7)
+    M = np.empty((2, 6))
+    M[0, :3], M[1, :3], M[0, 3:], M[1, 3:] = R[:, 0], -R[:, 1], R[:, 1], R[:, 0]
+    xz6 = cs @ M
+    x6, z6 = xz6[:, :3], xz6[:, 3:]
+    y6 = -R[:, 2]  # independent of q7: R_67^T e_y = -e_z
+    v = a7 * x6 + (np.array([0.0, 0.0, d1]) - o7)  # shoulder - wrist, (G, 3)
+    vv = np.einsum("gi,gi->g", v, v)
+    v6x = np.einsum("gi,gi->g", v, x6)
+    v6y = v @ y6
+    K0 = a3 * a3 + d3 * d3 + a4 * a4 + d5 * d5
+    Kc, Ks = 2 * (a3 * a4 + d3 * d5), 2 * (d3 * a4 - a3 * d5)
+    phi, Rk = math.atan2(Ks, Kc), math.hypot(Kc, Ks)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ac4 = np.arccos((vv - K0) * (1.0 / Rk))  # NaN when out of reach
+        q4 = np.outer(ac4, (-1.0, 1.0)) + phi  # (G, 2)
+        q4 = np.where(q4 < -math.pi, q4 + 2 * math.pi, q4)
+        c4, s4 = np.cos(q4), np.sin(q4)
+        vx4 = -a3 * c4 - d3 * s4 - a4  # components of v in the link4 frame
+        k = a3 * s4 - d3 * c4 - d5
+        ac6 = np.arccos(k / np.hypot(v6x, v6y)[:, None])  # (G, 2)
+        q6 = ac6[..., None] * (-1.0, 1.0) + np.arctan2(v6x, v6y)[:, None, None]  # (G, 2, 2)
+        q6 = np.where(q6 > math.pi, q6 - 2 * math.pi, q6)
+        q6 = np.where(q6 < -math.pi, q6 + 2 * math.pi, q6)
+        q6 = np.where(q6 < model.q_lower[5], q6 + 2 * math.pi, q6)
+        s6, c6 = np.sin(q6)[..., None], np.cos(q6)[..., None]
+        x6e = x6[:, None, None, :]
+        y4 = s6 * x6e + c6 * y6  # = z5, (G, 2, 2, 3)
+        x4 = (v[:, None, None, :] - k[:, :, None, None] * y4) / vx4[:, :, None, None]
+        # z4 . z6 = det[x4, y4, z6] = x4 . (y4 x z6) = x4 . (c6 x6 - s6 y6)
+        w = c6 * x6e - s6 * y6
+        z6e = z6[:, None, None, :]
+        q5 = np.arctan2(np.sum(x4 * z6e, axis=-1), np.sum(x4 * w, axis=-1))  # (G, 2, 2)
+        z4z = x4[..., 0] * y4[..., 1] - x4[..., 1] * y4[..., 0]
+        c4e, s4e = c4[:, :, None], s4[:, :, None]
+        x3z = c4e * x4[..., 2] - s4e * y4[..., 2]
+        z3 = s4e[..., None] * x4 + c4e[..., None] * y4
+        q2 = np.arccos(np.clip(z3[..., 2], -1.0, 1.0))
+        q1 = np.arctan2(z3[..., 1], z3[..., 0])
+        q3 = np.arctan2(-z4z, -x3z)
+        sing = np.abs(np.sin(q2)) < 1e-9
+        if np.any(sing):  # upper arm vertical: only q1 + q3 is determined
+            x3 = c4e[..., None] * x4 - s4e[..., None] * y4
+            q3s = np.arctan2(x3[..., 1], x3[..., 0]) - q1_singular
+            q3s = (q3s + math.pi) % (2 * math.pi) - math.pi
+            q1 = np.where(sing, q1_singular, q1)
+            q3 = np.where(sing, q3s, q3)
+    out = np.empty((G, 2, 2, 2, DOF))
+    out[..., 0, 0] = q1
+    out[..., 1, 0] = np.where(sing, q1, q1 - np.copysign(math.pi, q1))
+    out[..., 0, 1] = q2
+    out[..., 1, 1] = -q2
+    out[..., 0, 2] = q3
+    out[..., 1, 2] = np.where(sing, q3, q3 - np.copysign(math.pi, q3))
+    out[..., 3] = q4[:, :, None, None]
+    out[..., 4] = q5[..., None]
+    out[..., 5] = q6[..., None]
+    out[..., 6] = q7a[:, None, None, None]
+    return out.reshape(G, 8, DOF)
+
+
+def _analytic_branch(T_base_flange: F64, q7: float, branch: int, q1_singular: float,
+                     model: PandaModel) -> list[float] | None:
+    """Scalar twin of :func:`analytic_ik` for one q7 and one branch (fast for a single point):
+    joint angles (7 floats, rad) or None when this branch has no real solution."""
+    a, d = model.dh_a, model.dh_d
+    a3, a4, a7, d3, d5 = a[3], a[4], a[6], d[2], d[4]
+    (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = T_base_flange[:3].tolist()
+    fd = model.flange_d_m
+    c7, s7 = math.cos(q7), math.sin(q7)
+    x6 = (c7 * r00 - s7 * r01, c7 * r10 - s7 * r11, c7 * r20 - s7 * r21)
+    z6 = (s7 * r00 + c7 * r01, s7 * r10 + c7 * r11, s7 * r20 + c7 * r21)
+    y6 = (-r02, -r12, -r22)
+    v = (a7 * x6[0] - (px - fd * r02), a7 * x6[1] - (py - fd * r12), a7 * x6[2] + d[0] - (pz - fd * r22))
+    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    K0 = a3 * a3 + d3 * d3 + a4 * a4 + d5 * d5
+    Kc, Ks = 2 * (a3 * a4 + d3 * d5), 2 * (d3 * a4 - a3 * d5)
+    x = (vv - K0) / math.hypot(Kc, Ks)
+    if not -1.0 <= x <= 1.0:
+        return None
+    ac4 = math.acos(x)
+    q4 = math.atan2(Ks, Kc) + (ac4 if branch & 4 else -ac4)
+    if q4 < -math.pi:
+        q4 += 2 * math.pi
+    c4, s4 = math.cos(q4), math.sin(q4)
+    vx4 = -a3 * c4 - d3 * s4 - a4
+    k = a3 * s4 - d3 * c4 - d5
+    v6x = v[0] * x6[0] + v[1] * x6[1] + v[2] * x6[2]
+    v6y = v[0] * y6[0] + v[1] * y6[1] + v[2] * y6[2]
+    rho = math.hypot(v6x, v6y)
+    if rho == 0.0 or not -1.0 <= k / rho <= 1.0:
+        return None
+    ac6 = math.acos(k / rho)
+    q6 = math.atan2(v6x, v6y) + (ac6 if branch & 2 else -ac6)
+    if q6 > math.pi:
+        q6 -= 2 * math.pi
+    elif q6 < -math.pi:
+        q6 += 2 * math.pi
+    if q6 < model.q_lower[5]:
+        q6 += 2 * math.pi
+    s6, c6 = math.sin(q6), math.cos(q6)
+    y4 = [s6 * x6[i] + c6 * y6[i] for i in range(3)]
+    x4 = [(v[i] - k * y4[i]) / vx4 for i in range(3)]
+    w = [c6 * x6[i] - s6 * y6[i] for i in range(3)]
+    q5 = math.atan2(x4[0] * z6[0] + x4[1] * z6[1] + x4[2] * z6[2],
+                    x4[0] * w[0] + x4[1] * w[1] + x4[2] * w[2])
+    z4z = x4[0] * y4[1] - x4[1] * y4[0]
+    x3z = c4 * x4[2] - s4 * y4[2]
+    z3 = [s4 * x4[i] + c4 * y4[i] for i in range(3)]
+    q2 = math.acos(max(-1.0, min(1.0, z3[2])))
+    if math.sin(q2) < 1e-9:
+        q1 = q1_singular
+        q3 = math.atan2(c4 * x4[1] - s4 * y4[1], c4 * x4[0] - s4 * y4[0]) - q1
+        q3 = (q3 + math.pi) % (2 * math.pi) - math.pi
+    else:
+        q1 = math.atan2(z3[1], z3[0])
+        q3 = math.atan2(-z4z, -x3z)
+        if branch & 1:
+            q2, q1, q3 = -q2, q1 - math.copysign(math.pi, q1), q3 - math.copysign(math.pi, q3)
+    return [q1, q2, q3, q4, q5, q6, q7]
+
+
+class ProductionIK(IKSolver):
+    """Closed-form IK swept over q7 and refined, then damped least squares as a fallback.
+
+    Selection cost of a candidate q inside the limits (lower is better):
+    ``|q - seed|^2 + w_center * sum(((q - center) / half_range)^2)
+    + w_margin * sum(max(0, 1 - dist_to_limit / margin_rad)^2)``.
+    ``n_q7``: coarse sweep size (plus the seed's own q7); the best branch is refined by
+    ``refine_rounds`` parabolic steps in q7. Fallback when no candidate is inside the limits:
+    ``dense_q7`` sweep, then DLS from the seed and ``restarts`` random configurations within
+    ``timeout_s``. Tolerances: 1e-6 m, 1e-5 rad (the closed form is ~1e-12).
+    """
+
+    name = "production"
+
+    def __init__(self, model: PandaModel = DEFAULT_MODEL, *, n_q7: int = 24, refine_rounds: int = 2,
+                 dense_q7: int = 720, w_center: float = 0.05, w_margin: float = 1.0,
+                 margin_rad: float = 0.05, restarts: int = 12, dls_iters: int = 60,
+                 pos_tol_m: float = 1e-6, rot_tol_rad: float = 1e-5, timeout_s: float = 0.05,
+                 rng_seed: int = 0) -> None:
+        super().__init__(model, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad, timeout_s=timeout_s)
+        self.analytic = _is_panda_structure(model)
+        lo7, hi7 = model.q_lower[6], model.q_upper[6]
+        n = max(3, int(n_q7))
+        self._grid = np.linspace(lo7, hi7, n + 2)[1:-1]
+        self._h = float(self._grid[1] - self._grid[0])
+        self._dense = np.linspace(lo7, hi7, max(3, int(dense_q7)))
+        self.refine_rounds = int(refine_rounds)
+        self.w_center, self.w_margin, self.margin_rad = float(w_center), float(w_margin), float(margin_rad)
+        self.restarts, self.dls_iters = int(restarts), int(dls_iters)
+        self._rng = np.random.default_rng(rng_seed)
+        half = (model.upper - model.lower) / 2
+        self._wc = self.w_center / (half * half)  # (7,) centering weight per joint
+        self._quad = 1.0 + self._wc  # cost = Q^2 @ quad - Q @ lin(seed) + const(seed)
+        self._wm = np.full(DOF, self.w_margin)
+
+    # -- scoring ------------------------------------------------------------------------------
+    def _costs(self, Q: F64, seed: F64) -> F64:
+        """Selection cost (K,) of candidates Q (K, 7); +inf outside the limits or NaN."""
+        m = self.model
+        lin = 2.0 * (seed + self._wc * m.center)
+        const = float(seed @ seed + (self._wc * m.center) @ m.center)
+        with np.errstate(invalid="ignore"):
+            viol = np.maximum(m.lower - Q, Q - m.upper)  # (K, 7): -distance to the nearest limit
+            pen = np.maximum(1.0 + viol * (1.0 / self.margin_rad), 0.0)
+            cost = (Q * Q) @ self._quad - Q @ lin + (pen * pen) @ self._wm + const
+            bad = ~(viol.max(axis=1) <= 0.0)
+        cost[bad] = np.inf
+        return cost
+
+    def _cost1(self, q: list[float], seed: F64) -> float:
+        m = self.model
+        lo, hi, c, wc, sd = m.q_lower, m.q_upper, m.center, self._wc, seed
+        total = 0.0
+        for j in range(DOF):
+            x = q[j]
+            if not lo[j] <= x <= hi[j]:
+                return math.inf
+            p = max(0.0, 1.0 - min(x - lo[j], hi[j] - x) / self.margin_rad)
+            total += (x - sd[j]) ** 2 + wc[j] * (x - c[j]) ** 2 + self.w_margin * p * p
+        return total
+
+    # -- closed-form search ---------------------------------------------------------------------
+    def _sweep(self, T_flange: F64, q7s: F64, seed: F64) -> tuple[F64, F64, bool]:
+        """(candidates (G, 8, 7), costs (G, 8), any real solution) over ``q7s``."""
+        Q = analytic_ik(T_flange, q7s, float(seed[0]), self.model)
+        cost = self._costs(Q.reshape(-1, DOF), seed).reshape(Q.shape[0], 8)
+        return Q, cost, bool(np.isfinite(Q[:, :, 3]).any())
+
+    def _refine(self, T_flange: F64, q7s: F64, cost: F64, g: int, b: int, q: list[float],
+                c: float, seed: F64) -> tuple[list[float], float]:
+        """Successive parabolic interpolation of the cost in q7 on branch ``b``, starting from the
+        bracket (g-1, g, g+1) of the sweep; one closed-form evaluation per round."""
+        if not 0 < g < q7s.size - 2:  # needs two grid neighbours (the last entry is the seed's q7)
+            return q, c
+        xa, xb, xc = float(q7s[g - 1]), float(q7s[g]), float(q7s[g + 1])
+        fa, fb, fc = float(cost[g - 1, b]), c, float(cost[g + 1, b])
+        for _ in range(self.refine_rounds):
+            if not (math.isfinite(fa) and math.isfinite(fc)):
+                break
+            p, r = (xb - xa) * (fb - fc), (xb - xc) * (fb - fa)
+            den = 2.0 * (p - r)
+            if den == 0.0:
+                break
+            x = xb - ((xb - xa) * p - (xb - xc) * r) / den
+            if not xa < x < xc or abs(x - xb) < 1e-7:
+                break
+            qn = _analytic_branch(T_flange, x, b, float(seed[0]), self.model)
+            fx = self._cost1(qn, seed) if qn is not None else math.inf
+            if fx < fb and qn is not None:
+                q, c = qn, fx
+                if x < xb:
+                    xa, xb, xc, fa, fb, fc = xa, x, xb, fa, fx, fb
+                else:
+                    xa, xb, xc, fa, fb, fc = xb, x, xc, fb, fx, fc
+            elif x < xb:
+                xa, fa = x, fx
+            else:
+                xc, fc = x, fx
+        return q, c
+
+    def _closed_form(self, T_flange: F64, seed: F64) -> tuple[F64 | None, bool, int]:
+        """Best closed-form solution (or None), whether any real solution exists, evaluations."""
+        q7s = np.append(self._grid, seed[6])
+        Q, cost, real = self._sweep(T_flange, q7s, seed)
+        evals = q7s.size
+        i = int(cost.argmin())
+        g, b = divmod(i, 8)
+        if not math.isfinite(float(cost[g, b])):
+            q7s = self._dense
+            Q, cost, r2 = self._sweep(T_flange, q7s, seed)
+            evals += q7s.size
+            real = real or r2
+            i = int(cost.argmin())
+            g, b = divmod(i, 8)
+            if not math.isfinite(float(cost[g, b])):
+                return None, real, evals
+        elif g == q7s.size - 1:  # the seed's own q7 won: no grid neighbours to refine with
+            return Q[g, b].copy(), real, evals
+        q, c = self._refine(T_flange, q7s, cost, g, b, Q[g, b].tolist(), float(cost[g, b]), seed)
+        return np.array(q), real, evals + self.refine_rounds
+
+    def solve_fixed_q7(self, T_base_tcp_target: ArrayLike, q7: float, q_seed: ArrayLike) -> IKResult:
+        """Closed-form solution with q7 held at ``q7`` (rad) on the branch closest to ``q_seed``
+        (7,): exact and continuous along a Cartesian path. Falls back to :meth:`solve` when no
+        solution at this q7 is inside the limits. Never raises."""
+        t0 = time.perf_counter()
+        try:
+            seed = np.asarray(q_seed, dtype=np.float64).reshape(-1)
+            T = np.asarray(T_base_tcp_target, dtype=np.float64)
+            if not (self.analytic and check_pose(T, self.ortho_tol).ok and seed.shape == (DOF,)
+                    and bool(np.isfinite(seed).all()) and math.isfinite(q7)):
+                return self.solve(T, q_seed)
+            m = self.model
+            Q = analytic_ik(T @ m.T_tcp_flange, np.array([float(q7)]), float(seed[0]), m)[0]
+            with np.errstate(invalid="ignore"):
+                inside = ((Q >= m.lower) & (Q <= m.upper)).all(axis=1)
+            if not inside.any():
+                return self.solve(T, q_seed)
+            dist = np.where(inside, np.nan_to_num(((Q - seed) ** 2).sum(axis=1), nan=np.inf), np.inf)
+            q = Q[int(dist.argmin())].copy()
+            perr, rerr = pose_error(fk_tcp(q, m), T)
+            if perr > self.pos_tol_m or rerr > self.rot_tol_rad:
+                return self.solve(T, q_seed)
+            return IKResult(True, IKCode.OK, q, perr, rerr, 1, time.perf_counter() - t0, "")
+        except Exception as exc:  # noqa: BLE001 - never raise
+            return IKResult(False, IKCode.INTERNAL_ERROR, _nan_q(), math.nan, math.nan, 0,
+                            time.perf_counter() - t0, f"internal error: {type(exc).__name__}: {exc}")
+
+    # -- DLS fallback -----------------------------------------------------------------------------
+    def _dls(self, T_tcp: F64, q0: F64, deadline: float) -> tuple[F64, float, int]:
+        """Levenberg-Marquardt on the twist error, clamped to the limits: (q, |e|^2, iterations)."""
+        m = self.model
+        q = q0.copy()
+        T_cur, J = fk_and_jacobian(q, m)
+        e = _twist_error(T_cur, T_tcp)
+        err = float(e @ e)
+        lam = 1e-2
+        eye6 = np.eye(6)
+        for it in range(self.dls_iters):
+            if err < 1e-16 or time.perf_counter() > deadline:
+                return q, err, it
+            dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * eye6, e)
+            q_new = np.minimum(np.maximum(q + dq, m.lower), m.upper)
+            T_new, J_new = fk_and_jacobian(q_new, m)
+            e_new = _twist_error(T_new, T_tcp)
+            err_new = float(e_new @ e_new)
+            if err_new < err:
+                q, J, e, err, lam = q_new, J_new, e_new, err_new, max(lam * 0.3, 1e-6)
+            else:
+                lam = min(lam * 4.0, 1.0)
+        return q, err, self.dls_iters
+
+    def _solve(self, T_tcp: F64, T_flange: F64, seed: F64, deadline: float) -> _Attempt:
+        m = self.model
+        real, iters = True, 0
+        if self.analytic:
+            q, real, iters = self._closed_form(T_flange, seed)
+            if q is not None:
+                perr, rerr = pose_error(fk_tcp(q, m), T_tcp)
+                if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
+                    return _Attempt(IKCode.OK, q, iters, "", (perr, rerr))
+            if not real:
+                return _Attempt(IKCode.UNREACHABLE, seed, iters,
+                                "no solution at any q7, even ignoring the joint limits")
+        best_q, best_err = seed, math.inf
+        starts: Sequence[F64] = [seed] + [self._rng.uniform(m.lower, m.upper) for _ in range(self.restarts)]
+        for q0 in starts:
+            if time.perf_counter() > deadline:
+                break
+            q, err, n = self._dls(T_tcp, q0, deadline)
+            iters += n
+            perr, rerr = pose_error(fk_tcp(q, m), T_tcp)
+            if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
+                return _Attempt(IKCode.OK, q, iters, "solved by the DLS fallback", (perr, rerr))
+            if err < best_err:
+                best_q, best_err = q, err
+        if not self.analytic and time.perf_counter() > deadline:
+            return _Attempt(IKCode.TIMEOUT, best_q, iters, "time budget exhausted")
+        return _Attempt(IKCode.JOINT_LIMITS, best_q, iters,
+                        "solutions exist only outside the joint limits")
+
+
+#: Solver registry: name -> class (construct with a PandaModel and keyword options).
+SOLVERS: dict[str, type[IKSolver]] = {"baseline": BaselineIK, "production": ProductionIK}
+
+
+def make_solver(name: str, model: PandaModel = DEFAULT_MODEL, **options: float | int | bool) -> IKSolver:
+    """Instantiate a solver by registry name; raises ConfigError naming the valid names."""
+    cls = SOLVERS.get(name)
+    if cls is None:
+        raise ConfigError(f"unknown IK solver {name!r}; valid solvers: {', '.join(sorted(SOLVERS))}")
+    return cls(model, **options)
