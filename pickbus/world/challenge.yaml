@@ -156,6 +156,8 @@ sim:                              # simulation choices (not challenge facts)
   contact_condim: 4               # cubes and finger pads: sliding + torsional friction
   torsional_friction: 0.005       # m
   rolling_friction: 0.0001        # m
+  contact_solref: [0.004, 1.0]    # cubes and finger pads: stiff (timeconst >= 2 x timestep), damping ratio
+  contact_solimp: [0.95, 0.99, 0.001]   # impedance: little penetration, little creep in the grasp
   impratio: 10.0                  # friction-to-normal impedance ratio (firm, non-slipping grasp)
   cone: elliptic                  # friction cone: pyramidal | elliptic
   block_clearance: 0.0005         # blocks start this far above their support

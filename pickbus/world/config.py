@@ -246,6 +246,8 @@ class SimConfig:
     contact_condim: int  #: condim of cubes and finger pads (3, 4 or 6)
     torsional_friction: float  #: m
     rolling_friction: float  #: m
+    contact_solref: tuple[float, float]  #: (timeconst s, damping ratio) of cube and finger contacts
+    contact_solimp: tuple[float, float, float]  #: (d0, dwidth, width m) of cube and finger contacts
     impratio: float
     cone: str  #: "pyramidal" | "elliptic"
     block_clearance: float  #: m above the support at spawn
