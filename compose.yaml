@@ -1,0 +1,50 @@
+# pickbus deployment: one service per container, all on one Zenoh router.
+# This file is also the service graph of the local launcher (`pickbus up`, `pickbus demo`), which
+# runs the same commands as local processes with PICKBUS_ROUTER / PICKBUS_LISTEN pointed at loopback.
+# Swap one service at a time: e.g. replace `sim` with a real-robot gateway publishing the same keys.
+name: pickbus
+
+x-pickbus: &pickbus
+  image: pickbus:latest
+  build:
+    context: .
+    dockerfile: docker/Dockerfile
+  init: true
+  stop_signal: SIGTERM
+  stop_grace_period: 10s
+  network_mode: host   # loopback endpoints, no multicast scouting
+  environment: &env
+    PICKBUS_ROUTER: tcp/127.0.0.1:7447
+    PICKBUS_CELL: ${PICKBUS_CELL:-default}
+    PICKBUS_LOG_FORMAT: json
+    MUJOCO_GL: egl
+    PYOPENGL_PLATFORM: egl
+  depends_on: [router]
+
+services:
+  router:
+    <<: *pickbus
+    depends_on: []
+    environment:
+      <<: *env
+      PICKBUS_LISTEN: tcp/127.0.0.1:7447
+    command: ["pickbus", "router"]
+
+  sim:
+    <<: *pickbus
+    environment:
+      <<: *env
+      PICKBUS_TEAMS: ${PICKBUS_TEAMS:-blue}
+      PICKBUS_SEED: ${PICKBUS_SEED:-0}
+      PICKBUS_SPEED: ${PICKBUS_SPEED:-1}
+    command: ["pickbus", "sim"]
+
+  kinematics:
+    <<: *pickbus
+    command: ["pickbus", "kinematics"]
+
+  recorder:
+    <<: *pickbus
+    profiles: ["record"]
+    volumes: ["./runs:/runs"]
+    command: ["pickbus", "record", "--out", "/runs/session.mcap"]
