@@ -20,7 +20,7 @@ R = robot_pb2
 
 
 class Verdict(NamedTuple):
-    code: int        # robot_pb2.RefusalCode value; REFUSAL_NONE = accepted
+    code: robot_pb2.RefusalCode.ValueType        # robot_pb2.RefusalCode value; REFUSAL_NONE = accepted
     message: str
 
     @property

@@ -2,7 +2,8 @@
 
 ``python -m pickbus.protogen`` (= ``make proto``) regenerates; ``--check`` regenerates into a
 temporary folder and fails if the committed code differs (a test runs it). The generated code
-depends only on the pinned grpcio-tools (protoc) version, so it is reproducible.
+depends only on the pinned grpcio-tools (protoc) and mypy-protobuf (typed ``.pyi`` stubs)
+versions, so it is reproducible.
 """
 
 from __future__ import annotations
@@ -33,12 +34,16 @@ def generate(out_root: Path) -> list[Path]:
     files = [str(p.relative_to(PROTO_ROOT)) for p in _protos()]
     out = out_root / "pickbus" / "v1"
     out.mkdir(parents=True, exist_ok=True)
+    plugin = Path(sys.executable).parent / "protoc-gen-mypy"  # from the pinned mypy-protobuf
+    if not plugin.is_file():
+        raise SystemExit(f"{plugin} not found: install the dev extras (pip install -e '.[dev]')")
     args = [
         "protoc",
         f"-I{PROTO_ROOT}",
         f"-I{include}",
+        f"--plugin=protoc-gen-mypy={plugin}",
         f"--python_out={out_root}",
-        f"--pyi_out={out_root}",
+        f"--mypy_out={out_root}",
         *files,
     ]
     rc = protoc.main(args)

@@ -313,7 +313,7 @@ class Node:
         return self.session.liveliness().declare_subscriber(prefix + service_glob, on, history=True)
 
     # -- status ------------------------------------------------------------------------------
-    def status_message(self, state: int = common_pb2.ServiceStatus.RUNNING, phase: str = "",
+    def status_message(self, state: common_pb2.ServiceStatus.State.ValueType = common_pb2.ServiceStatus.RUNNING, phase: str = "",
                        last_error: str = "", extra: Iterable[tuple[str, int]] = ()) -> common_pb2.ServiceStatus:
         msg = common_pb2.ServiceStatus(service=self.service, state=state, phase=phase, last_error=last_error,
                                        version=__version__, uptime_s=time.monotonic() - self._started_wall)

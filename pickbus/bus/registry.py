@@ -6,7 +6,7 @@ import importlib
 import pkgutil
 from functools import lru_cache
 
-from google.protobuf import message_factory, symbol_database
+from google.protobuf import descriptor_pool, message_factory
 from google.protobuf.message import Message
 
 __all__ = ["message_class", "load_all"]
@@ -28,7 +28,7 @@ def load_all() -> None:
 def message_class(full_name: str) -> type[Message] | None:
     """The class of ``full_name`` (e.g. ``pickbus.v1.JointState``), or None if unknown."""
     load_all()
-    pool = symbol_database.Default().pool
+    pool = descriptor_pool.Default()
     try:
         desc = pool.FindMessageTypeByName(full_name)
     except KeyError:

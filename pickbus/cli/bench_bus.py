@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -53,7 +54,7 @@ def _responder(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Node("bench-responder", cfg, clock=False) as node:
         pong = node.publisher(k["pong"], robot_pb2.JointState)
-        node.subscribe(k["ping"], robot_pb2.JointState, lambda m: pong.put(m))
+        node.subscribe(k["ping"], robot_pb2.JointState, lambda m: None if pong.put(m) else None)
         rpong = node.session.declare_publisher(k["rpong"])
         node.session.declare_subscriber(k["rping"], lambda s: rpong.put(s.payload))
         done = node.publisher(k["img_done"], common_pb2.Clock)
@@ -150,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         return _responder(args)
     router = f"tcp/127.0.0.1:{free_port()}"
     env = dict(os.environ, PICKBUS_LOG_LEVEL="warning")
-    procs = [subprocess.Popen([sys.executable, "-m", "pickbus.cli.main", "router", "--listen", router], env=env)]
+    procs: list[subprocess.Popen[Any]] = [subprocess.Popen([sys.executable, "-m", "pickbus.cli.main", "router", "--listen", router], env=env)]
     try:
         time.sleep(0.5)
         resp = subprocess.Popen([sys.executable, "-m", "pickbus.cli.main", "bench", "bus", "--responder",

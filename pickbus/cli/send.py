@@ -45,19 +45,21 @@ def run(args: argparse.Namespace) -> int:
         res = node.subscribe(keys.key("command_result", node.cell, arm=args.arm), robot_pb2.CommandResult)
         motion = node.subscribe(keys.key("motion_state", node.cell, arm=args.arm), robot_pb2.MotionState)
         time.sleep(0.3)
+        G = robot_pb2.GripperCommand
         if args.what == "joints":
-            msg: robot_pb2.JointTarget | robot_pb2.GripperCommand | robot_pb2.StopCommand = robot_pb2.JointTarget(
-                command_id=cid, position=[float(v) for v in args.values], velocity_scale=args.velocity_scale)
-            node.publisher(keys.key("joint_target", node.cell, arm=args.arm), robot_pb2.JointTarget).put(msg)
+            target = robot_pb2.JointTarget(command_id=cid, position=[float(v) for v in args.values],
+                                           velocity_scale=args.velocity_scale)
+            node.publisher(keys.key("joint_target", node.cell, arm=args.arm), robot_pb2.JointTarget).put(target)
         elif args.what == "gripper":
-            mode = {"move": 1, "grasp": 2, "stop": 3, "homing": 4}.get(args.values[0] if args.values else "", 0)
+            modes = {"move": G.MOVE, "grasp": G.GRASP, "stop": G.STOP, "homing": G.HOMING}
+            mode = modes.get(args.values[0] if args.values else "", G.MODE_UNSPECIFIED)
             width = float(args.values[1]) if len(args.values) > 1 else 0.0
-            msg = robot_pb2.GripperCommand(command_id=cid, mode=mode, width=width, speed=args.speed, force=args.force,
-                                           epsilon_inner=0.01, epsilon_outer=0.01)
-            node.publisher(keys.key("gripper_command", node.cell, arm=args.arm), robot_pb2.GripperCommand).put(msg)
+            grip = G(command_id=cid, mode=mode, width=width, speed=args.speed, force=args.force,
+                     epsilon_inner=0.01, epsilon_outer=0.01)
+            node.publisher(keys.key("gripper_command", node.cell, arm=args.arm), G).put(grip)
         else:
-            msg = robot_pb2.StopCommand(command_id=cid)
-            node.publisher(keys.key("stop", node.cell, arm=args.arm), robot_pb2.StopCommand).put(msg)
+            node.publisher(keys.key("stop", node.cell, arm=args.arm), robot_pb2.StopCommand).put(
+                robot_pb2.StopCommand(command_id=cid))
         deadline = time.monotonic() + args.timeout
         answer = None
         while time.monotonic() < deadline:

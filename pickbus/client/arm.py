@@ -117,11 +117,11 @@ class Arm:
         except BusTimeout as exc:
             raise MotionError("NOT_ARRIVED", str(exc)) from None
 
-    def move_to_joints(self, q: Sequence[float], *, velocity_scale: float = 1.0, timeout_s: float = 30.0,
+    def move_to_joints(self, q: npt.ArrayLike, *, velocity_scale: float = 1.0, timeout_s: float = 30.0,
                        wait: bool = True) -> int:
         """Go to ``q`` (rad) time-optimally; blocks until arrived (unless ``wait=False``). Returns the command id."""
         cid = next(_ids)
-        self._pub_target.put(R.JointTarget(command_id=cid, position=list(map(float, q)), velocity_scale=velocity_scale))
+        self._pub_target.put(R.JointTarget(command_id=cid, position=np.asarray(q, float).tolist(), velocity_scale=velocity_scale))
         self._await_result(cid, timeout_s)
         if wait:
             self._await_arrival(cid, timeout_s)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Iterable, TypeAlias
 
 import numpy as np
 
@@ -31,7 +32,7 @@ HELP = "Run the kinematics service: FK, Jacobian, IK (baseline and production so
 
 __all__ = ["KinematicsHandlers", "add_arguments", "run", "HELP"]
 
-_IK_CODES = {
+_IK_CODES: dict[IKCode, K.KinCode.ValueType] = {
     IKCode.OK: K.KIN_OK,
     IKCode.UNREACHABLE: K.KIN_UNREACHABLE,
     IKCode.JOINT_LIMITS: K.KIN_JOINT_LIMITS,
@@ -43,8 +44,11 @@ _IK_CODES = {
 }
 
 
-def _joint_vector(values: object, model: PandaModel, what: str) -> tuple[int, str, np.ndarray]:
-    q = np.asarray(list(values), dtype=float)  # type: ignore[call-overload]
+Code: TypeAlias = K.KinCode.ValueType
+
+
+def _joint_vector(values: Iterable[float], model: PandaModel, what: str) -> tuple[Code, str, np.ndarray]:
+    q = np.asarray(list(values), dtype=float)
     if q.shape != (7,):
         return K.KIN_MALFORMED_REQUEST, f"{what}: {q.size} values, expected 7", q
     if not np.all(np.isfinite(q)):
@@ -52,7 +56,7 @@ def _joint_vector(values: object, model: PandaModel, what: str) -> tuple[int, st
     return K.KIN_OK, "", q
 
 
-def _target_matrix(req: K.IKRequest) -> tuple[int, str, np.ndarray]:
+def _target_matrix(req: K.IKRequest) -> tuple[Code, str, np.ndarray]:
     p = req.target.position
     T = np.eye(4)
     T[:3, 3] = [p.x, p.y, p.z]

@@ -1,0 +1,48 @@
+"""One source of truth: generated code, the README's key table, the CLI and the package layout."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from pickbus.bus.keys import KEYS, markdown_table
+from pickbus.cli.main import VERBS
+from pickbus.protogen import check
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_generated_code_is_fresh() -> None:
+    assert check() == [], "generated code differs from proto/: run `make proto`"
+
+
+def test_readme_key_table_matches_code() -> None:
+    text = (REPO / "README.md").read_text()
+    inner = text.split("<!-- keys:begin -->")[1].split("<!-- keys:end -->")[0].strip()
+    assert inner == markdown_table(), "README key table is stale: paste `pickbus keys --markdown`"
+    assert len({k.name for k in KEYS}) == len(KEYS)
+
+
+def test_installed_names_are_namespaced() -> None:
+    import importlib.util
+
+    for bare in ("services", "bridge"):
+        spec = importlib.util.find_spec(bare)
+        assert spec is None or Path(spec.origin or "").parent.parent == REPO, f"bare {bare!r} importable from site-packages"
+    import pickbus.bridge.sim
+    import pickbus.services
+
+    assert Path(pickbus.bridge.sim.__file__).parent == REPO / "bridge" / "sim"
+    assert Path(pickbus.services.__file__).parent == REPO / "services"
+
+
+def test_every_verb_has_help() -> None:
+    for verb, (module, _) in VERBS.items():
+        try:
+            __import__(module)
+        except ModuleNotFoundError:
+            continue  # a verb of a service not built yet
+        r = subprocess.run([sys.executable, "-m", "pickbus.cli.main", verb, "--help"], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 0 and "usage: pickbus" in r.stdout, (verb, r.stderr[-500:])
