@@ -1,0 +1,303 @@
+"""Tags -> blocks (pure): fused block poses in the robot base frame, up face, static / dynamic.
+
+For each detected tag ``i`` on face ``f`` of block ``b`` (from the world config's tag table)::
+
+    T_base_block = T_base_ee(q(t_image)) @ T_ee_camera @ T_camera_tag @ inv(T_block_tag[f])
+
+(report eqs. 1-4; ``T_base_ee`` is the hand TCP from FK, ``T_block_tag`` from
+:func:`pickbus.world.tags.T_block_tag`). The estimates of one block are then fused:
+
+1. **IPPE ambiguity, gravity prior.** A resting cube always has one face exactly up (roll and pitch
+   in {0, pi/2, pi}). Of the (up to) two IPPE solutions of a tag, the one whose block frame is
+   closest to upright wins unless its reprojection error is clearly worse.
+2. **Upright snap.** The block axis nearest to base +z is rotated onto +z (minimal rotation), so
+   only yaw stays free; the block centre is re-derived from the tag centre with the snapped
+   rotation. Blocks tilted more than ``max_tilt_deg`` (e.g. held or tumbling) are not snapped.
+3. **Fusion.** Per-tag estimates are averaged with weights growing with the tag's pixel area and
+   falling with its reprojection error and viewing obliqueness (positions: weighted mean;
+   rotations: weighted chordal mean, re-snapped).
+
+The up face is the block-frame axis pointing up ("+x" ... "-z"); ``kind`` is "dynamic" when the
+block centre lies over the turntable disk (nominal centre and radius plus a margin, horizontal
+distance in the base frame), else "static": by location, never by id.
+
+Frames: ``base`` = the team's ``panda_link0``; units m, rad, px.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from pickbus.world.config import FACES, BlockKind, WorldConfig
+from pickbus.world.tags import block_tag_transforms
+
+from .detector import TagDetection
+
+__all__ = [
+    "BlockEstimate",
+    "BlockFuser",
+    "up_face",
+    "snap_upright",
+    "tilt_rad",
+    "grasp_yaw",
+    "yaw_error_mod90",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def _up_axis(R: FloatArray) -> tuple[int, float]:
+    """(block axis index 0..2, sign +-1) of the block axis most aligned with base +z."""
+    zc = R[2, :]
+    i = int(np.argmax(np.abs(zc)))
+    return i, (1.0 if zc[i] >= 0 else -1.0)
+
+
+def up_face(R_base_block: npt.ArrayLike) -> str:
+    """The face (``"+x"`` .. ``"-z"`` of the block frame) pointing most nearly up (base +z)."""
+    R = np.asarray(R_base_block, dtype=float)[:3, :3]
+    i, s = _up_axis(R)
+    return ("+" if s > 0 else "-") + "xyz"[i]
+
+
+def tilt_rad(R_base_block: npt.ArrayLike) -> float:
+    """Angle (rad) between the most-upward block axis and base +z (0 for a cube resting flat)."""
+    R = np.asarray(R_base_block, dtype=float)[:3, :3]
+    i, s = _up_axis(R)
+    return float(math.acos(min(1.0, max(-1.0, s * R[2, i]))))
+
+
+def snap_upright(R_base_block: npt.ArrayLike) -> FloatArray:
+    """3x3: ``R`` rotated by the smallest rotation that puts its most-upward axis exactly on +z."""
+    R = np.asarray(R_base_block, dtype=float)[:3, :3]
+    i, s = _up_axis(R)
+    a = s * R[:, i]
+    v = np.cross(a, _Z)
+    sv = float(np.linalg.norm(v))
+    c = float(np.dot(a, _Z))
+    if sv < 1e-12:
+        return R.copy()
+    k = v / sv
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    ang = math.atan2(sv, c)
+    Rs = np.eye(3) + math.sin(ang) * Kx + (1 - math.cos(ang)) * (Kx @ Kx)
+    out: FloatArray = Rs @ R
+    return out
+
+
+def grasp_yaw(R_base_block: npt.ArrayLike) -> float:
+    """Report eqs. 5-8: yaw (rad, in [-pi/4, pi/4)) of the block edge a top-down grasp aligns with.
+
+    Of the block's axes, the two lying most nearly horizontal are candidates; the one with the larger
+    horizontal projection gives ``theta = atan2(a_y, a_x)``, wrapped modulo pi/2.
+    """
+    R = np.asarray(R_base_block, dtype=float)[:3, :3]
+    i, _ = _up_axis(R)
+    best = max((j for j in range(3) if j != i), key=lambda j: float(np.hypot(R[0, j], R[1, j])))
+    theta = math.atan2(R[1, best], R[0, best])
+    q = math.pi / 2
+    return (theta + math.pi / 4) % q - math.pi / 4
+
+
+def yaw_error_mod90(R_a: npt.ArrayLike, R_b: npt.ArrayLike) -> float:
+    """|grasp yaw difference| of two block rotations, modulo pi/2, in [0, pi/4] rad."""
+    d = grasp_yaw(R_a) - grasp_yaw(R_b)
+    q = math.pi / 2
+    return abs((d + math.pi / 4) % q - math.pi / 4)
+
+
+def _chordal_mean(Rs: list[FloatArray], w: list[float]) -> FloatArray:
+    M = sum(wi * Ri for wi, Ri in zip(w, Rs))
+    U, _, Vt = np.linalg.svd(np.asarray(M))
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt))) or 1.0])
+    out: FloatArray = U @ D @ Vt
+    return out
+
+
+@dataclass(frozen=True)
+class BlockEstimate:
+    """One block seen in one image.
+
+    T_base_block: 4x4 pose of the block centre in the robot base frame (m).
+    up_face: block-frame axis pointing up ("+x" .. "-z").
+    kind: "dynamic" if over the turntable disk, else "static" (by location).
+    confidence: 0..1 quality (tag size, reprojection error, agreement, number of tags).
+    reproj_err_px: mean RMS reprojection error of the tags used (px).
+    spread_m: largest distance of a per-tag centre estimate from the fused centre (m; 0 for one tag).
+    tilt_deg: tilt of the unsnapped estimate from upright (deg).
+    """
+
+    block_id: int
+    name: str
+    T_base_block: FloatArray
+    tag_ids: tuple[int, ...]
+    faces: tuple[str, ...]
+    up_face: str
+    kind: BlockKind
+    confidence: float
+    reproj_err_px: float
+    spread_m: float
+    tilt_deg: float
+    snapped: bool
+
+    @property
+    def position(self) -> FloatArray:
+        """(3,) block centre in the base frame, m."""
+        return self.T_base_block[:3, 3]
+
+    @property
+    def yaw(self) -> float:
+        """:func:`grasp_yaw` of this block (rad, [-pi/4, pi/4))."""
+        return grasp_yaw(self.T_base_block)
+
+
+@dataclass(frozen=True)
+class _TagEstimate:
+    det: TagDetection
+    face: int
+    T: FloatArray  # T_base_block from this tag (chosen IPPE candidate, snapped if upright)
+    tilt: float
+    reproj: float
+    weight: float
+    snapped: bool
+
+
+class BlockFuser:
+    """Fuses tag detections into block estimates for one team's robot.
+
+    world: the world config (tag table, block and tag edges, turntable geometry).
+    team: whose base frame the estimates are in.
+    snap: apply the upright prior (resting cubes); ``max_tilt_deg`` bounds it.
+    turntable_margin_m: extra radius beyond the disk edge still counted as "on the turntable".
+    """
+
+    def __init__(self, world: WorldConfig, team: str, *, snap: bool = True, max_tilt_deg: float = 20.0,
+                 turntable_margin_m: float = 0.03, ambiguity_px: float = 1.0, tilt_sigma_deg: float = 4.0) -> None:
+        self.world = world
+        self.team = team
+        self.snap = snap
+        self.max_tilt = math.radians(max_tilt_deg)
+        self.ambiguity_px = ambiguity_px
+        self.tilt_sigma = math.radians(tilt_sigma_deg)
+        self._edge = world.blocks.edge
+        self._T_block_tag = block_tag_transforms(self._edge)
+        self._T_tag_block = np.linalg.inv(self._T_block_tag)
+        c = world.world_to_base(team, [*world.turntable.centre_xy, world.turntable.top_z])
+        self.turntable_centre_base: FloatArray = np.asarray(c, dtype=float)
+        self.turntable_radius = world.turntable.radius + turntable_margin_m
+        self.conflicts = 0  #: tags dropped because their block's estimates disagreed
+
+    # -- classification
+
+    def kind_at(self, p_base: npt.ArrayLike) -> BlockKind:
+        """"dynamic" if ``p_base`` (m, base frame) is over the turntable disk, else "static"."""
+        p = np.asarray(p_base, dtype=float)
+        d = math.hypot(p[0] - self.turntable_centre_base[0], p[1] - self.turntable_centre_base[1])
+        return "dynamic" if d <= self.turntable_radius else "static"
+
+    # -- per tag
+
+    def _tag_estimate(self, det: TagDetection, face: int, T_base_camera: FloatArray) -> _TagEstimate:
+        T_tag_block = self._T_tag_block[face]
+        best: tuple[float, FloatArray, float, float, FloatArray] | None = None
+        e0 = det.candidates[0].reproj_err_px
+        for cand in det.candidates:
+            T_base_tag = T_base_camera @ cand.T_camera_tag
+            T = T_base_tag @ T_tag_block
+            tilt = tilt_rad(T)
+            # cost: reprojection excess over the best candidate (px) + tilt from upright (sigmas)
+            cost = ((cand.reproj_err_px - e0) / self.ambiguity_px) ** 2 + (tilt / self.tilt_sigma) ** 2 \
+                if self.snap else cand.reproj_err_px
+            if best is None or cost < best[0]:
+                best = (cost, T, tilt, cand.reproj_err_px, T_base_tag)
+        if best is None:  # a TagDetection always has at least one candidate
+            raise ValueError("tag detection without pose candidates")
+        _, T, tilt, reproj, T_base_tag_meas = best
+        snapped = False
+        if self.snap and tilt <= self.max_tilt:
+            T = self._snapped(T, face, T_base_tag_meas)
+            snapped = True
+        # weight: pixel area, reprojection error, obliqueness (tag normal vs line of sight)
+        T_base_tag = T @ self._T_block_tag[face]
+        view = T_base_tag[:3, 3] - T_base_camera[:3, 3]
+        view /= max(1e-9, float(np.linalg.norm(view)))
+        cos_inc = max(0.05, float(-np.dot(T_base_tag[:3, 2], view)))
+        weight = det.side_px ** 2 * cos_inc / (1.0 + (reproj / 0.5) ** 2)
+        return _TagEstimate(det, face, T, tilt, reproj, weight, snapped)
+
+    def _snapped(self, T_base_block: FloatArray, face: int, T_base_tag_meas: FloatArray) -> FloatArray:
+        """Upright-snapped block pose keeping the measured tag centre."""
+        R = snap_upright(T_base_block[:3, :3])
+        out = np.eye(4)
+        out[:3, :3] = R
+        # tag centre = block centre + R @ p_block_tag  ->  block centre from the measured tag centre
+        out[:3, 3] = T_base_tag_meas[:3, 3] - R @ self._T_block_tag[face][:3, 3]
+        return out
+
+    # -- per block
+
+    def fuse(self, tags: list[TagDetection], T_base_camera: npt.ArrayLike) -> list[BlockEstimate]:
+        """Block estimates from one image's tags; ``T_base_camera`` (4x4) = camera pose at the image time.
+
+        Tags whose ids are on no block are ignored. Returned in block-id order.
+        """
+        Tbc = np.asarray(T_base_camera, dtype=float)
+        by_block: dict[int, list[_TagEstimate]] = {}
+        for det in tags:
+            if not self.world.is_block_tag(det.tag_id):
+                continue
+            block_id, face = self.world.tag_info(det.tag_id)
+            by_block.setdefault(block_id, []).append(self._tag_estimate(det, face, Tbc))
+        out = [self._fuse_block(b, ests) for b, ests in sorted(by_block.items())]
+        return out
+
+    def _fuse_block(self, block_id: int, ests: list[_TagEstimate]) -> BlockEstimate:
+        ests = sorted(ests, key=lambda e: -e.weight)
+        ref = ests[0]
+        ref_up = up_face(ref.T)
+        keep = [ref]
+        for e in ests[1:]:
+            # the same block seen through another face must agree on the up face and the centre
+            if up_face(e.T) == ref_up and np.linalg.norm(e.T[:3, 3] - ref.T[:3, 3]) < 0.5 * self._edge:
+                keep.append(e)
+            else:
+                self.conflicts += 1
+        w = [e.weight for e in keep]
+        wsum = float(sum(w))
+        p = sum(wi * e.T[:3, 3] for wi, e in zip(w, keep)) / wsum
+        R = _chordal_mean([e.T[:3, :3] for e in keep], w) if len(keep) > 1 else ref.T[:3, :3]
+        snapped = all(e.snapped for e in keep)
+        if snapped and len(keep) > 1:
+            R = snap_upright(R)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = np.asarray(p, dtype=float)
+        spread = max(float(np.linalg.norm(e.T[:3, 3] - T[:3, 3])) for e in keep)
+        reproj = float(np.mean([e.reproj for e in keep]))
+        tilt = float(np.degrees(min(e.tilt for e in keep)))
+        conf = self._confidence(keep, spread, reproj, math.radians(tilt))
+        spec = self.world.block(block_id)
+        return BlockEstimate(
+            block_id=block_id, name=spec.name, T_base_block=T,
+            tag_ids=tuple(e.det.tag_id for e in keep), faces=tuple(FACES[e.face] for e in keep),
+            up_face=up_face(R), kind=self.kind_at(T[:3, 3]), confidence=conf, reproj_err_px=reproj,
+            spread_m=spread, tilt_deg=tilt, snapped=snapped,
+        )
+
+    def _confidence(self, keep: list[_TagEstimate], spread: float, reproj: float, tilt: float) -> float:
+        per_tag = []
+        for e in keep:
+            size = min(1.0, max(0.0, (e.det.side_px - 10.0) / 40.0))
+            margin = 1.0 if e.det.edge_margin_px >= 3 else 0.5
+            per_tag.append(size * margin)
+        c = 1.0 - float(np.prod([1.0 - ci for ci in per_tag]))
+        c *= math.exp(-((reproj / 1.5) ** 2))
+        c *= math.exp(-((tilt / self.max_tilt) ** 2)) if self.snap else 1.0
+        c *= math.exp(-((spread / (0.2 * self._edge)) ** 2))
+        return float(min(1.0, max(0.0, c)))

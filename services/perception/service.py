@@ -1,0 +1,474 @@
+"""``pickbus perception``: blocks from one arm's eye-in-hand camera, and the turntable's motion.
+
+:class:`PerceptionPipeline` (no bus code) turns one :class:`~pickbus.v1.camera_pb2.CameraImage`
+into block estimates: validate and decode (:func:`.detector.decode_image`), look up ``q`` at the
+image stamp (:class:`.state_buffer.JointStateBuffer`), ``T_base_camera = FK_tcp(q) @ T_ee_camera``,
+detect tags (:class:`.detector.TagDetector`), fuse them into blocks (:class:`.blocks.BlockFuser`).
+:class:`PerceptionService` runs it on the bus (keys in :mod:`pickbus.services.perception`), feeds
+the :class:`.tracker.TurntableTracker`, publishes detections, tracks and a debug image, and answers
+prediction queries. It never subscribes to ``sim/truth``.
+
+Camera calibration comes from configuration: ``T_ee_camera`` from the world config (the sim's
+nominal mounting) and the intrinsics from each image message, unless ``--calibration FILE``
+(YAML: ``intrinsics: {width, height, fx, fy, cx, cy, distortion}`` and/or ``T_ee_camera: 4x4``)
+gives a real camera's calibration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import yaml
+from foxglove_schemas_protobuf import CompressedImage_pb2
+
+from pickbus.bus import keys
+from pickbus.bus.transforms import pose_from_matrix
+from pickbus.errors import BusTimeout, ConfigError
+from pickbus.log import kv
+from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.services.kinematics.fk import fk_tcp
+from pickbus.services.kinematics.panda import PandaModel
+from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2
+from pickbus.world.config import WorldConfig, load_world
+
+from . import perception_key
+from .blocks import BlockEstimate, BlockFuser
+from .detector import ImageRejected, Intrinsics, TagDetection, TagDetector, decode_image, image_bgr
+from .state_buffer import JointStateBuffer
+from .tracker import Prediction, TrackState, TurntableTracker
+
+__all__ = [
+    "HELP",
+    "add_arguments",
+    "run",
+    "CameraCalibration",
+    "FrameResult",
+    "PerceptionPipeline",
+    "PerceptionService",
+    "detection_msg",
+    "debug_image",
+]
+
+HELP = "Run the perception service: block poses from an arm's camera and the turntable's motion."
+
+FloatArray = npt.NDArray[np.float64]
+U8Array = npt.NDArray[np.uint8]
+
+_log = logging.getLogger("pickbus.perception")
+_KIND = {"static": perception_pb2.STATIC, "dynamic": perception_pb2.DYNAMIC}
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Where the camera is on the hand and how it projects.
+
+    T_ee_camera: 4x4 camera optical frame (OpenCV) in the hand TCP frame (m).
+    intrinsics: a fixed calibration, or None to use each image's own intrinsics.
+    expected_size: (width, height) px the camera must deliver, or None for any size.
+    """
+
+    T_ee_camera: FloatArray
+    intrinsics: Intrinsics | None = None
+    expected_size: tuple[int, int] | None = None
+
+    @classmethod
+    def from_world(cls, world: WorldConfig, *, check_size: bool = True) -> "CameraCalibration":
+        """The sim's nominal mounting; intrinsics from the images; size = the configured camera."""
+        size = (world.camera.width, world.camera.height) if check_size else None
+        return cls(world.T_ee_camera, None, size)
+
+    @classmethod
+    def from_file(cls, path: Path, world: WorldConfig, *, check_size: bool = True) -> "CameraCalibration":
+        """Read a YAML calibration (``intrinsics`` and/or ``T_ee_camera``); the rest from the world."""
+        try:
+            raw = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"calibration {path}: {exc}") from exc
+        if not isinstance(raw, dict):
+            raise ConfigError(f"calibration {path}: top level must be a mapping with intrinsics and/or T_ee_camera")
+        unknown = sorted(set(raw) - {"intrinsics", "T_ee_camera"})
+        if unknown:
+            raise ConfigError(f"calibration {path}: unknown key(s) {', '.join(unknown)}; valid: intrinsics, T_ee_camera")
+        T = world.T_ee_camera
+        if "T_ee_camera" in raw:
+            T = np.asarray(raw["T_ee_camera"], dtype=float)
+            if T.shape != (4, 4) or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6) \
+                    or not np.allclose(T[3], [0, 0, 0, 1]):
+                raise ConfigError(f"calibration {path}: T_ee_camera must be a 4x4 rigid transform")
+        K: Intrinsics | None = None
+        size = (world.camera.width, world.camera.height) if check_size else None
+        if "intrinsics" in raw:
+            k = raw["intrinsics"]
+            need = ("width", "height", "fx", "fy", "cx", "cy")
+            if not isinstance(k, dict) or any(n not in k for n in need):
+                raise ConfigError(f"calibration {path}: intrinsics needs {', '.join(need)} (+ optional distortion)")
+            K = Intrinsics(int(k["width"]), int(k["height"]), float(k["fx"]), float(k["fy"]), float(k["cx"]),
+                           float(k["cy"]), tuple(float(d) for d in k.get("distortion", ()) or ()))
+            try:
+                K.check()
+            except ImageRejected as exc:
+                raise ConfigError(f"calibration {path}: {exc.message}") from None
+            size = (K.width, K.height) if check_size else None
+        return cls(T, K, size)
+
+
+# ----------------------------------------------------------------------------- pipeline
+
+
+@dataclass
+class FrameResult:
+    """One processed image.
+
+    stamp_ns: image stamp (bus clock); q: (7,) rad used (interpolated at the stamp);
+    T_base_camera: 4x4 camera pose at the stamp (m); tags / blocks: what was seen;
+    state_dt_s: distance from the stamp to the nearest joint sample when not interpolated (s);
+    timings_ms: decode, detect, fuse.
+    """
+
+    stamp_ns: int
+    seq: int
+    q: FloatArray
+    T_base_camera: FloatArray
+    intrinsics: Intrinsics
+    tags: list[TagDetection]
+    blocks: list[BlockEstimate]
+    interpolated: bool
+    state_dt_s: float
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+class PerceptionPipeline:
+    """Image -> block estimates for one team's arm (pure computation, thread-compatible).
+
+    world: tag table, block geometry, turntable; team: whose base frame; calibration: camera.
+    """
+
+    def __init__(self, world: WorldConfig, team: str, calibration: CameraCalibration | None = None,
+                 model: PandaModel | None = None) -> None:
+        self.world = world
+        self.team = team
+        self.calibration = calibration or CameraCalibration.from_world(world)
+        self.model = model or PandaModel.from_world(world)
+        ids = frozenset(t for b in world.block_specs for t in b.tag_ids)
+        self.detector = TagDetector(world.tags.edge, ids)
+        self.fuser = BlockFuser(world, team)
+
+    def camera_pose(self, q: npt.ArrayLike) -> FloatArray:
+        """``T_base_camera`` (4x4, m) for joint angles ``q`` (7,) rad."""
+        out: FloatArray = fk_tcp(np.asarray(q, dtype=float), self.model) @ self.calibration.T_ee_camera
+        return out
+
+    def decode(self, msg: camera_pb2.CameraImage) -> tuple[U8Array, Intrinsics]:
+        """Validated grey image and intrinsics; raises :class:`ImageRejected`."""
+        c = self.calibration
+        return decode_image(msg, intrinsics=c.intrinsics, expected_size=c.expected_size)
+
+    def process(self, msg: camera_pb2.CameraImage, states: JointStateBuffer) -> FrameResult:
+        """Process one image message; raises :class:`ImageRejected` (image or joint-state reason)."""
+        t0 = time.perf_counter()
+        grey, K = self.decode(msg)
+        stamp = int(msg.header.stamp_ns)
+        look = states.at(stamp)
+        if look.q is None:
+            span = states.span_ns()
+            where = "empty" if span is None else f"{span[0] * 1e-9:.3f}..{span[1] * 1e-9:.3f} s"
+            raise ImageRejected(look.reason, f"no joint state at the image time {stamp * 1e-9:.3f} s "
+                                             f"(buffer {where}, off by {look.dt_s:.3f} s)")
+        t1 = time.perf_counter()
+        res = self.process_grey(grey, K, look.q, stamp, int(msg.header.seq))
+        res.interpolated, res.state_dt_s = look.interpolated, look.dt_s
+        res.timings_ms["decode"] = (t1 - t0) * 1e3
+        return res
+
+    def process_grey(self, grey: U8Array, K: Intrinsics, q: npt.ArrayLike, stamp_ns: int = 0,
+                     seq: int = 0) -> FrameResult:
+        """Detect and fuse in a decoded grey image taken at joint angles ``q`` (rad)."""
+        t0 = time.perf_counter()
+        tags = self.detector.detect(grey, K)
+        t1 = time.perf_counter()
+        T_bc = self.camera_pose(q)
+        blocks = self.fuser.fuse(tags, T_bc)
+        t2 = time.perf_counter()
+        return FrameResult(stamp_ns, seq, np.asarray(q, dtype=float), T_bc, K, tags, blocks, False, 0.0,
+                           {"detect": (t1 - t0) * 1e3, "fuse": (t2 - t1) * 1e3})
+
+
+def detection_msg(b: BlockEstimate, stamp_ns: int) -> perception_pb2.BlockDetection:
+    """One block estimate as a BlockDetection (pose = T_base_block)."""
+    return perception_pb2.BlockDetection(
+        block_id=b.name, tag_ids=list(b.tag_ids), pose=pose_from_matrix(b.T_base_block),
+        confidence=b.confidence, kind=_KIND[b.kind], up_face=b.up_face, image_stamp_ns=stamp_ns)
+
+
+def detections_msg(res: FrameResult, team: str) -> perception_pb2.BlockDetections:
+    """Every block of one frame; header stamp = the image stamp, frame = ``<team>/panda_link0``."""
+    msg = perception_pb2.BlockDetections(image_seq=res.seq)
+    msg.header.stamp_ns = res.stamp_ns
+    msg.header.frame_id = f"{team}/panda_link0"
+    msg.detections.extend(detection_msg(b, res.stamp_ns) for b in res.blocks)
+    return msg
+
+
+def prediction_msg(p: Prediction, time_ns: int) -> perception_pb2.BlockDetection:
+    """A prediction as a BlockDetection (``image_stamp_ns`` = the predicted-for time)."""
+    return perception_pb2.BlockDetection(
+        block_id=p.name, pose=pose_from_matrix(p.T_base_block), covariance=p.covariance.reshape(-1).tolist(),
+        confidence=p.confidence, kind=perception_pb2.DYNAMIC, up_face=p.up_face, image_stamp_ns=time_ns)
+
+
+def track_msg(st: TrackState, blocks: list[tuple[float, BlockEstimate]], team: str) -> perception_pb2.TurntableTrack:
+    """The tracker state; ``blocks`` = (image time s, newest fused pose) of each tracked block."""
+    msg = perception_pb2.TurntableTrack(omega_rad_s=st.omega_rad_s, omega_std_rad_s=st.omega_std_rad_s,
+                                        phase_rad=st.phase_rad)
+    msg.header.stamp_ns = int(round(st.t_ref_s * 1e9))
+    msg.header.frame_id = f"{team}/panda_link0"
+    c = st.centre_base
+    msg.centre_base.x, msg.centre_base.y, msg.centre_base.z = float(c[0]), float(c[1]), float(c[2])
+    for t_s, b in blocks:
+        msg.blocks.append(detection_msg(b, int(round(t_s * 1e9))))
+    return msg
+
+
+def debug_image(bgr: U8Array, res: FrameResult, *, edge: float, quality: int = 80) -> CompressedImage_pb2.CompressedImage:
+    """Annotated JPEG (tags outlined with ids, block axes x red / y green / z blue, names and up faces)."""
+    img = bgr.copy()
+    K, D = res.intrinsics.K, res.intrinsics.D
+    for t in res.tags:
+        pts = np.round(t.corners_px).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(img, [pts], True, (0, 255, 0), 2)
+        cv2.circle(img, tuple(int(v) for v in pts[0, 0]), 3, (0, 0, 255), -1)
+        org = t.corners_px.mean(axis=0)
+        cv2.putText(img, str(t.tag_id), (int(org[0]) - 10, int(org[1]) + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (255, 0, 255), 1, cv2.LINE_AA)
+    T_cb = np.linalg.inv(res.T_base_camera)
+    for b in res.blocks:
+        T = T_cb @ b.T_base_block
+        if T[2, 3] <= 0.01:
+            continue
+        rvec, _ = cv2.Rodrigues(T[:3, :3])
+        cv2.drawFrameAxes(img, K, D, rvec, T[:3, 3], edge * 0.75, 2)
+        uv, _ = cv2.projectPoints(T[:3, 3].reshape(1, 3), np.zeros(3), np.zeros(3), K, D)
+        u, v = (int(x) for x in uv.reshape(2))
+        label = f"{b.name} up {b.up_face} {b.kind[0]} {b.confidence:.2f}"
+        cv2.putText(img, label, (u + 8, v - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, label, (u + 8, v - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    msg = CompressedImage_pb2.CompressedImage(format="jpeg", frame_id="camera")
+    if ok:
+        msg.data = buf.tobytes()
+    msg.timestamp.FromNanoseconds(max(0, res.stamp_ns))
+    return msg
+
+
+# ----------------------------------------------------------------------------- bus service
+
+
+class PerceptionService:
+    """The bus side: subscriptions, the processing loop, publications and the predict queryable."""
+
+    def __init__(self, rt: ServiceRuntime, world: WorldConfig, arm: str, calibration: CameraCalibration, *,
+                 debug_rate_hz: float = 5.0, track_rate_hz: float = 10.0, state_wait_s: float = 0.2,
+                 jpeg_quality: int = 80) -> None:
+        self.rt = rt
+        self.node = rt.node
+        self.world = world
+        self.arm = arm
+        self.pipeline = PerceptionPipeline(world, arm, calibration)
+        self.states = JointStateBuffer()
+        c = self.pipeline.fuser.turntable_centre_base
+        self.tracker = TurntableTracker(c, world.blocks.edge, radius=world.turntable.radius)
+        self.debug_period_ns = int(1e9 / debug_rate_hz) if debug_rate_hz > 0 else 0
+        self.track_period_ns = int(1e9 / track_rate_hz) if track_rate_hz > 0 else 0
+        self.state_wait_s = state_wait_s
+        self.jpeg_quality = jpeg_quality
+        self._last_debug_ns = -(1 << 62)
+        self._last_track_ns = -(1 << 62)
+        self.last_error = ""
+        self._recent_ok = True
+        self._proc_ms = 0.0
+        cell = self.node.cell
+        n = self.node
+        self.pub_det = n.publisher(keys.key("detections", cell, arm=arm), perception_pb2.BlockDetections)
+        self.pub_track = n.publisher(perception_key(cell, arm, "turntable"), perception_pb2.TurntableTrack)
+        self.pub_debug = n.publisher(perception_key(cell, arm, "debug_image"), CompressedImage_pb2.CompressedImage,
+                                     drop_when_congested=True)
+        self.sub_state = n.subscribe(keys.key("joint_state", cell, arm=arm), robot_pb2.JointState, self._on_state)
+        self.sub_image = n.subscribe(keys.key("camera_image", cell, arm=arm), camera_pb2.CameraImage, queue_size=2)
+        self.q_predict = n.queryable(perception_key(cell, arm, "predict"), perception_pb2.PredictRequest,
+                                     perception_pb2.PredictResponse, self._on_predict)
+
+    # -- inputs
+
+    def _on_state(self, msg: robot_pb2.JointState) -> None:
+        if not self.states.add(msg.header.stamp_ns, msg.position):
+            self.node.counters.inc("joint_state_dropped")
+
+    def _reject(self, exc: ImageRejected, stamp_ns: int) -> None:
+        c = self.node.counters
+        c.inc("rejected")
+        c.inc(f"rejected_{exc.reason}")
+        self.last_error = str(exc)
+        self._recent_ok = False
+        self.node.ratelog.warning(f"reject:{exc.reason}", "image rejected", reason=exc.reason, error=exc.message,
+                                  stamp_ns=stamp_ns)
+
+    def handle_image(self, msg: camera_pb2.CameraImage) -> FrameResult | None:
+        """Process one image end to end (publishing everything); None if it was rejected."""
+        c = self.node.counters
+        c.inc("images")
+        stamp = int(msg.header.stamp_ns)
+        span = self.states.span_ns()
+        if span is not None and span[1] < stamp and self.state_wait_s > 0:
+            self.states.wait_for(stamp, self.state_wait_s)
+        t0 = time.perf_counter()
+        try:
+            res = self.pipeline.process(msg, self.states)
+        except ImageRejected as exc:
+            self._reject(exc, stamp)
+            return None
+        c.inc("processed")
+        c.inc("state_interpolated" if res.interpolated else "state_held")
+        c.inc("tags", len(res.tags))
+        c.inc("blocks", len(res.blocks))
+        self._recent_ok = True
+        self.pub_det.put(detections_msg(res, self.arm))
+        t_s = stamp * 1e-9
+        if self.tracker.add(t_s, res.blocks):
+            c.inc("tracker_observations")
+        if self.track_period_ns and stamp - self._last_track_ns >= self.track_period_ns:
+            st = self.tracker.state()
+            if st.ok:
+                self._last_track_ns = stamp
+                self.pub_track.put(track_msg(st, self.tracker.tracked(), self.arm))
+                c.inc("tracks")
+        if self.debug_period_ns and stamp - self._last_debug_ns >= self.debug_period_ns:
+            self._last_debug_ns = stamp
+            bgr = image_bgr(msg)
+            if bgr is not None:
+                self.pub_debug.put(debug_image(bgr, res, edge=self.world.blocks.edge, quality=self.jpeg_quality))
+                c.inc("debug_images")
+        self._proc_ms = 0.9 * self._proc_ms + 0.1 * (time.perf_counter() - t0) * 1e3 if self._proc_ms else \
+            (time.perf_counter() - t0) * 1e3
+        return res
+
+    def _on_predict(self, req: perception_pb2.PredictRequest) -> perception_pb2.PredictResponse:
+        c = self.node.counters
+        try:
+            block_id = self._block_id(req.block_id)
+        except ConfigError as exc:
+            c.inc("predict_refused")
+            return perception_pb2.PredictResponse(ok=False, message=str(exc))
+        t_ns = int(req.time_ns) or self.node.clock.now_ns()
+        p = self.tracker.predict(block_id, t_ns * 1e-9)
+        if not p.ok:
+            c.inc("predict_refused")
+            return perception_pb2.PredictResponse(ok=False, message=p.reason)
+        c.inc("predictions")
+        return perception_pb2.PredictResponse(ok=True, message=f"horizon {p.horizon_s:.2f} s, last seen "
+                                                                f"{p.age_s:.2f} s ago", block=prediction_msg(p, t_ns))
+
+    def _block_id(self, text: str) -> int:
+        names = {b.name: b.block_id for b in self.world.block_specs}
+        if text in names:
+            return names[text]
+        if text.strip().isdigit():
+            self.world.block(int(text))  # raises ConfigError if out of range
+            return int(text)
+        raise ConfigError(f"unknown block {text!r}; valid: a name like {next(iter(names))!r} .. or an id "
+                          f"0..{len(names) - 1}")
+
+    # -- status / loop
+
+    def status(self) -> common_pb2.ServiceStatus:
+        """ServiceStatus: RUNNING, or DEGRADED after a rejection / with no joint state."""
+        st = self.tracker.state()
+        degraded = not self._recent_ok or len(self.states) == 0
+        phase = "tracking" if st.ok else ("running" if self.node.counters.get("processed") else "waiting_for_images")
+        extra = [("proc_ms_avg_x1000", int(self._proc_ms * 1000))]
+        return self.node.status_message(
+            state=common_pb2.ServiceStatus.DEGRADED if degraded else common_pb2.ServiceStatus.RUNNING,
+            phase=phase, last_error=self.last_error, extra=extra)
+
+    def loop(self) -> None:
+        """Process images until the runtime is asked to stop."""
+        while not self.rt.stop.is_set():
+            try:
+                msg = self.sub_image.recv(timeout_s=0.2)
+            except BusTimeout:
+                continue
+            try:
+                self.handle_image(msg)
+            except Exception as exc:  # a bug must not take the service down: count, log, go on
+                self.node.counters.inc("internal_error")
+                self.last_error = f"internal: {exc!r}"
+                _log.exception("image processing failed", extra=kv(error=repr(exc)))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    env = os.environ.get
+    parser.add_argument("--arm", default=env("PICKBUS_ARM", "blue"), choices=keys.ARMS,
+                        help="whose camera and joint state (env PICKBUS_ARM, default %(default)s)")
+    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
+    parser.add_argument("--calibration", default=env("PICKBUS_CAMERA_CALIBRATION"),
+                        help="camera calibration YAML (intrinsics and/or T_ee_camera); default: the sim's "
+                             "nominal T_ee_camera and the intrinsics carried by each image")
+    parser.add_argument("--any-size", action="store_true", help="accept image sizes other than the configured camera's")
+    parser.add_argument("--debug-rate", type=float, default=5.0, help="debug image rate, Hz bus time (0 = off)")
+    parser.add_argument("--track-rate", type=float, default=10.0, help="turntable track rate, Hz bus time (0 = off)")
+    parser.add_argument("--jpeg-quality", type=int, default=80, help="debug image JPEG quality (1-100)")
+    parser.add_argument("--state-wait", type=float, default=0.2,
+                        help="wall seconds to wait for the joint state covering an image's stamp")
+    add_bus_args(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    world = load_world(Path(args.world)) if args.world else load_world()
+    check = not args.any_size
+    calib = (CameraCalibration.from_file(Path(args.calibration), world, check_size=check) if args.calibration
+             else CameraCalibration.from_world(world, check_size=check))
+    holder: dict[str, Any] = {}
+
+    def status() -> common_pb2.ServiceStatus:
+        svc = holder.get("svc")
+        return svc.status() if svc is not None else holder["rt"].node.status_message(
+            state=common_pb2.ServiceStatus.STARTING, phase="starting")
+
+    name = getattr(args, "name", None) or f"perception-{args.arm}"
+    args.name = name
+    with ServiceRuntime(name, args, status_fn=status) as rt:
+        holder["rt"] = rt
+        svc = PerceptionService(rt, world, args.arm, calib, debug_rate_hz=args.debug_rate,
+                                track_rate_hz=args.track_rate, state_wait_s=args.state_wait,
+                                jpeg_quality=args.jpeg_quality)
+        holder["svc"] = svc
+        rt.log.info("perception running", extra=kv(
+            arm=args.arm, intrinsics="calibration" if calib.intrinsics else "image",
+            expected_size=list(calib.expected_size) if calib.expected_size else None,
+            detections=svc.pub_det.key, turntable=svc.pub_track.key, predict=svc.q_predict.key,
+            debug_image=svc.pub_debug.key))
+        worker = threading.Thread(target=svc.loop, name="perception-loop", daemon=True)
+        worker.start()
+        rt.wait()
+        worker.join(timeout=2.0)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    _p = argparse.ArgumentParser(prog="pickbus perception", description=HELP)
+    add_arguments(_p)
+    sys.exit(run(_p.parse_args()))
