@@ -1,0 +1,551 @@
+"""``pickbus bench recorder [--json]``: how fast the recorder writes, whether it loses anything in
+a full-rate session, how faithfully the player reproduces timing, and how big the files get.
+
+Everything runs for real: a ``pickbus router`` process on a free port, ``pickbus record`` and
+``pickbus play`` as processes, and a traffic generator process (``--role publisher``) that
+publishes what ``pickbus sim`` will publish for two arms (joint state 500 Hz, gripper state 50 Hz,
+camera images 800x448 RGB8 at 30 Hz with intrinsics, the bus clock at 200 Hz, sim truth at 10 Hz,
+status at 1 Hz), with images drawn like a render (gradients, blocks, tags, mild sensor noise so
+the compression ratio is not flattering).
+
+Phases:
+
+1. writer: the recorder's queue -> writer thread -> file path in-process (no bus), fed as fast as
+   it drains with the image/state mix: ``writer_throughput_mb_s``.
+2. bus: the generator publishes the same mix as fast as the bus lets it (``--speed max``) to the
+   recorder process through the router for a few seconds: ``throughput_mb_s`` /
+   ``throughput_msgs_s`` (end to end, received and written), with the drops (must be 0).
+3. session: a full-rate session of ``--session-s`` seconds of sim time (default 60) at
+   ``--speed`` (sim seconds per wall second): ``lost_messages`` = published - recorded (must be 0),
+   sequence gaps, ``file_mb_per_min``.
+4. playback: ``pickbus play --rate 1`` of a ``--play-s`` slice of the session into another cell,
+   received by this process: ``timing_err_p50_ms`` / ``timing_err_p99_ms`` = percentiles of
+   | replayed interval - recorded interval | between consecutive messages.
+
+The last stdout line with ``--json`` is one JSON object with all figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HELP = "Recorder benchmark: write throughput, losses in a full-rate session, playback timing, file size."
+
+__all__ = ["HELP", "add_arguments", "run", "SimTraffic", "make_frames"]
+
+ARMS = ("red", "blue")
+W, H = 800, 448
+
+
+# ---------------------------------------------------------------------------------------------
+# traffic generator (also used by the tests)
+# ---------------------------------------------------------------------------------------------
+def make_frames(n: int = 8, width: int = W, height: int = H, noise: int = 2, seed: int = 0) -> list[bytes]:
+    """``n`` RGB8 frames that look roughly like a render: shaded floor/table, coloured blocks with
+    tag-like patterns, and +-``noise`` sensor noise."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
+    frames = []
+    for k in range(n):
+        img = np.empty((height, width, 3), np.float32)
+        img[..., 0] = 90 + 60 * x / width
+        img[..., 1] = 80 + 50 * y / height
+        img[..., 2] = 70 + 20 * np.sin(x / 40.0 + k * 0.3)
+        for b in range(6):
+            cx = int(80 + b * 120 + 15 * math.sin(k * 0.5 + b))
+            cy = int(180 + 50 * math.cos(k * 0.4 + b))
+            img[cy:cy + 60, cx:cx + 60] = (200, 170, 40) if b % 2 else (150, 150, 150)
+            tag = rng.integers(0, 2, (6, 6)).astype(np.float32) * 200 + 20
+            img[cy + 12:cy + 48, cx + 12:cx + 48] = np.kron(tag, np.ones((6, 6), np.float32))[..., None]
+        if noise:
+            img += rng.integers(-noise, noise + 1, img.shape).astype(np.float32)
+        frames.append(np.clip(img, 0, 255).astype(np.uint8).tobytes())
+    return frames
+
+
+class SimTraffic:
+    """Publishes the sim bridge's traffic shape on a real bus node.
+
+    speed: sim seconds per wall second (``0`` = as fast as the bus allows, keeping the mix).
+    Streams are scheduled on sim time; if publishing falls behind, it catches up (never skips), so
+    every scheduled message is published. :attr:`counts` has messages published per key.
+    """
+
+    def __init__(self, node: Any, *, speed: float = 1.0, arms: tuple[str, ...] = ARMS,
+                 joint_hz: float = 500.0, gripper_hz: float = 50.0, camera_hz: float = 30.0,
+                 clock_hz: float = 200.0, truth_hz: float = 10.0, status_hz: float = 1.0,
+                 width: int = W, height: int = H, noise: int = 2, frames: list[bytes] | None = None) -> None:
+        from pickbus.v1 import camera_pb2, common_pb2, robot_pb2, sim_pb2
+
+        self.node = node
+        self.cell = node.cell
+        self.speed = speed
+        self.arms = arms
+        self.frames = frames if frames is not None else make_frames(8, width, height, noise)
+        self.width, self.height = width, height
+        c = self.cell
+        self.pubs: dict[str, Any] = {}
+        streams: list[tuple[str, float, Any]] = []
+        for arm in arms:
+            base = f"pickbus/{c}/robot/{arm}"
+            self.pubs[f"{base}/joint_state"] = node.publisher(f"{base}/joint_state", robot_pb2.JointState)
+            self.pubs[f"{base}/gripper_state"] = node.publisher(f"{base}/gripper_state", robot_pb2.GripperState)
+            self.pubs[f"{base}/camera/image"] = node.publisher(f"{base}/camera/image", camera_pb2.CameraImage)
+            self.pubs[f"{base}/status"] = node.publisher(f"{base}/status", common_pb2.ServiceStatus)
+            streams += [(f"{base}/joint_state", joint_hz, self._joint), (f"{base}/gripper_state", gripper_hz, self._gripper),
+                        (f"{base}/camera/image", camera_hz, self._image), (f"{base}/status", status_hz, self._status)]
+        self.pubs[f"pickbus/{c}/clock"] = node.publisher(f"pickbus/{c}/clock", common_pb2.Clock)
+        self.pubs[f"pickbus/{c}/sim/truth"] = node.publisher(f"pickbus/{c}/sim/truth", sim_pb2.SimTruth)
+        streams += [(f"pickbus/{c}/clock", clock_hz, self._clock), (f"pickbus/{c}/sim/truth", truth_hz, self._truth)]
+        self.streams = [(k, hz, fn) for k, hz, fn in streams if hz > 0]
+        self._pb = (camera_pb2, common_pb2, robot_pb2, sim_pb2)
+        self.counts: dict[str, int] = {k: 0 for k, _, _ in self.streams}
+        self.bytes = 0
+        self.stop = threading.Event()
+        self._img_i = 0
+        self._jnames = [f"panda_joint{i}" for i in range(1, 8)]
+
+    # message builders -------------------------------------------------------------------------
+    def _arm(self, key: str) -> str:
+        return key.split("/")[3]
+
+    def _joint(self, key: str, t_ns: int) -> Any:
+        robot_pb2 = self._pb[2]
+        s = t_ns * 1e-9
+        q = [0.3 * math.sin(s + i) for i in range(7)]
+        m = robot_pb2.JointState(name=self._jnames, position=q, velocity=[0.3 * math.cos(s + i) for i in range(7)],
+                                 effort_ext=[0.0] * 7, position_cmd=q)
+        m.header.stamp_ns = t_ns
+        m.header.frame_id = f"{self._arm(key)}/panda_link0"
+        return m
+
+    def _gripper(self, key: str, t_ns: int) -> Any:
+        m = self._pb[2].GripperState(width=0.04 + 0.03 * math.sin(t_ns * 1e-9), max_width=0.08)
+        m.header.stamp_ns = t_ns
+        return m
+
+    def _image(self, key: str, t_ns: int) -> Any:
+        camera_pb2 = self._pb[0]
+        arm = self._arm(key)
+        self._img_i += 1
+        frame = bytearray(self.frames[self._img_i % len(self.frames)])
+        frame[:8] = self._img_i.to_bytes(8, "little")
+        m = camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=self.width, height=self.height,
+                                   step=self.width * 3, data=bytes(frame))
+        m.intrinsics.width, m.intrinsics.height = self.width, self.height
+        m.intrinsics.fx = m.intrinsics.fy = 600.0
+        m.intrinsics.cx, m.intrinsics.cy = self.width / 2, self.height / 2
+        m.extrinsics.parent_frame_id = f"{arm}/panda_hand_tcp"
+        m.extrinsics.child_frame_id = f"{arm}/camera_optical"
+        m.extrinsics.pose.position.z = 0.05
+        m.extrinsics.pose.orientation.w = 1.0
+        m.header.stamp_ns = t_ns
+        m.header.frame_id = f"{arm}/camera_optical"
+        return m
+
+    def _status(self, key: str, t_ns: int) -> Any:
+        common_pb2 = self._pb[1]
+        m = common_pb2.ServiceStatus(service=f"sim-{self._arm(key)}", state=common_pb2.ServiceStatus.RUNNING,
+                                     phase="running")
+        m.header.stamp_ns = t_ns
+        return m
+
+    def _clock(self, key: str, t_ns: int) -> Any:
+        m = self._pb[1].Clock(sim_time_ns=t_ns, real_time_factor=self.speed or 1.0)
+        m.header.stamp_ns = t_ns
+        return m
+
+    def _truth(self, key: str, t_ns: int) -> Any:
+        sim_pb2, perception_kind = self._pb[3], 2
+        m = sim_pb2.SimTruth(seed=7, turntable_angle_rad=0.05 * t_ns * 1e-9)
+        for i in range(8):
+            b = m.blocks.add(block_id=f"b{i}", kind=perception_kind if i >= 4 else 1, team="red" if i < 2 else "")
+            a = 0.05 * t_ns * 1e-9 + i
+            b.pose.position.x, b.pose.position.y, b.pose.position.z = 0.2 * math.cos(a), 0.2 * math.sin(a), 0.225
+            b.pose.orientation.w = 1.0
+        m.header.stamp_ns = t_ns
+        m.header.frame_id = "world"
+        return m
+
+    # scheduling -------------------------------------------------------------------------------
+    def run(self, duration_s: float, t0_ns: int = 1_000_000_000) -> dict[str, int]:
+        """Publish ``duration_s`` seconds of sim time (or until :attr:`stop`); returns the counts."""
+        import heapq
+
+        heap = [(t0_ns, i) for i in range(len(self.streams))]
+        heapq.heapify(heap)
+        periods = [int(1e9 / hz) for _, hz, _ in self.streams]
+        end_ns = t0_ns + int(duration_s * 1e9)
+        wall0 = time.perf_counter()
+        while heap and not self.stop.is_set():
+            t_ns, i = heapq.heappop(heap)
+            if t_ns >= end_ns:
+                continue
+            if self.speed > 0:
+                due = wall0 + (t_ns - t0_ns) * 1e-9 / self.speed
+                d = due - time.perf_counter()
+                if d > 0:
+                    time.sleep(d)
+            key, _, fn = self.streams[i]
+            msg = fn(key, t_ns)
+            self.pubs[key].put(msg)
+            self.counts[key] += 1
+            self.bytes += msg.ByteSize()
+            heapq.heappush(heap, (t_ns + periods[i], i))
+        self.elapsed_s = time.perf_counter() - wall0
+        return dict(self.counts)
+
+
+def _publisher_main(args: argparse.Namespace) -> int:
+    """``--role publisher``: run :class:`SimTraffic` and print a JSON line with the counts."""
+    from pickbus.bus.config import BusConfig
+    from pickbus.bus.node import Node
+
+    speed = 0.0 if str(args.speed) == "max" else float(args.speed)
+    cfg = BusConfig.from_env(cell=args.cell, connect=args.router)
+    with Node("simtraffic", cfg, clock=False) as node:
+        traffic = SimTraffic(node, speed=speed, noise=args.noise)
+        signal.signal(signal.SIGTERM, lambda *_: traffic.stop.set())
+        time.sleep(args.settle)
+        counts = traffic.run(args.session_s)
+        time.sleep(0.2)
+    print(json.dumps({"counts": counts, "bytes": traffic.bytes, "elapsed_s": traffic.elapsed_s}), flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# bench phases
+# ---------------------------------------------------------------------------------------------
+def _pct(values: list[float], p: float) -> float:
+    return float(np.percentile(np.asarray(values), p)) if values else float("nan")
+
+
+def _cli(*argv: str) -> list[str]:
+    return [sys.executable, "-m", "pickbus.cli.main", *argv]
+
+
+def _wait_for(path: Path, needle: str, timeout_s: float, proc: subprocess.Popen[bytes] | None = None) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if needle in path.read_text(errors="replace"):
+                return True
+        except OSError:
+            pass
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.05)
+    return False
+
+
+class _Procs:
+    """Child processes of the bench, stopped (SIGTERM, then SIGKILL) at exit."""
+
+    def __init__(self, tmp: Path, env: dict[str, str]) -> None:
+        self.tmp = tmp
+        self.env = env
+        self.procs: list[subprocess.Popen[bytes]] = []
+
+    def start(self, name: str, argv: list[str]) -> tuple[subprocess.Popen[bytes], Path]:
+        log = self.tmp / f"{name}.log"
+        out = open(log, "ab")
+        p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=self.env)
+        self.procs.append(p)
+        return p, log
+
+    def start_piped(self, argv: list[str], name: str) -> subprocess.Popen[bytes]:
+        err = open(self.tmp / f"{name}.log", "ab")
+        p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, env=self.env)
+        self.procs.append(p)
+        return p
+
+    @staticmethod
+    def stop(p: subprocess.Popen[bytes], timeout_s: float = 60.0) -> int:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        return int(p.returncode)
+
+    def close(self) -> None:
+        for p in reversed(self.procs):
+            self.stop(p, 10.0)
+
+
+def _file_counts(path: Path) -> tuple[dict[str, int], dict[str, dict[str, str]]]:
+    """Messages per topic (from the summary) and the metadata records of a recording."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        s = r.get_summary()
+        assert s is not None and s.statistics is not None
+        counts: dict[str, int] = {}
+        for cid, n in s.statistics.channel_message_counts.items():
+            t = s.channels[cid].topic
+            counts[t] = counts.get(t, 0) + n
+        meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+    return counts, meta
+
+
+def _record(procs: _Procs, out: Path, cell: str, name: str, extra: list[str] = ()) -> tuple[subprocess.Popen[bytes], Path]:  # type: ignore[assignment]
+    p, log = procs.start(name, _cli("record", "--cell", cell, "-o", str(out), "--log-format", "json",
+                                     *extra))
+    if not _wait_for(log, '"msg": "recording"', 20.0, p):
+        raise RuntimeError(f"recorder did not start: {log.read_text(errors='replace')[-2000:]}")
+    time.sleep(0.3)
+    return p, log
+
+
+def phase_writer(tmp: Path, seconds: float, frames: list[bytes]) -> dict[str, float]:
+    """The recorder's writer path in-process, fed as fast as it drains."""
+    from pickbus.v1 import camera_pb2, robot_pb2
+
+    from .service import Recorder, RecorderOptions, RecvClock
+
+    rec = Recorder(RecorderOptions(output=tmp / "writer.mcap", cell="bench", block_s=3600.0,
+                                   queue_bytes=256 * 1024 * 1024), RecvClock("wall"))
+    rec.start_metadata()
+    rec.start()
+    img = camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=W, height=H, step=W * 3)
+    img.intrinsics.fx = img.intrinsics.fy = 600.0
+    js = robot_pb2.JointState(position=[0.1] * 7, velocity=[0.0] * 7, effort_ext=[0.0] * 7, position_cmd=[0.1] * 7,
+                              name=[f"panda_joint{i}" for i in range(1, 8)])
+    enc_img = "application/protobuf;pickbus.v1.CameraImage"
+    enc_js = "application/protobuf;pickbus.v1.JointState"
+    nbytes = nmsgs = 0
+    seq = {k: 0 for k in ("ri", "bi", "rj", "bj")}
+    t_end = time.perf_counter() + seconds
+    t0 = time.perf_counter()
+    i = 0
+    while time.perf_counter() < t_end:
+        # per 1/30 s: one image per camera, 2 x 16.7 joint states (1 kHz in total)
+        for arm, k in (("red", "ri"), ("blue", "bi")):
+            seq[k] += 1
+            img.header.seq = seq[k]
+            img.header.stamp_ns = time.time_ns()
+            img.data = frames[i % len(frames)]
+            data = img.SerializeToString()
+            rec.queue.put((f"pickbus/bench/robot/{arm}/camera/image", enc_img, time.time_ns(), data, False),
+                          len(data), 3600.0)
+            nbytes += len(data)
+            nmsgs += 1
+        for _ in range(17):
+            for arm, k in (("red", "rj"), ("blue", "bj")):
+                seq[k] += 1
+                js.header.seq = seq[k]
+                js.header.stamp_ns = time.time_ns()
+                data = js.SerializeToString()
+                rec.queue.put((f"pickbus/bench/robot/{arm}/joint_state", enc_js, time.time_ns(), data, False),
+                              len(data), 3600.0)
+                nbytes += len(data)
+                nmsgs += 1
+        i += 1
+    while len(rec.queue):
+        time.sleep(0.01)
+    stats = rec.close()
+    dt = time.perf_counter() - t0
+    return {"writer_throughput_mb_s": nbytes / dt / 1e6, "writer_throughput_msgs_s": nmsgs / dt,
+            "writer_dropped": float(stats["dropped"]), "writer_derived_dropped": float(stats.get("derived_dropped", 0))}
+
+
+def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, session_s: float, speed: str,
+                  noise: int, record_extra: list[str]) -> dict[str, Any]:
+    """Record a session of the generator; compare published and recorded counts."""
+    out = tmp / f"{name}.mcap"
+    rec, rec_log = _record(procs, out, cell, f"record-{name}", record_extra)
+    pub = procs.start_piped(_cli("bench", "recorder", "--role", "publisher", "--cell", cell, "--router", router,
+                                 "--session-s", str(session_s), "--speed", speed, "--noise", str(noise),
+                                 "--settle", "0.3"), f"publisher-{name}")
+    t0 = time.monotonic()
+    out_bytes, _ = pub.communicate(timeout=session_s * 20 + 120)
+    wall = time.monotonic() - t0
+    lines = [ln for ln in out_bytes.decode().splitlines() if ln.startswith("{")]
+    if not lines:
+        raise RuntimeError(f"publisher failed: {(tmp / f'publisher-{name}.log').read_text()[-2000:]}")
+    pub_res = json.loads(lines[-1])
+    time.sleep(1.0)
+    rc = procs.stop(rec, 120.0)
+    counts, meta = _file_counts(out)
+    published = pub_res["counts"]
+    lost = sum(max(0, n - counts.get(k, 0)) for k, n in published.items())
+    st = meta.get("recorder_stats", {})
+    gaps = int(meta.get("sequence_gaps", {}).get("_total_gaps", "0"))
+    return {"file": out, "rc": rc, "published": sum(published.values()), "published_by_key": published,
+            "recorded": sum(counts.get(k, 0) for k in published), "lost": lost,
+            "dropped": int(st.get("dropped", "0")), "gaps": gaps, "size": out.stat().st_size,
+            "pub_bytes": pub_res["bytes"], "pub_elapsed_s": pub_res["elapsed_s"], "wall_s": wall,
+            "derived_dropped": int(st.get("derived_dropped", "0")), "queue_peak": int(st.get("queue_peak_bytes", "0"))}
+
+
+def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start_s: float, play_s: float) -> dict[str, Any]:
+    """Replay a slice at rate 1 into ``play_cell``; intervals here vs in the file."""
+    import zenoh
+    from mcap.reader import make_reader
+
+    from pickbus.bus.config import BusConfig
+    from pickbus.bus.node import Node
+
+    from .writer import load_types
+
+    load_types()
+    rx: list[tuple[str, int, int]] = []
+    lock = threading.Lock()
+
+    def on(sample: zenoh.Sample) -> None:
+        t = time.perf_counter_ns()
+        from .service import header_fields
+
+        seq, _ = header_fields(sample.payload.to_bytes())
+        with lock:
+            rx.append((str(sample.key_expr), seq, t))
+
+    with Node("bench-rx", BusConfig(cell=play_cell, connect=(router,)), clock=False) as node:
+        sub = node.session.declare_subscriber(f"pickbus/{play_cell}/**", on)
+        time.sleep(0.3)
+        p, log = procs.start("play", _cli("play", str(file), "--cell", play_cell, "--rate", "1", "--start",
+                                          str(start_s), "--end", str(start_s + play_s), "--no-progress",
+                                          "--latch-period", "0", "--log-format", "json"))
+        p.wait(play_s * 4 + 60)
+        time.sleep(0.5)
+        sub.undeclare()
+    # recorded log times of the same slice, in log order
+    with open(file, "rb") as f:
+        r = make_reader(f)
+        s = r.get_summary()
+        assert s is not None and s.statistics is not None
+        t0 = s.statistics.message_start_time
+        lo, hi = t0 + int(start_s * 1e9), t0 + int((start_s + play_s) * 1e9)
+        recorded: dict[tuple[str, int], int] = {}
+        for _schema, ch, m in r.iter_messages(start_time=lo, end_time=hi):
+            if ch.metadata.get("derived") == "true":
+                continue
+            rel = ch.topic.split("/", 2)[2]
+            recorded[(rel, m.sequence)] = m.log_time
+    pairs = []
+    for key, seq, t in rx:
+        rel = key.split("/", 2)[2]
+        lt = recorded.get((rel, seq & 0xFFFFFFFF))
+        if lt is not None:
+            pairs.append((lt, t))
+    pairs.sort()
+    errs = []
+    for (l0, r0), (l1, r1) in zip(pairs, pairs[1:]):
+        errs.append(abs((r1 - r0) - (l1 - l0)) / 1e6)
+    return {"rc": p.returncode, "received": len(rx), "matched": len(pairs), "expected": len(recorded),
+            "err_p50_ms": _pct(errs, 50), "err_p99_ms": _pct(errs, 99), "err_max_ms": max(errs) if errs else float("nan")}
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print a JSON object as the last stdout line")
+    parser.add_argument("--session-s", type=float, default=60.0, help="sim seconds of the full-rate session")
+    parser.add_argument("--speed", default="1", help="sim seconds per wall second in the session ('max' = unpaced)")
+    parser.add_argument("--bus-s", type=float, default=8.0, help="sim seconds of the unpaced throughput phase")
+    parser.add_argument("--writer-s", type=float, default=6.0, help="seconds of the in-process writer phase")
+    parser.add_argument("--play-s", type=float, default=10.0, help="seconds of the session replayed for timing")
+    parser.add_argument("--noise", type=int, default=2, help="image sensor noise amplitude (0 = flattering)")
+    parser.add_argument("--keep", action="store_true", help="keep the recordings and logs (printed path)")
+    parser.add_argument("--tmp", default=None, help="folder for recordings (default: a new temp folder)")
+    parser.add_argument("--skip", nargs="*", default=[], choices=("writer", "bus", "session", "playback"))
+    # the traffic-generator role (used by the bench itself)
+    parser.add_argument("--role", default="bench", choices=("bench", "publisher"), help=argparse.SUPPRESS)
+    parser.add_argument("--cell", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--router", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--settle", type=float, default=0.3, help=argparse.SUPPRESS)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.role == "publisher":
+        return _publisher_main(args)
+    from pickbus.bus.config import free_port
+
+    tmp = Path(args.tmp) if args.tmp else Path(tempfile.mkdtemp(prefix="pickbus-bench-recorder-"))
+    tmp.mkdir(parents=True, exist_ok=True)
+    router = f"tcp/127.0.0.1:{free_port()}"
+    env = dict(os.environ)
+    env.update({"PICKBUS_ROUTER": router, "PICKBUS_LOG_FORMAT": "json"})
+    procs = _Procs(tmp, env)
+    res: dict[str, Any] = {"cores": os.cpu_count(), "image": f"{W}x{H} RGB8", "noise": args.noise}
+    t_start = time.monotonic()
+    ok = True
+    try:
+        rp, rlog = procs.start("router", _cli("router", "--listen", router))
+        time.sleep(0.7)
+        frames = make_frames(8, noise=args.noise)
+        if "writer" not in args.skip:
+            w = phase_writer(tmp, args.writer_s, frames)
+            res.update({k: round(v, 2) for k, v in w.items()})
+            print(f"writer (in-process): {w['writer_throughput_mb_s']:.1f} MB/s, "
+                  f"{w['writer_throughput_msgs_s']:.0f} msg/s, dropped {w['writer_dropped']:.0f}")
+        if "bus" not in args.skip:
+            b = phase_session(procs, tmp, "bus", "benchbus", router, args.bus_s, "max", args.noise, [])
+            mb_s = b["pub_bytes"] / b["pub_elapsed_s"] / 1e6
+            res.update({"throughput_mb_s": round(mb_s, 1),
+                        "throughput_msgs_s": round(b["published"] / b["pub_elapsed_s"], 0),
+                        "throughput_lost": b["lost"], "throughput_dropped": b["dropped"],
+                        "throughput_x_realtime": round(args.bus_s / b["pub_elapsed_s"], 2)})
+            print(f"bus end-to-end (unpaced, {args.bus_s:g} s of traffic in {b['pub_elapsed_s']:.1f} s): "
+                  f"{mb_s:.1f} MB/s, {res['throughput_msgs_s']:.0f} msg/s, "
+                  f"{res['throughput_x_realtime']}x real time, lost {b['lost']}, dropped {b['dropped']}")
+            ok &= b["lost"] == 0
+            if not args.keep:
+                b["file"].unlink(missing_ok=True)
+        if "session" not in args.skip:
+            s = phase_session(procs, tmp, "session", "benchsess", router, args.session_s, args.speed, args.noise, [])
+            minutes = args.session_s / 60.0
+            res.update({"session_s": args.session_s, "session_speed": args.speed,
+                        "session_wall_s": round(s["wall_s"], 1), "session_messages": s["published"],
+                        "session_recorded": s["recorded"], "lost_messages": s["lost"],
+                        "dropped_messages": s["dropped"], "sequence_gaps": s["gaps"],
+                        "derived_dropped": s["derived_dropped"],
+                        "queue_peak_mb": round(s["queue_peak"] / 1e6, 1),
+                        "file_mb": round(s["size"] / 1e6, 1), "file_mb_per_min": round(s["size"] / 1e6 / minutes, 1),
+                        "payload_mb_per_min": round(s["pub_bytes"] / 1e6 / minutes, 1),
+                        "compression_ratio": round(s["pub_bytes"] / max(1, s["size"]), 2)})
+            print(f"session: {args.session_s:g} s sim at speed {args.speed} ({s['wall_s']:.1f} s wall), "
+                  f"{s['published']} published, {s['recorded']} recorded, lost {s['lost']}, dropped {s['dropped']}, "
+                  f"gaps {s['gaps']}, file {res['file_mb']} MB ({res['file_mb_per_min']} MB/min, "
+                  f"ratio {res['compression_ratio']})")
+            ok &= s["lost"] == 0
+            if "playback" not in args.skip:
+                start = min(2.0, args.session_s / 4)
+                play_s = min(args.play_s, max(1.0, args.session_s - start - 0.5))
+                pb = phase_playback(procs, s["file"], "benchplay", router, start, play_s)
+                res.update({"timing_err_p50_ms": round(pb["err_p50_ms"], 3), "timing_err_p99_ms": round(pb["err_p99_ms"], 3),
+                            "timing_err_max_ms": round(pb["err_max_ms"], 3), "playback_s": play_s,
+                            "playback_messages": pb["matched"], "playback_expected": pb["expected"]})
+                print(f"playback at rate 1 ({play_s:g} s, {pb['matched']}/{pb['expected']} messages): interval error "
+                      f"p50 {pb['err_p50_ms']:.3f} ms, p99 {pb['err_p99_ms']:.3f} ms, max {pb['err_max_ms']:.2f} ms")
+            if not args.keep:
+                s["file"].unlink(missing_ok=True)
+    finally:
+        procs.close()
+    res["bench_wall_s"] = round(time.monotonic() - t_start, 1)
+    res["ok"] = bool(ok)
+    if args.keep:
+        print(f"kept: {tmp}")
+    else:
+        for f in tmp.glob("*.mcap"):
+            f.unlink(missing_ok=True)
+    if args.json:
+        print(json.dumps(res))
+    return 0 if ok else 1
