@@ -300,6 +300,11 @@ class SimCell:
                 left -= k
         self._kinematics_stale = n > 0
 
+    def forward(self) -> None:
+        """Recompute all derived quantities (``mj_forward``); call after editing ``data`` directly."""
+        mujoco.mj_forward(self.model, self.data)
+        self._kinematics_stale = False
+
     def _fresh_kinematics(self) -> None:
         """Bring body, site and camera poses in line with qpos (mj_step leaves them one step old)."""
         if self._kinematics_stale:
@@ -380,7 +385,13 @@ class SimCell:
             g = self.model.vis.global_
             if width > g.offwidth or height > g.offheight:
                 raise ConfigError(f"render size {width}x{height} exceeds the offscreen buffer {g.offwidth}x{g.offheight}")
-            r = mujoco.Renderer(self.model, height=height, width=width)
+            try:
+                r = mujoco.Renderer(self.model, height=height, width=width)
+            except mujoco.FatalError as e:
+                raise ConfigError(
+                    f"offscreen rendering unavailable ({e}); set MUJOCO_GL=egl (or osmesa) in the environment, "
+                    f"or import pickbus.bridge.sim.physics before mujoco (MUJOCO_GL is now {os.environ.get('MUJOCO_GL')!r})"
+                ) from e
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                          mujoco.mjtRndFlag.mjRND_SKYBOX):
                 r.scene.flags[flag] = 0

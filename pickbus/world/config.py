@@ -250,6 +250,7 @@ class SimConfig:
     contact_solimp: tuple[float, float, float]  #: (d0, dwidth, width m) of cube and finger contacts
     impratio: float
     cone: str  #: "pyramidal" | "elliptic"
+    render_samples: int  #: offscreen multisampling samples (0 = off)
     block_clearance: float  #: m above the support at spawn
 
 

@@ -138,6 +138,7 @@ def build_spec(
     vis.global_.offwidth = max(world.camera.width, world.overview_camera.width, 1920)
     vis.global_.offheight = max(world.camera.height, world.overview_camera.height, 1080)
     vis.quality.shadowsize = 0
+    vis.quality.offsamples = world.sim.render_samples
     vis.headlight.ambient = [0.35, 0.35, 0.35]
     vis.headlight.diffuse = [0.35, 0.35, 0.35]
     vis.headlight.specular = [0.0, 0.0, 0.0]
