@@ -1,0 +1,468 @@
+"""``pickbus bench perception [--json]``: perception scored against sim truth (in process, no bus).
+
+Detection: for each seed, the arm is driven (IK, then the sim's servos settle) to the viewpoints a
+strategy uses: the spotting pose above its static platform, hover poses above each static block
+(the TCP 15 cm above the block centre as in the report, and the camera centred 10 cm above it),
+and views of the near side of the turntable. Each rendered 800x448 image is processed by the same
+:class:`~pickbus.services.perception.service.PerceptionPipeline` as the service, with ``q`` read
+from the simulated arm. Truth decides which blocks count as "in view": the tag on the block's true
+up face projects fully inside the image, faces the camera, and is unoccluded (a segmentation
+render: >= 95 % of its sample points show the block).
+
+Figures: ``recall`` (detected / in view), position error (median, p95; hover views and all views),
+yaw error modulo 90 deg, top-face and static/dynamic correctness, ``fps`` of the pipeline (decode +
+joint lookup + detect + fuse of RGB8 messages, single thread), and the turntable tracker's angular
+velocity error after 1, 3, 10 s at 0.03, 0.0523, 0.08 rad/s with its 2 s-ahead prediction error.
+Human lines first; with ``--json`` one JSON object is the last line of stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import cv2  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+
+from pickbus.v1 import camera_pb2  # noqa: E402
+from pickbus.world.config import FACES, WorldConfig, load_world  # noqa: E402
+from pickbus.world.tags import T_block_tag, tag_object_points  # noqa: E402
+
+from .blocks import up_face, yaw_error_mod90  # noqa: E402
+from .detector import Intrinsics  # noqa: E402
+from .service import PerceptionPipeline  # noqa: E402
+from .state_buffer import JointStateBuffer  # noqa: E402
+from .tracker import TurntableTracker  # noqa: E402
+
+HELP = "Perception vs sim truth: recall, position/yaw error, top face, fps, turntable omega and prediction."
+
+__all__ = ["HELP", "add_arguments", "run", "SimRig", "View"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _floats(text: str) -> list[float]:
+    return [float(x) for x in text.split(",") if x.strip()]
+
+
+def _ints(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        if "-" in part.strip()[1:]:
+            a, b = part.split("-", 1)
+            out += list(range(int(a), int(b) + 1))
+        elif part.strip():
+            out.append(int(part))
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seeds", type=_ints, default=_ints("0-4"), help="world seeds, e.g. 0-4 or 1,5 (default 0-4)")
+    parser.add_argument("--team", default="blue", choices=("red", "blue"), help="whose arm and camera")
+    parser.add_argument("--speeds", type=_floats, default=_floats("0.03,0.0523,0.08"),
+                        help="turntable speeds to track, rad/s (default 0.03,0.0523,0.08)")
+    parser.add_argument("--track-seconds", type=float, default=10.0, help="tracking duration per speed, s sim")
+    parser.add_argument("--track-rate", type=float, default=10.0, help="camera rate while tracking, Hz sim")
+    parser.add_argument("--track-seed", type=int, default=3, help="world seed of the tracking runs")
+    parser.add_argument("--fps-frames", type=int, default=300, help="frames timed for the processing rate")
+    parser.add_argument("--perturb", action="store_true",
+                        help="apply the hidden perturbation (camera mounting off by up to 1 cm / 2 deg, ...): "
+                             "scores what an uncalibrated camera costs")
+    parser.add_argument("--save-images", default=None, help="folder to write the rendered views (PNG) into")
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _pct(a: list[float], q: float) -> float:
+    return float(np.percentile(a, q)) if a else math.nan
+
+
+def _r(x: float, n: int = 3) -> float | None:
+    return None if not math.isfinite(x) else round(float(x), n)
+
+
+@dataclass
+class View:
+    category: str  # "spot" | "hover" | "turntable"
+    label: str
+    rgb: npt.NDArray[np.uint8]
+    q: FloatArray
+    stamp_ns: int
+    K: Intrinsics
+    truth_base: dict[int, FloatArray]  # block id -> T_base_block
+    visible: set[int]
+
+
+@dataclass
+class _Scores:
+    views: int = 0
+    skipped: int = 0
+    visible: dict[str, int] = field(default_factory=lambda: {"spot": 0, "hover": 0, "turntable": 0})
+    found: dict[str, int] = field(default_factory=lambda: {"spot": 0, "hover": 0, "turntable": 0})
+    pos: dict[str, list[float]] = field(default_factory=lambda: {"spot": [], "hover": [], "turntable": []})
+    yaw: dict[str, list[float]] = field(default_factory=lambda: {"spot": [], "hover": [], "turntable": []})
+    up_ok: int = 0
+    kind_ok: int = 0
+    detections: int = 0
+    gross: int = 0
+    missed: list[str] = field(default_factory=list)
+
+
+class SimRig:
+    """One seeded sim cell with IK-driven viewpoints, for the benchmark and tests (reads truth).
+
+    :meth:`tcp_pose` builds top-down TCP poses, :meth:`move` drives the arm there and lets the
+    servos settle, :meth:`capture` renders the camera together with the truth and the set of blocks
+    whose up face is fully in view. ``perturb`` applies the world's hidden perturbation (camera
+    mounting, platform heights, turntable speed and centre).
+    """
+
+    def __init__(self, world: WorldConfig, seed: int, team: str, perturb: bool = False) -> None:
+        from pickbus.bridge.sim.physics import SimCell
+        from pickbus.services.kinematics.ik import make_solver
+        from pickbus.services.kinematics.panda import PandaModel
+
+        self.world = world
+        self.team = team
+        self.cell = SimCell(world, seed=seed, teams=(team,), perturb=perturb)
+        self.arm = self.cell.arm(team)
+        self.ik = make_solver("production", PandaModel.from_world(world))
+        self.T_base_world = np.linalg.inv(world.T_world_base(team))
+        fx, fy, cx, cy, w, h = self.cell.camera_intrinsics(team)
+        self.K = Intrinsics(w, h, fx, fy, cx, cy)
+        self._seg: mujoco.Renderer | None = None
+        self.cam_offset = world.T_ee_camera[:3, 3]
+
+    def close(self) -> None:
+        if self._seg is not None:
+            self._seg.close()
+        self.cell.close()
+
+    def tcp_pose(self, x: float, y: float, z: float, yaw: float, camera_centred: bool) -> FloatArray:
+        """Top-down ``T_base_tcp`` at (x, y, z), optionally shifted so the camera is above (x, y)."""
+        from pickbus.services.kinematics.poses import top_down_pose
+
+        T = top_down_pose(x, y, z, yaw)
+        if camera_centred:
+            off = T[:3, :3] @ self.cam_offset
+            T[:2, 3] -= off[:2]
+        return T
+
+    def move(self, T_base_tcp: FloatArray, settle_s: float = 2.0) -> bool:
+        r = self.ik.solve(T_base_tcp, self.arm.q())
+        if not r.ok:
+            r = self.ik.solve(T_base_tcp, self.world.panda.q_neutral)
+        if not r.ok:
+            return False
+        self.arm.set_position_target(r.q)
+        dt = self.cell.timestep
+        for _ in range(int(settle_s / dt / 50)):
+            self.cell.step(50)
+            if np.abs(self.arm.q() - r.q).max() < 2e-4 and np.abs(self.arm.dq()).max() < 2e-3:
+                break
+        return True
+
+    def truth_base(self) -> dict[int, FloatArray]:
+        return {b.block_id: self.T_base_world @ b.T_world_block for b in self.cell.truth()}
+
+    def _segmentation(self) -> npt.NDArray[np.int32]:
+        c = self.cell
+        if self._seg is None:
+            self._seg = mujoco.Renderer(c.model, height=self.K.height, width=self.K.width)
+            self._seg.enable_segmentation_rendering()
+        cam = c.arm(self.team).index.camera
+        c.hand_pose_world(self.team)  # brings kinematics up to date
+        self._seg.update_scene(c.data, camera=cam)
+        return np.asarray(self._seg.render()[..., 0], dtype=np.int32)  # geom ids (objtype = geom)
+
+    def visible_top_faces(self, truth_world: dict[int, FloatArray]) -> set[int]:
+        """Blocks whose true up-face tag is fully in view, facing the camera and unoccluded."""
+        c, w = self.cell, self.world
+        T_cw = np.linalg.inv(c.T_world_camera(self.team))
+        seg: npt.NDArray[np.int32] | None = None
+        obj = tag_object_points(w.tags.edge)
+        g = np.linspace(-0.4, 0.4, 5) * w.tags.edge
+        samples = np.array([[x, y, 0.0] for x in g for y in g])
+        out: set[int] = set()
+        for bid, T_wb in truth_world.items():
+            face = FACES.index(up_face(T_wb))
+            T_ct = T_cw @ T_wb @ T_block_tag(face, w.blocks.edge)
+            pts = (T_ct[:3, :3] @ obj.T).T + T_ct[:3, 3]
+            if np.any(pts[:, 2] < 0.03) or float(T_ct[:3, 2] @ T_ct[:3, 3]) >= 0:
+                continue
+            K = self.K
+            uv = pts[:, :2] / pts[:, 2:3] * [K.fx, K.fy] + [K.cx, K.cy]
+            if np.any(uv < 1) or np.any(uv[:, 0] > K.width - 2) or np.any(uv[:, 1] > K.height - 2):
+                continue
+            if seg is None:
+                seg = self._segmentation()
+            sp = (T_ct[:3, :3] @ samples.T).T + T_ct[:3, 3]
+            su = np.round(sp[:, :2] / sp[:, 2:3] * [K.fx, K.fy] + [K.cx, K.cy]).astype(int)
+            hits = seg[su[:, 1], su[:, 0]] == int(c.index.block_geom[bid])
+            if hits.mean() >= 0.95:
+                out.add(bid)
+        return out
+
+    def capture(self, category: str, label: str) -> View:
+        c = self.cell
+        truth_world = {b.block_id: b.T_world_block for b in c.truth()}
+        rgb = np.array(c.render_camera(self.team))
+        return View(category, label, rgb, self.arm.q().copy(), int(round(c.time * 1e9)), self.K,
+                     {k: self.T_base_world @ v for k, v in truth_world.items()}, self.visible_top_faces(truth_world))
+
+
+def _viewpoints(rig: SimRig) -> list[tuple[str, str, FloatArray]]:
+    """(category, label, T_base_tcp) for one seed; hover targets come from the truth of the blocks."""
+    w, team = rig.world, rig.team
+    out: list[tuple[str, str, FloatArray]] = []
+    sp = w.world_to_base(team, [*w.teams[team].static_platform_xy, w.platform.top_z])
+    top = w.platform.top_z + w.blocks.edge / 2
+    out.append(("spot", "spot", rig.tcp_pose(sp[0], sp[1], top + 0.30, 0.0, True)))
+    truth = rig.truth_base()
+    from .blocks import grasp_yaw
+
+    for spec in w.block_specs:
+        if spec.kind != "static" or spec.team != team:
+            continue
+        T = truth[spec.block_id]
+        x, y, z = T[:3, 3]
+        yaw = grasp_yaw(T)
+        out.append(("hover", f"{spec.name}@tcp0.15", rig.tcp_pose(x, y, z + 0.15, yaw, False)))
+        out.append(("hover", f"{spec.name}@cam0.10", rig.tcp_pose(x, y, z + 0.10, yaw, True)))
+    c = w.world_to_base(team, [*w.turntable.centre_xy, w.turntable.top_z])
+    toward = -1.0 if c[1] < 0 else 1.0  # the disk's near side is toward the robot base
+    near_y = c[1] - toward * 0.24
+    yaw_tt = -math.pi / 2 if toward < 0 else math.pi / 2
+    for dx, h in ((0.0, 0.25), (-0.10, 0.22), (0.10, 0.22)):
+        out.append(("turntable", f"turntable dx={dx:+.2f}", rig.tcp_pose(c[0] + dx, near_y, top + h, yaw_tt, True)))
+    return out
+
+
+def _score_view(v: View, pipe: PerceptionPipeline, sc: _Scores, verbose: list[str]) -> None:
+    grey = np.asarray(cv2.cvtColor(v.rgb, cv2.COLOR_RGB2GRAY), dtype=np.uint8)
+    res = pipe.process_grey(grey, v.K, v.q, v.stamp_ns)
+    found = {b.block_id: b for b in res.blocks}
+    sc.views += 1
+    for bid in sorted(v.visible):
+        sc.visible[v.category] += 1
+        if bid in found:
+            sc.found[v.category] += 1
+            b, T = found[bid], v.truth_base[bid]
+            sc.pos[v.category].append(float(np.linalg.norm(b.position - T[:3, 3])) * 1e3)
+            sc.yaw[v.category].append(math.degrees(yaw_error_mod90(b.T_base_block, T)))
+        else:
+            sc.missed.append(f"{v.label}:{pipe.world.block(bid).name}")
+    for bid, b in found.items():
+        T = v.truth_base[bid]
+        sc.detections += 1
+        sc.up_ok += int(b.up_face == up_face(T))
+        kind = pipe.world.block(bid).kind
+        sc.kind_ok += int(b.kind == kind)
+        sc.gross += int(float(np.linalg.norm(b.position - T[:3, 3])) > 0.02)
+    verbose.append(f"  {v.label:28s} visible {len(v.visible)} found {len(set(found) & v.visible)} "
+                   f"(+{len(set(found) - v.visible)} partial) tags {len(res.tags)}")
+
+
+def _fps(views: list[View], pipe: PerceptionPipeline, n: int) -> dict[str, float]:
+    """Single-thread rate of the whole per-image pipeline on RGB8 messages."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        msgs = []
+        states = JointStateBuffer()
+        for i, v in enumerate(views):
+            m = camera_pb2.CameraImage(width=v.K.width, height=v.K.height, step=v.K.width * 3,
+                                       encoding=camera_pb2.CameraImage.RGB8, data=v.rgb.tobytes())
+            m.header.stamp_ns = 1_000_000 * (i + 1)
+            m.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=v.K.width, height=v.K.height, fx=v.K.fx,
+                                                              fy=v.K.fy, cx=v.K.cx, cy=v.K.cy))
+            states.add(m.header.stamp_ns, v.q)
+            msgs.append(m)
+        if not msgs:
+            return {"fps": math.nan}
+        per: list[float] = []
+        for i in range(n):
+            m = msgs[i % len(msgs)]
+            t0 = time.perf_counter()
+            pipe.process(m, states)
+            per.append(time.perf_counter() - t0)
+        total = float(sum(per))
+        return {"fps": n / total, "frame_ms_median": _pct(per, 50) * 1e3, "frame_ms_p95": _pct(per, 95) * 1e3}
+    finally:
+        cv2.setNumThreads(threads)
+
+
+def _tracking(world0: WorldConfig, team: str, speed: float, seed: int, seconds: float, rate: float,
+              log: list[str], perturb: bool = False) -> dict[str, Any]:
+    del world0  # the tracking worlds differ from the detection world only in the turntable speed
+    world = load_world(overrides={"turntable": {"speed": speed}})
+    rig = SimRig(world, seed, team, perturb)
+    try:
+        pipe = PerceptionPipeline(world, team)
+        c = pipe.fuser.turntable_centre_base
+        toward = -1.0 if c[1] < 0 else 1.0
+        top = world.turntable.top_z + world.blocks.edge / 2
+        T = rig.tcp_pose(c[0], c[1] - toward * 0.24, top + 0.25, -math.pi / 2 if toward < 0 else math.pi / 2, True)
+        if not rig.move(T):
+            return {"speed": speed, "error": "no IK for the turntable view"}
+        tr = TurntableTracker(c, world.blocks.edge, radius=world.turntable.radius)
+        cell = rig.cell
+        nstep = max(1, int(round(1.0 / (rate * cell.timestep))))
+        t0 = cell.time
+        marks = [m for m in (1.0, 3.0, 10.0) if m <= seconds + 1e-9]
+        errs: dict[str, float | None] = {}
+        while True:
+            el = cell.time - t0
+            grey = np.asarray(cv2.cvtColor(cell.render_camera(team), cv2.COLOR_RGB2GRAY), dtype=np.uint8)
+            res = pipe.process_grey(grey, rig.K, rig.arm.q(), int(round(cell.time * 1e9)))
+            tr.add(cell.time, res.blocks)
+            while marks and el >= marks[0] - 1e-6:
+                st = tr.state()
+                true = cell.turntable_speed()
+                errs[f"{marks[0]:g}"] = abs(st.omega_rad_s - true) / abs(true) * 100 if st.ok else None
+                marks.pop(0)
+            if el >= seconds - 1e-6:
+                break
+            cell.step(nstep)
+        st = tr.state()
+        true = cell.turntable_speed()
+        t_now = cell.time
+        ids = [b.block_id for _, b in tr.tracked()]
+        preds = {b: tr.predict(b, t_now + 2.0) for b in ids}
+        cell.step(int(round(2.0 / cell.timestep)))
+        truth = rig.truth_base()
+        perr = [float(np.linalg.norm(p.T_base_block[:3, 3] - truth[b][:3, 3])) * 1e3 for b, p in preds.items() if p.ok]
+        out = {"speed": speed, "omega_true": true, "omega_est": st.omega_rad_s, "omega_std": st.omega_std_rad_s,
+               "omega_err_pct": errs, "pred_err_2s_mm_max": max(perr) if perr else None,
+               "pred_err_2s_mm_median": _pct(perr, 50) if perr else None, "blocks_tracked": len(ids),
+               "centre_err_mm": float(np.linalg.norm((st.centre_base - c)[:2])) * 1e3}
+        log.append(f"  speed {speed:.4f} rad/s: omega err 1/3/10 s = "
+                   + " / ".join("-" if errs.get(k) is None else f"{errs[k]:.2f}%" for k in ("1", "3", "10"))
+                   + f"; 2 s prediction error max {out['pred_err_2s_mm_max'] or math.nan:.2f} mm over {len(ids)} blocks")
+        return out
+    finally:
+        rig.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    wall0 = time.monotonic()
+    world = load_world()
+    team = args.team
+    pipe = PerceptionPipeline(world, team)
+    sc = _Scores()
+    views_all: list[View] = []
+    lines: list[str] = []
+    print(f"perception bench: seeds {args.seeds}, team {team}", flush=True)
+    for seed in args.seeds:
+        rig = SimRig(world, seed, team, args.perturb)
+        try:
+            lines.clear()
+            for category, label, T in _viewpoints(rig):
+                if not rig.move(T):
+                    sc.skipped += 1
+                    lines.append(f"  {label:28s} skipped (no IK)")
+                    continue
+                v = rig.capture(category, label)
+                views_all.append(v)
+                _score_view(v, pipe, sc, lines)
+                if args.save_images:
+                    os.makedirs(args.save_images, exist_ok=True)
+                    name = f"seed{seed}_{label.replace(' ', '_').replace('@', '_')}.png"
+                    cv2.imwrite(os.path.join(args.save_images, name), cv2.cvtColor(v.rgb, cv2.COLOR_RGB2BGR))
+        finally:
+            rig.close()
+        print(f"seed {seed}:", flush=True)
+        for ln in lines:
+            print(ln)
+    fps = _fps(views_all, pipe, args.fps_frames)
+    track_lines: list[str] = []
+    tracks = [_tracking(world, team, s, args.track_seed, args.track_seconds, args.track_rate, track_lines,
+                        args.perturb)
+              for s in args.speeds]
+
+    vis = sum(sc.visible.values())
+    fnd = sum(sc.found.values())
+    pos_all = [e for v in sc.pos.values() for e in v]
+    yaw_all = [e for v in sc.yaw.values() for e in v]
+
+    def worst(key: str) -> float | None:
+        vals = [t["omega_err_pct"].get(key) for t in tracks if "omega_err_pct" in t]
+        if not vals or any(v is None for v in vals):
+            return None
+        return max(float(v) for v in vals if v is not None)
+
+    pred_max = [t["pred_err_2s_mm_max"] for t in tracks if t.get("pred_err_2s_mm_max") is not None]
+    result: dict[str, Any] = {
+        "bench": "perception",
+        "seeds": args.seeds,
+        "team": team,
+        "perturb": bool(args.perturb),
+        "views": sc.views,
+        "views_skipped": sc.skipped,
+        "blocks_in_view": vis,
+        "recall": _r(fnd / vis if vis else math.nan, 4),
+        "recall_by_view": {k: _r(sc.found[k] / sc.visible[k], 4) if sc.visible[k] else None for k in sc.visible},
+        "pos_err_median_mm": _r(_pct(sc.pos["hover"], 50)),
+        "pos_err_p95_mm": _r(_pct(sc.pos["hover"], 95)),
+        "pos_err_all_median_mm": _r(_pct(pos_all, 50)),
+        "pos_err_all_p95_mm": _r(_pct(pos_all, 95)),
+        "pos_err_by_view_median_mm": {k: _r(_pct(v, 50)) for k, v in sc.pos.items()},
+        "yaw_err_median_deg": _r(_pct(yaw_all, 50)),
+        "yaw_err_p95_deg": _r(_pct(yaw_all, 95)),
+        "yaw_err_hover_median_deg": _r(_pct(sc.yaw["hover"], 50)),
+        "top_face_correct": _r(sc.up_ok / sc.detections if sc.detections else math.nan, 4),
+        "kind_correct": _r(sc.kind_ok / sc.detections if sc.detections else math.nan, 4),
+        "detections": sc.detections,
+        "gross_errors": sc.gross,
+        "missed": sc.missed,
+        "fps": _r(fps.get("fps", math.nan), 1),
+        "frame_ms_median": _r(fps.get("frame_ms_median", math.nan)),
+        "frame_ms_p95": _r(fps.get("frame_ms_p95", math.nan)),
+        "omega_err_1s_pct": _r(worst("1") or math.nan),
+        "omega_err_3s_pct": _r(worst("3") or math.nan),
+        "omega_err_10s_pct": _r(worst("10") or math.nan),
+        "pred_err_2s_mm": _r(max(pred_max) if pred_max else math.nan),
+        "tracking": tracks,
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+                    "opencv": cv2.__version__, "mujoco": mujoco.__version__, "fps_threads": 1},
+        "wall_s": round(time.monotonic() - wall0, 1),
+    }
+    print("tracking:")
+    for ln in track_lines:
+        print(ln)
+    print(f"recall {result['recall']} ({fnd}/{vis} blocks with the top face in view, {sc.views} views, "
+          f"{sc.skipped} skipped); by view {result['recall_by_view']}")
+    print(f"position error hover median {result['pos_err_median_mm']} mm, p95 {result['pos_err_p95_mm']} mm; "
+          f"all views median {result['pos_err_all_median_mm']} mm, p95 {result['pos_err_all_p95_mm']} mm")
+    print(f"yaw error (mod 90) median {result['yaw_err_median_deg']} deg, p95 {result['yaw_err_p95_deg']} deg; "
+          f"top face correct {result['top_face_correct']}, static/dynamic correct {result['kind_correct']}, "
+          f"gross errors {sc.gross}")
+    print(f"processing {result['fps']} fps single thread (median {result['frame_ms_median']} ms per 800x448 frame)")
+    print(f"omega error worst over speeds: 1 s {result['omega_err_1s_pct']}%, 3 s {result['omega_err_3s_pct']}%, "
+          f"10 s {result['omega_err_10s_pct']}%; 2 s prediction error max {result['pred_err_2s_mm']} mm")
+    print(f"wall {result['wall_s']} s")
+    if sc.missed:
+        print(f"missed: {', '.join(sc.missed)}")
+    if args.json:
+        print(json.dumps(result, default=float), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    _p = argparse.ArgumentParser(prog="pickbus bench perception", description=HELP)
+    add_arguments(_p)
+    sys.exit(run(_p.parse_args()))
