@@ -1,0 +1,462 @@
+"""Perception: detections from rendered sim images vs truth, any face up, joint state at the image
+time, rejection of bad images (library and running service), joint-state history."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import mujoco
+import numpy as np
+import pytest
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.bus.transforms import matrix_from_pose
+from pickbus.errors import BusTimeout
+from pickbus.services.perception import perception_key
+from pickbus.services.perception.bench import SimRig
+from pickbus.services.perception.blocks import grasp_yaw, snap_upright, tilt_rad, up_face, yaw_error_mod90
+from pickbus.services.perception.detector import REJECT_REASONS, ImageRejected, Intrinsics, decode_image
+from pickbus.services.perception.service import CameraCalibration, PerceptionPipeline
+from pickbus.services.perception.state_buffer import JointStateBuffer
+from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2
+from pickbus.world.config import WorldConfig, load_world
+from pickbus.world.layout import quat_from_rpy
+from tests.conftest import proc_env
+from tests.procs import start_proc
+
+TEAM = "blue"
+PKG = Path(__file__).resolve().parent.parent / "services" / "perception"
+
+
+@pytest.fixture(scope="module")
+def world() -> WorldConfig:
+    return load_world()
+
+
+def _image_msg(rgb: np.ndarray, K: Intrinsics, stamp_ns: int, seq: int = 0) -> camera_pb2.CameraImage:
+    h, w = rgb.shape[:2]
+    m = camera_pb2.CameraImage(width=w, height=h, step=w * 3, encoding=camera_pb2.CameraImage.RGB8,
+                               data=np.ascontiguousarray(rgb).tobytes())
+    m.header.stamp_ns = stamp_ns
+    m.header.seq = seq
+    m.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=K.width, height=K.height, fx=K.fx, fy=K.fy,
+                                                      cx=K.cx, cy=K.cy))
+    return m
+
+
+def _spot_pose(rig: SimRig, world: WorldConfig, height: float = 0.30) -> np.ndarray:
+    sp = world.world_to_base(TEAM, [*world.teams[TEAM].static_platform_xy, world.platform.top_z])
+    return rig.tcp_pose(sp[0], sp[1], world.platform.top_z + world.blocks.edge / 2 + height, 0.0, True)
+
+
+@pytest.fixture(scope="module")
+def spot_view(world: WorldConfig) -> Iterator[tuple[SimRig, object]]:
+    """Seed 0, the arm at the spotting pose above the blue static platform: one captured view."""
+    rig = SimRig(world, 0, TEAM)
+    assert rig.move(_spot_pose(rig, world))
+    view = rig.capture("spot", "spot")
+    yield rig, view
+    rig.close()
+
+
+# ----------------------------------------------------------------------------- accuracy vs truth
+
+
+def _check_view(pipe: PerceptionPipeline, view: object, max_err_mm: float = 8.0) -> list[float]:
+    from pickbus.services.perception.bench import View
+
+    assert isinstance(view, View)
+    grey = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY)
+    res = pipe.process_grey(grey, view.K, view.q, view.stamp_ns)
+    found = {b.block_id: b for b in res.blocks}
+    assert view.visible, "the view should show some blocks"
+    assert view.visible <= set(found), f"missed {view.visible - set(found)}"
+    errs = []
+    for bid in view.visible:
+        b, T = found[bid], view.truth_base[bid]
+        err = float(np.linalg.norm(b.position - T[:3, 3])) * 1e3
+        errs.append(err)
+        assert err < max_err_mm, f"{b.name}: {err:.2f} mm"
+        assert math.degrees(yaw_error_mod90(b.T_base_block, T)) < 2.0
+        assert b.up_face == up_face(T)
+        assert b.kind == pipe.world.block(bid).kind
+        assert 0.5 < b.confidence <= 1.0
+    return errs
+
+
+def test_detections_match_truth_spot_and_hover(world: WorldConfig, spot_view: tuple[SimRig, object]) -> None:
+    rig, view = spot_view
+    pipe = PerceptionPipeline(world, TEAM)
+    errs = _check_view(pipe, view)
+    assert len(errs) == 4  # the four blue static blocks, all from the spotting pose
+    # hover 15 cm above one block (TCP straight above, yawed like a grasp), as a strategy does
+    T = rig.truth_base()[4]
+    assert rig.move(rig.tcp_pose(T[0, 3], T[1, 3], T[2, 3] + 0.15, grasp_yaw(T), False))
+    hover = rig.capture("hover", "hover")
+    assert 4 in hover.visible
+    errs = _check_view(pipe, hover, max_err_mm=3.0)
+    assert float(np.median(errs)) <= 3.0
+
+
+def test_turntable_blocks_are_dynamic_by_location(world: WorldConfig) -> None:
+    rig = SimRig(world, 2, TEAM)
+    try:
+        c = world.world_to_base(TEAM, [0.0, 0.0, world.turntable.top_z])
+        T = rig.tcp_pose(c[0], c[1] + 0.24, world.turntable.top_z + 0.28, -math.pi / 2, True)
+        assert rig.move(T)
+        view = rig.capture("turntable", "turntable")
+        pipe = PerceptionPipeline(world, TEAM)
+        _check_view(pipe, view)
+        # classification is by place, not id: the same block id is "static" on the platform
+        fuser = pipe.fuser
+        sp = world.world_to_base(TEAM, [*world.teams[TEAM].static_platform_xy, 0.225])
+        assert fuser.kind_at(sp) == "static" and fuser.kind_at(c + [0.2, 0.1, 0.025]) == "dynamic"
+    finally:
+        rig.close()
+
+
+def test_any_face_up_is_found_and_reported(world: WorldConfig) -> None:
+    """Put the four blue static blocks down with four different faces up; each is found and its up face named."""
+    rig = SimRig(world, 5, TEAM)
+    try:
+        cell = rig.cell
+        rpys = [(0.0, -math.pi / 2, 0.4), (-math.pi / 2, 0.0, 1.1), (math.pi, 0.0, 2.0), (math.pi / 2, 0.0, 2.9)]
+        sp = world.teams[TEAM].static_platform_xy
+        g = world.blocks.static.grid_offset
+        z = world.platform.top_z + world.blocks.edge / 2 + 0.0005
+        expected = {}
+        for k, (spec, rpy) in enumerate(zip([b for b in world.block_specs if b.team == TEAM], rpys)):
+            adr = int(cell.index.block_qpos_adr[spec.block_id])
+            cell.data.qpos[adr:adr + 3] = [sp[0] + (g if k % 2 else -g), sp[1] + (g if k // 2 else -g), z]
+            cell.data.qpos[adr + 3:adr + 7] = quat_from_rpy(*rpy)
+            dof = int(cell.index.block_dof_adr[spec.block_id])
+            cell.data.qvel[dof:dof + 6] = 0.0
+        mujoco.mj_forward(cell.model, cell.data)
+        assert rig.move(_spot_pose(rig, world))
+        view = rig.capture("spot", "faces")
+        for spec in (b for b in world.block_specs if b.team == TEAM):
+            expected[spec.block_id] = up_face(view.truth_base[spec.block_id])
+        assert sorted(expected.values()) == sorted(["+x", "-y", "-z", "+y"])
+        pipe = PerceptionPipeline(world, TEAM)
+        _check_view(pipe, view)
+        res = pipe.process_grey(cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), view.K, view.q)
+        got = {b.block_id: b.up_face for b in res.blocks}
+        assert got == expected
+    finally:
+        rig.close()
+
+
+def test_pose_uses_joint_state_at_image_time(world: WorldConfig) -> None:
+    """Swing the arm while capturing: q interpolated at the image stamp gives the right pose, the
+    latest q (50 ms later) does not."""
+    rig = SimRig(world, 0, TEAM)
+    try:
+        assert rig.move(_spot_pose(rig, world))
+        cell, arm = rig.cell, rig.arm
+        q_goal = arm.q().copy()
+        q_goal[0] += 0.5
+        arm.set_position_target(q_goal)
+        full = JointStateBuffer()
+        sparse = JointStateBuffer()  # every 10th sample (20 ms apart): the image falls in between
+        k = 0
+
+        def record(n: int) -> None:
+            nonlocal k
+            for _ in range(n):
+                cell.step(1)
+                t = int(round(cell.time * 1e9))
+                full.add(t, arm.q())
+                if k % 10 == 0:
+                    sparse.add(t, arm.q())
+                k += 1
+
+        record(65)  # 130 ms: the joint is moving fast
+        stamp = int(round(cell.time * 1e9))
+        dq = float(abs(arm.dq()[0]))
+        view = rig.capture("spot", "moving")
+        record(25)  # the arm goes on moving for 50 ms after the exposure
+        assert dq > 0.5, f"joint 1 should swing fast, got {dq:.2f} rad/s"
+        pipe = PerceptionPipeline(world, TEAM)
+        msg = _image_msg(view.rgb, view.K, stamp)
+        seen = sorted(view.visible)
+        assert seen
+
+        def err_mm(blocks: list) -> float:
+            found = {b.block_id: b for b in blocks}
+            return max(float(np.linalg.norm(found[i].position - view.truth_base[i][:3, 3])) * 1e3 for i in seen)
+
+        at_image = pipe.process(msg, full)
+        interp = pipe.process(msg, sparse)
+        assert interp.interpolated
+        latest = full.latest()
+        assert latest is not None and latest[0] > stamp
+        with_latest = pipe.process_grey(cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), view.K, latest[1], stamp)
+        e_img, e_interp, e_latest = err_mm(at_image.blocks), err_mm(interp.blocks), err_mm(with_latest.blocks)
+        assert e_img < 3.0 and e_interp < 4.0, (e_img, e_interp)
+        assert e_latest > 10.0 and e_latest > 5 * e_img, (e_img, e_latest)
+    finally:
+        rig.close()
+
+
+# ----------------------------------------------------------------------------- rejection (library)
+
+
+def _good_msg(spot_view: tuple[SimRig, object]) -> camera_pb2.CameraImage:
+    _, view = spot_view
+    return _image_msg(view.rgb, view.K, 1_000_000_000)  # type: ignore[attr-defined]
+
+
+def _bad_images(good: camera_pb2.CameraImage) -> dict[str, camera_pb2.CameraImage]:
+    E = camera_pb2.CameraImage
+    out = {}
+    m = E()
+    m.CopyFrom(good)
+    m.ClearField("data")
+    out["empty"] = m
+    m = E()
+    m.CopyFrom(good)
+    m.encoding, m.data = E.JPEG, b"\xff\xd8 this is not a jpeg" * 10
+    out["decode_failed"] = m
+    m = E()
+    m.CopyFrom(good)
+    m.data = good.data[: len(good.data) // 2]
+    out["size_mismatch"] = m
+    m = E()
+    m.CopyFrom(good)
+    m.ClearField("intrinsics")
+    out["missing_intrinsics"] = m
+    m = E()
+    m.CopyFrom(good)
+    m.intrinsics.fx = float("nan")
+    out["bad_intrinsics"] = m
+    m = E()
+    m.CopyFrom(good)
+    m.encoding = E.ENCODING_UNSPECIFIED
+    out["bad_encoding"] = m
+    small = np.zeros((240, 320, 3), np.uint8)
+    m = _image_msg(small, Intrinsics.from_hfov(320, 240, 78.0), good.header.stamp_ns)
+    out["unexpected_size"] = m
+    return out
+
+
+def test_bad_images_rejected_with_reason(world: WorldConfig, spot_view: tuple[SimRig, object]) -> None:
+    good = _good_msg(spot_view)
+    size = (world.camera.width, world.camera.height)
+    grey, K = decode_image(good, expected_size=size)
+    assert grey.shape == (448, 800) and K.fx > 400
+    bad = _bad_images(good)
+    assert set(bad) == set(REJECT_REASONS)
+    for reason, msg in bad.items():
+        with pytest.raises(ImageRejected) as ei:
+            decode_image(msg, expected_size=size)
+        assert ei.value.reason == reason, (reason, str(ei.value))
+        assert ei.value.message
+    # intrinsics from a calibration file replace missing ones; a size that disagrees with them is refused
+    K2 = Intrinsics(800, 448, 612.0, 612.0, 406.0, 240.0)
+    decode_image(bad["missing_intrinsics"], intrinsics=K2, expected_size=size)
+    with pytest.raises(ImageRejected, match="size_mismatch"):
+        decode_image(bad["unexpected_size"], intrinsics=K2)
+    # JPEG and PNG decode too
+    for ext, enc in ((".jpg", camera_pb2.CameraImage.JPEG), (".png", camera_pb2.CameraImage.PNG)):
+        m = camera_pb2.CameraImage()
+        m.CopyFrom(good)
+        m.encoding, m.data = enc, cv2.imencode(ext, grey)[1].tobytes()
+        assert decode_image(m)[0].shape == (448, 800)
+
+
+def test_no_joint_state_is_a_rejection(world: WorldConfig, spot_view: tuple[SimRig, object]) -> None:
+    pipe = PerceptionPipeline(world, TEAM)
+    good = _good_msg(spot_view)
+    with pytest.raises(ImageRejected, match="no_joint_state"):
+        pipe.process(good, JointStateBuffer())
+    old = JointStateBuffer()
+    old.add(good.header.stamp_ns - 500_000_000, np.zeros(7))
+    with pytest.raises(ImageRejected, match="joint_state_not_yet"):
+        pipe.process(good, old)
+
+
+def test_calibration_file(tmp_path: Path, world: WorldConfig) -> None:
+    p = tmp_path / "cal.yaml"
+    p.write_text("intrinsics: {width: 640, height: 480, fx: 612.0, fy: 611.0, cx: 320.5, cy: 240.2}\n"
+                 "T_ee_camera: [[0,-1,0,0.05],[1,0,0,0],[0,0,1,-0.05],[0,0,0,1]]\n")
+    c = CameraCalibration.from_file(p, world)
+    assert c.intrinsics is not None and c.intrinsics.fx == 612.0 and c.expected_size == (640, 480)
+    assert c.T_ee_camera[2, 3] == pytest.approx(-0.05)
+    p.write_text("T_ee_camera: [[1,1,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n")
+    with pytest.raises(Exception, match="rigid"):
+        CameraCalibration.from_file(p, world)
+    p.write_text("lens: 3\n")
+    with pytest.raises(Exception, match="unknown key"):
+        CameraCalibration.from_file(p, world)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def test_joint_state_buffer_interpolates_and_refuses() -> None:
+    b = JointStateBuffer(dof=2, capacity=8, max_extrapolation_s=0.01, max_gap_s=0.1)
+    assert b.at(0).reason == "no_joint_state"
+    for i in range(10):  # wraps the ring
+        assert b.add(i * 2_000_000, [i, -i])
+    r = b.at(15_000_000)  # between 14 and 16 ms
+    assert r.ok and r.interpolated and np.allclose(r.q, [7.5, -7.5])
+    assert b.at(0).ok and b.at(-10_000_000).reason == "joint_state_too_old"  # oldest kept: 4 ms
+    assert b.at(18_000_000 + 5_000_000).ok  # held within 10 ms
+    assert b.at(18_000_000 + 50_000_000).reason == "joint_state_not_yet"
+    assert not b.add(1_000_000 * 17, [0, 0]) and b.out_of_order == 1
+    assert not b.add(20_000_000, [math.nan, 0]) and b.bad_samples == 1
+    b.add(300_000_000, [100, 100])
+    assert b.at(200_000_000).reason == "joint_state_gap"
+    b.add(2_000_000_000, [0, 0])
+    b.add(1, [0, 0])  # time went back by > 1 s: a restarted clock clears the history
+    assert b.resets == 1 and len(b) == 1
+
+
+def test_upright_snap_and_yaw_helpers() -> None:
+    from pickbus.world.layout import rot_from_rpy
+
+    R = rot_from_rpy(math.pi / 2, 0.0, 0.3)
+    assert up_face(R) == "+y" and tilt_rad(R) < 1e-6
+    tilted = rot_from_rpy(math.pi / 2 + 0.05, 0.03, 0.3)
+    S = snap_upright(tilted)
+    assert tilt_rad(S) < 1e-6 and np.allclose(S @ S.T, np.eye(3))
+    assert math.degrees(yaw_error_mod90(S, R)) < 3.5
+    assert abs(grasp_yaw(rot_from_rpy(0, 0, 0.3 + math.pi / 2)) - 0.3) < 1e-9
+
+
+def _code_tokens(path: Path) -> set[str]:
+    """Names, attributes, imports and non-docstring string constants of a module."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    docs = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                docs.add(id(first.value))
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name):
+            out.add(node.id)
+        elif isinstance(node, ast.Attribute):
+            out.add(node.attr)
+        elif isinstance(node, ast.alias):
+            out.add(node.name)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
+            out.add(node.value)
+    return out
+
+
+def test_perception_never_reads_truth() -> None:
+    """Only the benchmark may read sim truth: no other perception module refers to it in code."""
+    for f in PKG.glob("*.py"):
+        if f.name == "bench.py":
+            continue
+        for tok in _code_tokens(f):
+            for needle in ("sim_truth", "SimTruth", "sim/truth", "sim_pb2", "truth", "physics"):
+                assert needle not in tok, f"{f.name} refers to {tok!r}"
+
+
+# ----------------------------------------------------------------------------- the running service
+
+
+def _status(sub: object, want: dict[str, int], timeout_s: float = 8.0) -> dict[str, int]:
+    deadline = time.monotonic() + timeout_s
+    counts: dict[str, int] = {}
+    while time.monotonic() < deadline:
+        m = sub.latest()  # type: ignore[attr-defined]
+        if m is not None:
+            counts = {c.name: c.value for c in m.counters}
+            if all(counts.get(k, 0) >= v for k, v in want.items()):
+                return counts
+        time.sleep(0.1)
+    raise AssertionError(f"status counters {counts} never reached {want}")
+
+
+def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: tuple[SimRig, object],
+                                                    world: WorldConfig) -> None:
+    _, view = spot_view
+    proc = start_proc("perception", [sys.executable, "-m", "pickbus.services.perception.service", "--arm", TEAM,
+                                     "--debug-rate", "100"], env=proc_env(bus))
+    try:
+        with Node("perception-test", bus, clock=False) as node:
+            c = node.cell
+            pub_img = node.publisher(keys.key("camera_image", c, arm=TEAM), camera_pb2.CameraImage)
+            pub_js = node.publisher(keys.key("joint_state", c, arm=TEAM), robot_pb2.JointState)
+            raw = node.session.declare_publisher(keys.key("camera_image", c, arm=TEAM))
+            sub_det = node.subscribe(keys.key("detections", c, arm=TEAM), perception_pb2.BlockDetections)
+            sub_status = node.subscribe(keys.key("service_status", c, service=f"perception-{TEAM}"),
+                                        common_pb2.ServiceStatus)
+            from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+            sub_dbg = node.subscribe(perception_key(c, TEAM, "debug_image"), CompressedImage)
+            deadline = time.monotonic() + 30
+            while f"perception-{TEAM}" not in node.live_services(0.5):
+                assert proc.alive(), proc.log()
+                assert time.monotonic() < deadline, "service did not come up"
+            stamp = 5_000_000_000
+
+            def send_good(stamp_ns: int, seq: int) -> perception_pb2.BlockDetections:
+                end = time.monotonic() + 10
+                while time.monotonic() < end:
+                    for dt in (-4_000_000, -2_000_000, 0, 2_000_000):  # until the service listens
+                        js = robot_pb2.JointState(position=view.q.tolist())  # type: ignore[attr-defined]
+                        js.header.stamp_ns = stamp_ns + dt
+                        pub_js.put(js)
+                    pub_img.put(_image_msg(view.rgb, view.K, stamp_ns, seq))  # type: ignore[attr-defined]
+                    try:
+                        while True:
+                            d = sub_det.recv(timeout_s=1.0)
+                            if d.header.stamp_ns == stamp_ns:
+                                return d
+                    except BusTimeout:
+                        continue
+                raise AssertionError(f"no detections for stamp {stamp_ns}\n{proc.log()[-3000:]}")
+
+            det = send_good(stamp, 1)
+            assert det.header.frame_id == f"{TEAM}/panda_link0"
+            got = {d.block_id: d for d in det.detections}
+            for bid in view.visible:  # type: ignore[attr-defined]
+                name = world.block(bid).name
+                assert name in got
+                T = matrix_from_pose(got[name].pose)
+                assert np.linalg.norm(T[:3, 3] - view.truth_base[bid][:3, 3]) < 0.008  # type: ignore[attr-defined]
+                assert got[name].kind == perception_pb2.STATIC and got[name].image_stamp_ns == stamp
+                assert got[name].up_face == up_face(view.truth_base[bid])  # type: ignore[attr-defined]
+            dbg = sub_dbg.wait_latest(5.0)
+            assert dbg.format == "jpeg" and cv2.imdecode(np.frombuffer(dbg.data, np.uint8), cv2.IMREAD_COLOR) is not None
+
+            # garbage: every rejection reason, plus bytes that are not a CameraImage at all
+            for i, (reason, msg) in enumerate(_bad_images(_good_msg(spot_view)).items()):
+                msg.header.stamp_ns = stamp + (i + 1) * 10_000_000
+                pub_img.put(msg)
+                time.sleep(0.15)
+            raw.put(b"\x00\x01garbage", encoding="application/protobuf;pickbus.v1.CameraImage")
+            raw.put(b"not even protobuf", encoding="text/plain")
+            want = {f"rejected_{r}": 1 for r in REJECT_REASONS}
+            counts = _status(sub_status, want)
+            assert counts["rejected"] >= len(REJECT_REASONS)
+            assert counts.get("decode_error", 0) + counts.get("bad_encoding", 0) >= 2
+            assert sub_status.latest().last_error  # type: ignore[union-attr]
+            assert proc.alive(), proc.log()
+            # still serving after the garbage
+            det2 = send_good(stamp + 1_000_000_000, 2)
+            assert len(det2.detections) >= 4
+            # predictions: unknown names and untracked blocks are refused with a reason
+            q = perception_key(c, TEAM, "predict")
+            r = node.query(q, perception_pb2.PredictRequest(block_id="no_such_block"), perception_pb2.PredictResponse)
+            assert not r.ok and "unknown block" in r.message
+            r = node.query(q, perception_pb2.PredictRequest(block_id="dynamic_2"), perception_pb2.PredictResponse)
+            assert not r.ok and "not tracked" in r.message
+    finally:
+        assert proc.stop() == 0, proc.log()
