@@ -10,7 +10,6 @@ Frame stack returned by :func:`fk_frames`, index -> frame:
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -47,8 +46,14 @@ class _Consts(NamedTuple):
     T_7_flange: F64  # (4, 4)
 
 
-@lru_cache(maxsize=16)
 def _consts(model: PandaModel) -> _Consts:
+    k: _Consts | None = model.derived.get("fk")
+    if k is None:
+        k = model.derived["fk"] = _build_consts(model)
+    return k
+
+
+def _build_consts(model: PandaModel) -> _Consts:
     A = np.zeros((DOF, 4, 4))
     B = np.zeros((DOF, 4, 4))
     K = np.zeros((DOF, 4, 4))
@@ -92,9 +97,65 @@ def fk_frames(q: ArrayLike, model: PandaModel = DEFAULT_MODEL) -> F64:
     return out
 
 
+def _scalar_consts(model: PandaModel) -> tuple[tuple[tuple[int, float, float], ...], tuple[float, ...]]:
+    """Per joint (alpha code: 0 / +1 / -1 for 0 / +pi/2 / -pi/2, a, d), or () when another alpha
+    appears; plus T_7_tcp row-major (12 floats)."""
+    k = model.derived.get("fk_scalar")
+    if k is None:
+        k = model.derived["fk_scalar"] = _build_scalar_consts(model)
+    return k
+
+
+def _build_scalar_consts(model: PandaModel) -> tuple[tuple[tuple[int, float, float], ...], tuple[float, ...]]:
+    rows: list[tuple[int, float, float]] = []
+    for alpha, a, d in zip(model.dh_alpha, model.dh_a, model.dh_d):
+        for code, val in ((0, 0.0), (1, math.pi / 2), (-1, -math.pi / 2)):
+            if abs(alpha - val) < 1e-12:
+                rows.append((code, a, d))
+                break
+        else:
+            return (), ()
+    return tuple(rows), tuple(_consts(model).T_7_tcp[:3].ravel().tolist())
+
+
+def _fk_tcp_scalar(q: list[float], model: PandaModel) -> F64 | None:
+    """TCP pose of one configuration in plain floats (~2x faster than numpy for a single q):
+    RotX(+-pi/2) only permutes and negates columns, so each joint costs a few multiplies."""
+    joints, tool = _scalar_consts(model)
+    if not joints:
+        return None
+    r0, r1, r2 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]  # columns of R_base_i
+    p = [0.0, 0.0, 0.0]
+    for (code, a, d), th in zip(joints, q):
+        if a:
+            p = [p[0] + a * r0[0], p[1] + a * r0[1], p[2] + a * r0[2]]
+        if code == 1:  # R RotX(+pi/2) = [r0, r2, -r1]
+            r1, r2 = r2, [-r1[0], -r1[1], -r1[2]]
+        elif code == -1:  # R RotX(-pi/2) = [r0, -r2, r1]
+            r1, r2 = [-r2[0], -r2[1], -r2[2]], r1
+        c, s = math.cos(th), math.sin(th)
+        r0, r1 = ([c * r0[0] + s * r1[0], c * r0[1] + s * r1[1], c * r0[2] + s * r1[2]],
+                  [c * r1[0] - s * r0[0], c * r1[1] - s * r0[1], c * r1[2] - s * r0[2]])
+        if d:
+            p = [p[0] + d * r2[0], p[1] + d * r2[1], p[2] + d * r2[2]]
+    t00, t01, t02, t0, t10, t11, t12, t1, t20, t21, t22, t2 = tool
+    out = np.empty((4, 4))
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    for i in range(3):
+        a0, a1, a2 = r0[i], r1[i], r2[i]
+        out[i] = (a0 * t00 + a1 * t10 + a2 * t20, a0 * t01 + a1 * t11 + a2 * t21,
+                  a0 * t02 + a1 * t12 + a2 * t22, a0 * t0 + a1 * t1 + a2 * t2 + p[i])
+    return out
+
+
 def fk_tcp(q: ArrayLike, model: PandaModel = DEFAULT_MODEL) -> F64:
     """``T_base_tcp``: (4, 4) for q (7,), (N, 4, 4) for q (N, 7)."""
-    return fk_frames(q, model)[..., TCP, :, :]
+    qa = np.asarray(q, dtype=np.float64)
+    if qa.shape == (DOF,):
+        T = _fk_tcp_scalar(qa.tolist(), model)
+        if T is not None:
+            return T
+    return fk_frames(qa, model)[..., TCP, :, :]
 
 
 def fk_flange(q: ArrayLike, model: PandaModel = DEFAULT_MODEL) -> F64:

@@ -332,101 +332,150 @@ def analytic_ik(T_base_flange: F64, q7: ArrayLike, q1_singular: float = 0.0,
     return out.reshape(G, 8, DOF)
 
 
-def _analytic_branch(T_base_flange: F64, q7: float, branch: int, q1_singular: float,
-                     model: PandaModel) -> list[float] | None:
-    """Scalar twin of :func:`analytic_ik` for one q7 and one branch (fast for a single point):
-    joint angles (7 floats, rad) or None when this branch has no real solution."""
-    a, d = model.dh_a, model.dh_d
-    a3, a4, a7, d3, d5 = a[3], a[4], a[6], d[2], d[4]
+class _Frame(NamedTuple):
+    """Scalars of one target used by the scalar closed form: link7 axes and origin, base frame."""
+
+    r: tuple[float, float, float, float, float, float, float, float, float]  # R row-major
+    o7: tuple[float, float, float]
+
+
+def _frame(T_base_flange: F64, model: PandaModel) -> _Frame:
     (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = T_base_flange[:3].tolist()
     fd = model.flange_d_m
-    c7, s7 = math.cos(q7), math.sin(q7)
-    x6 = (c7 * r00 - s7 * r01, c7 * r10 - s7 * r11, c7 * r20 - s7 * r21)
-    z6 = (s7 * r00 + c7 * r01, s7 * r10 + c7 * r11, s7 * r20 + c7 * r21)
-    y6 = (-r02, -r12, -r22)
-    v = (a7 * x6[0] - (px - fd * r02), a7 * x6[1] - (py - fd * r12), a7 * x6[2] + d[0] - (pz - fd * r22))
-    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    K0 = a3 * a3 + d3 * d3 + a4 * a4 + d5 * d5
+    return _Frame((r00, r01, r02, r10, r11, r12, r20, r21, r22), (px - fd * r02, py - fd * r12, pz - fd * r22))
+
+
+def _cf_consts(model: PandaModel) -> tuple[float, ...]:
+    """(a3, a4, a7, d1, d3, d5, K0, Rk, phi, q6_lower): |shoulder - wrist|^2 = K0 + Rk cos(q4 - phi)."""
+    k = model.derived.get("ik_cf")
+    if k is None:
+        k = model.derived["ik_cf"] = _build_cf_consts(model)
+    return k
+
+
+def _build_cf_consts(model: PandaModel) -> tuple[float, ...]:
+    a, d = model.dh_a, model.dh_d
+    a3, a4, a7, d1, d3, d5 = a[3], a[4], a[6], d[0], d[2], d[4]
     Kc, Ks = 2 * (a3 * a4 + d3 * d5), 2 * (d3 * a4 - a3 * d5)
-    x = (vv - K0) / math.hypot(Kc, Ks)
+    K0 = a3 * a3 + d3 * d3 + a4 * a4 + d5 * d5
+    return (a3, a4, a7, d1, d3, d5, K0, math.hypot(Kc, Ks), math.atan2(Ks, Kc), model.q_lower[5])
+
+
+def _closed_form_q7(F: _Frame, q7: float, q1_singular: float, model: PandaModel,
+                    only: int = -1) -> list[list[float] | None]:
+    """Scalar twin of :func:`analytic_ik` at one q7: the 8 branches (joint lists, rad, or None
+    without a real solution), or just branch ``only`` (a one-element list) if ``only >= 0``."""
+    a3, a4, a7, d1, d3, d5, K0, Rk, phi, lo6 = _cf_consts(model)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = F.r
+    c7, s7 = math.cos(q7), math.sin(q7)
+    x60, x61, x62 = c7 * r00 - s7 * r01, c7 * r10 - s7 * r11, c7 * r20 - s7 * r21
+    z60, z61, z62 = s7 * r00 + c7 * r01, s7 * r10 + c7 * r11, s7 * r20 + c7 * r21
+    y60, y61, y62 = -r02, -r12, -r22
+    v0, v1, v2 = a7 * x60 - F.o7[0], a7 * x61 - F.o7[1], a7 * x62 + d1 - F.o7[2]
+    n = 8 if only < 0 else 1
+    x = (v0 * v0 + v1 * v1 + v2 * v2 - K0) / Rk
     if not -1.0 <= x <= 1.0:
-        return None
+        return [None] * n
     ac4 = math.acos(x)
-    q4 = math.atan2(Ks, Kc) + (ac4 if branch & 4 else -ac4)
-    if q4 < -math.pi:
-        q4 += 2 * math.pi
-    c4, s4 = math.cos(q4), math.sin(q4)
-    vx4 = -a3 * c4 - d3 * s4 - a4
-    k = a3 * s4 - d3 * c4 - d5
-    v6x = v[0] * x6[0] + v[1] * x6[1] + v[2] * x6[2]
-    v6y = v[0] * y6[0] + v[1] * y6[1] + v[2] * y6[2]
+    v6x = v0 * x60 + v1 * x61 + v2 * x62
+    v6y = v0 * y60 + v1 * y61 + v2 * y62
     rho = math.hypot(v6x, v6y)
-    if rho == 0.0 or not -1.0 <= k / rho <= 1.0:
-        return None
-    ac6 = math.acos(k / rho)
-    q6 = math.atan2(v6x, v6y) + (ac6 if branch & 2 else -ac6)
-    if q6 > math.pi:
-        q6 -= 2 * math.pi
-    elif q6 < -math.pi:
-        q6 += 2 * math.pi
-    if q6 < model.q_lower[5]:
-        q6 += 2 * math.pi
-    s6, c6 = math.sin(q6), math.cos(q6)
-    y4 = [s6 * x6[i] + c6 * y6[i] for i in range(3)]
-    x4 = [(v[i] - k * y4[i]) / vx4 for i in range(3)]
-    w = [c6 * x6[i] - s6 * y6[i] for i in range(3)]
-    q5 = math.atan2(x4[0] * z6[0] + x4[1] * z6[1] + x4[2] * z6[2],
-                    x4[0] * w[0] + x4[1] * w[1] + x4[2] * w[2])
-    z4z = x4[0] * y4[1] - x4[1] * y4[0]
-    x3z = c4 * x4[2] - s4 * y4[2]
-    z3 = [s4 * x4[i] + c4 * y4[i] for i in range(3)]
-    q2 = math.acos(max(-1.0, min(1.0, z3[2])))
-    if math.sin(q2) < 1e-9:
-        q1 = q1_singular
-        q3 = math.atan2(c4 * x4[1] - s4 * y4[1], c4 * x4[0] - s4 * y4[0]) - q1
-        q3 = (q3 + math.pi) % (2 * math.pi) - math.pi
-    else:
-        q1 = math.atan2(z3[1], z3[0])
-        q3 = math.atan2(-z4z, -x3z)
-        if branch & 1:
-            q2, q1, q3 = -q2, q1 - math.copysign(math.pi, q1), q3 - math.copysign(math.pi, q3)
-    return [q1, q2, q3, q4, q5, q6, q7]
+    psi = math.atan2(v6x, v6y)
+    out: list[list[float] | None] = []
+    for e in (0, 1):
+        if only >= 0 and (only >> 2) != e:
+            continue
+        q4 = phi + (ac4 if e else -ac4)
+        if q4 < -math.pi:
+            q4 += 2 * math.pi
+        c4, s4 = math.cos(q4), math.sin(q4)
+        vx4 = -a3 * c4 - d3 * s4 - a4
+        k = a3 * s4 - d3 * c4 - d5
+        if rho == 0.0 or not -1.0 <= k / rho <= 1.0:
+            out += [None] * (4 if only < 0 else 1)
+            continue
+        ac6 = math.acos(k / rho)
+        for w in (0, 1):
+            if only >= 0 and ((only >> 1) & 1) != w:
+                continue
+            q6 = psi + (ac6 if w else -ac6)
+            if q6 > math.pi:
+                q6 -= 2 * math.pi
+            elif q6 < -math.pi:
+                q6 += 2 * math.pi
+            if q6 < lo6:
+                q6 += 2 * math.pi
+            s6, c6 = math.sin(q6), math.cos(q6)
+            y40, y41, y42 = s6 * x60 + c6 * y60, s6 * x61 + c6 * y61, s6 * x62 + c6 * y62
+            x40, x41, x42 = (v0 - k * y40) / vx4, (v1 - k * y41) / vx4, (v2 - k * y42) / vx4
+            q5 = math.atan2(x40 * z60 + x41 * z61 + x42 * z62,
+                            x40 * (c6 * x60 - s6 * y60) + x41 * (c6 * x61 - s6 * y61)
+                            + x42 * (c6 * x62 - s6 * y62))
+            z30, z31, z32 = s4 * x40 + c4 * y40, s4 * x41 + c4 * y41, s4 * x42 + c4 * y42
+            q2 = math.acos(max(-1.0, min(1.0, z32)))
+            if math.sin(q2) < 1e-9:  # upper arm vertical: only q1 + q3 is determined
+                q1 = q1_singular
+                q3 = math.atan2(c4 * x41 - s4 * y41, c4 * x40 - s4 * y40) - q1
+                q3 = (q3 + math.pi) % (2 * math.pi) - math.pi
+                sol = [q1, q2, q3, q4, q5, q6, q7]
+                flip = sol
+            else:
+                q1 = math.atan2(z31, z30)
+                q3 = math.atan2(-(x40 * y41 - x41 * y40), -(c4 * x42 - s4 * y42))
+                sol = [q1, q2, q3, q4, q5, q6, q7]
+                flip = [q1 - math.copysign(math.pi, q1), -q2, q3 - math.copysign(math.pi, q3), q4, q5, q6, q7]
+            if only < 0:
+                out.append(sol)
+                out.append(flip)
+            else:
+                out.append(flip if only & 1 else sol)
+    return out
 
 
 class ProductionIK(IKSolver):
-    """Closed-form IK swept over q7 and refined, then damped least squares as a fallback.
+    """Closed-form IK with q7 as the free parameter, optimised; damped least squares fallback.
 
     Selection cost of a candidate q inside the limits (lower is better):
     ``|q - seed|^2 + w_center * sum(((q - center) / half_range)^2)
     + w_margin * sum(max(0, 1 - dist_to_limit / margin_rad)^2)``.
-    ``n_q7``: coarse sweep size (plus the seed's own q7); the best branch is refined by
-    ``refine_rounds`` parabolic steps in q7. Fallback when no candidate is inside the limits:
-    ``dense_q7`` sweep, then DLS from the seed and ``restarts`` random configurations within
-    ``timeout_s``. Tolerances: 1e-6 m, 1e-5 rad (the closed form is ~1e-12).
+
+    1. Seed-local search (scalar, ~tens of us): the 8 branches at one q7; on the best
+       one, a bracketed parabolic line search in q7, starting from the seed's q7 turned by the
+       target's yaw about the tool axis. Accepted if it finds an interior minimum with joints
+       1-6 within ``local_max_rad`` of the seed.
+    2. Otherwise a global sweep: all branches at ``n_q7`` values of q7 (vectorised), the best
+       refined by ``refine_rounds`` parabolic steps; ``dense_q7`` values if nothing was inside
+       the limits.
+    3. Otherwise DLS from the seed and ``restarts`` random configurations within ``timeout_s``.
+    Tolerances: 1e-6 m, 1e-5 rad (the closed form reaches ~1e-12).
     """
 
     name = "production"
 
-    def __init__(self, model: PandaModel = DEFAULT_MODEL, *, n_q7: int = 24, refine_rounds: int = 2,
+    def __init__(self, model: PandaModel = DEFAULT_MODEL, *, n_q7: int = 48, refine_rounds: int = 4,
                  dense_q7: int = 720, w_center: float = 0.05, w_margin: float = 1.0,
-                 margin_rad: float = 0.05, restarts: int = 12, dls_iters: int = 60,
-                 pos_tol_m: float = 1e-6, rot_tol_rad: float = 1e-5, timeout_s: float = 0.05,
-                 rng_seed: int = 0) -> None:
+                 margin_rad: float = 0.05, local: bool = True, local_max_rad: float = 1.5,
+                 restarts: int = 12, dls_iters: int = 60, pos_tol_m: float = 1e-6,
+                 rot_tol_rad: float = 1e-5, timeout_s: float = 0.05, rng_seed: int = 0) -> None:
         super().__init__(model, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad, timeout_s=timeout_s)
         self.analytic = _is_panda_structure(model)
         lo7, hi7 = model.q_lower[6], model.q_upper[6]
-        n = max(3, int(n_q7))
-        self._grid = np.linspace(lo7, hi7, n + 2)[1:-1]
-        self._h = float(self._grid[1] - self._grid[0])
-        self._dense = np.linspace(lo7, hi7, max(3, int(dense_q7)))
+        inset = 1e-4  # keep the swept q7 strictly inside its limits
+        self._grid = np.linspace(lo7 + inset, hi7 - inset, max(3, int(n_q7)))
+        self._dense = np.linspace(lo7 + inset, hi7 - inset, max(3, int(dense_q7)))
         self.refine_rounds = int(refine_rounds)
         self.w_center, self.w_margin, self.margin_rad = float(w_center), float(w_margin), float(margin_rad)
+        self.local, self.local_max_rad = bool(local), float(local_max_rad)
         self.restarts, self.dls_iters = int(restarts), int(dls_iters)
         self._rng = np.random.default_rng(rng_seed)
         half = (model.upper - model.lower) / 2
         self._wc = self.w_center / (half * half)  # (7,) centering weight per joint
         self._quad = 1.0 + self._wc  # cost = Q^2 @ quad - Q @ lin(seed) + const(seed)
         self._wm = np.full(DOF, self.w_margin)
+        mr = self.margin_rad
+        self._inv_margin = 1.0 / mr
+        self._joint_consts = tuple((lo, hi, c, wc, lo + mr, hi - mr) for lo, hi, c, wc in zip(
+            model.q_lower, model.q_upper, model.center.tolist(), self._wc.tolist()))
 
     # -- scoring ------------------------------------------------------------------------------
     def _costs(self, Q: F64, seed: F64) -> F64:
@@ -442,77 +491,143 @@ class ProductionIK(IKSolver):
         cost[bad] = np.inf
         return cost
 
-    def _cost1(self, q: list[float], seed: F64) -> float:
-        m = self.model
-        lo, hi, c, wc, sd = m.q_lower, m.q_upper, m.center, self._wc, seed
+    def _cost1(self, q: list[float] | None, seed: list[float]) -> float:
+        """Selection cost of one candidate (scalar twin of :meth:`_costs`)."""
+        if q is None:
+            return math.inf
         total = 0.0
-        for j in range(DOF):
-            x = q[j]
-            if not lo[j] <= x <= hi[j]:
-                return math.inf
-            p = max(0.0, 1.0 - min(x - lo[j], hi[j] - x) / self.margin_rad)
-            total += (x - sd[j]) ** 2 + wc[j] * (x - c[j]) ** 2 + self.w_margin * p * p
+        for x, s, (lo, hi, c, wc, lo_m, hi_m) in zip(q, seed, self._joint_consts):
+            if x < lo_m:  # inside the margin band near a limit (or beyond it)
+                if x < lo:
+                    return math.inf
+                p = (lo_m - x) * self._inv_margin
+                total += self.w_margin * p * p
+            elif x > hi_m:
+                if x > hi:
+                    return math.inf
+                p = (x - hi_m) * self._inv_margin
+                total += self.w_margin * p * p
+            total += (x - s) * (x - s) + wc * (x - c) * (x - c)
         return total
 
-    # -- closed-form search ---------------------------------------------------------------------
+    # -- seed-local search -----------------------------------------------------------------------
+    def _line_search(self, F: _Frame, seed: list[float], b: int, xb: float, fb: float,
+                     qb: list[float] | None, h: float, rounds: int
+                     ) -> tuple[list[float] | None, float, int, bool]:
+        """Minimise the cost over q7 on branch ``b`` from (xb, fb, qb): walk downhill with a
+        doubling step until bracketed, then successive parabolic interpolation.
+        Returns (best q, its cost, evaluations, whether an interior minimum was bracketed)."""
+        m = self.model
+        lo7, hi7 = m.q_lower[6], m.q_upper[6]
+
+        def f(x: float) -> tuple[float, list[float] | None]:
+            if not lo7 <= x <= hi7:
+                return math.inf, None
+            q = _closed_form_q7(F, x, seed[0], m, b)[0]
+            return self._cost1(q, seed), q
+
+        xa, xc = xb - h, xb + h
+        (fa, qa), (fc, qc) = f(xa), f(xc)
+        evals = 2
+        for _ in range(4):
+            if fa >= fb and fc >= fb:
+                break
+            h *= 2.0
+            if fa < fc:
+                xc, fc, qc, xb, fb, qb = xb, fb, qb, xa, fa, qa
+                xa = xb - h
+                fa, qa = f(xa)
+            else:
+                xa, fa, qa, xb, fb, qb = xb, fb, qb, xc, fc, qc
+                xc = xb + h
+                fc, qc = f(xc)
+            evals += 1
+        if not (fa >= fb and fc >= fb and math.isfinite(fa) and math.isfinite(fc)):
+            return qb, fb, evals, False
+        for _ in range(rounds):
+            p, r = (xb - xa) * (fb - fc), (xb - xc) * (fb - fa)
+            den = 2.0 * (p - r)
+            if den == 0.0:
+                break
+            x = xb - ((xb - xa) * p - (xb - xc) * r) / den
+            if not xa < x < xc or abs(x - xb) < 1e-6:
+                break
+            fx, qx = f(x)
+            evals += 1
+            if fx < fb:
+                if x < xb:
+                    xc, fc, xb, fb, qb = xb, fb, x, fx, qx
+                else:
+                    xa, fa, xb, fb, qb = xb, fb, x, fx, qx
+            elif x < xb:
+                xa, fa = x, fx
+            else:
+                xc, fc = x, fx
+        return qb, fb, evals, True
+
+    def _start_q7(self, seed: F64, T_tcp: F64) -> float:
+        """The seed's q7 turned so that the seed's TCP, rotated about its own z, best matches the
+        target's yaw (a good start when the target yaw differs a lot from the seed's)."""
+        m = self.model
+        M = fk_tcp(seed, m)[:3, :3].T @ T_tcp[:3, :3]
+        q7 = float(seed[6]) + math.atan2(float(M[1, 0] - M[0, 1]), float(M[0, 0] + M[1, 1]))
+        lo7, hi7 = m.q_lower[6], m.q_upper[6]
+        q7 = q7 - 2 * math.pi if q7 > hi7 else q7 + 2 * math.pi if q7 < lo7 else q7
+        return min(max(q7, lo7 + 1e-3), hi7 - 1e-3)
+
+    def _local(self, F: _Frame, seed: list[float], seed_a: F64, T_tcp: F64) -> tuple[list[float] | None, int]:
+        """Seed-local closed-form search: (solution or None, evaluations). Starts at the seed's
+        q7, or at :meth:`_start_q7` when no branch there is inside the limits."""
+        q7_start = seed[6]
+        cands = _closed_form_q7(F, q7_start, seed[0], self.model)
+        costs = [self._cost1(q, seed) for q in cands]
+        fb = min(costs)
+        evals = 1
+        if not math.isfinite(fb):
+            q7_start = self._start_q7(seed_a, T_tcp)
+            cands = _closed_form_q7(F, q7_start, seed[0], self.model)
+            costs = [self._cost1(q, seed) for q in cands]
+            fb = min(costs)
+            evals += 1
+            if not math.isfinite(fb):
+                return None, evals
+        b = costs.index(fb)
+        qb, fb, n, bracketed = self._line_search(F, seed, b, q7_start, fb, cands[b], 0.15, 4)
+        evals += n
+        if not bracketed or qb is None or \
+                max(abs(x - s) for x, s in zip(qb[:6], seed[:6])) > self.local_max_rad:
+            return None, evals  # minimum at a limit, or far from the seed: sweep globally
+        return qb, evals
+
+    # -- global sweep ------------------------------------------------------------------------------
     def _sweep(self, T_flange: F64, q7s: F64, seed: F64) -> tuple[F64, F64, bool]:
         """(candidates (G, 8, 7), costs (G, 8), any real solution) over ``q7s``."""
         Q = analytic_ik(T_flange, q7s, float(seed[0]), self.model)
         cost = self._costs(Q.reshape(-1, DOF), seed).reshape(Q.shape[0], 8)
         return Q, cost, bool(np.isfinite(Q[:, :, 3]).any())
 
-    def _refine(self, T_flange: F64, q7s: F64, cost: F64, g: int, b: int, q: list[float],
-                c: float, seed: F64) -> tuple[list[float], float]:
-        """Successive parabolic interpolation of the cost in q7 on branch ``b``, starting from the
-        bracket (g-1, g, g+1) of the sweep; one closed-form evaluation per round."""
-        if not 0 < g < q7s.size - 2:  # needs two grid neighbours (the last entry is the seed's q7)
-            return q, c
-        xa, xb, xc = float(q7s[g - 1]), float(q7s[g]), float(q7s[g + 1])
-        fa, fb, fc = float(cost[g - 1, b]), c, float(cost[g + 1, b])
-        for _ in range(self.refine_rounds):
-            if not (math.isfinite(fa) and math.isfinite(fc)):
-                break
-            p, r = (xb - xa) * (fb - fc), (xb - xc) * (fb - fa)
-            den = 2.0 * (p - r)
-            if den == 0.0:
-                break
-            x = xb - ((xb - xa) * p - (xb - xc) * r) / den
-            if not xa < x < xc or abs(x - xb) < 1e-7:
-                break
-            qn = _analytic_branch(T_flange, x, b, float(seed[0]), self.model)
-            fx = self._cost1(qn, seed) if qn is not None else math.inf
-            if fx < fb and qn is not None:
-                q, c = qn, fx
-                if x < xb:
-                    xa, xb, xc, fa, fb, fc = xa, x, xb, fa, fx, fb
-                else:
-                    xa, xb, xc, fa, fb, fc = xb, x, xc, fb, fx, fc
-            elif x < xb:
-                xa, fa = x, fx
-            else:
-                xc, fc = x, fx
-        return q, c
-
-    def _closed_form(self, T_flange: F64, seed: F64) -> tuple[F64 | None, bool, int]:
-        """Best closed-form solution (or None), whether any real solution exists, evaluations."""
+    def _global(self, T_flange: F64, F: _Frame, seed: F64) -> tuple[F64 | None, bool, int]:
+        """Best swept solution (or None), whether a real solution exists, evaluations."""
         q7s = np.append(self._grid, seed[6])
         Q, cost, real = self._sweep(T_flange, q7s, seed)
         evals = q7s.size
-        i = int(cost.argmin())
-        g, b = divmod(i, 8)
+        g, b = divmod(int(cost.argmin()), 8)
         if not math.isfinite(float(cost[g, b])):
             q7s = self._dense
             Q, cost, r2 = self._sweep(T_flange, q7s, seed)
             evals += q7s.size
             real = real or r2
-            i = int(cost.argmin())
-            g, b = divmod(i, 8)
+            g, b = divmod(int(cost.argmin()), 8)
             if not math.isfinite(float(cost[g, b])):
+                if not real:  # is the pose reachable with q7 outside its limits?
+                    Qw = analytic_ik(T_flange, np.linspace(-math.pi, math.pi, 721), float(seed[0]), self.model)
+                    evals += 721
+                    real = bool(np.isfinite(Qw[:, :, 3]).any())
                 return None, real, evals
-        elif g == q7s.size - 1:  # the seed's own q7 won: no grid neighbours to refine with
-            return Q[g, b].copy(), real, evals
-        q, c = self._refine(T_flange, q7s, cost, g, b, Q[g, b].tolist(), float(cost[g, b]), seed)
-        return np.array(q), real, evals + self.refine_rounds
+        h = float(q7s[1] - q7s[0]) / 2
+        q, _, n, _ = self._line_search(F, seed.tolist(), b, float(q7s[g]), float(cost[g, b]), Q[g, b].tolist(),
+                                       h, self.refine_rounds)
+        return (np.array(q) if q is not None else Q[g, b].copy()), real, evals + n
 
     def solve_fixed_q7(self, T_base_tcp_target: ArrayLike, q7: float, q_seed: ArrayLike) -> IKResult:
         """Closed-form solution with q7 held at ``q7`` (rad) on the branch closest to ``q_seed``
@@ -526,17 +641,22 @@ class ProductionIK(IKSolver):
                     and bool(np.isfinite(seed).all()) and math.isfinite(q7)):
                 return self.solve(T, q_seed)
             m = self.model
-            Q = analytic_ik(T @ m.T_tcp_flange, np.array([float(q7)]), float(seed[0]), m)[0]
-            with np.errstate(invalid="ignore"):
-                inside = ((Q >= m.lower) & (Q <= m.upper)).all(axis=1)
-            if not inside.any():
+            F = _frame(T @ m.T_tcp_flange, m)
+            sl = seed.tolist()
+            best, best_d = None, math.inf
+            for q in _closed_form_q7(F, float(q7), sl[0], m):
+                if q is None or not all(lo <= x <= hi for x, lo, hi in zip(q, m.q_lower, m.q_upper)):
+                    continue
+                dd = sum((x - s) * (x - s) for x, s in zip(q, sl))
+                if dd < best_d:
+                    best, best_d = q, dd
+            if best is None:
                 return self.solve(T, q_seed)
-            dist = np.where(inside, np.nan_to_num(((Q - seed) ** 2).sum(axis=1), nan=np.inf), np.inf)
-            q = Q[int(dist.argmin())].copy()
-            perr, rerr = pose_error(fk_tcp(q, m), T)
+            qa = np.array(best)
+            perr, rerr = pose_error(fk_tcp(qa, m), T)
             if perr > self.pos_tol_m or rerr > self.rot_tol_rad:
                 return self.solve(T, q_seed)
-            return IKResult(True, IKCode.OK, q, perr, rerr, 1, time.perf_counter() - t0, "")
+            return IKResult(True, IKCode.OK, qa, perr, rerr, 1, time.perf_counter() - t0, "")
         except Exception as exc:  # noqa: BLE001 - never raise
             return IKResult(False, IKCode.INTERNAL_ERROR, _nan_q(), math.nan, math.nan, 0,
                             time.perf_counter() - t0, f"internal error: {type(exc).__name__}: {exc}")
@@ -565,18 +685,28 @@ class ProductionIK(IKSolver):
                 lam = min(lam * 4.0, 1.0)
         return q, err, self.dls_iters
 
+    def _verified(self, q: F64, T_tcp: F64, iters: int, msg: str = "") -> _Attempt | None:
+        perr, rerr = pose_error(fk_tcp(q, self.model), T_tcp)
+        if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
+            return _Attempt(IKCode.OK, q, iters, msg, (perr, rerr))
+        return None
+
     def _solve(self, T_tcp: F64, T_flange: F64, seed: F64, deadline: float) -> _Attempt:
         m = self.model
         real, iters = True, 0
         if self.analytic:
-            q, real, iters = self._closed_form(T_flange, seed)
-            if q is not None:
-                perr, rerr = pose_error(fk_tcp(q, m), T_tcp)
-                if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
-                    return _Attempt(IKCode.OK, q, iters, "", (perr, rerr))
+            F = _frame(T_flange, m)
+            if self.local:
+                ql, iters = self._local(F, seed.tolist(), seed, T_tcp)
+                if ql is not None and (att := self._verified(np.array(ql), T_tcp, iters)) is not None:
+                    return att
+            q, real, n = self._global(T_flange, F, seed)
+            iters += n
+            if q is not None and (att := self._verified(q, T_tcp, iters)) is not None:
+                return att
             if not real:
-                return _Attempt(IKCode.UNREACHABLE, seed, iters,
-                                "no solution at any q7, even ignoring the joint limits")
+                return _Attempt(IKCode.UNREACHABLE, seed, iters, "outside the workspace: no solution "
+                                "at any q7 in [-pi, pi], even ignoring the joint limits")
         best_q, best_err = seed, math.inf
         starts: Sequence[F64] = [seed] + [self._rng.uniform(m.lower, m.upper) for _ in range(self.restarts)]
         for q0 in starts:
@@ -584,9 +714,8 @@ class ProductionIK(IKSolver):
                 break
             q, err, n = self._dls(T_tcp, q0, deadline)
             iters += n
-            perr, rerr = pose_error(fk_tcp(q, m), T_tcp)
-            if perr <= self.pos_tol_m and rerr <= self.rot_tol_rad:
-                return _Attempt(IKCode.OK, q, iters, "solved by the DLS fallback", (perr, rerr))
+            if (att := self._verified(q, T_tcp, iters, "solved by the DLS fallback")) is not None:
+                return att
             if err < best_err:
                 best_q, best_err = q, err
         if not self.analytic and time.perf_counter() > deadline:

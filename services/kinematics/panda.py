@@ -66,6 +66,12 @@ class PandaModel:
         if any(lo >= hi for lo, hi in zip(self.q_lower, self.q_upper)):
             raise ValueError("PandaModel: every q_lower must be < q_upper")
 
+    @cached_property
+    def derived(self) -> dict[str, Any]:
+        """Per-model cache for derived constants of other modules (the model is frozen, so they
+        never go stale; an attribute lookup is much cheaper than hashing the dataclass)."""
+        return {}
+
     # numpy views (cached; the dataclass is frozen so they never go stale)
     @cached_property
     def lower(self) -> NDArray[np.float64]:

@@ -118,13 +118,18 @@ def check_pose(T: object, tol: float = ORTHO_TOL) -> PoseCheck:
         return PoseCheck(PoseIssue.WRONG_SHAPE, f"pose is not a numeric array: {exc}")
     if arr.shape != (4, 4):
         return PoseCheck(PoseIssue.WRONG_SHAPE, f"pose must be 4x4, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    rows = arr.tolist()
+    if not all(map(math.isfinite, rows[0] + rows[1] + rows[2] + rows[3])):
         return PoseCheck(PoseIssue.NOT_FINITE, "pose is not finite (NaN or inf)")
-    if np.max(np.abs(arr[3] - (0.0, 0.0, 0.0, 1.0))) > tol:
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
+    if abs(last[0]) > tol or abs(last[1]) > tol or abs(last[2]) > tol or abs(last[3] - 1.0) > tol:
         return PoseCheck(PoseIssue.NON_ORTHONORMAL, "pose bottom row is not [0, 0, 0, 1]")
-    R = arr[:3, :3]
-    dev = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if dev > tol or np.linalg.det(R) <= 0:
+    # R^T R - I, column by column (python floats: much faster than numpy on a 3x3)
+    dev = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+              abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h),
+              abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if dev > tol or det <= 0.0:
         return PoseCheck(PoseIssue.NON_ORTHONORMAL,
                          f"rotation is not orthonormal with det +1 (max |R^T R - I| = {dev:.3g})")
     return PoseCheck(PoseIssue.OK, "")
@@ -132,16 +137,17 @@ def check_pose(T: object, tol: float = ORTHO_TOL) -> PoseCheck:
 
 def rotation_angle(Ra: ArrayLike, Rb: ArrayLike) -> float:
     """Angle (rad, [0, pi]) of the rotation taking ``Ra`` to ``Rb`` (both (3, 3)); accurate near 0."""
-    D = np.asarray(Ra, dtype=np.float64) - np.asarray(Rb, dtype=np.float64)
-    chord = math.sqrt(float(np.sum(D * D))) / (2.0 * math.sqrt(2.0))
+    D = (np.asarray(Ra, dtype=np.float64) - np.asarray(Rb, dtype=np.float64)).ravel().tolist()
+    chord = math.sqrt(sum(x * x for x in D)) / (2.0 * math.sqrt(2.0))
     return 2.0 * math.asin(min(1.0, chord))
 
 
 def pose_error(Ta: ArrayLike, Tb: ArrayLike) -> tuple[float, float]:
     """(position error m, rotation error rad) between two poses (4, 4)."""
-    A = np.asarray(Ta, dtype=np.float64)
-    B = np.asarray(Tb, dtype=np.float64)
-    return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), rotation_angle(A[:3, :3], B[:3, :3])
+    D = (np.asarray(Ta, dtype=np.float64)[:3] - np.asarray(Tb, dtype=np.float64)[:3]).tolist()
+    (a, b, c, x), (d, e, f, y), (g, h, i, z) = D
+    chord = math.sqrt(a * a + b * b + c * c + d * d + e * e + f * f + g * g + h * h + i * i)
+    return math.sqrt(x * x + y * y + z * z), 2.0 * math.asin(min(1.0, chord / (2.0 * math.sqrt(2.0))))
 
 
 def quat_to_matrix(q_xyzw: Sequence[float]) -> F64:
