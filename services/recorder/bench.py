@@ -433,7 +433,7 @@ def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start
         t0 = s.statistics.message_start_time
         lo, hi = t0 + int(start_s * 1e9), t0 + int((start_s + play_s) * 1e9)
         recorded: dict[tuple[str, int], int] = {}
-        for _schema, ch, m in r.iter_messages(start_time=lo, end_time=hi):
+        for _schema, ch, m in r.iter_messages(starting_at=lo, ending_at=hi):
             if ch.metadata.get("derived") == "true":
                 continue
             rel = ch.topic.split("/", 2)[2]

@@ -1,0 +1,617 @@
+"""``pickbus play FILE.mcap``: replay a recording onto the bus.
+
+Messages are published raw, with the recorded Zenoh encoding (``application/protobuf;<type>``),
+so typed subscribers accept them, and with their recorded headers (seq, stamps) untouched. The
+replay follows the recorded log times: message *i* goes out at ``start + (log_i - log_0) / rate``
+on the wall clock (``--rate 0`` or ``max``: as fast as the bus takes them; congestion control BLOCK
+everywhere, so nothing is dropped). A reader thread decompresses ahead into a bounded queue; the
+publishing thread sleeps until each deadline (timer slack 1 us, a short spin for the last 150 us).
+
+* ``--topics GLOB...``: only keys matching a glob (``*`` = one chunk, ``**`` = any; a glob not
+  starting with ``pickbus/`` means ``pickbus/*/<glob>``).
+* ``--start S`` / ``--end E``: the window, in seconds from the first recorded message.
+* ``--clock``: publish the bus clock from the recording: the recorded ``pickbus/<cell>/clock``
+  messages are replayed in place, or, if the file has none, a Clock carrying the recording's log
+  time is published at ``--clock-hz``. Without ``--clock`` the recorded clock is not replayed.
+* ``--replace SERVICE...``: do not replay keys whose service chunk (``pickbus/<cell>/<service>/...``)
+  is one of these, so a live instance of that service can produce them from the replayed inputs.
+* Latched keys (channel metadata ``latched=true``, set by the recorder from its ``--latched``
+  globs, or a ``--latched`` glob here): the player keeps the latest value of each, publishes the last
+  one recorded before ``--start`` at the start, re-publishes the latest every ``--latch-period`` s
+  (so a subscriber that joins late gets it within that period), and answers Zenoh queries on those
+  keys with the latest value (``session.get(key)`` gets it at once).
+* The target cell is ``--cell`` / ``PICKBUS_CELL`` if given, else the recorded cell: the second
+  chunk of every key is rewritten to it.
+
+A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import ctypes
+import fnmatch
+import os
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Iterator
+
+import zenoh
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel
+
+from pickbus.log import kv
+from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.v1 import common_pb2
+
+from .service import DEFAULT_LATCHED
+
+__all__ = ["HELP", "add_arguments", "run", "Player", "PlayOptions", "PlayStats", "glob_match", "parse_rate"]
+
+HELP = "Replay an MCAP recording onto the bus (original timing x --rate, --clock, --replace SERVICE)."
+
+_SPIN_NS = 150_000
+_FRAME = struct.Struct("<HQI")  # reader child -> player: channel id, log time, payload length
+
+
+def reader_child(argv: list[str]) -> int:
+    """The reader process: ``FILE LO HI CIDS`` -> framed (channel id, log time, data) on stdout, in
+    log-time order, for the channels ``CIDS`` (comma-separated) with ``LO <= log time <= HI``."""
+    path, lo, hi, cids_text = argv[0], int(argv[1]), int(argv[2]), argv[3]
+    cids = {int(c) for c in cids_text.split(",") if c}
+    out = sys.stdout.buffer
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None:
+                return 2
+            topics = sorted({summary.channels[c].topic for c in cids if c in summary.channels})
+            for _schema, ch, m in reader.iter_messages(topics=topics, starting_at=lo, ending_at=hi,
+                                                       log_time_order=True):
+                if ch.id in cids:
+                    out.write(_FRAME.pack(ch.id, m.log_time, len(m.data)))
+                    out.write(m.data)
+        out.flush()
+    except (BrokenPipeError, KeyboardInterrupt):
+        return 0
+    return 0
+
+
+def parse_rate(text: str) -> float:
+    """``"1"`` -> 1.0; ``"max"`` or ``"0"`` -> 0.0 (as fast as possible)."""
+    if str(text).lower() in ("max", "inf", "0", "0.0"):
+        return 0.0
+    r = float(text)
+    if r < 0:
+        raise argparse.ArgumentTypeError("rate must be >= 0 (0 or 'max' = as fast as possible)")
+    return r
+
+
+def glob_match(key: str, pattern: str) -> bool:
+    """Zenoh-style glob: ``*`` matches one chunk, ``**`` any number of chunks; a pattern that does
+    not start with ``pickbus/`` is taken relative to the cell (``pickbus/*/<pattern>``)."""
+    if not pattern.startswith("pickbus/") and not pattern.startswith("**"):
+        pattern = "pickbus/*/" + pattern
+    try:
+        return bool(zenoh.KeyExpr(pattern).includes(zenoh.KeyExpr(key)))
+    except Exception:
+        return fnmatch.fnmatchcase(key, pattern)
+
+
+def _set_timer_slack(ns: int = 1000) -> None:
+    """Ask Linux for precise sleeps (default timer slack is 50 us); harmless elsewhere."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(29, ns, 0, 0, 0)  # PR_SET_TIMERSLACK
+    except Exception:
+        pass
+
+
+@dataclass
+class PlayOptions:
+    file: Path
+    rate: float = 1.0
+    loop: bool = False
+    topics: tuple[str, ...] = ()
+    start_s: float = 0.0
+    end_s: float | None = None
+    clock: bool = False
+    clock_hz: float = 100.0
+    replace: tuple[str, ...] = ()
+    latched: tuple[str, ...] = DEFAULT_LATCHED
+    latch_period_s: float = 1.0
+    progress: str = "auto"
+    delay_s: float = 0.5
+    cell: str | None = None
+
+
+@dataclass
+class PlayStats:
+    published: int = 0
+    bytes: int = 0
+    loops: int = 0
+    latched_republished: int = 0
+    late_ns: collections.deque[int] = field(default_factory=lambda: collections.deque(maxlen=200_000))
+    per_topic: collections.Counter[str] = field(default_factory=collections.Counter)
+
+    def lateness_ms(self, p: float) -> float:
+        if not self.late_ns:
+            return 0.0
+        s = sorted(self.late_ns)
+        return s[min(len(s) - 1, int(p / 100 * len(s)))] / 1e6
+
+
+@dataclass
+class _Out:
+    topic: str          # remapped key
+    encoding: str
+    pub: Any            # zenoh.Publisher
+    latched: bool
+
+
+class Player:
+    """Plans and runs a replay on a Zenoh session (see the module docstring)."""
+
+    def __init__(self, opts: PlayOptions, log: Any) -> None:
+        self.opts = opts
+        self.log = log
+        self.stats = PlayStats()
+        self._f: IO[bytes] = open(opts.file, "rb")
+        try:
+            self.reader = make_reader(self._f)
+            summary = self.reader.get_summary()
+        except (McapError, Exception) as exc:
+            self._f.close()
+            raise ValueError(f"{opts.file}: not a readable, indexed MCAP file ({exc}); if the recording was cut off, "
+                             f"run `pickbus mcap recover {opts.file} FIXED.mcap`") from None
+        if summary is None or summary.statistics is None:
+            self._f.close()
+            raise ValueError(f"{opts.file} has no summary; run `pickbus mcap recover {opts.file} FIXED.mcap`")
+        self.summary = summary
+        self.metadata = {m.name: dict(m.metadata) for m in self.reader.iter_metadata()}
+        self.recorded_cell = self.metadata.get("pickbus", {}).get("cell") or self._cell_from_topics()
+        self.cell = opts.cell or self.recorded_cell or "default"
+        st = summary.statistics
+        self.t_first = st.message_start_time
+        self.t_last = st.message_end_time
+        self.lo = self.t_first + int(opts.start_s * 1e9)
+        self.hi = self.t_last if opts.end_s is None else min(self.t_last, self.t_first + int(opts.end_s * 1e9))
+        self.selected: dict[int, Channel] = {}
+        self.skipped: dict[str, str] = {}
+        self.clock_channel: int | None = None
+        for cid, ch in sorted(summary.channels.items()):
+            why = self._skip_reason(ch)
+            if why:
+                self.skipped[ch.topic] = why
+            else:
+                self.selected[cid] = ch
+            if self._is_clock(ch.topic):
+                self.clock_channel = cid
+        self.synth_clock = opts.clock and self.clock_channel is None
+        self.outs: dict[int, _Out] = {}
+        self.latest: dict[int, bytes] = {}
+        self._queryables: list[Any] = []
+        self._stop = threading.Event()
+
+    # -- planning ----------------------------------------------------------------------------------
+    def _cell_from_topics(self) -> str:
+        for ch in self.summary.channels.values():
+            parts = ch.topic.split("/")
+            if len(parts) > 2 and parts[0] == "pickbus":
+                return parts[1]
+        return ""
+
+    def _is_clock(self, topic: str) -> bool:
+        parts = topic.split("/")
+        return len(parts) == 3 and parts[0] == "pickbus" and parts[2] == "clock"
+
+    def remap(self, topic: str) -> str:
+        parts = topic.split("/")
+        if len(parts) > 2 and parts[0] == "pickbus":
+            parts[1] = self.cell
+        return "/".join(parts)
+
+    def _skip_reason(self, ch: Channel) -> str:
+        if ch.metadata.get("derived") == "true" or ch.topic.startswith("foxglove/"):
+            return "derived"
+        parts = ch.topic.split("/")
+        if parts[0] != "pickbus" or len(parts) < 3:
+            return "not a bus key"
+        if self._is_clock(ch.topic):
+            return "" if self.opts.clock else "clock (use --clock)"
+        if parts[2] in self.opts.replace:
+            return f"replaced ({parts[2]})"
+        if self.opts.topics and not any(glob_match(ch.topic, g) or glob_match(self.remap(ch.topic), g)
+                                        for g in self.opts.topics):
+            return "not in --topics"
+        return ""
+
+    def _encoding(self, ch: Channel) -> str:
+        enc = ch.metadata.get("zenoh_encoding")
+        if enc:
+            return enc
+        if ch.message_encoding == "protobuf" and ch.schema_id in self.summary.schemas:
+            return f"application/protobuf;{self.summary.schemas[ch.schema_id].name}"
+        return ch.message_encoding or "zenoh/bytes"
+
+    def _is_latched(self, ch: Channel) -> bool:
+        return ch.metadata.get("latched") == "true" or any(
+            fnmatch.fnmatchcase(ch.topic, g.replace("**", "*")) or
+            fnmatch.fnmatchcase(self.remap(ch.topic), g.replace("**", "*")) for g in self.opts.latched)
+
+    def counts(self) -> dict[str, int]:
+        assert self.summary.statistics is not None
+        counts = self.summary.statistics.channel_message_counts
+        return {ch.topic: counts.get(cid, 0) for cid, ch in self.selected.items()}
+
+    # -- bus endpoints -----------------------------------------------------------------------------
+    def declare(self, session: zenoh.Session) -> None:
+        for cid, ch in self.selected.items():
+            topic = self.remap(ch.topic)
+            enc = self._encoding(ch)
+            pub = session.declare_publisher(topic, encoding=zenoh.Encoding(enc),
+                                            congestion_control=zenoh.CongestionControl.BLOCK)
+            out = _Out(topic, enc, pub, self._is_latched(ch))
+            self.outs[cid] = out
+            if out.latched:
+                self._queryables.append(session.declare_queryable(topic, self._answer(cid)))
+
+    def _answer(self, cid: int) -> Any:
+        def on_query(q: zenoh.Query) -> None:
+            data = self.latest.get(cid)
+            if data is not None:
+                out = self.outs[cid]
+                q.reply(out.topic, data, encoding=zenoh.Encoding(out.encoding))
+        return on_query
+
+    def undeclare(self) -> None:
+        for q in self._queryables:
+            try:
+                q.undeclare()
+            except Exception:
+                pass
+        for o in self.outs.values():
+            try:
+                o.pub.undeclare()
+            except Exception:
+                pass
+
+    def close(self) -> None:
+        self._f.close()
+
+    # -- running -----------------------------------------------------------------------------------
+    def _messages(self, lo: int, hi: int, channels: set[int]) -> Iterator[tuple[int, int, bytes]]:
+        topics = sorted({self.summary.channels[c].topic for c in channels})
+        if not topics:
+            return
+        for _schema, ch, m in self.reader.iter_messages(topics=topics, starting_at=lo, ending_at=hi,
+                                                        log_time_order=True):
+            if ch.id in channels:
+                yield ch.id, m.log_time, m.data
+
+    def _prime_latched(self) -> None:
+        """The last recorded value before the window of every latched key, published at start."""
+        latched = {cid for cid, o in self.outs.items() if o.latched}
+        if not latched or self.lo <= self.t_first:
+            return
+        for cid, _t, data in self._messages(self.t_first, self.lo - 1, latched):
+            self.latest[cid] = data
+        for cid, data in self.latest.items():
+            self.outs[cid].pub.put(data)
+
+    def _latch_loop(self) -> None:
+        period = self.opts.latch_period_s
+        while not self._stop.wait(period):
+            for cid, data in list(self.latest.items()):
+                try:
+                    self.outs[cid].pub.put(data)
+                    self.stats.latched_republished += 1
+                except Exception:
+                    pass
+
+    def _reader(self, q: collections.deque[tuple[int, int, bytes] | None], cond: threading.Condition,
+                budget: list[int]) -> None:
+        """Feed the queue from a reader child process (decompression and record parsing hold the GIL
+        for milliseconds; in another process they cannot delay the publishing thread)."""
+        cids = ",".join(str(c) for c in sorted(self.outs))
+        argv = [sys.executable, "-c", "import sys; from pickbus.services.recorder.play import reader_child; "
+                "sys.exit(reader_child(sys.argv[1:]))", str(self.opts.file), str(self.lo), str(self.hi), cids]
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+        assert proc.stdout is not None
+        f = proc.stdout
+        hdr = _FRAME.size
+        try:
+            while not self._stop.is_set():
+                head = f.read(hdr)
+                if len(head) < hdr:
+                    break
+                cid, t, n = _FRAME.unpack(head)
+                data = f.read(n) if n else b""
+                if len(data) < n:
+                    break
+                with cond:
+                    while (budget[0] > 256 * 1024 * 1024 or len(q) > 20000) and not self._stop.is_set():
+                        cond.wait(0.1)
+                    if self._stop.is_set():
+                        return
+                    q.append((cid, t, data))
+                    budget[0] += n
+                    cond.notify_all()
+        finally:
+            with cond:
+                q.append(None)
+                cond.notify_all()
+            if proc.poll() is None:
+                proc.terminate()
+            try:
+                f.close()
+            except OSError:
+                pass
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            if proc.returncode not in (0, -15, None) and not self._stop.is_set():
+                self.log.warning("reader process failed", extra=kv(rc=proc.returncode))
+
+    def _clock_loop(self, pub: Any, cursor: list[int]) -> None:
+        period = 1.0 / max(1.0, self.opts.clock_hz)
+        rate = self.opts.rate
+        while not self._stop.wait(period):
+            t = cursor[0]
+            if t:
+                msg = common_pb2.Clock(sim_time_ns=t, real_time_factor=rate or 0.0)
+                msg.header.stamp_ns = t
+                pub.put(msg)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run_once(self, progress: "_Progress | None", clock_pub: Any = None) -> bool:
+        """One pass over the window; False if stopped."""
+        q: collections.deque[tuple[int, int, bytes] | None] = collections.deque()
+        cond = threading.Condition()
+        budget = [0]
+        reader = threading.Thread(target=self._reader, args=(q, cond, budget), name="play-reader", daemon=True)
+        reader.start()
+        cursor = [self.lo]
+        ct = None
+        if clock_pub is not None:
+            ct = threading.Thread(target=self._clock_loop, args=(clock_pub, cursor), name="play-clock", daemon=True)
+            ct.start()
+        rate = self.opts.rate
+        wall0 = 0  # anchored when the first message is ready: reader start-up is not lateness
+        lo = self.lo
+        stats = self.stats
+        outs = self.outs
+        perf = time.perf_counter_ns
+        try:
+            while not self._stop.is_set():
+                with cond:
+                    while not q:
+                        cond.wait(0.1)
+                        if self._stop.is_set():
+                            return False
+                    item = q.popleft()
+                    if item is not None:
+                        budget[0] -= len(item[2])
+                    cond.notify_all()
+                if item is None:
+                    return True
+                cid, t, data = item
+                if not wall0:
+                    wall0 = perf() - int(max(0, t - lo) / rate if rate > 0 else 0)
+                if rate > 0:
+                    target = wall0 + int((t - lo) / rate)
+                    while True:
+                        d = target - perf()
+                        if d <= 0:
+                            break
+                        if d > _SPIN_NS:
+                            if self._stop.wait(min((d - _SPIN_NS) / 1e9, 0.2)):
+                                return False
+                    stats.late_ns.append(perf() - target)
+                out = outs[cid]
+                out.pub.put(data)
+                cursor[0] = t
+                if out.latched:
+                    self.latest[cid] = data
+                stats.published += 1
+                stats.bytes += len(data)
+                stats.per_topic[out.topic] += 1
+                if progress is not None:
+                    progress.update(t)
+            return False
+        finally:
+            if ct is not None:
+                cursor[0] = 0
+            self._stop_reader(reader, q, cond)
+
+    def _stop_reader(self, reader: threading.Thread, q: Any, cond: threading.Condition) -> None:
+        if reader.is_alive():
+            stop_was = self._stop.is_set()
+            self._stop.set()
+            with cond:
+                cond.notify_all()
+            reader.join(5.0)
+            if not stop_was:
+                self._stop.clear()
+
+    def run(self, node: Any, progress: "_Progress | None") -> PlayStats:
+        """Declare, wait ``delay_s``, play (looping if asked), undeclare."""
+        self.declare(node.session)
+        clock_pub = None
+        if self.synth_clock:
+            clock_pub = node.publisher(f"pickbus/{self.cell}/clock", common_pb2.Clock)
+        latch = None
+        if any(o.latched for o in self.outs.values()) and self.opts.latch_period_s > 0:
+            latch = threading.Thread(target=self._latch_loop, name="play-latch", daemon=True)
+            latch.start()
+        try:
+            if self._stop.wait(self.opts.delay_s):
+                return self.stats
+            self._prime_latched()
+            while True:
+                if progress is not None:
+                    progress.begin(self.lo, self.hi, self.stats.loops)
+                done = self.run_once(progress, clock_pub)
+                if progress is not None:
+                    progress.end()
+                if not done:
+                    break
+                self.stats.loops += 1
+                if not self.opts.loop:
+                    break
+        finally:
+            self._stop.set()
+            self.undeclare()
+        return self.stats
+
+
+class _Progress:
+    """A progress bar on stderr (tty) or a log line every 5 s."""
+
+    def __init__(self, mode: str, rate: float, log: Any) -> None:
+        self.tty = mode == "bar" or (mode == "auto" and sys.stderr.isatty())
+        self.rate = rate
+        self.log = log
+        self._next = 0.0
+        self.lo = self.hi = 0
+        self.loop = 0
+        self.n = 0
+
+    def begin(self, lo: int, hi: int, loop: int) -> None:
+        self.lo, self.hi, self.loop, self.n = lo, hi, loop, 0
+        self._next = 0.0
+
+    def update(self, t: int) -> None:
+        self.n += 1
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + (0.2 if self.tty else 5.0)
+        span = max(1, self.hi - self.lo)
+        frac = min(1.0, max(0.0, (t - self.lo) / span))
+        pos, total = (t - self.lo) / 1e9, span / 1e9
+        rate = f"x{self.rate:g}" if self.rate > 0 else "max"
+        if self.tty:
+            width = 30
+            bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+            loop = f" loop {self.loop + 1}" if self.loop else ""
+            sys.stderr.write(f"\r[{bar}] {frac * 100:5.1f}% {pos:7.1f}/{total:.1f} s {rate} {self.n} msgs{loop} ")
+            sys.stderr.flush()
+        else:
+            self.log.info("playing", extra=kv(progress=round(frac, 3), t_s=round(pos, 2), total_s=round(total, 2),
+                                              messages=self.n, rate=rate))
+
+    def end(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="the MCAP recording")
+    parser.add_argument("--rate", type=parse_rate, default=1.0,
+                        help="speed factor of the recorded timing (0 or 'max' = as fast as possible)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end, until stopped")
+    parser.add_argument("--topics", nargs="+", default=[], metavar="GLOB", help="only these keys (globs)")
+    parser.add_argument("--start", type=float, default=0.0, help="start S seconds after the first message")
+    parser.add_argument("--end", type=float, default=None, help="end E seconds after the first message")
+    parser.add_argument("--clock", action="store_true", help="publish the bus clock from the recording")
+    parser.add_argument("--clock-hz", type=float, default=100.0, help="rate of a synthesised clock (no clock channel)")
+    parser.add_argument("--replace", nargs="+", default=[], metavar="SERVICE",
+                        help="do not replay the keys of these services (pickbus/<cell>/<service>/...)")
+    parser.add_argument("--latched", nargs="*", default=list(DEFAULT_LATCHED), metavar="GLOB",
+                        help="keys treated as latched, besides those the recorder marked (default: %(default)s)")
+    parser.add_argument("--latch-period", type=float, default=1.0,
+                        help="re-publish latched keys every S wall seconds (0 = never; queries still answered)")
+    parser.add_argument("--delay", type=float, default=0.5,
+                        help="seconds between declaring the publishers and the first message")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar / progress log lines")
+    parser.add_argument("--progress-bar", action="store_true", help="draw the bar even if stderr is not a terminal")
+    parser.add_argument("--dry-run", action="store_true", help="print what would be replayed and exit")
+    add_bus_args(parser)
+
+
+def options_from_args(args: argparse.Namespace) -> PlayOptions:
+    return PlayOptions(
+        file=Path(args.file), rate=args.rate, loop=args.loop, topics=tuple(args.topics), start_s=args.start,
+        end_s=args.end, clock=args.clock, clock_hz=args.clock_hz, replace=tuple(args.replace),
+        latched=tuple(args.latched), latch_period_s=args.latch_period,
+        progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
+        cell=args.cell or os.environ.get("PICKBUS_CELL") or None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pickbus.log import setup_logging
+
+    setup_logging("player", args.log_level, args.log_format)
+    opts = options_from_args(args)
+    import logging
+
+    log = logging.getLogger("pickbus.player")
+    try:
+        player = Player(opts, log)
+    except (OSError, ValueError) as exc:
+        print(f"pickbus play: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        counts = player.counts()
+        if args.dry_run:
+            for topic, n in sorted(counts.items()):
+                print(f"play   {n:8d}  {topic} -> {player.remap(topic)}")
+            for topic, why in sorted(player.skipped.items()):
+                print(f"skip            {topic}: {why}")
+            return 0
+        if not player.selected:
+            print("pickbus play: error: nothing to replay (check --topics / --replace)", file=sys.stderr)
+            return 2
+        args.cell = player.cell
+        sys.setswitchinterval(0.0005)
+        _set_timer_slack()
+        replaced = sorted(t for t, why in player.skipped.items() if why.startswith("replaced"))
+
+        def status() -> common_pb2.ServiceStatus:
+            st = player.stats
+            return rt.node.status_message(phase="playing", extra=[
+                ("published", st.published), ("loops", st.loops), ("latched_republished", st.latched_republished),
+                ("replaced_keys", len(replaced))])
+
+        rt = ServiceRuntime("player", args, clock=False, status_fn=status)
+        try:
+            rt.log.info("play", extra=kv(file=str(opts.file), cell=player.cell, recorded_cell=player.recorded_cell,
+                                         rate=opts.rate or "max", start_s=opts.start_s, end_s=opts.end_s,
+                                         channels=len(player.selected), replaced=replaced,
+                                         clock="synthesised" if player.synth_clock else ("recorded" if opts.clock else "off")))
+            def stop_on_signal() -> None:
+                rt.stop.wait()
+                player.stop()
+
+            stopper = threading.Thread(target=stop_on_signal, daemon=True)
+            stopper.start()
+            progress = None if opts.progress == "none" else _Progress(opts.progress, opts.rate, rt.log)
+            t0 = time.monotonic()
+            st = player.run(rt.node, progress)
+            wall = time.monotonic() - t0
+            rt.log.info("played", extra=kv(published=st.published, mb=round(st.bytes / 1e6, 1), loops=st.loops,
+                                           wall_s=round(wall, 2), late_p50_ms=round(st.lateness_ms(50), 3),
+                                           late_p99_ms=round(st.lateness_ms(99), 3),
+                                           latched_republished=st.latched_republished))
+        finally:
+            rt.close()
+    finally:
+        player.close()
+    return 0
