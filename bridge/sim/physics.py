@@ -36,8 +36,10 @@ from pickbus.errors import ConfigError  # noqa: E402
 from pickbus.world.config import BlockKind, WorldConfig  # noqa: E402
 from pickbus.world.layout import Layout, sample_layout  # noqa: E402
 from pickbus.world.mjcf import (  # noqa: E402
+    COLLISION_GROUP,
     CV_FROM_MJ_CAMERA,
     GRIPPER_CTRL_MAX,
+    VISUAL_GROUP,
     ArmIndex,
     ModelIndex,
     build_model,
@@ -241,6 +243,10 @@ class SimCell:
         self.data = mujoco.MjData(self.model)
         self._arms = {t: SimArm(self, self.index.arms[t]) for t in self.teams}
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._eye_option = mujoco.MjvOption()
+        if world.sim.eye_low_poly_arms:
+            self._eye_option.geomgroup[VISUAL_GROUP] = 0
+            self._eye_option.geomgroup[COLLISION_GROUP] = 1
         self._kinematics_stale = False
         self._ramp_chunk = max(1, round(_GRIPPER_RAMP_CHUNK_S / self.model.opt.timestep))
         self._init_state()
@@ -398,17 +404,22 @@ class SimCell:
             self._renderers[key] = r
         return r
 
-    def _render(self, camera: int, width: int, height: int) -> ImageArray:
+    def _render(self, camera: int, width: int, height: int, option: mujoco.MjvOption | None = None) -> ImageArray:
         self._fresh_kinematics()
         r = self._renderer(width, height)
-        r.update_scene(self.data, camera=camera)
+        r.update_scene(self.data, camera=camera, scene_option=option)
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
             r.scene.flags[flag] = 0
         return np.asarray(r.render())
 
     def render_camera(self, team: str) -> ImageArray:
-        """(height, width, 3) uint8 RGB image of ``team``'s eye-in-hand camera (448 x 800 by default)."""
-        return self._render(self._camera_id(team), self.world.camera.width, self.world.camera.height)
+        """(height, width, 3) uint8 RGB image of ``team``'s eye-in-hand camera (448 x 800 by default).
+
+        With ``world.sim.eye_low_poly_arms`` the arms are drawn with their collision meshes (the
+        camera cannot see its own arm; the far robot looks coarser) for a ~5x faster render.
+        """
+        return self._render(self._camera_id(team), self.world.camera.width, self.world.camera.height,
+                            self._eye_option)
 
     def render_overview(self, width: int | None = None, height: int | None = None) -> ImageArray:
         """(height, width, 3) uint8 RGB image of the fixed overview camera (default size from the world)."""

@@ -160,5 +160,7 @@ sim:                              # simulation choices (not challenge facts)
   contact_solimp: [0.95, 0.99, 0.001]   # impedance: little penetration, little creep in the grasp
   impratio: 10.0                  # friction-to-normal impedance ratio (firm, non-slipping grasp)
   cone: elliptic                  # friction cone: pyramidal | elliptic
+  eye_low_poly_arms: true         # eye cameras draw the arms' collision meshes (5x faster in software GL;
+                                  # an eye camera never sees its own arm, only the far robot)
   render_samples: 0               # offscreen multisampling (MSAA); 0 is ~2x faster in software GL
   block_clearance: 0.0005         # blocks start this far above their support

@@ -250,6 +250,7 @@ class SimConfig:
     contact_solimp: tuple[float, float, float]  #: (d0, dwidth, width m) of cube and finger contacts
     impratio: float
     cone: str  #: "pyramidal" | "elliptic"
+    eye_low_poly_arms: bool  #: eye-in-hand renders draw the arms' collision meshes instead of the visual ones
     render_samples: int  #: offscreen multisampling samples (0 = off)
     block_clearance: float  #: m above the support at spawn
 
@@ -508,7 +509,7 @@ def _ranges(ids: list[int]) -> str:
 
 
 # Strict YAML -> dataclass conversion driven by the type hints above. Supported field types:
-# float, int, str, bool, tuple[T, ...], tuple[T1, T2, ...], Mapping[str, T], nested dataclasses.
+# float, int, bool, str, tuple[T, ...], tuple[T1, T2, ...], Mapping[str, T], nested dataclasses.
 
 
 def _convert(tp: Any, value: Any, path: str) -> Any:
@@ -523,6 +524,10 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{path}: expected an integer, got {value!r}")
         return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+        return value
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{path}: expected a string, got {value!r}")

@@ -39,6 +39,8 @@ __all__ = [
     "GRIPPER_CTRL_MAX",
     "FINGER_TRAVEL",
     "CV_FROM_MJ_CAMERA",
+    "VISUAL_GROUP",
+    "COLLISION_GROUP",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -47,6 +49,9 @@ IntArray = npt.NDArray[np.int64]
 #: Menagerie's gripper actuator: ctrl 0..255 maps to 0..0.04 m opening per finger.
 GRIPPER_CTRL_MAX = 255.0
 FINGER_TRAVEL = 0.04
+#: Geom groups of Menagerie's Panda: visual meshes and (low-poly) collision meshes.
+VISUAL_GROUP = 2
+COLLISION_GROUP = 3
 #: T_mjcam_cvcam = T_cvcam_mjcam: MuJoCo cameras look along -z with +y up; OpenCV along +z, y down.
 CV_FROM_MJ_CAMERA = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -269,6 +274,9 @@ def _panda_spec(world: WorldConfig, layout: Layout, team: str, camera: bool) -> 
     grip.gainprm[0] = sim.gripper_kp * FINGER_TRAVEL / GRIPPER_CTRL_MAX
     grip.biasprm[0:3] = [0.0, -sim.gripper_kp, -sim.gripper_kv]
     grip.forcerange = [-2 * pd.gripper.max_force, 2 * pd.gripper.max_force]
+    for g in p.geoms:
+        if g.group == COLLISION_GROUP:  # drawn only by low-poly eye-camera renders: Panda white
+            g.rgba = [0.92, 0.92, 0.92, 1.0]
     friction = [world.blocks.friction, sim.torsional_friction, sim.rolling_friction]
     for fname in ("left_finger", "right_finger"):
         for g in p.body(fname).geoms:
