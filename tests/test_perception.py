@@ -16,11 +16,11 @@ import pytest
 
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
-from pickbus.bus.node import Node
+from pickbus.bus.node import Node, Subscriber
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.errors import BusTimeout
 from pickbus.services.perception import perception_key
-from pickbus.services.perception.bench import SimRig
+from pickbus.services.perception.bench import SimRig, View
 from pickbus.services.perception.blocks import grasp_yaw, snap_upright, tilt_rad, up_face, yaw_error_mod90
 from pickbus.services.perception.detector import REJECT_REASONS, ImageRejected, Intrinsics, decode_image
 from pickbus.services.perception.service import CameraCalibration, PerceptionPipeline
@@ -57,7 +57,7 @@ def _spot_pose(rig: SimRig, world: WorldConfig, height: float = 0.30) -> np.ndar
 
 
 @pytest.fixture(scope="module")
-def spot_view(world: WorldConfig) -> Iterator[tuple[SimRig, object]]:
+def spot_view(world: WorldConfig) -> Iterator[tuple[SimRig, View]]:
     """Seed 0, the arm at the spotting pose above the blue static platform: one captured view."""
     rig = SimRig(world, 0, TEAM)
     assert rig.move(_spot_pose(rig, world))
@@ -69,10 +69,7 @@ def spot_view(world: WorldConfig) -> Iterator[tuple[SimRig, object]]:
 # ----------------------------------------------------------------------------- accuracy vs truth
 
 
-def _check_view(pipe: PerceptionPipeline, view: object, max_err_mm: float = 8.0) -> list[float]:
-    from pickbus.services.perception.bench import View
-
-    assert isinstance(view, View)
+def _check_view(pipe: PerceptionPipeline, view: View, max_err_mm: float = 8.0) -> list[float]:
     grey = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY)
     res = pipe.process_grey(grey, view.K, view.q, view.stamp_ns)
     found = {b.block_id: b for b in res.blocks}
@@ -91,7 +88,7 @@ def _check_view(pipe: PerceptionPipeline, view: object, max_err_mm: float = 8.0)
     return errs
 
 
-def test_detections_match_truth_spot_and_hover(world: WorldConfig, spot_view: tuple[SimRig, object]) -> None:
+def test_detections_match_truth_spot_and_hover(world: WorldConfig, spot_view: tuple[SimRig, View]) -> None:
     rig, view = spot_view
     pipe = PerceptionPipeline(world, TEAM)
     errs = _check_view(pipe, view)
@@ -208,9 +205,9 @@ def test_pose_uses_joint_state_at_image_time(world: WorldConfig) -> None:
 # ----------------------------------------------------------------------------- rejection (library)
 
 
-def _good_msg(spot_view: tuple[SimRig, object]) -> camera_pb2.CameraImage:
+def _good_msg(spot_view: tuple[SimRig, View]) -> camera_pb2.CameraImage:
     _, view = spot_view
-    return _image_msg(view.rgb, view.K, 1_000_000_000)  # type: ignore[attr-defined]
+    return _image_msg(view.rgb, view.K, 1_000_000_000)
 
 
 def _bad_images(good: camera_pb2.CameraImage) -> dict[str, camera_pb2.CameraImage]:
@@ -246,7 +243,7 @@ def _bad_images(good: camera_pb2.CameraImage) -> dict[str, camera_pb2.CameraImag
     return out
 
 
-def test_bad_images_rejected_with_reason(world: WorldConfig, spot_view: tuple[SimRig, object]) -> None:
+def test_bad_images_rejected_with_reason(world: WorldConfig, spot_view: tuple[SimRig, View]) -> None:
     good = _good_msg(spot_view)
     size = (world.camera.width, world.camera.height)
     grey, K = decode_image(good, expected_size=size)
@@ -271,7 +268,7 @@ def test_bad_images_rejected_with_reason(world: WorldConfig, spot_view: tuple[Si
         assert decode_image(m)[0].shape == (448, 800)
 
 
-def test_no_joint_state_is_a_rejection(world: WorldConfig, spot_view: tuple[SimRig, object]) -> None:
+def test_no_joint_state_is_a_rejection(world: WorldConfig, spot_view: tuple[SimRig, View]) -> None:
     pipe = PerceptionPipeline(world, TEAM)
     good = _good_msg(spot_view)
     with pytest.raises(ImageRejected, match="no_joint_state"):
@@ -370,11 +367,11 @@ def test_perception_never_reads_truth() -> None:
 # ----------------------------------------------------------------------------- the running service
 
 
-def _status(sub: object, want: dict[str, int], timeout_s: float = 8.0) -> dict[str, int]:
+def _status(sub: Subscriber[common_pb2.ServiceStatus], want: dict[str, int], timeout_s: float = 8.0) -> dict[str, int]:
     deadline = time.monotonic() + timeout_s
     counts: dict[str, int] = {}
     while time.monotonic() < deadline:
-        m = sub.latest()  # type: ignore[attr-defined]
+        m = sub.latest()
         if m is not None:
             counts = {c.name: c.value for c in m.counters}
             if all(counts.get(k, 0) >= v for k, v in want.items()):
@@ -383,7 +380,7 @@ def _status(sub: object, want: dict[str, int], timeout_s: float = 8.0) -> dict[s
     raise AssertionError(f"status counters {counts} never reached {want}")
 
 
-def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: tuple[SimRig, object],
+def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: tuple[SimRig, View],
                                                     world: WorldConfig) -> None:
     _, view = spot_view
     proc = start_proc("perception", [sys.executable, "-m", "pickbus.services.perception.service", "--arm", TEAM,
@@ -410,10 +407,10 @@ def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: t
                 end = time.monotonic() + 10
                 while time.monotonic() < end:
                     for dt in (-4_000_000, -2_000_000, 0, 2_000_000):  # until the service listens
-                        js = robot_pb2.JointState(position=view.q.tolist())  # type: ignore[attr-defined]
+                        js = robot_pb2.JointState(position=view.q.tolist())
                         js.header.stamp_ns = stamp_ns + dt
                         pub_js.put(js)
-                    pub_img.put(_image_msg(view.rgb, view.K, stamp_ns, seq))  # type: ignore[attr-defined]
+                    pub_img.put(_image_msg(view.rgb, view.K, stamp_ns, seq))
                     try:
                         while True:
                             d = sub_det.recv(timeout_s=1.0)
@@ -426,13 +423,13 @@ def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: t
             det = send_good(stamp, 1)
             assert det.header.frame_id == f"{TEAM}/panda_link0"
             got = {d.block_id: d for d in det.detections}
-            for bid in view.visible:  # type: ignore[attr-defined]
+            for bid in view.visible:
                 name = world.block(bid).name
                 assert name in got
                 T = matrix_from_pose(got[name].pose)
-                assert np.linalg.norm(T[:3, 3] - view.truth_base[bid][:3, 3]) < 0.008  # type: ignore[attr-defined]
+                assert np.linalg.norm(T[:3, 3] - view.truth_base[bid][:3, 3]) < 0.008
                 assert got[name].kind == perception_pb2.STATIC and got[name].image_stamp_ns == stamp
-                assert got[name].up_face == up_face(view.truth_base[bid])  # type: ignore[attr-defined]
+                assert got[name].up_face == up_face(view.truth_base[bid])
             dbg = sub_dbg.wait_latest(5.0)
             assert dbg.format == "jpeg" and cv2.imdecode(np.frombuffer(dbg.data, np.uint8), cv2.IMREAD_COLOR) is not None
 
@@ -447,7 +444,8 @@ def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: t
             counts = _status(sub_status, want)
             assert counts["rejected"] >= len(REJECT_REASONS)
             assert counts.get("decode_error", 0) + counts.get("bad_encoding", 0) >= 2
-            assert sub_status.latest().last_error  # type: ignore[union-attr]
+            last = sub_status.latest()
+            assert last is not None and last.last_error
             assert proc.alive(), proc.log()
             # still serving after the garbage
             det2 = send_good(stamp + 1_000_000_000, 2)

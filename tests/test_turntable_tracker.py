@@ -13,7 +13,7 @@ from pickbus.services.perception.bench import SimRig
 from pickbus.services.perception.blocks import BlockEstimate
 from pickbus.services.perception.service import PerceptionPipeline
 from pickbus.services.perception.tracker import TurntableTracker
-from pickbus.world.config import load_world
+from pickbus.world.config import BlockKind, load_world
 
 EDGE = 0.0508
 CENTRE = np.array([0.0, -0.99, 0.2])
@@ -24,12 +24,12 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _est(block_id: int, p: np.ndarray, yaw: float, *, kind: str = "dynamic", up: str = "+z",
+def _est(block_id: int, p: np.ndarray, yaw: float, *, kind: BlockKind = "dynamic", up: str = "+z",
          snapped: bool = True) -> BlockEstimate:
     T = np.eye(4)
     T[:3, :3] = _rz(yaw)
     T[:3, 3] = p
-    return BlockEstimate(block_id, f"dynamic_{block_id - 8}", T, (100,), ("+z",), up, kind,  # type: ignore[arg-type]
+    return BlockEstimate(block_id, f"dynamic_{block_id - 8}", T, (100,), ("+z",), up, kind,
                          0.9, 0.1, 0.0, 0.0, snapped)
 
 
