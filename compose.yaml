@@ -43,6 +43,13 @@ services:
     <<: *pickbus
     command: ["pickbus", "kinematics"]
 
+  gripper:
+    <<: *pickbus
+    environment:
+      <<: *env
+      PICKBUS_TEAMS: ${PICKBUS_TEAMS:-blue}
+    command: ["pickbus", "gripper"]
+
   recorder:
     <<: *pickbus
     profiles: ["record"]

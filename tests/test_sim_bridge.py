@@ -49,15 +49,23 @@ class Client:
         self.cam = node.subscribe(keys.key("camera_image", c, arm=ARM), camera_pb2.CameraImage, queue_size=64)
         self.pub_target = node.publisher(keys.key("joint_target", c, arm=ARM), R.JointTarget)
         self.pub_grip = node.publisher(keys.key("gripper_command", c, arm=ARM), R.GripperCommand)
+        self.pub_traj = node.publisher(keys.key("joint_trajectory", c, arm=ARM), R.JointTrajectory)
+        self.pub_stop = node.publisher(keys.key("stop", c, arm=ARM), R.StopCommand)
         self.next_id = 1000
+        self.results: dict[int, R.CommandResult] = {}
 
     def result(self, cid: int, timeout_s: float = 20.0) -> R.CommandResult:
+        """The bridge's answer to command ``cid`` (answers to commands on different keys may come in any order)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            r = self.res.recv(timeout_s=max(0.01, deadline - time.monotonic()))
-            if r.command_id == cid:
-                return r
-        raise TimeoutError(f"no result for command {cid}")
+        while cid not in self.results and time.monotonic() < deadline:
+            try:
+                r = self.res.recv(timeout_s=max(0.01, deadline - time.monotonic()))
+            except Exception:
+                break
+            self.results[r.command_id] = r
+        if cid not in self.results:
+            raise TimeoutError(f"no result for command {cid}")
+        return self.results.pop(cid)
 
     def move(self, q: np.ndarray, timeout_s: float = 60.0) -> R.JointState:
         self.next_id += 1
@@ -175,7 +183,6 @@ def test_camera_rate_resolution_and_tags(client: Client) -> None:
 def test_bad_input_is_refused_and_counted(client: Client) -> None:
     node, c = client.node, client.node.cell
     k_target = keys.key("joint_target", c, arm=ARM)
-    k_traj = keys.key("joint_trajectory", c, arm=ARM)
     k_grip = keys.key("gripper_command", c, arm=ARM)
     before = {x.name: x.value for x in client.status.wait_latest(5.0).counters}
     node.session.put(k_target, b"\x08\xff\xff garbage", encoding=encoding_for(R.JointTarget))
@@ -195,11 +202,11 @@ def test_bad_input_is_refused_and_counted(client: Client) -> None:
     fast = R.JointTrajectory(command_id=5)
     fast.points.add(position=list(q), time_from_start_s=0.0)
     fast.points.add(position=list(np.clip(q + 1.0, LOWER, UPPER)), time_from_start_s=0.05)
-    node.publisher(k_traj, R.JointTrajectory).put(fast)
+    client.pub_traj.put(fast)
     far = R.JointTrajectory(command_id=6)
     far.points.add(position=list(np.clip(q + 0.5, LOWER, UPPER)), time_from_start_s=0.0)
     far.points.add(position=list(q), time_from_start_s=2.0)
-    node.publisher(k_traj, R.JointTrajectory).put(far)
+    client.pub_traj.put(far)
     for cid, code in [(1, R.NOT_FINITE), (2, R.POSITION_LIMIT), (3, R.WRONG_DOF), (4, R.GRIPPER_RANGE),
                       (5, R.VELOCITY_LIMIT), (6, R.START_TOO_FAR)]:
         r = client.result(cid)
@@ -224,10 +231,10 @@ def test_trajectory_preempted_and_stopped(client: Client) -> None:
     traj = R.JointTrajectory(command_id=77)
     traj.points.add(position=list(q0), time_from_start_s=0.0)
     traj.points.add(position=list(q0 + np.array([0.6, 0, 0, 0, 0, 0, 0])), time_from_start_s=3.0)
-    client.node.publisher(keys.key("joint_trajectory", client.node.cell, arm=ARM), R.JointTrajectory).put(traj)
+    client.pub_traj.put(traj)
     assert client.result(77).accepted
     client.ms.wait_latest(10.0, lambda m: m.command_id == 77 and m.progress > 0.2)
-    client.node.publisher(keys.key("stop", client.node.cell, arm=ARM), R.StopCommand).put(R.StopCommand(command_id=78))
+    client.pub_stop.put(R.StopCommand(command_id=78))
     assert client.result(78).accepted
     client.ms.wait_latest(10.0, lambda m: m.command_id == 78 and m.phase == R.MotionState.STOPPED)
     q_stop = client.q()

@@ -14,6 +14,7 @@ exception that kills the service.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import logging
 import threading
 import time
@@ -192,9 +193,11 @@ class Queryable(Generic[Req, Resp]):
     """Answers typed requests; a bad request gets an error reply (and a counter), never a crash."""
 
     def __init__(self, node: "Node", key_expr: str, req_cls: type[Req], resp_cls: type[Resp],
-                 handler: Callable[[Req], Resp]) -> None:
+                 handler: Callable[[Req], Resp], workers: int = 0) -> None:
         self.key = key_expr
         self._node = node
+        # handlers that block (waiting on the robot) run on worker threads, never on Zenoh's
+        self._pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="q") if workers > 0 else None
         self._req_cls = req_cls
         self._resp_cls = resp_cls
         self._handler = handler
@@ -202,6 +205,12 @@ class Queryable(Generic[Req, Resp]):
         self._q = node.session.declare_queryable(key_expr, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
+        if self._pool is not None:
+            self._pool.submit(self._answer, query)
+        else:
+            self._answer(query)
+
+    def _answer(self, query: zenoh.Query) -> None:
         node = self._node
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
@@ -224,6 +233,8 @@ class Queryable(Generic[Req, Resp]):
 
     def undeclare(self) -> None:
         self._q.undeclare()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
 
 class Node:
@@ -267,8 +278,9 @@ class Node:
         return Subscriber(self, key_expr, cls, callback, queue_size)
 
     def queryable(self, key_expr: str, req_cls: type[Req], resp_cls: type[Resp],
-                  handler: Callable[[Req], Resp]) -> Queryable[Req, Resp]:
-        return Queryable(self, key_expr, req_cls, resp_cls, handler)
+                  handler: Callable[[Req], Resp], *, workers: int = 0) -> Queryable[Req, Resp]:
+        """Answer typed requests; ``workers > 0`` runs a blocking handler on that many threads."""
+        return Queryable(self, key_expr, req_cls, resp_cls, handler, workers)
 
     def query(self, key_expr: str, request: Message, resp_cls: type[Resp], timeout_s: float = 2.0) -> Resp:
         """Send ``request`` to the queryable on ``key_expr``; the first typed reply, or raise."""

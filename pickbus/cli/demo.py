@@ -1,4 +1,4 @@
-"""``pickbus demo``: the main job on the embedded default (router + sim + kinematics, from compose.yaml).
+"""``pickbus demo``: the main job on the embedded default (router, sim, kinematics, gripper: compose.yaml).
 
 Until the strategy service exists this is a scripted pick of one static block over the bus, by a
 separate client process (this one) using only the client API and the arm camera: spot the static
@@ -33,6 +33,7 @@ from pickbus.world.tags import T_block_tag, tag_dictionary, tag_object_points
 HELP = "Run the demo job (router, sim, kinematics + a scripted pick over the bus); outputs under --out."
 
 Arr = npt.NDArray[np.float64]
+SERVICES = ("router", "sim", "kinematics", "gripper")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -127,10 +128,10 @@ def run(args: argparse.Namespace) -> int:
     cell = "demo"
     t0 = time.monotonic()
     stack = Stack(endpoint, out / "logs", load_graph())
-    overrides = {"sim": {"PICKBUS_SEED": str(args.seed), "PICKBUS_TEAMS": args.team, "PICKBUS_SPEED": args.speed},
-                 **{n: {"PICKBUS_CELL": cell} for n in ("router", "sim", "kinematics")}}
+    overrides = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": args.team} for n in SERVICES}
+    overrides["sim"].update({"PICKBUS_SEED": str(args.seed), "PICKBUS_SPEED": args.speed})
     with stack:
-        stack.start(["router", "sim", "kinematics"], overrides, {"sim": ["--overview-rate", "2"]})
+        stack.start(list(SERVICES), overrides, {"sim": ["--overview-rate", "2"]})
         with Node("demo", BusConfig(cell=cell, connect=(endpoint,))) as node:
             if not node.clock.wait_for_sim(90.0):
                 raise SystemExit(f"the sim did not start; see {out / 'logs' / 'sim.log'}")

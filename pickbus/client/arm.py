@@ -63,6 +63,7 @@ class Arm:
         self._pub_stop = node.publisher(keys.key("stop", c, arm=arm), R.StopCommand)
         self._k = {n: keys.key(n, c) for n in ("fk", "ik", "jacobian", "plan")}
         self.kin_timeout_s = kin_timeout_s
+        self._results: dict[int, R.CommandResult] = {}
 
     # -- state and kinematics ------------------------------------------------------------------
     def state(self, timeout_s: float = 2.0) -> ArmState:
@@ -98,17 +99,22 @@ class Arm:
 
     # -- motion --------------------------------------------------------------------------------
     def _await_result(self, cid: int, timeout_s: float) -> R.CommandResult:
+        """The bridge's answer to ``cid``; answers to other commands are kept (they may come in any order)."""
         end = time.monotonic() + max(5.0, timeout_s)
-        while time.monotonic() < end:
+        while cid not in self._results and time.monotonic() < end:
             try:
                 r = self._res.recv(timeout_s=max(0.01, end - time.monotonic()))
             except BusTimeout:
                 break
-            if r.command_id == cid:
-                if not r.accepted:
-                    raise MotionError(R.RefusalCode.Name(r.code), r.message)
-                return r
-        raise BusTimeout(f"robot/{self.arm} did not answer command {cid} (is the bridge running?)")
+            self._results[r.command_id] = r
+            while len(self._results) > 256:
+                self._results.pop(next(iter(self._results)))
+        r2 = self._results.pop(cid, None)
+        if r2 is None:
+            raise BusTimeout(f"robot/{self.arm} did not answer command {cid} (is the bridge running?)")
+        if not r2.accepted:
+            raise MotionError(R.RefusalCode.Name(r2.code), r2.message)
+        return r2
 
     def _await_arrival(self, cid: int, timeout_s: float) -> None:
         try:
