@@ -149,7 +149,7 @@ perturb:                          # uniform +- ranges, applied only when request
 sim:                              # simulation choices (not challenge facts)
   timestep: 0.002                 # s
   turntable_mass: 2.0             # kg, upper disk
-  turntable_kv: 50.0              # N m s / rad, velocity actuator gain
+  turntable_kv: 500.0             # N m s / rad, velocity actuator gain (a 0.25 N m drag costs 1 % of the speed)
   gripper_kp: 10000.0             # N / m on the finger-split tendon: force saturates at the limit
   gripper_kv: 100.0               # N s / m
   gripper_speed: 0.1              # m/s, max opening rate the finger target is ramped at (Franka Hand)
