@@ -62,7 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overview-rate", type=float, default=0.0, help="overview camera rate, Hz (0 = off)")
     parser.add_argument("--state-decimation", type=int, default=1, help="publish joint state every N steps")
     parser.add_argument("--timestep", type=float, default=None, help="physics step, s (default: world config)")
-    parser.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (0 = run)")
+    parser.add_argument("--duration", type=float, default=float(env("PICKBUS_SIM_DURATION", "0")),
+                        help="stop after this many sim seconds (0 = run; env PICKBUS_SIM_DURATION)")
+    parser.add_argument("--wait-for", default=env("PICKBUS_WAIT_FOR", ""),
+                        help="comma-separated services whose liveliness tokens must be present before sim time "
+                             "starts (a match starts with every player ready; env PICKBUS_WAIT_FOR)")
+    parser.add_argument("--wait-timeout", type=float, default=180.0, help="wall seconds to wait for them")
     add_bus_args(parser)
 
 
@@ -117,7 +122,13 @@ class SimBridge:
 
     def _truth_msg(self, stamp_ns: int) -> sim_pb2.SimTruth:
         msg = sim_pb2.SimTruth(turntable_angle_rad=self.cell.turntable_angle(),
-                               turntable_speed_rad_s=self.cell.turntable_speed(), seed=self.args.seed)
+                               turntable_speed_rad_s=self.cell.turntable_speed(), seed=self.args.seed,
+                               perturbed=self.cell.layout.perturbed)
+        for pl in self.cell.layout.platforms.values():
+            f = msg.fixtures.add(name=pl.name, pose=pose_from_pq(pl.centre, [1.0, 0.0, 0.0, 0.0]))
+            f.size.x, f.size.y = pl.size
+        tt = msg.fixtures.add(name="turntable", pose=pose_from_pq(self.cell.layout.turntable_centre, [1.0, 0, 0, 0]))
+        tt.size.x = tt.size.y = 2 * self.world.turntable.radius
         msg.header.stamp_ns = stamp_ns
         msg.header.frame_id = "world"
         for b in self.cell.truth():
@@ -126,8 +137,33 @@ class SimBridge:
                            pose=pose_from_pq(b.pos, b.quat))
         return msg
 
+    def wait_for_services(self) -> bool:
+        """Hold sim time at its start (publishing the clock and state) until the listed services are alive."""
+        want = {w.strip() for w in self.args.wait_for.split(",") if w.strip()}
+        if not want:
+            return True
+        end = time.monotonic() + self.args.wait_timeout
+        stamp_ns = int(round(self.cell.time * 1e9))
+        self.rt.node.clock.update(stamp_ns)
+        missing = want
+        while not self.rt.stop.is_set() and time.monotonic() < end:
+            for ch in self.channels.values():  # state as it is; commands wait in the inbox until time runs
+                ch.publish_joint_state(stamp_ns)
+                ch.publish_gripper_state(stamp_ns)
+            self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns), sim_time_ns=stamp_ns,
+                                                paused=True))
+            missing = want - set(self.rt.node.live_services(0.2))
+            if not missing:
+                self.rt.log.info("all services alive: sim time starts", extra=kv(services=sorted(want)))
+                return True
+            time.sleep(0.2)
+        self.rt.log.error("services not alive, giving up", extra=kv(missing=sorted(missing)))
+        return False
+
     def run(self) -> None:
         cell, args = self.cell, self.args
+        if not self.wait_for_services():
+            return
         dt = cell.timestep
         steps_per = lambda hz: max(1, int(round(1.0 / (hz * dt)))) if hz > 0 else 0  # noqa: E731
         n_clock, n_slow, n_truth = steps_per(200.0), steps_per(50.0), steps_per(10.0)

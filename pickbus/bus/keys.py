@@ -78,6 +78,8 @@ KEYS: tuple[KeySpec, ...] = (
             "pub", "per image", "perception", "m, quaternion", "Blocks seen by an arm's camera"),
     KeySpec("score", "pickbus/{cell}/referee/score", "pickbus.v1.MatchScore", "pub", "1 Hz + final",
             "referee", "points, mm", "Live score and final summary"),
+    KeySpec("match_events", "pickbus/{cell}/referee/events", "pickbus.v1.MatchEvent", "pub", "on change",
+            "referee", "-", "Stacked, removed, toppled, final"),
     KeySpec("service_status", "pickbus/{cell}/{service}/status", "pickbus.v1.ServiceStatus", "pub",
             "1 Hz", "every service", "-", "Health, phase and counters of a service"),
     KeySpec("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "token", "-",

@@ -31,6 +31,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "demo": ("pickbus.cli.demo", "run the demo job and write its outputs under runs/"),
     "kinematics": ("pickbus.services.kinematics.service", "run the kinematics service (FK, IK, plan)"),
     "gripper": ("pickbus.services.gripper.service", "run the gripper service (Franka Hand semantics)"),
+    "referee": ("pickbus.services.referee.service", "run the referee (sim only): live and final score"),
     "record": ("pickbus.services.recorder.service", "record the bus to an MCAP file"),
     "play": ("pickbus.services.recorder.play", "replay an MCAP recording onto the bus"),
     "inspect": ("pickbus.services.recorder.inspect", "summarise an MCAP recording"),

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from pickbus.v1 import common_pb2 as pickbus_dot_v1_dot_common__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16pickbus/v1/match.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\"S\n\x0bScoredBlock\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12\x13\n\x0b\x61ltitude_mm\x18\x02 \x01(\x01\x12\r\n\x05value\x18\x03 \x01(\r\x12\x0e\n\x06points\x18\x04 \x01(\x01\"\x93\x01\n\tTeamScore\x12\x0c\n\x04team\x18\x01 \x01(\t\x12\r\n\x05score\x18\x02 \x01(\x01\x12\x16\n\x0estatic_stacked\x18\x03 \x01(\r\x12\x17\n\x0f\x64ynamic_stacked\x18\x04 \x01(\r\x12\'\n\x06\x62locks\x18\x05 \x03(\x0b\x32\x17.pickbus.v1.ScoredBlock\x12\x0f\n\x07toppled\x18\x06 \x01(\x08\"\x8f\x01\n\nMatchScore\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x14\n\x0cmatch_time_s\x18\x02 \x01(\x01\x12\x12\n\nduration_s\x18\x03 \x01(\x01\x12\r\n\x05\x66inal\x18\x04 \x01(\x08\x12$\n\x05teams\x18\x05 \x03(\x0b\x32\x15.pickbus.v1.TeamScoreb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16pickbus/v1/match.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\"S\n\x0bScoredBlock\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12\x13\n\x0b\x61ltitude_mm\x18\x02 \x01(\x01\x12\r\n\x05value\x18\x03 \x01(\r\x12\x0e\n\x06points\x18\x04 \x01(\x01\"o\n\nMatchEvent\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0c\n\x04team\x18\x02 \x01(\t\x12\x0c\n\x04kind\x18\x03 \x01(\t\x12\x10\n\x08\x62lock_id\x18\x04 \x01(\t\x12\x0f\n\x07message\x18\x05 \x01(\t\"\x93\x01\n\tTeamScore\x12\x0c\n\x04team\x18\x01 \x01(\t\x12\r\n\x05score\x18\x02 \x01(\x01\x12\x16\n\x0estatic_stacked\x18\x03 \x01(\r\x12\x17\n\x0f\x64ynamic_stacked\x18\x04 \x01(\r\x12\'\n\x06\x62locks\x18\x05 \x03(\x0b\x32\x17.pickbus.v1.ScoredBlock\x12\x0f\n\x07toppled\x18\x06 \x01(\x08\"\x8f\x01\n\nMatchScore\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x14\n\x0cmatch_time_s\x18\x02 \x01(\x01\x12\x12\n\nduration_s\x18\x03 \x01(\x01\x12\r\n\x05\x66inal\x18\x04 \x01(\x08\x12$\n\x05teams\x18\x05 \x03(\x0b\x32\x15.pickbus.v1.TeamScoreb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -34,8 +34,10 @@ if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_SCOREDBLOCK']._serialized_start=63
   _globals['_SCOREDBLOCK']._serialized_end=146
-  _globals['_TEAMSCORE']._serialized_start=149
-  _globals['_TEAMSCORE']._serialized_end=296
-  _globals['_MATCHSCORE']._serialized_start=299
-  _globals['_MATCHSCORE']._serialized_end=442
+  _globals['_MATCHEVENT']._serialized_start=148
+  _globals['_MATCHEVENT']._serialized_end=259
+  _globals['_TEAMSCORE']._serialized_start=262
+  _globals['_TEAMSCORE']._serialized_end=409
+  _globals['_MATCHSCORE']._serialized_start=412
+  _globals['_MATCHSCORE']._serialized_end=555
 # @@protoc_insertion_point(module_scope)

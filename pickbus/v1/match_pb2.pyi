@@ -50,6 +50,39 @@ class ScoredBlock(_message.Message):
 Global___ScoredBlock: _TypeAlias = ScoredBlock  # noqa: Y015
 
 @_typing.final
+class MatchEvent(_message.Message):
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    TEAM_FIELD_NUMBER: _builtins.int
+    KIND_FIELD_NUMBER: _builtins.int
+    BLOCK_ID_FIELD_NUMBER: _builtins.int
+    MESSAGE_FIELD_NUMBER: _builtins.int
+    team: _builtins.str
+    kind: _builtins.str
+    """"stacked", "removed", "toppled", "final" """
+    block_id: _builtins.str
+    message: _builtins.str
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        team: _builtins.str = ...,
+        kind: _builtins.str = ...,
+        block_id: _builtins.str = ...,
+        message: _builtins.str = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["block_id", b"block_id", "header", b"header", "kind", b"kind", "message", b"message", "team", b"team"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___MatchEvent: _TypeAlias = MatchEvent  # noqa: Y015
+
+@_typing.final
 class TeamScore(_message.Message):
     DESCRIPTOR: _descriptor.Descriptor
 

@@ -53,6 +53,40 @@ class BlockTruth(_message.Message):
 Global___BlockTruth: _TypeAlias = BlockTruth  # noqa: Y015
 
 @_typing.final
+class Fixture(_message.Message):
+    """A fixed part of the world as actually built (after any hidden perturbation)."""
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    NAME_FIELD_NUMBER: _builtins.int
+    POSE_FIELD_NUMBER: _builtins.int
+    SIZE_FIELD_NUMBER: _builtins.int
+    name: _builtins.str
+    """"blue/goal", "blue/static", "turntable", ..."""
+    @_builtins.property
+    def pose(self) -> _common_pb2.Pose:
+        """centre of the top surface, world"""
+
+    @_builtins.property
+    def size(self) -> _common_pb2.Vector3:
+        """x, y extent of the top (m); z unused"""
+
+    def __init__(
+        self,
+        *,
+        name: _builtins.str = ...,
+        pose: _common_pb2.Pose | None = ...,
+        size: _common_pb2.Vector3 | None = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["pose", b"pose", "size", b"size"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["name", b"name", "pose", b"pose", "size", b"size"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___Fixture: _TypeAlias = Fixture  # noqa: Y015
+
+@_typing.final
 class SimTruth(_message.Message):
     DESCRIPTOR: _descriptor.Descriptor
 
@@ -61,15 +95,20 @@ class SimTruth(_message.Message):
     TURNTABLE_ANGLE_RAD_FIELD_NUMBER: _builtins.int
     TURNTABLE_SPEED_RAD_S_FIELD_NUMBER: _builtins.int
     SEED_FIELD_NUMBER: _builtins.int
+    FIXTURES_FIELD_NUMBER: _builtins.int
+    PERTURBED_FIELD_NUMBER: _builtins.int
     turntable_angle_rad: _builtins.float
     turntable_speed_rad_s: _builtins.float
     seed: _builtins.int
+    perturbed: _builtins.bool
     @_builtins.property
     def header(self) -> _common_pb2.Header:
         """frame_id = "world" """
 
     @_builtins.property
     def blocks(self) -> _containers.RepeatedCompositeFieldContainer[Global___BlockTruth]: ...
+    @_builtins.property
+    def fixtures(self) -> _containers.RepeatedCompositeFieldContainer[Global___Fixture]: ...
     def __init__(
         self,
         *,
@@ -78,10 +117,12 @@ class SimTruth(_message.Message):
         turntable_angle_rad: _builtins.float = ...,
         turntable_speed_rad_s: _builtins.float = ...,
         seed: _builtins.int = ...,
+        fixtures: _abc.Iterable[Global___Fixture] | None = ...,
+        perturbed: _builtins.bool = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["blocks", b"blocks", "header", b"header", "seed", b"seed", "turntable_angle_rad", b"turntable_angle_rad", "turntable_speed_rad_s", b"turntable_speed_rad_s"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["blocks", b"blocks", "fixtures", b"fixtures", "header", b"header", "perturbed", b"perturbed", "seed", b"seed", "turntable_angle_rad", b"turntable_angle_rad", "turntable_speed_rad_s", b"turntable_speed_rad_s"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 

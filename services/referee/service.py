@@ -1,0 +1,106 @@
+"""``pickbus referee``: live score and final match summary from sim truth (see the package docstring)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+from pickbus.bus import keys
+from pickbus.bus.transforms import matrix_from_pose
+from pickbus.log import kv
+from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.services.referee.scoring import BlockPose, StackedBlock, score_stack
+from pickbus.v1 import match_pb2, perception_pb2, sim_pb2
+from pickbus.world.config import load_world
+
+HELP = "Run the referee: score the match from sim truth (value x altitude), detect toppled stacks."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=float(os.environ.get("PICKBUS_DURATION", "240")),
+                        help="match length, sim seconds from sim time 0 (env PICKBUS_DURATION)")
+    parser.add_argument("--teams", default=os.environ.get("PICKBUS_TEAMS", "blue"), help="teams to score")
+    parser.add_argument("--world", default=os.environ.get("PICKBUS_WORLD"))
+    add_bus_args(parser)
+
+
+class Referee:
+    def __init__(self, rt: ServiceRuntime, args: argparse.Namespace) -> None:
+        self.rt = rt
+        self.world = load_world(args.world) if args.world else load_world()
+        self.teams = [t.strip() for t in args.teams.split(",") if t.strip()]
+        self.duration = args.duration
+        c = rt.node.cell
+        self.pub_score = rt.node.publisher(keys.key("score", c), match_pb2.MatchScore)
+        self.pub_event = rt.node.publisher(keys.key("match_events", c), match_pb2.MatchEvent)
+        self.truth = rt.node.subscribe(keys.key("sim_truth", c), sim_pb2.SimTruth, queue_size=1)
+        self.prev: dict[str, dict[str, StackedBlock]] = {t: {} for t in self.teams}
+        self.final: match_pb2.MatchScore | None = None
+
+    def _event(self, team: str, kind: str, block: str, msg: str) -> None:
+        self.pub_event.put(match_pb2.MatchEvent(team=team, kind=kind, block_id=block, message=msg))
+        self.rt.log.info("match event", extra=kv(team=team, kind=kind, block=block, detail=msg))
+
+    def score(self, truth: sim_pb2.SimTruth) -> match_pb2.MatchScore:
+        t = truth.header.stamp_ns * 1e-9
+        msg = match_pb2.MatchScore(match_time_s=min(t, self.duration), duration_s=self.duration)
+        fixtures = {f.name: f for f in truth.fixtures}
+        poses = [BlockPose(b.block_id, self.world.match.dynamic_value if b.kind == perception_pb2.DYNAMIC
+                           else self.world.match.static_value, matrix_from_pose(b.pose)) for b in truth.blocks]
+        for team in self.teams:
+            goal = fixtures.get(f"{team}/goal")
+            if goal is None:
+                continue
+            centre = np.array([goal.pose.position.x, goal.pose.position.y, goal.pose.position.z])
+            stack = score_stack(poses, centre, (goal.size.x, goal.size.y), self.world.blocks.edge)
+            now = {s.block_id: s for s in stack}
+            ts = msg.teams.add(team=team, score=sum(s.points for s in stack))
+            for s in stack:
+                ts.blocks.add(block_id=s.block_id, altitude_mm=s.altitude_mm, value=s.value, points=s.points)
+                if s.value == self.world.match.dynamic_value:
+                    ts.dynamic_stacked += 1
+                else:
+                    ts.static_stacked += 1
+            for bid in now.keys() - self.prev[team].keys():
+                self._event(team, "stacked", bid, f"altitude {now[bid].altitude_mm:.0f} mm")
+            lost = self.prev[team].keys() - now.keys()
+            if len(lost) >= 2 or any(self.prev[team][b].altitude_mm > self.world.blocks.edge * 1500 for b in lost):
+                ts.toppled = True
+                self._event(team, "toppled", ",".join(sorted(lost)), f"{len(lost)} block(s) left the stack")
+            for bid in lost if not ts.toppled else ():
+                self._event(team, "removed", bid, "block left the stack")
+            self.prev[team] = now
+        return msg
+
+    def run(self) -> None:
+
+        next_pub = 0.0
+        while not self.rt.stop.is_set():
+            try:
+                truth = self.truth.recv(timeout_s=0.5)
+            except Exception:
+                if self.final is not None:
+                    self.pub_score.put(self.final)  # latched: late subscribers get the final score
+                continue
+            t = truth.header.stamp_ns * 1e-9
+            if self.final is not None:
+                continue
+            if t >= self.duration:
+                final = self.score(truth)
+                final.final = True
+                self.final = final
+                self.pub_score.put(final)
+                self._event("", "final", "", " ".join(f"{s.team}={s.score:.0f}" for s in final.teams))
+                self.rt.log.info("final score", extra=kv(**{s.team: round(s.score, 1) for s in final.teams}))
+            elif t >= next_pub:
+                self.pub_score.put(self.score(truth))
+                next_pub = t + 1.0
+
+
+
+def run(args: argparse.Namespace) -> int:
+    with ServiceRuntime("referee", args) as rt:
+        Referee(rt, args).run()
+    return 0
