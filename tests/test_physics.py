@@ -174,6 +174,17 @@ def test_set_position_target_tracks(world: WorldConfig) -> None:
     assert np.allclose(applied, world.panda.upper)
 
 
+def test_gripper_moves_at_commanded_speed(world: WorldConfig) -> None:
+    cell = SimCell(world, seed=4, teams=("blue",), camera=False)
+    arm = cell.arm("blue")
+    assert arm.set_gripper(0.04, 500.0, speed=0.05) == (0.04, world.panda.gripper.max_force)
+    cell.step(round(0.4 / cell.timestep))
+    assert arm.gripper_width() == pytest.approx(0.08 - 0.05 * 0.4, abs=1.5e-3)
+    assert arm.gripper_speed() == pytest.approx(-0.05, abs=5e-3) and arm.gripper_moving()
+    cell.step(round(0.6 / cell.timestep))
+    assert arm.gripper_width() == pytest.approx(0.04, abs=5e-4) and not arm.gripper_moving()
+
+
 # ----------------------------------------------------------------------------- grasp
 
 
