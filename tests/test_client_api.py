@@ -106,3 +106,23 @@ def test_script_moves_grasps_and_lifts_a_block(stack: tuple[Node, Stack]) -> Non
     hand.open()
     kinds = [gripper_pb2.GripperEvent.Kind.Name(e.kind) for e in hand.events()]
     assert "GRASPED" in kinds and "RELEASED" in kinds
+
+
+def test_cartesian_line_descend_and_lift(stack: tuple[Node, Stack]) -> None:
+    """A planned straight-line descent over the static platform ends on its target and stays on the line."""
+    node, _ = stack
+    arm = Arm(node, ARM)
+    plat = WORLD.world_to_base(ARM, [*WORLD.teams[ARM].static_platform_xy, WORLD.platform.top_z])
+    top = top_down_pose(plat[0], plat[1] - 0.09, plat[2] + 0.20, 0.2)
+    low = top_down_pose(plat[0], plat[1] - 0.09, plat[2] + 0.08, 0.2)
+    arm.move_to_pose(top)
+    traj = arm.plan(pose_goal=low, cartesian_line=True, velocity_scale=0.5)
+    assert len(traj.points) > 5
+    arm.execute(traj)
+    node.clock.sleep(0.2)
+    perr, rerr = pose_error(arm.fk(), low)
+    assert perr < 1e-3 and np.degrees(rerr) < 0.5
+    with pytest.raises(KinematicsError) as unsafe:  # through the platform top: refused, not executed
+        arm.plan(pose_goal=top_down_pose(plat[0], plat[1], plat[2] - 0.05, 0.0), cartesian_line=True)
+    assert unsafe.value.code in ("KIN_UNSAFE", "KIN_UNREACHABLE")
+    arm.move_cartesian_line(top)

@@ -157,7 +157,7 @@ class Arm:
              allow_table_contact: bool = False) -> R.JointTrajectory:
         """A trajectory from the current state, planned by the kinematics service."""
         req = K.PlanRequest(start=list(map(float, self.state().q)), cartesian_line=cartesian_line,
-                            velocity_scale=velocity_scale, allow_table_contact=allow_table_contact)
+                            velocity_scale=velocity_scale, allow_table_contact=allow_table_contact, arm=self.arm)
         for w in waypoints:
             req.waypoints.add(position=list(map(float, w)))
         if joint_goal is not None:

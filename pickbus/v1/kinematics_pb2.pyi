@@ -268,6 +268,8 @@ class PlanRequest(_message.Message):
     ACCELERATION_SCALE_FIELD_NUMBER: _builtins.int
     DT_FIELD_NUMBER: _builtins.int
     ALLOW_TABLE_CONTACT_FIELD_NUMBER: _builtins.int
+    ARM_FIELD_NUMBER: _builtins.int
+    MAX_TCP_SPEED_FIELD_NUMBER: _builtins.int
     cartesian_line: _builtins.bool
     """straight TCP line to pose_goal (descend / lift)"""
     velocity_scale: _builtins.float
@@ -278,6 +280,10 @@ class PlanRequest(_message.Message):
     """sample period, s; 0 = default"""
     allow_table_contact: _builtins.bool
     """tool may enter the grasp zone of a platform / turntable"""
+    arm: _builtins.str
+    """red | blue: whose base frame (for the obstacle check); empty = floor only"""
+    max_tcp_speed: _builtins.float
+    """m/s cap on a Cartesian line (0 = none)"""
     @_builtins.property
     def start(self) -> _containers.RepeatedScalarFieldContainer[_builtins.float]:
         """rad, 7; empty = current state"""
@@ -304,10 +310,12 @@ class PlanRequest(_message.Message):
         acceleration_scale: _builtins.float = ...,
         dt: _builtins.float = ...,
         allow_table_contact: _builtins.bool = ...,
+        arm: _builtins.str = ...,
+        max_tcp_speed: _builtins.float = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["goal", b"goal", "joint_goal", b"joint_goal", "pose_goal", b"pose_goal"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["acceleration_scale", b"acceleration_scale", "allow_table_contact", b"allow_table_contact", "cartesian_line", b"cartesian_line", "dt", b"dt", "goal", b"goal", "joint_goal", b"joint_goal", "pose_goal", b"pose_goal", "start", b"start", "velocity_scale", b"velocity_scale", "waypoints", b"waypoints"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["acceleration_scale", b"acceleration_scale", "allow_table_contact", b"allow_table_contact", "arm", b"arm", "cartesian_line", b"cartesian_line", "dt", b"dt", "goal", b"goal", "joint_goal", b"joint_goal", "max_tcp_speed", b"max_tcp_speed", "pose_goal", b"pose_goal", "start", b"start", "velocity_scale", b"velocity_scale", "waypoints", b"waypoints"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     _WhichOneofReturnType_goal: _TypeAlias = _typing.Literal["joint_goal", "pose_goal"]  # noqa: Y015
     _WhichOneofArgType_goal: _TypeAlias = _typing.Literal["goal", b"goal"]  # noqa: Y015
