@@ -358,6 +358,8 @@ class Node:
         self._closed = True
         self._status_stop.set()
         self.clock.close()
+        if self._status_thread is not None and self._status_thread is not threading.current_thread():
+            self._status_thread.join(timeout=5.0)
         try:
             if self._token is not None:
                 self._token.undeclare()

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
+import os
 import sys
 from typing import Protocol, Sequence, cast
 
@@ -70,5 +72,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     return int(mod.run(args) or 0)
 
 
+def entry() -> None:
+    """Console-script entry: run the verb, flush, and leave without interpreter finalisation.
+
+    Zenoh's native threads may still be parked in Python callbacks when the interpreter finalises;
+    finalisation then unwinds them through Rust frames and the process aborts ("FATAL: exception
+    not rethrown"). Every verb closes its sessions and files itself, so ending with ``os._exit``
+    after flushing is both safe and deterministic.
+    """
+    try:
+        rc = main()
+    except KeyboardInterrupt:
+        rc = 130
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        if exc.code is not None and not isinstance(exc.code, int):
+            print(exc.code, file=sys.stderr)
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
