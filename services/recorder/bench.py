@@ -64,12 +64,17 @@ def make_frames(n: int = 8, width: int = W, height: int = H, noise: int = 2, see
         img[..., 0] = 90 + 60 * x / width
         img[..., 1] = 80 + 50 * y / height
         img[..., 2] = 70 + 20 * np.sin(x / 40.0 + k * 0.3)
+        side = max(6, (min(width, height) // 7) // 6 * 6)  # block size in px (60 at 800x448)
+        cell = side // 10 or 1
         for b in range(6):
-            cx = int(80 + b * 120 + 15 * math.sin(k * 0.5 + b))
-            cy = int(180 + 50 * math.cos(k * 0.4 + b))
-            img[cy:cy + 60, cx:cx + 60] = (200, 170, 40) if b % 2 else (150, 150, 150)
+            cx = int(width * (0.1 + 0.15 * b) + 0.02 * width * math.sin(k * 0.5 + b))
+            cy = int(height * (0.4 + 0.1 * math.cos(k * 0.4 + b)))
+            img[cy:cy + side, cx:cx + side] = (200, 170, 40) if b % 2 else (150, 150, 150)
             tag = rng.integers(0, 2, (6, 6)).astype(np.float32) * 200 + 20
-            img[cy + 12:cy + 48, cx + 12:cx + 48] = np.kron(tag, np.ones((6, 6), np.float32))[..., None]
+            patch = np.kron(tag, np.ones((cell, cell), np.float32))[..., None]
+            o = (side - 6 * cell) // 2
+            region = img[cy + o:cy + o + 6 * cell, cx + o:cx + o + 6 * cell]
+            region[...] = patch[: region.shape[0], : region.shape[1]]
         if noise:
             img += rng.integers(-noise, noise + 1, img.shape).astype(np.float32)
         frames.append(np.clip(img, 0, 255).astype(np.uint8).tobytes())

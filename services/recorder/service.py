@@ -728,7 +728,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--meta", nargs="*", default=[], metavar="K=V", help="extra key=value pairs for the metadata")
     g.add_argument("--time-source", choices=("auto", "sim", "wall"), default=_env("PICKBUS_RECORD_TIME", "auto"),
                    help="log-time clock: auto = sim if a bus clock is seen within --clock-wait (default)")
-    g.add_argument("--clock-wait", type=float, default=1.0, help="seconds to wait for a sim clock with auto")
+    g.add_argument("--clock-wait", type=float, default=2.0, help="seconds to wait for a sim clock with auto")
     g.add_argument("--clock-extrapolate-ms", type=float, default=50.0,
                    help="max extrapolation of the sim clock between ticks (ms)")
     f = parser.add_argument_group("file")

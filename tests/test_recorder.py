@@ -1,0 +1,433 @@
+"""The MCAP recorder as a real `pickbus record` process behind a real router: complete decoding from
+the file's own descriptors, counts, metadata, sequence gaps, sim-clock log times, SIGKILL + recover,
+refusal to overwrite, unwritable paths, a full disk, rotation; plus the Foxglove converters."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+import pickbus
+from pickbus.bus.codec import encoding_for
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.services.recorder import foxglove as fg
+from pickbus.services.recorder.bench import SimTraffic, make_frames
+from pickbus.services.recorder.service import RecvClock, SeqStats, header_fields
+from pickbus.v1 import camera_pb2, common_pb2, match_pb2, perception_pb2, robot_pb2, sim_pb2
+from tests.conftest import REPO, proc_env
+from tests.procs import Proc, start_proc
+
+CLI = [sys.executable, "-m", "pickbus.cli.main"]
+WORLD = REPO / "pickbus" / "world" / "challenge.yaml"
+
+
+def _wait_log(proc: Proc, needle: str, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if needle in proc.log():
+            return
+        if not proc.alive():
+            raise AssertionError(f"{proc.name} exited ({proc.popen.returncode}):\n{proc.log()[-3000:]}")
+        time.sleep(0.05)
+    raise AssertionError(f"{proc.name}: no {needle!r} within {timeout_s} s:\n{proc.log()[-3000:]}")
+
+
+def start_recorder(bus: BusConfig, out: Path, *extra: str, env: dict[str, str] | None = None,
+                   prefix: list[str] | None = None) -> Proc:
+    """`pickbus record` as a process; returns once it records (subscriber declared)."""
+    proc = start_proc("record", [*(prefix or []), *CLI, "record", "-o", str(out), *extra], env or proc_env(bus))
+    _wait_log(proc, '"msg": "recording"')
+    time.sleep(0.4)  # let the subscriber declaration reach the publishers through the router
+    return proc
+
+
+def run_cli(*argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CLI, *argv], capture_output=True, text=True, timeout=timeout)
+
+
+def _traffic(bus: BusConfig, seconds: float, **kw: object) -> dict[str, int]:
+    with Node("simtraffic", bus, clock=False) as node:
+        t = SimTraffic(node, **kw)  # type: ignore[arg-type]
+        time.sleep(0.3)
+        counts = t.run(seconds)
+        time.sleep(0.3)
+    return counts
+
+
+# A check that uses nothing but the mcap reader and the descriptors stored in the file.
+DECODE_ALONE = textwrap.dedent(r'''
+    import json, sys
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.reader import make_reader
+    out = {"counts": {}, "types": {}, "decoded": 0, "header_ok": 0, "header_msgs": 0}
+    classes = {}
+    with open(sys.argv[1], "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        for ch in summary.channels.values():
+            assert ch.schema_id != 0, f"channel {ch.topic} has no schema"
+            sc = summary.schemas[ch.schema_id]
+            assert sc.encoding == "protobuf" and ch.message_encoding == "protobuf", (ch.topic, sc.encoding)
+            pool = descriptor_pool.DescriptorPool()
+            fds = descriptor_pb2.FileDescriptorSet.FromString(sc.data)
+            for fd in fds.file:
+                pool.Add(fd)
+            classes[ch.id] = message_factory.GetMessageClass(pool.FindMessageTypeByName(sc.name))
+            out["types"][ch.topic] = sc.name
+        for schema, ch, m in reader.iter_messages(log_time_order=False):
+            msg = classes[ch.id]()
+            msg.ParseFromString(m.data)
+            assert msg.SerializeToString() == m.data or msg.ByteSize() == len(m.data)
+            out["counts"][ch.topic] = out["counts"].get(ch.topic, 0) + 1
+            out["decoded"] += 1
+            if "header" in msg.DESCRIPTOR.fields_by_name and msg.DESCRIPTOR.fields_by_name["header"].message_type.full_name == "pickbus.v1.Header":
+                out["header_msgs"] += 1
+                h = msg.header
+                if m.sequence == (h.seq & 0xFFFFFFFF) and (h.stamp_ns == 0 or m.publish_time == h.stamp_ns):
+                    out["header_ok"] += 1
+        meta = {md.name: dict(md.metadata) for md in reader.iter_metadata()}
+    assert not any(name == "pickbus" or name.startswith("pickbus.") for name in sys.modules), "pickbus was imported"
+    out["metadata"] = meta
+    print(json.dumps(out))
+''')
+
+
+def decode_alone(path: Path) -> dict:
+    r = subprocess.run([sys.executable, "-c", DECODE_ALONE, str(path)], capture_output=True, text=True, timeout=120,
+                       cwd="/")
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+# --------------------------------------------------------------------------------------------
+# end-to-end recording
+# --------------------------------------------------------------------------------------------
+def test_session_decodes_from_file_descriptors_alone(bus: BusConfig, tmp_path: Path) -> None:
+    out = tmp_path / "session.mcap"
+    rec = start_recorder(bus, out, "--time-source", "wall", "--seed", "42", "--strategy", "greedy",
+                         "--world", str(WORLD))
+    statuses: list[common_pb2.ServiceStatus] = []
+    extra = {}
+    with Node("extras", bus, clock=False) as node:
+        sub = node.subscribe(f"pickbus/{bus.cell}/recorder/status", common_pb2.ServiceStatus,
+                             lambda s: statuses.append(s))
+        live = node.live_services()
+        det = node.publisher(f"pickbus/{bus.cell}/perception/red/detections", perception_pb2.BlockDetections)
+        score = node.publisher(f"pickbus/{bus.cell}/referee/score", match_pb2.MatchScore)
+        result = node.publisher(f"pickbus/{bus.cell}/robot/red/command_result", robot_pb2.CommandResult)
+        time.sleep(0.3)
+        d = perception_pb2.BlockDetections(image_seq=3)
+        b = d.detections.add(block_id="s1", confidence=0.9, kind=perception_pb2.STATIC)
+        b.pose.position.x, b.pose.orientation.w = 0.5, 1.0
+        for _ in range(3):
+            det.put(d, frame_id="red/panda_link0")
+        sc = match_pb2.MatchScore(match_time_s=10, duration_s=150)
+        sc.teams.add(team="red", score=30, static_stacked=3)
+        score.put(sc)
+        score.put(match_pb2.MatchScore(match_time_s=150, duration_s=150, final=True))
+        result.put(robot_pb2.CommandResult(command_id=4, accepted=False, code=robot_pb2.POSITION_LIMIT,
+                                           message="joint 4 out of range", command_type="pickbus.v1.JointTarget"))
+        extra = {f"pickbus/{bus.cell}/perception/red/detections": 3, f"pickbus/{bus.cell}/referee/score": 2,
+                 f"pickbus/{bus.cell}/robot/red/command_result": 1}
+        counts = _traffic(bus, 1.5)
+        time.sleep(1.2)  # at least one status
+        sub.undeclare()
+    assert "recorder" in live
+    assert rec.stop() == 0, rec.log()[-3000:]
+    counts.update(extra)
+
+    got = decode_alone(out)
+    for key, n in counts.items():
+        assert got["counts"].get(key) == n, (key, n, got["counts"].get(key))
+    assert got["header_ok"] == got["header_msgs"] > 0
+    assert got["types"][f"pickbus/{bus.cell}/robot/red/camera/image"] == "pickbus.v1.CameraImage"
+    # derived Foxglove channels, decodable like the rest
+    assert got["types"][f"foxglove/image/robot/red/camera/image"] == "foxglove.CompressedImage"
+    assert got["types"]["foxglove/tf/robot/blue/joint_state"] == "foxglove.FrameTransforms"
+    assert got["types"]["foxglove/scene/sim/truth"] == "foxglove.SceneUpdate"
+    assert got["types"]["foxglove/scene/perception/red/detections"] == "foxglove.SceneUpdate"
+    assert got["types"]["foxglove/calibration/robot/red/camera/image"] == "foxglove.CameraCalibration"
+    assert got["counts"]["foxglove/log"] >= 3  # 2 scores + 1 refusal (+ status changes)
+    meta = got["metadata"]
+    assert meta["pickbus"]["software_version"] == pickbus.__version__
+    assert meta["pickbus"]["git_revision"] and meta["pickbus"]["cell"] == bus.cell
+    assert meta["session"] == {"seed": "42", "strategy": "greedy"}
+    assert meta["world"]["yaml"] == WORLD.read_text() and len(meta["world"]["sha256"]) == 64
+    assert meta["sequence_gaps"]["_total_gaps"] == "0"
+    assert meta["recorder_stats"]["dropped"] == "0" and meta["recorder_stats"]["seed_from_sim_truth"] == "7"
+    # status counters while recording
+    assert statuses, "no recorder status"
+    c = {x.name: x.value for x in statuses[-1].counters}
+    assert c["received"] > 0 and c["written"] > 0 and c["dropped"] == 0 and "queue_bytes" in c
+    assert statuses[-1].phase == "recording"
+
+    # pickbus inspect agrees
+    r = run_cli("inspect", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    by_topic = {ch["topic"]: ch for ch in info["channels"]}
+    for key, n in counts.items():
+        assert by_topic[key]["count"] == n
+    js = by_topic[f"pickbus/{bus.cell}/robot/red/joint_state"]
+    assert js["schema"] == "pickbus.v1.JointState" and 250 < js["rate_hz"] < 750 and js["seq"]["gaps"] == 0
+    assert info["indexed"] and info["sequence_gaps"] == 0 and info["duration_s"] > 1.0
+    assert info["metadata"]["session"]["seed"] == "42"
+    assert run_cli("inspect", str(out)).returncode == 0
+    assert run_cli("mcap", "check", str(out)).returncode == 0
+
+
+def test_sequence_gaps_are_counted(bus: BusConfig, tmp_path: Path) -> None:
+    out = tmp_path / "gaps.mcap"
+    rec = start_recorder(bus, out, "--time-source", "wall", "--no-foxglove")
+    key = f"pickbus/{bus.cell}/robot/red/gripper_state"
+    with Node("gappy", bus, clock=False) as node:
+        time.sleep(0.3)
+        for seq in (1, 2, 3, 7, 8, 8, 9, 20):
+            m = robot_pb2.GripperState(width=0.01)
+            m.header.seq, m.header.stamp_ns = seq, 1000 + seq
+            node.session.put(key, m.SerializeToString(), encoding=encoding_for(robot_pb2.GripperState))
+        time.sleep(0.5)
+    assert rec.stop() == 0
+    info = json.loads(run_cli("inspect", str(out), "--json").stdout)
+    ch = next(c for c in info["channels"] if c["topic"] == key)
+    assert ch["count"] == 8
+    assert ch["seq"]["gaps"] == 2 and ch["seq"]["missing"] == 3 + 10 and ch["seq"]["duplicates"] == 1
+    assert info["sequence_gaps"] == 2 and info["gaps_source"] == "metadata"
+    rescan = json.loads(run_cli("inspect", str(out), "--json", "--scan").stdout)
+    assert rescan["sequence_gaps"] == 2 and rescan["gaps_source"] == "scan"
+
+
+def test_log_time_follows_the_sim_clock(bus: BusConfig, tmp_path: Path) -> None:
+    out = tmp_path / "sim.mcap"
+    stop = threading.Event()
+    with Node("sim", bus, clock=False) as node:
+        clock = node.publisher(f"pickbus/{bus.cell}/clock", common_pb2.Clock)
+        js = node.publisher(f"pickbus/{bus.cell}/robot/red/joint_state", robot_pb2.JointState)
+        sim_ns = [5_000_000_000]
+
+        def tick() -> None:
+            while not stop.wait(0.005):
+                sim_ns[0] += 5_000_000
+                clock.put(common_pb2.Clock(sim_time_ns=sim_ns[0], real_time_factor=1.0))
+
+        th = threading.Thread(target=tick, daemon=True)
+        th.start()
+        rec = start_recorder(bus, out, "--no-foxglove", "--clock-wait", "10")  # auto: sees the clock
+        for _ in range(200):
+            m = robot_pb2.JointState(position=[0.0] * 7)
+            m.header.stamp_ns = sim_ns[0]
+            js.put(m)
+            time.sleep(0.002)
+        time.sleep(0.3)
+        stop.set()
+        th.join()
+        assert rec.stop() == 0
+    from mcap.reader import make_reader
+
+    with open(out, "rb") as f:
+        r = make_reader(f)
+        meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+        assert meta["pickbus"]["time_source"] == "sim"
+        last = 0
+        n = 0
+        for _s, ch, m in r.iter_messages(topics=[f"pickbus/{bus.cell}/robot/red/joint_state"]):
+            assert 5e9 <= m.log_time < 1e12, m.log_time          # sim time, not wall time
+            assert m.log_time >= last
+            assert abs(m.log_time - m.publish_time) < 200_000_000  # received within ~a tick of publication
+            last = m.log_time
+            n += 1
+        assert n == 200
+
+
+def test_sigkill_leaves_a_recoverable_file(bus: BusConfig, tmp_path: Path) -> None:
+    out = tmp_path / "killed.mcap"
+    rec = start_recorder(bus, out, "--time-source", "wall", "--chunk-s", "0.2", "--chunk-mb", "1")
+    counts = _traffic(bus, 1.2)
+    deadline = time.monotonic() + 10
+    while out.stat().st_size < 20_000_000 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    rec.popen.send_signal(signal.SIGKILL)
+    rec.popen.wait(10)
+    # the raw file: no summary, complete chunks readable
+    info = json.loads(run_cli("inspect", str(out), "--json").stdout)
+    assert info["indexed"] is False and info["message_count"] > 0
+    assert run_cli("mcap", "check", str(out)).returncode == 1
+    fixed = tmp_path / "fixed.mcap"
+    r = run_cli("mcap", "recover", str(out), str(fixed), "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["messages"] > 0 and rep["chunks_bad"] == 0
+    assert run_cli("mcap", "check", str(fixed)).returncode == 0
+    got = decode_alone(fixed)
+    image_key = f"pickbus/{bus.cell}/robot/red/camera/image"
+    assert 0 < got["counts"].get(image_key, 0) <= counts[image_key]
+    for key, n in got["counts"].items():
+        if key in counts:
+            assert n <= counts[key]
+    meta = got["metadata"]
+    assert meta["recovery"]["chunks_ok"] == str(rep["chunks_ok"])
+    assert meta["sequence_gaps"]["_total_gaps"] == "0"   # complete chunks = gap-free prefixes
+    assert meta["pickbus"]["software_version"] == pickbus.__version__
+    # recovering again refuses to overwrite
+    assert run_cli("mcap", "recover", str(out), str(fixed)).returncode == 2
+
+
+def test_refuses_to_overwrite_and_reports_unwritable_paths(tmp_path: Path, bus: BusConfig) -> None:
+    existing = tmp_path / "exists.mcap"
+    existing.write_bytes(b"precious")
+    env = proc_env(bus)
+    r = subprocess.run([*CLI, "record", "-o", str(existing)], capture_output=True, text=True, env=env, timeout=30)
+    assert r.returncode == 2 and "refusing to overwrite" in r.stderr
+    assert existing.read_bytes() == b"precious"
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    r = subprocess.run([*CLI, "record", "-o", str(blocker / "sub" / "x.mcap")], capture_output=True, text=True,
+                       env=env, timeout=30)
+    assert r.returncode == 2 and "cannot create" in r.stderr and str(blocker) in r.stderr
+
+
+@pytest.mark.skipif(shutil.which("prlimit") is None, reason="needs prlimit (util-linux)")
+def test_full_disk_gives_a_clear_error_and_a_valid_file(bus: BusConfig, tmp_path: Path) -> None:
+    out = tmp_path / "full.mcap"
+    limit = 6_000_000  # RLIMIT_FSIZE: writes past 6 MB fail with EFBIG, like a full disk
+    rec = start_recorder(bus, out, "--time-source", "wall", "--chunk-mb", "0.5", "--no-foxglove",
+                         prefix=["prlimit", f"--fsize={limit}", "--"])
+    _traffic(bus, 0.6, arms=("red",), joint_hz=100, clock_hz=0, truth_hz=0, status_hz=0, gripper_hz=0)
+    rec.popen.wait(15)
+    assert rec.popen.returncode == 3, rec.log()[-2000:]
+    assert "disk full" in rec.log()
+    assert out.stat().st_size <= limit
+    # nothing written is corrupted: either indexed and valid, or (if even the summary did not fit)
+    # a clean prefix that recover turns into a valid file
+    if run_cli("mcap", "check", str(out)).returncode != 0:
+        fixed = tmp_path / "fixed.mcap"
+        assert run_cli("mcap", "recover", str(out), str(fixed)).returncode == 0
+        out = fixed
+    got = decode_alone(out)
+    assert got["counts"].get(f"pickbus/{bus.cell}/robot/red/camera/image", 0) >= 2
+
+
+def test_rotation_by_size(bus: BusConfig, tmp_path: Path) -> None:
+    out = tmp_path / "rot.mcap"
+    rec = start_recorder(bus, out, "--time-source", "wall", "--split-mb", "12", "--chunk-mb", "1", "--no-foxglove")
+    counts = _traffic(bus, 1.0, arms=("red", "blue"), truth_hz=0)
+    time.sleep(0.5)
+    assert rec.stop() == 0
+    files = sorted(tmp_path.glob("rot_*.mcap"))
+    assert len(files) >= 3 and not out.exists()
+    total: dict[str, int] = {}
+    for f in files:
+        got = decode_alone(f)  # every file stands alone: its own schemas, channels, metadata
+        assert got["metadata"]["pickbus"]["software_version"] == pickbus.__version__
+        for k, n in got["counts"].items():
+            total[k] = total.get(k, 0) + n
+    for key, n in counts.items():
+        assert total.get(key) == n, key
+
+
+# --------------------------------------------------------------------------------------------
+# units: header scan, sequence stats, clock, converters
+# --------------------------------------------------------------------------------------------
+def test_header_scan_and_sequence_stats() -> None:
+    m = camera_pb2.CameraImage(data=b"x" * 1000, width=3)
+    m.header.seq, m.header.stamp_ns = 77, -5
+    assert header_fields(m.SerializeToString()) == (77, -5)
+    assert header_fields(b"\xff\xff") == (0, 0) and header_fields(b"") == (0, 0)
+    s = SeqStats()
+    for q in (1, 2, 5, 5, 3, 1, 2):
+        s.update(q)
+    assert (s.gaps, s.missing, s.duplicates, s.out_of_order, s.restarts) == (1, 2, 1, 1, 1)
+    c = RecvClock("sim", max_extrapolate_ns=50_000_000)
+    c.on_clock(1_000_000_000)
+    a = c.now_ns()
+    time.sleep(0.01)
+    b = c.now_ns()
+    assert 1_000_000_000 <= a < b <= 1_050_000_000
+    c.on_clock(1_001_000_000)  # a tick behind the extrapolation: never backwards
+    assert c.now_ns() >= b
+
+
+def test_foxglove_converters() -> None:
+    import cv2
+
+    frames = make_frames(1, 160, 96, noise=0)
+    img = camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=160, height=96, step=480, data=frames[0])
+    img.header.stamp_ns, img.header.frame_id = 2_500_000_000, "red/camera_optical"
+    img.intrinsics.fx = img.intrinsics.fy = 100.0
+    img.intrinsics.cx, img.intrinsics.cy = 80.0, 48.0
+    img.extrinsics.pose.orientation.w = 1.0
+    jpg = fg.image_message(img, "jpeg")
+    assert jpg is not None and jpg.format == "jpeg" and jpg.timestamp.seconds == 2 and jpg.frame_id == "red/camera_optical"
+    dec = cv2.imdecode(np.frombuffer(jpg.data, np.uint8), cv2.IMREAD_COLOR)
+    rgb = np.frombuffer(frames[0], np.uint8).reshape(96, 160, 3)
+    assert dec.shape == (96, 160, 3) and np.abs(dec[..., ::-1].astype(int) - rgb).mean() < 8
+    raw = fg.image_message(img, "raw")
+    assert raw is not None and raw.encoding == "rgb8" and raw.data == frames[0]
+    cal = fg.camera_calibration(img)
+    assert cal is not None and list(cal.K) == [100, 0, 80, 0, 100, 48, 0, 0, 1]
+    tf = fg.camera_transform(img, "red")
+    assert tf is not None and tf.transforms[0].parent_frame_id == "red/panda_hand_tcp"
+
+    world = fg.load_world(WORLD)
+    js = robot_pb2.JointState(position=[0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+    js.header.frame_id = "blue/panda_link0"
+
+    def fake_fk(q: np.ndarray) -> np.ndarray:
+        T = np.tile(np.eye(4), (9, 1, 1))
+        T[:, 2, 3] = np.arange(1, 10) * 0.1
+        return T
+
+    tfs = fg.arm_transforms(js, "blue", world, fake_fk)
+    names = [t.child_frame_id for t in tfs.transforms]
+    assert names[0] == "blue/panda_link0" and tfs.transforms[0].parent_frame_id == "world"
+    assert tfs.transforms[0].translation.y == pytest.approx(0.99)
+    assert names[1:] == [f"blue/{n}" for n in fg.LINK_FRAMES]
+    assert tfs.transforms[-1].translation.z == pytest.approx(0.9)
+    only_base = fg.arm_transforms(js, "blue", world, None)
+    assert len(only_base.transforms) == 1
+    real_fk = fg.default_fk()
+    if real_fk is not None:  # the kinematics service's FK, when present
+        full = fg.arm_transforms(js, "blue", world, real_fk)
+        assert len(full.transforms) == 10 and all(math.isfinite(t.translation.z) for t in full.transforms)
+
+    q = fg.matrix_to_quaternion(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]))
+    assert q == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
+
+    truth = sim_pb2.SimTruth()
+    for i, kind in enumerate((perception_pb2.STATIC, perception_pb2.DYNAMIC)):
+        b = truth.blocks.add(block_id=f"b{i}", kind=kind)
+        b.pose.position.z, b.pose.orientation.w = 0.2, 1.0
+    sc = fg.truth_scene(truth, 0.05)
+    assert [e.id for e in sc.entities] == ["truth/b0", "truth/b1"]
+    assert sc.entities[0].cubes[0].size.x == 0.05 and sc.entities[1].cubes[0].color.b < 0.5
+    assert [t.child_frame_id for t in fg.truth_transforms(truth).transforms] == ["truth/b0", "truth/b1"]
+
+    score = match_pb2.MatchScore(match_time_s=150, duration_s=150, final=True)
+    score.teams.add(team="red", score=40, static_stacked=4)
+    assert "FINAL" in fg.score_log(score).message and "red=40" in fg.score_log(score).message
+    st = common_pb2.ServiceStatus(service="gw", state=common_pb2.ServiceStatus.FAULT, last_error="boom")
+    lg = fg.status_log(st, None)
+    assert lg is not None and lg.level == lg.ERROR and fg.status_log(st, st) is None
+
+    # the deriver decimates per key on bus time
+    d = fg.FoxgloveDeriver(world, tf_hz=10.0, fk=fake_fk)
+    key = "pickbus/c/robot/blue/joint_state"
+    plans = [d.plan(key, "pickbus.v1.JointState", int(t * 1e6))[0] for t in range(0, 1000, 10)]
+    assert sum(plans) == 10
+    out = d.derive(key, "pickbus.v1.JointState", 0, js.SerializeToString())
+    assert [t for t, _ in out] == ["foxglove/tf/robot/blue/joint_state"]
