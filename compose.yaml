@@ -50,6 +50,41 @@ services:
       PICKBUS_TEAMS: ${PICKBUS_TEAMS:-blue}
     command: ["pickbus", "gripper"]
 
+  perception-blue:
+    <<: *pickbus
+    profiles: ["blue", "match"]
+    command: ["pickbus", "perception", "--arm", "blue"]
+
+  perception-red:
+    <<: *pickbus
+    profiles: ["red", "match"]
+    command: ["pickbus", "perception", "--arm", "red"]
+
+  strategy-blue:
+    <<: *pickbus
+    profiles: ["blue", "match"]
+    environment:
+      <<: *env
+      PICKBUS_POLICY: ${PICKBUS_POLICY_BLUE:-predictive}
+    command: ["pickbus", "strategy", "--team", "blue"]
+
+  strategy-red:
+    <<: *pickbus
+    profiles: ["red", "match"]
+    environment:
+      <<: *env
+      PICKBUS_POLICY: ${PICKBUS_POLICY_RED:-periodic}
+    command: ["pickbus", "strategy", "--team", "red"]
+
+  referee:
+    <<: *pickbus
+    profiles: ["match"]
+    environment:
+      <<: *env
+      PICKBUS_TEAMS: ${PICKBUS_TEAMS:-blue}
+      PICKBUS_DURATION: ${PICKBUS_DURATION:-240}
+    command: ["pickbus", "referee"]
+
   recorder:
     <<: *pickbus
     profiles: ["record"]

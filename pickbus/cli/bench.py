@@ -16,6 +16,7 @@ BENCHES: dict[str, str] = {
     "ik": "pickbus.cli.bench_ik",
     "recorder": "pickbus.services.recorder.bench",
     "perception": "pickbus.services.perception.bench",
+    "match": "pickbus.services.strategy.bench",
 }
 
 
