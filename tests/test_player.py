@@ -1,0 +1,336 @@
+"""`pickbus play` as a real process behind a real router: order and timing, rate, topic and time
+windows, the bus clock, latched data for late subscribers, and `--replace SERVICE` with a live
+instance of that service.
+
+The issue asks for "--replace perception with a live perception service yields detections matching
+the recorded ones". The test is parametrised on the replaced service; it runs with a tiny live
+service of its own (``tinyperc``: CameraImage in, BlockDetections out, deterministic), which this
+file also implements (``python tests/test_player.py --tiny-service``). Adding the real perception
+service is one more parameter once it can run on the bus from recorded images.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+
+
+def _tiny_service_main(argv: list[str]) -> int:
+    """A live service for the --replace test: every CameraImage on ``robot/<arm>/camera/image``
+    gives one BlockDetections on ``pickbus/<cell>/<service>/<arm>/detections``, computed from the
+    pixels only (so the replayed images must reproduce it exactly)."""
+    import argparse
+
+    import numpy as np
+
+    from pickbus.bus.config import BusConfig
+    from pickbus.bus.node import Node
+    from pickbus.v1 import camera_pb2, perception_pb2
+
+    p = argparse.ArgumentParser()
+    p.add_argument("--tiny-service", action="store_true")
+    p.add_argument("--service", default="tinyperc")
+    p.add_argument("--name", default="tinyperc")
+    a = p.parse_args(argv)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Node(a.name, BusConfig.from_env(), clock=False) as node:
+        pubs = {arm: node.publisher(f"pickbus/{node.cell}/{a.service}/{arm}/detections",
+                                    perception_pb2.BlockDetections) for arm in ("red", "blue")}
+
+        def handle(img: camera_pb2.CameraImage, arm: str) -> None:
+            px = np.frombuffer(img.data, np.uint8)
+            out = perception_pb2.BlockDetections(image_seq=img.header.seq)
+            d = out.detections.add(block_id=f"blk{img.header.seq % 3}", confidence=float(px[0]) / 255.0,
+                                   image_stamp_ns=img.header.stamp_ns)
+            d.pose.position.x = float(px.mean()) / 255.0
+            d.pose.position.y = float(px[::7].std()) / 255.0
+            d.pose.position.z = img.width / 1000.0
+            d.pose.orientation.w = 1.0
+            out.header.stamp_ns = img.header.stamp_ns
+            pubs[arm].put(out, frame_id=a.name)
+
+        for arm in ("red", "blue"):
+            node.subscribe(f"pickbus/{node.cell}/robot/{arm}/camera/image", camera_pb2.CameraImage,
+                           lambda m, arm=arm: handle(m, arm))
+        print("ready", flush=True)
+        stop.wait()
+    return 0
+
+
+if __name__ == "__main__" and "--tiny-service" in sys.argv:
+    sys.exit(_tiny_service_main(sys.argv[1:]))
+
+# ---- the tests -------------------------------------------------------------------------------
+import json  # noqa: E402
+import subprocess  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import zenoh  # noqa: E402
+
+from pickbus.bus.config import BusConfig  # noqa: E402
+from pickbus.bus.node import Node  # noqa: E402
+from pickbus.services.recorder.service import header_fields  # noqa: E402
+from pickbus.services.recorder.writer import McapWriter  # noqa: E402
+from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2  # noqa: E402
+from tests.conftest import proc_env  # noqa: E402
+from tests.procs import Proc, start_proc  # noqa: E402
+
+CLI = [sys.executable, "-m", "pickbus.cli.main"]
+T0 = 3_000_000_000  # recorded log times start at 3 s (sim time)
+
+
+def make_recording(path: Path, *, cell: str = "rec", seconds: float = 2.0, js_hz: float = 200.0,
+                   img_hz: float = 10.0, clock_hz: float = 0.0, latched_at: float | None = None,
+                   status_hz: float = 2.0) -> dict[tuple[str, int], int]:
+    """A synthetic recording with exact log times (what the recorder would write: channel metadata,
+    encodings, seq/publish times). Returns (relative key, seq) -> log time."""
+    streams: list[tuple[str, float, str]] = [(f"robot/red/joint_state", js_hz, "pickbus.v1.JointState"),
+                                             (f"robot/red/camera/image", img_hz, "pickbus.v1.CameraImage"),
+                                             (f"robot/red/status", status_hz, "pickbus.v1.ServiceStatus")]
+    if clock_hz:
+        streams.append(("clock", clock_hz, "pickbus.v1.Clock"))
+    events: list[tuple[int, str, int]] = []
+    for rel, hz, _ in streams:
+        if hz <= 0:
+            continue
+        n = int(round(seconds * hz))
+        events += [(T0 + int(k * 1e9 / hz), rel, k + 1) for k in range(n)]
+    if latched_at is not None:
+        events.append((T0 + int(latched_at * 1e9), "robot/red/camera/intrinsics", 1))
+    events.sort()
+    types = {rel: t for rel, _, t in streams}
+    types["robot/red/camera/intrinsics"] = "pickbus.v1.CameraIntrinsics"
+    out: dict[tuple[str, int], int] = {}
+    with McapWriter(path) as w:
+        w.add_metadata("pickbus", {"cell": cell, "software_version": "test"})
+        cids: dict[str, int] = {}
+        for rel, t in types.items():
+            key = f"pickbus/{cell}/{rel}"
+            meta = {"zenoh_encoding": f"application/protobuf;{t}", "derived": "false",
+                    "service": rel.split("/")[0], "latched": "true" if rel.endswith("intrinsics") else "false"}
+            cids[rel] = w.register_channel(key, "protobuf", w.schema_for(t), meta)
+        # a derived channel: never replayed
+        fg = w.register_channel("foxglove/log", "protobuf", w.schema_for("foxglove.Log"), {"derived": "true"})
+        w.add_message(fg, T0, T0, 0, b"")
+        for t, rel, seq in events:
+            msg: object
+            if rel == "robot/red/joint_state":
+                msg = robot_pb2.JointState(position=[seq * 1e-3] * 7)
+            elif rel == "robot/red/camera/image":
+                rng = np.random.default_rng(seq)
+                msg = camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=64, height=48, step=192,
+                                             data=rng.integers(0, 255, 64 * 48 * 3, dtype=np.uint8).tobytes())
+            elif rel == "robot/red/status":
+                msg = common_pb2.ServiceStatus(service="sim")
+            elif rel == "clock":
+                msg = common_pb2.Clock(sim_time_ns=t, real_time_factor=1.0)
+            else:
+                msg = camera_pb2.CameraIntrinsics(width=64, height=48, fx=50.0, fy=50.0, cx=32.0, cy=24.0)
+            if hasattr(msg, "header"):
+                msg.header.seq, msg.header.stamp_ns = seq, t  # type: ignore[attr-defined]
+            w.add_message(cids[rel], t, t, seq if hasattr(msg, "header") else 0, msg.SerializeToString())  # type: ignore[attr-defined]
+            out[(rel, seq)] = t
+    return out
+
+
+class Rx:
+    """A raw subscriber on the whole cell recording (relative key, seq, receive time, payload)."""
+
+    def __init__(self, node: Node, glob: str = "**") -> None:
+        self.items: list[tuple[str, int, int, bytes]] = []
+        self.lock = threading.Lock()
+        prefix = f"pickbus/{node.cell}/"
+        self._n = len(prefix)
+
+        def on(sample: zenoh.Sample) -> None:
+            t = time.perf_counter_ns()
+            if str(sample.key_expr).startswith(prefix + "player/"):
+                return  # the player's own status
+            data = sample.payload.to_bytes()
+            with self.lock:
+                self.items.append((str(sample.key_expr)[self._n:], header_fields(data)[0], t, data))
+
+        self.sub = node.session.declare_subscriber(prefix + glob, on)
+
+    def close(self) -> list[tuple[str, int, int, bytes]]:
+        self.sub.undeclare()
+        with self.lock:
+            return list(self.items)
+
+
+def play(bus: BusConfig, file: Path, *args: str, timeout: float = 60.0) -> Proc:
+    proc = start_proc("play", [*CLI, "play", str(file), "--no-progress", *args], proc_env(bus))
+    proc.popen.wait(timeout)
+    assert proc.popen.returncode == 0, proc.log()[-3000:]
+    return proc
+
+
+def test_replay_reproduces_order_and_timing(bus: BusConfig, tmp_path: Path) -> None:
+    f = tmp_path / "a.mcap"
+    rec = make_recording(f, seconds=2.0)
+    with Node("rx", bus, clock=False) as node:
+        typed = node.subscribe(f"pickbus/{bus.cell}/robot/red/joint_state", robot_pb2.JointState, queue_size=1000)
+        rx = Rx(node)
+        time.sleep(0.3)
+        p = play(bus, f, "--rate", "1")
+        time.sleep(0.3)
+        got = rx.close()
+        assert typed.received == 400 and typed.rejected == 0  # the recorded encoding is accepted
+    got = [g for g in got if (g[0], g[1]) in rec]
+    assert len(got) == len(rec)                        # everything, once
+    log_times = [rec[(k, s)] for k, s, _, _ in got]
+    assert log_times == sorted(log_times)              # recorded order, across keys
+    rx_ns = np.array([t for _, _, t, _ in got], dtype=np.int64)
+    lt = np.array(log_times, dtype=np.int64)
+    span, rec_span = (rx_ns[-1] - rx_ns[0]) / 1e9, (lt[-1] - lt[0]) / 1e9
+    assert span >= 0.95 * rec_span                     # never early
+    assert span <= rec_span + 2.5                      # generous: loaded 2-core machines
+    err = np.abs(np.diff(rx_ns) - np.diff(lt)) / 1e6
+    assert np.median(err) < 10.0, np.percentile(err, [50, 99])   # timing figures are in the bench
+
+
+def test_rate_topics_and_window(bus: BusConfig, tmp_path: Path) -> None:
+    f = tmp_path / "b.mcap"
+    rec = make_recording(f, seconds=2.0)
+    with Node("rx", bus, clock=False) as node:
+        rx = Rx(node)
+        time.sleep(0.3)
+        play(bus, f, "--rate", "max")
+        time.sleep(0.3)
+        fast = [g for g in rx.close() if (g[0], g[1]) in rec]
+        assert len(fast) == len(rec)
+        assert [rec[(k, s)] for k, s, _, _ in fast] == sorted(rec[(k, s)] for k, s, _, _ in fast)
+        rx = Rx(node)
+        time.sleep(0.3)
+        play(bus, f, "--rate", "2", "--topics", "robot/red/joint_state", "--start", "0.5", "--end", "1.5")
+        time.sleep(0.3)
+        win = rx.close()
+    assert {k for k, *_ in win} == {"robot/red/joint_state"}
+    times = [rec[(k, s)] for k, s, _, _ in win]
+    assert len(win) == 201 and min(times) == T0 + 500_000_000 and max(times) == T0 + 1_500_000_000
+    span = (win[-1][2] - win[0][2]) / 1e9
+    assert 0.45 <= span <= 0.5 + 2.0                   # 1 s of recording at rate 2
+
+
+def test_clock_from_the_recording(bus: BusConfig, tmp_path: Path) -> None:
+    with_clock, without = tmp_path / "c1.mcap", tmp_path / "c2.mcap"
+    rec = make_recording(with_clock, seconds=1.0, clock_hz=100.0, img_hz=0, status_hz=0, js_hz=50)
+    make_recording(without, seconds=1.0, img_hz=0, status_hz=0, js_hz=50)
+    clock_key = f"pickbus/{bus.cell}/clock"
+    with Node("rx", bus, clock=False) as node, Node("follower", bus) as follower:
+        clocks: list[common_pb2.Clock] = []
+        sub = node.subscribe(clock_key, common_pb2.Clock, lambda c: clocks.append(c))
+        time.sleep(0.3)
+        play(bus, with_clock, "--rate", "max")
+        time.sleep(0.3)
+        assert clocks == []                                    # no --clock: the clock is not replayed
+        play(bus, with_clock, "--rate", "1", "--clock")
+        time.sleep(0.3)
+        assert [c.sim_time_ns for c in clocks] == sorted(t for (k, _), t in rec.items() if k == "clock")
+        assert follower.clock.source == "sim" and follower.clock.now_ns() == clocks[-1].sim_time_ns
+        clocks.clear()
+        play(bus, without, "--rate", "1", "--clock", "--clock-hz", "50")
+        time.sleep(0.3)
+        sub.undeclare()
+    ts = [c.sim_time_ns for c in clocks]
+    assert len(ts) >= 10 and ts == sorted(ts)                  # synthesised from the log times
+    assert T0 <= ts[0] and ts[-1] <= T0 + 1_000_000_000
+
+
+def test_latched_data_reaches_a_late_subscriber(bus: BusConfig, tmp_path: Path) -> None:
+    f = tmp_path / "l.mcap"
+    make_recording(f, seconds=3.0, latched_at=0.0, img_hz=0, status_hz=0, js_hz=20)
+    key = f"pickbus/{bus.cell}/robot/red/camera/intrinsics"
+    proc = start_proc("play", [*CLI, "play", str(f), "--no-progress", "--rate", "1", "--latch-period", "0.3",
+                               "--start", "0.5"], proc_env(bus))
+    try:
+        time.sleep(1.8)  # the only intrinsics message was recorded before --start, and 1.3 s ago
+        with Node("late", bus, clock=False) as node:
+            sub = node.subscribe(key, camera_pb2.CameraIntrinsics)
+            got = sub.recv(timeout_s=3.0)                       # re-published periodically
+            assert got.fx == 50.0 and got.width == 64
+            replies = list(node.session.get(key, timeout=2.0))   # and answered on query
+            ok = [r.ok for r in replies if r.ok is not None]
+            assert ok and camera_pb2.CameraIntrinsics.FromString(ok[0].payload.to_bytes()).fy == 50.0
+            assert str(ok[0].encoding) == "application/protobuf;pickbus.v1.CameraIntrinsics"
+        proc.popen.wait(20)
+        assert proc.popen.returncode == 0
+    finally:
+        proc.stop()
+
+
+def _start_tiny(bus: BusConfig, service: str, name: str) -> Proc:
+    proc = start_proc(name, [sys.executable, __file__, "--tiny-service", "--service", service, "--name", name],
+                      proc_env(bus))
+    deadline = time.monotonic() + 20
+    while "ready" not in proc.log():
+        assert proc.alive() and time.monotonic() < deadline, proc.log()
+        time.sleep(0.05)
+    time.sleep(0.3)
+    return proc
+
+
+@pytest.mark.parametrize("service", ["tinyperc"])  # the real perception service joins here later
+def test_replace_service_with_a_live_instance(bus: BusConfig, tmp_path: Path, service: str) -> None:
+    out = tmp_path / "session.mcap"
+    cell = bus.cell
+    # 1. record a session: images in, the live service's detections out
+    live1 = _start_tiny(bus, service, "live1")
+    rec = start_proc("record", [*CLI, "record", "-o", str(out), "--time-source", "wall", "--no-foxglove"],
+                     proc_env(bus))
+    deadline = time.monotonic() + 20
+    while '"msg": "recording"' not in rec.log():
+        assert rec.alive() and time.monotonic() < deadline, rec.log()
+        time.sleep(0.05)
+    time.sleep(0.4)
+    with Node("camera", bus, clock=False) as node:
+        pub = node.publisher(f"pickbus/{cell}/robot/red/camera/image", camera_pb2.CameraImage)
+        js = node.publisher(f"pickbus/{cell}/robot/red/joint_state", robot_pb2.JointState)
+        time.sleep(0.3)
+        for i in range(30):
+            rng = np.random.default_rng(100 + i)
+            pub.put(camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=80, height=60, step=240,
+                                           data=rng.integers(0, 255, 80 * 60 * 3, dtype=np.uint8).tobytes()))
+            js.put(robot_pb2.JointState(position=[i * 0.01] * 7))
+            time.sleep(0.02)
+        time.sleep(0.5)
+    assert rec.stop() == 0
+    live1.stop()
+    from mcap_protobuf.decoder import DecoderFactory
+    from mcap.reader import make_reader
+
+    recorded: dict[int, tuple[float, float, float, str]] = {}
+    with open(out, "rb") as fh:
+        r = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _s, ch, _m, d in r.iter_decoded_messages(topics=[f"pickbus/{cell}/{service}/red/detections"]):
+            p = d.detections[0].pose.position
+            recorded[d.image_seq] = (p.x, p.y, p.z, d.header.frame_id)
+    assert len(recorded) == 30 and {v[3] for v in recorded.values()} == {"live1"}
+
+    # 2. replay with the service replaced by a new live instance
+    live2 = _start_tiny(bus, service, "live2")
+    try:
+        with Node("rx", bus, clock=False) as node:
+            dets: list[perception_pb2.BlockDetections] = []
+            node.subscribe(f"pickbus/{cell}/{service}/*/detections", perception_pb2.BlockDetections,
+                           lambda m: dets.append(m))
+            time.sleep(0.3)
+            p = play(bus, out, "--rate", "1", "--replace", service)
+            deadline = time.monotonic() + 5
+            while len(dets) < 30 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.3)
+    finally:
+        live2.stop()
+    assert f'"replaced": ["pickbus/{cell}/{service}/red/detections"]' in p.log()
+    assert {d.header.frame_id for d in dets} == {"live2"}        # none of the recorded outputs replayed
+    live = {d.image_seq: d.detections[0].pose.position for d in dets}
+    assert sorted(live) == sorted(recorded)
+    for seq, (x, y, z, _) in recorded.items():
+        q = live[seq]
+        assert (q.x, q.y, q.z) == pytest.approx((x, y, z), abs=1e-9)
