@@ -89,4 +89,4 @@ services:
     <<: *pickbus
     profiles: ["record"]
     volumes: ["./runs:/runs"]
-    command: ["pickbus", "record", "--out", "/runs/session.mcap"]
+    command: ["pickbus", "record", "--output", "/runs/session.mcap"]

@@ -1,0 +1,161 @@
+"""``pickbus match``: play one match of the Pick and Place Challenge, every service its own process.
+
+The service graph is ``compose.yaml`` (run locally by :mod:`pickbus.launch`): router, sim (holding
+sim time at 0 until every player's liveliness token is up), kinematics, gripper, referee, and per
+team perception-<team> and strategy-<team>; with ``--record`` the recorder too. Progress lines go to
+stderr; the last stdout line is one JSON object: score, static_stacked, dynamic_stacked,
+sim_time_s, wall_time_s, seed, strategy, team, and per-team details.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node
+from pickbus.launch import Stack, load_graph
+from pickbus.v1 import camera_pb2, match_pb2
+
+HELP = "Play one match (router, sim, kinematics, gripper, perception, strategy, referee) and print a JSON result."
+
+POLICIES = ("static", "periodic", "predictive")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--team", default="blue", choices=keys.ARMS, help="the team whose result is reported")
+    parser.add_argument("--strategy", default="predictive", choices=POLICIES, help="policy of --team")
+    parser.add_argument("--opponent-strategy", default="periodic", choices=POLICIES,
+                        help="policy of the other team when both play (--teams red,blue)")
+    parser.add_argument("--teams", default=None, help="teams on the bus: blue, red or red,blue (default: --team)")
+    parser.add_argument("--speed", default="max", help="sim pacing: 1, 4, max")
+    parser.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds")
+    parser.add_argument("--perturb", action="store_true", help="hidden calibration perturbations")
+    parser.add_argument("--record", default=None, metavar="FILE.mcap", help="record the session")
+    parser.add_argument("--video", default=None, metavar="FILE.mp4", help="MP4 from the fixed overview camera")
+    parser.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second")
+    parser.add_argument("--logs", default=None, help="folder for the service logs (default: a temp folder)")
+    parser.add_argument("--wall-timeout", type=float, default=0.0, help="give up after this many wall s (0 = auto)")
+    parser.add_argument("--json", action="store_true", help="(the JSON line is always printed last)")
+
+
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    teams = [t.strip() for t in (args.teams or args.team).split(",") if t.strip()]
+    if args.team not in teams:
+        raise SystemExit(f"--team {args.team} is not in --teams {','.join(teams)}")
+    policy = {t: (args.strategy if t == args.team else args.opponent_strategy) for t in teams}
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cell = f"match{args.seed}"
+    logs = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-match-"))
+    players = ["kinematics", "gripper", "referee"] + [f"{r}-{t}" for t in teams for r in ("perception", "strategy")]
+    names = ["router", "sim", *players]
+    common = {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": ",".join(teams), "PICKBUS_DURATION": str(args.duration),
+              "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy}
+    env: dict[str, dict[str, str]] = {n: dict(common) for n in names + ["recorder"]}
+    env["sim"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_WAIT_FOR": ",".join(players),
+                       "PICKBUS_SIM_DURATION": str(args.duration + 3.0)})
+    for t in teams:
+        env[f"strategy-{t}"]["PICKBUS_POLICY"] = policy[t]
+    sim_args = ["--perturb"] if args.perturb else []
+    if args.video:
+        sim_args += ["--overview-rate", str(args.video_fps)]
+    extra: dict[str, list[str]] = {"sim": sim_args}
+    if args.record:
+        rec = Path(args.record).resolve()
+        rec.parent.mkdir(parents=True, exist_ok=True)
+        extra["recorder"] = ["--output", str(rec)]
+    graph = load_graph()  # a later --output on the command line wins over compose's default path
+    t_wall = time.monotonic()
+    result: dict[str, Any] = {}
+    writer: Any = None
+    with Stack(endpoint, logs, graph) as stack:
+        # the recorder first (after the router), so it sees the session from sim time 0
+        first = ["router"] + (["recorder"] if args.record else [])
+        stack.start(first, env, extra)
+        stack.start(names, env, extra)
+        with Node("match", BusConfig(cell=cell, connect=(endpoint,))) as node:
+            score = node.subscribe(keys.key("score", cell), match_pb2.MatchScore, queue_size=4)
+            events = node.subscribe(keys.key("match_events", cell), match_pb2.MatchEvent, queue_size=1024)
+            if args.video:
+                import threading
+
+                lock = threading.Lock()
+
+                def on_frame(m: camera_pb2.CameraImage) -> None:
+                    nonlocal writer
+                    img = np.frombuffer(m.data, np.uint8).reshape(m.height, m.width, 3)
+                    with lock:
+                        if writer is None:
+                            Path(args.video).parent.mkdir(parents=True, exist_ok=True)
+                            writer = cv2.VideoWriter(str(args.video), cv2.VideoWriter.fourcc(*"mp4v"),
+                                                     args.video_fps, (m.width, m.height))
+                        writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+                node.subscribe(keys.key("overview_image", cell), camera_pb2.CameraImage, on_frame)
+            limit = args.wall_timeout or (300.0 + args.duration * 30.0)
+            live: list[str] = []
+            last_print = -10.0
+            final: match_pb2.MatchScore | None = None
+            while time.monotonic() - t_wall < limit:
+                dead = [n for n, ok in stack.alive().items() if not ok and n != "sim"]
+                if dead:
+                    _progress(f"service(s) exited early: {dead}; logs in {logs}")
+                    break
+                try:
+                    s = score.recv(timeout_s=1.0)
+                except Exception:
+                    continue
+                if not live and s.match_time_s > 0:
+                    live = node.live_services()
+                if s.final:
+                    final = s
+                    break
+                if s.match_time_s - last_print >= 10.0:
+                    last_print = s.match_time_s
+                    parts = " ".join(f"{ts.team}={ts.score:.0f} ({ts.static_stacked}s+{ts.dynamic_stacked}d)"
+                                     for ts in s.teams)
+                    _progress(f"t={s.match_time_s:5.1f}s  {parts}  wall={time.monotonic() - t_wall:.0f}s")
+            evs = events.drain()
+        codes = stack.stop()
+    if writer is not None:
+        writer.release()
+    wall = time.monotonic() - t_wall
+    if final is None:
+        result = {"error": "no final score", "logs": str(logs), "seed": args.seed, "team": args.team,
+                  "strategy": args.strategy, "wall_time_s": round(wall, 1)}
+        print(json.dumps(result))
+        return 1
+    per_team = {ts.team: {"score": round(ts.score, 1), "static_stacked": ts.static_stacked,
+                          "dynamic_stacked": ts.dynamic_stacked, "policy": policy.get(ts.team, ""),
+                          "toppled": sum(1 for e in evs if e.team == ts.team and e.kind == "toppled")}
+                for ts in final.teams}
+    me = per_team.get(args.team, {"score": 0.0, "static_stacked": 0, "dynamic_stacked": 0, "toppled": 0})
+    result = {"score": me["score"], "static_stacked": me["static_stacked"], "dynamic_stacked": me["dynamic_stacked"],
+              "toppled": me["toppled"], "sim_time_s": round(final.match_time_s, 3), "wall_time_s": round(wall, 1),
+              "seed": args.seed, "strategy": args.strategy, "team": args.team, "perturbed": args.perturb,
+              "teams": per_team, "services": live, "exit_codes": codes, "logs": str(logs),
+              "events": [{"team": e.team, "kind": e.kind, "block": e.block_id, "t": round(e.header.stamp_ns * 1e-9, 2)}
+                         for e in evs]}
+    if args.record:
+        result["record"] = str(Path(args.record).resolve())
+    if args.video:
+        result["video"] = str(Path(args.video).resolve())
+    print(json.dumps(result))
+    if not args.logs and all(c == 0 for c in codes.values()):
+        shutil.rmtree(logs, ignore_errors=True)
+    return 0
