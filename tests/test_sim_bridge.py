@@ -240,3 +240,33 @@ def test_trajectory_preempted_and_stopped(client: Client) -> None:
     q_stop = client.q()
     assert 0.05 < q_stop[0] - q0[0] < 0.6  # stopped part-way
     client.move(NEUTRAL)
+
+
+def test_same_seed_same_world_over_the_bus(router: str) -> None:
+    """Two sim processes with one seed place every block identically; another seed differs."""
+    poses: dict[str, dict[str, tuple[float, ...]]] = {}
+    procs = []
+    cells = {"seedA1": 11, "seedA2": 11, "seedB": 12}
+    try:
+        for cell, seed in cells.items():
+            bus = BusConfig(cell=cell, connect=(router,))
+            procs.append(start_proc(cell, [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--seed",
+                                           str(seed), "--speed", "max", "--wait-for", "probe-" + cell],
+                                    env=proc_env(bus)))
+        for cell in cells:
+            bus = BusConfig(cell=cell, connect=(router,))
+            with Node("truth-reader", bus, liveliness=False) as node:
+                sub = node.subscribe(keys.key("sim_truth", cell), sim_pb2.SimTruth)
+                time.sleep(0.3)
+                with Node("probe-" + cell, bus):  # its token starts sim time: the subscriber is already there
+                    t = sub.recv(timeout_s=60.0)
+                assert t.header.stamp_ns == 0, "the first truth is the initial world"
+                poses[cell] = {b.block_id: (b.pose.position.x, b.pose.position.y, b.pose.position.z,
+                                            b.pose.orientation.w, b.pose.orientation.x, b.pose.orientation.y,
+                                            b.pose.orientation.z) for b in t.blocks}
+    finally:
+        for p in procs:
+            p.stop()
+    assert len(poses["seedA1"]) == 16
+    assert poses["seedA1"] == poses["seedA2"]
+    assert poses["seedA1"] != poses["seedB"]
