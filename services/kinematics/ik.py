@@ -132,17 +132,19 @@ class IKSolver(ABC):
         if not chk.ok:
             return self._fail(IKCode.MALFORMED_POSE, chk.message, t0)
         try:
-            seed = np.array(seed_in, dtype=np.float64).reshape(-1)
+            sl = np.asarray(seed_in, dtype=np.float64).reshape(-1).tolist()
         except (TypeError, ValueError):
             return self._fail(IKCode.MALFORMED_SEED, "seed is not numeric", t0)
-        if seed.shape != (DOF,) or not np.isfinite(seed).all():
+        if len(sl) != DOF or not all(map(math.isfinite, sl)):
             return self._fail(IKCode.MALFORMED_SEED, "seed must be 7 finite joint angles (rad)", t0)
         m = self.model
-        seed = np.minimum(np.maximum(seed, m.lower), m.upper)
+        lo, hi = m.q_lower, m.q_upper
+        seed = np.array([min(max(x, lo[j]), hi[j]) for j, x in enumerate(sl)])
         T = np.asarray(T_in, dtype=np.float64)
         T_flange = T @ m.T_tcp_flange
-        ox, oy, oz = (T_flange[:3, 3] - m.flange_d_m * T_flange[:3, 2]).tolist()
-        dist = math.sqrt(ox * ox + oy * oy + (oz - self._shoulder_z) ** 2)
+        (_, _, zx, px), (_, _, zy, py), (_, _, zz, pz) = T_flange[:3].tolist()
+        fd = m.flange_d_m
+        dist = math.sqrt((px - fd * zx) ** 2 + (py - fd * zy) ** 2 + (pz - fd * zz - self._shoulder_z) ** 2)
         if dist > self._reach_max + 1e-9:
             perr, rerr = pose_error(fk_tcp(seed, m), T)
             return IKResult(False, IKCode.UNREACHABLE, seed, perr, rerr, 0, time.perf_counter() - t0,
@@ -151,9 +153,10 @@ class IKSolver(ABC):
         budget = self.timeout_s if timeout_s is None or timeout_s <= 0 else float(timeout_s)
         att = self._solve(T, T_flange, seed, t0 + budget)
         q = att.q
-        if not np.isfinite(q).all():
+        ql = q.tolist()
+        if not all(map(math.isfinite, ql)):
             q, att = seed, att._replace(residual=None)
-        elif att.residual is None or bool(((q < m.lower) | (q > m.upper)).any()):
+        elif att.residual is None or not all(lo[j] <= x <= hi[j] for j, x in enumerate(ql)):
             q, att = np.minimum(np.maximum(q, m.lower), m.upper), att._replace(residual=None)
         perr, rerr = att.residual if att.residual is not None else pose_error(fk_tcp(q, m), T)
         code, msg = att.code, att.message
@@ -442,7 +445,7 @@ class ProductionIK(IKSolver):
     1. Seed-local search (scalar, ~tens of us): the 8 branches at one q7; on the best
        one, a bracketed parabolic line search in q7, starting from the seed's q7 turned by the
        target's yaw about the tool axis. Accepted if it finds an interior minimum with joints
-       1-6 within ``local_max_rad`` of the seed.
+       1-6 within ``local_max_rad`` of the seed and a cost <= ``local_max_cost``.
     2. Otherwise a global sweep: all branches at ``n_q7`` values of q7 (vectorised), the best
        refined by ``refine_rounds`` parabolic steps; ``dense_q7`` values if nothing was inside
        the limits.
@@ -455,6 +458,7 @@ class ProductionIK(IKSolver):
     def __init__(self, model: PandaModel = DEFAULT_MODEL, *, n_q7: int = 48, refine_rounds: int = 4,
                  dense_q7: int = 720, w_center: float = 0.05, w_margin: float = 1.0,
                  margin_rad: float = 0.05, local: bool = True, local_max_rad: float = 1.5,
+                 local_max_cost: float = 3.0, q7_tol: float = 5e-4,
                  restarts: int = 12, dls_iters: int = 60, pos_tol_m: float = 1e-6,
                  rot_tol_rad: float = 1e-5, timeout_s: float = 0.05, rng_seed: int = 0) -> None:
         super().__init__(model, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad, timeout_s=timeout_s)
@@ -466,6 +470,8 @@ class ProductionIK(IKSolver):
         self.refine_rounds = int(refine_rounds)
         self.w_center, self.w_margin, self.margin_rad = float(w_center), float(w_margin), float(margin_rad)
         self.local, self.local_max_rad = bool(local), float(local_max_rad)
+        self.local_max_cost = float(local_max_cost)
+        self.q7_tol = float(q7_tol)  # rad: parabolic refinement stops on a smaller q7 step
         self.restarts, self.dls_iters = int(restarts), int(dls_iters)
         self._rng = np.random.default_rng(rng_seed)
         half = (model.upper - model.lower) / 2
@@ -526,31 +532,51 @@ class ProductionIK(IKSolver):
             q = _closed_form_q7(F, x, seed[0], m, b)[0]
             return self._cost1(q, seed), q
 
-        xa, xc = xb - h, xb + h
-        (fa, qa), (fc, qc) = f(xa), f(xc)
-        evals = 2
-        for _ in range(4):
+        evals = 0
+
+        def probe(x: float, xm: float) -> tuple[float, float, list[float] | None]:
+            """f at x; if infeasible but inside the q7 limits, halve the way back toward xm."""
+            nonlocal evals
+            fx, qx = f(x)
+            evals += 1
+            for _ in range(2):
+                if math.isfinite(fx) or not lo7 <= x <= hi7:
+                    break
+                x = 0.5 * (x + xm)
+                fx, qx = f(x)
+                evals += 1
+            return x, fx, qx
+
+        xa, fa, qa = probe(xb - h, xb)
+        xc, fc, qc = probe(xb + h, xb)
+        for _ in range(5):  # walk downhill with a doubling step until the minimum is bracketed
             if fa >= fb and fc >= fb:
                 break
-            h *= 2.0
             if fa < fc:
+                step = 2.0 * (xb - xa)
                 xc, fc, qc, xb, fb, qb = xb, fb, qb, xa, fa, qa
-                xa = xb - h
-                fa, qa = f(xa)
+                xa, fa, qa = probe(xb - step, xb)
             else:
+                step = 2.0 * (xc - xb)
                 xa, fa, qa, xb, fb, qb = xb, fb, qb, xc, fc, qc
-                xc = xb + h
-                fc, qc = f(xc)
-            evals += 1
-        if not (fa >= fb and fc >= fb and math.isfinite(fa) and math.isfinite(fc)):
+                xc, fc, qc = probe(xb + step, xb)
+        if not (fa >= fb and fc >= fb):
             return qb, fb, evals, False
+        if not (math.isfinite(fa) and math.isfinite(fc)):
+            # bounded by the q7 limit or by the end of this branch's feasible interval
+            if xa < lo7 or xc > hi7:
+                fl, ql = f(lo7 + 1e-4 if xa < lo7 else hi7 - 1e-4)
+                evals += 1
+                if fl < fb:
+                    return ql, fl, evals, True
+            return qb, fb, evals, True
         for _ in range(rounds):
             p, r = (xb - xa) * (fb - fc), (xb - xc) * (fb - fa)
             den = 2.0 * (p - r)
             if den == 0.0:
                 break
             x = xb - ((xb - xa) * p - (xb - xc) * r) / den
-            if not xa < x < xc or abs(x - xb) < 1e-6:
+            if not xa < x < xc or abs(x - xb) < self.q7_tol:
                 break
             fx, qx = f(x)
             evals += 1
@@ -566,11 +592,17 @@ class ProductionIK(IKSolver):
         return qb, fb, evals, True
 
     def _start_q7(self, seed: F64, T_tcp: F64) -> float:
-        """The seed's q7 turned so that the seed's TCP, rotated about its own z, best matches the
-        target's yaw (a good start when the target yaw differs a lot from the seed's)."""
+        """A q7 guess for a target far from the seed: turn the seed's wrist so that its TCP,
+        rotated about its own z, matches the target's, after the base has turned toward the
+        target's azimuth (which also turns the tool about z by -dazimuth * (z_tool . z_base))."""
         m = self.model
-        M = fk_tcp(seed, m)[:3, :3].T @ T_tcp[:3, :3]
-        q7 = float(seed[6]) + math.atan2(float(M[1, 0] - M[0, 1]), float(M[0, 0] + M[1, 1]))
+        T_s = fk_tcp(seed, m)
+        M = T_s[:3, :3].T @ T_tcp[:3, :3]
+        turn = math.atan2(float(M[1, 0] - M[0, 1]), float(M[0, 0] + M[1, 1]))
+        daz = math.atan2(float(T_tcp[1, 3]), float(T_tcp[0, 3])) - math.atan2(float(T_s[1, 3]), float(T_s[0, 3]))
+        daz = (daz + math.pi) % (2 * math.pi) - math.pi
+        q7 = float(seed[6]) + turn - daz * float(T_tcp[2, 2])
+        q7 = (q7 + math.pi) % (2 * math.pi) - math.pi
         lo7, hi7 = m.q_lower[6], m.q_upper[6]
         q7 = q7 - 2 * math.pi if q7 > hi7 else q7 + 2 * math.pi if q7 < lo7 else q7
         return min(max(q7, lo7 + 1e-3), hi7 - 1e-3)
@@ -594,9 +626,9 @@ class ProductionIK(IKSolver):
         b = costs.index(fb)
         qb, fb, n, bracketed = self._line_search(F, seed, b, q7_start, fb, cands[b], 0.15, 4)
         evals += n
-        if not bracketed or qb is None or \
+        if not bracketed or qb is None or fb > self.local_max_cost or \
                 max(abs(x - s) for x, s in zip(qb[:6], seed[:6])) > self.local_max_rad:
-            return None, evals  # minimum at a limit, or far from the seed: sweep globally
+            return None, evals  # no interior minimum, or far from the seed: sweep globally
         return qb, evals
 
     # -- global sweep ------------------------------------------------------------------------------
