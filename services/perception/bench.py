@@ -120,6 +120,7 @@ class _Scores:
     detections: int = 0
     gross: int = 0
     missed: list[str] = field(default_factory=list)
+    gross_list: list[str] = field(default_factory=list)
 
 
 class SimRig:
@@ -127,7 +128,7 @@ class SimRig:
 
     :meth:`tcp_pose` builds top-down TCP poses, :meth:`move` drives the arm there and lets the
     servos settle, :meth:`capture` renders the camera together with the truth and the set of blocks
-    whose up face is fully in view. ``perturb`` applies the world's hidden perturbation (camera
+    whose up face is fully in view (2 px from the border). ``perturb`` applies the world's hidden perturbation (camera
     mounting, platform heights, turntable speed and centre).
     """
 
@@ -206,7 +207,7 @@ class SimRig:
                 continue
             K = self.K
             uv = pts[:, :2] / pts[:, 2:3] * [K.fx, K.fy] + [K.cx, K.cy]
-            if np.any(uv < 1) or np.any(uv[:, 0] > K.width - 2) or np.any(uv[:, 1] > K.height - 2):
+            if np.any(uv < 2) or np.any(uv[:, 0] > K.width - 3) or np.any(uv[:, 1] > K.height - 3):
                 continue
             if seg is None:
                 seg = self._segmentation()
@@ -272,7 +273,10 @@ def _score_view(v: View, pipe: PerceptionPipeline, sc: _Scores, verbose: list[st
         sc.up_ok += int(b.up_face == up_face(T))
         kind = pipe.world.block(bid).kind
         sc.kind_ok += int(b.kind == kind)
-        sc.gross += int(float(np.linalg.norm(b.position - T[:3, 3])) > 0.02)
+        err = float(np.linalg.norm(b.position - T[:3, 3]))
+        if err > 0.02:
+            sc.gross += 1
+            sc.gross_list.append(f"{v.label}:{b.name}:{err * 1e3:.0f}mm")
     verbose.append(f"  {v.label:28s} visible {len(v.visible)} found {len(set(found) & v.visible)} "
                    f"(+{len(set(found) - v.visible)} partial) tags {len(res.tags)}")
 
@@ -376,7 +380,7 @@ def run(args: argparse.Namespace) -> int:
                     sc.skipped += 1
                     lines.append(f"  {label:28s} skipped (no IK)")
                     continue
-                v = rig.capture(category, label)
+                v = rig.capture(category, f"s{seed} {label}")
                 views_all.append(v)
                 _score_view(v, pipe, sc, lines)
                 if args.save_images:
@@ -429,6 +433,7 @@ def run(args: argparse.Namespace) -> int:
         "detections": sc.detections,
         "gross_errors": sc.gross,
         "missed": sc.missed,
+        "gross": sc.gross_list,
         "fps": _r(fps.get("fps", math.nan), 1),
         "frame_ms_median": _r(fps.get("frame_ms_median", math.nan)),
         "frame_ms_p95": _r(fps.get("frame_ms_p95", math.nan)),
@@ -457,6 +462,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"wall {result['wall_s']} s")
     if sc.missed:
         print(f"missed: {', '.join(sc.missed)}")
+    if sc.gross_list:
+        print(f"gross errors (> 20 mm): {', '.join(sc.gross_list)}")
     if args.json:
         print(json.dumps(result, default=float), flush=True)
     return 0

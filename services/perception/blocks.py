@@ -7,13 +7,14 @@ For each detected tag ``i`` on face ``f`` of block ``b`` (from the world config'
 (report eqs. 1-4; ``T_base_ee`` is the hand TCP from FK, ``T_block_tag`` from
 :func:`pickbus.world.tags.T_block_tag`). The estimates of one block are then fused:
 
-1. **IPPE ambiguity, gravity prior.** A resting cube always has one face exactly up (roll and pitch
-   in {0, pi/2, pi}). Of the (up to) two IPPE solutions of a tag, the one whose block frame is
-   closest to upright wins unless its reprojection error is clearly worse.
-2. **Upright snap.** The block axis nearest to base +z is rotated onto +z (minimal rotation), so
-   only yaw stays free; the block centre is re-derived from the tag centre with the snapped
-   rotation. Blocks tilted more than ``max_tilt_deg`` (e.g. held or tumbling) are not snapped.
-3. **Fusion.** Per-tag estimates are averaged with weights growing with the tag's pixel area and
+1. **Gravity prior, upright PnP.** A resting cube always has one face exactly up (roll and pitch
+   in {0, pi/2, pi}). Each IPPE solution of a tag within ``max_tilt_deg`` of upright is snapped
+   (the block axis nearest to base +z rotated onto +z) and then refined with the up axis held
+   vertical: yaw and the block centre (4 unknowns) minimise the corners' reprojection error
+   (Gauss-Newton). The solution with the smaller constrained reprojection error wins, which also
+   settles IPPE's mirror ambiguity. Blocks tilted more than ``max_tilt_deg`` (held, tumbling) keep
+   the unconstrained best IPPE pose.
+2. **Fusion.** Per-tag estimates are averaged with weights growing with the tag's pixel area and
    falling with its reprojection error and viewing obliqueness (positions: weighted mean;
    rotations: weighted chordal mean, re-snapped).
 
@@ -33,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pickbus.world.config import FACES, BlockKind, WorldConfig
-from pickbus.world.tags import block_tag_transforms
+from pickbus.world.tags import block_tag_transforms, tag_object_points
 
 from .detector import TagDetection
 
@@ -178,16 +179,16 @@ class BlockFuser:
     """
 
     def __init__(self, world: WorldConfig, team: str, *, snap: bool = True, max_tilt_deg: float = 20.0,
-                 turntable_margin_m: float = 0.03, ambiguity_px: float = 1.0, tilt_sigma_deg: float = 4.0) -> None:
+                 turntable_margin_m: float = 0.03) -> None:
         self.world = world
         self.team = team
         self.snap = snap
         self.max_tilt = math.radians(max_tilt_deg)
-        self.ambiguity_px = ambiguity_px
-        self.tilt_sigma = math.radians(tilt_sigma_deg)
         self._edge = world.blocks.edge
         self._T_block_tag = block_tag_transforms(self._edge)
         self._T_tag_block = np.linalg.inv(self._T_block_tag)
+        obj = np.c_[tag_object_points(world.tags.edge), np.ones(4)]  # (4, 4) homogeneous, tag frame
+        self._corners_block = np.stack([(T @ obj.T).T[:, :3] for T in self._T_block_tag])  # (6, 4, 3)
         c = world.world_to_base(team, [*world.turntable.centre_xy, world.turntable.top_z])
         self.turntable_centre_base: FloatArray = np.asarray(c, dtype=float)
         self.turntable_radius = world.turntable.radius + turntable_margin_m
@@ -203,26 +204,26 @@ class BlockFuser:
 
     # -- per tag
 
-    def _tag_estimate(self, det: TagDetection, face: int, T_base_camera: FloatArray) -> _TagEstimate:
+    def _tag_estimate(self, det: TagDetection, face: int, T_base_camera: FloatArray,
+                      T_camera_base: FloatArray) -> _TagEstimate:
         T_tag_block = self._T_tag_block[face]
-        best: tuple[float, FloatArray, float, float, FloatArray] | None = None
-        e0 = det.candidates[0].reproj_err_px
+        cands = []
         for cand in det.candidates:
             T_base_tag = T_base_camera @ cand.T_camera_tag
             T = T_base_tag @ T_tag_block
-            tilt = tilt_rad(T)
-            # cost: reprojection excess over the best candidate (px) + tilt from upright (sigmas)
-            cost = ((cand.reproj_err_px - e0) / self.ambiguity_px) ** 2 + (tilt / self.tilt_sigma) ** 2 \
-                if self.snap else cand.reproj_err_px
-            if best is None or cost < best[0]:
-                best = (cost, T, tilt, cand.reproj_err_px, T_base_tag)
-        if best is None:  # a TagDetection always has at least one candidate
-            raise ValueError("tag detection without pose candidates")
-        _, T, tilt, reproj, T_base_tag_meas = best
-        snapped = False
-        if self.snap and tilt <= self.max_tilt:
-            T = self._snapped(T, face, T_base_tag_meas)
+            cands.append((cand, T_base_tag, T, tilt_rad(T)))
+        options: list[tuple[float, FloatArray, float]] = []
+        if self.snap and det.corners_norm is not None:
+            for cand, T_base_tag, T, tilt in cands:
+                if tilt <= self.max_tilt:
+                    Tr, rms = self._refine_upright(self._snapped(T, face, T_base_tag), face, det, T_camera_base)
+                    options.append((rms, Tr, tilt))
+        if options:
+            reproj, T, tilt = min(options, key=lambda o: o[0])
             snapped = True
+        else:
+            cand, _, T, tilt = cands[0]
+            reproj, snapped = cand.reproj_err_px, False
         # weight: pixel area, reprojection error, obliqueness (tag normal vs line of sight)
         T_base_tag = T @ self._T_block_tag[face]
         view = T_base_tag[:3, 3] - T_base_camera[:3, 3]
@@ -230,6 +231,46 @@ class BlockFuser:
         cos_inc = max(0.05, float(-np.dot(T_base_tag[:3, 2], view)))
         weight = det.side_px ** 2 * cos_inc / (1.0 + (reproj / 0.5) ** 2)
         return _TagEstimate(det, face, T, tilt, reproj, weight, snapped)
+
+    def _refine_upright(self, T0: FloatArray, face: int, det: TagDetection,
+                        T_camera_base: FloatArray, iterations: int = 8) -> tuple[FloatArray, float]:
+        """Upright-constrained PnP: refine yaw (about base z) and the centre (3) of a block whose up
+        axis is exactly vertical, minimising the tag corners' reprojection error. Returns the pose
+        and the RMS corner reprojection error (px)."""
+        obs = det.corners_norm
+        if obs is None:
+            return T0, math.inf
+        Pc = self._corners_block[face]  # (4, 3) tag corners, block frame
+        R = T0[:3, :3].copy()
+        t = T0[:3, 3].copy()
+        Rcb, tcb = T_camera_base[:3, :3], T_camera_base[:3, 3]
+        r = np.zeros(8)
+        converged = False
+        for it in range(iterations + 1):
+            Pb = Pc @ R.T  # corner offsets in the base frame
+            X = (Pb + t) @ Rcb.T + tcb
+            z = X[:, 2]
+            if np.any(z <= 1e-3):
+                return T0, math.inf
+            r = np.concatenate([X[:, 0] / z - obs[:, 0], X[:, 1] / z - obs[:, 1]])
+            if it == iterations or converged:
+                break
+            dyaw = np.stack([-Pb[:, 1], Pb[:, 0], np.zeros(4)], axis=1) @ Rcb.T  # d X / d yaw
+            J = np.zeros((8, 4))
+            for k in range(4):
+                dX = dyaw if k == 0 else np.broadcast_to(Rcb[:, k - 1], (4, 3))
+                J[:4, k] = dX[:, 0] / z - X[:, 0] * dX[:, 2] / z ** 2
+                J[4:, k] = dX[:, 1] / z - X[:, 1] * dX[:, 2] / z ** 2
+            dx, *_ = np.linalg.lstsq(J, -r, rcond=None)
+            c, s_ = math.cos(float(dx[0])), math.sin(float(dx[0]))
+            R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ R
+            t = t + dx[1:]
+            converged = float(np.abs(dx).max()) < 1e-9
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = t
+        rms = float(np.sqrt(np.mean(r[:4] ** 2 + r[4:] ** 2))) * det.focal_px
+        return T, rms
 
     def _snapped(self, T_base_block: FloatArray, face: int, T_base_tag_meas: FloatArray) -> FloatArray:
         """Upright-snapped block pose keeping the measured tag centre."""
@@ -248,12 +289,13 @@ class BlockFuser:
         Tags whose ids are on no block are ignored. Returned in block-id order.
         """
         Tbc = np.asarray(T_base_camera, dtype=float)
+        Tcb = np.linalg.inv(Tbc)
         by_block: dict[int, list[_TagEstimate]] = {}
         for det in tags:
             if not self.world.is_block_tag(det.tag_id):
                 continue
             block_id, face = self.world.tag_info(det.tag_id)
-            by_block.setdefault(block_id, []).append(self._tag_estimate(det, face, Tbc))
+            by_block.setdefault(block_id, []).append(self._tag_estimate(det, face, Tbc, Tcb))
         out = [self._fuse_block(b, ests) for b, ests in sorted(by_block.items())]
         return out
 

@@ -206,6 +206,14 @@ class TagDetection:
     candidates: tuple[TagPose, ...]
     side_px: float  #: mean side length of the quadrilateral (px)
     edge_margin_px: float  #: smallest distance of a corner to the image border (px)
+    compactness: float = 1.0  #: quad area / side_px^2: ~1 face-on, ~cos(viewing angle) when oblique
+    corners_norm: FloatArray | None = None  #: (4, 2) undistorted normalised coordinates (x/z, y/z)
+    focal_px: float = 1.0  #: mean focal length (px), to express normalised residuals in px
+
+    @property
+    def area_px(self) -> float:
+        """Area of the corner quadrilateral (px^2)."""
+        return self.compactness * self.side_px ** 2
 
     @property
     def best(self) -> TagPose:
@@ -236,14 +244,24 @@ class TagDetector:
     valid_ids: tag ids that exist in the world (others are dropped and counted in
         :attr:`unknown_ids`); None accepts every id of the family.
     min_side_px: tags smaller than this are dropped (too few pixels for a pose).
+    min_compactness: tags seen more obliquely than this (quad area / mean side^2, about the cosine of
+        the viewing angle) are dropped: their corners are too imprecise for a pose.
+    min_extent_px: likewise tags whose quad is thinner than this (area / longest side, px): fewer than
+        about 2 px per tag cell across (grazing views of side faces).
+    min_margin_px: tags with a corner closer than this to the image border are dropped (clipped).
     """
 
     tag_edge: float
     valid_ids: frozenset[int] | None = None
     min_side_px: float = 10.0
+    min_compactness: float = 0.3
+    min_extent_px: float = 18.0
+    min_margin_px: float = 2.0
     subpix_win: int = 3
     unknown_ids: int = field(default=0, init=False)
     small_tags: int = field(default=0, init=False)
+    oblique_tags: int = field(default=0, init=False)
+    border_tags: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         if not self.tag_edge > 0:
@@ -256,6 +274,9 @@ class TagDetector:
         # marker perimeter between ~40 px and the whole image (rates are relative to max(W, H))
         p.minMarkerPerimeterRate = 0.04
         p.maxMarkerPerimeterRate = 4.0
+        # candidates touching the image edge are kept (the default 3 px loses tags whose white quiet
+        # zone runs out of the image even though the black square is fully inside)
+        p.minDistanceToBorder = 0
         self._aruco = cv2.aruco.ArucoDetector(tag_dictionary(), p)
         self._obj = tag_object_points(self.tag_edge).astype(np.float64)
 
@@ -278,6 +299,12 @@ class TagDetector:
             if side < self.min_side_px:
                 self.small_tags += 1
                 continue
+            x, y = pts[:, 0], pts[:, 1]
+            area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+            compact = area / (side * side)
+            if compact < self.min_compactness or area / float(sides.max()) < self.min_extent_px:
+                self.oblique_tags += 1
+                continue
             n, rvecs, tvecs, errs = cv2.solvePnPGeneric(self._obj, pts, Km, D, flags=cv2.SOLVEPNP_IPPE_SQUARE)
             if n == 0:
                 continue
@@ -291,6 +318,10 @@ class TagDetector:
                 continue
             cands.sort(key=lambda tp: tp.reproj_err_px)
             margin = float(min(pts[:, 0].min(), pts[:, 1].min(), w - 1 - pts[:, 0].max(), h - 1 - pts[:, 1].max()))
-            out.append(TagDetection(tag_id, pts, tuple(cands), side, margin))
+            if margin < self.min_margin_px:
+                self.border_tags += 1
+                continue
+            norm = cv2.undistortPoints(pts.reshape(-1, 1, 2), Km, D).reshape(4, 2).astype(np.float64)
+            out.append(TagDetection(tag_id, pts, tuple(cands), side, margin, compact, norm, 0.5 * (K.fx + K.fy)))
         out.sort(key=lambda d: d.tag_id)
         return out

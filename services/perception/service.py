@@ -254,17 +254,24 @@ def debug_image(bgr: U8Array, res: FrameResult, *, edge: float, quality: int = 8
         cv2.putText(img, str(t.tag_id), (int(org[0]) - 10, int(org[1]) + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (255, 0, 255), 1, cv2.LINE_AA)
     T_cb = np.linalg.inv(res.T_base_camera)
+    axis_len = edge * 0.75
     for b in res.blocks:
         T = T_cb @ b.T_base_block
         if T[2, 3] <= 0.01:
             continue
-        rvec, _ = cv2.Rodrigues(T[:3, :3])
-        cv2.drawFrameAxes(img, K, D, rvec, T[:3, 3], edge * 0.75, 2)
-        uv, _ = cv2.projectPoints(T[:3, 3].reshape(1, 3), np.zeros(3), np.zeros(3), K, D)
-        u, v = (int(x) for x in uv.reshape(2))
+        pts = np.array([[0, 0, 0], [axis_len, 0, 0], [0, axis_len, 0], [0, 0, axis_len]], dtype=np.float64)
+        cam = (T[:3, :3] @ pts.T).T + T[:3, 3]
+        if np.any(cam[:, 2] <= 0.01):
+            continue
+        uv, _ = cv2.projectPoints(cam, np.zeros(3), np.zeros(3), K, D)
+        q = np.round(uv.reshape(-1, 2)).astype(int)
+        o = (int(q[0, 0]), int(q[0, 1]))
+        for k, colour in ((1, (0, 0, 255)), (2, (0, 255, 0)), (3, (255, 0, 0))):  # BGR: x red, y green, z blue
+            cv2.line(img, o, (int(q[k, 0]), int(q[k, 1])), colour, 2, cv2.LINE_AA)
         label = f"{b.name} up {b.up_face} {b.kind[0]} {b.confidence:.2f}"
-        cv2.putText(img, label, (u + 8, v - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(img, label, (u + 8, v - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(img, label, (o[0] + 8, o[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, label, (o[0] + 8, o[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1,
+                    cv2.LINE_AA)
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     msg = CompressedImage_pb2.CompressedImage(format="jpeg", frame_id="camera")
     if ok:
@@ -340,7 +347,7 @@ class PerceptionService:
             self._reject(exc, stamp)
             return None
         c.inc("processed")
-        c.inc("state_interpolated" if res.interpolated else "state_held")
+        c.inc("state_interpolated" if res.interpolated else ("state_exact" if res.state_dt_s == 0 else "state_held"))
         c.inc("tags", len(res.tags))
         c.inc("blocks", len(res.blocks))
         self._recent_ok = True
@@ -397,7 +404,7 @@ class PerceptionService:
         st = self.tracker.state()
         degraded = not self._recent_ok or len(self.states) == 0
         phase = "tracking" if st.ok else ("running" if self.node.counters.get("processed") else "waiting_for_images")
-        extra = [("proc_ms_avg_x1000", int(self._proc_ms * 1000))]
+        extra = [("proc_us_avg", int(self._proc_ms * 1000))]
         return self.node.status_message(
             state=common_pb2.ServiceStatus.DEGRADED if degraded else common_pb2.ServiceStatus.RUNNING,
             phase=phase, last_error=self.last_error, extra=extra)
