@@ -192,10 +192,29 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _optimality(model: PandaModel, poses: list[BenchPose], prod: IKSolver, n_q7: int) -> dict[str, float]:
+    """How close production's choice is to the best of an exhaustive closed-form sweep under the
+    same selection cost (distance to the seed + joint centering): cost gaps, rad^2."""
+    oracle = ProductionIK(model, local=False, n_q7=n_q7)
+    if not isinstance(prod, ProductionIK):
+        return {}
+    gaps = []
+    for p in poses:
+        a, b = prod.solve(p.T, p.seed), oracle.solve(p.T, p.seed)
+        if a.ok and b.ok:
+            gaps.append(prod.selection_cost(a.q, p.seed) - prod.selection_cost(b.q, p.seed))
+    g = np.array(gaps)
+    return {"n": int(g.size), "frac_gap_le_0.01": round(float(np.mean(g <= 0.01)), 4),
+            "frac_gap_le_0.1": round(float(np.mean(g <= 0.1)), 4), "median_gap": round(float(np.median(g)), 5),
+            "max_gap": round(float(g.max()), 3), "frac_better_than_sweep": round(float(np.mean(g < -1e-6)), 4)}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON object as the last line")
     parser.add_argument("--n", type=int, default=2400, help="poses to generate (default %(default)s, min 6)")
     parser.add_argument("--seed", type=int, default=0, help="pose-set seed (default %(default)s)")
+    parser.add_argument("--oracle-q7", type=int, default=720,
+                        help="q7 samples of the exhaustive sweep that grades production's choice (0: skip)")
     parser.add_argument("--no-early-stop", action="store_true",
                         help="skip the extra baseline variant that stops at the tolerance")
 
@@ -227,6 +246,7 @@ def run(args: argparse.Namespace) -> int:
                                "it": r.iterations, "code": r.code.name, "family": p.family})
     t_run = time.perf_counter() - t_run
     out_solvers = {k: _summary(v) for k, v in rows.items()}
+    optimality = _optimality(model, poses, solvers["production"], args.oracle_q7) if args.oracle_q7 > 0 else None
     beyond_codes: dict[str, dict[str, int]] = {}
     for name, s in solvers.items():
         hist: dict[str, int] = {}
@@ -258,6 +278,8 @@ def run(args: argparse.Namespace) -> int:
                     "processor": platform.processor() or platform.machine()},
         "wall_s": round(t_run, 2),
     }
+    if optimality is not None:
+        result["solvers"]["production"]["optimality"] = optimality
     if "baseline_early_stop" in out_solvers:
         es = out_solvers["baseline_early_stop"]
         result["speedup_vs_early_stop"] = round(es["median_ms"] / prod["median_ms"], 2)
@@ -267,6 +289,8 @@ def run(args: argparse.Namespace) -> int:
               f"by family {s['by_family']}  codes {s['codes']}")
     print(f"speedup (baseline median / production median): {result['speedup']:.1f}x"
           + (f"; vs early-stop baseline {result['speedup_vs_early_stop']:.1f}x" if "speedup_vs_early_stop" in result else ""))
+    if optimality is not None:
+        print(f"production selection cost vs a dense {args.oracle_q7}-point q7 sweep: {optimality}")
     print(f"beyond the geometric reach ({len(beyond)} stack poses): {beyond_codes}")
     print("timing: " + ", ".join(f"{k} {v}" for k, v in timing.items()))
     if args.json:

@@ -93,6 +93,7 @@ class IKSolver(ABC):
     ``pos_tol_m`` / ``rot_tol_rad``: residual a solution must reach to be ``ok``.
     ``timeout_s``: default time budget of one solve (``solve(..., timeout_s=)`` overrides).
     ``ortho_tol``: accepted max |R^T R - I| of the target rotation.
+    Instances hold configuration only, so one instance may serve several threads.
     """
 
     name: ClassVar[str] = ""
@@ -442,15 +443,16 @@ class ProductionIK(IKSolver):
     ``|q - seed|^2 + w_center * sum(((q - center) / half_range)^2)
     + w_margin * sum(max(0, 1 - dist_to_limit / margin_rad)^2)``.
 
-    1. Seed-local search (scalar, ~tens of us): the 8 branches at one q7; on the best
-       one, a bracketed parabolic line search in q7, starting from the seed's q7 turned by the
-       target's yaw about the tool axis. Accepted if it finds an interior minimum with joints
-       1-6 within ``local_max_rad`` of the seed and a cost <= ``local_max_cost``.
-    2. Otherwise a global sweep: all branches at ``n_q7`` values of q7 (vectorised), the best
-       refined by ``refine_rounds`` parabolic steps; ``dense_q7`` values if nothing was inside
-       the limits.
+    1. Seed-local search (plain floats, ~0.1 ms): the 8 branches at the seed's q7 (or, if none
+       is inside the limits there, at the seed's q7 turned by the target's yaw and azimuth);
+       on the cheapest branch a line search in q7 (doubling walk, then ``refine_rounds``
+       parabolic steps down to ``q7_tol``). Accepted if the minimum is bracketed (or bounded by
+       a limit), joints 1-6 moved at most ``local_max_rad`` and the cost is <= ``local_max_cost``.
+    2. Otherwise a global sweep: all branches at ``n_q7`` values of q7 (vectorised numpy), the
+       best refined by the same line search; ``dense_q7`` values if nothing was inside the limits.
     3. Otherwise DLS from the seed and ``restarts`` random configurations within ``timeout_s``.
-    Tolerances: 1e-6 m, 1e-5 rad (the closed form reaches ~1e-12).
+    Tolerances: 1e-6 m, 1e-5 rad (the closed form reaches ~1e-12). UNREACHABLE means no real
+    solution at any q7 in [-pi, pi]; JOINT_LIMITS that solutions exist only outside the limits.
     """
 
     name = "production"
@@ -473,7 +475,7 @@ class ProductionIK(IKSolver):
         self.local_max_cost = float(local_max_cost)
         self.q7_tol = float(q7_tol)  # rad: parabolic refinement stops on a smaller q7 step
         self.restarts, self.dls_iters = int(restarts), int(dls_iters)
-        self._rng = np.random.default_rng(rng_seed)
+        self.rng_seed = int(rng_seed)  # restarts are drawn per call: instances are stateless
         half = (model.upper - model.lower) / 2
         self._wc = self.w_center / (half * half)  # (7,) centering weight per joint
         self._quad = 1.0 + self._wc  # cost = Q^2 @ quad - Q @ lin(seed) + const(seed)
@@ -515,6 +517,11 @@ class ProductionIK(IKSolver):
                 total += self.w_margin * p * p
             total += (x - s) * (x - s) + wc * (x - c) * (x - c)
         return total
+
+    def selection_cost(self, q: ArrayLike, seed: ArrayLike) -> float:
+        """The cost this solver minimises among exact solutions (see the class docstring):
+        rad^2, +inf outside the joint limits. q, seed: (7,) rad."""
+        return self._cost1(np.asarray(q, dtype=np.float64).tolist(), np.asarray(seed, dtype=np.float64).tolist())
 
     # -- seed-local search -----------------------------------------------------------------------
     def _line_search(self, F: _Frame, seed: list[float], b: int, xb: float, fb: float,
@@ -740,7 +747,8 @@ class ProductionIK(IKSolver):
                 return _Attempt(IKCode.UNREACHABLE, seed, iters, "outside the workspace: no solution "
                                 "at any q7 in [-pi, pi], even ignoring the joint limits")
         best_q, best_err = seed, math.inf
-        starts: Sequence[F64] = [seed] + [self._rng.uniform(m.lower, m.upper) for _ in range(self.restarts)]
+        rng = np.random.default_rng(self.rng_seed)
+        starts: Sequence[F64] = [seed] + [rng.uniform(m.lower, m.upper) for _ in range(self.restarts)]
         for q0 in starts:
             if time.perf_counter() > deadline:
                 break
