@@ -69,7 +69,7 @@ def _ints(text: str) -> list[int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seeds", type=_ints, default=_ints("0-4"), help="world seeds, e.g. 0-4 or 1,5 (default 0-4)")
+    parser.add_argument("--seeds", type=_ints, default=_ints("0-9"), help="world seeds, e.g. 0-9 or 1,5 (default 0-9)")
     parser.add_argument("--team", default="blue", choices=("red", "blue"), help="whose arm and camera")
     parser.add_argument("--speeds", type=_floats, default=_floats("0.03,0.0523,0.08"),
                         help="turntable speeds to track, rad/s (default 0.03,0.0523,0.08)")

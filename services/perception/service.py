@@ -404,7 +404,12 @@ class PerceptionService:
         st = self.tracker.state()
         degraded = not self._recent_ok or len(self.states) == 0
         phase = "tracking" if st.ok else ("running" if self.node.counters.get("processed") else "waiting_for_images")
-        extra = [("proc_us_avg", int(self._proc_ms * 1000))]
+        d, f, b = self.pipeline.detector, self.pipeline.fuser, self.states
+        extra = [("proc_us_avg", int(self._proc_ms * 1000)), ("tags_unknown_id", d.unknown_ids),
+                 ("tags_too_small", d.small_tags), ("tags_too_oblique", d.oblique_tags),
+                 ("tags_clipped", d.border_tags), ("fusion_conflicts", f.conflicts),
+                 ("tracker_ignored", self.tracker.ignored), ("joint_state_out_of_order", b.out_of_order),
+                 ("joint_state_resets", b.resets), ("joint_state_bad", b.bad_samples)]
         return self.node.status_message(
             state=common_pb2.ServiceStatus.DEGRADED if degraded else common_pb2.ServiceStatus.RUNNING,
             phase=phase, last_error=self.last_error, extra=extra)

@@ -134,9 +134,9 @@ class TurntableTracker:
 
     def __init__(self, centre_nominal_base: npt.ArrayLike, block_edge: float, *, radius: float = 0.3048,
                  centre_sigma_m: float = 0.02, sigma_pos_m: float = 0.0015, sigma_yaw_rad: float = 0.005,
-                 window_s: float = 60.0, max_rate_hz: float = 15.0, z_tol_m: float = 0.015,
+                 window_s: float = 60.0, max_rate_hz: float = 10.0, z_tol_m: float = 0.015,
                  min_span_s: float = 0.25, min_obs: int = 4, solve_period_s: float = 0.1,
-                 max_obs_per_block: int = 400) -> None:
+                 max_obs_per_block: int = 200) -> None:
         c = np.asarray(centre_nominal_base, dtype=float).reshape(3)
         self.centre_nominal = c
         self.radius = radius
