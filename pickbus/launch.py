@@ -22,7 +22,7 @@ import yaml
 
 from pickbus.errors import ConfigError
 
-__all__ = ["ServiceDef", "load_graph", "Stack", "default_compose_path"]
+__all__ = ["ServiceDef", "load_graph", "Stack", "default_compose_path", "terminate"]
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
 
@@ -36,6 +36,18 @@ def default_compose_path() -> Path:
 
 def _subst(text: str, env: Mapping[str, str]) -> str:
     return _VAR.sub(lambda m: env.get(m.group(1), m.group(2) or ""), text)
+
+
+def terminate(popen: "subprocess.Popen[Any]", timeout_s: float = 10.0) -> int:
+    """SIGTERM, wait up to ``timeout_s``, then SIGKILL; returns the exit code."""
+    if popen.poll() is None:
+        popen.send_signal(signal.SIGTERM)
+        try:
+            popen.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            popen.kill()
+            popen.wait()
+    return int(popen.returncode)
 
 
 @dataclass(frozen=True)
@@ -135,16 +147,8 @@ class Stack:
         return {r.svc.name: r.popen.poll() is None for r in self.running}
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
-        codes: dict[str, int] = {}
-        for r in reversed(self.running):
-            if r.popen.poll() is None:
-                r.popen.send_signal(signal.SIGTERM)
-                try:
-                    r.popen.wait(timeout_s)
-                except subprocess.TimeoutExpired:
-                    r.popen.kill()
-                    r.popen.wait()
-            codes[r.svc.name] = int(r.popen.returncode)
+        """Stop in reverse start order; returns each service's exit code (-9: had to be killed)."""
+        codes = {r.svc.name: terminate(r.popen, timeout_s) for r in reversed(self.running)}
         self.running.clear()
         return codes
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import tempfile
 from pathlib import Path
+
+from pickbus.launch import terminate
 
 
 class Proc:
@@ -22,14 +23,7 @@ class Proc:
         return self.popen.poll() is None
 
     def stop(self, timeout_s: float = 10.0) -> int:
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGTERM)
-            try:
-                self.popen.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
-        return int(self.popen.returncode)
+        return terminate(self.popen, timeout_s)
 
 
 def start_proc(name: str, argv: list[str], env: dict[str, str] | None = None) -> Proc:
