@@ -212,21 +212,29 @@ def test_sequence_gaps_are_counted(bus: BusConfig, tmp_path: Path) -> None:
 
 
 def test_log_time_follows_the_sim_clock(bus: BusConfig, tmp_path: Path) -> None:
+    """The recorder starts before the sim (as in `pickbus match`): samples that arrive before the
+    first clock are held and stamped with its time; the rest follow the (extrapolated) sim clock."""
     out = tmp_path / "sim.mcap"
     stop = threading.Event()
+    rec = start_recorder(bus, out, "--no-foxglove")  # --time-source auto
     with Node("sim", bus, clock=False) as node:
         clock = node.publisher(f"pickbus/{bus.cell}/clock", common_pb2.Clock)
         js = node.publisher(f"pickbus/{bus.cell}/robot/red/joint_state", robot_pb2.JointState)
+        time.sleep(0.3)
+        for _ in range(5):  # before the sim clock exists
+            js.put(robot_pb2.JointState(position=[0.0] * 7))
+        time.sleep(0.3)
         sim_ns = [5_000_000_000]
 
         def tick() -> None:
+            clock.put(common_pb2.Clock(sim_time_ns=sim_ns[0], real_time_factor=1.0))
             while not stop.wait(0.005):
                 sim_ns[0] += 5_000_000
                 clock.put(common_pb2.Clock(sim_time_ns=sim_ns[0], real_time_factor=1.0))
 
         th = threading.Thread(target=tick, daemon=True)
         th.start()
-        rec = start_recorder(bus, out, "--no-foxglove", "--clock-wait", "10")  # auto: sees the clock
+        time.sleep(0.2)
         for _ in range(200):
             m = robot_pb2.JointState(position=[0.0] * 7)
             m.header.stamp_ns = sim_ns[0]
@@ -235,22 +243,22 @@ def test_log_time_follows_the_sim_clock(bus: BusConfig, tmp_path: Path) -> None:
         time.sleep(0.3)
         stop.set()
         th.join()
-        assert rec.stop() == 0
+    assert rec.stop() == 0
     from mcap.reader import make_reader
 
     with open(out, "rb") as f:
         r = make_reader(f)
         meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
-        assert meta["pickbus"]["time_source"] == "sim"
-        last = 0
-        n = 0
+        assert meta["pickbus"]["time_source"] == "sim" and meta["pickbus"]["first_sim_ns"] == "5000000000"
+        times = []
         for _s, ch, m in r.iter_messages(topics=[f"pickbus/{bus.cell}/robot/red/joint_state"]):
-            assert 5e9 <= m.log_time < 1e12, m.log_time          # sim time, not wall time
-            assert m.log_time >= last
-            assert abs(m.log_time - m.publish_time) < 200_000_000  # received within ~a tick of publication
-            last = m.log_time
-            n += 1
-        assert n == 200
+            if m.sequence > 5:
+                assert abs(m.log_time - m.publish_time) < 200_000_000  # received within ~a tick
+            times.append(m.log_time)
+    assert len(times) == 205
+    assert times[:5] == [5_000_000_000] * 5                       # held, then stamped with the first tick
+    assert times == sorted(times) and 5e9 <= times[-1] < 1e11     # sim time, not wall time
+    assert times[-1] - times[5] > 300_000_000
 
 
 def test_sigkill_leaves_a_recoverable_file(bus: BusConfig, tmp_path: Path) -> None:
@@ -360,6 +368,15 @@ def test_header_scan_and_sequence_stats() -> None:
     assert 1_000_000_000 <= a < b <= 1_050_000_000
     c.on_clock(1_001_000_000)  # a tick behind the extrapolation: never backwards
     assert c.now_ns() >= b
+    auto = RecvClock("auto")
+    provisional = auto.now_ns()
+    assert provisional < 0 and auto.mode == "pending"
+    auto.on_clock(7_000)
+    assert auto.mode == "sim" and auto.resolve(provisional) == 7_000 and auto.now_ns() >= 7_000
+    walled = RecvClock("auto")
+    p2 = walled.now_ns()
+    assert walled.decide_wall("test") and walled.resolve(p2) == -p2 and walled.now_ns() >= -p2
+    assert not RecvClock("sim").decide_wall("never")          # sim: only a clock decides
 
 
 def test_foxglove_converters() -> None:

@@ -326,7 +326,6 @@ def phase_writer(tmp: Path, seconds: float, frames: list[bytes]) -> dict[str, fl
 
     rec = Recorder(RecorderOptions(output=tmp / "writer.mcap", cell="bench", block_s=3600.0,
                                    queue_bytes=256 * 1024 * 1024), RecvClock("wall"))
-    rec.start_metadata()
     rec.start()
     img = camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=W, height=H, step=W * 3)
     img.intrinsics.fx = img.intrinsics.fy = 600.0
@@ -388,6 +387,11 @@ def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, s
     time.sleep(1.0)
     rc = procs.stop(rec, 120.0)
     counts, meta = _file_counts(out)
+    from .inspect import summarize
+
+    info = summarize(out)
+    bus_ch = [c for c in info["channels"] if not c["derived"] and c["first_ns"] is not None]
+    span_s = (max(c["last_ns"] for c in bus_ch) - min(c["first_ns"] for c in bus_ch)) / 1e9 if bus_ch else 0.0
     published = pub_res["counts"]
     lost = sum(max(0, n - counts.get(k, 0)) for k, n in published.items())
     st = meta.get("recorder_stats", {})
@@ -396,7 +400,9 @@ def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, s
             "recorded": sum(counts.get(k, 0) for k in published), "lost": lost,
             "dropped": int(st.get("dropped", "0")), "gaps": gaps, "size": out.stat().st_size,
             "pub_bytes": pub_res["bytes"], "pub_elapsed_s": pub_res["elapsed_s"], "wall_s": wall,
-            "derived_dropped": int(st.get("derived_dropped", "0")), "queue_peak": int(st.get("queue_peak_bytes", "0"))}
+            "derived_dropped": int(st.get("derived_dropped", "0")), "queue_peak": int(st.get("queue_peak_bytes", "0")),
+            "recv_span_s": span_s,
+            "write_span_s": (int(st.get("last_write_wall_ns", "0")) - int(st.get("first_recv_wall_ns", "0"))) / 1e9}
 
 
 def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start_s: float, play_s: float) -> dict[str, Any]:
@@ -424,7 +430,7 @@ def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start
     with Node("bench-rx", BusConfig(cell=play_cell, connect=(router,)), clock=False) as node:
         sub = node.session.declare_subscriber(f"pickbus/{play_cell}/**", on)
         time.sleep(0.3)
-        p, log = procs.start("play", _cli("play", str(file), "--cell", play_cell, "--rate", "1", "--start",
+        p, log = procs.start("play", _cli("play", str(file), "--cell", play_cell, "--rate", "1", "--clock", "--start",
                                           str(start_s), "--end", str(start_s + play_s), "--no-progress",
                                           "--latch-period", "0", "--log-format", "json"))
         p.wait(play_s * 4 + 60)
@@ -464,7 +470,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON object as the last stdout line")
     parser.add_argument("--session-s", type=float, default=60.0, help="sim seconds of the full-rate session")
     parser.add_argument("--speed", default="1", help="sim seconds per wall second in the session ('max' = unpaced)")
-    parser.add_argument("--bus-s", type=float, default=8.0, help="sim seconds of the unpaced throughput phase")
+    parser.add_argument("--bus-s", type=float, default=10.0, help="sim seconds of the unpaced throughput phase")
     parser.add_argument("--writer-s", type=float, default=6.0, help="seconds of the in-process writer phase")
     parser.add_argument("--play-s", type=float, default=10.0, help="seconds of the session replayed for timing")
     parser.add_argument("--noise", type=int, default=2, help="image sensor noise amplitude (0 = flattering)")
@@ -503,14 +509,16 @@ def run(args: argparse.Namespace) -> int:
                   f"{w['writer_throughput_msgs_s']:.0f} msg/s, dropped {w['writer_dropped']:.0f}")
         if "bus" not in args.skip:
             b = phase_session(procs, tmp, "bus", "benchbus", router, args.bus_s, "max", args.noise, [])
-            mb_s = b["pub_bytes"] / b["pub_elapsed_s"] / 1e6
-            res.update({"throughput_mb_s": round(mb_s, 1),
-                        "throughput_msgs_s": round(b["published"] / b["pub_elapsed_s"], 0),
+            span = max(1e-3, b["write_span_s"])  # first sample received -> last one written
+            mb_s = b["pub_bytes"] / span / 1e6
+            res.update({"throughput_mb_s": round(mb_s, 1), "throughput_msgs_s": round(b["published"] / span, 0),
                         "throughput_lost": b["lost"], "throughput_dropped": b["dropped"],
-                        "throughput_x_realtime": round(args.bus_s / b["pub_elapsed_s"], 2)})
-            print(f"bus end-to-end (unpaced, {args.bus_s:g} s of traffic in {b['pub_elapsed_s']:.1f} s): "
-                  f"{mb_s:.1f} MB/s, {res['throughput_msgs_s']:.0f} msg/s, "
-                  f"{res['throughput_x_realtime']}x real time, lost {b['lost']}, dropped {b['dropped']}")
+                        "throughput_x_realtime": round(args.bus_s / span, 2),
+                        "throughput_queue_peak_mb": round(b["queue_peak"] / 1e6, 1)})
+            print(f"bus end-to-end (unpaced publisher -> router -> recorder -> file, {args.bus_s:g} s of traffic "
+                  f"written in {span:.2f} s): {mb_s:.1f} MB/s, {res['throughput_msgs_s']:.0f} msg/s, "
+                  f"{res['throughput_x_realtime']}x real time, lost {b['lost']}, dropped {b['dropped']}, "
+                  f"queue peak {res['throughput_queue_peak_mb']} MB")
             ok &= b["lost"] == 0
             if not args.keep:
                 b["file"].unlink(missing_ok=True)

@@ -395,6 +395,14 @@ class Player:
         outs = self.outs
         perf = time.perf_counter_ns
         try:
+            # prefill: let the reader get ahead (1 s of log time, 96 MB or the end) before the clock starts
+            deadline = time.monotonic() + 10.0
+            with cond:
+                while not self._stop.is_set() and time.monotonic() < deadline:
+                    if q and (q[-1] is None or budget[0] >= 96 * 1024 * 1024 or
+                              q[-1][1] - q[0][1] >= 1_000_000_000 * max(rate, 1.0)):  # type: ignore[index]
+                        break
+                    cond.wait(0.05)
             while not self._stop.is_set():
                 with cond:
                     while not q:

@@ -13,10 +13,13 @@ dropped first (``derived_dropped``).
 Times: ``log_time`` = receive time on the bus clock. Under a sim clock that is the last
 ``pickbus/<cell>/clock`` sample extrapolated with the wall clock (times its real-time factor, at
 most ``--clock-extrapolate-ms`` past the last tick, never backwards), so 500 Hz messages between
-200 Hz clock ticks keep distinct, ordered receive times. ``--time-source auto`` (default) waits up
-to ``--clock-wait`` s for a sim clock at start and uses sim time if one is seen, wall time
-otherwise, for the whole file. ``publish_time`` = ``header.stamp_ns`` and ``sequence`` =
-``header.seq`` (low 32 bits) for messages with a pickbus header (else the log time and 0).
+200 Hz clock ticks keep distinct, ordered receive times. ``--time-source auto`` (default) holds
+samples back until the time source is known, because the recorder usually starts before the sim:
+the first clock sample makes the file sim-timed (samples received before it get that first tick's
+time), and if no clock comes within ``--clock-wait`` s (or samples without a clock fill a quarter
+of the queue, i.e. a real robot is streaming) the file is wall-timed. ``publish_time`` =
+``header.stamp_ns`` and ``sequence`` = ``header.seq`` (low 32 bits) for messages with a pickbus
+header (else the log time and 0).
 
 Sequence gaps (``header.seq`` jumping by more than one) are counted per channel and written at
 close in the ``sequence_gaps`` metadata record (JSON per topic), with ``recorder_stats``.
@@ -94,35 +97,82 @@ _ITEM_OVERHEAD = 200  # bytes of bookkeeping per queued sample, counted against 
 # building blocks
 # ---------------------------------------------------------------------------------------------
 class RecvClock:
-    """Receive times on the bus clock: wall time, or the last sim clock tick extrapolated with
-    the wall clock (bounded, monotonic). Thread-safe."""
+    """Receive times on the bus clock (thread-safe).
+
+    mode ``wall``: wall time. mode ``sim``: the last sim clock tick extrapolated with the wall clock
+    (times the real-time factor, at most ``max_extrapolate_ns`` past the tick, never backwards).
+    mode ``pending`` (``--time-source auto``/``sim`` before the first clock): :meth:`now_ns` returns
+    ``-wall_ns``, a provisional stamp the writer resolves once the source is decided: the first
+    clock tick makes it ``sim`` (provisional stamps become that tick's time), :meth:`decide_wall`
+    makes it ``wall`` (provisional stamps become their wall time).
+    """
 
     def __init__(self, source: str = "wall", max_extrapolate_ns: int = 50_000_000) -> None:
-        self.source = source
+        if source not in ("auto", "sim", "wall"):
+            raise ValueError(f"time source {source!r} is not one of auto, sim, wall")
+        self.requested = source
+        self.mode = "wall" if source == "wall" else "pending"
         self.max_extrapolate_ns = max_extrapolate_ns
-        self._lock = threading.Lock()
+        self.first_sim_ns = 0
+        self.reason = "requested" if source == "wall" else ""
+        self._cond = threading.Condition()
         self._sim: int | None = None
         self._mono = 0
         self._rtf = 1.0
         self._paused = False
         self._last = 0
 
+    @property
+    def source(self) -> str:
+        return self.mode
+
+    @property
+    def has_sim(self) -> bool:
+        return self._sim is not None
+
     def on_clock(self, sim_ns: int, rtf: float = 1.0, paused: bool = False) -> None:
-        with self._lock:
+        with self._cond:
             if self._sim is not None and sim_ns < self._sim - 1_000_000_000:
                 self._last = 0  # the sim restarted: time may go back once
             self._sim = int(sim_ns)
             self._mono = time.monotonic_ns()
             self._rtf = rtf if rtf > 0 else 1.0
             self._paused = paused
+            if self.mode == "pending":
+                self.mode = "sim"
+                self.first_sim_ns = int(sim_ns)
+                self.reason = "bus clock seen"
+                self._last = 0
+                self._cond.notify_all()
 
-    @property
-    def has_sim(self) -> bool:
-        return self._sim is not None
+    def decide_wall(self, reason: str) -> bool:
+        """Settle a pending source on wall time (False if it was already decided)."""
+        with self._cond:
+            if self.mode != "pending" or self.requested == "sim":
+                return False
+            self.mode = "wall"
+            self.reason = reason
+            self._cond.notify_all()
+            return True
+
+    def wait_decided(self, timeout_s: float) -> bool:
+        with self._cond:
+            if self.mode == "pending":
+                self._cond.wait(timeout_s)
+            return self.mode != "pending"
+
+    def resolve(self, t: int) -> int:
+        """A provisional (negative) stamp as a log time, once decided; other stamps unchanged."""
+        if t >= 0:
+            return t
+        return self.first_sim_ns if self.mode == "sim" else -t
 
     def now_ns(self) -> int:
-        with self._lock:
-            if self.source != "sim" or self._sim is None:
+        with self._cond:
+            mode = self.mode
+            if mode == "pending":
+                return -time.time_ns()
+            if mode == "wall" or self._sim is None:
                 t = time.time_ns()
             else:
                 dt = 0 if self._paused else int((time.monotonic_ns() - self._mono) * self._rtf)
@@ -334,7 +384,7 @@ class RecorderOptions:
     chunk_size: int = 4 * 1024 * 1024
     chunk_interval_s: float = 1.0
     compression: str = "zstd"
-    level: int = 3
+    level: int = 1
     queue_bytes: int = 1024 * 1024 * 1024
     block_s: float = 2.0
     split_bytes: int = 0
@@ -347,7 +397,8 @@ class RecorderOptions:
     world_path: Path | None = None
     seed: str = ""
     strategy: str = ""
-    time_source: str = "wall"
+    time_source: str = "auto"
+    clock_wait_s: float = 30.0
     extra_metadata: dict[str, str] = field(default_factory=dict)
     make_dirs: bool = True
 
@@ -392,6 +443,10 @@ class Recorder:
         self._file_t0: int | None = None
         self._truth_seed = ""
         self._started_wall = time.time_ns()
+        self._first_recv_wall = 0   # wall ns of the first sample received (throughput figures)
+        self._held_bytes = 0        # bytes received while the time source was pending
+        self._meta_written = False
+        self._last_write_wall = 0   # wall ns when the writer thread last finished a batch
         self._world_text: str | None = None
         self._world: dict[str, Any] | None = None
         if opts.world_path is not None:
@@ -408,6 +463,7 @@ class Recorder:
                                            tf_hz=opts.tf_hz)
         self.git_rev, self.git_dirty = git_revision()
         self.writer = self._open(0)
+        self._created = time.monotonic()
         self._writer_thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._derive_thread = threading.Thread(target=self._derive_loop, name="recorder-derive", daemon=True)
         self._stopping = threading.Event()
@@ -424,10 +480,13 @@ class Recorder:
         self._file_t0 = None
         self._channels = {}
         self._file_seq = {}
+        self._meta_written = False
         return w
 
     def start_metadata(self) -> None:
-        """Metadata records at the start of a file: software, session, world."""
+        """Metadata records at the start of a file: software, session, world (written before the
+        file's first message, once the time source is known)."""
+        self._meta_written = True
         w = self.writer
         rec = {
             "software_version": pickbus.__version__,
@@ -439,6 +498,8 @@ class Recorder:
             "cell": self.opts.cell,
             "key_expr": self.opts.key_expr,
             "time_source": self.clock.source,
+            "time_source_reason": self.clock.reason,
+            "first_sim_ns": str(self.clock.first_sim_ns),
             "file_index": str(self._file_index),
             "compression": self.opts.compression,
             "started_wall_ns": str(time.time_ns()),
@@ -476,6 +537,11 @@ class Recorder:
 
     def _close_file(self) -> None:
         w = self.writer
+        if not self._meta_written and not w.failed:
+            try:
+                self.start_metadata()
+            except WriteFailed:
+                pass
         meta = self._end_metadata()
         if not w.failed:
             try:
@@ -491,7 +557,6 @@ class Recorder:
         self._bytes_prev_files += self.writer.stats.bytes_written
         _log.info("rotated", extra=kv(file=str(self.writer.path), bytes=self.writer.stats.bytes_written))
         self.writer = self._open(self._file_index + 1)
-        self.start_metadata()
 
     # -- input (Zenoh callback) --------------------------------------------------------------
     def on_sample(self, sample: zenoh.Sample) -> None:
@@ -510,12 +575,19 @@ class Recorder:
                 except Exception:
                     pass
             t = self.clock.now_ns()
+            if t < 0:  # time source not decided yet: samples are held back
+                self._held_bytes += len(data)
+                if self._held_bytes > self.queue.max_bytes // 4 and \
+                        self.clock.decide_wall("samples without a bus clock filled a quarter of the queue"):
+                    _log.info("time source decided", extra=kv(source="wall", reason=self.clock.reason))
             ex = self._excluded.get(key)
             if ex is None:
                 ex = self._excluded[key] = _matches(key, self.opts.exclude)
             if ex:
                 return
             self._counts["received"] += 1
+            if not self._first_recv_wall:
+                self._first_recv_wall = time.time_ns()
             if self.failed is not None:
                 self._drop(key)
                 return
@@ -559,7 +631,27 @@ class Recorder:
         self._channels[(key, enc)] = ch
         return ch
 
+    def _resolve_time(self, t: int) -> int:
+        """Turn a provisional stamp into a log time, waiting (bounded) for the time source."""
+        clock = self.clock
+        if clock.mode == "pending":
+            deadline = self._created + self.opts.clock_wait_s
+            while clock.mode == "pending" and not self._stopping.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0 and clock.decide_wall(f"no bus clock within {self.opts.clock_wait_s:g} s"):
+                    break
+                clock.wait_decided(max(0.01, min(0.2, left)))
+            if clock.mode == "pending":  # stopping before any clock: the held samples keep wall time
+                clock.decide_wall("stopped before a bus clock was seen")
+            _log.info("time source decided", extra=kv(source=clock.mode, reason=clock.reason,
+                                                      first_sim_ns=clock.first_sim_ns))
+        return clock.resolve(t)
+
     def _write_one(self, key: str, enc: str, t: int, data: bytes, derived: bool) -> None:
+        if t < 0:
+            t = self._resolve_time(t)
+        if not self._meta_written:
+            self.start_metadata()
         ch = self._channels.get((key, enc))
         if ch is None:
             ch = self._channel(key, enc, derived)
@@ -619,6 +711,8 @@ class Recorder:
                 except Exception as exc:
                     self._counts["write_error"] += 1
                     _log.warning("cannot write sample", extra=kv(key=key, error=repr(exc)))
+            if batch:
+                self._last_write_wall = time.time_ns()
             if self.failed is None:
                 try:
                     self.writer.flush_if_due()
@@ -676,6 +770,8 @@ class Recorder:
             "seq_gaps": sum(s.gaps for s in self._seq.values()),
             "seq_missing": sum(s.missing for s in self._seq.values()),
             "failed": 1 if self.failed is not None else 0,
+            "first_recv_wall_ns": self._first_recv_wall,
+            "last_write_wall_ns": self._last_write_wall,
         })
         out.setdefault("dropped", 0)
         out.setdefault("received", 0)
@@ -727,13 +823,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="strategy name for the metadata (env PICKBUS_STRATEGY)")
     g.add_argument("--meta", nargs="*", default=[], metavar="K=V", help="extra key=value pairs for the metadata")
     g.add_argument("--time-source", choices=("auto", "sim", "wall"), default=_env("PICKBUS_RECORD_TIME", "auto"),
-                   help="log-time clock: auto = sim if a bus clock is seen within --clock-wait (default)")
-    g.add_argument("--clock-wait", type=float, default=2.0, help="seconds to wait for a sim clock with auto")
+                   help="log-time clock. auto (default): hold samples until the bus clock appears, then sim "
+                        "time; wall time if none within --clock-wait s (or once held samples fill a quarter "
+                        "of the queue). sim: always wait for the clock. wall: wall clock (env PICKBUS_RECORD_TIME)")
+    g.add_argument("--clock-wait", type=float, default=30.0,
+                   help="auto: wall seconds to wait for a bus clock before settling on wall time")
     g.add_argument("--clock-extrapolate-ms", type=float, default=50.0,
                    help="max extrapolation of the sim clock between ticks (ms)")
     f = parser.add_argument_group("file")
     f.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    f.add_argument("--zstd-level", type=int, default=3)
+    f.add_argument("--zstd-level", type=int, default=1,
+                   help="zstd level (1 = fast: noisy 800x448 images at 60 Hz need > 60 MB/s on one core)")
     f.add_argument("--chunk-mb", type=float, default=4.0, help="uncompressed chunk size (MB)")
     f.add_argument("--chunk-s", type=float, default=1.0,
                    help="close a chunk after this many wall seconds (bounds what SIGKILL loses)")
@@ -765,7 +865,8 @@ def options_from_args(args: argparse.Namespace, cell: str) -> RecorderOptions:
         block_s=args.block_s, split_bytes=int(args.split_mb * 1024 * 1024), split_s=args.split_s,
         foxglove=not args.no_foxglove, image_format=args.fg_images, jpeg_quality=args.fg_jpeg_quality,
         image_hz=args.fg_image_hz, tf_hz=args.fg_tf_hz, world_path=Path(args.world) if args.world else None,
-        seed=args.seed, strategy=args.strategy, time_source=args.time_source, extra_metadata=extra)
+        seed=args.seed, strategy=args.strategy, time_source=args.time_source, clock_wait_s=args.clock_wait,
+        extra_metadata=extra)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -775,7 +876,7 @@ def run(args: argparse.Namespace) -> int:
     setup_logging("recorder", args.log_level, args.log_format)
     cell = BusConfig.from_env(cell=args.cell).cell
     opts = options_from_args(args, cell)
-    clock = RecvClock("sim" if args.time_source == "sim" else "wall", int(args.clock_extrapolate_ms * 1e6))
+    clock = RecvClock(args.time_source, int(args.clock_extrapolate_ms * 1e6))
     try:
         rec = Recorder(opts, clock)
     except (OutputError, OSError) as exc:
@@ -799,35 +900,13 @@ def run(args: argparse.Namespace) -> int:
     holder.append(rt)
     rc = 0
     try:
-        if args.time_source in ("auto", "sim"):
-            got = threading.Event()
-
-            def on_clock(sample: zenoh.Sample) -> None:
-                try:
-                    c = common_pb2.Clock.FromString(sample.payload.to_bytes())
-                    clock.on_clock(c.sim_time_ns, c.real_time_factor, c.paused)
-                    got.set()
-                except Exception:
-                    pass
-
-            csub = rt.node.session.declare_subscriber(rec.clock_key, on_clock)
-            phase[0] = "waiting_for_clock"
-            if args.time_source == "sim":
-                while not got.wait(0.2) and not rt.stop.is_set():
-                    pass
-            else:
-                got.wait(args.clock_wait)
-            csub.undeclare()
-            if got.is_set():
-                clock.source = "sim"
         node_clock = rt.node.clock
 
         def feed_node_clock(sample: zenoh.Sample) -> None:
             rec.on_sample(sample)
-            if clock.source == "sim" and clock.has_sim and str(sample.key_expr) == rec.clock_key:
+            if clock.mode == "sim" and str(sample.key_expr) == rec.clock_key:
                 node_clock.update(clock.now_ns())  # status stamps follow the sim too
 
-        rec.start_metadata()
         rec.start()
         sub = rt.node.session.declare_subscriber(opts.key_expr, feed_node_clock)
         phase[0] = "recording"
