@@ -59,9 +59,8 @@ def test_synthetic_omega_centre_and_prediction(omega: float) -> None:
     assert st.ok, st.reason
     assert abs(st.omega_rad_s - omega) / abs(omega) < 0.05
     assert st.omega_std_rad_s < 0.01
-    # the centre is only observable through rotation: a short arc leaves it near the prior
-    arc = abs(omega) * 3.0
-    assert np.linalg.norm(st.centre_base[:2] - true_centre[:2]) < (0.005 if arc > 0.15 else 0.015)
+    # the centre is only observable through rotation: over a short arc it stays near its prior
+    assert np.linalg.norm(st.centre_base[:2] - true_centre[:2]) < 0.015
     assert set(st.blocks) == {"dynamic_0", "dynamic_1", "dynamic_7"}
     for k in (0, 1, 7):
         p = tr.predict(8 + k, st.t_ref_s + 2.0)
@@ -76,20 +75,23 @@ def test_synthetic_omega_centre_and_prediction(omega: float) -> None:
 
 
 def test_block_seen_again_after_a_gap() -> None:
-    """A block that left the view for 40 s is predicted from the common omega, not its own history."""
+    """A block that left the view for 40 s is predicted from the common omega, not its own history;
+    over the long arc the (off-nominal) centre is found."""
     rng = np.random.default_rng(1)
     omega = 0.05
+    centre = CENTRE + [-0.007, 0.009, 0.0]
     tr = TurntableTracker(CENTRE, EDGE)
     for i in range(45):
         t = i / 15
-        tr.add(t, [_synthetic(omega, CENTRE, t, 0, rng), _synthetic(omega, CENTRE, t, 1, rng)])
+        tr.add(t, [_synthetic(omega, centre, t, 0, rng), _synthetic(omega, centre, t, 1, rng)])
     for i in range(45):
         t = 40.0 + i / 15
-        tr.add(t, [_synthetic(omega, CENTRE, t, 2, rng)])
+        tr.add(t, [_synthetic(omega, centre, t, 2, rng)])
     st = tr.state()
     assert st.ok and abs(st.omega_rad_s - omega) / omega < 0.01
+    assert np.linalg.norm(st.centre_base[:2] - centre[:2]) < 0.003
     p = tr.predict(8, 45.0)  # block 0 last seen 42 s before
-    truth = _synthetic(omega, CENTRE, 45.0, 0, None)
+    truth = _synthetic(omega, centre, 45.0, 0, None)
     assert p.ok and p.age_s > 40 and np.linalg.norm(p.T_base_block[:3, 3] - truth.position) < 0.01
 
 

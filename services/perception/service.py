@@ -458,9 +458,8 @@ def run(args: argparse.Namespace) -> int:
         return svc.status() if svc is not None else holder["rt"].node.status_message(
             state=common_pb2.ServiceStatus.STARTING, phase="starting")
 
-    name = getattr(args, "name", None) or f"perception-{args.arm}"
-    args.name = name
-    with ServiceRuntime(name, args, status_fn=status) as rt:
+    # instance name: --name, else PICKBUS_NAME (the launcher's), else perception-<arm>
+    with ServiceRuntime(f"perception-{args.arm}", args, status_fn=status) as rt:
         holder["rt"] = rt
         svc = PerceptionService(rt, world, args.arm, calib, debug_rate_hz=args.debug_rate,
                                 track_rate_hz=args.track_rate, state_wait_s=args.state_wait,
