@@ -398,7 +398,7 @@ def test_foxglove_converters() -> None:
     cal = fg.camera_calibration(img)
     assert cal is not None and list(cal.K) == [100, 0, 80, 0, 100, 48, 0, 0, 1]
     tf = fg.camera_transform(img, "red")
-    assert tf is not None and tf.transforms[0].parent_frame_id == "red/panda_hand_tcp"
+    assert tf is not None and tf.transforms[0].parent_frame_id == "red/tcp"
 
     world = fg.load_world(WORLD)
     js = robot_pb2.JointState(position=[0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])

@@ -153,12 +153,12 @@ class SimTraffic:
         m.intrinsics.width, m.intrinsics.height = self.width, self.height
         m.intrinsics.fx = m.intrinsics.fy = 600.0
         m.intrinsics.cx, m.intrinsics.cy = self.width / 2, self.height / 2
-        m.extrinsics.parent_frame_id = f"{arm}/panda_hand_tcp"
-        m.extrinsics.child_frame_id = f"{arm}/camera_optical"
+        m.extrinsics.parent_frame_id = f"{arm}/tcp"
+        m.extrinsics.child_frame_id = f"{arm}/camera"
         m.extrinsics.pose.position.z = 0.05
         m.extrinsics.pose.orientation.w = 1.0
         m.header.stamp_ns = t_ns
-        m.header.frame_id = f"{arm}/camera_optical"
+        m.header.frame_id = f"{arm}/camera"
         return m
 
     def _status(self, key: str, t_ns: int) -> Any:

@@ -24,10 +24,10 @@ MatchScore, CommandResult, ServiceStatus      ``foxglove/log``               Log
 (state, phase or error changes)
 ============================================  =============================  =====================
 
-Frame names: ``world``; ``<arm>/panda_link0`` (robot base, or the JointState's ``frame_id``);
-``<arm>/panda_link1`` .. ``<arm>/panda_link7``, ``<arm>/panda_link8`` (flange),
-``<arm>/panda_hand_tcp`` (TCP); the camera's ``header.frame_id`` (parent: the extrinsics'
-``parent_frame_id`` or the TCP); ``truth/<block_id>`` (parent ``world``);
+Frame names (the sim bridge's): ``world``; ``<arm>/panda_link0`` (robot base, or the JointState's
+``frame_id``); ``<arm>/panda_link1`` .. ``<arm>/panda_link7``, ``<arm>/flange``, ``<arm>/tcp``
+(hand TCP, the parent of the camera's extrinsics); the camera's ``header.frame_id`` (parent: the
+extrinsics' ``parent_frame_id`` or ``<arm>/tcp``); ``truth/<block_id>`` (parent ``world``);
 ``<arm>/detected/<block_id>`` (parent: the detections' ``frame_id``).
 
 Link frames come from forward kinematics. The FK provider is a hook: :func:`default_fk` uses
@@ -89,7 +89,7 @@ __all__ = [
 _log = logging.getLogger("pickbus.recorder.foxglove")
 
 #: Frame name suffixes of the FK frames (in the order of ``fk_frames``: link1..7, flange, tcp).
-LINK_FRAMES: tuple[str, ...] = tuple(f"panda_link{i}" for i in range(1, 8)) + ("panda_link8", "panda_hand_tcp")
+LINK_FRAMES: tuple[str, ...] = tuple(f"panda_link{i}" for i in range(1, 8)) + ("flange", "tcp")
 ARMS = ("red", "blue")
 DEFAULT_EDGE_M = 0.0508
 
@@ -262,7 +262,7 @@ def camera_transform(img: camera_pb2.CameraImage, arm: str, t_ns: int = 0) -> Fr
     child = e.child_frame_id or img.header.frame_id
     if not child:
         return None
-    parent = e.parent_frame_id or f"{arm}/panda_hand_tcp"
+    parent = e.parent_frame_id or f"{arm}/tcp"
     return FrameTransforms(transforms=[_ft_pose(_stamp_of(img.header, t_ns), parent, child, e.pose)])
 
 
@@ -440,12 +440,13 @@ class FoxgloveDeriver:
         return type_name in WANTED_TYPES, False
 
     def _tick(self, kind: str, key: str, t: int, period: int) -> bool:
+        """True once per ``period`` grid cell of bus time (so bursty arrivals still give the rate)."""
         if period <= 0:
             return True
-        last = self._last.get((kind, key))
-        if last is not None and 0 <= t - last < period:
+        due = self._last.get((kind, key))
+        if due is not None and t < due and due - t <= 2 * period:  # (a clock restart re-arms it)
             return False
-        self._last[(kind, key)] = t
+        self._last[(kind, key)] = (t // period + 1) * period
         return True
 
     def _calib_due(self, key: str, t: int) -> bool:
