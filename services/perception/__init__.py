@@ -34,7 +34,7 @@ Modules: :mod:`.detector` (image -> tag poses), :mod:`.blocks` (tags -> fused bl
 
 from __future__ import annotations
 
-from pickbus.bus.keys import ROOT
+from pickbus.bus import keys
 
 __all__ = ["perception_key", "TOPICS"]
 
@@ -43,7 +43,7 @@ TOPICS = ("detections", "turntable", "predict", "debug_image")
 
 
 def perception_key(cell: str, arm: str, topic: str) -> str:
-    """``pickbus/<cell>/perception/<arm>/<topic>`` for a topic in :data:`TOPICS`."""
+    """``pickbus/<cell>/perception/<arm>/<topic>`` for a topic in :data:`TOPICS` (rows of the key table)."""
     if topic not in TOPICS:
         raise KeyError(f"unknown perception topic {topic!r}; valid: {', '.join(TOPICS)}")
-    return f"{ROOT}/{cell}/perception/{arm}/{topic}"
+    return keys.key(topic, cell, arm=arm)
