@@ -18,8 +18,10 @@ distance from the shoulder that the elbow allows (joint limits ignored; see
 separately (``beyond_reach``), with the codes the solvers return for them.
 
 Success = the solver says ok, and an independent check agrees: FK residual <= 1e-4 m and
-1e-3 rad (the course's tolerances) and every joint inside its limits. Solvers run interleaved,
-pose by pose, so machine load affects them alike.
+1e-3 rad (the course's tolerances) and every joint inside its limits. Timing: each solver solves
+the whole set in one pass (as a service would, call after call), ``--reps`` passes per solver in
+ABBA order so that slow drifts of the machine's load hit every solver alike; medians and p99 pool
+all passes (``median_ms_per_pass`` shows each).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import time
 from typing import Any, NamedTuple
@@ -166,7 +169,8 @@ def _time_us(fn: Any, reps: int) -> float:
 
 
 def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    t = np.array([r["t"] for r in rows]) * 1e3
+    t_all = np.array([x for r in rows for x in r["t"]]) * 1e3  # every timed solve, all passes
+    t = np.array([r["t"] for r in rows]) * 1e3  # (poses, passes)
     ok = np.array([r["ok"] for r in rows])
     perr = np.array([r["perr"] for r in rows if r["ok"]])
     rerr = np.array([r["rerr"] for r in rows if r["ok"]])
@@ -180,10 +184,11 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "n": len(rows),
         "success_rate": round(float(ok.mean()), 5),
-        "median_ms": round(float(np.median(t)), 4),
-        "p99_ms": round(float(np.percentile(t, 99)), 4),
-        "mean_ms": round(float(t.mean()), 4),
+        "median_ms": round(float(np.median(t_all)), 4),
+        "p99_ms": round(float(np.percentile(t_all, 99)), 4),
+        "mean_ms": round(float(t_all.mean()), 4),
         "median_ok_ms": round(float(np.median(t[ok])), 4) if ok.any() else None,
+        "median_ms_per_pass": [round(float(np.median(t[:, k])), 4) for k in range(t.shape[1])],
         "mean_pos_err_m": float(perr.mean()) if perr.size else None,
         "mean_rot_err_rad": float(rerr.mean()) if rerr.size else None,
         "mean_iterations": round(float(np.mean([r["it"] for r in rows])), 2),
@@ -213,6 +218,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON object as the last line")
     parser.add_argument("--n", type=int, default=2400, help="poses to generate (default %(default)s, min 6)")
     parser.add_argument("--seed", type=int, default=0, help="pose-set seed (default %(default)s)")
+    parser.add_argument("--reps", type=int, default=2,
+                        help="timed passes per solver over the whole set, ABBA order (default %(default)s)")
     parser.add_argument("--oracle-q7", type=int, default=720,
                         help="q7 samples of the exhaustive sweep that grades production's choice (0: skip)")
     parser.add_argument("--no-early-stop", action="store_true",
@@ -221,6 +228,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     model = PandaModel()
+    load_start = round(os.getloadavg()[0], 2)
     t_gen = time.perf_counter()
     poses, beyond = generate_poses(max(6, args.n), args.seed, model)
     t_gen = time.perf_counter() - t_gen
@@ -237,13 +245,17 @@ def run(args: argparse.Namespace) -> int:
         s.solve(poses[0].T, poses[0].seed)
     rows: dict[str, list[dict[str, Any]]] = {k: [] for k in solvers}
     t_run = time.perf_counter()
-    for i, p in enumerate(poses):
-        order = list(solvers) if i % 2 == 0 else list(reversed(list(solvers)))
-        for name in order:
-            r = solvers[name].solve(p.T, p.seed)
-            good, perr, rerr = _check(model, p.T, r.q)
-            rows[name].append({"ok": bool(r.ok and good), "t": r.solve_time_s, "perr": perr, "rerr": rerr,
-                               "it": r.iterations, "code": r.code.name, "family": p.family})
+    names = list(solvers)
+    for rep in range(max(1, args.reps)):  # whole passes per solver, order reversed every other rep
+        for name in names if rep % 2 == 0 else names[::-1]:
+            for i, p in enumerate(poses):
+                r = solvers[name].solve(p.T, p.seed)
+                if rep == 0:
+                    good, perr, rerr = _check(model, p.T, r.q)
+                    rows[name].append({"ok": bool(r.ok and good), "t": [r.solve_time_s], "perr": perr,
+                                       "rerr": rerr, "it": r.iterations, "code": r.code.name, "family": p.family})
+                else:
+                    rows[name][i]["t"].append(r.solve_time_s)
     t_run = time.perf_counter() - t_run
     out_solvers = {k: _summary(v) for k, v in rows.items()}
     optimality = _optimality(model, poses, solvers["production"], args.oracle_q7) if args.oracle_q7 > 0 else None
@@ -274,8 +286,9 @@ def run(args: argparse.Namespace) -> int:
         "speedup": round(speedup, 2),
         "beyond_reach": {"n": len(beyond), "codes": beyond_codes},
         "timing": timing,
-        "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count(),
-                    "processor": platform.processor() or platform.machine()},
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                    "processor": platform.processor() or platform.machine(),
+                    "loadavg_1m_start": load_start, "loadavg_1m_end": round(os.getloadavg()[0], 2)},
         "wall_s": round(t_run, 2),
     }
     if optimality is not None:

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pickbus.errors import ConfigError
 
-from .fk import DEFAULT_MODEL, fk_and_jacobian, fk_tcp
+from .fk import DEFAULT_MODEL, fk_and_jacobian, fk_tcp, jacobian
 from .panda import DOF, PandaModel
 from .poses import ORTHO_TOL, check_pose, pose_error
 
@@ -447,7 +447,9 @@ class ProductionIK(IKSolver):
        is inside the limits there, at the seed's q7 turned by the target's yaw and azimuth);
        on the cheapest branch a line search in q7 (doubling walk, then ``refine_rounds``
        parabolic steps down to ``q7_tol``). Accepted if the minimum is bracketed (or bounded by
-       a limit), joints 1-6 moved at most ``local_max_rad`` and the cost is <= ``local_max_cost``.
+       a limit), joints 1-6 moved at most ``local_max_rad`` each and the cost is at most
+       ``local_max_cost``. Near the shoulder singularity a few Newton steps along the
+       self-motion (:meth:`_polish`) follow.
     2. Otherwise a global sweep: all branches at ``n_q7`` values of q7 (vectorised numpy), the
        best refined by the same line search; ``dense_q7`` values if nothing was inside the limits.
     3. Otherwise DLS from the seed and ``restarts`` random configurations within ``timeout_s``.
@@ -460,7 +462,8 @@ class ProductionIK(IKSolver):
     def __init__(self, model: PandaModel = DEFAULT_MODEL, *, n_q7: int = 48, refine_rounds: int = 4,
                  dense_q7: int = 720, w_center: float = 0.05, w_margin: float = 1.0,
                  margin_rad: float = 0.05, local: bool = True, local_max_rad: float = 1.5,
-                 local_max_cost: float = 3.0, q7_tol: float = 5e-4,
+                 local_max_cost: float = 3.0, q7_tol: float = 5e-4, polish_sin_q2: float = 0.3,
+                 polish_steps: int = 4, polish_trigger: float = 0.04,
                  restarts: int = 12, dls_iters: int = 60, pos_tol_m: float = 1e-6,
                  rot_tol_rad: float = 1e-5, timeout_s: float = 0.05, rng_seed: int = 0) -> None:
         super().__init__(model, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad, timeout_s=timeout_s)
@@ -474,6 +477,8 @@ class ProductionIK(IKSolver):
         self.local, self.local_max_rad = bool(local), float(local_max_rad)
         self.local_max_cost = float(local_max_cost)
         self.q7_tol = float(q7_tol)  # rad: parabolic refinement stops on a smaller q7 step
+        self.polish_sin_q2, self.polish_steps = float(polish_sin_q2), int(polish_steps)
+        self.polish_trigger = float(polish_trigger)  # rad^2: -(q1 - s1)(q3 - s3) above this
         self.restarts, self.dls_iters = int(restarts), int(dls_iters)
         self.rng_seed = int(rng_seed)  # restarts are drawn per call: instances are stateless
         half = (model.upper - model.lower) / 2
@@ -609,10 +614,18 @@ class ProductionIK(IKSolver):
         daz = math.atan2(float(T_tcp[1, 3]), float(T_tcp[0, 3])) - math.atan2(float(T_s[1, 3]), float(T_s[0, 3]))
         daz = (daz + math.pi) % (2 * math.pi) - math.pi
         q7 = float(seed[6]) + turn - daz * float(T_tcp[2, 2])
+        # of the equivalent angles q7 + 2 k pi, take the one (clamped into the limits) nearest
+        # the seed's q7: near the +-2.9 rad limits both ends of the range are candidates
+        lo7, hi7 = m.q_lower[6] + 1e-3, m.q_upper[6] - 1e-3
         q7 = (q7 + math.pi) % (2 * math.pi) - math.pi
-        lo7, hi7 = m.q_lower[6], m.q_upper[6]
-        q7 = q7 - 2 * math.pi if q7 > hi7 else q7 + 2 * math.pi if q7 < lo7 else q7
-        return min(max(q7, lo7 + 1e-3), hi7 - 1e-3)
+        best, best_key = q7, (2, math.inf)
+        for k in (-1, 0, 1):
+            x = q7 + k * 2 * math.pi
+            xc = min(max(x, lo7), hi7)
+            key = (0 if xc == x else 1, abs(xc - float(seed[6])))  # in range first, then nearest
+            if key < best_key:
+                best, best_key = xc, key
+        return best
 
     def _local(self, F: _Frame, seed: list[float], seed_a: F64, T_tcp: F64) -> tuple[list[float] | None, int]:
         """Seed-local closed-form search: (solution or None, evaluations). Starts at the seed's
@@ -730,19 +743,70 @@ class ProductionIK(IKSolver):
             return _Attempt(IKCode.OK, q, iters, msg, (perr, rerr))
         return None
 
+    def _polish(self, F: _Frame, q: list[float], seed: list[float]) -> tuple[list[float], int]:
+        """Newton steps along the self-motion near the shoulder singularity (upper arm almost
+        vertical), where q1 - q3 swings fast with q7 and a line search in q7 cannot resolve the
+        optimum: tangent n = dq/dq7 from the Jacobian, step dq7 = -(g.n) / (n^T H n), then the
+        exact closed-form solution at the new q7 nearest the predicted q. Only when q1 and q3
+        moved against each other from the seed (the singular trade-off)."""
+        m = self.model
+        if not (abs(math.sin(q[1])) < self.polish_sin_q2
+                and (q[0] - seed[0]) * (q[2] - seed[2]) < -self.polish_trigger):
+            return q, 0
+        f = self._cost1(q, seed)
+        n_evals = 0
+        quad = self._quad.tolist()
+        for _ in range(self.polish_steps):
+            J = jacobian(np.array(q), m)
+            try:
+                a = np.linalg.solve(J[:, :6], -J[:, 6])
+            except np.linalg.LinAlgError:
+                break
+            n = a.tolist() + [1.0]
+            g = [2.0 * (x - s) + 2.0 * (wc * (x - c)) for x, s, (_, _, c, wc, _, _) in zip(q, seed, self._joint_consts)]
+            curv = 2.0 * sum(h * nj * nj for h, nj in zip(quad, n))
+            step = -sum(gj * nj for gj, nj in zip(g, n)) / curv
+            step = max(-0.2, min(0.2, step))
+            improved = False
+            for _ in range(3):
+                x = min(max(q[6] + step, m.q_lower[6]), m.q_upper[6])
+                pred = [qj + step * nj for qj, nj in zip(q, n)]
+                best, best_d = None, math.inf
+                for cand in _closed_form_q7(F, x, pred[0], m):
+                    if cand is not None:
+                        d = sum((u - v) * (u - v) for u, v in zip(cand, pred))
+                        if d < best_d:
+                            best, best_d = cand, d
+                n_evals += 1
+                fc = self._cost1(best, seed)
+                if best is not None and fc < f:
+                    q, f, improved = best, fc, True
+                    break
+                step *= 0.5
+            if not improved or abs(step) < 1e-7:
+                break
+        return q, n_evals
+
     def _solve(self, T_tcp: F64, T_flange: F64, seed: F64, deadline: float) -> _Attempt:
         m = self.model
         real, iters = True, 0
         if self.analytic:
             F = _frame(T_flange, m)
+            sl = seed.tolist()
             if self.local:
-                ql, iters = self._local(F, seed.tolist(), seed, T_tcp)
-                if ql is not None and (att := self._verified(np.array(ql), T_tcp, iters)) is not None:
-                    return att
+                ql, iters = self._local(F, sl, seed, T_tcp)
+                if ql is not None:
+                    ql, n = self._polish(F, ql, sl)
+                    iters += n
+                    if (att := self._verified(np.array(ql), T_tcp, iters)) is not None:
+                        return att
             q, real, n = self._global(T_flange, F, seed)
             iters += n
-            if q is not None and (att := self._verified(q, T_tcp, iters)) is not None:
-                return att
+            if q is not None:
+                qp, n = self._polish(F, q.tolist(), sl)
+                iters += n
+                if (att := self._verified(np.array(qp), T_tcp, iters)) is not None:
+                    return att
             if not real:
                 return _Attempt(IKCode.UNREACHABLE, seed, iters, "outside the workspace: no solution "
                                 "at any q7 in [-pi, pi], even ignoring the joint limits")
