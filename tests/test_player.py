@@ -3,10 +3,11 @@ windows, the bus clock, latched data for late subscribers, and `--replace SERVIC
 instance of that service.
 
 The issue asks for "--replace perception with a live perception service yields detections matching
-the recorded ones". The test is parametrised on the replaced service; it runs with a tiny live
-service of its own (``tinyperc``: CameraImage in, BlockDetections out, deterministic), which this
-file also implements (``python tests/test_player.py --tiny-service``). Adding the real perception
-service is one more parameter once it can run on the bus from recorded images.
+the recorded ones". The test is parametrised on the replaced service: ``tinyperc`` (a tiny,
+deterministic live service this file implements, ``python tests/test_player.py --tiny-service``:
+CameraImage in, BlockDetections out) always runs; ``perception`` (the real sim bridge recorded
+with the real perception service, then replayed with a fresh perception instance) takes ~20 s, so
+it runs only with ``PICKBUS_SLOW_TESTS=1``.
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ if __name__ == "__main__" and "--tiny-service" in sys.argv:
 
 # ---- the tests -------------------------------------------------------------------------------
 import json  # noqa: E402
+import os  # noqa: E402
 import subprocess  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -275,8 +277,99 @@ def _start_tiny(bus: BusConfig, service: str, name: str) -> Proc:
     return proc
 
 
-@pytest.mark.parametrize("service", ["tinyperc"])  # the real perception service joins here later
+def _replace_with_real_perception(bus: BusConfig, tmp_path: Path) -> None:
+    """Record the sim (red arm) and perception-red, then replay with --replace perception while a
+    fresh perception instance runs: its detections must match the recorded ones."""
+    out = tmp_path / "perception.mcap"
+    cell = bus.cell
+    env = proc_env(bus)
+    env.setdefault("MUJOCO_GL", "egl")
+    env.setdefault("PYOPENGL_PLATFORM", "egl")
+    key = f"pickbus/{cell}/perception/red/detections"
+
+    def wait_alive(name: str) -> None:
+        with Node("probe", bus, clock=False) as node:
+            deadline = time.monotonic() + 60
+            while name not in node.live_services(0.5):
+                assert time.monotonic() < deadline, f"{name} did not come up"
+                time.sleep(0.2)
+
+    perc1 = start_proc("perception1", [*CLI, "perception", "--arm", "red", "--name", "perception-red"], env)
+    rec = start_proc("record", [*CLI, "record", "-o", str(out), "--no-foxglove"], env)
+    try:
+        wait_alive("perception-red")
+        wait_alive("recorder")
+        time.sleep(0.5)
+        sim = start_proc("sim", [*CLI, "sim", "--teams", "red", "--seed", "3", "--speed", "1", "--duration", "5"], env)
+        wait_alive("sim")
+        # look down at the static platform, so perception has blocks to see
+        from pickbus.services.kinematics import NEUTRAL_Q, ProductionIK, top_down_pose
+
+        ik = ProductionIK().solve(top_down_pose(0.50, -0.169, 0.55, 0.0), np.array(NEUTRAL_Q))
+        assert ik.ok
+        with Node("client", bus, clock=False) as node:
+            results = node.subscribe(f"pickbus/{cell}/robot/red/command_result", robot_pb2.CommandResult)
+            target = node.publisher(f"pickbus/{cell}/robot/red/joint_target", robot_pb2.JointTarget)
+            time.sleep(0.3)
+            for _ in range(30):
+                target.put(robot_pb2.JointTarget(command_id=1, position=list(ik.q)))
+                try:
+                    if results.recv(timeout_s=0.3).accepted:
+                        break
+                except Exception:
+                    pass
+        sim.popen.wait(120)
+        assert sim.popen.returncode == 0, sim.log()[-3000:]
+        time.sleep(1.0)
+    finally:
+        assert rec.stop() == 0
+        perc1.stop()
+    from mcap_protobuf.decoder import DecoderFactory
+    from mcap.reader import make_reader
+
+    recorded: dict[int, dict[str, tuple[float, float, float]]] = {}
+    with open(out, "rb") as fh:
+        r = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _s, _ch, _m, d in r.iter_decoded_messages(topics=[key]):
+            recorded[d.image_seq] = {b.block_id: (b.pose.position.x, b.pose.position.y, b.pose.position.z)
+                                     for b in d.detections}
+    with_blocks = sum(1 for v in recorded.values() if v)
+    assert len(recorded) >= 30 and with_blocks >= 10, f"perception saw blocks in {with_blocks} images only"
+    perc2 = start_proc("perception2", [*CLI, "perception", "--arm", "red", "--name", "perception-red"], env)
+    try:
+        wait_alive("perception-red")
+        with Node("rx", bus, clock=False) as node:
+            dets: list[perception_pb2.BlockDetections] = []
+            node.subscribe(key, perception_pb2.BlockDetections, lambda m: dets.append(m))
+            time.sleep(0.3)
+            play(bus, out, "--rate", "1", "--clock", "--replace", "perception")
+            deadline = time.monotonic() + 5
+            while len(dets) < len(recorded) and time.monotonic() < deadline:
+                time.sleep(0.1)
+    finally:
+        perc2.stop()
+    live = {d.image_seq: {b.block_id: (b.pose.position.x, b.pose.position.y, b.pose.position.z)
+                          for b in d.detections} for d in dets}
+    assert len(dets) == len(live)                      # one output per replayed image, none replayed twice
+    common = sorted(set(live) & set(recorded))
+    assert len(common) >= 0.9 * len(recorded), (len(common), len(recorded))
+    same = 0
+    for seq in common:
+        if set(live[seq]) == set(recorded[seq]) and all(
+                np.allclose(live[seq][b], recorded[seq][b], atol=2e-3) for b in recorded[seq]):
+            same += 1
+    assert same >= 0.9 * len(common), (same, len(common))
+
+
+@pytest.mark.parametrize("service", [
+    "tinyperc",
+    pytest.param("perception", marks=[pytest.mark.slow, pytest.mark.skipif(
+        os.environ.get("PICKBUS_SLOW_TESTS") != "1", reason="sim + perception end to end: PICKBUS_SLOW_TESTS=1")]),
+])
 def test_replace_service_with_a_live_instance(bus: BusConfig, tmp_path: Path, service: str) -> None:
+    if service == "perception":
+        _replace_with_real_perception(bus, tmp_path)
+        return
     out = tmp_path / "session.mcap"
     cell = bus.cell
     # 1. record a session: images in, the live service's detections out

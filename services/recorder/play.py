@@ -14,7 +14,8 @@ publishing thread sleeps until each deadline (timer slack 1 us, a short spin for
   messages are replayed in place, or, if the file has none, a Clock carrying the recording's log
   time is published at ``--clock-hz``. Without ``--clock`` the recorded clock is not replayed.
 * ``--replace SERVICE...``: do not replay keys whose service chunk (``pickbus/<cell>/<service>/...``)
-  is one of these, so a live instance of that service can produce them from the replayed inputs.
+  is one of these (or an instance of one: ``perception-red`` for ``perception``, e.g. its status),
+  so a live instance of that service can produce them from the replayed inputs.
 * Latched keys (channel metadata ``latched=true``, set by the recorder from its ``--latched``
   globs, or a ``--latched`` glob here): the player keeps the latest value of each, publishes the last
   one recorded before ``--start`` at the start, re-publishes the latest every ``--latch-period`` s
@@ -227,8 +228,10 @@ class Player:
             return "not a bus key"
         if self._is_clock(ch.topic):
             return "" if self.opts.clock else "clock (use --clock)"
-        if parts[2] in self.opts.replace:
-            return f"replaced ({parts[2]})"
+        svc = parts[2]
+        for r in self.opts.replace:
+            if svc == r or svc.startswith(r + "-"):  # perception, and instances perception-red, ...
+                return f"replaced ({svc})"
         if self.opts.topics and not any(glob_match(ch.topic, g) or glob_match(self.remap(ch.topic), g)
                                         for g in self.opts.topics):
             return "not in --topics"
@@ -541,7 +544,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", action="store_true", help="publish the bus clock from the recording")
     parser.add_argument("--clock-hz", type=float, default=100.0, help="rate of a synthesised clock (no clock channel)")
     parser.add_argument("--replace", nargs="+", default=[], metavar="SERVICE",
-                        help="do not replay the keys of these services (pickbus/<cell>/<service>/...)")
+                        help="do not replay the keys of these services (pickbus/<cell>/<service>/... and "
+                             "pickbus/<cell>/<service>-<instance>/...)")
     parser.add_argument("--latched", nargs="*", default=list(DEFAULT_LATCHED), metavar="GLOB",
                         help="keys treated as latched, besides those the recorder marked (default: %(default)s)")
     parser.add_argument("--latch-period", type=float, default=1.0,
