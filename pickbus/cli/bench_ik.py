@@ -18,10 +18,10 @@ distance from the shoulder that the elbow allows (joint limits ignored; see
 separately (``beyond_reach``), with the codes the solvers return for them.
 
 Success = the solver says ok, and an independent check agrees: FK residual <= 1e-4 m and
-1e-3 rad (the course's tolerances) and every joint inside its limits. Timing: each solver solves
-the whole set in one pass (as a service would, call after call), ``--reps`` passes per solver in
-ABBA order so that slow drifts of the machine's load hit every solver alike; medians and p99 pool
-all passes (``median_ms_per_pass`` shows each).
+1e-3 rad (the course's tolerances) and every joint inside its limits. Timing: the solvers take
+turns on chunks of ``--chunk`` consecutive poses (ABBA order): within a chunk a solver runs call
+after call, as in a service, and drifts of the machine's load hit every solver alike. Medians
+and p99 pool all ``--reps`` passes (``median_ms_per_pass`` shows each).
 """
 
 from __future__ import annotations
@@ -218,8 +218,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON object as the last line")
     parser.add_argument("--n", type=int, default=2400, help="poses to generate (default %(default)s, min 6)")
     parser.add_argument("--seed", type=int, default=0, help="pose-set seed (default %(default)s)")
-    parser.add_argument("--reps", type=int, default=2,
-                        help="timed passes per solver over the whole set, ABBA order (default %(default)s)")
+    parser.add_argument("--reps", type=int, default=1, help="timed passes over the set (default %(default)s)")
+    parser.add_argument("--chunk", type=int, default=50,
+                        help="poses a solver solves in a row before the next solver's turn (default %(default)s)")
     parser.add_argument("--oracle-q7", type=int, default=720,
                         help="q7 samples of the exhaustive sweep that grades production's choice (0: skip)")
     parser.add_argument("--no-early-stop", action="store_true",
@@ -246,16 +247,21 @@ def run(args: argparse.Namespace) -> int:
     rows: dict[str, list[dict[str, Any]]] = {k: [] for k in solvers}
     t_run = time.perf_counter()
     names = list(solvers)
-    for rep in range(max(1, args.reps)):  # whole passes per solver, order reversed every other rep
-        for name in names if rep % 2 == 0 else names[::-1]:
-            for i, p in enumerate(poses):
-                r = solvers[name].solve(p.T, p.seed)
-                if rep == 0:
-                    good, perr, rerr = _check(model, p.T, r.q)
-                    rows[name].append({"ok": bool(r.ok and good), "t": [r.solve_time_s], "perr": perr,
-                                       "rerr": rerr, "it": r.iterations, "code": r.code.name, "family": p.family})
-                else:
-                    rows[name][i]["t"].append(r.solve_time_s)
+    chunk = max(1, args.chunk)
+    for rep in range(max(1, args.reps)):
+        for c0 in range(0, len(poses), chunk):  # solvers take turns chunk by chunk (ABBA order)
+            flip = (c0 // chunk + rep) % 2 == 1
+            for name in names[::-1] if flip else names:
+                for i in range(c0, min(c0 + chunk, len(poses))):
+                    p = poses[i]
+                    r = solvers[name].solve(p.T, p.seed)
+                    if rep == 0:
+                        good, perr, rerr = _check(model, p.T, r.q)
+                        rows[name].append({"ok": bool(r.ok and good), "t": [r.solve_time_s], "perr": perr,
+                                           "rerr": rerr, "it": r.iterations, "code": r.code.name,
+                                           "family": p.family})
+                    else:
+                        rows[name][i]["t"].append(r.solve_time_s)
     t_run = time.perf_counter() - t_run
     out_solvers = {k: _summary(v) for k, v in rows.items()}
     optimality = _optimality(model, poses, solvers["production"], args.oracle_q7) if args.oracle_q7 > 0 else None
