@@ -348,6 +348,30 @@ def test_rotation_by_size(bus: BusConfig, tmp_path: Path) -> None:
         assert total.get(key) == n, key
 
 
+def test_rotation_by_duration_in_process(tmp_path: Path) -> None:
+    """The writer path without a bus: rotation every 0.5 s of log time, counts kept across files."""
+    from pickbus.services.recorder.service import Recorder, RecorderOptions
+
+    rec = Recorder(RecorderOptions(output=tmp_path / "dur.mcap", cell="c", split_s=0.5, foxglove=False),
+                   RecvClock("wall"))
+    rec.start()
+    enc = "application/protobuf;pickbus.v1.JointState"
+    for i in range(200):  # 2 s at 100 Hz
+        m = robot_pb2.JointState(position=[i * 1e-3] * 7)
+        m.header.seq, m.header.stamp_ns = i + 1, 1_000_000_000 + i * 10_000_000
+        assert rec.queue.put(("pickbus/c/robot/red/joint_state", enc, m.header.stamp_ns, m.SerializeToString(),
+                              False), 100, 1.0)
+    stats = rec.close()
+    assert stats["written"] == 200 and stats["dropped"] == 0
+    files = sorted(tmp_path.glob("dur_*.mcap"))
+    assert len(files) == 4 and files == rec.files
+    counts = [decode_alone(f)["counts"]["pickbus/c/robot/red/joint_state"] for f in files]
+    assert counts == [50, 50, 50, 50]
+    gaps = [json.loads(decode_alone(f)["metadata"]["sequence_gaps"]["pickbus/c/robot/red/joint_state"])
+            for f in files]
+    assert [g["gaps"] for g in gaps] == [0, 0, 0, 0] and gaps[-1]["last_seq"] == 200
+
+
 # --------------------------------------------------------------------------------------------
 # units: header scan, sequence stats, clock, converters
 # --------------------------------------------------------------------------------------------

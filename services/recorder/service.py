@@ -650,6 +650,9 @@ class Recorder:
     def _write_one(self, key: str, enc: str, t: int, data: bytes, derived: bool) -> None:
         if t < 0:
             t = self._resolve_time(t)
+        o = self.opts
+        if o.split_s and self._file_t0 is not None and t - self._file_t0 >= o.split_s * 1e9:
+            self._rotate()  # by duration: this message opens the next file
         if not self._meta_written:
             self.start_metadata()
         ch = self._channels.get((key, enc))
@@ -679,10 +682,8 @@ class Recorder:
         self._counts["derived_written" if derived else "written"] += 1
         if ch.derive:
             self._submit_derive(key, ch.type_name, t, data)
-        o = self.opts
-        if self.rotating and ((o.split_bytes and self.writer.bytes_written >= o.split_bytes) or
-                              (o.split_s and t - self._file_t0 >= o.split_s * 1e9)):
-            self._rotate()
+        if o.split_bytes and self.writer.bytes_written >= o.split_bytes:
+            self._rotate()  # by size: after the message that filled the file
 
     @staticmethod
     def _seed_of(data: bytes) -> str:
@@ -888,13 +889,18 @@ def run(args: argparse.Namespace) -> int:
 
     def status() -> common_pb2.ServiceStatus:
         st = common_pb2.ServiceStatus.RUNNING if rec.failed is None else common_pb2.ServiceStatus.FAULT
-        return holder[0].node.status_message(state=st, phase=phase[0], last_error=str(rec.failed or ""),
+        ph = phase[0]
+        if ph == "recording" and clock.mode == "pending":
+            ph = "waiting_for_clock"  # samples are held until the time source is known
+        return holder[0].node.status_message(state=st, phase=ph, last_error=str(rec.failed or ""),
                                              extra=rec.stats().items())
 
     try:
         rt = ServiceRuntime("recorder", args, clock=False, status_fn=status)
-    except Exception as exc:
+    except Exception as exc:  # no bus: do not leave an empty recording behind
         rec.close()
+        for f in rec.files:
+            f.unlink(missing_ok=True)
         print(f"pickbus record: error: {exc}", file=sys.stderr)
         return 2
     holder.append(rt)
