@@ -537,20 +537,21 @@ class Recorder:
 
     def _close_file(self) -> None:
         w = self.writer
+        if w.closed:  # (a rotation that could not open the next file)
+            return
         if not self._meta_written and not w.failed:
             try:
                 self.start_metadata()
             except WriteFailed:
                 pass
         meta = self._end_metadata()
-        if not w.failed:
+        while meta and not w.failed:
             try:
-                for name, data in meta:
-                    w.add_metadata(name, data)
-                meta = []
+                w.add_metadata(*meta[0])
+                meta.pop(0)
             except WriteFailed:
-                pass
-        w.close(final_metadata=meta)
+                break
+        w.close(final_metadata=meta)  # after a failure: one more try, with the summary
 
     def _rotate(self) -> None:
         self._close_file()
@@ -563,7 +564,7 @@ class Recorder:
         """The Zenoh callback: copy, stamp, enqueue. Never raises."""
         try:
             if sample.kind != zenoh.SampleKind.PUT:
-                self._counts["deletes_ignored"] += 1
+                self._inc("deletes_ignored")
                 return
             key = str(sample.key_expr)
             data = sample.payload.to_bytes()
@@ -594,8 +595,13 @@ class Recorder:
             if not self.queue.put((key, enc, t, data, False), len(data) + _ITEM_OVERHEAD, self.opts.block_s):
                 self._drop(key)
         except Exception as exc:  # never kill the Zenoh thread
-            self._counts["callback_error"] += 1
+            self._inc("callback_error")
             _log.warning("callback failed", extra=kv(error=repr(exc)))
+
+    def _inc(self, name: str) -> None:
+        """Bump a counter that several threads touch (the hot single-thread ones are bumped inline)."""
+        with self._lock:
+            self._counts[name] += 1
 
     def _drop(self, key: str) -> None:
         with self._lock:
@@ -623,7 +629,7 @@ class Recorder:
             meta["service"] = parts[2] if len(parts) > 2 else ""
             meta["latched"] = "true" if _matches(key, self.opts.latched) else "false"
         if schema_id == 0:
-            self._counts["unknown_type"] += 1
+            self._inc("unknown_type")
             _log.warning("no schema for channel", extra=kv(key=key, encoding=enc))
         cid = w.register_channel(key, msg_enc, schema_id, meta)
         ch = _Channel(cid, key, type_name, bool(schema_id) and _has_header(type_name), derived,
@@ -701,16 +707,16 @@ class Recorder:
                 break
             for key, enc, t, data, derived in batch:
                 if self.failed is not None:
-                    self._counts["dropped_after_failure"] += 1
+                    self._inc("dropped_after_failure")
                     continue
                 try:
                     self._write_one(key, enc, t, data, derived)
-                except WriteFailed as exc:
+                except (WriteFailed, OutputError) as exc:  # full disk, or the next rotated file cannot be made
                     self.failed = exc
                     _log.error("recording stopped: write failed", extra=kv(file=str(self.writer.path),
                                                                             error=str(exc)))
                 except Exception as exc:
-                    self._counts["write_error"] += 1
+                    self._inc("write_error")
                     _log.warning("cannot write sample", extra=kv(key=key, error=repr(exc)))
             if batch:
                 self._last_write_wall = time.time_ns()
@@ -730,7 +736,7 @@ class Recorder:
             return
         with self._derive_cond:
             if len(self._derive_q) >= self._derive_max:
-                self._counts["derived_dropped"] += 1
+                self._inc("derived_dropped")
                 return
             self._derive_q.append((key, type_name, t, data, with_image))
             self._derive_cond.notify()
@@ -747,14 +753,14 @@ class Recorder:
             try:
                 derived = self.deriver.derive(key, type_name, t, data, with_image)
             except Exception as exc:
-                self._counts["derive_error"] += 1
+                self._inc("derive_error")
                 _log.debug("derive failed", extra=kv(key=key, error=repr(exc)))
                 continue
             for topic, msg in derived:
                 payload = msg.SerializeToString()
                 enc = f"application/protobuf;{msg.DESCRIPTOR.full_name}"
                 if not self.queue.put((topic, enc, t, payload, True), len(payload) + _ITEM_OVERHEAD, 0.0):
-                    self._counts["derived_dropped"] += 1
+                    self._inc("derived_dropped")
 
     # -- lifecycle -------------------------------------------------------------------------------
     def stats(self) -> dict[str, int]:

@@ -421,6 +421,8 @@ class McapWriter:
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a Metadata record (top level, indexed in the summary)."""
         with self._lock:
+            if self._closed:
+                raise ValueError("writer is closed")
             rb = RecordBuilder()
             Metadata(name=name, metadata={str(k): str(v) for k, v in data.items()}).write(rb)
             rec = rb.end()
@@ -566,6 +568,10 @@ class McapWriter:
             finally:
                 self.error = prev_error
                 os.close(self._fd)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
 
     @property
     def finished(self) -> bool:
