@@ -1,0 +1,366 @@
+"""Motions for the strategy, all executed over the bus: joint moves, Cartesian lines (planned by the
+kinematics service), guarded moves that stop on contact, and time-parameterised tracking paths.
+
+Local kinematics (:mod:`pickbus.services.kinematics`) is used only to choose joint goals quickly (IK
+with a seed) and to turn the measured external joint torques into a TCP force; every motion goes to
+the robot bridge through :class:`pickbus.client.Arm` and the hand through
+:class:`pickbus.client.Gripper`.
+
+Contact sensing: ``JointState.effort_ext`` (external joint torques, N m) is mapped to a TCP wrench
+``F = pinv(J^T) tau`` (base frame); a guarded move stops when the vertical force departs from its
+value before the move by more than a threshold (e.g. a held block touching the stack top).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from pickbus.bus import keys
+from pickbus.bus.node import Node
+from pickbus.client import Arm, Gripper, KinematicsError, MotionError
+from pickbus.errors import BusTimeout, PickbusError
+from pickbus.log import kv
+from pickbus.services.kinematics.fk import fk_and_jacobian, fk_tcp, jacobian
+from pickbus.services.kinematics.ik import IKSolver, make_solver
+from pickbus.services.kinematics.panda import PandaModel
+from pickbus.services.kinematics.poses import top_down_pose
+from pickbus.v1 import robot_pb2 as R
+from pickbus.world.config import WorldConfig
+
+__all__ = ["Motion", "MotionFailed", "GuardResult", "F64"]
+
+
+def _rot_error(R: F64, R_goal: F64) -> F64:
+    """Rotation vector (3,) taking ``R`` to ``R_goal`` (base frame), rad."""
+    E = R_goal @ R.T
+    c = max(-1.0, min(1.0, (float(np.trace(E)) - 1.0) / 2.0))
+    a = math.acos(c)
+    v = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+    if a < 1e-9:
+        return 0.5 * v
+    return a * v / (2.0 * math.sin(a)) if a < math.pi - 1e-6 else a * v / max(1e-9, float(np.linalg.norm(v)))
+
+
+def _axis_angle(axis: F64, angle: float) -> F64:
+    k = axis
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * Kx + (1 - math.cos(angle)) * (Kx @ Kx)
+
+F64 = npt.NDArray[np.float64]
+_log = logging.getLogger("pickbus.strategy.motion")
+
+
+class MotionFailed(PickbusError):
+    """A motion could not be planned, was refused, or did not arrive (``why`` says which)."""
+
+    def __init__(self, why: str, message: str) -> None:
+        super().__init__(f"{why}: {message}")
+        self.why = why
+
+
+@dataclass(frozen=True)
+class GuardResult:
+    """Outcome of a guarded move: ``contact`` (stopped on a force), TCP pose where it stopped, the
+    force change that stopped it (N, base z), and the bus time of the contact."""
+
+    contact: bool
+    T_tcp: F64
+    dF_z: float
+    t_s: float
+
+
+class Motion:
+    """Bus motions of one arm plus local IK. Every timeout is bus (sim) seconds."""
+
+    def __init__(self, node: Node, team: str, world: WorldConfig, *, stop: threading.Event | None = None) -> None:
+        self.node = node
+        self.team = team
+        self.arm = Arm(node, team, kin_timeout_s=5.0)
+        self.hand = Gripper(node, team, timeout_s=6.0)
+        self.model = PandaModel.from_world(world)
+        self.ik: IKSolver = make_solver("production", self.model)
+        self.vel_limit = np.asarray(world.panda.velocity_limit, float)
+        self.acc_limit = np.asarray(world.panda.acceleration_limit, float)
+        self.lower = np.asarray(world.panda.joint_lower, float)
+        self.upper = np.asarray(world.panda.joint_upper, float)
+        self.stop_event = stop or threading.Event()
+        self._js = node.subscribe(keys.key("joint_state", node.cell, arm=team), R.JointState, queue_size=1)
+        self._ms = node.subscribe(keys.key("motion_state", node.cell, arm=team), R.MotionState, queue_size=1)
+
+    # -- state ---------------------------------------------------------------------------------
+
+    def q(self) -> F64:
+        """Measured joint angles (7,) rad."""
+        return np.asarray(self.arm.state(timeout_s=5.0).q, float)
+
+    def tcp(self, q: npt.ArrayLike | None = None) -> F64:
+        """``T_base_tcp`` by local FK at ``q`` (default: measured)."""
+        return np.asarray(fk_tcp(self.q() if q is None else np.asarray(q, float), self.model), float)
+
+    def tcp_force(self) -> F64 | None:
+        """External force on the TCP (3,) N, base frame, from the latest joint state; None if unknown."""
+        m = self._js.latest()
+        if m is None or len(m.effort_ext) != 7 or len(m.position) != 7:
+            return None
+        tau = np.asarray(m.effort_ext, float)
+        if not np.all(np.isfinite(tau)):
+            return None
+        J = jacobian(np.asarray(m.position, float), self.model)
+        w = np.linalg.lstsq(J.T, tau, rcond=1e-3)[0]
+        return np.asarray(w[:3], float)
+
+    def mean_force(self, dur_s: float = 0.06) -> F64:
+        """TCP force averaged over ``dur_s`` bus seconds."""
+        acc: list[F64] = []
+        t_end = self.node.clock.now() + dur_s
+        wall_end = time.monotonic() + 2.0
+        while self.node.clock.now() < t_end and time.monotonic() < wall_end:
+            f = self.tcp_force()
+            if f is not None:
+                acc.append(f)
+            time.sleep(0.003)
+        return np.mean(acc, axis=0) if acc else np.zeros(3)
+
+    # -- IK ------------------------------------------------------------------------------------
+
+    @staticmethod
+    def seed_for(T: npt.ArrayLike) -> F64:
+        """Canonical IK seed for a (near) top-down TCP pose: joint 1 toward the target, joint 3 at
+        0 (keeps clear of the q2 ~ 0 shoulder singularity, where q1 and q3 trade off), elbow bent,
+        joint 7 matching the TCP yaw."""
+        Ta = np.asarray(T, float)
+        q1 = math.atan2(float(Ta[1, 3]), float(Ta[0, 3]))
+        yaw = math.atan2(float(Ta[1, 0]), float(Ta[0, 0]))
+        q7 = (math.pi / 4 + q1 - yaw + math.pi) % (2 * math.pi) - math.pi
+        return np.array([q1, 0.35, 0.0, -2.2, 0.0, 2.55, q7])
+
+    def solve(self, T: npt.ArrayLike, seed: npt.ArrayLike | None = None) -> F64:
+        """IK near ``seed`` (default: the canonical seed of the pose); raises MotionFailed("ik", ...)."""
+        Ta = np.asarray(T, float)
+        s = self.seed_for(Ta) if seed is None else np.asarray(seed, float)
+        r = self.ik.solve(Ta, s)
+        if not r.ok and seed is not None:
+            r = self.ik.solve(Ta, self.seed_for(Ta))
+        if not r.ok:
+            raise MotionFailed("ik", f"{r.code.name}: {r.message}")
+        return np.asarray(r.q, float)
+
+    def solve_top_down(self, xyz: Sequence[float], yaws: Sequence[float], seed: npt.ArrayLike | None = None
+                       ) -> tuple[F64, float]:
+        """First reachable yaw (in the given order of preference) for a top-down TCP at ``xyz``."""
+        last = ""
+        for yaw in yaws:
+            T = top_down_pose(float(xyz[0]), float(xyz[1]), float(xyz[2]), float(yaw))
+            try:
+                return self.solve(T, seed), float(yaw)
+            except MotionFailed as exc:
+                last = str(exc)
+        raise MotionFailed("ik", f"no top-down solution at {np.round(np.asarray(xyz, float), 3).tolist()}: {last}")
+
+    # -- motions -------------------------------------------------------------------------------
+
+    def _check_stop(self) -> None:
+        if self.stop_event.is_set():
+            raise MotionFailed("stopped", "service is stopping")
+
+    def joints(self, q: npt.ArrayLike, *, velocity_scale: float = 1.0, timeout_s: float = 20.0, wait: bool = True) -> int:
+        """Joint move (time-optimal on the bridge)."""
+        self._check_stop()
+        qq = np.clip(np.asarray(q, float), self.lower + 1e-4, self.upper - 1e-4)
+        try:
+            return self.arm.move_to_joints(qq, velocity_scale=velocity_scale, timeout_s=timeout_s, wait=wait)
+        except (MotionError, BusTimeout) as exc:
+            raise MotionFailed("move", str(exc)) from None
+
+    def pose(self, T: npt.ArrayLike, *, velocity_scale: float = 1.0, seed: npt.ArrayLike | None = None,
+             timeout_s: float = 20.0) -> F64:
+        """Joint move to a TCP pose (local IK near ``seed``); returns the joint goal."""
+        q = self.solve(T, seed)
+        self.joints(q, velocity_scale=velocity_scale, timeout_s=timeout_s)
+        return q
+
+    def plan_line(self, T: npt.ArrayLike, *, max_speed: float = 0.25, velocity_scale: float = 0.6,
+                  start: npt.ArrayLike | None = None, step_m: float = 0.004) -> tuple[F64, F64]:
+        """A straight TCP line from ``start`` (default: measured q) to ``T``: positions linear,
+        rotation along the geodesic, every ``step_m`` an IK solution seeded by the previous one
+        (continuity checked), timed by a minimum-jerk profile within ``max_speed`` (m/s) and the
+        scaled joint velocity / acceleration limits. Returns (times (N,), q (N, 7))."""
+        q0 = self.q() if start is None else np.asarray(start, float)
+        T0 = self.tcp(q0)
+        T1 = np.asarray(T, float)
+        dp = T1[:3, 3] - T0[:3, 3]
+        Rrel = T0[:3, :3].T @ T1[:3, :3]
+        ang = math.acos(max(-1.0, min(1.0, (float(np.trace(Rrel)) - 1.0) / 2.0)))
+        axis = np.array([Rrel[2, 1] - Rrel[1, 2], Rrel[0, 2] - Rrel[2, 0], Rrel[1, 0] - Rrel[0, 1]])
+        na = float(np.linalg.norm(axis))
+        axis = axis / na if na > 1e-9 else np.array([0.0, 0.0, 1.0])
+        length = float(np.linalg.norm(dp))
+        n = max(2, int(math.ceil(max(length, ang * 0.1) / step_m)) + 1)
+        poses = []
+        for i in range(1, n):
+            s = i / (n - 1)
+            Ti = np.eye(4)
+            Ti[:3, :3] = T0[:3, :3] @ _axis_angle(axis, s * ang)
+            Ti[:3, 3] = T0[:3, 3] + s * dp
+            poses.append(Ti)
+        qs = self._dls_path(q0, poses)
+        Q = np.array(qs)
+        dq_ds = np.max(np.abs(np.diff(Q, axis=0)), axis=0) * (n - 1)  # (7,) rad per unit s
+        vmax = self.vel_limit * velocity_scale
+        amax = self.acc_limit * velocity_scale * 0.5
+        dur = max(0.15, 1.875 * length / max(1e-3, max_speed), float(np.max(1.875 * dq_ds / vmax)),
+                  float(np.max(np.sqrt(5.78 * dq_ds / amax))))
+        m = max(2, int(math.ceil(dur / 0.02)) + 1)
+        tau = np.linspace(0.0, 1.0, m)
+        s_t = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+        grid = np.linspace(0.0, 1.0, n)
+        out = np.stack([np.interp(s_t, grid, Q[:, j]) for j in range(7)], axis=1)
+        return tau * dur, out
+
+    def _dls_path(self, q0: F64, poses: list[F64], lam: float = 0.01) -> list[F64]:
+        """Joint path through ``poses`` by damped least-squares steps from ``q0`` (continuous by
+        construction: no IK branch choice; the minimum-norm step shares the q1/q3 motion near the
+        shoulder singularity)."""
+        qs = [q0]
+        q = q0.copy()
+        for Ti in poses:
+            for _ in range(6):
+                T, J = fk_and_jacobian(q, self.model)
+                e = np.concatenate([Ti[:3, 3] - T[:3, 3], _rot_error(T[:3, :3], Ti[:3, :3])])
+                if float(np.linalg.norm(e[:3])) < 2e-5 and float(np.linalg.norm(e[3:])) < 2e-4:
+                    break
+                dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(6), e)
+                q = np.clip(q + dq, self.lower + 1e-4, self.upper - 1e-4)
+            T = fk_tcp(q, self.model)
+            if float(np.linalg.norm(Ti[:3, 3] - T[:3, 3])) > 1e-3 or float(np.linalg.norm(_rot_error(T[:3, :3], Ti[:3, :3]))) > 0.01:
+                raise MotionFailed("line", "the straight line leaves the reachable workspace or the joint limits")
+            if float(np.max(np.abs(q - qs[-1]))) > 0.15:
+                raise MotionFailed("line", f"joint step {float(np.max(np.abs(q - qs[-1]))):.2f} rad (singular path)")
+            qs.append(q.copy())
+        return qs
+
+    def line(self, T: npt.ArrayLike, *, velocity_scale: float = 0.6, max_speed: float = 0.25,
+             timeout_s: float = 20.0, fallback_joint: bool = True) -> None:
+        """Straight TCP line to ``T``; if no continuous IK path exists, a joint move to the pose."""
+        self._check_stop()
+        try:
+            times, qs = self.plan_line(T, velocity_scale=velocity_scale, max_speed=max_speed)
+        except MotionFailed as exc:
+            if not fallback_joint:
+                raise
+            self.node.counters.inc("line_fallback_joint")
+            _log.info("no straight line, joint move instead", extra=kv(error=str(exc)))
+            self.pose(T, velocity_scale=min(1.0, velocity_scale))
+            return
+        self.follow(times, qs, wait=True)
+
+    def execute(self, traj: R.JointTrajectory, *, timeout_s: float = 30.0, wait: bool = True) -> int:
+        self._check_stop()
+        try:
+            return self.arm.execute(traj, timeout_s=timeout_s, wait=wait)
+        except (MotionError, BusTimeout) as exc:
+            raise MotionFailed("execute", str(exc)) from None
+
+    def halt(self) -> None:
+        """Brake and hold (errors ignored: used on the way out)."""
+        try:
+            self.arm.stop(timeout_s=3.0)
+        except PickbusError as exc:
+            _log.info("stop failed", extra=kv(error=str(exc)))
+
+    def guarded_line(self, T_goal: npt.ArrayLike, *, max_speed: float = 0.03, threshold_n: float = 3.0,
+                     timeout_s: float = 15.0) -> GuardResult:
+        """Straight line toward ``T_goal`` at <= ``max_speed`` m/s that stops when the vertical TCP
+        force changes by more than ``threshold_n`` from its value before the move."""
+        self._check_stop()
+        f0 = self.mean_force(0.05)
+        times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
+        cid = self.follow(times, qs, wait=False)
+        t_end = self.node.clock.now() + timeout_s
+        wall_end = time.monotonic() + timeout_s * 20 + 10
+        contact, dfz = False, 0.0
+        while True:
+            f = self.tcp_force()
+            if f is not None:
+                dfz = float(f[2] - f0[2])
+                if abs(dfz) > threshold_n:
+                    contact = True
+                    break
+            ms = self._ms.latest()  # motion state of the line: arrived?
+            if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
+                break
+            if self.node.clock.now() > t_end or time.monotonic() > wall_end or self.stop_event.is_set():
+                break
+            time.sleep(0.001)
+        t_c = self.node.clock.now()
+        if contact:
+            self.halt()
+        T = self.tcp()
+        return GuardResult(contact, T, dfz, t_c)
+
+    def follow(self, times: Sequence[float], qs: Sequence[F64], *, t0_delay: float = 0.0,
+               wait: bool = False) -> int:
+        """Send a time-parameterised joint path (``times`` from now, s; first point may be later than 0)."""
+        T_ = np.asarray(times, float)
+        Q = np.asarray(qs, float)
+        V = np.zeros_like(Q)
+        if len(T_) > 2:
+            V[1:-1] = (Q[2:] - Q[:-2]) / (T_[2:] - T_[:-2])[:, None]
+        traj = R.JointTrajectory()
+        for t, q, v in zip(T_, Q, V):
+            traj.points.append(R.JointTrajectoryPoint(position=q.tolist(), velocity=v.tolist(),
+                                                      time_from_start_s=float(t + t0_delay)))
+        if traj.points[0].time_from_start_s <= 1e-9:
+            del traj.points[0]  # the current state: start toward the next point
+        return self.execute(traj, wait=wait, timeout_s=max(30.0, float(T_[-1]) + 10.0))
+
+    def wait_motion(self, cid: int, timeout_s: float) -> bool:
+        """Wait for motion ``cid`` to arrive (True) or the timeout (False)."""
+        t_end = self.node.clock.now() + timeout_s
+        wall_end = time.monotonic() + timeout_s * 20 + 10
+        while self.node.clock.now() < t_end and time.monotonic() < wall_end and not self.stop_event.is_set():
+            ms = self._ms.latest()
+            if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
+                return True
+            time.sleep(0.005)
+        return False
+
+    # -- gripper -------------------------------------------------------------------------------
+
+    def open(self, width: float = 0.08, speed: float = 0.1) -> float:
+        try:
+            return self.hand.move(width, speed)
+        except PickbusError as exc:
+            raise MotionFailed("gripper", str(exc)) from None
+
+    def grasp(self, width: float, force: float = 40.0, speed: float = 0.1, eps: float = 0.01) -> bool:
+        try:
+            return self.hand.grasp(width, speed=speed, force=force, epsilon_inner=eps, epsilon_outer=eps)
+        except PickbusError as exc:
+            raise MotionFailed("gripper", str(exc)) from None
+
+    def width(self) -> float:
+        try:
+            return float(self.hand.state(timeout_s=3.0).width)
+        except PickbusError:
+            return math.nan
+
+    def holding(self) -> bool:
+        try:
+            return self.hand.is_grasped()
+        except PickbusError:
+            return False
+
+    def sleep(self, dt_s: float) -> None:
+        self.node.clock.sleep(dt_s, wall_timeout_s=max(5.0, dt_s * 30))
+
+    def now(self) -> float:
+        return self.node.clock.now()

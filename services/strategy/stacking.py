@@ -1,0 +1,319 @@
+"""The stack on the goal platform: its model (where, how high, measured) and the place routine.
+
+Placing (report section 2.4, made closed-loop):
+
+1. Target x, y: the top block's measured position, nudged back toward the stack axis (at most a
+   few mm per block, so a lean is corrected without a ledge); the held block's in-hand offset is
+   compensated, and the wrist yaw is chosen so the held block's faces line up with the top block's.
+2. Approach above the target (from above while the hand reaches, otherwise sideways from the
+   base side at the height of the stack top), then a **guarded descent**: slow straight line that
+   stops when the vertical TCP force changes (the held block touched the stack top). The contact
+   height measures the real stack top (no platform-height constant is trusted).
+3. Release gently (fingers open just past the block at low speed), lift straight up, open fully.
+4. Re-measure the top with the camera when in doubt (corrected with the camera calibration).
+
+:func:`recentre` is the report's stack-lean lesson: a block held off-centre is set down on a free
+spot and re-grasped with the wrist turned 90 deg, which centres it along both finger axes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pickbus.log import kv
+from pickbus.services.kinematics.poses import top_down_pose
+from pickbus.services.perception.blocks import grasp_yaw
+
+from .calibration import CameraCorrection
+from .geometry import F64, TeamGeometry
+from .motion import Motion, MotionFailed
+from .observe import BlockView, Perceiver
+
+__all__ = ["HeldBlock", "PlacedBlock", "StackModel", "PlaceResult", "place_block", "recentre", "wrap90", "measure_top",
+           "tcp_yaw", "look_at"]
+
+_log = logging.getLogger("pickbus.strategy.stacking")
+
+
+def tcp_yaw(T: F64) -> float:
+    """Yaw (rad) of a top-down TCP pose: heading of its x axis."""
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
+
+
+def wrap90(a: float) -> float:
+    q = math.pi / 2
+    return (a + math.pi / 4) % q - math.pi / 4
+
+
+@dataclass
+class HeldBlock:
+    """The block in the hand: name, kind, and its centre in the TCP frame (m; z along the TCP z
+    axis, i.e. positive below the TCP). ``centred`` when both x and y are known to be ~0."""
+
+    name: str
+    kind: str
+    offset_tcp: F64 = field(default_factory=lambda: np.zeros(3))
+    centred: bool = False
+    z_known: bool = False
+
+
+@dataclass(frozen=True)
+class PlacedBlock:
+    name: str
+    kind: str
+    xy: F64            #: measured (or commanded) centre, base frame
+    top_z: float       #: top face height, m
+    yaw: float         #: grasp-equivalent yaw of its faces (mod 90 deg)
+
+
+@dataclass
+class StackModel:
+    """What the strategy believes about its stack (base frame, m)."""
+
+    site: F64                      #: axis of the stack (x, y) where it is built
+    goal_top_z: float              #: goal platform top (nominal until measured)
+    goal_measured: bool = False
+    blocks: list[PlacedBlock] = field(default_factory=list)
+    max_step_m: float = 0.004      #: largest deliberate offset of a block on the one below
+
+    @property
+    def count(self) -> int:
+        return len(self.blocks)
+
+    def top_z(self) -> float:
+        """Height of the surface the next block rests on."""
+        return self.blocks[-1].top_z if self.blocks else self.goal_top_z
+
+    def top_xy(self) -> F64:
+        return self.blocks[-1].xy.copy() if self.blocks else self.site[:2].copy()
+
+    def top_yaw(self) -> float | None:
+        return self.blocks[-1].yaw if self.blocks else None
+
+    def target_xy(self) -> F64:
+        """Where the next block's centre goes: on the top block, nudged toward the axis."""
+        top = self.top_xy()
+        d = self.site[:2] - top
+        n = float(np.linalg.norm(d))
+        if n > self.max_step_m:
+            d = d * (self.max_step_m / n)
+        return top + d
+
+    def on_measured_top(self, xy: F64, yaw: float | None) -> None:
+        """Replace the top block's position (and yaw) by a measurement."""
+        if not self.blocks:
+            return
+        b = self.blocks[-1]
+        self.blocks[-1] = PlacedBlock(b.name, b.kind, np.asarray(xy, float)[:2].copy(), b.top_z,
+                                      b.yaw if yaw is None else yaw)
+
+    def reset_to(self, n: int) -> None:
+        """Keep only the lowest ``n`` blocks (after a fall)."""
+        del self.blocks[max(0, n):]
+
+
+@dataclass(frozen=True)
+class PlaceResult:
+    ok: bool
+    why: str
+    contact: bool
+    surface_z: float
+
+
+def look_at(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, xy: F64, top_z: float,
+            distance: float, dx: float = 0.0, dy: float = 0.0, frames: int = 4) -> tuple[dict[str, BlockView], F64] | None:
+    """Move the camera ``distance`` above the point (xy + (dx, dy), top_z), yaw 0, and look.
+
+    Returns (views by block name, T_base_camera) or None if the pose is out of reach."""
+    T = geo.tcp_for_camera_over(np.asarray(xy, float)[:2] + [dx, dy], top_z + distance)
+    try:
+        q = motion.solve(T)
+    except MotionFailed:
+        return None
+    motion.joints(q)
+    views = perceiver.look(frames=frames)
+    return views, motion.tcp(q) @ geo.T_ee_camera
+
+
+def _reachable_camera_distance(motion: Motion, geo: TeamGeometry, xy: F64, top_z: float,
+                               wanted: float, least: float = 0.09) -> float | None:
+    d = wanted
+    while d >= least - 1e-9:
+        T = geo.tcp_for_camera_over(xy, top_z + d)
+        try:
+            motion.solve(T)
+            return d
+        except MotionFailed:
+            d -= 0.02
+    return None
+
+
+def measure_top(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, stack: StackModel,
+                corr: CameraCorrection, expect: str | None, distance: float = 0.2) -> bool:
+    """Look down at the stack top and update the top block's x, y, yaw from the camera. True if
+    the expected block (or, without one, any block at the top height) was found there."""
+    top = stack.top_z()
+    xy = stack.top_xy()
+    d = _reachable_camera_distance(motion, geo, xy, top, distance)
+    if d is None:
+        motion.node.counters.inc("measure_top_unreachable")
+        return False
+    res = look_at(motion, perceiver, geo, xy, top, d)
+    if res is None:
+        return False
+    views, T_bc = res
+    best = None
+    for name, v in views.items():
+        p = corr.correct(v.p, T_bc)
+        if abs(p[2] - (top - 0.5 * geo.edge)) > 0.02 or float(np.linalg.norm(p[:2] - xy)) > 0.03:
+            continue
+        if expect is None or name == expect:
+            best = (name, p, v)
+    if best is None:
+        motion.node.counters.inc("measure_top_missing")
+        return False
+    name, p, v = best
+    R = corr.correct_pose(np.vstack([np.hstack([v.R, v.p[:, None]]), [0, 0, 0, 1]]), T_bc)
+    stack.on_measured_top(p[:2], grasp_yaw(R[:3, :3]))
+    motion.node.counters.inc("measure_top_ok")
+    _log.info("stack top measured", extra=kv(block=name, x=round(float(p[0]), 4), y=round(float(p[1]), 4),
+                                              off_axis_mm=round(float(np.linalg.norm(p[:2] - stack.site[:2])) * 1000, 1),
+                                              camera_distance=round(d, 3)))
+    return True
+
+
+def _place_yaw_candidates(current: float, top_yaw: float | None) -> list[float]:
+    base = current if top_yaw is None else top_yaw + wrap90(current - top_yaw)
+    out = []
+    for k in (0, 1, -1, 2):
+        y = base + k * math.pi / 2
+        out.append((y + math.pi) % (2 * math.pi) - math.pi)
+    return out
+
+
+def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, *,
+                clearance: float = 0.03, guard_speed: float = 0.04, hover: float = 0.10) -> PlaceResult:
+    """Put the held block on the stack (see the module doc); updates ``stack`` on success."""
+    e = geo.edge
+    target = stack.target_xy()
+    surface = stack.top_z()
+    T_now = motion.tcp()
+    yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw())
+    o = held.offset_tcp
+    # contact when the block bottom meets the surface: TCP z = surface + e/2 + o_z
+    z_contact = surface + 0.5 * e + float(o[2])
+    z_pre = z_contact + clearance
+    q_pre = None
+    yaw = yaws[0]
+    tcp_xy = target
+    for y in yaws:
+        T = top_down_pose(0, 0, 0, y)
+        off = (T[:3, :3] @ o)[:2]
+        xy = target - off
+        try:
+            q_pre = motion.solve(top_down_pose(float(xy[0]), float(xy[1]), z_pre, y))
+            yaw, tcp_xy = y, xy
+            break
+        except MotionFailed:
+            continue
+    if q_pre is None:
+        motion.node.counters.inc("place_unreachable")
+        return PlaceResult(False, "unreachable", False, surface)
+    T_pre = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_pre, yaw)
+    T_hover = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_pre + hover, yaw)
+    try:
+        q_hover = motion.solve(T_hover, q_pre)
+        motion.joints(q_hover)
+        motion.line(T_pre, velocity_scale=0.6)
+    except MotionFailed:
+        # too high to come from above: come sideways from the base side at the approach height
+        motion.node.counters.inc("place_side_approach")
+        T_side = top_down_pose(float(tcp_xy[0]) - 0.10, float(tcp_xy[1]), z_pre, yaw)
+        motion.pose(T_side, seed=q_pre)
+        motion.line(T_pre, velocity_scale=0.4, fallback_joint=False)
+    T_low = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_contact - 0.02, yaw)
+    g = motion.guarded_line(T_low, max_speed=guard_speed)
+    if not g.contact:
+        # lower than expected: the stack is shorter (a fall?) - keep going down to the platform
+        motion.node.counters.inc("place_no_contact")
+        floor = stack.goal_top_z + 0.5 * e + float(o[2]) - 0.015
+        g = motion.guarded_line(top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), floor, yaw), max_speed=0.08)
+        if not g.contact:
+            return PlaceResult(False, "no_contact", False, surface)
+    z_tcp = float(g.T_tcp[2, 3])
+    surface_meas = z_tcp - float(o[2]) - 0.5 * e
+    # gentle release: open just past the block, slowly; then lift straight up, then open fully
+    motion.open(min(0.08, e + 0.012), speed=0.03)
+    T_up = g.T_tcp.copy()
+    T_up[2, 3] = z_tcp + 0.035
+    motion.line(T_up, velocity_scale=0.4, max_speed=0.15)
+    motion.open(0.08, speed=0.1)
+    n_expected = stack.count
+    if stack.goal_measured:
+        n_real = int(round((surface_meas - stack.goal_top_z) / e))
+    else:
+        n_real = n_expected
+    if n_real < n_expected:
+        motion.node.counters.inc("stack_shorter_than_expected")
+        _log.warning("stack is shorter than believed", extra=kv(believed=n_expected, measured=n_real,
+                                                                surface=round(surface_meas, 4)))
+        stack.reset_to(max(0, n_real))
+    if not stack.goal_measured and stack.count == 0:
+        stack.goal_top_z = surface_meas
+        stack.goal_measured = True
+    block_xy = tcp_xy + (top_down_pose(0, 0, 0, yaw)[:3, :3] @ o)[:2]
+    stack.blocks.append(PlacedBlock(held.name, held.kind, block_xy, surface_meas + e, wrap90(yaw)))
+    motion.node.counters.inc("placed")
+    _log.info("block placed", extra=kv(block=held.name, n=stack.count, surface=round(surface_meas, 4),
+                                        contact_dFz=round(g.dF_z, 2), x=round(float(block_xy[0]), 4),
+                                        y=round(float(block_xy[1]), 4)))
+    return PlaceResult(True, "placed", True, surface_meas)
+
+
+def recentre(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, spot: F64) -> bool:
+    """Set the held block down at ``spot`` (x, y on the goal platform), re-grasp it with the wrist
+    turned 90 deg (centring it along the other axis) and lift it. Updates ``held`` (centred, z known)."""
+    e = geo.edge
+    o = held.offset_tcp
+    surface = stack.goal_top_z
+    z_contact = surface + 0.5 * e + float(o[2])
+    yaw0 = tcp_yaw(motion.tcp())
+    T_pre = top_down_pose(float(spot[0]), float(spot[1]), z_contact + 0.03, yaw0)
+    motion.pose(top_down_pose(float(spot[0]), float(spot[1]), z_contact + 0.12, yaw0))
+    motion.line(T_pre, velocity_scale=0.6)
+    g = motion.guarded_line(top_down_pose(float(spot[0]), float(spot[1]), z_contact - 0.025, yaw0), max_speed=0.05)
+    if not g.contact:
+        return False
+    z_tcp = float(g.T_tcp[2, 3])
+    surf = z_tcp - float(o[2]) - 0.5 * e
+    if not stack.goal_measured:
+        stack.goal_top_z, stack.goal_measured = surf, True
+    motion.open(min(0.08, e + 0.015), speed=0.03)
+    T_up = g.T_tcp.copy()
+    T_up[2, 3] = z_tcp + 0.01
+    motion.line(T_up, velocity_scale=0.5)
+    # grasp height: a little above the block centre, now that the surface is measured
+    z_grasp = surf + 0.5 * e + 0.004
+    for turn in (math.pi / 2, -math.pi / 2):
+        T_g = top_down_pose(float(g.T_tcp[0, 3]), float(g.T_tcp[1, 3]), z_grasp, yaw0 + turn)
+        try:
+            q = motion.solve(T_g)
+        except MotionFailed:
+            continue
+        T_mid = T_g.copy()
+        T_mid[2, 3] = z_tcp + 0.01
+        motion.pose(T_mid, seed=q)
+        motion.line(T_g, velocity_scale=0.4)
+        ok = motion.grasp(e, force=40.0)
+        if not ok:
+            return False
+        held.offset_tcp = np.array([0.0, 0.0, z_grasp - (surf + 0.5 * e)])
+        held.centred, held.z_known = True, True
+        motion.node.counters.inc("recentred")
+        return True
+    return False
+
