@@ -405,7 +405,8 @@ def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, s
             "write_span_s": (int(st.get("last_write_wall_ns", "0")) - int(st.get("first_recv_wall_ns", "0"))) / 1e9}
 
 
-def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start_s: float, play_s: float) -> dict[str, Any]:
+def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start_s: float, play_s: float,
+                   extra: tuple[str, ...] = ()) -> dict[str, Any]:
     """Replay a slice at rate 1 into ``play_cell``; intervals here vs in the file."""
     import zenoh
     from mcap.reader import make_reader
@@ -432,7 +433,7 @@ def phase_playback(procs: _Procs, file: Path, play_cell: str, router: str, start
         time.sleep(0.3)
         p, log = procs.start("play", _cli("play", str(file), "--cell", play_cell, "--rate", "1", "--clock", "--start",
                                           str(start_s), "--end", str(start_s + play_s), "--no-progress",
-                                          "--latch-period", "0", "--log-format", "json"))
+                                          "--latch-period", "0", "--log-format", "json", *extra))
         p.wait(play_s * 4 + 60)
         time.sleep(0.5)
         sub.undeclare()
@@ -474,6 +475,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--writer-s", type=float, default=6.0, help="seconds of the in-process writer phase")
     parser.add_argument("--play-s", type=float, default=10.0, help="seconds of the session replayed for timing")
     parser.add_argument("--noise", type=int, default=2, help="image sensor noise amplitude (0 = flattering)")
+    parser.add_argument("--no-realtime", action="store_true", help="skip the second playback with --realtime")
     parser.add_argument("--keep", action="store_true", help="keep the recordings and logs (printed path)")
     parser.add_argument("--tmp", default=None, help="folder for recordings (default: a new temp folder)")
     parser.add_argument("--skip", nargs="*", default=[], choices=("writer", "bus", "session", "playback"))
@@ -548,6 +550,13 @@ def run(args: argparse.Namespace) -> int:
                             "playback_messages": pb["matched"], "playback_expected": pb["expected"]})
                 print(f"playback at rate 1 ({play_s:g} s, {pb['matched']}/{pb['expected']} messages): interval error "
                       f"p50 {pb['err_p50_ms']:.3f} ms, p99 {pb['err_p99_ms']:.3f} ms, max {pb['err_max_ms']:.2f} ms")
+                if not args.no_realtime:
+                    rt = phase_playback(procs, s["file"], "benchplayrt", router, start, play_s, ("--realtime",))
+                    res.update({"timing_err_p50_ms_realtime": round(rt["err_p50_ms"], 3),
+                                "timing_err_p99_ms_realtime": round(rt["err_p99_ms"], 3),
+                                "timing_err_max_ms_realtime": round(rt["err_max_ms"], 3)})
+                    print(f"playback at rate 1 with --realtime: interval error p50 {rt['err_p50_ms']:.3f} ms, "
+                          f"p99 {rt['err_p99_ms']:.3f} ms, max {rt['err_max_ms']:.2f} ms")
             if not args.keep:
                 s["file"].unlink(missing_ok=True)
     finally:

@@ -5,7 +5,8 @@ so typed subscribers accept them, and with their recorded headers (seq, stamps) 
 replay follows the recorded log times: message *i* goes out at ``start + (log_i - log_0) / rate``
 on the wall clock (``--rate 0`` or ``max``: as fast as the bus takes them; congestion control BLOCK
 everywhere, so nothing is dropped). A reader thread decompresses ahead into a bounded queue; the
-publishing thread sleeps until each deadline (timer slack 1 us, a short spin for the last 150 us).
+publishing thread sleeps until each deadline (timer slack 1 us, a short spin for the last 150 us;
+``--realtime``: SCHED_FIFO for that thread) and publishes express (no batching).
 
 * ``--topics GLOB...``: only keys matching a glob (``*`` = one chunk, ``**`` = any; a glob not
   starting with ``pickbus/`` means ``pickbus/*/<glob>``).
@@ -116,6 +117,17 @@ def _set_timer_slack(ns: int = 1000) -> None:
         pass
 
 
+def _realtime_thread(log: Any, priority: int = 10) -> bool:
+    """Best effort: SCHED_FIFO for the calling (publishing) thread only, so a loaded machine does
+    not delay its wake-ups. Needs CAP_SYS_NICE; logs and carries on without it."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (AttributeError, OSError) as exc:
+        log.warning("no real-time scheduling", extra=kv(error=str(exc)))
+        return False
+
+
 @dataclass
 class PlayOptions:
     file: Path
@@ -132,6 +144,7 @@ class PlayOptions:
     progress: str = "auto"
     delay_s: float = 0.5
     cell: str | None = None
+    realtime: bool = False
 
 
 @dataclass
@@ -261,7 +274,8 @@ class Player:
             topic = self.remap(ch.topic)
             enc = self._encoding(ch)
             pub = session.declare_publisher(topic, encoding=zenoh.Encoding(enc),
-                                            congestion_control=zenoh.CongestionControl.BLOCK)
+                                            congestion_control=zenoh.CongestionControl.BLOCK,
+                                            express=True)  # no batching delay: timing first
             out = _Out(topic, enc, pub, self._is_latched(ch))
             self.outs[cid] = out
             if out.latched:
@@ -392,6 +406,8 @@ class Player:
             ct = threading.Thread(target=self._clock_loop, args=(clock_pub, cursor), name="play-clock", daemon=True)
             ct.start()
         rate = self.opts.rate
+        if self.opts.realtime and rate > 0:
+            _realtime_thread(self.log)
         wall0 = 0  # anchored when the first message is ready: reader start-up is not lateness
         lo = self.lo
         stats = self.stats
@@ -554,6 +570,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds between declaring the publishers and the first message")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar / progress log lines")
     parser.add_argument("--progress-bar", action="store_true", help="draw the bar even if stderr is not a terminal")
+    parser.add_argument("--realtime", action="store_true",
+                        help="publish from a SCHED_FIFO thread (needs CAP_SYS_NICE; tighter timing on a busy machine)")
     parser.add_argument("--dry-run", action="store_true", help="print what would be replayed and exit")
     add_bus_args(parser)
 
@@ -564,7 +582,7 @@ def options_from_args(args: argparse.Namespace) -> PlayOptions:
         end_s=args.end, clock=args.clock, clock_hz=args.clock_hz, replace=tuple(args.replace),
         latched=tuple(args.latched), latch_period_s=args.latch_period,
         progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
-        cell=args.cell or os.environ.get("PICKBUS_CELL") or None)
+        cell=args.cell or os.environ.get("PICKBUS_CELL") or None, realtime=args.realtime)
 
 
 def run(args: argparse.Namespace) -> int:
