@@ -4,7 +4,8 @@ Messages are published raw, with the recorded Zenoh encoding (``application/prot
 so typed subscribers accept them, and with their recorded headers (seq, stamps) untouched. The
 replay follows the recorded log times: message *i* goes out at ``start + (log_i - log_0) / rate``
 on the wall clock (``--rate 0`` or ``max``: as fast as the bus takes them; congestion control BLOCK
-everywhere, so nothing is dropped). A reader thread decompresses ahead into a bounded queue; the
+everywhere, so nothing is dropped). A reader child process decompresses ahead (so decompression
+never holds this process's GIL) into a bounded queue of up to 256 MB; the
 publishing thread sleeps until each deadline (timer slack 1 us, a short spin for the last 150 us;
 ``--realtime``: SCHED_FIFO for that thread) and publishes express (no batching).
 
