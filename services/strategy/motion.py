@@ -306,7 +306,7 @@ class Motion:
         T = self.tcp()
         return GuardResult(contact, T, dfz, t_c)
 
-    def follow(self, times: Sequence[float], qs: Sequence[F64], *, t0_delay: float = 0.0,
+    def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0,
                wait: bool = False) -> int:
         """Send a time-parameterised joint path (``times`` from now, s; first point may be later than 0)."""
         T_ = np.asarray(times, float)

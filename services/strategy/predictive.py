@@ -1,0 +1,272 @@
+"""Predictive turntable policy (ours): intercept the next reachable block in sync with the disk.
+
+1. **Observe** the reachable arc from a fixed pose (camera ~0.3 m above the arc): the tracker's
+   angular velocity and centre, and corrected sightings of every visible block
+   (:class:`~.turntable.TurntableModel`). Omega is measured, never assumed.
+2. **Choose** the block that can be in the hand soonest (all dynamic blocks are worth the same, so
+   the earliest interception maximises points per second): for each tracked block, the earliest
+   time after the arm can get there at which the whole tracking path (hover, descent, close,
+   lift) stays inside the reach (local IK); perception's ``predict`` answers for the chosen block
+   as a cross-check.
+3. **Hover** above where the block will be when the descent starts and wait, looking: the camera
+   (5 cm off the TCP) sees the block arrive, giving a fresh sighting from a short distance.
+4. **Descend in sync**: one time-parameterised joint path (DLS through the predicted TCP poses
+   every 20 ms) that follows the block's predicted position and yaw while descending, holds while
+   the fingers close (width-checked grasp), then lifts. The in-hand offset is the predicted block
+   position minus the TCP at the closing time (zero along the closing axis).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pickbus.log import kv
+from pickbus.services.kinematics.poses import top_down_pose
+
+from .calibration import CameraCorrection
+from .geometry import F64, TeamGeometry
+from .motion import Motion, MotionFailed
+from .observe import Perceiver
+from .stacking import HeldBlock, tcp_yaw
+from .static import GRASP_ABOVE_CENTRE
+from .turntable import TurntableModel
+
+__all__ = ["Intercept", "observe_turntable", "choose_target", "intercept", "observation_pose"]
+
+_log = logging.getLogger("pickbus.strategy.predictive")
+
+#: Timeline of an interception after the descent starts (s): descent, close, lift start, end.
+T_DESCEND, T_CLOSE, T_LIFT, T_END = 1.0, 1.1, 1.65, 2.3
+CAMERA_DISTANCE = 0.17  #: m from the camera to the block top at the hover pose
+LIFT = 0.12       #: m lifted after the grasp
+
+
+@dataclass(frozen=True)
+class Intercept:
+    """A planned interception: block, descent start time (bus s), grasp yaw branch offset."""
+
+    name: str
+    t_descend: float
+    yaw_branch: float
+    p_at_descend: F64
+
+
+def observation_pose(geo: TeamGeometry, distance: float = 0.30) -> F64:
+    """TCP pose with the camera ``distance`` above the disk surface over the reachable arc, the
+    camera's long image axis along the arc (base x), the camera on the far side of the TCP."""
+    mid = geo.turntable_point(0.24, geo.nearest_angle, float(geo.turntable_xyz[2]))
+    # blocks arrive from +x for the blue side (disk at -y), from -x for red: look a little upstream
+    up = 0.05 * (1.0 if geo.side < 0 else -1.0)
+    return geo.tcp_for_camera_over(mid[:2] + [up, 0.0], float(mid[2]) + geo.edge + distance,
+                                   geo.side * math.pi / 2)
+
+
+def observe_turntable(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: CameraCorrection,
+                      model: TurntableModel, dur_s: float = 1.0) -> int:
+    """Look at the arc for ``dur_s`` (bus s); updates ``model``; returns the blocks seen."""
+    T = observation_pose(geo)
+    q = motion.solve(T)
+    motion.joints(q)
+    T_bc = motion.tcp(q) @ geo.T_ee_camera
+    views = perceiver.look(frames=max(3, int(dur_s * 25)), timeout_s=dur_s, settle_s=0.1)
+    model.update_track(perceiver, corr, T_bc)
+    n = model.add_views(views, corr, T_bc, float(geo.turntable_xyz[2]), geo.edge)
+    motion.node.counters.inc("turntable_looks")
+    return n
+
+
+def _yaw_near(yaw: float, ref: float) -> float:
+    """The equivalent (mod 90 deg) of ``yaw`` closest to ``ref``."""
+    q = math.pi / 2
+    return ref + ((yaw - ref + math.pi / 4) % q - math.pi / 4)
+
+
+def _grasp_z(model: TurntableModel, name: str) -> float:
+    return float(model.blocks[name].p[2]) + GRASP_ABOVE_CENTRE
+
+
+def hover_pose(geo: TeamGeometry, p: F64, yaw: float, distance: float = CAMERA_DISTANCE) -> F64:
+    """TCP pose with the camera ``distance`` above the top of a block centred at ``p``, at ``yaw``."""
+    return geo.tcp_for_camera_over(p[:2], float(p[2]) + 0.5 * geo.edge + distance, yaw)
+
+
+def _path_poses(model: TurntableModel, name: str, t_d: float, yaw_ref: float, T_start: F64, dt: float = 0.02
+                ) -> tuple[list[float], list[F64]] | None:
+    """Absolute times and TCP poses of the tracking path that starts its descent at ``t_d`` from the
+    hover pose ``T_start``: the hover offset fades out while descending (min-jerk), then the TCP
+    follows the block, holds while closing, and lifts straight up."""
+    z_g = _grasp_z(model, name)
+    pr0 = model.predict(name, t_d)
+    if pr0 is None:
+        return None
+    off0 = T_start[:2, 3] - pr0[0][:2]
+    z_h = float(T_start[2, 3])
+    times, poses = [], []
+    n = int(math.ceil(T_END / dt))
+    lift_xy: F64 | None = None
+    lift_yaw = 0.0
+    for i in range(n + 1):
+        tau = i * dt
+        t = t_d + tau
+        pr = model.predict(name, min(t, t_d + T_LIFT))
+        if pr is None:
+            return None
+        p, yaw = pr
+        yaw = _yaw_near(yaw, yaw_ref)
+        xy = p[:2].copy()
+        if tau <= T_DESCEND:
+            s = _mj(tau / T_DESCEND)
+            z = z_h + (z_g - z_h) * s
+            xy += (1.0 - s) * off0
+        elif tau <= T_LIFT:
+            z = z_g
+        else:
+            z = z_g + LIFT * _mj((tau - T_LIFT) / (T_END - T_LIFT))
+        if tau >= T_LIFT:
+            if lift_xy is None:
+                lift_xy, lift_yaw = xy.copy(), yaw
+            xy, yaw = lift_xy, lift_yaw
+        times.append(t)
+        poses.append(top_down_pose(float(xy[0]), float(xy[1]), float(z), float(yaw)))
+    return times, poses
+
+
+def _mj(s: float) -> float:
+    s = min(1.0, max(0.0, s))
+    return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+
+
+def _reachable(motion: Motion, geo: TeamGeometry, model: TurntableModel, name: str, t_d: float, yaw_ref: float) -> bool:
+    z_g = _grasp_z(model, name)
+    for tau, dz in ((0.0, None), (T_CLOSE, 0.0), (T_LIFT, 0.0), (T_END, LIFT)):
+        pr = model.predict(name, t_d + min(tau, T_LIFT))
+        if pr is None:
+            return False
+        p, yaw = pr
+        yaw = _yaw_near(yaw, yaw_ref)
+        T = hover_pose(geo, p, yaw) if dz is None else top_down_pose(float(p[0]), float(p[1]), z_g + dz, yaw)
+        try:
+            motion.solve(T)
+        except MotionFailed:
+            return False
+    return True
+
+
+def _yaw_ref(motion: Motion, model: TurntableModel, name: str, t: float) -> float:
+    """Grasp-yaw branch (mod 90 deg) whose canonical wrist angle is most central."""
+    pr = model.predict(name, t)
+    assert pr is not None
+    p, yaw = pr
+    q1 = math.atan2(float(p[1]), float(p[0]))
+    best, best_cost = yaw, math.inf
+    for k in range(-2, 3):
+        y = yaw + k * math.pi / 2
+        q7 = math.pi / 4 + q1 - y
+        cost = abs(q7 - 0.3)
+        if abs(q7) < 2.6 and cost < best_cost:
+            best, best_cost = y, cost
+    return best
+
+
+def choose_target(motion: Motion, geo: TeamGeometry, model: TurntableModel, t_ready: float,
+                  horizon_s: float = 30.0, step_s: float = 0.25) -> Intercept | None:
+    """The interception that starts soonest at or after ``t_ready`` (bus s), or None."""
+    if model.omega is None:
+        return None
+    best: Intercept | None = None
+    for name in list(model.blocks):
+        r = model.radius(name)
+        if r < 0.195 or r > geo.radius:
+            continue
+        t = t_ready
+        t_stop = t_ready + horizon_s if best is None else min(t_ready + horizon_s, best.t_descend)
+        while t < t_stop:
+            ang = model.angle(name, t)
+            if geo.in_reach_angle(ang, r):
+                yref = _yaw_ref(motion, model, name, t)
+                if _reachable(motion, geo, model, name, t, yref):
+                    pr = model.predict(name, t)
+                    assert pr is not None
+                    best = Intercept(name, t, yref, pr[0])
+                    break
+            t += step_s
+    return best
+
+
+def intercept(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: CameraCorrection,
+              model: TurntableModel, plan: Intercept, *, lead_s: float = 0.6) -> tuple[HeldBlock | None, str]:
+    """Hover, refresh, descend in sync, grasp, lift (see the module doc). (held, "") or (None, why)."""
+    e = geo.edge
+    name = plan.name
+    pr0 = model.predict(name, plan.t_descend)
+    if pr0 is None:
+        return None, "target unknown"
+    p0, yaw0 = pr0
+    T_h = hover_pose(geo, p0, _yaw_near(yaw0, plan.yaw_branch))
+    q_h = motion.solve(T_h)
+    motion.open()
+    motion.joints(q_h)
+    now = motion.now()
+    if now > plan.t_descend - 0.15:
+        motion.node.counters.inc("intercept_late")
+        return None, f"arrived {now - plan.t_descend + 0.15:.2f} s late at the hover pose"
+    # wait at the hover pose, looking; keep the freshest sighting of the target
+    T_bc = motion.tcp(q_h) @ geo.T_ee_camera
+    motion.node.clock.sleep_until(plan.t_descend - lead_s, wall_timeout_s=60.0)
+    views = perceiver.look(settle_s=0.05, frames=6, timeout_s=max(0.2, lead_s - 0.35))
+    seen = model.add_views({k: v for k, v in views.items() if k == name}, corr, T_bc,
+                           float(geo.turntable_xyz[2]), e)
+    if not seen:
+        motion.node.counters.inc("intercept_not_seen")
+        if name not in views:
+            model.missed(name)  # taken by the other team, knocked over, or not where predicted
+            return None, "target not seen from the hover pose"
+    cross = perceiver.predict(name, plan.t_descend)
+    if cross is not None:
+        mine = model.predict(name, plan.t_descend)
+        if mine is not None:
+            d = float(np.linalg.norm(corr.correct(cross.T[:3, 3], T_bc)[:2] - mine[0][:2]))
+            motion.node.counters.inc("predict_checked")
+            if d > 0.02:
+                motion.node.counters.inc("predict_disagrees")
+    path = _path_poses(model, name, plan.t_descend, plan.yaw_branch, motion.tcp(q_h))
+    if path is None:
+        return None, "target lost from the model"
+    times, poses = path
+    q_now = motion.q()
+    try:
+        qs = motion._dls_path(q_now, poses)[1:]
+    except MotionFailed as exc:
+        return None, f"tracking path: {exc}"
+    t_send = motion.now()
+    if times[0] - t_send < 0.05:
+        motion.node.counters.inc("intercept_late")
+        return None, "no time left to send the tracking path"
+    cid = motion.follow([t - t_send for t in times], qs, wait=False)
+    motion.node.clock.sleep_until(plan.t_descend + T_CLOSE, wall_timeout_s=30.0)
+    T_close = motion.tcp()
+    pr = model.predict(name, motion.now())
+    ok = motion.grasp(e, force=40.0)
+    motion.wait_motion(cid, T_END + 2.0)
+    if not ok or not motion.holding():
+        motion.node.counters.inc("dynamic_grasp_failed")
+        w = motion.width()
+        motion.open()
+        return None, f"grasp missed (width {w:.4f} m)"
+    off = np.zeros(3)
+    if pr is not None:
+        d_base = pr[0] - T_close[:3, 3]
+        off = T_close[:3, :3].T @ d_base
+        off[1] = 0.0  # the fingers centred it along the closing axis
+        off[2] = GRASP_ABOVE_CENTRE
+        if float(np.linalg.norm(off[:2])) > 0.02:
+            off[:2] = 0.0
+    motion.node.counters.inc("dynamic_grasp_ok")
+    _log.info("dynamic block grasped", extra=kv(block=name, in_hand_x_mm=round(float(off[0]) * 1000, 1),
+                                                 yaw_deg=round(math.degrees(tcp_yaw(T_close)), 1)))
+    model.forget(name)
+    return HeldBlock(name, "dynamic", off, centred=True, z_known=corr.calibrated), ""
