@@ -565,9 +565,13 @@ def run(args: argparse.Namespace) -> int:
     res["ok"] = bool(ok)
     if args.keep:
         print(f"kept: {tmp}")
-    else:
+    elif args.tmp:
         for f in tmp.glob("*.mcap"):
             f.unlink(missing_ok=True)
+    else:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
     if args.json:
         print(json.dumps(res))
     return 0 if ok else 1
