@@ -1,11 +1,14 @@
-"""``pickbus demo``: the main job on the embedded default (router, sim, kinematics, gripper: compose.yaml).
+"""``pickbus demo``: the main job on the embedded default.
 
-Until the strategy service exists this is a scripted pick of one static block over the bus, by a
-separate client process (this one) using only the client API and the arm camera: spot the static
-platform, localise the nearest block from its top AprilTag, hover, descend, grasp, lift, carry it
-to the goal platform, place it, retreat. Writes into ``--out``: ``camera.png`` (arm camera at the
-spotting pose), ``overview.png`` (fixed overview camera at the end), the service logs, and
-``demo.json`` (also printed as the last stdout line).
+Default: one full match with the best strategy (``pickbus match``), writing ``match.json``,
+``match.mp4`` (overview camera) and ``match.mcap`` (the whole bus) into ``--out``.
+
+``--scripted``: a quick scripted pick of one static block over the bus (router, sim, kinematics,
+gripper from compose.yaml), by a separate client process (this one) using only the client API and
+the arm camera: spot the static platform, localise the nearest block from its top AprilTag, hover,
+look again, descend, grasp, lift, carry it to the goal platform, place it, retreat. Writes
+``camera.png`` (arm camera at the spotting pose), ``overview.png`` (fixed overview camera at the
+end), the service logs and ``demo.json`` (also the last stdout line).
 """
 
 from __future__ import annotations
@@ -41,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--team", default="blue", choices=keys.ARMS)
     parser.add_argument("--speed", default="max", help="sim pacing: 1, 4, max")
+    parser.add_argument("--scripted", action="store_true", help="the quick scripted single pick instead of a match")
+    parser.add_argument("--strategy", default="predictive", help="match: the policy (default %(default)s)")
+    parser.add_argument("--duration", type=float, default=240.0, help="match: length in sim seconds")
 
 
 def _image(msg: camera_pb2.CameraImage) -> npt.NDArray[np.uint8]:
@@ -119,10 +125,35 @@ def _pick_and_place(node: Node, world: WorldConfig, team: str, out: Path) -> dic
     return {"ok": True, "block": world.block(block_id).name, "held": held}
 
 
+def _match(args: argparse.Namespace, out: Path) -> int:
+    from pickbus.cli import match
+
+    p = argparse.ArgumentParser()
+    match.add_arguments(p)
+    margs = p.parse_args(["--seed", str(args.seed), "--team", args.team, "--strategy", args.strategy,
+                          "--speed", args.speed, "--duration", str(args.duration),
+                          "--record", str(out / "match.mcap"), "--video", str(out / "match.mp4"),
+                          "--logs", str(out / "logs")])
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = match.run(margs)
+    line = buf.getvalue().strip().splitlines()[-1] if buf.getvalue().strip() else "{}"
+    (out / "match.json").write_text(line + "\n")
+    print(line)
+    return rc
+
+
 def run(args: argparse.Namespace) -> int:
     setup_logging("demo", None, "text")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if (out / "match.mcap").exists() and not args.scripted:
+        (out / "match.mcap").rename(out / f"match.{int(time.time())}.mcap")  # the recorder never overwrites
+    if not args.scripted:
+        return _match(args, out)
     world = load_world()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     cell = "demo"
