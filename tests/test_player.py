@@ -5,9 +5,8 @@ instance of that service.
 The issue asks for "--replace perception with a live perception service yields detections matching
 the recorded ones". The test is parametrised on the replaced service: ``tinyperc`` (a tiny,
 deterministic live service this file implements, ``python tests/test_player.py --tiny-service``:
-CameraImage in, BlockDetections out) always runs; ``perception`` (the real sim bridge recorded
-with the real perception service, then replayed with a fresh perception instance) takes ~20 s, so
-it runs only with ``PICKBUS_SLOW_TESTS=1``.
+CameraImage in, BlockDetections out) and ``perception`` (the real sim bridge recorded with the real
+perception service, then replayed with a fresh perception instance; ~20 s) both run.
 """
 
 from __future__ import annotations
@@ -66,7 +65,6 @@ if __name__ == "__main__" and "--tiny-service" in sys.argv:
 
 # ---- the tests -------------------------------------------------------------------------------
 import json  # noqa: E402
-import os  # noqa: E402
 import subprocess  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -363,8 +361,7 @@ def _replace_with_real_perception(bus: BusConfig, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("service", [
     "tinyperc",
-    pytest.param("perception", marks=[pytest.mark.slow, pytest.mark.skipif(
-        os.environ.get("PICKBUS_SLOW_TESTS") != "1", reason="sim + perception end to end: PICKBUS_SLOW_TESTS=1")]),
+    pytest.param("perception", marks=[pytest.mark.slow]),
 ])
 def test_replace_service_with_a_live_instance(bus: BusConfig, tmp_path: Path, service: str) -> None:
     if service == "perception":
