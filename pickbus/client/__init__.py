@@ -8,6 +8,7 @@
 ...     T[2, 3] -= 0.05
 ...     arm.move_to_pose(T)                 # IK on the kinematics service, then move and wait
 ...     held = hand.grasp(0.0508, force=40) # True if the width stays inside the band
+...     seen = Detections(node, "blue").latest(max_age_s=1.0)   # {name: Block(T_base_block, ...)}
 
 Every call blocks with a timeout in bus-clock seconds (sim time when the sim runs) and raises a
 :class:`~pickbus.errors.PickbusError` subclass with the reason: :class:`MotionError` (refused or
@@ -15,6 +16,8 @@ not arrived), :class:`KinematicsError` (with the service's KinCode), BusTimeout.
 """
 
 from pickbus.client.arm import Arm, ArmState, KinematicsError, MotionError
+from pickbus.client.detections import Block, Detections, PerceptionError
 from pickbus.client.gripper import Gripper, GripperError
 
-__all__ = ["Arm", "ArmState", "Gripper", "GripperError", "KinematicsError", "MotionError"]
+__all__ = ["Arm", "ArmState", "Block", "Detections", "Gripper", "GripperError", "KinematicsError", "MotionError",
+           "PerceptionError"]
