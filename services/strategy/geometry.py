@@ -72,7 +72,7 @@ class TeamGeometry:
         """(3,) camera origin in the TCP frame (m)."""
         return np.asarray(self.T_ee_camera[:3, 3], float)
 
-    def stack_site(self, inset: float = 0.072) -> F64:
+    def stack_site(self, inset: float = 0.08) -> F64:
         """Where the stack is built: on the goal platform, moved ``inset`` toward the base in x and
         toward the base's centre line in y (reach for a tall stack), still well inside the top."""
         g = self.goal_xyz

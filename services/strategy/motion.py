@@ -248,17 +248,23 @@ class Motion:
         return qs
 
     def line(self, T: npt.ArrayLike, *, velocity_scale: float = 0.6, max_speed: float = 0.25,
-             timeout_s: float = 20.0, fallback_joint: bool = True) -> None:
-        """Straight TCP line to ``T``; if no continuous IK path exists, a joint move to the pose."""
+             timeout_s: float = 20.0, fallback_joint: bool = True, max_joint_jump: float = 0.6) -> None:
+        """Straight TCP line to ``T``; if no continuous path exists, a joint move to the pose solved
+        near the current configuration, only when it is close in joint space (no sweeping)."""
         self._check_stop()
         try:
             times, qs = self.plan_line(T, velocity_scale=velocity_scale, max_speed=max_speed)
         except MotionFailed as exc:
             if not fallback_joint:
                 raise
+            q0 = self.q()
+            q = self.solve(T, q0)
+            jump = float(np.max(np.abs(q - q0)))
+            if jump > max_joint_jump:
+                raise MotionFailed("line", f"{exc}; joint fallback would move {jump:.2f} rad") from None
             self.node.counters.inc("line_fallback_joint")
-            _log.info("no straight line, joint move instead", extra=kv(error=str(exc)))
-            self.pose(T, velocity_scale=min(1.0, velocity_scale))
+            _log.info("no straight line, short joint move instead", extra=kv(error=str(exc), jump_rad=round(jump, 3)))
+            self.joints(q, velocity_scale=min(1.0, velocity_scale))
             return
         self.follow(times, qs, wait=True)
 

@@ -79,6 +79,7 @@ class StackModel:
     goal_measured: bool = False
     blocks: list[PlacedBlock] = field(default_factory=list)
     max_step_m: float = 0.004      #: largest deliberate offset of a block on the one below
+    full: bool = False             #: no further block can be placed (reach)
 
     @property
     def count(self) -> int:
@@ -186,26 +187,40 @@ def measure_top(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, stack: 
     return True
 
 
-def _place_yaw_candidates(current: float, top_yaw: float | None) -> list[float]:
+def _place_yaw_candidates(current: float, top_yaw: float | None, site_xy: F64, radial_first: bool) -> list[float]:
+    """The four wrist yaws that line the held block's faces up with the top block's (mod 90 deg),
+    nearest to the current yaw first; with ``radial_first`` the two whose finger axis (TCP x)
+    points along the line to the base come first (the way out when the arm cannot lift)."""
     base = current if top_yaw is None else top_yaw + wrap90(current - top_yaw)
     out = []
     for k in (0, 1, -1, 2):
         y = base + k * math.pi / 2
         out.append((y + math.pi) % (2 * math.pi) - math.pi)
+    if radial_first:
+        radial = math.atan2(float(site_xy[1]), float(site_xy[0]))
+        out.sort(key=lambda y: -abs(math.cos(y - radial)))
     return out
 
 
+#: Above this stack-top height (m) the held block is brought in from a waypoint nearer the base.
+TALL_STACK_Z = 0.40
+#: How far toward the base that waypoint is (m).
+SIDE_OFFSET = 0.14
+
+
 def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, *,
-                clearance: float = 0.03, guard_speed: float = 0.04, hover: float = 0.10) -> PlaceResult:
+                clearance: float | None = None, guard_speed: float = 0.03, hover: float = 0.08) -> PlaceResult:
     """Put the held block on the stack (see the module doc); updates ``stack`` on success."""
     e = geo.edge
     target = stack.target_xy()
     surface = stack.top_z()
     T_now = motion.tcp()
-    yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw())
+    yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw(), target, surface > TALL_STACK_Z)
     o = held.offset_tcp
     # contact when the block bottom meets the surface: TCP z = surface + e/2 + o_z
     z_contact = surface + 0.5 * e + float(o[2])
+    if clearance is None:  # a measured stack and a known in-hand height need less margin
+        clearance = 0.015 if (stack.goal_measured and held.z_known) else 0.03
     z_pre = z_contact + clearance
     q_pre = None
     yaw = yaws[0]
@@ -226,16 +241,28 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     T_pre = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_pre, yaw)
     T_hover = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_pre + hover, yaw)
     try:
-        q_hover = motion.solve(T_hover, q_pre)
+        q_hover: F64 | None = motion.solve(T_hover, q_pre)
+    except MotionFailed:
+        q_hover = None
+    if surface > TALL_STACK_Z:
+        # a tall stack: come in from a waypoint nearer the base, already above the stack top
+        z_t = z_pre + (hover if q_hover is not None else 0.0)
+        T_t = top_down_pose(float(tcp_xy[0]) - SIDE_OFFSET, float(tcp_xy[1]), z_t, yaw)
+        motion.pose(T_t, seed=q_pre)
+        motion.node.counters.inc("place_via_waypoint")
+        if q_hover is None:
+            motion.node.counters.inc("place_side_approach")
+            motion.line(T_pre, velocity_scale=0.4, max_speed=0.2, fallback_joint=False)
+        else:
+            motion.line(T_hover, velocity_scale=0.5, max_speed=0.3)
+            motion.line(T_pre, velocity_scale=0.6)
+    elif q_hover is not None:
         motion.joints(q_hover)
         motion.line(T_pre, velocity_scale=0.6)
-    except MotionFailed:
-        # too high to come from above: come sideways from the base side at the approach height
-        motion.node.counters.inc("place_side_approach")
-        T_side = top_down_pose(float(tcp_xy[0]) - 0.10, float(tcp_xy[1]), z_pre, yaw)
-        motion.pose(T_side, seed=q_pre)
-        motion.line(T_pre, velocity_scale=0.4, fallback_joint=False)
-    T_low = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_contact - 0.02, yaw)
+    else:
+        motion.node.counters.inc("place_unreachable")
+        return PlaceResult(False, "unreachable", False, surface)
+    T_low = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_contact - 0.015, yaw)
     g = motion.guarded_line(T_low, max_speed=guard_speed)
     if not g.contact:
         # lower than expected: the stack is shorter (a fall?) - keep going down to the platform
@@ -246,12 +273,9 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
             return PlaceResult(False, "no_contact", False, surface)
     z_tcp = float(g.T_tcp[2, 3])
     surface_meas = z_tcp - float(o[2]) - 0.5 * e
-    # gentle release: open just past the block, slowly; then lift straight up, then open fully
-    motion.open(min(0.08, e + 0.012), speed=0.03)
-    T_up = g.T_tcp.copy()
-    T_up[2, 3] = z_tcp + 0.035
-    motion.line(T_up, velocity_scale=0.4, max_speed=0.15)
-    motion.open(0.08, speed=0.1)
+    # gentle release: open just past the block, slowly; then get the fingers clear of it
+    motion.open(min(0.08, e + 0.012), speed=0.04)
+    retreat_from_top(motion, g.T_tcp, e)
     n_expected = stack.count
     if stack.goal_measured:
         n_real = int(round((surface_meas - stack.goal_top_z) / e))
@@ -272,6 +296,38 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
                                         contact_dFz=round(g.dF_z, 2), x=round(float(block_xy[0]), 4),
                                         y=round(float(block_xy[1]), 4)))
     return PlaceResult(True, "placed", True, surface_meas)
+
+
+def retreat_from_top(motion: Motion, T_release: F64, edge: float) -> str:
+    """Get the open fingers off a block just released on the stack without touching it: straight up
+    if the arm reaches, else as far up as it reaches and then out along the finger-pad faces (TCP
+    x axis, toward the base), which slides past the block. Returns how ("up" | "out")."""
+    for dz in (0.04, 0.025):
+        T_up = T_release.copy()
+        T_up[2, 3] += dz
+        try:
+            motion.line(T_up, velocity_scale=0.4, max_speed=0.15, fallback_joint=False)
+            motion.open(0.08, speed=0.1)
+            return "up"
+        except MotionFailed:
+            continue
+    motion.node.counters.inc("retreat_sideways")
+    motion.open(0.08, speed=0.1)
+    T = T_release.copy()
+    xdir = T[:3, 0] if float(T[:3, 0] @ T[:3, 3]) < 0 else -T[:3, 0]  # the finger axis direction toward the base
+    xdir = np.array([xdir[0], xdir[1], 0.0])
+    xdir /= max(1e-9, float(np.linalg.norm(xdir)))
+    T[:3, 3] += xdir * (edge + 0.04)
+    motion.line(T, velocity_scale=0.4, max_speed=0.15, fallback_joint=False)
+    T2 = T.copy()
+    T2[2, 3] -= 0.0
+    T2[:3, 3] += xdir * 0.04
+    T2[2, 3] += 0.03
+    try:
+        motion.line(T2, velocity_scale=0.4, max_speed=0.2, fallback_joint=False)
+    except MotionFailed:
+        pass
+    return "out"
 
 
 def recentre(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, spot: F64) -> bool:

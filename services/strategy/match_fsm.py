@@ -1,0 +1,433 @@
+"""The match state machine: static blocks first, then the turntable policy, until the match ends.
+
+States (``State``) and their handlers live in :class:`MatchFsm`; every transition is logged as
+``from -> to (why)`` and counted (``state_<name>``), and the current state is the status phase.
+
+Common states::
+
+    INIT -> SPOT_STATIC -> PICK_STATIC -> CALIBRATE (first block only) -> MEASURE_TOP
+                         \\-> (failed grasp: counted, retried from a fresh SPOT_STATIC)
+    PICK_STATIC -> PLACE -> MEASURE_TOP -> SPOT_STATIC | <policy's dynamic phase>
+    RECENTRE (a block held off-centre: set down, re-grasped turned 90 deg) -> PLACE
+    RECOVER (a motion failed: lift clear; keep a held block) -> PLACE | SPOT_STATIC | dynamic
+    PARK (match over or nothing left) -> DONE
+
+Dynamic phase per policy:
+
+* static:     none (PARK once the static blocks are stacked).
+* periodic:   PERIODIC_APPROACH -> PERIODIC_CAPTURE -> PERIODIC_LEAVE -> RECENTRE -> PLACE ...
+* predictive: OBSERVE_TURNTABLE -> CHOOSE_TARGET -> INTERCEPT -> PLACE -> MEASURE_TOP -> CHOOSE_TARGET ...
+
+Nothing here reads ground truth: only detections, tracks and predictions (perception), kinematics
+(local IK, the planning service), motions and the gripper, over the bus.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import threading
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from pickbus.bus.node import Node
+from pickbus.errors import PickbusError
+from pickbus.log import kv
+from pickbus.services.kinematics.poses import top_down_pose
+from pickbus.world.config import WorldConfig
+
+from . import periodic as periodic_policy
+from . import predictive as predictive_policy
+from .calibration import CameraCorrection
+from .geometry import TeamGeometry
+from .handeye import calibrate_with_first_block
+from .motion import Motion, MotionFailed
+from .observe import Perceiver
+from .stacking import HeldBlock, StackModel, measure_top, place_block, recentre, retreat_from_top
+from .static import StaticTarget, pick_static, spot_static
+from .turntable import TurntableModel
+
+__all__ = ["State", "MatchFsm", "POLICIES", "MatchStats"]
+
+_log = logging.getLogger("pickbus.strategy.fsm")
+
+POLICIES = ("static", "periodic", "predictive")
+
+
+class State(str, enum.Enum):
+    INIT = "INIT"
+    SPOT_STATIC = "SPOT_STATIC"
+    PICK_STATIC = "PICK_STATIC"
+    CALIBRATE = "CALIBRATE"
+    PLACE = "PLACE"
+    MEASURE_TOP = "MEASURE_TOP"
+    RECENTRE = "RECENTRE"
+    RECOVER = "RECOVER"
+    PERIODIC_APPROACH = "PERIODIC_APPROACH"
+    PERIODIC_CAPTURE = "PERIODIC_CAPTURE"
+    PERIODIC_LEAVE = "PERIODIC_LEAVE"
+    OBSERVE_TURNTABLE = "OBSERVE_TURNTABLE"
+    CHOOSE_TARGET = "CHOOSE_TARGET"
+    INTERCEPT = "INTERCEPT"
+    PARK = "PARK"
+    DONE = "DONE"
+
+
+@dataclass
+class MatchStats:
+    """Outcome figures kept by the state machine (also logged in the final summary)."""
+
+    static_placed: int = 0
+    dynamic_placed: int = 0
+    grasp_failures: int = 0
+    grasp_retries: int = 0
+    t_fourth_static_s: float | None = None
+    transitions: int = 0
+    place_failures: int = 0
+    recoveries: int = 0
+    by_state_s: dict[str, float] = field(default_factory=dict)
+
+
+class MatchFsm:
+    """One team's match. ``run()`` blocks until the match is over or ``stop`` is set."""
+
+    def __init__(self, node: Node, world: WorldConfig, team: str, policy: str, duration_s: float,
+                 stop: threading.Event, *, max_attempts: int = 3) -> None:
+        if policy not in POLICIES:
+            raise ValueError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
+        self.node = node
+        self.team = team
+        self.policy = policy
+        self.duration = float(duration_s)
+        self.stop = stop
+        self.geo = TeamGeometry.from_world(world, team)
+        self.motion = Motion(node, team, world, stop=stop)
+        self.perceiver = Perceiver(node, team)
+        self.corr = CameraCorrection()
+        self.stack = StackModel(site=self.geo.stack_site(), goal_top_z=float(self.geo.goal_xyz[2]))
+        self.turntable = TurntableModel(centre=self.geo.turntable_xyz.copy())
+        self.state = State.INIT
+        self.stats = MatchStats()
+        self.held: HeldBlock | None = None
+        self.targets: list[StaticTarget] = []
+        self.static_done: set[str] = set()
+        self.attempts: dict[str, int] = {}
+        self.max_attempts = max_attempts
+        self.plan: predictive_policy.Intercept | None = None
+        self.periodic_descents = 0
+        self._state_t0 = 0.0
+        self._handlers: dict[State, Callable[[], tuple[State, str]]] = {
+            State.INIT: self._init, State.SPOT_STATIC: self._spot_static, State.PICK_STATIC: self._pick_static,
+            State.CALIBRATE: self._calibrate, State.PLACE: self._place, State.MEASURE_TOP: self._measure_top,
+            State.RECENTRE: self._recentre, State.RECOVER: self._recover,
+            State.PERIODIC_APPROACH: self._periodic_approach, State.PERIODIC_CAPTURE: self._periodic_capture,
+            State.PERIODIC_LEAVE: self._periodic_leave, State.OBSERVE_TURNTABLE: self._observe_turntable,
+            State.CHOOSE_TARGET: self._choose_target, State.INTERCEPT: self._intercept, State.PARK: self._park,
+        }
+
+    # -- clock -----------------------------------------------------------------------------------
+
+    def now(self) -> float:
+        return self.node.clock.now()
+
+    def remaining(self) -> float:
+        return self.duration - self.now()
+
+    # -- loop ------------------------------------------------------------------------------------
+
+    def goto(self, to: State, why: str) -> None:
+        """Log and count one transition."""
+        t = self.now()
+        dt = t - self._state_t0
+        self.stats.by_state_s[self.state.value] = self.stats.by_state_s.get(self.state.value, 0.0) + dt
+        _log.info(f"{self.state.value} -> {to.value} ({why})",
+                  extra=kv(event="transition", src=self.state.value, dst=to.value, why=why, t=round(t, 3),
+                           held=self.held.name if self.held else None, stack=self.stack.count))
+        self.node.counters.inc(f"state_{to.value.lower()}")
+        self.stats.transitions += 1
+        self.state = to
+        self._state_t0 = t
+
+    def run(self) -> MatchStats:
+        """Play until DONE (match over) or stop; returns the stats."""
+        self._state_t0 = self.now()
+        while self.state != State.DONE and not self.stop.is_set():
+            handler = self._handlers[self.state]
+            try:
+                nxt, why = handler()
+            except MotionFailed as exc:
+                if exc.why == "stopped" or self.stop.is_set():
+                    break
+                self.node.counters.inc("motion_failed")
+                self.node.counters.inc(f"motion_failed_{exc.why}")
+                nxt, why = State.RECOVER, f"{self.state.value.lower()} failed: {exc}"
+            except PickbusError as exc:
+                self.node.counters.inc("bus_error")
+                nxt, why = State.RECOVER, f"{self.state.value.lower()} bus error: {exc}"
+            if self.remaining() <= 0 and nxt not in (State.PARK, State.DONE):
+                nxt, why = State.PARK, f"match over at t={self.now():.1f} s"
+            self.goto(nxt, why)
+        self.summary()
+        return self.stats
+
+    def summary(self) -> None:
+        snap = self.node.counters.snapshot()
+        s = self.stats
+        _log.info("strategy summary", extra=kv(
+            event="summary", team=self.team, policy=self.policy, static_placed=s.static_placed,
+            dynamic_placed=s.dynamic_placed, grasp_failures=s.grasp_failures, grasp_retries=s.grasp_retries,
+            t_fourth_static_s=None if s.t_fourth_static_s is None else round(s.t_fourth_static_s, 2),
+            place_failures=s.place_failures, recoveries=s.recoveries, transitions=s.transitions,
+            calibrated=self.corr.calibrated, calibration=self.corr.summary(),
+            omega=self.turntable.omega, by_state_s={k: round(v, 1) for k, v in s.by_state_s.items()},
+            counters={k: v for k, v in snap.items() if k not in ("received", "dropped")}))
+
+    # -- helpers ---------------------------------------------------------------------------------
+
+    def _after_stack(self) -> tuple[State, str]:
+        """What to do once the hand is free (after a place or a failed pick)."""
+        if self._static_possible():
+            return State.SPOT_STATIC, "static blocks first"
+        if self.policy == "static":
+            return State.PARK, "static policy: static blocks done"
+        if self.stack.full:
+            return State.PARK, "the stack is as high as the arm reaches"
+        if self.policy == "periodic":
+            return State.PERIODIC_APPROACH, "to the fixed capture pose"
+        if self.turntable.omega is None or not self._fresh_candidates():
+            return State.OBSERVE_TURNTABLE, "need a fresh look at the turntable"
+        return State.CHOOSE_TARGET, "turntable model is fresh"
+
+    def _static_possible(self) -> bool:
+        gave_up = {n for n, k in self.attempts.items() if k >= self.max_attempts}
+        return len(self.static_done | gave_up) < 4
+
+    def _fresh_candidates(self, max_age_s: float = 40.0) -> bool:
+        t = self.now()
+        return any(t - b.t_s < max_age_s for b in self.turntable.blocks.values())
+
+    # -- common states ---------------------------------------------------------------------------
+
+    def _init(self) -> tuple[State, str]:
+        self.motion.q()  # joint state present
+        self.motion.open()
+        return State.SPOT_STATIC, "gripper open, joint state live"
+
+    def _spot_static(self) -> tuple[State, str]:
+        gave_up = {n for n, k in self.attempts.items() if k >= self.max_attempts}
+        self.targets = spot_static(self.motion, self.perceiver, self.geo, self.corr, self.static_done | gave_up)
+        if not self.targets:
+            self.node.counters.inc("static_none_seen")
+            if self.attempts.get("_spot", 0) >= 2 or len(self.static_done) >= 4:
+                self.attempts["_spot"] = 0
+                self.static_done |= {f"static_{self.team}_{i}" for i in range(4)}  # nothing left to see
+                return self._after_static_exhausted()
+            self.attempts["_spot"] = self.attempts.get("_spot", 0) + 1
+            return State.SPOT_STATIC, "no static block seen: look again"
+        return State.PICK_STATIC, f"{len(self.targets)} static block(s) seen: {self.targets[0].name} first"
+
+    def _after_static_exhausted(self) -> tuple[State, str]:
+        if self.policy == "static":
+            return State.PARK, "no static block left"
+        return (State.PERIODIC_APPROACH if self.policy == "periodic" else State.OBSERVE_TURNTABLE), \
+            "static platform empty: turntable"
+
+    def _pick_static(self) -> tuple[State, str]:
+        tgt = self.targets[0]
+        held, why = pick_static(self.motion, self.perceiver, self.geo, self.corr, tgt)
+        if held is None:
+            self.attempts[tgt.name] = self.attempts.get(tgt.name, 0) + 1
+            self.stats.grasp_failures += 1
+            self.stats.grasp_retries += 1
+            self.node.counters.inc("grasp_retries")
+            _log.warning("static pick failed", extra=kv(block=tgt.name, attempt=self.attempts[tgt.name], why=why))
+            if self.attempts[tgt.name] >= self.max_attempts:
+                return self._after_stack()[0], f"giving up {tgt.name} after {self.attempts[tgt.name]} attempts"
+            return State.SPOT_STATIC, f"grasp of {tgt.name} failed ({why}): retry from a fresh observation"
+        self.held = held
+        if not self.corr.calibrated and self.stack.count == 0:
+            return State.CALIBRATE, f"{held.name} held: first block, calibrate camera on it"
+        return State.PLACE, f"{held.name} held"
+
+    def _calibrate(self) -> tuple[State, str]:
+        assert self.held is not None
+        held = self.held
+        n_before = self.stack.count
+        ok, why = calibrate_with_first_block(self.motion, self.perceiver, self.geo, self.stack, held, self.corr)
+        if self.stack.count > n_before:  # the block is on the stack either way
+            self.held = None
+            self._placed(held)
+            if ok:
+                return self._after_stack()[0], "calibrated: " + json.dumps(self.corr.summary())
+            return State.MEASURE_TOP, f"calibration incomplete ({why})"
+        if self.motion.holding():
+            return State.PLACE, f"calibration failed ({why}), block still held: place it"
+        self.held = None
+        return State.SPOT_STATIC, f"calibration failed ({why}) and the block is not held"
+
+    def _placed(self, held: HeldBlock) -> None:
+        if held.kind == "static":
+            self.static_done.add(held.name)
+            self.stats.static_placed += 1
+            if self.stats.static_placed == 4 and self.stats.t_fourth_static_s is None:
+                self.stats.t_fourth_static_s = self.now()
+        else:
+            self.stats.dynamic_placed += 1
+
+    def _place(self) -> tuple[State, str]:
+        if self.held is None:
+            return self._after_stack()[0], "nothing held"
+        if not self.motion.holding():
+            self.node.counters.inc("lost_before_place")
+            self.held = None
+            return State.RECOVER, "block lost before placing"
+        if not self.held.centred:
+            return State.RECENTRE, f"{self.held.name} held off-centre"
+        if self.stack.full:
+            return State.PARK, "the stack is as high as the arm reaches"
+        r = place_block(self.motion, self.geo, self.stack, self.held)
+        if not r.ok:
+            self.stats.place_failures += 1
+            if r.why == "unreachable":
+                self.stack.full = True
+                return State.PARK, f"cannot reach above a {self.stack.count}-block stack"
+            return State.RECOVER, f"place failed: {r.why}"
+        held, self.held = self.held, None
+        self._placed(held)
+        return State.MEASURE_TOP, f"{held.name} on the stack ({self.stack.count} high)"
+
+    def _measure_top(self) -> tuple[State, str]:
+        top = self.stack.blocks[-1].name if self.stack.blocks else None
+        expect = None if top is None or top.endswith("?") else top
+        ok = measure_top(self.motion, self.perceiver, self.geo, self.stack, self.corr, expect)
+        nxt, why = self._after_stack()
+        return nxt, ("top measured; " if ok else "top not measured; ") + why
+
+    def _recentre(self) -> tuple[State, str]:
+        assert self.held is not None
+        ok = recentre(self.motion, self.geo, self.stack, self.held, self.geo.spare_site())
+        if not ok:
+            if self.motion.holding():
+                self.held.centred = True  # place it anyway; the stack top is re-measured after
+                return State.PLACE, "recentring failed, block still held"
+            self.held = None
+            return State.RECOVER, "recentring failed, block not held"
+        return State.PLACE, "re-grasped centred"
+
+    def _recover(self) -> tuple[State, str]:
+        """Brake, then lift straight up (never a free joint move: the stack may be near)."""
+        self.stats.recoveries += 1
+        self.node.counters.inc("recoveries")
+        self.motion.halt()
+        T = self.motion.tcp()
+        near_top = (float(np.linalg.norm(T[:2, 3] - self.stack.top_xy())) < 0.08
+                    and float(T[2, 3]) < self.stack.top_z() + 0.06)
+        try:
+            if near_top and not self.motion.holding():
+                self.node.counters.inc("recover_off_stack")
+                retreat_from_top(self.motion, T, self.geo.edge)
+            else:
+                up = T.copy()
+                up[2, 3] = float(T[2, 3]) + 0.06
+                self.motion.line(up, velocity_scale=0.4, max_speed=0.1)
+        except MotionFailed as exc:
+            self.node.counters.inc("recover_no_lift")
+            _log.warning("could not lift during recovery", extra=kv(error=str(exc)))
+        if self.held is not None and self.motion.holding():
+            if self.stack.full:
+                return State.PARK, "stack at the reach limit: keep the block"
+            return State.PLACE, "recovered with the block in hand"
+        if self.held is not None:
+            self.node.counters.inc("lost_in_recovery")
+            self.held = None
+        return self._after_stack()[0], "recovered, hand free"
+
+    def _park(self) -> tuple[State, str]:
+        try:
+            T = self.motion.tcp()
+            if float(T[2, 3]) < self.stack.top_z() + 0.08 and self.remaining() > -5:
+                up = T.copy()
+                up[2, 3] = min(0.72, self.stack.top_z() + 0.12)
+                self.motion.line(up, velocity_scale=0.4)
+        except MotionFailed:
+            pass
+        return State.DONE, "parked"
+
+    # -- periodic --------------------------------------------------------------------------------
+
+    def _periodic_approach(self) -> tuple[State, str]:
+        if self.remaining() < 12.0:
+            return State.PARK, "too little time left for a capture"
+        periodic_policy.approach_capture(self.motion, self.geo)
+        self.periodic_descents += 1
+        return State.PERIODIC_CAPTURE, f"at the capture pose (descent {self.periodic_descents})"
+
+    def _periodic_capture(self) -> tuple[State, str]:
+        got = periodic_policy.capture_cycles(self.motion, self.geo, self.stop, self.duration - 6.0)
+        return State.PERIODIC_LEAVE, "block captured (width in band)" if got else "no block in 8 cycles"
+
+    def _periodic_leave(self) -> tuple[State, str]:
+        got = self.motion.holding()
+        held = periodic_policy.leave_capture(self.motion, self.geo, got)
+        if held is None:
+            if got:
+                self.stats.grasp_failures += 1
+            self.motion.open()
+            return State.PERIODIC_APPROACH, "nothing held: descend again"
+        self.held = held
+        return State.RECENTRE, "captured block is held at an unknown offset: recentre"
+
+    # -- predictive ------------------------------------------------------------------------------
+
+    def _observe_turntable(self) -> tuple[State, str]:
+        if self.remaining() < 8.0:
+            return State.PARK, "too little time left for an interception"
+        n = predictive_policy.observe_turntable(self.motion, self.perceiver, self.geo, self.corr, self.turntable)
+        if self.turntable.omega is None:
+            return State.OBSERVE_TURNTABLE, f"{n} block(s) seen, turntable not tracked yet"
+        return State.CHOOSE_TARGET, f"{n} block(s) seen, omega {self.turntable.omega:.4f} rad/s"
+
+    def _choose_target(self) -> tuple[State, str]:
+        if self.remaining() < 8.0:
+            return State.PARK, "too little time left for an interception"
+        q = self.motion.q()
+        T0 = self.motion.tcp(q)
+        # the arm can be at a hover pose in ~1.2-2 s from anywhere near; add the margin to look
+        t_ready = self.now() + 1.4 + 0.8 * float(np.linalg.norm(T0[:2, 3] - self.geo.capture_point()[:2]))
+        plan = predictive_policy.choose_target(self.motion, self.geo, self.turntable, t_ready)
+        if plan is None:
+            return State.OBSERVE_TURNTABLE, "no reachable block in the model"
+        if plan.t_descend - self.now() > 12.0 and not self._recently_observed():
+            return State.OBSERVE_TURNTABLE, f"next known block {plan.name} only in {plan.t_descend - self.now():.1f} s: look"
+        if plan.t_descend + predictive_policy.T_END + 6.0 > self.duration:
+            return State.PARK, "the next interception would not be stacked before the end"
+        self.plan = plan
+        return State.INTERCEPT, f"{plan.name} in {plan.t_descend - self.now():.1f} s"
+
+    def _recently_observed(self, s: float = 4.0) -> bool:
+        return self.now() - self.turntable.t_track < s
+
+    def _intercept(self) -> tuple[State, str]:
+        assert self.plan is not None
+        plan, self.plan = self.plan, None
+        held, why = predictive_policy.intercept(self.motion, self.perceiver, self.geo, self.corr, self.turntable, plan)
+        if held is None:
+            self.stats.grasp_failures += 1
+            self.node.counters.inc("grasp_retries")
+            self.stats.grasp_retries += 1
+            if self.motion.holding():  # e.g. grasped something after all
+                self.held = HeldBlock(plan.name, "dynamic", np.zeros(3), centred=False)
+                return State.PLACE, "unexpectedly holding after a failed interception"
+            T = self.motion.tcp()
+            if float(T[2, 3]) < float(self.geo.turntable_xyz[2]) + 0.1:
+                up = T.copy()
+                up[2, 3] = float(self.geo.turntable_xyz[2]) + 0.15
+                self.motion.line(up, velocity_scale=0.6)
+            return State.CHOOSE_TARGET if self._fresh_candidates() else State.OBSERVE_TURNTABLE, \
+                f"interception of {plan.name} failed ({why}): retry"
+        self.held = held
+        return State.PLACE, f"{held.name} held"
+

@@ -1,0 +1,76 @@
+"""``pickbus strategy``: one team's match strategy as a bus service (see the package docstring).
+
+Flags: ``--team blue|red``, ``--policy static|periodic|predictive`` (env ``PICKBUS_POLICY``,
+default predictive), ``--duration`` (env ``PICKBUS_DURATION``, default 240 sim s), plus the common
+bus flags. The instance is named ``strategy-<team>``. It waits for the sim clock, plays the match
+(:class:`.match_fsm.MatchFsm`), then idles (its status stays up) until SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+from pathlib import Path
+from typing import Any
+
+from pickbus.bus import keys
+from pickbus.log import kv
+from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.v1 import common_pb2
+from pickbus.world.config import load_world
+
+from .match_fsm import POLICIES, MatchFsm
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "Run one team's match strategy (static | periodic | predictive) over the bus."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    env = os.environ.get
+    parser.add_argument("--team", default=env("PICKBUS_TEAM", "blue"), choices=keys.ARMS,
+                        help="which robot to play (env PICKBUS_TEAM, default %(default)s)")
+    parser.add_argument("--policy", default=env("PICKBUS_POLICY", "predictive") or "predictive", choices=POLICIES,
+                        help="turntable policy after the static blocks (env PICKBUS_POLICY, default %(default)s)")
+    parser.add_argument("--duration", type=float, default=float(env("PICKBUS_DURATION", "240") or 240),
+                        help="match length, sim seconds from sim time 0 (env PICKBUS_DURATION)")
+    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
+    parser.add_argument("--start-timeout", type=float, default=300.0,
+                        help="wall seconds to wait for the sim clock before giving up")
+    add_bus_args(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.policy not in POLICIES:
+        raise SystemExit(f"unknown policy {args.policy!r}; valid: {', '.join(POLICIES)}")
+    world = load_world(Path(args.world)) if args.world else load_world()
+    name = getattr(args, "name", None) or os.environ.get("PICKBUS_NAME") or f"strategy-{args.team}"
+    args.name = name
+    holder: dict[str, Any] = {}
+
+    def status() -> common_pb2.ServiceStatus:
+        fsm = holder.get("fsm")
+        rt = holder["rt"]
+        if fsm is None:
+            return rt.node.status_message(state=common_pb2.ServiceStatus.STARTING, phase="starting")
+        return rt.node.status_message(phase=fsm.state.value, extra=[("stack", fsm.stack.count)])
+
+    with ServiceRuntime(name, args, status_fn=status) as rt:
+        holder["rt"] = rt
+        rt.log.info("strategy starting", extra=kv(team=args.team, policy=args.policy, duration=args.duration))
+        if not rt.node.clock.wait_for_sim(args.start_timeout):
+            rt.log.error("no sim clock", extra=kv(timeout_s=args.start_timeout))
+            return 1
+        fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop)
+        holder["fsm"] = fsm
+        worker = threading.Thread(target=fsm.run, name="match", daemon=True)
+        worker.start()
+        while worker.is_alive() and not rt.stop.is_set():
+            worker.join(timeout=0.5)
+        if rt.stop.is_set():
+            worker.join(timeout=5.0)
+        else:
+            rt.log.info("match over, idling until stopped", extra=kv(state=fsm.state.value, stack=fsm.stack.count))
+            rt.wait()
+    return 0
