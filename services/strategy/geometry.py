@@ -21,13 +21,25 @@ import numpy.typing as npt
 from pickbus.services.kinematics.poses import top_down_pose
 from pickbus.world.config import WorldConfig
 
-__all__ = ["TeamGeometry", "FINGERTIP_BELOW_TCP", "F64"]
+__all__ = ["TeamGeometry", "FINGERTIP_BELOW_TCP", "F64", "hand_pose"]
 
 F64 = npt.NDArray[np.float64]
 
 #: How far the finger pads reach below the TCP along the TCP z axis (m): Franka Hand pads span
 #: about -9..+8 mm around the TCP (robot fact from the hand model, not a calibration).
 FINGERTIP_BELOW_TCP = 0.008
+
+
+def hand_pose(x: float, y: float, z: float, yaw: float, tilt: float = 0.0) -> F64:
+    """Top-down TCP pose at (x, y, z) turned by ``yaw``, then tilted by ``tilt`` rad about its own
+    y axis (the closing axis, so a held upright block stays between parallel pads). A positive
+    tilt moves the wrist back along -x_tcp: with x_tcp pointing away from the base, the wrist
+    leans toward the base and the hand reaches higher and farther."""
+    T = top_down_pose(x, y, z, yaw)
+    if tilt:
+        c, s = math.cos(tilt), math.sin(tilt)
+        T[:3, :3] = T[:3, :3] @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return T
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import enum
 import json
 import logging
+import math
 import threading
 from dataclasses import dataclass, field
 from typing import Callable
@@ -42,7 +43,7 @@ from pickbus.world.config import WorldConfig
 from . import periodic as periodic_policy
 from . import predictive as predictive_policy
 from .calibration import CameraCorrection
-from .geometry import TeamGeometry
+from .geometry import TeamGeometry, hand_pose
 from .handeye import calibrate_with_first_block
 from .motion import Motion, MotionFailed
 from .observe import Perceiver
@@ -55,6 +56,8 @@ __all__ = ["State", "MatchFsm", "POLICIES", "MatchStats"]
 _log = logging.getLogger("pickbus.strategy.fsm")
 
 POLICIES = ("static", "periodic", "predictive")
+#: Hand tilts tried (rad) when a top-down hand cannot reach above the stack: 0, 15, 25, 35 deg.
+TILTS = (0.0, 0.26, 0.44, 0.61)
 
 
 class State(str, enum.Enum):
@@ -397,7 +400,11 @@ class MatchFsm:
         T0 = self.motion.tcp(q)
         # the arm can be at a hover pose in ~1.2-2 s from anywhere near; add the margin to look
         t_ready = self.now() + 1.4 + 0.8 * float(np.linalg.norm(T0[:2, 3] - self.geo.capture_point()[:2]))
-        plan = predictive_policy.choose_target(self.motion, self.geo, self.turntable, t_ready)
+        tilt = self._place_tilt()
+        if tilt is None:
+            self.stack.full = True
+            return State.PARK, f"no hand pose reaches above a {self.stack.count}-block stack"
+        plan = predictive_policy.choose_target(self.motion, self.geo, self.turntable, t_ready, tilt=tilt)
         if plan is None:
             return State.OBSERVE_TURNTABLE, "no reachable block in the model"
         if plan.t_descend - self.now() > 12.0 and not self._recently_observed():
@@ -406,6 +413,21 @@ class MatchFsm:
             return State.PARK, "the next interception would not be stacked before the end"
         self.plan = plan
         return State.INTERCEPT, f"{plan.name} in {plan.t_descend - self.now():.1f} s"
+
+    def _place_tilt(self) -> float | None:
+        """Hand tilt the next block needs to be set on the stack: 0 while a top-down hand reaches
+        (with the approach clearance), else the least tilt that does; None if none does."""
+        xy = self.stack.target_xy()
+        z = self.stack.top_z() + 0.5 * self.geo.edge + 0.004 + 0.02
+        out = math.atan2(float(xy[1]), float(xy[0]))
+        for tilt in TILTS:
+            try:
+                self.motion.solve(hand_pose(float(xy[0]), float(xy[1]), z, out if tilt else 0.0, tilt))
+                self.motion.solve(hand_pose(float(xy[0]) - 0.14, float(xy[1]), z, out if tilt else 0.0, tilt))
+                return tilt
+            except MotionFailed:
+                continue
+        return None
 
     def _recently_observed(self, s: float = 4.0) -> bool:
         return self.now() - self.turntable.t_track < s

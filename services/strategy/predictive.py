@@ -28,7 +28,7 @@ from pickbus.log import kv
 from pickbus.services.kinematics.poses import top_down_pose
 
 from .calibration import CameraCorrection
-from .geometry import F64, TeamGeometry
+from .geometry import F64, TeamGeometry, hand_pose
 from .motion import Motion, MotionFailed
 from .observe import Perceiver
 from .stacking import HeldBlock, tcp_yaw
@@ -53,6 +53,7 @@ class Intercept:
     t_descend: float
     yaw_branch: float
     p_at_descend: F64
+    tilt: float = 0.0
 
 
 def observation_pose(geo: TeamGeometry, distance: float = 0.30) -> F64:
@@ -94,8 +95,8 @@ def hover_pose(geo: TeamGeometry, p: F64, yaw: float, distance: float = CAMERA_D
     return geo.tcp_for_camera_over(p[:2], float(p[2]) + 0.5 * geo.edge + distance, yaw)
 
 
-def _path_poses(model: TurntableModel, name: str, t_d: float, yaw_ref: float, T_start: F64, dt: float = 0.02
-                ) -> tuple[list[float], list[F64]] | None:
+def _path_poses(model: TurntableModel, name: str, t_d: float, yaw_ref: float, T_start: F64, dt: float = 0.02,
+                tilt: float = 0.0) -> tuple[list[float], list[F64]] | None:
     """Absolute times and TCP poses of the tracking path that starts its descent at ``t_d`` from the
     hover pose ``T_start``: the hover offset fades out while descending (min-jerk), then the TCP
     follows the block, holds while closing, and lifts straight up."""
@@ -118,10 +119,12 @@ def _path_poses(model: TurntableModel, name: str, t_d: float, yaw_ref: float, T_
         p, yaw = pr
         yaw = _yaw_near(yaw, yaw_ref)
         xy = p[:2].copy()
+        a = tilt
         if tau <= T_DESCEND:
             s = _mj(tau / T_DESCEND)
             z = z_h + (z_g - z_h) * s
             xy += (1.0 - s) * off0
+            a = tilt * s
         elif tau <= T_LIFT:
             z = z_g
         else:
@@ -131,7 +134,7 @@ def _path_poses(model: TurntableModel, name: str, t_d: float, yaw_ref: float, T_
                 lift_xy, lift_yaw = xy.copy(), yaw
             xy, yaw = lift_xy, lift_yaw
         times.append(t)
-        poses.append(top_down_pose(float(xy[0]), float(xy[1]), float(z), float(yaw)))
+        poses.append(hand_pose(float(xy[0]), float(xy[1]), float(z), float(yaw), a))
     return times, poses
 
 
@@ -140,7 +143,8 @@ def _mj(s: float) -> float:
     return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
 
 
-def _reachable(motion: Motion, geo: TeamGeometry, model: TurntableModel, name: str, t_d: float, yaw_ref: float) -> bool:
+def _reachable(motion: Motion, geo: TeamGeometry, model: TurntableModel, name: str, t_d: float, yaw_ref: float,
+               tilt: float = 0.0) -> bool:
     z_g = _grasp_z(model, name)
     for tau, dz in ((0.0, None), (T_CLOSE, 0.0), (T_LIFT, 0.0), (T_END, LIFT)):
         pr = model.predict(name, t_d + min(tau, T_LIFT))
@@ -148,7 +152,7 @@ def _reachable(motion: Motion, geo: TeamGeometry, model: TurntableModel, name: s
             return False
         p, yaw = pr
         yaw = _yaw_near(yaw, yaw_ref)
-        T = hover_pose(geo, p, yaw) if dz is None else top_down_pose(float(p[0]), float(p[1]), z_g + dz, yaw)
+        T = hover_pose(geo, p, yaw) if dz is None else hand_pose(float(p[0]), float(p[1]), z_g + dz, yaw, tilt)
         try:
             motion.solve(T)
         except MotionFailed:
@@ -156,24 +160,27 @@ def _reachable(motion: Motion, geo: TeamGeometry, model: TurntableModel, name: s
     return True
 
 
-def _yaw_ref(motion: Motion, model: TurntableModel, name: str, t: float) -> float:
-    """Grasp-yaw branch (mod 90 deg) whose canonical wrist angle is most central."""
+def _yaw_ref(motion: Motion, model: TurntableModel, name: str, t: float, tilt: float = 0.0) -> float:
+    """Grasp-yaw branch (mod 90 deg): the most central canonical wrist angle; with a tilt, the
+    branch whose finger axis (TCP x) points most nearly away from the base (the wrist leans in)."""
     pr = model.predict(name, t)
     assert pr is not None
     p, yaw = pr
     q1 = math.atan2(float(p[1]), float(p[0]))
     best, best_cost = yaw, math.inf
-    for k in range(-2, 3):
+    for k in range(-4, 5):
         y = yaw + k * math.pi / 2
         q7 = math.pi / 4 + q1 - y
-        cost = abs(q7 - 0.3)
-        if abs(q7) < 2.6 and cost < best_cost:
+        if abs(q7) >= 2.6:
+            continue
+        cost = abs(((y - q1) + math.pi) % (2 * math.pi) - math.pi) if tilt else abs(q7 - 0.3)
+        if cost < best_cost:
             best, best_cost = y, cost
     return best
 
 
 def choose_target(motion: Motion, geo: TeamGeometry, model: TurntableModel, t_ready: float,
-                  horizon_s: float = 30.0, step_s: float = 0.25) -> Intercept | None:
+                  horizon_s: float = 30.0, step_s: float = 0.25, tilt: float = 0.0) -> Intercept | None:
     """The interception that starts soonest at or after ``t_ready`` (bus s), or None."""
     if model.omega is None:
         return None
@@ -187,11 +194,11 @@ def choose_target(motion: Motion, geo: TeamGeometry, model: TurntableModel, t_re
         while t < t_stop:
             ang = model.angle(name, t)
             if geo.in_reach_angle(ang, r):
-                yref = _yaw_ref(motion, model, name, t)
-                if _reachable(motion, geo, model, name, t, yref):
+                yref = _yaw_ref(motion, model, name, t, tilt)
+                if _reachable(motion, geo, model, name, t, yref, tilt):
                     pr = model.predict(name, t)
                     assert pr is not None
-                    best = Intercept(name, t, yref, pr[0])
+                    best = Intercept(name, t, yref, pr[0], tilt)
                     break
             t += step_s
     return best
@@ -217,7 +224,8 @@ def intercept(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: Cam
     # wait at the hover pose, looking; keep the freshest sighting of the target
     T_bc = motion.tcp(q_h) @ geo.T_ee_camera
     motion.node.clock.sleep_until(plan.t_descend - lead_s, wall_timeout_s=60.0)
-    views = perceiver.look(settle_s=0.05, frames=6, timeout_s=max(0.2, lead_s - 0.35))
+    views = perceiver.look(settle_s=0.05, frames=6,
+                           timeout_s=max(0.05, min(lead_s - 0.35, plan.t_descend - 0.25 - motion.now())))
     seen = model.add_views({k: v for k, v in views.items() if k == name}, corr, T_bc,
                            float(geo.turntable_xyz[2]), e)
     if not seen:
@@ -233,7 +241,7 @@ def intercept(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: Cam
             motion.node.counters.inc("predict_checked")
             if d > 0.02:
                 motion.node.counters.inc("predict_disagrees")
-    path = _path_poses(model, name, plan.t_descend, plan.yaw_branch, motion.tcp(q_h))
+    path = _path_poses(model, name, plan.t_descend, plan.yaw_branch, motion.tcp(q_h), tilt=plan.tilt)
     if path is None:
         return None, "target lost from the model"
     times, poses = path
@@ -257,16 +265,16 @@ def intercept(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: Cam
         w = motion.width()
         motion.open()
         return None, f"grasp missed (width {w:.4f} m)"
-    off = np.zeros(3)
+    nominal = T_close[:3, :3].T @ np.array([0.0, 0.0, -GRASP_ABOVE_CENTRE])
+    off = nominal.copy()
     if pr is not None:
         d_base = pr[0] - T_close[:3, 3]
         off = T_close[:3, :3].T @ d_base
         off[1] = 0.0  # the fingers centred it along the closing axis
-        off[2] = GRASP_ABOVE_CENTRE
-        if float(np.linalg.norm(off[:2])) > 0.02:
-            off[:2] = 0.0
+        if float(np.linalg.norm(off - nominal)) > 0.02:
+            off = nominal
     motion.node.counters.inc("dynamic_grasp_ok")
     _log.info("dynamic block grasped", extra=kv(block=name, in_hand_x_mm=round(float(off[0]) * 1000, 1),
                                                  yaw_deg=round(math.degrees(tcp_yaw(T_close)), 1)))
     model.forget(name)
-    return HeldBlock(name, "dynamic", off, centred=True, z_known=corr.calibrated), ""
+    return HeldBlock(name, "dynamic", off, centred=True, z_known=corr.calibrated, tilt=plan.tilt), ""

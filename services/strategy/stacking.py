@@ -29,7 +29,7 @@ from pickbus.services.kinematics.poses import top_down_pose
 from pickbus.services.perception.blocks import grasp_yaw
 
 from .calibration import CameraCorrection
-from .geometry import F64, TeamGeometry
+from .geometry import F64, TeamGeometry, hand_pose
 from .motion import Motion, MotionFailed
 from .observe import BlockView, Perceiver
 
@@ -59,6 +59,7 @@ class HeldBlock:
     offset_tcp: F64 = field(default_factory=lambda: np.zeros(3))
     centred: bool = False
     z_known: bool = False
+    tilt: float = 0.0  #: hand tilt about the TCP y axis at which the block is upright (rad)
 
 
 @dataclass(frozen=True)
@@ -215,31 +216,44 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     target = stack.target_xy()
     surface = stack.top_z()
     T_now = motion.tcp()
-    yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw(), target, surface > TALL_STACK_Z)
+    tilt = held.tilt
+    if tilt:  # a tilted hand: the finger axis must point away from the base for the lean to help
+        out = math.atan2(float(target[1]), float(target[0]))
+        yaws = [out, out + math.pi / 2, out - math.pi / 2]
+    else:
+        yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw(), target, surface > TALL_STACK_Z)
     o = held.offset_tcp
-    # contact when the block bottom meets the surface: TCP z = surface + e/2 + o_z
-    z_contact = surface + 0.5 * e + float(o[2])
     if clearance is None:  # a measured stack and a known in-hand height need less margin
         clearance = 0.015 if (stack.goal_measured and held.z_known) else 0.03
-    z_pre = z_contact + clearance
+    centre = np.array([target[0], target[1], surface + 0.5 * e])
     q_pre = None
     yaw = yaws[0]
     tcp_xy = target
+    z_contact = 0.0
+
+    def tcp_for(y: float) -> tuple[F64, float]:
+        R = hand_pose(0.0, 0.0, 0.0, y, tilt)[:3, :3]
+        p = centre - R @ o  # TCP such that the block centre is at ``centre``
+        return p[:2], float(p[2])
+
     for y in yaws:
-        T = top_down_pose(0, 0, 0, y)
-        off = (T[:3, :3] @ o)[:2]
-        xy = target - off
+        xy, zc = tcp_for(y)
         try:
-            q_pre = motion.solve(top_down_pose(float(xy[0]), float(xy[1]), z_pre, y))
-            yaw, tcp_xy = y, xy
+            q_pre = motion.solve(hand_pose(float(xy[0]), float(xy[1]), zc + clearance, y, tilt))
+            yaw, tcp_xy, z_contact = y, xy, zc
             break
         except MotionFailed:
             continue
     if q_pre is None:
         motion.node.counters.inc("place_unreachable")
         return PlaceResult(False, "unreachable", False, surface)
-    T_pre = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_pre, yaw)
-    T_hover = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_pre + hover, yaw)
+    z_pre = z_contact + clearance
+
+    def at(z: float, dx: float = 0.0) -> F64:
+        return hand_pose(float(tcp_xy[0]) + dx, float(tcp_xy[1]), z, yaw, tilt)
+
+    T_pre = at(z_pre)
+    T_hover = at(z_pre + hover)
     try:
         q_hover: F64 | None = motion.solve(T_hover, q_pre)
     except MotionFailed:
@@ -247,12 +261,11 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     if surface > TALL_STACK_Z:
         # a tall stack: come in from a waypoint nearer the base, already above the stack top
         z_t = z_pre + (hover if q_hover is not None else 0.0)
-        T_t = top_down_pose(float(tcp_xy[0]) - SIDE_OFFSET, float(tcp_xy[1]), z_t, yaw)
-        motion.pose(T_t, seed=q_pre)
+        motion.pose(at(z_t, -SIDE_OFFSET), seed=q_pre)
         motion.node.counters.inc("place_via_waypoint")
         if q_hover is None:
             motion.node.counters.inc("place_side_approach")
-            motion.line(T_pre, velocity_scale=0.4, max_speed=0.2, fallback_joint=False)
+            motion.line(T_pre, velocity_scale=0.4, max_speed=0.25, fallback_joint=False)
         else:
             motion.line(T_hover, velocity_scale=0.5, max_speed=0.3)
             motion.line(T_pre, velocity_scale=0.6)
@@ -262,17 +275,16 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     else:
         motion.node.counters.inc("place_unreachable")
         return PlaceResult(False, "unreachable", False, surface)
-    T_low = top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), z_contact - 0.015, yaw)
-    g = motion.guarded_line(T_low, max_speed=guard_speed)
+    g = motion.guarded_line(at(z_contact - 0.015), max_speed=guard_speed)
     if not g.contact:
         # lower than expected: the stack is shorter (a fall?) - keep going down to the platform
         motion.node.counters.inc("place_no_contact")
-        floor = stack.goal_top_z + 0.5 * e + float(o[2]) - 0.015
-        g = motion.guarded_line(top_down_pose(float(tcp_xy[0]), float(tcp_xy[1]), floor, yaw), max_speed=0.08)
+        floor = z_contact - (surface - stack.goal_top_z) - 0.015
+        g = motion.guarded_line(at(floor), max_speed=0.08)
         if not g.contact:
             return PlaceResult(False, "no_contact", False, surface)
     z_tcp = float(g.T_tcp[2, 3])
-    surface_meas = z_tcp - float(o[2]) - 0.5 * e
+    surface_meas = surface + (z_tcp - z_contact)
     # gentle release: open just past the block, slowly; then get the fingers clear of it
     motion.open(min(0.08, e + 0.012), speed=0.04)
     retreat_from_top(motion, g.T_tcp, e)
@@ -289,7 +301,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     if not stack.goal_measured and stack.count == 0:
         stack.goal_top_z = surface_meas
         stack.goal_measured = True
-    block_xy = tcp_xy + (top_down_pose(0, 0, 0, yaw)[:3, :3] @ o)[:2]
+    block_xy = g.T_tcp[:2, 3] + (g.T_tcp[:3, :3] @ o)[:2]
     stack.blocks.append(PlacedBlock(held.name, held.kind, block_xy, surface_meas + e, wrap90(yaw)))
     motion.node.counters.inc("placed")
     _log.info("block placed", extra=kv(block=held.name, n=stack.count, surface=round(surface_meas, 4),
@@ -298,36 +310,41 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     return PlaceResult(True, "placed", True, surface_meas)
 
 
-def retreat_from_top(motion: Motion, T_release: F64, edge: float) -> str:
-    """Get the open fingers off a block just released on the stack without touching it: straight up
-    if the arm reaches, else as far up as it reaches and then out along the finger-pad faces (TCP
-    x axis, toward the base), which slides past the block. Returns how ("up" | "out")."""
-    for dz in (0.04, 0.025):
+def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float = 0.12) -> str:
+    """Get the open fingers off a block just released on the stack without touching it, and the hand
+    clear of the stack: up as far as the arm reaches (fingertips above the block top) or, if it
+    cannot lift, out along the finger-pad faces (TCP x, which slides past the block); then always a
+    horizontal move of ``clear`` m toward the base before anything else moves. ("up" | "out")."""
+    how = "out"
+    for dz in (0.04, 0.03, 0.022):
         T_up = T_release.copy()
         T_up[2, 3] += dz
         try:
             motion.line(T_up, velocity_scale=0.4, max_speed=0.15, fallback_joint=False)
-            motion.open(0.08, speed=0.1)
-            return "up"
+            how = "up"
+            break
         except MotionFailed:
             continue
-    motion.node.counters.inc("retreat_sideways")
     motion.open(0.08, speed=0.1)
-    T = T_release.copy()
-    xdir = T[:3, 0] if float(T[:3, 0] @ T[:3, 3]) < 0 else -T[:3, 0]  # the finger axis direction toward the base
-    xdir = np.array([xdir[0], xdir[1], 0.0])
-    xdir /= max(1e-9, float(np.linalg.norm(xdir)))
-    T[:3, 3] += xdir * (edge + 0.04)
-    motion.line(T, velocity_scale=0.4, max_speed=0.15, fallback_joint=False)
-    T2 = T.copy()
-    T2[2, 3] -= 0.0
-    T2[:3, 3] += xdir * 0.04
-    T2[2, 3] += 0.03
+    T = motion.tcp()
+    p = T[:2, 3]
+    to_base = -p / max(1e-9, float(np.linalg.norm(p)))
+    if how == "out":
+        motion.node.counters.inc("retreat_sideways")
+        xdir = T[:2, 0] / max(1e-9, float(np.linalg.norm(T[:2, 0])))
+        if float(xdir @ to_base) < 0:
+            xdir = -xdir  # the finger-axis direction that points toward the base
+        T_out = T.copy()
+        T_out[:2, 3] += xdir * (edge + 0.04)
+        motion.line(T_out, velocity_scale=0.4, max_speed=0.15, fallback_joint=False)
+        T = T_out
+    T_clear = T.copy()
+    T_clear[:2, 3] += to_base * clear
     try:
-        motion.line(T2, velocity_scale=0.4, max_speed=0.2, fallback_joint=False)
+        motion.line(T_clear, velocity_scale=0.5, max_speed=0.3, fallback_joint=False)
     except MotionFailed:
-        pass
-    return "out"
+        motion.node.counters.inc("retreat_not_clear")
+    return how
 
 
 def recentre(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, spot: F64) -> bool:
