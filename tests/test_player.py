@@ -187,9 +187,13 @@ def test_replay_reproduces_order_and_timing(bus: BusConfig, tmp_path: Path) -> N
     assert log_times == sorted(log_times)              # recorded order, across keys
     rx_ns = np.array([t for _, _, t, _ in got], dtype=np.int64)
     lt = np.array(log_times, dtype=np.int64)
-    span, rec_span = (rx_ns[-1] - rx_ns[0]) / 1e9, (lt[-1] - lt[0]) / 1e9
-    assert span >= 0.95 * rec_span                     # never early
-    assert span <= rec_span + 2.5                      # generous: loaded 2-core machines
+    # each message's arrival against the recorded schedule, aligned on the median message (a single
+    # late first sample on a loaded machine must not make the rest look early)
+    lag = (rx_ns - lt) / 1e9
+    lag -= np.median(lag)
+    assert np.percentile(lag, 5) > -0.05, np.percentile(lag, [1, 5, 50])   # not played early
+    assert np.percentile(lag, 95) < 2.5                                    # generous: loaded 2-core machines
+    assert (rx_ns[-1] - rx_ns[0]) / 1e9 >= 0.5 * (lt[-1] - lt[0]) / 1e9    # not played at max rate
     err = np.abs(np.diff(rx_ns) - np.diff(lt)) / 1e6
     assert np.median(err) < 10.0, np.percentile(err, [50, 99])   # timing figures are in the bench
 
