@@ -3,7 +3,7 @@
 Publishes, per arm (``pickbus/<cell>/robot/<arm>/...``): ``joint_state`` every physics step
 (500 Hz sim time at the default 2 ms step), ``gripper_state`` and ``motion_state`` at 50 Hz,
 ``camera/image`` (800x448 RGB8 or JPEG, with intrinsics) at 30 Hz sim time, ``command_result``
-per command, ``status`` at 1 Hz. Per cell: ``clock`` (sim time, 200 Hz) and ground truth on
+per command, ``status`` at 1 Hz. Per cell: ``clock`` (sim time, every 2nd step) and ground truth on
 ``sim/truth`` (10 Hz) for the referee and tests only. Accepts ``joint_target``,
 ``joint_trajectory``, ``stop``, ``gripper_command`` (see :mod:`pickbus.bridge.arm_channel`).
 
@@ -166,7 +166,7 @@ class SimBridge:
             return
         dt = cell.timestep
         steps_per = lambda hz: max(1, int(round(1.0 / (hz * dt)))) if hz > 0 else 0  # noqa: E731
-        n_clock, n_slow, n_truth = steps_per(200.0), steps_per(50.0), steps_per(10.0)
+        n_clock, n_slow, n_truth = steps_per(250.0), steps_per(50.0), steps_per(10.0)
         n_cam = steps_per(self.cam_rate) if args.camera else 0
         n_over = steps_per(args.overview_rate)
         n_status = steps_per(1.0)

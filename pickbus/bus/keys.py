@@ -31,7 +31,7 @@ class KeySpec(NamedTuple):
 
 
 KEYS: tuple[KeySpec, ...] = (
-    KeySpec("clock", "pickbus/{cell}/clock", "pickbus.v1.Clock", "pub", "200 Hz (sim)", "sim",
+    KeySpec("clock", "pickbus/{cell}/clock", "pickbus.v1.Clock", "pub", "every 2nd step (250 Hz sim)", "sim",
             "ns", "Sim time; every service's bus clock follows it when present"),
     KeySpec("joint_state", "pickbus/{cell}/robot/{arm}/joint_state", "pickbus.v1.JointState", "pub",
             ">= 500 Hz (sim time)", "sim | gateway", "rad, rad/s, N m",
