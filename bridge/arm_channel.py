@@ -64,6 +64,28 @@ class ArmChannel:
         self._last_obs: Observation = obs
         self._last_phase = -1
         self.frame_id = f"{arm}/panda_link0"
+        self._lease_watch: object | None = None
+
+    # -- lease ---------------------------------------------------------------------------------
+    def hold_lease(self, service: str) -> None:
+        """Stop the arm smoothly whenever ``service``'s liveliness token vanishes (its lease).
+
+        The controlling service (e.g. ``strategy-blue``) holds the lease simply by being alive; a
+        crash or a lost connection removes its token, and the arm brakes instead of finishing a
+        motion nobody supervises any more.
+        """
+
+        def on_change(name: str, alive: bool) -> None:
+            if name != service:
+                return
+            if alive:
+                _log.info("lease held", extra=kv(arm=self.arm, holder=service))
+            else:
+                self.counters.inc("lease_lost")
+                _log.warning("lease lost: stopping the arm", extra=kv(arm=self.arm, holder=service))
+                self._enqueue(R.StopCommand(command_id=0))
+
+        self._lease_watch = self.node.watch_alive(service, on_change)
 
     # -- inbox (Zenoh callback threads) ----------------------------------------------------------
     def _enqueue(self, msg: Message) -> None:

@@ -270,3 +270,30 @@ def test_same_seed_same_world_over_the_bus(router: str) -> None:
     assert len(poses["seedA1"]) == 16
     assert poses["seedA1"] == poses["seedA2"]
     assert poses["seedA1"] != poses["seedB"]
+
+
+def test_losing_the_lease_stops_the_arm(router: str) -> None:
+    """The arm brakes when the service holding its lease (a liveliness token) disappears."""
+    bus = BusConfig(cell="leasetest", connect=(router,))
+    sim = start_proc("sim-lease", [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--speed", "1",
+                                   "--lease", "ctl-{arm}"], env=proc_env(bus))
+    try:
+        with Node("observer", bus) as obs:
+            ms = obs.subscribe(keys.key("motion_state", bus.cell, arm=ARM), R.MotionState, queue_size=4)
+            js = obs.subscribe(keys.key("joint_state", bus.cell, arm=ARM), R.JointState, queue_size=4)
+            q0 = np.asarray(js.recv(timeout_s=60.0).position)
+            ctl = Node(f"ctl-{ARM}", bus)
+            res = ctl.subscribe(keys.key("command_result", bus.cell, arm=ARM), R.CommandResult, queue_size=8)
+            traj = R.JointTrajectory(command_id=900)
+            traj.points.add(position=list(q0), time_from_start_s=0.0)
+            traj.points.add(position=list(q0 + np.array([1.0, 0, 0, 0, 0, 0, 0])), time_from_start_s=6.0)
+            ctl.publisher(keys.key("joint_trajectory", bus.cell, arm=ARM), R.JointTrajectory).put(traj)
+            assert res.recv(timeout_s=10.0).accepted
+            ms.wait_latest(10.0, lambda m: m.command_id == 900 and m.progress > 0.1)
+            ctl.close()  # the controller "crashes": its token vanishes
+            stopped = ms.wait_latest(10.0, lambda m: m.phase == R.MotionState.STOPPED)
+            assert stopped.command_id == 0
+            q_stop = np.asarray(js.wait_latest(2.0).position)
+            assert 0.05 < q_stop[0] - q0[0] < 0.9, "the arm neither kept going nor jumped"
+    finally:
+        assert sim.stop() == 0

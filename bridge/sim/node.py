@@ -68,6 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated services whose liveliness tokens must be present before sim time "
                              "starts (a match starts with every player ready; env PICKBUS_WAIT_FOR)")
     parser.add_argument("--wait-timeout", type=float, default=180.0, help="wall seconds to wait for them")
+    parser.add_argument("--lease", default=env("PICKBUS_LEASE", ""),
+                        help="service holding each arm's lease, with {arm} for the arm (e.g. 'strategy-{arm}'): "
+                             "when its liveliness token vanishes the arm stops smoothly (env PICKBUS_LEASE)")
     add_bus_args(parser)
 
 
@@ -89,6 +92,9 @@ class SimBridge:
         for r in self.robots.values():
             r.connect()
         self.channels = {t: ArmChannel(node, r, t) for t, r in self.robots.items()}
+        if args.lease:
+            for t, ch in self.channels.items():
+                ch.hold_lease(args.lease.format(arm=t))
         c = node.cell
         self.pub_clock = node.publisher(keys.key("clock", c), common_pb2.Clock)
         self.pub_truth = node.publisher(keys.key("sim_truth", c), sim_pb2.SimTruth)

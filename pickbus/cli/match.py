@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
               "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy}
     env: dict[str, dict[str, str]] = {n: dict(common) for n in names + ["recorder"]}
     env["sim"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_WAIT_FOR": ",".join(players),
+                       "PICKBUS_LEASE": "strategy-{arm}",  # a strategy that dies stops its arm
                        "PICKBUS_SIM_DURATION": str(args.duration + 3.0)})
     for t in teams:
         env[f"strategy-{t}"]["PICKBUS_POLICY"] = policy[t]
