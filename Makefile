@@ -35,6 +35,7 @@ demo: setup
 	$(BIN)/pickbus demo --out runs
 
 test: setup
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q tests
 
 bench: setup
