@@ -62,6 +62,7 @@ class TeamGeometry:
     T_ee_camera: F64
     held_band: tuple[float, float]
     side: float
+    table_z: float = 0.0
 
     @classmethod
     def from_world(cls, world: WorldConfig, team: str) -> "TeamGeometry":
@@ -75,7 +76,7 @@ class TeamGeometry:
                    platform_half=0.5 * min(world.platform.size), omega_nominal=world.turntable.speed,
                    T_ee_camera=world.T_ee_camera,
                    held_band=(world.panda.gripper.held_width[0], world.panda.gripper.held_width[1]),
-                   side=1.0 if tt[1] > 0 else -1.0)
+                   side=1.0 if tt[1] > 0 else -1.0, table_z=world.table.top_z)
 
     # -- derived places -----------------------------------------------------------------------
 
@@ -92,13 +93,9 @@ class TeamGeometry:
         return np.array([g[0] - inset, g[1] + dy, g[2]])
 
     def spare_site(self) -> F64:
-        """A free spot on the goal platform away from the stack (release-and-regrasp recentring)."""
-        g = self.goal_xyz
-        s = self.stack_site()
-        d = g[:2] - s[:2]
-        d = d / max(1e-9, float(np.linalg.norm(d)))
-        xy = g[:2] + 0.045 * d
-        return np.array([xy[0], xy[1], g[2]])
+        """A free spot on the team's table top, between the base and the turntable and clear of the
+        goal platform, where a block held off-centre is set down and re-grasped (its surface z)."""
+        return np.array([0.30, 0.30 * self.side, self.table_z])
 
     def block_centre_z(self, surface_z: float) -> float:
         """Centre height of a block resting on a surface at ``surface_z``."""

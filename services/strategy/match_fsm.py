@@ -29,6 +29,7 @@ import json
 import logging
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -37,17 +38,17 @@ import numpy as np
 from pickbus.bus.node import Node
 from pickbus.errors import PickbusError
 from pickbus.log import kv
-from pickbus.services.kinematics.poses import top_down_pose
+from pickbus.services.perception.blocks import grasp_yaw
 from pickbus.world.config import WorldConfig
 
 from . import periodic as periodic_policy
 from . import predictive as predictive_policy
 from .calibration import CameraCorrection
-from .geometry import TeamGeometry, hand_pose
+from .geometry import F64, TeamGeometry, hand_pose
 from .handeye import calibrate_with_first_block
 from .motion import Motion, MotionFailed
 from .observe import Perceiver
-from .stacking import HeldBlock, StackModel, measure_top, place_block, recentre, retreat_from_top
+from .stacking import HeldBlock, StackModel, look_at, measure_top, place_block, retreat_from_top, set_down
 from .static import StaticTarget, pick_static, spot_static
 from .turntable import TurntableModel
 
@@ -122,6 +123,7 @@ class MatchFsm:
         self.plan: predictive_policy.Intercept | None = None
         self.periodic_descents = 0
         self._state_t0 = 0.0
+        self._recover_times: list[float] = []
         self._handlers: dict[State, Callable[[], tuple[State, str]]] = {
             State.INIT: self._init, State.SPOT_STATIC: self._spot_static, State.PICK_STATIC: self._pick_static,
             State.CALIBRATE: self._calibrate, State.PLACE: self._place, State.MEASURE_TOP: self._measure_top,
@@ -310,20 +312,59 @@ class MatchFsm:
         return nxt, ("top measured; " if ok else "top not measured; ") + why
 
     def _recentre(self) -> tuple[State, str]:
+        """A block held off-centre: set it down on a free spot of the table, look at it,
+        and pick it again like a static block (centred, with its yaw and name from the camera)."""
         assert self.held is not None
-        ok = recentre(self.motion, self.geo, self.stack, self.held, self.geo.spare_site())
-        if not ok:
+        spot = self.geo.spare_site()
+        surf = set_down(self.motion, self.geo, self.held, spot)
+        held, self.held = self.held, None
+        if surf is None:
             if self.motion.holding():
-                self.held.centred = True  # place it anyway; the stack top is re-measured after
-                return State.PLACE, "recentring failed, block still held"
-            self.held = None
-            return State.RECOVER, "recentring failed, block not held"
-        return State.PLACE, "re-grasped centred"
+                self.held = held
+                held.centred = True
+                return State.PLACE, "could not set it down (no contact): place it as it is"
+            return State.RECOVER, "block lost while setting it down"
+        views = self._look_blocks(spot, surf + self.geo.edge)
+        near = [(float(np.linalg.norm(p[:2] - spot[:2])), n, p, yaw) for n, (p, yaw) in views.items()]
+        near = [v for v in near if v[0] < 0.06]
+        if not near:
+            self.node.counters.inc("recentre_not_seen")
+            return self._after_stack()[0], "set-down block not seen: leave it"
+        _, name, p, yaw = min(near)
+        got, why = pick_static(self.motion, self.perceiver, self.geo, self.corr, StaticTarget(name, p, yaw, self.now()),
+                               refine=False)
+        if got is None:
+            self.stats.grasp_failures += 1
+            return self._after_stack()[0], f"re-grasp of {name} failed ({why})"
+        got.kind = "dynamic" if name.startswith("dynamic") else "static"
+        self.held = got
+        self.node.counters.inc("recentred")
+        return State.PLACE, f"{name} re-grasped centred"
+
+    def _look_blocks(self, xy: F64, top_z: float, distance: float = 0.17) -> dict[str, tuple[F64, float]]:
+        """Corrected (centre, grasp yaw) of the blocks seen from the camera ``distance`` above ``xy``."""
+        res = look_at(self.motion, self.perceiver, self.geo, xy, top_z, distance)
+        if res is None:
+            return {}
+        views, T_bc = res
+        out = {}
+        for n, v in views.items():
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = v.R, v.p
+            Tc = self.corr.correct_pose(T, T_bc)
+            out[n] = (Tc[:3, 3].copy(), grasp_yaw(Tc[:3, :3]))
+        return out
 
     def _recover(self) -> tuple[State, str]:
         """Brake, then lift straight up (never a free joint move: the stack may be near)."""
         self.stats.recoveries += 1
         self.node.counters.inc("recoveries")
+        t = self.now()
+        self._recover_times = [x for x in self._recover_times if t - x < 2.0] + [t]
+        if len(self._recover_times) > 5:  # failing over and over within 2 s of sim time: robot gone?
+            self.node.counters.inc("recover_backoff")
+            _log.error("repeated failures: backing off", extra=kv(failures=len(self._recover_times), t=round(t, 2)))
+            time.sleep(1.0)
         self.motion.halt()
         T = self.motion.tcp()
         near_top = (float(np.linalg.norm(T[:2, 3] - self.stack.top_xy())) < 0.08

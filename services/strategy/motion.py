@@ -290,7 +290,7 @@ class Motion:
         f0 = self.mean_force(0.05)
         times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
         cid = self.follow(times, qs, wait=False)
-        t_end = self.node.clock.now() + timeout_s
+        t_end = self.node.clock.now() + min(timeout_s, float(times[-1]) + 3.0)
         wall_end = time.monotonic() + timeout_s * 20 + 10
         contact, dfz = False, 0.0
         while True:
@@ -320,13 +320,16 @@ class Motion:
         V = np.zeros_like(Q)
         if len(T_) > 2:
             V[1:-1] = (Q[2:] - Q[:-2]) / (T_[2:] - T_[:-2])[:, None]
+        # never hand the bridge a pass-through velocity at (or over) the limit
+        V = np.clip(V, -0.95 * self.vel_limit, 0.95 * self.vel_limit)
         traj = R.JointTrajectory()
         for t, q, v in zip(T_, Q, V):
             traj.points.append(R.JointTrajectoryPoint(position=q.tolist(), velocity=v.tolist(),
                                                       time_from_start_s=float(t + t0_delay)))
         if traj.points[0].time_from_start_s <= 1e-9:
             del traj.points[0]  # the current state: start toward the next point
-        return self.execute(traj, wait=wait, timeout_s=max(30.0, float(T_[-1]) + 10.0))
+        # a path that does not arrive soon after its end is blocked (contact): fail fast
+        return self.execute(traj, wait=wait, timeout_s=float(T_[-1]) + 4.0)
 
     def wait_motion(self, cid: int, timeout_s: float) -> bool:
         """Wait for motion ``cid`` to arrive (True) or the timeout (False)."""

@@ -3,8 +3,8 @@
 The hand waits at a fixed capture pose on the turntable, radius ~0.24 m on the line from the disk
 centre to the robot base, at block-centre height, fingers open, with the report's downward
 orientation R_grab = diag(1, -1, -1) (fingers closing along the radial direction). It is reached
-through the report's joint waypoints q_ready -> q_wp1 -> q_wp2 (one trajectory planned by the
-kinematics service through them). There it closes and opens periodically: close and hold 0.5 s,
+through the report's joint waypoints q_ready -> q_wp1 -> q_wp2 (joint moves), its IK solved by the
+kinematics service from the seed q_wp2. There it closes and opens periodically: close and hold 0.5 s,
 check the finger width (a block is held when it lies in 0.040..0.060 m), otherwise open and wait
 1.5 s; up to 8 cycles per descent, then lift and descend again. No vision, no prediction: the
 capture point is the NOMINAL turntable geometry, as in the report.
@@ -48,23 +48,28 @@ def capture_poses(geo: TeamGeometry, r: float = CAPTURE_RADIUS) -> tuple[F64, F6
 
 
 def approach_capture(motion: Motion, geo: TeamGeometry) -> F64:
-    """q_ready -> q_wp1 -> q_wp2 -> T_hover (IK seeded by q_wp2), then down to T_pick. Returns q_hover."""
+    """q_ready -> q_wp1 -> q_wp2 (joint moves, as the report), IK of T_hover on the kinematics
+    service seeded by q_wp2, then down to T_pick. Returns q_hover."""
     wps = geo.waypoints_to_turntable()
     T_hover, T_pick, _ = capture_poses(geo)
-    q_hover = motion.solve(T_hover, wps[-1])
+    for w in wps:
+        motion.joints(w)
     try:
-        traj = motion.arm.plan(joint_goal=list(map(float, q_hover)), waypoints=[list(map(float, w)) for w in wps],
-                               velocity_scale=1.0)
-        motion.execute(traj, timeout_s=30.0)
-    except (PickbusError, MotionFailed) as exc:  # planner refused: go through the waypoints one by one
-        motion.node.counters.inc("periodic_waypoints_stepwise")
-        _log.info("waypoint plan refused, stepping", extra=kv(error=str(exc)))
-        for w in wps:
-            motion.joints(w)
-        motion.joints(q_hover)
+        q_hover = np.asarray(motion.arm.ik(T_hover, seed=list(map(float, wps[-1]))), float)
+    except PickbusError as exc:  # the service refused: local IK from the same seed
+        motion.node.counters.inc("periodic_ik_local")
+        _log.info("kinematics service IK failed, local IK", extra=kv(error=str(exc)))
+        q_hover = motion.solve(T_hover, wps[-1])
+    motion.joints(q_hover)
     motion.open()
-    motion.line(T_pick, velocity_scale=0.6, max_speed=0.2)
-    return q_hover
+    for _ in range(4):  # a block under the fingers stops the descent: lift, let it pass, retry
+        g = motion.guarded_line(T_pick, max_speed=0.15, threshold_n=4.0)
+        if not g.contact:
+            return q_hover
+        motion.node.counters.inc("periodic_descent_blocked")
+        motion.line(T_hover, velocity_scale=0.6)
+        motion.sleep(1.5)
+    raise MotionFailed("blocked", "the capture descent kept landing on blocks")
 
 
 def capture_cycles(motion: Motion, geo: TeamGeometry, stop: threading.Event, deadline_s: float,
@@ -95,12 +100,6 @@ def leave_capture(motion: Motion, geo: TeamGeometry, holding: bool) -> HeldBlock
     if holding and motion.holding():
         # name unknown without vision: the width says "a block"; offset along the fingers unknown
         held = HeldBlock("dynamic_?", "dynamic", np.array([0.0, 0.0, 0.0]), centred=False, z_known=False)
-    wps = list(reversed(geo.waypoints_to_turntable()))
-    try:
-        traj = motion.arm.plan(joint_goal=list(map(float, wps[-1])), waypoints=[list(map(float, w)) for w in wps[:-1]],
-                               velocity_scale=1.0)
-        motion.execute(traj, timeout_s=30.0)
-    except (PickbusError, MotionFailed):
-        for w in wps:
-            motion.joints(w)
+    for w in reversed(geo.waypoints_to_turntable()):
+        motion.joints(w)
     return held

@@ -252,6 +252,16 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     def at(z: float, dx: float = 0.0) -> F64:
         return hand_pose(float(tcp_xy[0]) + dx, float(tcp_xy[1]), z, yaw, tilt)
 
+    # first rise where we are until the held block clears the stack top (no sideways sweep below it)
+    T_here = motion.tcp()
+    z_clear = surface + 0.5 * e + float(o[2]) + 0.05
+    if float(T_here[2, 3]) < z_clear and float(np.linalg.norm(T_here[:2, 3] - target)) > 0.08:
+        T_rise = T_here.copy()
+        T_rise[2, 3] = z_clear
+        try:
+            motion.line(T_rise, velocity_scale=0.8, max_speed=0.5, fallback_joint=False)
+        except MotionFailed:
+            motion.node.counters.inc("place_rise_unreachable")
     T_pre = at(z_pre)
     T_hover = at(z_pre + hover)
     try:
@@ -347,46 +357,25 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
     return how
 
 
-def recentre(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, spot: F64) -> bool:
-    """Set the held block down at ``spot`` (x, y on the goal platform), re-grasp it with the wrist
-    turned 90 deg (centring it along the other axis) and lift it. Updates ``held`` (centred, z known)."""
+def set_down(motion: Motion, geo: TeamGeometry, held: HeldBlock, spot: F64) -> float | None:
+    """Put the held block down at ``spot`` (x, y, nominal surface z) with a guarded descent,
+    release it and lift clear. Returns the measured surface height, or None (no contact)."""
     e = geo.edge
     o = held.offset_tcp
-    surface = stack.goal_top_z
-    z_contact = surface + 0.5 * e + float(o[2])
+    z_contact = float(spot[2]) + 0.5 * e + float(o[2])
     yaw0 = tcp_yaw(motion.tcp())
-    T_pre = top_down_pose(float(spot[0]), float(spot[1]), z_contact + 0.03, yaw0)
-    motion.pose(top_down_pose(float(spot[0]), float(spot[1]), z_contact + 0.12, yaw0))
-    motion.line(T_pre, velocity_scale=0.6)
-    g = motion.guarded_line(top_down_pose(float(spot[0]), float(spot[1]), z_contact - 0.025, yaw0), max_speed=0.05)
+    x, y = float(spot[0]), float(spot[1])
+    motion.pose(hand_pose(x, y, z_contact + 0.12, yaw0, held.tilt))
+    motion.line(hand_pose(x, y, z_contact + 0.05, yaw0, held.tilt), velocity_scale=0.6)
+    g = motion.guarded_line(hand_pose(x, y, z_contact - 0.035, yaw0, held.tilt), max_speed=0.05)
     if not g.contact:
-        return False
-    z_tcp = float(g.T_tcp[2, 3])
-    surf = z_tcp - float(o[2]) - 0.5 * e
-    if not stack.goal_measured:
-        stack.goal_top_z, stack.goal_measured = surf, True
-    motion.open(min(0.08, e + 0.015), speed=0.03)
+        return None
+    surf = float(g.T_tcp[2, 3]) - z_contact + float(spot[2])
+    motion.open(min(0.08, e + 0.015), speed=0.04)
     T_up = g.T_tcp.copy()
-    T_up[2, 3] = z_tcp + 0.01
+    T_up[2, 3] += 0.06
     motion.line(T_up, velocity_scale=0.5)
-    # grasp height: a little above the block centre, now that the surface is measured
-    z_grasp = surf + 0.5 * e + 0.004
-    for turn in (math.pi / 2, -math.pi / 2):
-        T_g = top_down_pose(float(g.T_tcp[0, 3]), float(g.T_tcp[1, 3]), z_grasp, yaw0 + turn)
-        try:
-            q = motion.solve(T_g)
-        except MotionFailed:
-            continue
-        T_mid = T_g.copy()
-        T_mid[2, 3] = z_tcp + 0.01
-        motion.pose(T_mid, seed=q)
-        motion.line(T_g, velocity_scale=0.4)
-        ok = motion.grasp(e, force=40.0)
-        if not ok:
-            return False
-        held.offset_tcp = np.array([0.0, 0.0, z_grasp - (surf + 0.5 * e)])
-        held.centred, held.z_known = True, True
-        motion.node.counters.inc("recentred")
-        return True
-    return False
+    motion.open(0.08)
+    return surf
+
 

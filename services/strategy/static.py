@@ -82,10 +82,13 @@ def _yaw_options(yaw: float) -> list[float]:
 
 
 def pick_static(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: CameraCorrection,
-                target: StaticTarget, look_distance: float = 0.17) -> tuple[HeldBlock | None, str]:
-    """Hover, refine, descend, grasp, verify, lift (see the module doc). (held, "") or (None, why)."""
+                target: StaticTarget, look_distance: float = 0.17, refine: bool = True) -> tuple[HeldBlock | None, str]:
+    """Hover, refine, descend, grasp, verify, lift (see the module doc). (held, "") or (None, why).
+    ``refine=False``: the target already comes from a close look; grasp it as it is."""
     e = geo.edge
     p = target.p
+    if not refine:
+        return _descend_and_grasp(motion, geo, corr, target.name, p, target.yaw, target.yaw, None)
     z_g = float(p[2]) + GRASP_ABOVE_CENTRE
     # second look: the camera centred above the coarse position, closer (the report's hover view)
     q_h = None
@@ -117,8 +120,17 @@ def pick_static(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: C
     _log.info("static refined", extra=kv(block=target.name, x=round(float(p[0]), 4), y=round(float(p[1]), 4),
                                           z=round(float(p[2]), 4), yaw_deg=round(math.degrees(yaw_r), 1),
                                           up=v.up_face, frames=v.n))
+    return _descend_and_grasp(motion, geo, corr, target.name, p, yaw_r, yaw, q_h)
+
+
+def _descend_and_grasp(motion: Motion, geo: TeamGeometry, corr: CameraCorrection, name: str, p: F64,
+                       yaw_r: float, yaw_prev: float, q_h: F64 | None) -> tuple[HeldBlock | None, str]:
+    """From above the block at ``p`` (corrected centre): guarded descent with the grasp yaw (or the
+    other one if a finger lands on the block), grasp, verify the width, lift."""
+    e = geo.edge
+    z_g = float(p[2]) + GRASP_ABOVE_CENTRE
     opts = _yaw_options(yaw_r)
-    if abs(((yaw - opts[0]) + math.pi) % (2 * math.pi) - math.pi) > math.pi / 4:
+    if abs(((yaw_prev - opts[0]) + math.pi) % (2 * math.pi) - math.pi) > math.pi / 4:
         opts.reverse()  # keep the wrist branch already chosen when it is equivalent
     for attempt, y in enumerate(opts):
         T_above = top_down_pose(float(p[0]), float(p[1]), z_g + 0.04, y)
@@ -131,7 +143,7 @@ def pick_static(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: C
         if g.contact:
             # a finger landed on the block: the offset is along this closing axis; turn the wrist
             motion.node.counters.inc("grasp_blocked")
-            _log.info("finger touched the block on the way down", extra=kv(block=target.name, dFz=round(g.dF_z, 2),
+            _log.info("finger touched the block on the way down", extra=kv(block=name, dFz=round(g.dF_z, 2),
                                                                              attempt=attempt))
             T_up = g.T_tcp.copy()
             T_up[2, 3] += 0.04
@@ -150,6 +162,6 @@ def pick_static(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: C
             motion.open()
             return None, "block lost while lifting"
         motion.node.counters.inc("grasp_ok")
-        return HeldBlock(target.name, "static", np.array([0.0, 0.0, GRASP_ABOVE_CENTRE]),
+        return HeldBlock(name, "static", np.array([0.0, 0.0, GRASP_ABOVE_CENTRE]),
                          centred=corr.calibrated, z_known=corr.calibrated), ""
     return None, "no grasp yaw could descend"
