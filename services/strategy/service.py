@@ -20,7 +20,7 @@ from pickbus.service import ServiceRuntime, add_bus_args
 from pickbus.v1 import common_pb2
 from pickbus.world.config import load_world
 
-from .match_fsm import POLICIES, MatchFsm
+from .match_fsm import FAULTS, POLICIES, MatchFsm
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -36,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=float(env("PICKBUS_DURATION", "240") or 240),
                         help="match length, sim seconds from sim time 0 (env PICKBUS_DURATION)")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
+    parser.add_argument("--faults", default=env("PICKBUS_STRATEGY_FAULTS", ""),
+                        help="test hooks, comma-separated (env PICKBUS_STRATEGY_FAULTS): grasp_high_once")
     parser.add_argument("--start-timeout", type=float, default=300.0,
                         help="wall seconds to wait for the sim clock before giving up")
     add_bus_args(parser)
@@ -44,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.policy not in POLICIES:
         raise SystemExit(f"unknown policy {args.policy!r}; valid: {', '.join(POLICIES)}")
+    bad = {f.strip() for f in (args.faults or "").split(",") if f.strip()} - FAULTS
+    if bad:
+        raise SystemExit(f"unknown fault(s) {sorted(bad)}; valid: {', '.join(sorted(FAULTS))}")
     world = load_world(Path(args.world)) if args.world else load_world()
     name = getattr(args, "name", None) or os.environ.get("PICKBUS_NAME") or f"strategy-{args.team}"
     args.name = name
@@ -62,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         if not rt.node.clock.wait_for_sim(args.start_timeout):
             rt.log.error("no sim clock", extra=kv(timeout_s=args.start_timeout))
             return 1
-        fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop)
+        faults = frozenset(f.strip() for f in (args.faults or "").split(",") if f.strip())
+        fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop, faults=faults)
         holder["fsm"] = fsm
         worker = threading.Thread(target=fsm.run, name="match", daemon=True)
         worker.start()

@@ -82,13 +82,15 @@ def _yaw_options(yaw: float) -> list[float]:
 
 
 def pick_static(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: CameraCorrection,
-                target: StaticTarget, look_distance: float = 0.17, refine: bool = True) -> tuple[HeldBlock | None, str]:
+                target: StaticTarget, look_distance: float = 0.17, refine: bool = True,
+                z_fault: float = 0.0) -> tuple[HeldBlock | None, str]:
     """Hover, refine, descend, grasp, verify, lift (see the module doc). (held, "") or (None, why).
-    ``refine=False``: the target already comes from a close look; grasp it as it is."""
+    ``refine=False``: the target already comes from a close look; grasp it as it is.
+    ``z_fault``: test hook, added to the grasp height (a wrong observation: forces a miss)."""
     e = geo.edge
     p = target.p
     if not refine:
-        return _descend_and_grasp(motion, geo, corr, target.name, p, target.yaw, target.yaw, None)
+        return _descend_and_grasp(motion, geo, corr, target.name, p + [0.0, 0.0, z_fault], target.yaw, target.yaw, None)
     z_g = float(p[2]) + GRASP_ABOVE_CENTRE
     # second look: the camera centred above the coarse position, closer (the report's hover view)
     q_h = None
@@ -120,7 +122,7 @@ def pick_static(motion: Motion, perceiver: Perceiver, geo: TeamGeometry, corr: C
     _log.info("static refined", extra=kv(block=target.name, x=round(float(p[0]), 4), y=round(float(p[1]), 4),
                                           z=round(float(p[2]), 4), yaw_deg=round(math.degrees(yaw_r), 1),
                                           up=v.up_face, frames=v.n))
-    return _descend_and_grasp(motion, geo, corr, target.name, p, yaw_r, yaw, q_h)
+    return _descend_and_grasp(motion, geo, corr, target.name, p + [0.0, 0.0, z_fault], yaw_r, yaw, q_h)
 
 
 def _descend_and_grasp(motion: Motion, geo: TeamGeometry, corr: CameraCorrection, name: str, p: F64,

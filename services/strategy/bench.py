@@ -1,0 +1,265 @@
+"""``pickbus bench match``: the strategies over seeds, each seed one full ``pickbus match`` run.
+
+For every strategy in ``--strategies`` and every seed in ``--seeds`` (ranges like ``1-10,12``):
+one match (``--duration`` sim s, blue alone); with ``--perturb`` the same again with the hidden
+calibration perturbation; with ``--two-team-seeds`` red periodic vs blue predictive on one bus.
+Per run it reads the match's JSON result and the strategy's final ``strategy summary`` log record
+(failed grasps, time to the 4th static block).
+
+Human lines go to stdout as runs finish; with ``--json`` the LAST stdout line is one object::
+
+    {"strategies": {"<name>": {"score_median", "score_min", "score_max", "static_stacked_median",
+                               "dynamic_stacked_median", "failed_grasps", "toppled_runs",
+                               "t_fourth_static_median_s", "static4_within_90s", "runs": [...]}},
+     "perturbed": {"<name>": {... same ..., "ratio_to_unperturbed"}},
+     "two_team": {"runs": [...], "blue_score_median", "red_score_median"},
+     "targets": {...}, "config": {...}, "wall_time_s": ...}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["HELP", "add_arguments", "run", "parse_seeds", "aggregate", "read_summary"]
+
+HELP = "Benchmark the match strategies over seeds (full pickbus match runs); --json: one JSON object last."
+
+POLICIES = ("static", "periodic", "predictive")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-10,12"`` -> [1, ..., 10, 12]; raises ValueError on nonsense."""
+    out: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        if "-" in part:
+            a, b = part.split("-", 1)
+            lo, hi = int(a), int(b)
+            if hi < lo:
+                raise ValueError(f"seed range {part!r} is empty")
+            out.extend(range(lo, hi + 1))
+        else:
+            out.append(int(part))
+    if any(s < 0 for s in out):
+        raise ValueError("seeds must be >= 0")
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seeds", default="1-10", help="seeds, e.g. 1-10 or 1,4,7 (default %(default)s)")
+    parser.add_argument("--strategies", default=",".join(POLICIES), help="comma-separated (default: all three)")
+    parser.add_argument("--perturb", action="store_true", help="also run every strategy/seed perturbed")
+    parser.add_argument("--perturb-strategies", default=None,
+                        help="strategies for the perturbed set (default: --strategies)")
+    parser.add_argument("--two-team-seeds", "--two-team", dest="two_team_seeds", default="",
+                        help="seeds for red periodic vs blue predictive on one bus (e.g. 1-3; default none)")
+    parser.add_argument("--duration", type=float, default=float(os.environ.get("PICKBUS_DURATION", "240")),
+                        help="match length, sim s (default 240; env PICKBUS_DURATION)")
+    parser.add_argument("--speed", default="max")
+    parser.add_argument("--logs", default=None, help="keep every run's service logs under this folder")
+    parser.add_argument("--match-timeout", type=float, default=900.0, help="wall s per match before it is killed")
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
+
+
+def read_summary(log_path: Path) -> dict[str, Any]:
+    """The last ``strategy summary`` record of a strategy log (JSON lines), or {}."""
+    out: dict[str, Any] = {}
+    try:
+        with open(log_path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if '"summary"' not in line:
+                    continue
+                try:
+                    d = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if d.get("event") == "summary":
+                    out = d
+    except OSError:
+        pass
+    return out
+
+
+def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, two_team: bool,
+           logs_root: Path) -> dict[str, Any]:
+    tag = f"{'2team' if two_team else strategy}{'-perturb' if perturb else ''}-seed{seed}"
+    logs = logs_root / tag
+    cmd = [sys.executable, "-m", "pickbus.cli.main", "match", "--seed", str(seed), "--team", "blue",
+           "--strategy", strategy, "--duration", str(args.duration), "--speed", args.speed,
+           "--logs", str(logs), "--json", "--wall-timeout", str(args.match_timeout - 30)]
+    if perturb:
+        cmd.append("--perturb")
+    if two_team:
+        cmd += ["--teams", "red,blue", "--opponent-strategy", "periodic"]
+    t0 = time.monotonic()
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.match_timeout)
+        stdout = p.stdout
+    except subprocess.TimeoutExpired as exc:
+        stdout = exc.stdout if isinstance(exc.stdout, str) else ""
+    res: dict[str, Any] = {}
+    for line in reversed(stdout.strip().splitlines()):
+        try:
+            res = json.loads(line)
+            break
+        except json.JSONDecodeError:
+            continue
+    res.setdefault("seed", seed)
+    res.setdefault("strategy", strategy)
+    res["bench_wall_s"] = round(time.monotonic() - t0, 1)
+    res["perturbed"] = perturb
+    for team in (("red", "blue") if two_team else ("blue",)):
+        s = read_summary(logs / f"strategy-{team}.log")
+        res.setdefault("strategy_summary", {})[team] = {
+            k: s.get(k) for k in ("policy", "static_placed", "dynamic_placed", "grasp_failures", "grasp_retries",
+                                  "t_fourth_static_s", "place_failures", "recoveries", "calibration")}
+    return res
+
+
+def _t4(r: dict[str, Any], team: str = "blue") -> float:
+    """Sim time (s) at which the referee first saw 4 static blocks on the stack (inf if never);
+    from the match's "stacked" events, else the strategy's own summary."""
+    seen: set[str] = set()
+    for e in sorted((e for e in r.get("events", []) if e.get("team") == team), key=lambda e: e.get("t", 0.0)):
+        if e.get("kind") == "stacked" and str(e.get("block", "")).startswith("static"):
+            seen.add(e["block"])
+            if len(seen) >= 4:
+                return float(e["t"])
+    if r.get("events"):
+        return float("inf")
+    t = (r.get("strategy_summary") or {}).get(team, {}).get("t_fourth_static_s")
+    return float(t) if t is not None else float("inf")
+
+
+def _median(xs: list[float]) -> float | None:
+    return float(statistics.median(xs)) if xs else None
+
+
+def aggregate(runs: list[dict[str, Any]], duration_s: float) -> dict[str, Any]:
+    """Figures over the runs of one strategy (blue's result in each)."""
+    ok = [r for r in runs if "score" in r]
+    scores = [float(r["score"]) for r in ok]
+    t4v = [t for t in (_t4(r) for r in ok) if t != float("inf")]
+    fails = [int(r["strategy_summary"]["blue"].get("grasp_failures") or 0) for r in ok if r.get("strategy_summary")]
+    return {
+        "runs_ok": len(ok), "runs": len(runs),
+        "score_median": _median(scores), "score_min": min(scores) if scores else None,
+        "score_max": max(scores) if scores else None,
+        "static_stacked_median": _median([float(r["static_stacked"]) for r in ok]),
+        "dynamic_stacked_median": _median([float(r["dynamic_stacked"]) for r in ok]),
+        "static_stacked": [r.get("static_stacked") for r in ok],
+        "dynamic_stacked": [r.get("dynamic_stacked") for r in ok],
+        "failed_grasps": sum(fails), "failed_grasps_per_run": fails,
+        "toppled_runs": sum(1 for r in ok if r.get("toppled")),
+        "t_fourth_static_median_s": _median(t4v),
+        "static4_within_90s": sum(1 for r in ok if r.get("static_stacked", 0) >= 4 and _t4(r) <= 90.0),
+        "duration_s": duration_s,
+        "scores": scores,
+    }
+
+
+def _line(kind: str, r: dict[str, Any]) -> str:
+    if "score" not in r:
+        return f"  {kind:<22} seed {r.get('seed')}: FAILED ({r.get('error', 'no result')}) wall {r['bench_wall_s']} s"
+    s = r.get("strategy_summary", {}).get("blue", {})
+    t4 = _t4(r)
+    extra = ""
+    if "teams" in r and "red" in r["teams"]:
+        extra = f"  red={r['teams']['red']['score']:.0f}"
+    return (f"  {kind:<22} seed {r['seed']:>3}: score {r['score']:>8.0f}  {r['static_stacked']}s+{r['dynamic_stacked']}d"
+            f"  toppled {r.get('toppled', 0)}  failed grasps {s.get('grasp_failures')}  4th static "
+            f"{'never' if t4 == float('inf') else f'{t4:.1f} s'}{extra}  wall {r['bench_wall_s']} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        seeds = parse_seeds(args.seeds)
+        tt_seeds = parse_seeds(args.two_team_seeds) if args.two_team_seeds else []
+    except ValueError as exc:
+        raise SystemExit(f"bad --seeds: {exc}") from None
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    pstrategies = [s.strip() for s in (args.perturb_strategies or args.strategies).split(",") if s.strip()]
+    bad = [s for s in strategies + pstrategies if s not in POLICIES]
+    if bad:
+        raise SystemExit(f"unknown strategy {bad}; valid: {', '.join(POLICIES)}")
+    logs_root = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-bench-match-"))
+    logs_root.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    print(f"bench match: strategies {strategies}, seeds {seeds}, duration {args.duration} s"
+          f"{', perturbed too' if args.perturb else ''}{f', two-team seeds {tt_seeds}' if tt_seeds else ''}; "
+          f"logs {logs_root}", flush=True)
+    out: dict[str, Any] = {"strategies": {}, "perturbed": {}, "two_team": {}}
+    for strat in strategies:
+        runs = []
+        for seed in seeds:
+            r = _match(seed, strat, args, False, False, logs_root)
+            print(_line(strat, r), flush=True)
+            runs.append(r)
+        agg = aggregate(runs, args.duration)
+        agg["runs"] = [_compact(r) for r in runs]
+        out["strategies"][strat] = agg
+        print(f"{strat}: median {agg['score_median']}  min {agg['score_min']}  max {agg['score_max']}  "
+              f"static med {agg['static_stacked_median']}  dynamic med {agg['dynamic_stacked_median']}", flush=True)
+    if args.perturb:
+        for strat in pstrategies:
+            runs = []
+            for seed in seeds:
+                r = _match(seed, strat, args, True, False, logs_root)
+                print(_line(strat + " perturbed", r), flush=True)
+                runs.append(r)
+            agg = aggregate(runs, args.duration)
+            agg["runs"] = [_compact(r) for r in runs]
+            base = out["strategies"].get(strat, {}).get("score_median")
+            agg["ratio_to_unperturbed"] = (round(agg["score_median"] / base, 3)
+                                           if base and agg["score_median"] is not None else None)
+            out["perturbed"][strat] = agg
+            print(f"{strat} perturbed: median {agg['score_median']}  ratio {agg['ratio_to_unperturbed']}", flush=True)
+    if tt_seeds:
+        runs = []
+        for seed in tt_seeds:
+            r = _match(seed, "predictive", args, False, True, logs_root)
+            print(_line("two-team (blue pred.)", r), flush=True)
+            runs.append(r)
+        ok = [r for r in runs if "teams" in r]
+        out["two_team"] = {
+            "runs": [_compact(r) for r in runs],
+            "blue_score_median": _median([float(r["teams"]["blue"]["score"]) for r in ok if "blue" in r["teams"]]),
+            "red_score_median": _median([float(r["teams"]["red"]["score"]) for r in ok if "red" in r["teams"]]),
+            "blue_policy": "predictive", "red_policy": "periodic"}
+    st = out["strategies"]
+    pred, peri = st.get("predictive", {}), st.get("periodic", {})
+    stat = st.get("static", {}) or pred
+    n = len(seeds)
+    out["targets"] = {
+        "static4_within_90s": f"{stat.get('static4_within_90s')}/{n} (target >= 9/10)" if stat else None,
+        "predictive_median_ge_40000": (pred.get("score_median") or 0) >= 40000 if pred else None,
+        "perturbed_ge_80pct": (out["perturbed"].get("predictive", {}).get("ratio_to_unperturbed") or 0) >= 0.8
+        if out["perturbed"].get("predictive") else None,
+        "predictive_beats_periodic": (pred.get("score_median") or 0) > (peri.get("score_median") or 0)
+        if pred and peri else None,
+    }
+    out["config"] = {"seeds": seeds, "strategies": strategies, "duration_s": args.duration, "perturb": args.perturb,
+                     "two_team_seeds": tt_seeds, "speed": args.speed, "logs": str(logs_root)}
+    out["wall_time_s"] = round(time.monotonic() - t0, 1)
+    print(f"targets: {out['targets']}  wall {out['wall_time_s']} s", flush=True)
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def _compact(r: dict[str, Any]) -> dict[str, Any]:
+    keep = ("seed", "strategy", "score", "static_stacked", "dynamic_stacked", "toppled", "sim_time_s", "wall_time_s",
+            "bench_wall_s", "perturbed", "teams", "strategy_summary", "error", "logs")
+    out = {k: r[k] for k in keep if k in r}
+    out["t_fourth_static_s"] = None if _t4(r) == float("inf") else _t4(r)
+    return out

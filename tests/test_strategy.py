@@ -1,0 +1,270 @@
+"""The strategy service: pure parts (detection validation, camera correction, disk model, seeds),
+and short matches on the real stack (every service its own process, real physics and cameras).
+
+* ``test_short_match_...``: a static-policy match (seed 3, 70 sim s) with the first grasp aimed
+  wrong on purpose (test hook): the strategy retries it from a fresh observation, stacks the four
+  static blocks, and the referee's final score equals the score the test computes from truth.
+  Strategy, perception and kinematics are separate processes with their own liveliness tokens.
+* ``test_strategy_never_subscribes_to_truth``: the same cell without the referee (and without
+  this test listening to truth): while the strategy plays, no subscriber anywhere on the bus
+  matches ``pickbus/<cell>/sim/truth`` (zenoh matching status of a probe publisher), so neither the
+  strategy nor perception reads ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node
+from pickbus.bus.transforms import matrix_from_pose
+from pickbus.launch import Stack, load_graph
+from pickbus.services.kinematics.poses import top_down_pose
+from pickbus.services.referee.scoring import BlockPose, score_stack
+from pickbus.services.strategy.bench import aggregate, parse_seeds
+from pickbus.services.strategy.calibration import CameraCorrection, delta_transform
+from pickbus.services.strategy.geometry import TeamGeometry, hand_pose
+from pickbus.services.strategy.observe import fuse, validate_detection
+from pickbus.services.strategy.turntable import DiskBlock, TurntableModel
+from pickbus.v1 import common_pb2, match_pb2, perception_pb2, sim_pb2
+from pickbus.world.config import load_world
+
+WORLD = load_world()
+GEO = TeamGeometry.from_world(WORLD, "blue")
+
+
+# ----------------------------------------------------------------------------- pure parts
+
+
+def _det(name: str = "static_blue_1", xyz: tuple[float, float, float] = (0.5, 0.1, 0.2254),
+         q: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0), conf: float = 0.9) -> perception_pb2.BlockDetection:
+    d = perception_pb2.BlockDetection(block_id=name, confidence=conf, kind=perception_pb2.STATIC, up_face="+z",
+                                      image_stamp_ns=1_000_000_000)
+    d.pose.position.x, d.pose.position.y, d.pose.position.z = xyz
+    d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z, d.pose.orientation.w = q
+    return d
+
+
+def test_malformed_detections_are_skipped_with_a_reason() -> None:
+    ok, why = validate_detection(_det())
+    assert ok is not None and why == "" and ok.kind == "static"
+    cases = {
+        "name": _det(name="static_green_9"),
+        "not_finite": _det(xyz=(math.nan, 0.0, 0.2)),
+        "quaternion": _det(q=(0.0, 0.0, 0.0, 0.0)),
+        "out_of_cell": _det(xyz=(5.0, 0.0, 0.2)),
+        "confidence": _det(conf=1.5),
+    }
+    for reason, d in cases.items():
+        s, why = validate_detection(d)
+        assert s is None and why == reason, (reason, why)
+    inf = _det()
+    inf.pose.orientation.w = math.inf
+    assert validate_detection(inf)[1] == "not_finite"
+
+
+def test_fuse_takes_the_median_position() -> None:
+    a, _ = validate_detection(_det(xyz=(0.50, 0.10, 0.2254)))
+    b, _ = validate_detection(_det(xyz=(0.51, 0.10, 0.2254)))
+    c, _ = validate_detection(_det(xyz=(0.90, 0.10, 0.2254)))  # an outlier frame
+    assert a and b and c
+    v = fuse([(1.0, [a]), (1.1, [b]), (1.2, [c])])["static_blue_1"]
+    assert v.n == 3 and abs(float(v.p[0]) - 0.51) < 1e-9
+
+
+def test_camera_correction_recovers_a_mounting_error() -> None:
+    rng = np.random.default_rng(7)
+    p = np.array([0.49, -0.09, 0.2254])
+    for _ in range(3):
+        theta = np.concatenate([rng.uniform(-0.01, 0.01, 3), np.radians(rng.uniform(-2, 2, 3))])
+        D = delta_transform(theta)
+        corr = CameraCorrection()
+        for h, dx, dy in ((0.14, 0, 0), (0.26, 0, 0), (0.18, 0.06, 0.05), (0.2, -0.05, -0.05)):
+            T_bc = GEO.tcp_for_camera_over(p[:2] + [dx, dy], p[2] + 0.0254 + h) @ GEO.T_ee_camera
+            p_hat = (T_bc @ np.linalg.inv(D) @ np.linalg.inv(T_bc) @ np.append(p, 1.0))[:3]
+            corr.add(p_hat, T_bc, p)
+        corr.fit()
+        # a block elsewhere (the turntable), seen from another pose, is corrected to within ~1.5 mm
+        q = np.array([0.05, -0.75, 0.2254])
+        T_bc = GEO.tcp_for_camera_over(q[:2] + [0.03, 0.02], q[2] + 0.3) @ GEO.T_ee_camera
+        q_hat = (T_bc @ np.linalg.inv(D) @ np.linalg.inv(T_bc) @ np.append(q, 1.0))[:3]
+        assert np.linalg.norm(q_hat - q) > 0.003  # the error is real...
+        assert np.linalg.norm(corr.correct(q_hat, T_bc) - q) < 0.0015  # ...and corrected
+
+
+def test_disk_model_turns_blocks_with_the_measured_omega() -> None:
+    m = TurntableModel(centre=np.array([0.0, -0.99, 0.2]))
+    m.omega = 0.06
+    m.blocks["dynamic_3"] = DiskBlock("dynamic_3", np.array([0.0, -0.75, 0.2254]), 0.1, 10.0)
+    pr = m.predict("dynamic_3", 10.0 + math.pi / 2 / 0.06)  # a quarter turn later
+    assert pr is not None
+    p, yaw = pr
+    assert np.allclose(p[:2], [-0.24, -0.99], atol=1e-9) and abs(yaw - (0.1 + math.pi / 2)) < 1e-9
+    m.missed("dynamic_3")
+    m.missed("dynamic_3")
+    assert "dynamic_3" in m.gone and m.predict("dynamic_3", 11.0) is None
+
+
+def test_hand_pose_tilt_keeps_the_closing_axis_horizontal() -> None:
+    T = hand_pose(0.48, -0.09, 0.7, 0.3, 0.44)
+    assert abs(T[2, 1]) < 1e-12  # TCP y (closing axis) stays horizontal: an upright block stays between the pads
+    assert np.allclose(T[:3, 3], [0.48, -0.09, 0.7])
+    wrist = T[:3, 3] - 0.21 * T[:3, 2]
+    top = top_down_pose(0.48, -0.09, 0.7, 0.3)
+    assert np.linalg.norm(wrist[:2]) < np.linalg.norm((top[:3, 3] - 0.21 * top[:3, 2])[:2])  # leans toward the base
+
+
+def test_bench_seed_ranges_and_aggregate() -> None:
+    assert parse_seeds("1-3,7") == [1, 2, 3, 7]
+    with pytest.raises(ValueError):
+        parse_seeds("5-2")
+    runs = [{"score": 100.0 * s, "static_stacked": 4, "dynamic_stacked": s, "toppled": 0, "seed": s,
+             "events": [{"team": "blue", "kind": "stacked", "block": f"static_blue_{i}", "t": 20.0 * (i + 1)}
+                        for i in range(4)],
+             "strategy_summary": {"blue": {"grasp_failures": 1}}} for s in (1, 2, 3)]
+    a = aggregate(runs, 240.0)
+    assert a["score_median"] == 200.0 and a["score_min"] == 100.0 and a["dynamic_stacked_median"] == 2.0
+    assert a["static4_within_90s"] == 3 and a["t_fourth_static_median_s"] == 80.0 and a["failed_grasps"] == 3
+
+
+# ----------------------------------------------------------------------------- on the real stack
+
+SEED = 3
+DURATION = 70.0
+
+
+def _start(cell: str, with_referee: bool, faults: str = "") -> tuple[Stack, Node, Path]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    logs = Path(tempfile.mkdtemp(prefix="pickbus-strategy-test-"))
+    st = Stack(endpoint, logs, load_graph())
+    players = ["kinematics", "gripper", "perception-blue", "strategy-blue"] + (["referee"] if with_referee else [])
+    names = ["router", "sim", *players]
+    env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(DURATION)} for n in names}
+    env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SPEED": "max", "PICKBUS_WAIT_FOR": ",".join(players),
+                       "PICKBUS_SIM_DURATION": str(DURATION + 5.0)})
+    env["strategy-blue"].update({"PICKBUS_POLICY": "static", "PICKBUS_STRATEGY_FAULTS": faults})
+    st.start(names, env)
+    node = Node("strategy-test", BusConfig(cell=cell, connect=(endpoint,)))
+    return st, node, logs
+
+
+def _counters(msg: common_pb2.ServiceStatus) -> dict[str, int]:
+    return {c.name: c.value for c in msg.counters}
+
+
+@pytest.fixture(scope="module")
+def short_match() -> Iterator[dict[str, object]]:
+    cell = "strategytest"
+    st, node, logs = _start(cell, with_referee=True, faults="grasp_high_once")
+    out: dict[str, object] = {"logs": logs}
+    try:
+        score = node.subscribe(keys.key("score", cell), match_pb2.MatchScore, queue_size=8)
+        truth = node.subscribe(keys.key("sim_truth", cell), sim_pb2.SimTruth, queue_size=1)
+        status = node.subscribe(keys.key("service_status", cell, service="strategy-blue"), common_pb2.ServiceStatus,
+                                queue_size=1)
+        assert node.clock.wait_for_sim(120.0), (logs / "sim.log").read_text()[-2000:]
+        deadline = time.monotonic() + 400.0
+        final = None
+        live: list[str] = []
+        pids: dict[str, int] = {}
+        while time.monotonic() < deadline:
+            if not live and node.clock.now() > 5.0:
+                live = node.live_services()
+                pids = {r.svc.name: r.popen.pid for r in st.running if r.popen.poll() is None}
+            try:
+                s = score.recv(timeout_s=1.0)
+            except Exception:
+                assert all(st.alive().get(n, True) for n in ("strategy-blue", "perception-blue", "kinematics")), \
+                    f"a service died; logs in {logs}"
+                continue
+            if s.final:
+                final = s
+                break
+        assert final is not None, f"no final score; logs in {logs}"
+        node.clock.sleep(0.5, wall_timeout_s=5.0)
+        out.update(final=final, truth=truth.wait_latest(10.0), status=status.wait_latest(10.0), live=live, pids=pids)
+        yield out
+    finally:
+        node.close()
+        codes = st.stop()
+    assert all(c == 0 for c in codes.values()), f"unclean shutdown (SIGTERM): {codes}; logs in {logs}"
+
+
+def test_short_match_stacks_the_static_blocks_and_the_score_matches_truth(short_match: dict[str, object]) -> None:
+    final = short_match["final"]
+    truth = short_match["truth"]
+    assert isinstance(final, match_pb2.MatchScore) and isinstance(truth, sim_pb2.SimTruth)
+    blue = next(t for t in final.teams if t.team == "blue")
+    assert blue.static_stacked == 4, f"{blue}; logs in {short_match['logs']}"
+    # the test's own score from ground truth, with the referee's scoring rules
+    goal = next(f for f in truth.fixtures if f.name == "blue/goal")
+    poses = [BlockPose(b.block_id, WORLD.match.dynamic_value if b.kind == perception_pb2.DYNAMIC
+                       else WORLD.match.static_value, matrix_from_pose(b.pose)) for b in truth.blocks]
+    centre = np.array([goal.pose.position.x, goal.pose.position.y, goal.pose.position.z])
+    mine = score_stack(poses, centre, (goal.size.x, goal.size.y), WORLD.blocks.edge)
+    assert len(mine) == 4
+    assert abs(sum(s.points for s in mine) - blue.score) <= 0.005 * blue.score + 1.0, (mine, blue.score)
+    # four blocks of 50.8 mm stand straight: about 25 + 76 + 127 + 178 mm, times 10 points
+    assert 3900 < blue.score < 4200
+
+
+def test_failed_grasp_is_retried_from_a_fresh_observation(short_match: dict[str, object]) -> None:
+    status = short_match["status"]
+    assert isinstance(status, common_pb2.ServiceStatus)
+    c = _counters(status)
+    assert c.get("grasp_failed", 0) >= 1 and c.get("grasp_retries", 0) >= 1, c
+    assert c.get("state_spot_static", 0) >= 5, c  # 4 blocks + at least one fresh look for the retry
+    assert c.get("grasp_ok", 0) >= 4 and c.get("placed", 0) + c.get("calibrated", 0) >= 4, c
+
+
+def test_strategy_perception_kinematics_are_separate_processes(short_match: dict[str, object]) -> None:
+    live = short_match["live"]
+    pids = short_match["pids"]
+    assert isinstance(live, list) and isinstance(pids, dict)
+    for name in ("strategy-blue", "perception-blue", "kinematics", "gripper", "sim", "referee"):
+        assert name in live, live
+    trio = [pids[n] for n in ("strategy-blue", "perception-blue", "kinematics")]
+    assert len(set(trio)) == 3, pids
+
+
+def test_strategy_never_subscribes_to_truth() -> None:
+    cell = "strategynotruth"
+    st, node, logs = _start(cell, with_referee=False)
+    try:
+        assert node.clock.wait_for_sim(120.0), (logs / "sim.log").read_text()[-2000:]
+        probe = node.session.declare_publisher(keys.key("sim_truth", cell))
+        status = node.subscribe(keys.key("service_status", cell, service="strategy-blue"), common_pb2.ServiceStatus,
+                                queue_size=1)
+        # the probe itself is seen by a subscriber of our own: the check works
+        canary = node.session.declare_subscriber(keys.key("sim_truth", cell), lambda s: None)
+        t_end = time.monotonic() + 10.0
+        while not probe.matching_status.matching and time.monotonic() < t_end:
+            time.sleep(0.1)
+        assert probe.matching_status.matching, "matching status does not work across the router"
+        canary.undeclare()
+        time.sleep(1.0)
+        seen = 0
+        t_end = time.monotonic() + 60.0
+        placed = 0
+        while time.monotonic() < t_end and node.clock.now() < 35.0:
+            if probe.matching_status.matching:
+                seen += 1
+            s = status.latest()
+            if s is not None:
+                placed = max(placed, _counters(s).get("grasp_ok", 0))
+            time.sleep(0.2)
+        assert seen == 0, "a service subscribes to sim/truth"
+        assert placed >= 1, f"the strategy did not get going (grasps {placed}); logs in {logs}"
+        probe.undeclare()
+    finally:
+        node.close()
+        codes = st.stop()
+    assert all(c == 0 for c in codes.values()), f"unclean shutdown (SIGTERM): {codes}; logs in {logs}"
