@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from pickbus.launch import terminate
+
 HELP = "Recorder benchmark: write throughput, losses in a full-rate session, playback timing, file size."
 
 __all__ = ["HELP", "add_arguments", "run", "SimTraffic", "make_frames"]
@@ -279,14 +281,7 @@ class _Procs:
 
     @staticmethod
     def stop(p: subprocess.Popen[bytes], timeout_s: float = 60.0) -> int:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        return int(p.returncode)
+        return terminate(p, timeout_s)
 
     def close(self) -> None:
         for p in reversed(self.procs):
