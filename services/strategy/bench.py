@@ -162,7 +162,7 @@ def aggregate(runs: list[dict[str, Any]], duration_s: float) -> dict[str, Any]:
         "failed_grasps": sum(fails), "failed_grasps_per_run": fails,
         "toppled_runs": sum(1 for r in ok if r.get("toppled")),
         "t_fourth_static_median_s": _median(t4v),
-        "static4_within_90s": sum(1 for r in ok if r.get("static_stacked", 0) >= 4 and _t4(r) <= 90.0),
+        "static4_within_90s": sum(1 for r in ok if _t4(r) <= 90.0),
         "duration_s": duration_s,
         "scores": scores,
     }

@@ -48,7 +48,7 @@ from .geometry import F64, TeamGeometry, hand_pose
 from .handeye import calibrate_with_first_block
 from .motion import Motion, MotionFailed
 from .observe import Perceiver
-from .stacking import HeldBlock, StackModel, look_at, measure_top, place_block, retreat_from_top, set_down
+from .stacking import HeldBlock, StackModel, leave_stack, look_at, measure_top, place_block, retreat_from_top, set_down
 from .static import StaticTarget, pick_static, spot_static
 from .turntable import TurntableModel
 
@@ -81,6 +81,11 @@ class State(str, enum.Enum):
     INTERCEPT = "INTERCEPT"
     PARK = "PARK"
     DONE = "DONE"
+
+
+#: States whose first motion is a large joint move away from wherever the hand is.
+LEAVES_STACK_AREA = frozenset({State.SPOT_STATIC, State.OBSERVE_TURNTABLE, State.INTERCEPT, State.PERIODIC_APPROACH,
+                               State.RECENTRE})
 
 
 @dataclass
@@ -169,6 +174,8 @@ class MatchFsm:
         while self.state != State.DONE and not self.stop.is_set():
             handler = self._handlers[self.state]
             try:
+                if self.state in LEAVES_STACK_AREA:
+                    leave_stack(self.motion, self.stack)  # never start a big joint move next to the stack
                 nxt, why = handler()
             except MotionFailed as exc:
                 if exc.why == "stopped" or self.stop.is_set():

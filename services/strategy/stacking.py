@@ -320,6 +320,30 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     return PlaceResult(True, "placed", True, surface_meas)
 
 
+def leave_stack(motion: Motion, stack: StackModel, radius: float = 0.13, above: float = 0.18) -> bool:
+    """If the hand is close to the stack (within ``radius`` m of its axis and lower than ``above``
+    m over its top), move it straight toward the base until it is ``radius`` away, at the same
+    height, so the next joint move cannot sweep through the stack. True if it moved."""
+    T = motion.tcp()
+    d = T[:2, 3] - stack.top_xy()
+    dist = float(np.linalg.norm(d))
+    if dist >= radius or float(T[2, 3]) > stack.top_z() + above or stack.count == 0:
+        return False
+    p = T[:2, 3]
+    to_base = -p / max(1e-9, float(np.linalg.norm(p)))
+    T_out = T.copy()
+    for step in (radius - dist + 0.02, 0.6 * (radius - dist + 0.02)):
+        T_out[:2, 3] = p + to_base * step
+        try:
+            motion.line(T_out, velocity_scale=0.6, max_speed=0.3, fallback_joint=False)
+            motion.node.counters.inc("left_stack")
+            return True
+        except MotionFailed:
+            continue
+    motion.node.counters.inc("leave_stack_failed")
+    return False
+
+
 def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float = 0.12) -> str:
     """Get the open fingers off a block just released on the stack without touching it, and the hand
     clear of the stack: up as far as the arm reaches (fingertips above the block top) or, if it
