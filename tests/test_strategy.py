@@ -1,7 +1,7 @@
 """The strategy service: pure parts (detection validation, camera correction, disk model, seeds),
 and short matches on the real stack (every service its own process, real physics and cameras).
 
-* ``test_short_match_...``: a static-policy match (seed 3, 70 sim s) with the first grasp aimed
+* ``test_short_match_...``: a static-policy match (seed 3, 100 sim s) with the first grasp aimed
   wrong on purpose (test hook): the strategy retries it from a fresh observation, stacks the four
   static blocks, and the referee's final score equals the score the test computes from truth.
   Strategy, perception and kinematics are separate processes with their own liveliness tokens.
@@ -138,7 +138,7 @@ def test_bench_seed_ranges_and_aggregate() -> None:
 # ----------------------------------------------------------------------------- on the real stack
 
 SEED = 3
-DURATION = 70.0
+DURATION = 100.0  # the 4th static block lands near 61 s sim; margin for a loaded machine (speed max)
 
 
 def _start(cell: str, with_referee: bool, faults: str = "") -> tuple[Stack, Node, Path]:
