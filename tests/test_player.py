@@ -344,7 +344,9 @@ def _replace_with_real_perception(bus: BusConfig, tmp_path: Path) -> None:
             dets: list[perception_pb2.BlockDetections] = []
             node.subscribe(key, perception_pb2.BlockDetections, lambda m: dets.append(m))
             time.sleep(0.3)
-            play(bus, out, "--rate", "1", "--clock", "--replace", "perception")
+            # half rate: the live instance keeps every frame even on a loaded 2-core machine (perception
+            # keeps only the latest image when it falls behind, by design)
+            play(bus, out, "--rate", "0.5", "--clock", "--replace", "perception")
             deadline = time.monotonic() + 5
             while len(dets) < len(recorded) and time.monotonic() < deadline:
                 time.sleep(0.1)
