@@ -38,11 +38,17 @@ def test_installed_names_are_namespaced() -> None:
 
 
 def test_every_verb_has_help() -> None:
-    for verb, (module, _) in VERBS.items():
-        try:
-            __import__(module)
-        except ModuleNotFoundError:
-            continue  # a verb of a service not built yet
+    for verb in VERBS:
         r = subprocess.run([sys.executable, "-m", "pickbus.cli.main", verb, "--help"], capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 0 and "usage: pickbus" in r.stdout, (verb, r.stderr[-500:])
+
+
+def test_every_bench_exists() -> None:
+    import importlib
+
+    from pickbus.cli.bench import BENCHES
+
+    for what, module in BENCHES.items():
+        mod = importlib.import_module(module)
+        assert callable(mod.run) and callable(mod.add_arguments), what

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
 HELP = "Run a benchmark; --json prints a JSON object as the last line of stdout."
 
@@ -32,6 +31,3 @@ def run(args: argparse.Namespace) -> int:
     sub = p.parse_args(args.rest)
     return int(mod.run(sub) or 0)
 
-
-if __name__ == "__main__":
-    sys.exit(0)
