@@ -37,6 +37,7 @@ services:
       PICKBUS_TEAMS: ${PICKBUS_TEAMS:-blue}
       PICKBUS_SEED: ${PICKBUS_SEED:-0}
       PICKBUS_SPEED: ${PICKBUS_SPEED:-1}
+      PICKBUS_PACE: ${PICKBUS_PACE:-none}
     command: ["pickbus", "sim"]
 
   kinematics:

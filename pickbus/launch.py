@@ -146,6 +146,14 @@ class Stack:
     def alive(self) -> dict[str, bool]:
         return {r.svc.name: r.popen.poll() is None for r in self.running}
 
+    def stop_one(self, name: str, timeout_s: float = 10.0) -> int | None:
+        """Stop one running service (SIGTERM, then kill); its exit code, None if it was not running."""
+        for r in list(self.running):
+            if r.svc.name == name:
+                self.running.remove(r)
+                return terminate(r.popen, timeout_s)
+        return None
+
     def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
         """Stop in reverse start order; returns each service's exit code (-9: had to be killed)."""
         codes = {r.svc.name: terminate(r.popen, timeout_s) for r in reversed(self.running)}

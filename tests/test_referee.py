@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -42,3 +44,64 @@ def test_blocks_not_resting_on_the_stack_do_not_count() -> None:
     ]
     names = {s.block_id for s in score_stack(blocks, GOAL, (0.25, 0.25), EDGE)}
     assert names == {"base", "tilted_on_base"}
+
+
+def test_referee_process_reports_a_toppled_stack_and_the_final_score(router: str) -> None:
+    """`pickbus referee` on the bus: a 3-block stack scores; when two blocks fall off it publishes a
+    "toppled" event and the score drops; at the match end the final score is flagged."""
+    import sys
+
+    from pickbus.bus import keys
+    from pickbus.bus.config import BusConfig
+    from pickbus.bus.node import Node
+    from pickbus.bus.transforms import pose_from_matrix, pose_from_pq
+    from pickbus.v1 import match_pb2, perception_pb2, sim_pb2
+    from tests.conftest import proc_env
+    from tests.procs import start_proc
+
+    bus = BusConfig(cell="reftopple", connect=(router,))
+    ref = start_proc("referee", [sys.executable, "-m", "pickbus.cli.main", "referee", "--duration", "6",
+                                 "--teams", "blue"], env=proc_env(bus))
+    try:
+        with Node("truth-source", bus) as node:
+            truth = node.publisher(keys.key("sim_truth", bus.cell), sim_pb2.SimTruth)
+            events = node.subscribe(keys.key("match_events", bus.cell), match_pb2.MatchEvent, queue_size=64)
+            scores = node.subscribe(keys.key("score", bus.cell), match_pb2.MatchScore, queue_size=64)
+            edge = EDGE
+
+            def world(t: float, fallen: bool) -> sim_pb2.SimTruth:
+                m = sim_pb2.SimTruth()
+                m.header.stamp_ns = int(t * 1e9)
+                f = m.fixtures.add(name="blue/goal", pose=pose_from_pq(GOAL, [1.0, 0.0, 0.0, 0.0]))
+                f.size.x = f.size.y = 0.25
+                for i in range(3):
+                    z = TOP + edge / 2 + i * edge
+                    if fallen and i > 0:  # two blocks on the floor beside the platform
+                        T = _T(GOAL[0] + 0.3 + 0.1 * i, GOAL[1], edge / 2, tilt=np.pi / 2)
+                    else:
+                        T = _T(GOAL[0], GOAL[1], z)
+                    m.blocks.add(block_id=f"static_blue_{i}", kind=perception_pb2.STATIC, team="blue",
+                                 pose=pose_from_matrix(T))
+                return m
+
+            deadline = time.monotonic() + 60.0
+            t = 0.0
+            seen: list[match_pb2.MatchEvent] = []
+            got: list[match_pb2.MatchScore] = []
+            while time.monotonic() < deadline and not any(s.final for s in got):
+                truth.put(world(t, fallen=t >= 3.0))
+                t += 0.1
+                time.sleep(0.02)
+                seen += events.drain()
+                got += scores.drain()
+            seen += events.drain()
+            kinds = [e.kind for e in seen]
+            assert kinds.count("stacked") == 3
+            assert "toppled" in kinds, kinds
+            before = [s.teams[0].score for s in got if s.match_time_s < 3.0 and s.teams]
+            final = [s for s in got if s.final]
+            assert before and max(before) == pytest.approx(10 * (25.4 + 76.2 + 127.0), rel=1e-3)
+            assert final and final[0].teams[0].score == pytest.approx(10 * 25.4, rel=1e-3)
+            assert final[0].teams[0].static_stacked == 1
+    finally:
+        assert ref.stop() == 0

@@ -7,6 +7,7 @@ truth is read from `sim/truth` here, which only tests and the referee may do.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import Iterator
 
@@ -295,5 +296,66 @@ def test_losing_the_lease_stops_the_arm(router: str) -> None:
             assert stopped.command_id == 0
             q_stop = np.asarray(js.wait_latest(2.0).position)
             assert 0.05 < q_stop[0] - q0[0] < 0.9, "the arm neither kept going nor jumped"
+    finally:
+        assert sim.stop() == 0
+
+
+def _sim_counters(node: Node, timeout_s: float = 10.0) -> dict[str, int]:
+    st = node.subscribe(keys.key("service_status", node.cell, service="sim"), common_pb2.ServiceStatus, queue_size=2)
+    return {x.name: x.value for x in st.recv(timeout_s=timeout_s).counters}
+
+
+def test_unwatched_camera_is_not_rendered_and_pacing_waits_for_perception(router: str) -> None:
+    """No subscriber on a camera: no frame is rendered (counted). With ``--pace perception`` a slow
+    consumer that answers every frame with detections gets every frame (sim time waits for it),
+    and when it stops answering the sim does not hang (timeouts, then it stops waiting)."""
+    from pickbus.v1 import perception_pb2
+
+    bus = BusConfig(cell="pacetest", connect=(router,))
+    sim = start_proc("sim-pace", [sys.executable, "-m", "pickbus.cli.main", "sim", "--speed", "max",
+                                  "--pace", "perception", "--pace-timeout", "0.2"], env=proc_env(bus))
+    try:
+        with Node("slow-perception", bus) as node:
+            clock = node.subscribe(keys.key("clock", bus.cell), common_pb2.Clock, queue_size=2)
+            clock.recv(timeout_s=60.0)
+            c0 = _sim_counters(node)
+            time.sleep(1.0)
+            assert _sim_counters(node).get("camera_unwatched", 0) > c0.get("camera_unwatched", 0), \
+                "frames nobody subscribes to are skipped and counted"
+            det = node.publisher(keys.key("detections", bus.cell, arm=ARM), perception_pb2.BlockDetections)
+            frames: list[int] = []
+            answer = [True]
+            done = threading.Event()
+            # like the perception service: a latest-wins queue of one, drained by a worker thread
+            images = node.subscribe(keys.key("camera_image", bus.cell, arm=ARM), camera_pb2.CameraImage,
+                                    queue_size=1)
+
+            def worker() -> None:
+                while not done.is_set():
+                    try:
+                        m = images.recv(timeout_s=0.5)
+                    except Exception:
+                        continue
+                    frames.append(int(m.header.stamp_ns))
+                    if answer[0]:
+                        time.sleep(0.15)  # a slow perception: < 7 frames/s of wall time
+                        det.put(perception_pb2.BlockDetections(header=common_pb2.Header(stamp_ns=m.header.stamp_ns)))
+
+            th = threading.Thread(target=worker, daemon=True)
+            th.start()
+            time.sleep(3.0)
+            paced = sorted(frames)
+            assert len(paced) >= 8
+            period_ns = 1e9 / WORLD.camera.rate_hz
+            gaps = np.diff(paced[2:]) / period_ns  # after the first detection pacing is on
+            assert np.all(gaps < 1.5), f"a frame was dropped while pacing: gaps {gaps.max():.1f} periods"
+            answer[0] = False  # perception stops answering: the sim must go on
+            n = len(frames)
+            time.sleep(3.0)
+            c = _sim_counters(node)
+            assert c.get("pace_timeouts", 0) >= 1
+            assert len(frames) > n + 20, "the sim kept running without perception's answers"
+            done.set()
+            th.join(timeout=5.0)
     finally:
         assert sim.stop() == 0

@@ -2,13 +2,15 @@
 
 Publishes, per arm (``pickbus/<cell>/robot/<arm>/...``): ``joint_state`` every physics step
 (500 Hz sim time at the default 2 ms step), ``gripper_state`` and ``motion_state`` at 50 Hz,
-``camera/image`` (800x448 RGB8 or JPEG, with intrinsics) at 30 Hz sim time, ``command_result``
+``camera/image`` (800x448 RGB8 or JPEG, with intrinsics) at 30 Hz sim time (a frame no subscriber
+matches is not rendered, counted ``camera_unwatched``), ``command_result``
 per command, ``status`` at 1 Hz. Per cell: ``clock`` (sim time, every 2nd step) and ground truth on
 ``sim/truth`` (10 Hz) for the referee and tests only. Accepts ``joint_target``,
 ``joint_trajectory``, ``stop``, ``gripper_command`` (see :mod:`pickbus.bridge.arm_channel`).
 
 Pacing: ``--speed 1`` real time, ``--speed 4`` four times faster, ``--speed max`` as fast as the
-machine goes. The published clock is what every service sleeps on.
+machine goes; ``--pace perception`` also holds sim time while perception is a frame behind
+(:mod:`.pacing`). The published clock is what every service sleeps on.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
+from pickbus.bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
 from pickbus.bridge.sim.physics import SimCell  # noqa: E402
 from pickbus.bridge.sim.robot import SimRobot  # noqa: E402
 from pickbus.bus import keys  # noqa: E402
@@ -54,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=int(env("PICKBUS_SEED", "0")), help="world seed (env PICKBUS_SEED)")
     parser.add_argument("--speed", type=_speed, default=_speed(env("PICKBUS_SPEED", "1")),
                         help="pacing: 1 = real time, 4 = 4x, max = as fast as possible (env PICKBUS_SPEED)")
+    parser.add_argument("--pace", default=env("PICKBUS_PACE", "none") or "none", choices=PACE_MODES,
+                        help="perception: hold sim time before a camera frame until the previous one's detections "
+                             "are out, so results do not depend on the machine's load (env PICKBUS_PACE)")
+    parser.add_argument("--pace-timeout", type=float, default=0.25, help="wall s to wait per frame when pacing")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
     parser.add_argument("--perturb", action="store_true", help="apply the hidden calibration perturbations")
     parser.add_argument("--no-camera", dest="camera", action="store_false", help="do not render arm cameras")
@@ -102,6 +109,7 @@ class SimBridge:
         self.pub_cam = {t: node.publisher(keys.key("camera_image", c, arm=t), camera_pb2.CameraImage)
                         for t in self.teams}
         self.cam_rate = args.camera_rate or world.camera.rate_hz
+        self.pacer = PerceptionPacer(node, self.teams, args.pace_timeout) if args.pace == "perception" else None
         self.rtf = 0.0
 
     def _camera_msg(self, team: str, rgb: np.ndarray, stamp_ns: int) -> camera_pb2.CameraImage:
@@ -200,7 +208,14 @@ class SimBridge:
                                                     sim_time_ns=stamp_ns, real_time_factor=self.rtf))
             if n_cam and step % n_cam == 0:
                 for t in self.teams:
-                    self.pub_cam[t].put(self._camera_msg(t, cell.render_camera(t), stamp_ns))
+                    if self.pub_cam[t].has_subscribers():  # nobody watching: do not spend a render
+                        if self.pacer is not None:
+                            self.pacer.before_frame(t, self.rt.stop)
+                        self.pub_cam[t].put(self._camera_msg(t, cell.render_camera(t), stamp_ns))
+                        if self.pacer is not None:
+                            self.pacer.frame_sent(t, stamp_ns)
+                    else:
+                        self.rt.node.counters.inc("camera_unwatched")
             if n_over and step % n_over == 0:
                 rgb = cell.render_overview()
                 h, w = rgb.shape[:2]
@@ -228,8 +243,11 @@ class SimBridge:
                 ahead = (cell.time - sim0) / args.speed - (time.monotonic() - wall0)
                 if ahead > 0.002:
                     time.sleep(ahead)
+        snap = self.rt.node.counters.snapshot()
         log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step,
-                                          wall=round(time.monotonic() - wall0, 3)))
+                                          wall=round(time.monotonic() - wall0, 3),
+                                          **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",
+                                                                         "camera_unwatched")}))
 
 
 def run(args: argparse.Namespace) -> int:

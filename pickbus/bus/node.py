@@ -18,7 +18,7 @@ import concurrent.futures
 import logging
 import threading
 import time
-from typing import Callable, Generic, Iterable, TypeVar
+from typing import Any, Callable, Generic, Iterable, TypeVar
 
 import zenoh
 from google.protobuf.message import Message
@@ -76,6 +76,15 @@ class Publisher(Generic[M]):
     @property
     def seq(self) -> int:
         return self._seq
+
+    def has_subscribers(self) -> bool:
+        """True if any subscriber on the bus matches this key (zenoh matching status).
+        Lets a producer skip work nobody consumes (the sim does not render an unwatched camera)."""
+        try:
+            st: Any = self._pub.matching_status  # a MatchingStatus at run time (the stub says bool)
+            return bool(getattr(st, "matching", st))
+        except Exception:  # a closing session: assume someone listens
+            return True
 
     def undeclare(self) -> None:
         self._pub.undeclare()

@@ -5,6 +5,11 @@ sim time at 0 until every player's liveliness token is up), kinematics, gripper,
 team perception-<team> and strategy-<team>; with ``--record`` the recorder too. Progress lines go to
 stderr; the last stdout line is one JSON object: score, static_stacked, dynamic_stacked,
 sim_time_s, wall_time_s, seed, strategy, team, and per-team details.
+
+Fast finish (default): once every strategy reports phase DONE (parked: nothing left it can do),
+the perception services are stopped; the sim then renders no camera nobody watches and plays the
+rest of the match (physics, referee) several times faster. The score is the same: it is still
+counted at the end of the full match, from the same physics.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.launch import Stack, load_graph
-from pickbus.v1 import camera_pb2, match_pb2
+from pickbus.v1 import camera_pb2, common_pb2, match_pb2
 
 HELP = "Play one match (router, sim, kinematics, gripper, perception, strategy, referee) and print a JSON result."
 
@@ -41,12 +46,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--teams", default=None, help="teams on the bus: blue, red or red,blue (default: --team)")
     parser.add_argument("--speed", default="max", help="sim pacing: 1, 4, max")
     parser.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds")
+    parser.add_argument("--pace", default="perception", choices=("none", "perception"),
+                        help="sim waits for perception's detections of each frame (default %(default)s: a score "
+                             "that does not depend on the machine's load)")
     parser.add_argument("--perturb", action="store_true", help="hidden calibration perturbations")
     parser.add_argument("--record", default=None, metavar="FILE.mcap", help="record the session")
     parser.add_argument("--video", default=None, metavar="FILE.mp4", help="MP4 from the fixed overview camera")
     parser.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second")
     parser.add_argument("--logs", default=None, help="folder for the service logs (default: a temp folder)")
     parser.add_argument("--wall-timeout", type=float, default=0.0, help="give up after this many wall s (0 = auto)")
+    parser.add_argument("--no-fast-finish", dest="fast_finish", action="store_false",
+                        help="keep perception running after every strategy is DONE (by default it is stopped "
+                             "then, so the sim plays the rest of the match without rendering unwatched cameras)")
     parser.add_argument("--json", action="store_true", help="(the JSON line is always printed last)")
 
 
@@ -67,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     common = {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": ",".join(teams), "PICKBUS_DURATION": str(args.duration),
               "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy}
     env: dict[str, dict[str, str]] = {n: dict(common) for n in names + ["recorder"]}
-    env["sim"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_WAIT_FOR": ",".join(players),
+    env["sim"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_PACE": args.pace, "PICKBUS_WAIT_FOR": ",".join(players),
                        "PICKBUS_LEASE": "strategy-{arm}",  # a strategy that dies stops its arm
                        "PICKBUS_SIM_DURATION": str(args.duration + 3.0)})
     for t in teams:
@@ -108,6 +119,16 @@ def run(args: argparse.Namespace) -> int:
                         writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
                 node.subscribe(keys.key("overview_image", cell), camera_pb2.CameraImage, on_frame)
+            phases: dict[str, str] = {}
+
+            def on_status(m: common_pb2.ServiceStatus) -> None:
+                phases[m.service] = m.phase
+
+            for t in teams:
+                node.subscribe(keys.key("service_status", cell, service=f"strategy-{t}"), common_pb2.ServiceStatus,
+                               on_status)
+            finished_at: float | None = None
+            early_codes: dict[str, int] = {}
             limit = args.wall_timeout or (300.0 + args.duration * 30.0)
             live: list[str] = []
             last_print = -10.0
@@ -123,6 +144,13 @@ def run(args: argparse.Namespace) -> int:
                     continue
                 if not live and s.match_time_s > 0:
                     live = node.live_services()
+                if (args.fast_finish and finished_at is None
+                        and all(phases.get(f"strategy-{t}") == "DONE" for t in teams)):
+                    finished_at = s.match_time_s
+                    _progress(f"t={s.match_time_s:5.1f}s  every strategy is DONE: perception stopped, "
+                              f"the sim plays the rest of the match without cameras")
+                    for t in teams:
+                        early_codes[f"perception-{t}"] = stack.stop_one(f"perception-{t}") or 0
                 if s.final:
                     final = s
                     break
@@ -132,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
                                      for ts in s.teams)
                     _progress(f"t={s.match_time_s:5.1f}s  {parts}  wall={time.monotonic() - t_wall:.0f}s")
             evs = events.drain()
-        codes = stack.stop()
+        codes = {**stack.stop(), **early_codes}
     if writer is not None:
         writer.release()
     wall = time.monotonic() - t_wall
@@ -149,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
     result = {"score": me["score"], "static_stacked": me["static_stacked"], "dynamic_stacked": me["dynamic_stacked"],
               "toppled": me["toppled"], "sim_time_s": round(final.match_time_s, 3), "wall_time_s": round(wall, 1),
               "seed": args.seed, "strategy": args.strategy, "team": args.team, "perturbed": args.perturb,
-              "teams": per_team, "services": live, "exit_codes": codes, "logs": str(logs),
+              "teams": per_team, "services": live, "strategies_done_at_s": finished_at, "exit_codes": codes, "logs": str(logs),
               "events": [{"team": e.team, "kind": e.kind, "block": e.block_id, "t": round(e.header.stamp_ns * 1e-9, 2)}
                          for e in evs]}
     if args.record:

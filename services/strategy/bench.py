@@ -4,7 +4,8 @@ For every strategy in ``--strategies`` and every seed in ``--seeds`` (ranges lik
 one match (``--duration`` sim s, blue alone); with ``--perturb`` the same again with the hidden
 calibration perturbation; with ``--two-team-seeds`` red periodic vs blue predictive on one bus.
 Per run it reads the match's JSON result and the strategy's final ``strategy summary`` log record
-(failed grasps, time to the 4th static block).
+(failed grasps, time to the 4th static block), and saves both as ``<logs>/<run>.result.json``;
+``--resume --logs DIR`` reuses those, so an interrupted bench continues where it stopped.
 
 Human lines go to stdout as runs finish; with ``--json`` the LAST stdout line is one object::
 
@@ -67,6 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="match length, sim s (default 240; env PICKBUS_DURATION)")
     parser.add_argument("--speed", default="max")
     parser.add_argument("--logs", default=None, help="keep every run's service logs under this folder")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the results already saved under --logs (<run>.result.json) instead of replaying")
     parser.add_argument("--match-timeout", type=float, default=900.0, help="wall s per match before it is killed")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
 
@@ -94,6 +97,15 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
            logs_root: Path) -> dict[str, Any]:
     tag = f"{'2team' if two_team else strategy}{'-perturb' if perturb else ''}-seed{seed}"
     logs = logs_root / tag
+    saved = logs_root / f"{tag}.result.json"
+    if args.resume and saved.exists():
+        try:
+            kept: dict[str, Any] = json.loads(saved.read_text())
+            if "score" in kept:
+                kept["resumed"] = True
+                return kept
+        except (OSError, json.JSONDecodeError):
+            pass
     cmd = [sys.executable, "-m", "pickbus.cli.main", "match", "--seed", str(seed), "--team", "blue",
            "--strategy", strategy, "--duration", str(args.duration), "--speed", args.speed,
            "--logs", str(logs), "--json", "--wall-timeout", str(args.match_timeout - 30)]
@@ -123,6 +135,10 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
         res.setdefault("strategy_summary", {})[team] = {
             k: s.get(k) for k in ("policy", "static_placed", "dynamic_placed", "grasp_failures", "grasp_retries",
                                   "t_fourth_static_s", "place_failures", "recoveries", "calibration")}
+    try:
+        saved.write_text(json.dumps(res))
+    except OSError:
+        pass
     return res
 
 
@@ -192,6 +208,8 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in strategies + pstrategies if s not in POLICIES]
     if bad:
         raise SystemExit(f"unknown strategy {bad}; valid: {', '.join(POLICIES)}")
+    if args.resume and not args.logs:
+        raise SystemExit("--resume needs --logs DIR (where the earlier runs saved their results)")
     logs_root = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-bench-match-"))
     logs_root.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
