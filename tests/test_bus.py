@@ -114,7 +114,12 @@ def test_bus_clock_follows_sim_time(bus: BusConfig) -> None:
         # sleeping 1 s of bus time ends only when sim time advances, however fast
         import threading
         done = threading.Event()
-        threading.Thread(target=lambda: (svc.clock.sleep(1.0), done.set()), daemon=True).start()
+
+        def sleep_then_set() -> None:
+            svc.clock.sleep(1.0)
+            done.set()
+
+        threading.Thread(target=sleep_then_set, daemon=True).start()
         time.sleep(0.2)
         assert not done.is_set()
         for t in range(5_100_000_000, 6_200_000_000, 100_000_000):

@@ -19,4 +19,6 @@ def test_scripted_demo_picks_a_block_and_writes_pngs(tmp_path: Path) -> None:
     for name in ("camera.png", "overview.png"):
         img = cv2.imread(str(tmp_path / name))
         assert img is not None and img.std() > 5, f"{name} missing or blank"
-    assert (tmp_path / "camera.png").exists() and cv2.imread(str(tmp_path / "camera.png")).shape == (448, 800, 3)
+    assert (tmp_path / "camera.png").exists()
+    camera = cv2.imread(str(tmp_path / "camera.png"))
+    assert camera is not None and camera.shape == (448, 800, 3)

@@ -22,6 +22,7 @@ def _tiny_service_main(argv: list[str]) -> int:
     gives one BlockDetections on ``pickbus/<cell>/<service>/<arm>/detections``, computed from the
     pixels only (so the replayed images must reproduce it exactly)."""
     import argparse
+    import functools
 
     import numpy as np
 
@@ -54,7 +55,7 @@ def _tiny_service_main(argv: list[str]) -> int:
 
         for arm in ("red", "blue"):
             node.subscribe(f"pickbus/{node.cell}/robot/{arm}/camera/image", camera_pb2.CameraImage,
-                           lambda m, arm=arm: handle(m, arm))
+                           functools.partial(handle, arm=arm))
         print("ready", flush=True)
         stop.wait()
     return 0
@@ -71,6 +72,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import zenoh  # noqa: E402
+from google.protobuf.message import Message  # noqa: E402
 
 from pickbus.bus.config import BusConfig  # noqa: E402
 from pickbus.bus.node import Node  # noqa: E402
@@ -109,16 +111,16 @@ def make_recording(path: Path, *, cell: str = "rec", seconds: float = 2.0, js_hz
     with McapWriter(path) as w:
         w.add_metadata("pickbus", {"cell": cell, "software_version": "test"})
         cids: dict[str, int] = {}
-        for rel, t in types.items():
+        for rel, type_name in types.items():
             key = f"pickbus/{cell}/{rel}"
-            meta = {"zenoh_encoding": f"application/protobuf;{t}", "derived": "false",
+            meta = {"zenoh_encoding": f"application/protobuf;{type_name}", "derived": "false",
                     "service": rel.split("/")[0], "latched": "true" if rel.endswith("intrinsics") else "false"}
-            cids[rel] = w.register_channel(key, "protobuf", w.schema_for(t), meta)
+            cids[rel] = w.register_channel(key, "protobuf", w.schema_for(type_name), meta)
         # a derived channel: never replayed
         fg = w.register_channel("foxglove/log", "protobuf", w.schema_for("foxglove.Log"), {"derived": "true"})
         w.add_message(fg, T0, T0, 0, b"")
         for t, rel, seq in events:
-            msg: object
+            msg: Message
             if rel == "robot/red/joint_state":
                 msg = robot_pb2.JointState(position=[seq * 1e-3] * 7)
             elif rel == "robot/red/camera/image":
@@ -132,8 +134,8 @@ def make_recording(path: Path, *, cell: str = "rec", seconds: float = 2.0, js_hz
             else:
                 msg = camera_pb2.CameraIntrinsics(width=64, height=48, fx=50.0, fy=50.0, cx=32.0, cy=24.0)
             if hasattr(msg, "header"):
-                msg.header.seq, msg.header.stamp_ns = seq, t  # type: ignore[attr-defined]
-            w.add_message(cids[rel], t, t, seq if hasattr(msg, "header") else 0, msg.SerializeToString())  # type: ignore[attr-defined]
+                msg.header.seq, msg.header.stamp_ns = seq, t
+            w.add_message(cids[rel], t, t, seq if hasattr(msg, "header") else 0, msg.SerializeToString())
             out[(rel, seq)] = t
     return out
 

@@ -61,7 +61,7 @@ def run_cli(*argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess[st
 
 def _traffic(bus: BusConfig, seconds: float, **kw: object) -> dict[str, int]:
     with Node("simtraffic", bus, clock=False) as node:
-        t = SimTraffic(node, **kw)  # type: ignore[arg-type]
+        t = SimTraffic(node, **kw)
         time.sleep(0.3)
         counts = t.run(seconds)
         time.sleep(0.3)
@@ -251,10 +251,10 @@ def test_log_time_follows_the_sim_clock(bus: BusConfig, tmp_path: Path) -> None:
         meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
         assert meta["pickbus"]["time_source"] == "sim" and meta["pickbus"]["first_sim_ns"] == "5000000000"
         times = []
-        for _s, ch, m in r.iter_messages(topics=[f"pickbus/{bus.cell}/robot/red/joint_state"]):
-            if m.sequence > 5:
-                assert abs(m.log_time - m.publish_time) < 200_000_000  # received within ~a tick
-            times.append(m.log_time)
+        for _s, ch, rec_msg in r.iter_messages(topics=[f"pickbus/{bus.cell}/robot/red/joint_state"]):
+            if rec_msg.sequence > 5:
+                assert abs(rec_msg.log_time - rec_msg.publish_time) < 200_000_000  # received within ~a tick
+            times.append(rec_msg.log_time)
     assert len(times) == 205
     assert times[:5] == [5_000_000_000] * 5                       # held, then stamped with the first tick
     assert times == sorted(times) and 5e9 <= times[-1] < 1e11     # sim time, not wall time
@@ -415,6 +415,7 @@ def test_foxglove_converters() -> None:
     jpg = fg.image_message(img, "jpeg")
     assert jpg is not None and jpg.format == "jpeg" and jpg.timestamp.seconds == 2 and jpg.frame_id == "red/camera_optical"
     dec = cv2.imdecode(np.frombuffer(jpg.data, np.uint8), cv2.IMREAD_COLOR)
+    assert dec is not None
     rgb = np.frombuffer(frames[0], np.uint8).reshape(96, 160, 3)
     assert dec.shape == (96, 160, 3) and np.abs(dec[..., ::-1].astype(int) - rgb).mean() < 8
     raw = fg.image_message(img, "raw")

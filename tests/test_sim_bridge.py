@@ -76,7 +76,7 @@ class Client:
         self.ms.wait_latest(timeout_s, lambda m: m.command_id == cid and m.phase == R.MotionState.ARRIVED)
         return self.js.wait_latest(5.0)
 
-    def gripper(self, mode: int, width: float, force: float = 40.0) -> R.GripperState:
+    def gripper(self, mode: R.GripperCommand.Mode.ValueType, width: float, force: float = 40.0) -> R.GripperState:
         self.next_id += 1
         cid = self.next_id
         self.pub_grip.put(R.GripperCommand(command_id=cid, mode=mode, width=width, speed=0.1, force=force,
@@ -189,16 +189,16 @@ def test_bad_input_is_refused_and_counted(client: Client) -> None:
     node.session.put(k_target, b"\x08\xff\xff garbage", encoding=encoding_for(R.JointTarget))
     node.session.put(k_target, R.GripperCommand(width=0.01).SerializeToString(), encoding=encoding_for(R.GripperCommand))
     node.session.put(k_grip, b"not protobuf at all")
-    cases = {
+    target_cases = {
         "nan": (R.JointTarget(command_id=1, position=[float("nan")] + [0.0] * 6), R.NOT_FINITE),
         "limit": (R.JointTarget(command_id=2, position=list(UPPER + 0.5)), R.POSITION_LIMIT),
         "dof": (R.JointTarget(command_id=3, position=[0.0] * 5), R.WRONG_DOF),
-        "grip": (R.GripperCommand(command_id=4, mode=1, width=0.5, speed=0.1), R.GRIPPER_RANGE),
     }
-    client.pub_target.put(cases["nan"][0])
-    client.pub_target.put(cases["limit"][0])
-    client.pub_target.put(cases["dof"][0])
-    client.pub_grip.put(cases["grip"][0])
+    grip_case = (R.GripperCommand(command_id=4, mode=R.GripperCommand.MOVE, width=0.5, speed=0.1), R.GRIPPER_RANGE)
+    client.pub_target.put(target_cases["nan"][0])
+    client.pub_target.put(target_cases["limit"][0])
+    client.pub_target.put(target_cases["dof"][0])
+    client.pub_grip.put(grip_case[0])
     q = client.q()
     fast = R.JointTrajectory(command_id=5)
     fast.points.add(position=list(q), time_from_start_s=0.0)
