@@ -35,7 +35,7 @@ from pickbus.services.kinematics.poses import top_down_pose
 from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import WorldConfig
 
-__all__ = ["Motion", "MotionFailed", "GuardResult", "F64"]
+__all__ = ["Motion", "MotionFailed", "GuardResult", "F64", "lag_threshold", "LAG_MARGIN_M", "LAG_TIME_S"]
 
 
 def _rot_error(R: F64, R_goal: F64) -> F64:
@@ -57,6 +57,16 @@ def _axis_angle(axis: F64, angle: float) -> F64:
 F64 = npt.NDArray[np.float64]
 _log = logging.getLogger("pickbus.strategy.motion")
 
+#: A guarded move's lag threshold: LAG_MARGIN_M + LAG_TIME_S x speed (the sim's tracking lag of a
+#: free vertical move was 2.6-3.1 mm at 0.03 m/s, i.e. ~0.09 s x speed, plus a margin).
+LAG_MARGIN_M = 0.0025
+LAG_TIME_S = 0.095
+
+
+def lag_threshold(max_speed: float) -> float:
+    """Lag (m) past which a guarded move at ``max_speed`` m/s is taken as blocked."""
+    return LAG_MARGIN_M + LAG_TIME_S * float(max_speed)
+
 
 class MotionFailed(PickbusError):
     """A motion could not be planned, was refused, or did not arrive (``why`` says which)."""
@@ -75,6 +85,8 @@ class GuardResult:
     T_tcp: F64
     dF_z: float
     t_s: float
+    lag_m: float = 0.0  #: how far the measured TCP stayed above the tracked reference (m) when it stopped
+    by: str = ""        #: what stopped it: "force" | "lag" | "" (no contact)
 
 
 class Motion:
@@ -282,24 +294,46 @@ class Motion:
         except PickbusError as exc:
             _log.info("stop failed", extra=kv(error=str(exc)))
 
+    def tcp_lag(self) -> float:
+        """How far (m, base z) the measured TCP is above the TCP of the reference the controller
+        tracks; grows when a descent is blocked. 0 if unknown."""
+        m = self._js.latest()
+        if m is None or len(m.position) != 7 or len(m.position_cmd) != 7:
+            return 0.0
+        z = float(fk_tcp(np.asarray(m.position, float), self.model)[2, 3])
+        z_ref = float(fk_tcp(np.asarray(m.position_cmd, float), self.model)[2, 3])
+        return z - z_ref if math.isfinite(z - z_ref) else 0.0
+
     def guarded_line(self, T_goal: npt.ArrayLike, *, max_speed: float = 0.03, threshold_n: float = 3.0,
-                     timeout_s: float = 15.0) -> GuardResult:
-        """Straight line toward ``T_goal`` at <= ``max_speed`` m/s that stops when the vertical TCP
-        force changes by more than ``threshold_n`` from its value before the move."""
+                     lag_m: float = 0.0, timeout_s: float = 15.0) -> GuardResult:
+        """Straight line toward ``T_goal`` at <= ``max_speed`` m/s that stops on contact: the vertical
+        TCP force changes by more than ``threshold_n`` N from its value before the move, or the measured
+        TCP stays more than ``lag_m`` m above the tracked reference (blocked; this still works near
+        the edge of the workspace, where the force estimate from joint torques loses the vertical).
+        ``lag_m`` 0 turns the lag check off; :func:`lag_threshold` gives one for a speed."""
         self._check_stop()
         f0 = self.mean_force(0.05)
+        lag0 = self.tcp_lag()
         times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
         cid = self.follow(times, qs, wait=False)
         t_end = self.node.clock.now() + min(timeout_s, float(times[-1]) + 3.0)
         wall_end = time.monotonic() + timeout_s * 20 + 10
-        contact, dfz = False, 0.0
+        contact, dfz, lag, by = False, 0.0, 0.0, ""
+        lag_max = 0.0
         while True:
             f = self.tcp_force()
             if f is not None:
                 dfz = float(f[2] - f0[2])
                 if abs(dfz) > threshold_n:
-                    contact = True
+                    contact, by = True, "force"
                     break
+            lag = self.tcp_lag() - lag0
+            if lag_m > 0 and lag > lag_m:
+                lag_max = lag
+                contact, by = True, "lag"
+                self.node.counters.inc("guard_stop_lag")
+                break
+            lag_max = max(lag_max, lag)
             ms = self._ms.latest()  # motion state of the line: arrived?
             if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
                 break
@@ -310,7 +344,9 @@ class Motion:
         if contact:
             self.halt()
         T = self.tcp()
-        return GuardResult(contact, T, dfz, t_c)
+        _log.debug("guarded line", extra=kv(contact=contact, by=by, dF_z=round(dfz, 2), lag_mm=round(lag * 1e3, 2),
+                                            lag_max_mm=round(lag_max * 1e3, 2), max_speed=max_speed))
+        return GuardResult(contact, T, dfz, t_c, lag_max, by)
 
     def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0,
                wait: bool = False) -> int:

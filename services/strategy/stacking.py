@@ -30,7 +30,7 @@ from pickbus.services.perception.blocks import grasp_yaw
 
 from .calibration import CameraCorrection
 from .geometry import F64, TeamGeometry, hand_pose
-from .motion import Motion, MotionFailed
+from .motion import Motion, MotionFailed, lag_threshold
 from .observe import BlockView, Perceiver
 
 __all__ = ["HeldBlock", "PlacedBlock", "StackModel", "PlaceResult", "place_block", "recentre", "wrap90", "measure_top",
@@ -285,12 +285,16 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     else:
         motion.node.counters.inc("place_unreachable")
         return PlaceResult(False, "unreachable", False, surface)
-    g = motion.guarded_line(at(z_contact - 0.015), max_speed=guard_speed)
+    # on a tall stack the arm is near the edge of its workspace, where the force estimate loses the
+    # vertical: stop on tracking lag too (a 10th block was pressed down with 77 N before the force showed)
+    g = motion.guarded_line(at(z_contact - 0.015), max_speed=guard_speed, lag_m=lag_threshold(guard_speed))
     if not g.contact:
         # lower than expected: the stack is shorter (a fall?) - keep going down to the platform
         motion.node.counters.inc("place_no_contact")
         floor = z_contact - (surface - stack.goal_top_z) - 0.015
-        g = motion.guarded_line(at(floor), max_speed=0.08)
+        # as slowly as the first: pressing a block into a stack that is there after all topples it
+        v = guard_speed if surface > TALL_STACK_Z else 0.08
+        g = motion.guarded_line(at(floor), max_speed=v, lag_m=lag_threshold(v))
         if not g.contact:
             return PlaceResult(False, "no_contact", False, surface)
     z_tcp = float(g.T_tcp[2, 3])
@@ -315,7 +319,8 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     stack.blocks.append(PlacedBlock(held.name, held.kind, block_xy, surface_meas + e, wrap90(yaw)))
     motion.node.counters.inc("placed")
     _log.info("block placed", extra=kv(block=held.name, n=stack.count, surface=round(surface_meas, 4),
-                                        contact_dFz=round(g.dF_z, 2), x=round(float(block_xy[0]), 4),
+                                        contact_dFz=round(g.dF_z, 2), contact_by=g.by,
+                                        lag_mm=round(g.lag_m * 1e3, 2), x=round(float(block_xy[0]), 4),
                                         y=round(float(block_xy[1]), 4)))
     return PlaceResult(True, "placed", True, surface_meas)
 

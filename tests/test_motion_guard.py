@@ -1,0 +1,63 @@
+"""Guarded moves of the strategy's Motion against the real sim: a blocked descent stops.
+
+The sim runs as its own process; :class:`Motion` (local IK, the bridge's trajectory channel, joint
+state with external torques and the tracked reference) is driven from this one. Near the edge of
+the workspace the force estimated from joint torques can miss a contact (a tall stack was pressed
+with 77 N), so a guarded move also stops when the TCP lags its reference: this test switches the
+force check off and expects the lag check alone to stop a descent onto the goal platform, and no
+false stop in free air.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.services.kinematics.poses import top_down_pose
+from pickbus.services.strategy.geometry import TeamGeometry
+from pickbus.services.strategy.motion import Motion, lag_threshold
+from pickbus.world.config import load_world
+from tests.conftest import proc_env
+from tests.procs import start_proc
+
+WORLD = load_world()
+TEAM = "blue"
+NO_FORCE = 1e9  # N: a threshold no contact reaches, so only the lag check can stop the move
+
+
+@pytest.fixture(scope="module")
+def motion(router: str) -> Iterator[Motion]:
+    bus = BusConfig(cell="guardtest", connect=(router,))
+    sim = start_proc("sim-guard", [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--speed", "2",
+                                   "--teams", TEAM], env=proc_env(bus))
+    node = Node("guard-test", bus)
+    try:
+        m = Motion(node, TEAM, WORLD, stop=threading.Event())
+        m.q()  # joint state is live
+        yield m
+    finally:
+        node.close()
+        assert sim.stop() == 0
+
+
+def test_a_blocked_descent_stops_on_tracking_lag(motion: Motion) -> None:
+    geo = TeamGeometry.from_world(WORLD, TEAM)
+    x, y, top = (float(v) for v in geo.goal_xyz)
+    motion.pose(top_down_pose(x, y, top + 0.10, 0.0))
+    # free air: 4 cm down at guard speed, no false stop
+    free = motion.guarded_line(top_down_pose(x, y, top + 0.06, 0.0), max_speed=0.03, threshold_n=NO_FORCE,
+                               lag_m=lag_threshold(0.03))
+    assert not free.contact, f"stopped in free air (lag {free.lag_m * 1e3:.1f} mm)"
+    # onto the platform and 3 cm into it: the fingertips are blocked at the surface
+    g = motion.guarded_line(top_down_pose(x, y, top - 0.03, 0.0), max_speed=0.03, threshold_n=NO_FORCE,
+                            lag_m=lag_threshold(0.03))
+    assert g.contact and g.by == "lag"
+    z = float(g.T_tcp[2, 3])
+    assert top - 0.008 < z < top + 0.02, f"stopped at {z - top:+.4f} m from the platform top"
+    assert np.all(np.isfinite(motion.q()))
