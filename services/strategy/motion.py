@@ -78,8 +78,8 @@ class MotionFailed(PickbusError):
 
 @dataclass(frozen=True)
 class GuardResult:
-    """Outcome of a guarded move: ``contact`` (stopped on a force), TCP pose where it stopped, the
-    force change that stopped it (N, base z), and the bus time of the contact."""
+    """Outcome of a guarded move: ``contact`` (stopped on a force or on tracking lag), TCP pose where
+    it stopped, the force change at the stop (N, base z), and the bus time of the contact."""
 
     contact: bool
     T_tcp: F64

@@ -294,7 +294,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         floor = z_contact - (surface - stack.goal_top_z) - 0.015
         # as slowly as the first: pressing a block into a stack that is there after all topples it
         v = guard_speed if surface > TALL_STACK_Z else 0.08
-        g = motion.guarded_line(at(floor), max_speed=v, lag_m=lag_threshold(v))
+        g = motion.guarded_line(at(floor), max_speed=v, lag_m=lag_threshold(v) if surface > TALL_STACK_Z else 0.0)
         if not g.contact:
             return PlaceResult(False, "no_contact", False, surface)
     z_tcp = float(g.T_tcp[2, 3])
