@@ -355,7 +355,9 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
     cannot lift, out along the finger-pad faces (TCP x, which slides past the block); then always a
     horizontal move of ``clear`` m toward the base before anything else moves. ("up" | "out")."""
     how = "out"
-    for dz in (0.04, 0.03, 0.022):
+    # as high as the arm reaches first: a tilted hand's lower fingertip needs more than 4 cm to clear
+    # the block's top before the move toward the base (a 10-high stack was dragged over at 4 cm)
+    for dz in (0.07, 0.055, 0.04, 0.03, 0.022):
         T_up = T_release.copy()
         T_up[2, 3] += dz
         try:
