@@ -17,7 +17,7 @@ import math
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Iterator
 
 import numpy as np
 import pytest
@@ -156,13 +156,6 @@ def _start(cell: str, with_referee: bool, faults: str = "") -> tuple[Stack, Node
     return st, node, logs
 
 
-def _matching(publisher: Any) -> bool:
-    """Whether any subscriber on the bus matches the publisher (zenoh returns a MatchingStatus at
-    run time although its stub says bool)."""
-    st = publisher.matching_status
-    return bool(getattr(st, "matching", st))
-
-
 def _counters(msg: common_pb2.ServiceStatus) -> dict[str, int]:
     return {c.name: c.value for c in msg.counters}
 
@@ -247,22 +240,22 @@ def test_strategy_never_subscribes_to_truth() -> None:
     st, node, logs = _start(cell, with_referee=False)
     try:
         assert node.clock.wait_for_sim(120.0), (logs / "sim.log").read_text()[-2000:]
-        probe = node.session.declare_publisher(keys.key("sim_truth", cell))
+        probe = node.publisher(keys.key("sim_truth", cell), sim_pb2.SimTruth)  # never puts: only asks who matches
         status = node.subscribe(keys.key("service_status", cell, service="strategy-blue"), common_pb2.ServiceStatus,
                                 queue_size=1)
         # the probe itself is seen by a subscriber of our own: the check works
         canary = node.session.declare_subscriber(keys.key("sim_truth", cell), lambda s: None)
         t_end = time.monotonic() + 10.0
-        while not _matching(probe) and time.monotonic() < t_end:
+        while not probe.has_subscribers() and time.monotonic() < t_end:
             time.sleep(0.1)
-        assert _matching(probe), "matching status does not work across the router"
+        assert probe.has_subscribers(), "matching status does not work across the router"
         canary.undeclare()
         time.sleep(1.0)
         seen = 0
         t_end = time.monotonic() + 60.0
         placed = 0
         while time.monotonic() < t_end and node.clock.now() < 35.0:
-            if _matching(probe):
+            if probe.has_subscribers():
                 seen += 1
             s = status.latest()
             if s is not None:

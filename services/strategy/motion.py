@@ -85,7 +85,7 @@ class GuardResult:
     T_tcp: F64
     dF_z: float
     t_s: float
-    lag_m: float = 0.0  #: how far the measured TCP stayed above the tracked reference (m) when it stopped
+    lag_m: float = 0.0  #: largest lag of the TCP behind its reference during the move (m; 0 if not checked)
     by: str = ""        #: what stopped it: "force" | "lag" | "" (no contact)
 
 
@@ -300,9 +300,9 @@ class Motion:
         m = self._js.latest()
         if m is None or len(m.position) != 7 or len(m.position_cmd) != 7:
             return 0.0
-        z = float(fk_tcp(np.asarray(m.position, float), self.model)[2, 3])
-        z_ref = float(fk_tcp(np.asarray(m.position_cmd, float), self.model)[2, 3])
-        return z - z_ref if math.isfinite(z - z_ref) else 0.0
+        T = fk_tcp(np.array([m.position, m.position_cmd], float), self.model)  # (2, 4, 4): measured, reference
+        lag = float(T[0, 2, 3] - T[1, 2, 3])
+        return lag if math.isfinite(lag) else 0.0
 
     def guarded_line(self, T_goal: npt.ArrayLike, *, max_speed: float = 0.03, threshold_n: float = 3.0,
                      lag_m: float = 0.0, timeout_s: float = 15.0) -> GuardResult:
@@ -313,7 +313,7 @@ class Motion:
         ``lag_m`` 0 turns the lag check off; :func:`lag_threshold` gives one for a speed."""
         self._check_stop()
         f0 = self.mean_force(0.05)
-        lag0 = self.tcp_lag()
+        lag0 = self.tcp_lag() if lag_m > 0 else 0.0
         times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
         cid = self.follow(times, qs, wait=False)
         t_end = self.node.clock.now() + min(timeout_s, float(times[-1]) + 3.0)
@@ -327,13 +327,13 @@ class Motion:
                 if abs(dfz) > threshold_n:
                     contact, by = True, "force"
                     break
-            lag = self.tcp_lag() - lag0
-            if lag_m > 0 and lag > lag_m:
-                lag_max = lag
-                contact, by = True, "lag"
-                self.node.counters.inc("guard_stop_lag")
-                break
-            lag_max = max(lag_max, lag)
+            if lag_m > 0:  # two FKs per poll: only when the lag check is on
+                lag = self.tcp_lag() - lag0
+                lag_max = max(lag_max, lag)
+                if lag > lag_m:
+                    contact, by = True, "lag"
+                    self.node.counters.inc("guard_stop_lag")
+                    break
             ms = self._ms.latest()  # motion state of the line: arrived?
             if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
                 break

@@ -216,12 +216,13 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     target = stack.target_xy()
     surface = stack.top_z()
     T_now = motion.tcp()
+    tall = surface > TALL_STACK_Z
     tilt = held.tilt
     if tilt:  # a tilted hand: the finger axis must point away from the base for the lean to help
         out = math.atan2(float(target[1]), float(target[0]))
         yaws = [out, out + math.pi / 2, out - math.pi / 2]
     else:
-        yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw(), target, surface > TALL_STACK_Z)
+        yaws = _place_yaw_candidates(tcp_yaw(T_now), stack.top_yaw(), target, tall)
     o = held.offset_tcp
     if clearance is None:  # a measured stack and a known in-hand height need less margin
         clearance = 0.015 if (stack.goal_measured and held.z_known) else 0.03
@@ -268,7 +269,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         q_hover: F64 | None = motion.solve(T_hover, q_pre)
     except MotionFailed:
         q_hover = None
-    if surface > TALL_STACK_Z:
+    if tall:
         # a tall stack: come in from a waypoint nearer the base, already above the stack top
         z_t = z_pre + (hover if q_hover is not None else 0.0)
         motion.pose(at(z_t, -SIDE_OFFSET), seed=q_pre)
@@ -293,8 +294,8 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         motion.node.counters.inc("place_no_contact")
         floor = z_contact - (surface - stack.goal_top_z) - 0.015
         # as slowly as the first: pressing a block into a stack that is there after all topples it
-        v = guard_speed if surface > TALL_STACK_Z else 0.08
-        g = motion.guarded_line(at(floor), max_speed=v, lag_m=lag_threshold(v) if surface > TALL_STACK_Z else 0.0)
+        v = guard_speed if tall else 0.08
+        g = motion.guarded_line(at(floor), max_speed=v, lag_m=lag_threshold(v) if tall else 0.0)
         if not g.contact:
             return PlaceResult(False, "no_contact", False, surface)
     z_tcp = float(g.T_tcp[2, 3])
@@ -325,6 +326,11 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     return PlaceResult(True, "placed", True, surface_meas)
 
 
+def _toward_base(xy: F64) -> F64:
+    """Unit (2,) vector in the base frame from ``xy`` (m) toward the robot base."""
+    return -np.asarray(xy, float) / max(1e-9, float(np.linalg.norm(xy)))
+
+
 def leave_stack(motion: Motion, stack: StackModel, radius: float = 0.13, above: float = 0.18) -> bool:
     """If the hand is close to the stack (within ``radius`` m of its axis and lower than ``above``
     m over its top), move it straight toward the base until it is ``radius`` away, at the same
@@ -335,7 +341,7 @@ def leave_stack(motion: Motion, stack: StackModel, radius: float = 0.13, above: 
     if dist >= radius or float(T[2, 3]) > stack.top_z() + above or stack.count == 0:
         return False
     p = T[:2, 3]
-    to_base = -p / max(1e-9, float(np.linalg.norm(p)))
+    to_base = _toward_base(p)
     T_out = T.copy()
     for step in (radius - dist + 0.02, 0.6 * (radius - dist + 0.02)):
         T_out[:2, 3] = p + to_base * step
@@ -368,8 +374,7 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
             continue
     motion.open(0.08, speed=0.1)
     T = motion.tcp()
-    p = T[:2, 3]
-    to_base = -p / max(1e-9, float(np.linalg.norm(p)))
+    to_base = _toward_base(T[:2, 3])
     if how == "out":
         motion.node.counters.inc("retreat_sideways")
         xdir = T[:2, 0] / max(1e-9, float(np.linalg.norm(T[:2, 0])))
