@@ -123,6 +123,18 @@ STOP = _row("stop", f"{_ROBOT}/stop", "pickbus.v1.StopCommand", "sub", (None, ""
 GRIPPER_COMMAND = _row("gripper_command", f"{_ROBOT}/gripper_command", "pickbus.v1.GripperCommand", "sub",
                        (None, "", "any"), "clients", "m, m/s, N",
                        "The robot's raw Franka Hand command (move, grasp, stop, home); answered on command_result")
+RECOVER = _row("recover", f"{_ROBOT}/recover", "pickbus.v1.RecoverCommand", "sub", (None, "", "any"), "clients", "-",
+               "Clear a robot error (libfranka automatic error recovery); answered on command_result")
+LEASE = _row("lease", f"{_ROBOT}/lease", "pickbus.v1.LeaseRequest", "query", (None, "", "on request"), _ROBOT_SIDE,
+             "-", "Acquire, release, take over or query the arm's exclusive lease", "pickbus.v1.LeaseReply")
+LEASE_STATE = _row("lease_state", f"{_ROBOT}/lease_state", "pickbus.v1.LeaseState", "pub", (1.0, "bus", "and on change"),
+                   _ROBOT_SIDE, "-", "Who holds the arm's lease, since when, takeovers")
+MATCH_START = _row("match_start", "pickbus/{cell}/match/start", "pickbus.v1.MatchStart", "pub",
+                   (1.0, "bus", "from the start, latched"), "referee | operator", "ns, s",
+                   "When the match started on the bus clock and how long it lasts (a real cell has no sim t = 0)")
+STRATEGY_STATE = _row("strategy_state", "pickbus/{cell}/strategy/{arm}/state", "pickbus.v1.StrategyState", "pub",
+                      (1.0, "bus", "and on change, latched"), "strategy", "m, -",
+                      "A strategy's phase, stack model, calibration and counters, for a successor")
 SIM_TRUTH = _row("sim_truth", "pickbus/{cell}/sim/truth", "pickbus.v1.SimTruth", "pub", (10.0, "sim", ""), "sim",
                  "m, quaternion", "Ground truth of every block: referee and tests only")
 OVERVIEW_IMAGE = _row("overview_image", "pickbus/{cell}/sim/overview/image", "pickbus.v1.CameraImage", "pub",
@@ -163,7 +175,8 @@ ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "t
 
 KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
-    JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
+    JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
+    SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
     GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS, SERVICE_STATUS, ALIVE,
 )
 

@@ -92,6 +92,7 @@ class TeamScore(_message.Message):
     DYNAMIC_STACKED_FIELD_NUMBER: _builtins.int
     BLOCKS_FIELD_NUMBER: _builtins.int
     TOPPLED_FIELD_NUMBER: _builtins.int
+    EXCLUDED_FIELD_NUMBER: _builtins.int
     team: _builtins.str
     score: _builtins.float
     static_stacked: _builtins.int
@@ -100,6 +101,10 @@ class TeamScore(_message.Message):
     """a stack fell since the last count"""
     @_builtins.property
     def blocks(self) -> _containers.RepeatedCompositeFieldContainer[Global___ScoredBlock]: ...
+    @_builtins.property
+    def excluded(self) -> _containers.RepeatedCompositeFieldContainer[Global___ExcludedBlock]:
+        """blocks on the goal platform that did not count, and why"""
+
     def __init__(
         self,
         *,
@@ -109,14 +114,151 @@ class TeamScore(_message.Message):
         dynamic_stacked: _builtins.int = ...,
         blocks: _abc.Iterable[Global___ScoredBlock] | None = ...,
         toppled: _builtins.bool = ...,
+        excluded: _abc.Iterable[Global___ExcludedBlock] | None = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _Never  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["blocks", b"blocks", "dynamic_stacked", b"dynamic_stacked", "score", b"score", "static_stacked", b"static_stacked", "team", b"team", "toppled", b"toppled"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["blocks", b"blocks", "dynamic_stacked", b"dynamic_stacked", "excluded", b"excluded", "score", b"score", "static_stacked", b"static_stacked", "team", b"team", "toppled", b"toppled"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___TeamScore: _TypeAlias = TeamScore  # noqa: Y015
+
+@_typing.final
+class ExcludedBlock(_message.Message):
+    """A block the referee did not count (e.g. still touching a robot at the final time)."""
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    BLOCK_ID_FIELD_NUMBER: _builtins.int
+    REASON_FIELD_NUMBER: _builtins.int
+    ALTITUDE_MM_FIELD_NUMBER: _builtins.int
+    block_id: _builtins.str
+    reason: _builtins.str
+    """e.g. "touching red/right_finger at the final time" """
+    altitude_mm: _builtins.float
+    def __init__(
+        self,
+        *,
+        block_id: _builtins.str = ...,
+        reason: _builtins.str = ...,
+        altitude_mm: _builtins.float = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _Never  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["altitude_mm", b"altitude_mm", "block_id", b"block_id", "reason", b"reason"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___ExcludedBlock: _TypeAlias = ExcludedBlock  # noqa: Y015
+
+@_typing.final
+class MatchStart(_message.Message):
+    """When a match starts, on pickbus/<cell>/match/start (latched: republished at 1 Hz during the match).
+    On a real cell there is no sim clock starting at 0: the match runs from start_ns on the bus clock.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    START_NS_FIELD_NUMBER: _builtins.int
+    DURATION_S_FIELD_NUMBER: _builtins.int
+    STARTED_BY_FIELD_NUMBER: _builtins.int
+    start_ns: _builtins.int
+    """bus-clock time of the start, ns"""
+    duration_s: _builtins.float
+    """match length, s (240 in the challenge)"""
+    started_by: _builtins.str
+    """"referee", "operator", ..."""
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        start_ns: _builtins.int = ...,
+        duration_s: _builtins.float = ...,
+        started_by: _builtins.str = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["duration_s", b"duration_s", "header", b"header", "start_ns", b"start_ns", "started_by", b"started_by"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___MatchStart: _TypeAlias = MatchStart  # noqa: Y015
+
+@_typing.final
+class StrategyState(_message.Message):
+    """A strategy's own state, latched on pickbus/<cell>/strategy/<team>/state so a successor (a
+    restarted or swapped strategy) can start from it; the recorder keeps it. Everything in it can
+    also be rebuilt from observation: a successor that finds none still plays correctly.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    TEAM_FIELD_NUMBER: _builtins.int
+    POLICY_FIELD_NUMBER: _builtins.int
+    PHASE_FIELD_NUMBER: _builtins.int
+    STACK_COUNT_FIELD_NUMBER: _builtins.int
+    STACK_TOP_Z_FIELD_NUMBER: _builtins.int
+    STACK_TOP_FIELD_NUMBER: _builtins.int
+    STATIC_DONE_FIELD_NUMBER: _builtins.int
+    CAMERA_CORRECTION_FIELD_NUMBER: _builtins.int
+    HOLDING_FIELD_NUMBER: _builtins.int
+    COUNTERS_FIELD_NUMBER: _builtins.int
+    team: _builtins.str
+    policy: _builtins.str
+    """"static", "periodic", "predictive", ..."""
+    phase: _builtins.str
+    """the state machine's state name"""
+    stack_count: _builtins.int
+    """blocks on the goal platform as the strategy believes"""
+    stack_top_z: _builtins.float
+    """m, world z of the stack's top face"""
+    holding: _builtins.bool
+    """a block is between the fingers"""
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    @_builtins.property
+    def stack_top(self) -> _common_pb2.Pose:
+        """world pose of the top block (empty when none)"""
+
+    @_builtins.property
+    def static_done(self) -> _containers.RepeatedScalarFieldContainer[_builtins.str]:
+        """static blocks already taken (world names)"""
+
+    @_builtins.property
+    def camera_correction(self) -> _containers.RepeatedScalarFieldContainer[_builtins.float]:
+        """the hand-eye correction as the strategy applies it (policy-defined layout)"""
+
+    @_builtins.property
+    def counters(self) -> _containers.RepeatedCompositeFieldContainer[_common_pb2.Counter]:
+        """attempts, failures, ..."""
+
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        team: _builtins.str = ...,
+        policy: _builtins.str = ...,
+        phase: _builtins.str = ...,
+        stack_count: _builtins.int = ...,
+        stack_top_z: _builtins.float = ...,
+        stack_top: _common_pb2.Pose | None = ...,
+        static_done: _abc.Iterable[_builtins.str] | None = ...,
+        camera_correction: _abc.Iterable[_builtins.float] | None = ...,
+        holding: _builtins.bool = ...,
+        counters: _abc.Iterable[_common_pb2.Counter] | None = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header", "stack_top", b"stack_top"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["camera_correction", b"camera_correction", "counters", b"counters", "header", b"header", "holding", b"holding", "phase", b"phase", "policy", b"policy", "stack_count", b"stack_count", "stack_top", b"stack_top", "stack_top_z", b"stack_top_z", "static_done", b"static_done", "team", b"team"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___StrategyState: _TypeAlias = StrategyState  # noqa: Y015
 
 @_typing.final
 class MatchScore(_message.Message):

@@ -55,6 +55,8 @@ class _RefusalCodeEnumTypeWrapper(_enum_type_wrapper._EnumTypeWrapper[_RefusalCo
     """superseded by a newer command before it started"""
     TOO_LARGE: _RefusalCode.ValueType  # 13
     """more trajectory points than the bridge takes (bridge/limits.py MAX_TRAJECTORY_POINTS)"""
+    NOT_LEASE_HOLDER: _RefusalCode.ValueType  # 14
+    """another client holds the arm's lease (the text names the holder)"""
 
 class RefusalCode(_RefusalCode, metaclass=_RefusalCodeEnumTypeWrapper):
     """Why a command was refused. Every refusal also carries human text."""
@@ -86,6 +88,8 @@ PREEMPTED: RefusalCode.ValueType  # 12
 """superseded by a newer command before it started"""
 TOO_LARGE: RefusalCode.ValueType  # 13
 """more trajectory points than the bridge takes (bridge/limits.py MAX_TRAJECTORY_POINTS)"""
+NOT_LEASE_HOLDER: RefusalCode.ValueType  # 14
+"""another client holds the arm's lease (the text names the holder)"""
 Global___RefusalCode: _TypeAlias = RefusalCode  # noqa: Y015
 
 @_typing.final
@@ -148,9 +152,12 @@ class JointTarget(_message.Message):
     COMMAND_ID_FIELD_NUMBER: _builtins.int
     POSITION_FIELD_NUMBER: _builtins.int
     VELOCITY_SCALE_FIELD_NUMBER: _builtins.int
+    LEASE_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
     velocity_scale: _builtins.float
     """(0, 1]; 0 means 1"""
+    lease: _builtins.str
+    """the arm lease this command is sent under (LeaseReply.lease_id); "" = none"""
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     @_builtins.property
@@ -164,10 +171,11 @@ class JointTarget(_message.Message):
         command_id: _builtins.int = ...,
         position: _abc.Iterable[_builtins.float] | None = ...,
         velocity_scale: _builtins.float = ...,
+        lease: _builtins.str = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "position", b"position", "velocity_scale", b"velocity_scale"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "lease", b"lease", "position", b"position", "velocity_scale", b"velocity_scale"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
@@ -214,7 +222,10 @@ class JointTrajectory(_message.Message):
     HEADER_FIELD_NUMBER: _builtins.int
     COMMAND_ID_FIELD_NUMBER: _builtins.int
     POINTS_FIELD_NUMBER: _builtins.int
+    LEASE_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
+    lease: _builtins.str
+    """see JointTarget.lease"""
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     @_builtins.property
@@ -225,10 +236,11 @@ class JointTrajectory(_message.Message):
         header: _common_pb2.Header | None = ...,
         command_id: _builtins.int = ...,
         points: _abc.Iterable[Global___JointTrajectoryPoint] | None = ...,
+        lease: _builtins.str = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "points", b"points"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "lease", b"lease", "points", b"points"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
@@ -248,8 +260,11 @@ class JointStreamTarget(_message.Message):
     COMMAND_ID_FIELD_NUMBER: _builtins.int
     POSITION_FIELD_NUMBER: _builtins.int
     VELOCITY_FIELD_NUMBER: _builtins.int
+    LEASE_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
     """the stream's id: the same for every target of one stream"""
+    lease: _builtins.str
+    """see JointTarget.lease"""
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     @_builtins.property
@@ -267,10 +282,11 @@ class JointStreamTarget(_message.Message):
         command_id: _builtins.int = ...,
         position: _abc.Iterable[_builtins.float] | None = ...,
         velocity: _abc.Iterable[_builtins.float] | None = ...,
+        lease: _builtins.str = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "position", b"position", "velocity", b"velocity"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "lease", b"lease", "position", b"position", "velocity", b"velocity"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
@@ -284,7 +300,10 @@ class StopCommand(_message.Message):
 
     HEADER_FIELD_NUMBER: _builtins.int
     COMMAND_ID_FIELD_NUMBER: _builtins.int
+    LEASE_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
+    lease: _builtins.str
+    """see JointTarget.lease (a stop is accepted from anyone: safety first)"""
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     def __init__(
@@ -292,14 +311,46 @@ class StopCommand(_message.Message):
         *,
         header: _common_pb2.Header | None = ...,
         command_id: _builtins.int = ...,
+        lease: _builtins.str = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "lease", b"lease"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___StopCommand: _TypeAlias = StopCommand  # noqa: Y015
+
+@_typing.final
+class RecoverCommand(_message.Message):
+    """Clear a robot error (a reflex) with libfranka's automatic error recovery, on .../recover.
+    Answered on command_result; the sim bridge accepts it and has nothing to clear.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    COMMAND_ID_FIELD_NUMBER: _builtins.int
+    LEASE_FIELD_NUMBER: _builtins.int
+    command_id: _builtins.int
+    lease: _builtins.str
+    """see JointTarget.lease"""
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        command_id: _builtins.int = ...,
+        lease: _builtins.str = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "lease", b"lease"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___RecoverCommand: _TypeAlias = RecoverCommand  # noqa: Y015
 
 @_typing.final
 class GripperCommand(_message.Message):
@@ -340,6 +391,7 @@ class GripperCommand(_message.Message):
     FORCE_FIELD_NUMBER: _builtins.int
     EPSILON_INNER_FIELD_NUMBER: _builtins.int
     EPSILON_OUTER_FIELD_NUMBER: _builtins.int
+    LEASE_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
     mode: Global___GripperCommand.Mode.ValueType
     width: _builtins.float
@@ -352,6 +404,8 @@ class GripperCommand(_message.Message):
     """m, GRASP: grasped if width >= width - epsilon_inner"""
     epsilon_outer: _builtins.float
     """m, GRASP: grasped if width <= width + epsilon_outer"""
+    lease: _builtins.str
+    """see JointTarget.lease"""
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     def __init__(
@@ -365,10 +419,11 @@ class GripperCommand(_message.Message):
         force: _builtins.float = ...,
         epsilon_inner: _builtins.float = ...,
         epsilon_outer: _builtins.float = ...,
+        lease: _builtins.str = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "epsilon_inner", b"epsilon_inner", "epsilon_outer", b"epsilon_outer", "force", b"force", "header", b"header", "mode", b"mode", "speed", b"speed", "width", b"width"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "epsilon_inner", b"epsilon_inner", "epsilon_outer", b"epsilon_outer", "force", b"force", "header", b"header", "lease", b"lease", "mode", b"mode", "speed", b"speed", "width", b"width"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
@@ -420,6 +475,143 @@ class GripperState(_message.Message):
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___GripperState: _TypeAlias = GripperState  # noqa: Y015
+
+@_typing.final
+class LeaseRequest(_message.Message):
+    """The arm's exclusive lease, asked for on the bridge's queryable pickbus/<cell>/robot/<arm>/lease.
+    A lease is held by a service name whose liveliness token (pickbus/<cell>/alive/<holder>) renews
+    it: when the token goes, the lease is released and the arm brakes and holds.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    class _Action:
+        ValueType = _typing.NewType("ValueType", _builtins.int)
+        V: _TypeAlias = ValueType  # noqa: Y015
+
+    class _ActionEnumTypeWrapper(_enum_type_wrapper._EnumTypeWrapper[LeaseRequest._Action.ValueType], _builtins.type):
+        DESCRIPTOR: _descriptor.EnumDescriptor
+        ACTION_UNSPECIFIED: LeaseRequest._Action.ValueType  # 0
+        ACQUIRE: LeaseRequest._Action.ValueType  # 1
+        """granted when the arm is free or already held by this holder"""
+        RELEASE: LeaseRequest._Action.ValueType  # 2
+        """give it back (only the holder)"""
+        TAKEOVER: LeaseRequest._Action.ValueType  # 3
+        """take it from the current holder deliberately; the holder sees it on lease_state"""
+        QUERY: LeaseRequest._Action.ValueType  # 4
+        """who holds it, changes nothing"""
+
+    class Action(_Action, metaclass=_ActionEnumTypeWrapper): ...
+    ACTION_UNSPECIFIED: LeaseRequest.Action.ValueType  # 0
+    ACQUIRE: LeaseRequest.Action.ValueType  # 1
+    """granted when the arm is free or already held by this holder"""
+    RELEASE: LeaseRequest.Action.ValueType  # 2
+    """give it back (only the holder)"""
+    TAKEOVER: LeaseRequest.Action.ValueType  # 3
+    """take it from the current holder deliberately; the holder sees it on lease_state"""
+    QUERY: LeaseRequest.Action.ValueType  # 4
+    """who holds it, changes nothing"""
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    ACTION_FIELD_NUMBER: _builtins.int
+    HOLDER_FIELD_NUMBER: _builtins.int
+    action: Global___LeaseRequest.Action.ValueType
+    holder: _builtins.str
+    """the asking service's name (its liveliness token name)"""
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        action: Global___LeaseRequest.Action.ValueType = ...,
+        holder: _builtins.str = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["action", b"action", "header", b"header", "holder", b"holder"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___LeaseRequest: _TypeAlias = LeaseRequest  # noqa: Y015
+
+@_typing.final
+class LeaseReply(_message.Message):
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    GRANTED_FIELD_NUMBER: _builtins.int
+    LEASE_ID_FIELD_NUMBER: _builtins.int
+    HOLDER_FIELD_NUMBER: _builtins.int
+    CODE_FIELD_NUMBER: _builtins.int
+    MESSAGE_FIELD_NUMBER: _builtins.int
+    granted: _builtins.bool
+    lease_id: _builtins.str
+    """the id to put in every command's lease field (only to the holder)"""
+    holder: _builtins.str
+    """who holds the lease after this request ("" = free)"""
+    code: Global___RefusalCode.ValueType
+    """NOT_LEASE_HOLDER when refused because another holds it"""
+    message: _builtins.str
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        granted: _builtins.bool = ...,
+        lease_id: _builtins.str = ...,
+        holder: _builtins.str = ...,
+        code: Global___RefusalCode.ValueType = ...,
+        message: _builtins.str = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["code", b"code", "granted", b"granted", "header", b"header", "holder", b"holder", "lease_id", b"lease_id", "message", b"message"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___LeaseReply: _TypeAlias = LeaseReply  # noqa: Y015
+
+@_typing.final
+class LeaseState(_message.Message):
+    """Who holds an arm's lease, published by the bridge on .../lease_state on every change and at 1 Hz."""
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    HOLDER_FIELD_NUMBER: _builtins.int
+    SINCE_NS_FIELD_NUMBER: _builtins.int
+    PREVIOUS_HOLDER_FIELD_NUMBER: _builtins.int
+    REASON_FIELD_NUMBER: _builtins.int
+    TAKEOVERS_FIELD_NUMBER: _builtins.int
+    holder: _builtins.str
+    """"" = free"""
+    since_ns: _builtins.int
+    """bus clock when the holder took it"""
+    previous_holder: _builtins.str
+    reason: _builtins.str
+    """"acquired", "released", "takeover by X", "holder gone", ..."""
+    takeovers: _builtins.int
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        holder: _builtins.str = ...,
+        since_ns: _builtins.int = ...,
+        previous_holder: _builtins.str = ...,
+        reason: _builtins.str = ...,
+        takeovers: _builtins.int = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["header", b"header", "holder", b"holder", "previous_holder", b"previous_holder", "reason", b"reason", "since_ns", b"since_ns", "takeovers", b"takeovers"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___LeaseState: _TypeAlias = LeaseState  # noqa: Y015
 
 @_typing.final
 class CommandResult(_message.Message):
