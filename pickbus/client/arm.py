@@ -54,10 +54,14 @@ class Arm:
         self._pub_stop = node.publisher(keys.STOP, R.StopCommand, arm=arm)
         self.kin_timeout_s = kin_timeout_s
         self._results: dict[int, R.CommandResult] = {}
+        self._settled_ns = 0  # bus time of the last arrival this client saw: plans start from a state after it
 
     # -- state and kinematics ------------------------------------------------------------------
-    def state(self, timeout_s: float = 2.0) -> ArmState:
-        m = wait_for(self.node, self._js, lambda _: True, timeout_s, f"joint state of {self.arm}")
+    def state(self, timeout_s: float = 2.0, *, newer_than_ns: int = 0) -> ArmState:
+        """The latest joint state; with ``newer_than_ns``, the first one stamped at or after that bus time
+        (the joint state of a loaded subscriber can lag the motion state that reported an arrival)."""
+        m = wait_for(self.node, self._js, lambda j: j.header.stamp_ns >= newer_than_ns, timeout_s,
+                     f"joint state of {self.arm}")
         return ArmState(m.header.stamp_ns * 1e-9, np.asarray(m.position), np.asarray(m.velocity))
 
     def fk(self, q: Sequence[float] | None = None) -> Vec:
@@ -99,8 +103,9 @@ class Arm:
 
     def _await_arrival(self, cid: int, timeout_s: float) -> None:
         try:
-            wait_for(self.node, self._ms, lambda m: m.command_id == cid and m.phase in
-                     (R.MotionState.ARRIVED, R.MotionState.STOPPED), timeout_s, f"arrival of motion {cid}")
+            m = wait_for(self.node, self._ms, lambda m: m.command_id == cid and m.phase in
+                         (R.MotionState.ARRIVED, R.MotionState.STOPPED), timeout_s, f"arrival of motion {cid}")
+            self._settled_ns = max(self._settled_ns, m.header.stamp_ns)
         except BusTimeout as exc:
             raise MotionError("NOT_ARRIVED", str(exc)) from None
 
@@ -137,7 +142,7 @@ class Arm:
              cartesian_line: bool = False, waypoints: Sequence[Sequence[float]] = (), velocity_scale: float = 1.0,
              allow_table_contact: bool = False) -> R.JointTrajectory:
         """A trajectory from the current state, planned by the kinematics service."""
-        req = K.PlanRequest(start=list(map(float, self.state().q)), cartesian_line=cartesian_line,
+        req = K.PlanRequest(start=list(map(float, self.state(newer_than_ns=self._settled_ns).q)), cartesian_line=cartesian_line,
                             velocity_scale=velocity_scale, allow_table_contact=allow_table_contact, arm=self.arm)
         for w in waypoints:
             req.waypoints.add(position=list(map(float, w)))
