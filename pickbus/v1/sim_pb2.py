@@ -26,17 +26,17 @@ from pickbus.v1 import common_pb2 as pickbus_dot_v1_dot_common__pb2
 from pickbus.v1 import perception_pb2 as pickbus_dot_v1_dot_perception__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x14pickbus/v1/sim.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\x1a\x1bpickbus/v1/perception.proto\"q\n\nBlockTruth\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12#\n\x04kind\x18\x02 \x01(\x0e\x32\x15.pickbus.v1.BlockKind\x12\x0c\n\x04team\x18\x03 \x01(\t\x12\x1e\n\x04pose\x18\x04 \x01(\x0b\x32\x10.pickbus.v1.Pose\"Z\n\x07\x46ixture\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x1e\n\x04pose\x18\x02 \x01(\x0b\x32\x10.pickbus.v1.Pose\x12!\n\x04size\x18\x03 \x01(\x0b\x32\x13.pickbus.v1.Vector3\"\xda\x01\n\x08SimTruth\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12&\n\x06\x62locks\x18\x02 \x03(\x0b\x32\x16.pickbus.v1.BlockTruth\x12\x1b\n\x13turntable_angle_rad\x18\x03 \x01(\x01\x12\x1d\n\x15turntable_speed_rad_s\x18\x04 \x01(\x01\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12%\n\x08\x66ixtures\x18\x06 \x03(\x0b\x32\x13.pickbus.v1.Fixture\x12\x11\n\tperturbed\x18\x07 \x01(\x08\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x14pickbus/v1/sim.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\x1a\x1bpickbus/v1/perception.proto\"\x83\x01\n\nBlockTruth\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12#\n\x04kind\x18\x02 \x01(\x0e\x32\x15.pickbus.v1.BlockKind\x12\x0c\n\x04team\x18\x03 \x01(\t\x12\x1e\n\x04pose\x18\x04 \x01(\x0b\x32\x10.pickbus.v1.Pose\x12\x10\n\x08touching\x18\x05 \x03(\t\"Z\n\x07\x46ixture\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x1e\n\x04pose\x18\x02 \x01(\x0b\x32\x10.pickbus.v1.Pose\x12!\n\x04size\x18\x03 \x01(\x0b\x32\x13.pickbus.v1.Vector3\"\xda\x01\n\x08SimTruth\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12&\n\x06\x62locks\x18\x02 \x03(\x0b\x32\x16.pickbus.v1.BlockTruth\x12\x1b\n\x13turntable_angle_rad\x18\x03 \x01(\x01\x12\x1d\n\x15turntable_speed_rad_s\x18\x04 \x01(\x01\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12%\n\x08\x66ixtures\x18\x06 \x03(\x0b\x32\x13.pickbus.v1.Fixture\x12\x11\n\tperturbed\x18\x07 \x01(\x08\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'pickbus.v1.sim_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_BLOCKTRUTH']._serialized_start=90
-  _globals['_BLOCKTRUTH']._serialized_end=203
-  _globals['_FIXTURE']._serialized_start=205
-  _globals['_FIXTURE']._serialized_end=295
-  _globals['_SIMTRUTH']._serialized_start=298
-  _globals['_SIMTRUTH']._serialized_end=516
+  _globals['_BLOCKTRUTH']._serialized_start=91
+  _globals['_BLOCKTRUTH']._serialized_end=222
+  _globals['_FIXTURE']._serialized_start=224
+  _globals['_FIXTURE']._serialized_end=314
+  _globals['_SIMTRUTH']._serialized_start=317
+  _globals['_SIMTRUTH']._serialized_end=535
 # @@protoc_insertion_point(module_scope)

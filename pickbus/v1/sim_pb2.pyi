@@ -28,6 +28,7 @@ class BlockTruth(_message.Message):
     KIND_FIELD_NUMBER: _builtins.int
     TEAM_FIELD_NUMBER: _builtins.int
     POSE_FIELD_NUMBER: _builtins.int
+    TOUCHING_FIELD_NUMBER: _builtins.int
     block_id: _builtins.str
     kind: _perception_pb2.BlockKind.ValueType
     team: _builtins.str
@@ -36,6 +37,10 @@ class BlockTruth(_message.Message):
     def pose(self) -> _common_pb2.Pose:
         """T_world_block"""
 
+    @_builtins.property
+    def touching(self) -> _containers.RepeatedScalarFieldContainer[_builtins.str]:
+        """robot bodies in contact with the block now ("blue/left_finger"), sorted"""
+
     def __init__(
         self,
         *,
@@ -43,10 +48,11 @@ class BlockTruth(_message.Message):
         kind: _perception_pb2.BlockKind.ValueType = ...,
         team: _builtins.str = ...,
         pose: _common_pb2.Pose | None = ...,
+        touching: _abc.Iterable[_builtins.str] | None = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["pose", b"pose"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["block_id", b"block_id", "kind", b"kind", "pose", b"pose", "team", b"team"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["block_id", b"block_id", "kind", b"kind", "pose", b"pose", "team", b"team", "touching", b"touching"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
