@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import pytest
 import zenoh
@@ -12,7 +13,7 @@ from pickbus.bus.codec import encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout, KeyTypeError
-from pickbus.v1 import common_pb2, kinematics_pb2, robot_pb2
+from pickbus.v1 import camera_pb2, common_pb2, kinematics_pb2, robot_pb2
 
 
 def _settle() -> None:
@@ -161,3 +162,33 @@ def test_keys_read_back_into_their_parts() -> None:
     assert keys.in_cell(k, "c2") == keys.JOINT_STATE.expr("c2", arm="blue")
     assert keys.split_key("foxglove/tf/x") is None and keys.in_cell("foxglove/tf/x", "c2") == "foxglove/tf/x"
     assert keys.split_key(keys.SCORE.expr("c1")).arm == ""  # type: ignore[union-attr]
+
+
+def test_traffic_classes_reach_the_wire_as_zenoh_priorities(bus: BusConfig) -> None:
+    """A command crosses the router at interactive priority and express, an image at the lowest data
+    priority: a router's queue never holds a joint target behind camera frames."""
+    got: dict[str, zenoh.Sample] = {}
+
+    def keep(name: str) -> Callable[[zenoh.Sample], None]:
+        return lambda sample: None if name in got else got.update({name: sample})
+
+    with Node("a", bus) as a:
+        session = a.session
+        subs = [session.declare_subscriber(keys.key(row, bus.cell, arm="red"), keep(row.name))
+                for row in (keys.JOINT_TARGET, keys.JOINT_STATE, keys.CAMERA_IMAGE)]
+        with Node("b", bus) as b:
+            target = b.publisher(keys.JOINT_TARGET, robot_pb2.JointTarget, arm="red")
+            state = b.publisher(keys.JOINT_STATE, robot_pb2.JointState, arm="red")
+            image = b.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm="red")
+            _settle()
+            target.put(robot_pb2.JointTarget())
+            state.put(robot_pb2.JointState())
+            image.put(camera_pb2.CameraImage())
+            deadline = time.monotonic() + 5.0
+            while len(got) < 3 and time.monotonic() < deadline:
+                time.sleep(0.05)
+        for s in subs:
+            s.undeclare()
+    assert got["joint_target"].priority == zenoh.Priority.INTERACTIVE_HIGH and got["joint_target"].express
+    assert got["joint_state"].priority == zenoh.Priority.DATA_HIGH
+    assert got["camera_image"].priority == zenoh.Priority.DATA_LOW

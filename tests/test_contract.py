@@ -29,7 +29,7 @@ def test_readme_key_table_renders_every_row_with_the_header_cells() -> None:
     text = (REPO / "README.md").read_text()
     inner = text.split("<!-- keys:begin -->")[1].split("<!-- keys:end -->")[0].strip().splitlines()
     cells = [len(re.split(r"(?<!\\)\|", line.strip().strip("|"))) for line in inner]
-    assert len(inner) == len(KEYS) + 2 and cells[0] == 7
+    assert len(inner) == len(KEYS) + 2 and cells[0] == 8
     assert [i for i, n in enumerate(cells) if n != cells[0]] == [], "rows whose cell count is not the header's"
 
 

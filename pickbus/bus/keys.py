@@ -16,13 +16,16 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["KeySpec", "KeyParts", "KEYS", "key", "cell_keys", "split_key", "in_cell", "spec", "markdown_table",
-           "ARMS", "ROOT", "BASES"]
+           "ARMS", "ROOT", "BASES", "QOS"]
 
 ROOT = "pickbus"
 ARMS = ("red", "blue")
 #: Time bases of a rate: ``sim`` (sim time only), ``bus`` (the bus clock: sim time under the sim,
 #: wall time on a real robot), ``wall`` (wall time always).
 BASES = ("sim", "bus", "wall")
+#: Traffic classes of a key (:attr:`KeySpec.qos`), highest priority first; :mod:`pickbus.bus.node`
+#: maps them to Zenoh priorities.
+QOS = ("control", "sensor", "data", "bulk")
 
 
 class KeySpec(NamedTuple):
@@ -34,6 +37,10 @@ class KeySpec(NamedTuple):
     rate_hz: nominal rate in Hz on ``basis`` time, or None when it is not periodic (``when`` says
         when: per command, on request, on change).
     reply_type: full protobuf type name of a query's response.
+    qos: the publisher's traffic class, one of :data:`QOS`: ``control`` (commands and their
+        answers: highest data priority, express, never batched behind images), ``sensor`` (joint and
+        gripper state, the clock), ``data`` (the default), ``bulk`` (images: lowest priority, so a
+        router's queues never hold a command behind a frame).
     """
 
     name: str
@@ -47,6 +54,7 @@ class KeySpec(NamedTuple):
     units: str
     description: str
     reply_type: str = ""
+    qos: str = "data"
 
     def expr(self, cell: str, arm: str | None = None, service: str | None = None) -> str:
         """The concrete key expression in ``cell`` (``arm="*"`` for every arm, subscribers only)."""
@@ -83,11 +91,24 @@ class KeySpec(NamedTuple):
 
 
 def _row(name: str, template: str, msg_type: str, kind: str, rate: tuple[float | None, str, str],
-         producer: str, units: str, description: str, reply_type: str = "") -> KeySpec:
+         producer: str, units: str, description: str, reply_type: str = "", qos: str | None = None) -> KeySpec:
     hz, basis, when = rate
     if (hz is None) != (basis == "") or (basis and basis not in BASES):
         raise ValueError(f"key {name!r}: a rate needs a basis in {BASES}, no rate needs none")
-    return KeySpec(name, template, msg_type, kind, hz, basis, when, producer, units, description, reply_type)
+    if qos is None:
+        qos = _QOS_BY_NAME.get(name, "data")
+    if qos not in QOS:
+        raise ValueError(f"key {name!r}: qos {qos!r} is not one of {', '.join(QOS)}")
+    return KeySpec(name, template, msg_type, kind, hz, basis, when, producer, units, description, reply_type, qos)
+
+
+#: Keys outside the default ``data`` class (a row may also say ``qos=`` itself).
+_QOS_BY_NAME = {
+    **{n: "control" for n in ("joint_target", "joint_trajectory", "joint_stream", "stop", "recover",
+                              "gripper_command", "command_result", "motion_state", "lease_state")},
+    **{n: "sensor" for n in ("clock", "joint_state", "gripper_state")},
+    **{n: "bulk" for n in ("camera_image", "overview_image", "debug_image")},
+}
 
 
 _ROBOT = "pickbus/{cell}/robot/{arm}"
@@ -242,9 +263,9 @@ def _cell(text: str) -> str:
 
 def markdown_table() -> str:
     """The key table as Markdown (the README embeds it)."""
-    rows = ["| key | type | dir | rate | producer | units | what |", "|---|---|---|---|---|---|---|"]
+    rows = ["| key | type | dir | rate | qos | producer | units | what |", "|---|---|---|---|---|---|---|---|"]
     for k in KEYS:
         t = k.template.replace("{cell}", "<cell>").replace("{arm}", "<arm>").replace("{service}", "<service>")
-        cells = (f"`{t}`", f"`{k.type_text}`", k.kind, k.rate_text, k.producer, k.units, k.description)
+        cells = (f"`{t}`", f"`{k.type_text}`", k.kind, k.rate_text, k.qos, k.producer, k.units, k.description)
         rows.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     return "\n".join(rows)

@@ -62,17 +62,41 @@ def _check(spec: KeySpec, key_expr: str, kinds: tuple[str, ...], *types: tuple[s
             raise KeyTypeError(f"key {spec.name!r} ({key_expr}) carries {want}, not {got}")
 
 
+#: Zenoh priority and express flag of each traffic class of the key table (:data:`pickbus.bus.keys.QOS`).
+#: ``PICKBUS_QOS=off`` in a process's environment publishes everything at the default priority,
+#: batched (what ``pickbus bench scale`` compares against).
+_ZENOH_QOS = {
+    "control": (zenoh.Priority.INTERACTIVE_HIGH, True),
+    "sensor": (zenoh.Priority.DATA_HIGH, False),
+    "data": (zenoh.Priority.DATA, False),
+    "bulk": (zenoh.Priority.DATA_LOW, False),
+}
+
+
+def zenoh_qos(qos: str) -> tuple[zenoh.Priority, bool]:
+    """(priority, express) of a traffic class; ValueError lists the classes."""
+    if os.environ.get("PICKBUS_QOS", "on").lower() in ("off", "0", "false", "no"):
+        return zenoh.Priority.DATA, False
+    try:
+        return _ZENOH_QOS[qos]
+    except KeyError:
+        raise ValueError(f"unknown qos {qos!r}; valid: {', '.join(_ZENOH_QOS)}") from None
+
+
 class Publisher(Generic[M]):
     """Publishes messages of one type on one key, stamping their ``header`` if they have one."""
 
-    def __init__(self, node: "Node", key_expr: str, cls: type[M], *, drop_when_congested: bool) -> None:
+    def __init__(self, node: "Node", key_expr: str, cls: type[M], *, drop_when_congested: bool,
+                 qos: str = "data") -> None:
         self.key = key_expr
         self.cls = cls
         self._node = node
         self._seq = 0
         self._lock = threading.Lock()
         cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
-        self._pub = node.session.declare_publisher(key_expr, encoding=encoding_for(cls), congestion_control=cc)
+        priority, express = zenoh_qos(qos)
+        self._pub = node.session.declare_publisher(key_expr, encoding=encoding_for(cls), congestion_control=cc,
+                                                   priority=priority, express=express)
         self._has_header = "header" in cls.DESCRIPTOR.fields_by_name
 
     def put(self, msg: M, *, frame_id: str | None = None) -> int:
@@ -308,7 +332,7 @@ class Node:
         if "*" in key_expr:
             raise KeyError(f"a publisher needs one concrete key, not {key_expr!r}")
         _check(spec, key_expr, ("pub", "sub"), (spec.msg_type, cls))
-        return Publisher(self, key_expr, cls, drop_when_congested=drop_when_congested)
+        return Publisher(self, key_expr, cls, drop_when_congested=drop_when_congested, qos=spec.qos)
 
     def subscribe(self, spec: KeySpec, cls: type[M], callback: Callable[[M], None] | None = None, *,
                   arm: str | None = None, service: str | None = None, queue_size: int = 64) -> Subscriber[M]:
