@@ -148,10 +148,12 @@ class SimBridge:
         tt.size.x = tt.size.y = 2 * self.world.turntable.radius
         msg.header.stamp_ns = stamp_ns
         msg.header.frame_id = "world"
+        touching = self.cell.robot_contacts()
         for b in self.cell.truth():
             kind = perception_pb2.STATIC if b.kind == "static" else perception_pb2.DYNAMIC
             msg.blocks.add(block_id=self.world.block(b.block_id).name, kind=kind, team=b.team or "",
-                           pose=pose_from_pq(b.pos, quat_xyzw_from_wxyz(b.quat)))
+                           pose=pose_from_pq(b.pos, quat_xyzw_from_wxyz(b.quat)),
+                           touching=touching.get(b.block_id, []))
         return msg
 
     def wait_for_services(self) -> bool:

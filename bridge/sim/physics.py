@@ -242,6 +242,9 @@ class SimCell:
         self.model_index: ModelIndex = self.index
         self.data = mujoco.MjData(self.model)
         self._arms = {t: SimArm(self, self.index.arms[t]) for t in self.teams}
+        self._robot_body = {int(b): str(self.model.body(int(b)).name) for a in self._arms.values()
+                            for b in a.index.body_ids}  #: body id -> name, every arm body (contacts)
+        self._block_of_geom = {int(g): i for i, g in enumerate(self.index.block_geom)}  #: geom -> block id
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._eye_option = mujoco.MjvOption()
         if world.sim.eye_low_poly_arms:
@@ -347,6 +350,28 @@ class SimCell:
             out.append(BlockTruth(spec.block_id, spec.kind, spec.team, np.array(q[adr:adr + 3]),
                                   quat / np.linalg.norm(quat)))
         return out
+
+    def robot_contacts(self, max_dist: float = 1e-4) -> dict[int, list[str]]:
+        """Block id -> sorted names of the robot bodies touching it now (``"blue/left_finger"``).
+
+        From MuJoCo's contacts of the last step: a contact between a block's geom and any geom of an
+        arm's bodies (link0 .. fingers) whose distance is at most ``max_dist`` (m; contacts inside
+        the collision margin but apart are not touching)."""
+        m, d = self.model, self.data
+        out: dict[int, set[str]] = {}
+        for k in range(int(d.ncon)):
+            c = d.contact[k]
+            if float(c.dist) > max_dist:
+                continue
+            g1, g2 = int(c.geom1), int(c.geom2)
+            for ga, gb in ((g1, g2), (g2, g1)):
+                blk = self._block_of_geom.get(ga)
+                if blk is None:
+                    continue
+                body = self._robot_body.get(int(m.geom_bodyid[gb]))
+                if body is not None:
+                    out.setdefault(blk, set()).add(body)
+        return {b: sorted(v) for b, v in out.items()}
 
     def turntable_angle(self) -> float:
         """Turntable angle since start, rad (CCW positive, unwrapped)."""

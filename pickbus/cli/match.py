@@ -212,11 +212,14 @@ def _result(args: argparse.Namespace, policy: dict[str, str], seen: _Watched, fi
     evs = seen.events
     per_team = {ts.team: {"score": round(ts.score, 1), "static_stacked": ts.static_stacked,
                           "dynamic_stacked": ts.dynamic_stacked, "policy": policy.get(ts.team, ""),
-                          "toppled": sum(1 for e in evs if e.team == ts.team and e.kind == "toppled")}
+                          "toppled": sum(1 for e in evs if e.team == ts.team and e.kind == "toppled"),
+                          "excluded": [{"block": x.block_id, "reason": x.reason, "altitude_mm": round(x.altitude_mm, 1)}
+                                       for x in ts.excluded]}
                 for ts in final.teams}
-    me = per_team.get(args.team, {"score": 0.0, "static_stacked": 0, "dynamic_stacked": 0, "toppled": 0})
+    me = per_team.get(args.team, {"score": 0.0, "static_stacked": 0, "dynamic_stacked": 0, "toppled": 0,
+                                  "excluded": []})
     result = {"score": me["score"], "static_stacked": me["static_stacked"], "dynamic_stacked": me["dynamic_stacked"],
-              "toppled": me["toppled"], "sim_time_s": round(final.match_time_s, 3), "wall_time_s": round(wall, 1),
+              "toppled": me["toppled"], "excluded": me["excluded"], "sim_time_s": round(final.match_time_s, 3), "wall_time_s": round(wall, 1),
               "seed": args.seed, "strategy": args.strategy, "team": args.team, "perturbed": args.perturb,
               "teams": per_team, "services": seen.live, "strategies_done_at_s": seen.finished_at,
               "exit_codes": codes, "restarts": restarts, "logs": str(logs),

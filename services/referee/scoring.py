@@ -4,17 +4,20 @@ Pure functions of poses, so tests can score a match from truth independently of 
 A block rests on the platform when its lowest point is within ``tol`` of the platform top and its
 centre is over the top; it rests on a stacked block when its lowest point is within ``tol`` of that
 block's highest point and their centres are less than one edge apart horizontally.
+
+At the final time only released blocks count (:func:`released_only`): a stacked block that touches
+any part of a robot (MuJoCo contacts, ``BlockTruth.touching``) is excluded, with the reason.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
 from pickbus.geometry import FloatArray as Arr
 
-__all__ = ["BlockPose", "StackedBlock", "score_stack"]
+__all__ = ["BlockPose", "Excluded", "StackedBlock", "released_only", "score_stack"]
 
 
 class BlockPose(NamedTuple):
@@ -28,6 +31,33 @@ class StackedBlock(NamedTuple):
     value: int
     altitude_mm: float
     points: float
+
+
+class Excluded(NamedTuple):
+    """A block on the stack that does not count: id, why, altitude (mm above the goal top)."""
+
+    block_id: str
+    reason: str
+    altitude_mm: float
+
+
+def released_only(stack: Sequence[StackedBlock], touching: Mapping[str, Sequence[str]]
+                  ) -> tuple[list[StackedBlock], list[Excluded]]:
+    """Split a scored stack into the blocks that count and those still touching a robot.
+
+    ``touching``: block id -> robot bodies in contact with it (``"blue/left_finger"``), as the sim's
+    truth gives at the final time. A block held between the fingers (or pressed by any link) is
+    excluded; the blocks under it still count (they rest on the stack on their own)."""
+    counted: list[StackedBlock] = []
+    excluded: list[Excluded] = []
+    for s in stack:
+        bodies = [b for b in touching.get(s.block_id, ()) if b]
+        if bodies:
+            excluded.append(Excluded(s.block_id, f"touching {', '.join(sorted(bodies))} at the final time",
+                                     s.altitude_mm))
+        else:
+            counted.append(s)
+    return counted, excluded
 
 
 def _half_height(T: Arr, edge: float) -> float:

@@ -12,7 +12,7 @@ from pickbus.bus import keys
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.log import kv
 from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.services.referee.scoring import BlockPose, StackedBlock, score_stack
+from pickbus.services.referee.scoring import BlockPose, Excluded, StackedBlock, released_only, score_stack
 from pickbus.v1 import match_pb2, perception_pb2, sim_pb2
 from pickbus.world.config import load_world
 
@@ -39,6 +39,9 @@ class Referee:
         self.duration = args.duration
         self.pub_score = rt.node.publisher(keys.SCORE, match_pb2.MatchScore)
         self.pub_event = rt.node.publisher(keys.MATCH_EVENTS, match_pb2.MatchEvent)
+        # the match start, latched (1 Hz bus): a strategy that joins mid-match reads its time left from it
+        self.pub_start = rt.node.publisher(keys.MATCH_START, match_pb2.MatchStart)
+        self.next_start_pub = 0.0
         self.truth = rt.node.subscribe(keys.SIM_TRUTH, sim_pb2.SimTruth, queue_size=1)
         self.prev: dict[str, dict[str, StackedBlock]] = {t: {} for t in self.teams}
         self.final: match_pb2.MatchScore | None = None
@@ -48,12 +51,15 @@ class Referee:
         self.pub_event.put(match_pb2.MatchEvent(team=team, kind=kind, block_id=block, message=msg))
         self.rt.log.info("match event", extra=kv(team=team, kind=kind, block=block, detail=msg))
 
-    def score(self, truth: sim_pb2.SimTruth) -> match_pb2.MatchScore:
+    def score(self, truth: sim_pb2.SimTruth, final: bool = False) -> match_pb2.MatchScore:
+        """The score of ``truth``; with ``final`` only released blocks count (the rest are listed
+        in ``TeamScore.excluded`` with the robot bodies they touch)."""
         t = truth.header.stamp_ns * 1e-9
         msg = match_pb2.MatchScore(match_time_s=min(t, self.duration), duration_s=self.duration)
         fixtures = {f.name: f for f in truth.fixtures}
         poses = [BlockPose(b.block_id, self.world.match.dynamic_value if b.kind == perception_pb2.DYNAMIC
                            else self.world.match.static_value, matrix_from_pose(b.pose)) for b in truth.blocks]
+        touching = {b.block_id: list(b.touching) for b in truth.blocks}
         for team in self.teams:
             goal = fixtures.get(f"{team}/goal")
             if goal is None:
@@ -61,7 +67,13 @@ class Referee:
             centre = np.array([goal.pose.position.x, goal.pose.position.y, goal.pose.position.z])
             stack = score_stack(poses, centre, (goal.size.x, goal.size.y), self.world.blocks.edge)
             now = {s.block_id: s for s in stack}
+            excluded: list[Excluded] = []
+            if final:
+                stack, excluded = released_only(stack, touching)
             ts = msg.teams.add(team=team, score=sum(s.points for s in stack))
+            for x in excluded:
+                ts.excluded.add(block_id=x.block_id, reason=x.reason, altitude_mm=x.altitude_mm)
+                self._event(team, "excluded", x.block_id, x.reason)
             for s in stack:
                 ts.blocks.add(block_id=s.block_id, altitude_mm=s.altitude_mm, value=s.value, points=s.points)
                 if s.value == self.world.match.dynamic_value:
@@ -93,16 +105,21 @@ class Referee:
                     self.pub_score.put(self.final)  # latched: late subscribers get the final score
                 continue
             t = truth.header.stamp_ns * 1e-9
+            if t >= self.next_start_pub:  # the sim's match starts at sim t = 0
+                self.pub_start.put(match_pb2.MatchStart(start_ns=0, duration_s=self.duration, started_by="referee"))
+                self.next_start_pub = t + 1.0
             if self.final is not None:
                 continue
             if t >= self.duration:
-                final = self.score(truth)
+                final = self.score(truth, final=True)
                 final.final = True
                 self.final = final
                 final_wall = time.monotonic()
                 self.pub_score.put(final)
                 self._event("", "final", "", " ".join(f"{s.team}={s.score:.0f}" for s in final.teams))
-                self.rt.log.info("final score", extra=kv(**{s.team: round(s.score, 1) for s in final.teams}))
+                self.rt.log.info("final score", extra=kv(
+                    **{s.team: round(s.score, 1) for s in final.teams},
+                    excluded={s.team: [f"{x.block_id}: {x.reason}" for x in s.excluded] for s in final.teams}))
             elif t >= next_pub:
                 self.pub_score.put(self.score(truth))
                 next_pub = t + 1.0
