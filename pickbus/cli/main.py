@@ -38,8 +38,10 @@ VERBS: dict[str, tuple[str, str]] = {
     "kinematics": ("pickbus.services.kinematics.service", "run the kinematics service (FK, IK, plan)"),
     "gripper": ("pickbus.services.gripper.service", "run the gripper service (Franka Hand semantics)"),
     "perception": ("pickbus.services.perception.service", "run the perception service for one arm"),
+    "camera": ("pickbus.services.camera.service", "run a real camera (device, file or URL) as an arm's camera/image"),
     "strategy": ("pickbus.services.strategy.service", "run a strategy (static | periodic | predictive) for one team"),
     "match": ("pickbus.cli.match", "play one match: every service as its own process, JSON result"),
+    "swap": ("pickbus.cli.swap", "replace a service of a running pickbus up / match with new settings"),
     "referee": ("pickbus.services.referee.service", "run the referee (sim only): live and final score"),
     "record": ("pickbus.services.recorder.service", "record the bus to an MCAP file"),
     "play": ("pickbus.services.recorder.play", "replay an MCAP recording onto the bus"),
@@ -47,6 +49,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "inspect": ("pickbus.services.recorder.inspect", "summarise an MCAP recording"),
     "mcap": ("pickbus.services.recorder.mcap_cli", "MCAP file tools (recover)"),
     "keys": ("pickbus.cli.keys", "print the key table (the bus contract)"),
+    "certs": ("pickbus.cli.certs", "make the secure profile's CA, certificates, passwords and ACL"),
     "bench": ("pickbus.cli.bench", "benchmarks: pickbus bench <what> --json"),
     "world": ("pickbus.cli.world", "show the world config or the world for a seed"),
 }
