@@ -105,7 +105,8 @@ def test_calibration_formats_and_refusals(tmp_path: Path, world: WorldConfig) ->
         c = load_calibration(p)
         assert (c.width, c.height, c.fx, c.fy, c.cx, c.cy) == (800, 448, 500.0, 501.0, 399.5, 223.5), p
         assert np.allclose(c.distortion, [-0.1, 0.01, 0, 0, 0]), p
-    assert np.allclose(load_calibration(fs_path).T_ee_camera, world.T_ee_camera)
+    T = load_calibration(fs_path).T_ee_camera
+    assert T is not None and np.allclose(T, world.T_ee_camera)
     bad = {
         "unknown": f"width: 800\nheight: 448\ncamera_matrix: {K}\nfocal: 3\n",
         "skew": "width: 800\nheight: 448\ncamera_matrix: [[500, 2, 399.5], [0, 500, 223.5], [0, 0, 1]]\n",
