@@ -6,6 +6,15 @@ gossip scouting off (nothing leaves loopback unless configured). Environment: ``
 ``PICKBUS_LISTEN`` (router/peer listen endpoints), ``PICKBUS_ROUTER_PEERS`` (a router's
 connect endpoints: the other routers of a cell spread over several hosts; Zenoh routes between
 them, and each side retries a lost peer forever).
+
+Security (the ``secure`` profile, :mod:`pickbus.security`): ``PICKBUS_SECRETS`` names a folder made
+by ``pickbus certs`` (mounted secrets, never in the repository). A session then authenticates as its
+identity (the node name, or ``PICKBUS_IDENTITY``; :func:`pickbus.security.identities.identity_for`)
+with Zenoh's user/password (``<dir>/<identity>/password``) and mutual TLS (``<dir>/ca.pem``,
+``<dir>/<identity>/cert.pem`` + ``key.pem``; every ``tcp/`` endpoint becomes ``tls/``); a router
+also loads the user dictionary (``<dir>/router/users.txt``) and the ACL (``<dir>/router/acl.json``).
+Explicit settings: ``PICKBUS_USER``, ``PICKBUS_PASSWORD`` or ``PICKBUS_PASSWORD_FILE``,
+``PICKBUS_TLS_CA``, ``PICKBUS_TLS_CERT``, ``PICKBUS_TLS_KEY``.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ import dataclasses
 import json
 import os
 import socket
+from pathlib import Path
 from typing import Any
 
 from pickbus.errors import ConfigError
@@ -35,6 +45,12 @@ class BusConfig:
     connect: endpoints to connect to (the router's listen endpoints).
     listen: endpoints to listen on (router mode, or peers).
     peers: router mode only: other routers to connect to (a mesh of routers, one per host).
+    user, password: Zenoh user/password authentication (client side; a router: to its peers).
+    tls_ca, tls_cert, tls_key: PEM files for mutual TLS (the CA that signs every certificate, this
+        session's certificate and key); with them, ``tcp/`` endpoints are used as ``tls/``.
+    users_file, acl_file: router only: the user/password dictionary and the ACL (JSON) it enforces.
+    secrets: a ``pickbus certs`` folder the other security fields are filled from by
+        :meth:`for_identity` (default: ``PICKBUS_SECRETS``).
     """
 
     cell: str = DEFAULT_CELL
@@ -42,6 +58,14 @@ class BusConfig:
     connect: tuple[str, ...] = (DEFAULT_ROUTER,)
     listen: tuple[str, ...] = ()
     peers: tuple[str, ...] = ()
+    user: str = ""
+    password: str = dataclasses.field(default="", repr=False)
+    tls_ca: str = ""
+    tls_cert: str = ""
+    tls_key: str = ""
+    users_file: str = ""
+    acl_file: str = ""
+    secrets: str = dataclasses.field(default_factory=lambda: os.environ.get("PICKBUS_SECRETS", ""))
 
     def __post_init__(self) -> None:
         if self.mode not in _MODES:
@@ -61,6 +85,11 @@ class BusConfig:
             "connect": tuple(e for e in env_connect.split(",") if e) if env_connect else (DEFAULT_ROUTER,),
             "listen": tuple(e for e in env_listen.split(",") if e) if env_listen else (),
             "peers": tuple(e for e in env_peers.split(",") if e) if env_peers else (),
+            "user": os.environ.get("PICKBUS_USER", ""),
+            "password": _password_from_env(),
+            "tls_ca": os.environ.get("PICKBUS_TLS_CA", ""),
+            "tls_cert": os.environ.get("PICKBUS_TLS_CERT", ""),
+            "tls_key": os.environ.get("PICKBUS_TLS_KEY", ""),
         }
         for k, v in overrides.items():
             if k not in base:
@@ -71,6 +100,66 @@ class BusConfig:
                     base[k] = tuple(e for e in str(v).split(",") if e)
         return cls(**base)
 
+    @property
+    def secure(self) -> bool:
+        """True when this session authenticates (user/password or mutual TLS)."""
+        return bool(self.user or self.tls_cert or self.users_file or self.acl_file)
+
+    def for_identity(self, identity: str) -> "BusConfig":
+        """This config with the credentials of ``identity`` from :attr:`secrets` filled in (fields
+        already set win); unchanged without a secrets folder. A router takes the folder's ``router``
+        entry and its user dictionary and ACL."""
+        if not self.secrets:
+            return self
+        d = Path(self.secrets)
+        if not d.is_dir():
+            raise ConfigError(f"PICKBUS_SECRETS={self.secrets}: no such folder (make one with `pickbus certs`)")
+        who = "router" if self.mode == "router" else identity
+        mine = d / who
+        upd: dict[str, str] = {}
+        if not self.user and (mine / "password").is_file():
+            upd["user"], upd["password"] = who, (mine / "password").read_text().strip()
+        if not self.tls_cert and (mine / "cert.pem").is_file() and (d / "ca.pem").is_file():
+            upd.update(tls_ca=str(d / "ca.pem"), tls_cert=str(mine / "cert.pem"), tls_key=str(mine / "key.pem"))
+        if self.mode == "router":
+            if not self.users_file and (d / "router" / "users.txt").is_file():
+                upd["users_file"] = str(d / "router" / "users.txt")
+            if not self.acl_file and (d / "router" / "acl.json").is_file():
+                upd["acl_file"] = str(d / "router" / "acl.json")
+        if not upd and not (self.user or self.tls_cert):
+            raise ConfigError(f"PICKBUS_SECRETS={self.secrets} has no credentials for {who!r} "
+                              f"(`pickbus certs --out {self.secrets} --services {who}`)")
+        return dataclasses.replace(self, **upd)
+
+    def _endpoints(self, eps: tuple[str, ...]) -> list[str]:
+        """``tcp/`` endpoints as ``tls/`` when mutual TLS is configured."""
+        if not self.tls_cert:
+            return list(eps)
+        return ["tls/" + e[4:] if e.startswith("tcp/") else e for e in eps]
+
+    def _security(self, conf: dict[str, Any]) -> None:
+        transport: dict[str, Any] = {}
+        usrpwd: dict[str, str] = {}
+        if self.user:
+            usrpwd.update(user=self.user, password=self.password)
+        if self.mode == "router" and self.users_file:
+            usrpwd["dictionary_file"] = self.users_file
+        if usrpwd:
+            transport["auth"] = {"usrpwd": usrpwd}
+        if self.tls_cert:
+            tls: dict[str, Any] = {"root_ca_certificate": self.tls_ca, "enable_mtls": True,
+                                   "connect_certificate": self.tls_cert, "connect_private_key": self.tls_key}
+            if self.mode != "client":
+                tls.update(listen_certificate=self.tls_cert, listen_private_key=self.tls_key)
+            transport["link"] = {"tls": tls}
+        if transport:
+            conf["transport"] = transport
+        if self.mode == "router" and self.acl_file:
+            try:
+                conf["access_control"] = json.loads(Path(self.acl_file).read_text())
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"ACL file {self.acl_file}: {exc}") from exc
+
     def zenoh_json(self) -> str:
         """The Zenoh config as JSON5 text."""
         conf: dict[str, Any] = {
@@ -78,20 +167,33 @@ class BusConfig:
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         }
         if self.mode == "router":
-            conf["listen"] = {"endpoints": list(self.listen or self.connect)}
+            conf["listen"] = {"endpoints": self._endpoints(self.listen or self.connect)}
             # the other routers of the cell (none: a single router); retried forever, also after a loss
-            conf["connect"] = {"endpoints": list(self.peers), "timeout_ms": -1, "exit_on_failure": False}
+            conf["connect"] = {"endpoints": self._endpoints(self.peers), "timeout_ms": -1, "exit_on_failure": False}
         else:
-            conf["connect"] = {"endpoints": list(self.connect)}
+            conf["connect"] = {"endpoints": self._endpoints(self.connect)}
             if self.listen:
-                conf["listen"] = {"endpoints": list(self.listen)}
+                conf["listen"] = {"endpoints": self._endpoints(self.listen)}
             elif self.mode == "client":
                 conf["listen"] = {"endpoints": []}
         if self.mode == "client":
             # keep retrying the router for a while instead of failing at once at start-up
             conf["connect"]["timeout_ms"] = 10000
             conf["connect"]["exit_on_failure"] = True
+        self._security(conf)
         return json.dumps(conf)
+
+
+def _password_from_env() -> str:
+    """``PICKBUS_PASSWORD``, or the first line of the file ``PICKBUS_PASSWORD_FILE`` (a mounted secret)."""
+    pw = os.environ.get("PICKBUS_PASSWORD", "")
+    f = os.environ.get("PICKBUS_PASSWORD_FILE", "")
+    if not pw and f:
+        try:
+            pw = Path(f).read_text().strip()
+        except OSError as exc:
+            raise ConfigError(f"PICKBUS_PASSWORD_FILE={f}: {exc}") from exc
+    return pw
 
 
 def free_port() -> int:

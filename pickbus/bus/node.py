@@ -39,6 +39,7 @@ from pickbus.bus.keys import KeySpec
 from pickbus.bus.wire import type_name
 from pickbus.errors import BusError, BusTimeout, KeyTypeError
 from pickbus.log import RateLimitedLog
+from pickbus.security.identities import identity_for
 from pickbus.v1 import common_pb2
 
 __all__ = ["Node", "Publisher", "Subscriber", "Queryable"]
@@ -301,7 +302,8 @@ class Node:
     def __init__(self, service: str, config: BusConfig | None = None, *, clock: bool = True,
                  liveliness: bool = True) -> None:
         self.service = service
-        self.config = config or BusConfig.from_env()
+        # the credentials of this node's identity (PICKBUS_SECRETS), from one place for every node
+        self.config = (config or BusConfig.from_env()).for_identity(identity_for(service))
         self.cell = self.config.cell
         self.counters = Counters()
         self.ratelog = RateLimitedLog(logging.getLogger(f"pickbus.{service}"))

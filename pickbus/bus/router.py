@@ -37,7 +37,10 @@ class Router:
 
     def __init__(self, endpoints: tuple[str, ...], cell: str = DEFAULT_CELL,
                  peers: tuple[str, ...] = (), name: str = NAME) -> None:
-        cfg = BusConfig(cell=cell, mode="router", listen=endpoints, connect=endpoints, peers=peers)
+        # with PICKBUS_SECRETS: the user dictionary, the ACL and the router's certificate (mutual TLS)
+        cfg = BusConfig(cell=cell, mode="router", listen=endpoints, connect=endpoints,
+                        peers=peers).for_identity(NAME)
+        self.secure = cfg.secure
         self.peers = peers
         self.name = name
         self.endpoints = endpoints
