@@ -1,7 +1,7 @@
 """The bus side of one arm, the same for every bridge (sim or real gateway).
 
 Inputs (``pickbus/<cell>/robot/<arm>/...``): ``joint_target``, ``joint_trajectory``,
-``joint_stream``, ``stop``, ``gripper_command``. Outputs: ``joint_state``, ``gripper_state``,
+``joint_stream``, ``stop``, ``gripper_command``, ``recover``. Outputs: ``joint_state``, ``gripper_state``,
 ``motion_state``, ``command_result``, ``status``.
 
 Three places, so that neither bus latency nor the size of a command ever reaches the control loop:
@@ -19,6 +19,9 @@ Three places, so that neither bus latency nor the size of a command ever reaches
 Gripper commands of a blocking hand (``RobotInterface.gripper_blocks``, libfranka's Gripper) run
 on a gripper worker thread; a non-blocking hand (the sim's) is commanded from the control step.
 Nothing outside the limits ever reaches the robot: commands are checked, the reference clipped.
+A ``recover`` (``RecoverCommand``) runs :attr:`ArmChannel.recover_handler` (the gateway's phase
+machine: libfranka's automatic error recovery), else ``RobotInterface.recover`` (the sim: nothing to
+clear), on the intake thread, and is answered on ``command_result`` when it is done.
 Streamed targets (``joint_stream``): the latest wins; with none fresh for
 :data:`STREAM_TIMEOUT_NS` of the robot's clock the arm brakes (counted ``stream_watchdog``).
 """
@@ -29,7 +32,7 @@ import collections
 import logging
 import queue
 import threading
-from typing import Deque, NamedTuple, Union
+from typing import Callable, Deque, NamedTuple, Union
 
 import numpy as np
 from google.protobuf.message import Message
@@ -46,7 +49,7 @@ from pickbus.v1 import common_pb2, robot_pb2
 __all__ = ["ArmChannel", "Goal", "STREAM_TIMEOUT_NS"]
 
 Command = Union[robot_pb2.JointTarget, robot_pb2.JointTrajectory, robot_pb2.StopCommand, robot_pb2.GripperCommand,
-                robot_pb2.JointStreamTarget]
+                robot_pb2.JointStreamTarget, robot_pb2.RecoverCommand]
 _log = logging.getLogger("pickbus.bridge")
 R = robot_pb2
 #: A stream brakes when its newest target is older than this on the robot's clock (ns).
@@ -100,6 +103,8 @@ class ArmChannel:
         self._last_phase = -1
         self.frame_id = f"{arm}/panda_link0"
         self._lease_watch: object | None = None
+        #: runs a ``recover`` command (intake thread) and says how it went; None: ``robot.recover()``
+        self.recover_handler: Callable[[], limits.Verdict] | None = None
         self._threads = [threading.Thread(target=self._intake_loop, name=f"intake-{arm}", daemon=True)]
         if robot.gripper_blocks:
             self._threads.append(threading.Thread(target=self._gripper_loop, name=f"gripper-{arm}", daemon=True))
@@ -111,6 +116,7 @@ class ArmChannel:
             node.subscribe(keys.JOINT_STREAM, R.JointStreamTarget, self._enqueue, arm=arm),
             node.subscribe(keys.STOP, R.StopCommand, self._enqueue, arm=arm),
             node.subscribe(keys.GRIPPER_COMMAND, R.GripperCommand, self._enqueue, arm=arm),
+            node.subscribe(keys.RECOVER, R.RecoverCommand, self._enqueue, arm=arm),
         ]
 
     def close(self) -> None:
@@ -175,6 +181,9 @@ class ArmChannel:
         if isinstance(cmd, _MOTION) and seq < self._stop_seq:
             self._result(cmd, cmd.command_id, limits.Verdict(R.PREEMPTED, "a stop received after it came first"))
             return
+        if isinstance(cmd, R.RecoverCommand):   # for a robot that is not ready: no NOT_READY check
+            self._result(cmd, cmd.command_id, self._recover())
+            return
         if not isinstance(cmd, R.StopCommand) and not self.robot.ready:
             self._result(cmd, cmd.command_id, limits.Verdict(R.NOT_READY, f"robot not ready: {self.robot.why_not_ready}"))
             return
@@ -208,6 +217,17 @@ class ArmChannel:
                 else:
                     self._goals.append(Goal("gripper", cmd.command_id, gripper=cmd))
             self._result(cmd, cmd.command_id, v)
+
+    def _recover(self) -> limits.Verdict:
+        """Clear the robot's error (intake thread): the handler's verdict, else ``robot.recover()``'s."""
+        self.counters.inc("recover_requests")
+        if self.recover_handler is not None:
+            return self.recover_handler()
+        try:
+            self.robot.recover()
+        except Exception as e:  # the robot's own failure to recover: a refusal with its reason
+            return limits.Verdict(R.NOT_READY, f"recovery failed: {e}")
+        return limits.OK
 
     def _gripper_loop(self) -> None:
         while True:
