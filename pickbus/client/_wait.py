@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import threading
 import time
 from typing import Callable, TypeVar
 
@@ -34,18 +36,29 @@ def wait_for(node: Node, sub: Subscriber[M], predicate: Callable[[M], bool], tim
 
 
 def result_for(sub: Subscriber[robot_pb2.CommandResult], book: dict[int, robot_pb2.CommandResult], cid: int,
-               timeout_s: float, keep: int = 256) -> robot_pb2.CommandResult | None:
+               timeout_s: float, keep: int = 256,
+               lock: threading.Lock | None = None) -> robot_pb2.CommandResult | None:
     """The bridge's answer to command ``cid`` within ``timeout_s`` wall seconds, or None.
 
     Answers to other commands (on other keys they may come in any order) are kept in ``book`` for
-    their own callers, the ``keep`` newest at most."""
+    their own callers, the ``keep`` newest at most. Callers on several threads share ``book``
+    through ``lock``: each holds it only for one short receive (at most 20 ms), so an answer one
+    thread takes off the subscriber is in the book for its owner at once."""
+    guard = lock if lock is not None else contextlib.nullcontext()
     end = time.monotonic() + timeout_s
-    while cid not in book and time.monotonic() < end:
-        try:
-            r = sub.recv(timeout_s=max(0.01, end - time.monotonic()))
-        except BusTimeout:
-            break
-        book[r.command_id] = r
-        while len(book) > keep:
-            book.pop(next(iter(book)))
-    return book.pop(cid, None)
+    while True:
+        with guard:
+            if cid in book:
+                return book.pop(cid)
+            left = end - time.monotonic()
+            if left <= 0:
+                return book.pop(cid, None)
+            try:
+                r = sub.recv(timeout_s=min(0.02, max(0.001, left)) if lock is not None else max(0.01, left))
+            except BusTimeout:
+                if lock is None:
+                    return book.pop(cid, None)
+                continue
+            book[r.command_id] = r
+            while len(book) > keep:
+                book.pop(next(iter(book)))

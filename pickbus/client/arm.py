@@ -6,6 +6,7 @@ Frames: every pose is ``T_base_tcp`` (4, 4) in the arm's base frame (``<arm>/pan
 from __future__ import annotations
 
 import itertools
+import threading
 import time
 from typing import NamedTuple, Sequence
 
@@ -41,7 +42,8 @@ class ArmState(NamedTuple):
 
 
 class Arm:
-    """One arm over the bus. ``timeout_s`` arguments are bus-clock seconds."""
+    """One arm over the bus. ``timeout_s`` arguments are bus-clock seconds. Thread-safe: several
+    threads may command the arm at once (each waits for its own command's answer)."""
 
     def __init__(self, node: Node, arm: str = "blue", *, kin_timeout_s: float = 2.0) -> None:
         self.node = node
@@ -54,6 +56,7 @@ class Arm:
         self._pub_stop = node.publisher(keys.STOP, R.StopCommand, arm=arm)
         self.kin_timeout_s = kin_timeout_s
         self._results: dict[int, R.CommandResult] = {}
+        self._results_lock = threading.Lock()  # threads share the answers: see result_for
         self._settled_ns = 0  # bus time of the last arrival this client saw: plans start from a state after it
 
     # -- state and kinematics ------------------------------------------------------------------
@@ -94,7 +97,7 @@ class Arm:
     # -- motion --------------------------------------------------------------------------------
     def _await_result(self, cid: int, timeout_s: float) -> R.CommandResult:
         """The bridge's answer to ``cid``; answers to other commands are kept (they may come in any order)."""
-        r2 = result_for(self._res, self._results, cid, max(5.0, timeout_s))
+        r2 = result_for(self._res, self._results, cid, max(5.0, timeout_s), lock=self._results_lock)
         if r2 is None:
             raise BusTimeout(f"robot/{self.arm} did not answer command {cid} (is the bridge running?)")
         if not r2.accepted:
