@@ -10,6 +10,11 @@ Per cell: ``clock`` (250 Hz: every 2nd step) and ground truth on ``sim/truth`` (
 referee and tests only. Accepts ``joint_target``,
 ``joint_trajectory``, ``stop``, ``gripper_command`` (see :mod:`pickbus.bridge.arm_channel`).
 
+Realism (``--realism typical|harsh``, :mod:`.realism`): the camera frames as a webcam driver gives
+them (noise, motion blur, light level, lens distortion in the published intrinsics, JPEG, arrival
+30-80 ms after the exposure stamp, a dropped frame now and then), noisy robot readings, varied
+block friction and mass and a drifting turntable; hidden from the services like ``--perturb``.
+
 Pacing: ``--speed 1`` real time, ``--speed 4`` four times faster, ``--speed max`` as fast as the
 machine goes; ``--pace perception`` also holds sim time while perception is a frame behind
 (:mod:`.pacing`). The published clock is what every service sleeps on.
@@ -18,6 +23,7 @@ machine goes; ``--pace perception`` also holds sim time while perception is a fr
 from __future__ import annotations
 
 import argparse
+import collections
 import os
 import time
 
@@ -30,6 +36,7 @@ import numpy as np  # noqa: E402
 from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
 from pickbus.bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
 from pickbus.bridge.sim.physics import SimCell  # noqa: E402
+from pickbus.bridge.sim.realism.sim import SimRealism  # noqa: E402
 from pickbus.bridge.sim.robot import SimRobot  # noqa: E402
 from pickbus.bus import keys  # noqa: E402
 from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402
@@ -37,7 +44,7 @@ from pickbus.geometry import quat_xyzw_from_wxyz  # noqa: E402
 from pickbus.log import kv  # noqa: E402
 from pickbus.service import ServiceRuntime, add_bus_args  # noqa: E402
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, sim_pb2  # noqa: E402
-from pickbus.world.config import WorldConfig, load_world  # noqa: E402
+from pickbus.world.config import REALISM_LEVELS, WorldConfig, load_world  # noqa: E402
 
 HELP = "Run the MuJoCo challenge world and bridge it onto the bus (joint state, gripper, cameras, clock)."
 
@@ -66,6 +73,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pace-timeout", type=float, default=0.25, help="wall s to wait per frame when pacing")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
     parser.add_argument("--perturb", action="store_true", help="apply the hidden calibration perturbations")
+    parser.add_argument("--realism", default=env("PICKBUS_REALISM", "off") or "off", choices=REALISM_LEVELS,
+                        help="sim-to-real effects (camera noise, blur, light, distortion, JPEG, latency, drops; "
+                             "robot reading noise; block friction and mass, turntable drift), hidden from the "
+                             "services like --perturb (env PICKBUS_REALISM, default %(default)s)")
     parser.add_argument("--no-camera", dest="camera", action="store_false", help="do not render arm cameras")
     parser.add_argument("--camera-rate", type=float, default=None, help="camera rate, Hz sim time (default: world config)")
     parser.add_argument("--camera-encoding", choices=("rgb8", "jpeg", "png"), default="rgb8")
@@ -99,7 +110,11 @@ class SimBridge:
         self.cell = SimCell(world, seed=args.seed, teams=self.teams, camera=args.camera, perturb=args.perturb,
                             timestep=args.timestep or world.sim.timestep)
         node = rt.node
-        self.robots = {t: SimRobot(self.cell, t, world) for t in self.teams}
+        self.realism = SimRealism(self.cell, world, args.seed, getattr(args, "realism", "off"), self.teams)
+        #: realism: frames exposed, waiting for their arrival time (ns sim time), per arm, in order
+        self._pending: dict[str, collections.deque[tuple[int, camera_pb2.CameraImage]]] = {
+            t: collections.deque() for t in self.teams}
+        self.robots = {t: SimRobot(self.cell, t, world, self.realism.robot(t)) for t in self.teams}
         for r in self.robots.values():
             r.connect()
         self.channels = {t: ArmChannel(node, r, t) for t, r in self.robots.items()}
@@ -121,7 +136,11 @@ class SimBridge:
         msg.header.stamp_ns = stamp_ns
         msg.header.frame_id = f"{team}/camera"
         enc = self.args.camera_encoding
-        if enc == "rgb8":
+        fx_cam = self.realism.camera(team)
+        if fx_cam is not None:  # a webcam: JPEG at its quality, the lens distortion in the calibration
+            msg.encoding = camera_pb2.CameraImage.JPEG
+            msg.data = fx_cam.encode(rgb)
+        elif enc == "rgb8":
             msg.encoding = camera_pb2.CameraImage.RGB8
             msg.step = w * 3
             msg.data = np.ascontiguousarray(rgb).tobytes()
@@ -129,13 +148,37 @@ class SimBridge:
             ok, buf = cv2.imencode(".jpg" if enc == "jpeg" else ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
             msg.encoding = camera_pb2.CameraImage.JPEG if enc == "jpeg" else camera_pb2.CameraImage.PNG
             msg.data = buf.tobytes()
-        msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy))
+        msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy,
+                                                            distortion=fx_cam.distortion if fx_cam else ()))
         # the nominal calibration, as a real robot's calibration file would say (perturbations stay hidden)
         T = self.world.T_ee_camera
         msg.extrinsics.parent_frame_id = f"{team}/tcp"
         msg.extrinsics.child_frame_id = f"{team}/camera"
         msg.extrinsics.pose.CopyFrom(pose_from_matrix(T))
         return msg
+
+    def _expose(self, team: str, stamp_ns: int) -> None:
+        """Realism: render and expose ``team``'s frame now (stamped now), to arrive after its latency."""
+        cam = self.realism.camera(team)
+        if cam is None:  # realism off: frames go out as rendered (the loop's other branch)
+            return
+        arrive = cam.delivery_time(self.cell.time)
+        if arrive is None:
+            self.rt.node.counters.inc("camera_dropped")
+            return
+        rgb = self.realism.expose(team, self.cell.render_camera(team))
+        self._pending[team].append((int(round(arrive * 1e9)), self._camera_msg(team, rgb, stamp_ns)))
+
+    def _deliver(self, stamp_ns: int) -> None:
+        """Realism: publish the frames whose arrival time has come (pacing waits here, per frame)."""
+        for t, queue in self._pending.items():
+            while queue and queue[0][0] <= stamp_ns:
+                _, msg = queue.popleft()
+                if self.pacer is not None:
+                    self.pacer.before_frame(t, self.rt.stop)
+                self.pub_cam[t].put(msg)
+                if self.pacer is not None:
+                    self.pacer.frame_sent(t, msg.header.stamp_ns)
 
     def _truth_msg(self, stamp_ns: int) -> sim_pb2.SimTruth:
         msg = sim_pb2.SimTruth(turntable_angle_rad=self.cell.turntable_angle(),
@@ -202,7 +245,8 @@ class SimBridge:
         step = 0
         log = self.rt.log
         log.info("sim running", extra=kv(teams=list(self.teams), seed=args.seed, dt=dt,
-                                          speed=args.speed or "max", camera=args.camera))
+                                          speed=args.speed or "max", camera=args.camera,
+                                          realism=self.realism.summary()))
         while not self.rt.stop.is_set():
             stamp_ns = int(round(cell.time * 1e9))
             self.rt.node.clock.update(stamp_ns)  # the sim owns time: its own stamps are sim time
@@ -222,7 +266,9 @@ class SimBridge:
                                                     sim_time_ns=stamp_ns, real_time_factor=self.rtf))
             if n_cam and step % n_cam == 0:
                 for t in self.teams:
-                    if self.pub_cam[t].has_subscribers():  # nobody watching: do not spend a render
+                    if self.pub_cam[t].has_subscribers() and self.realism.camera(t) is not None:
+                        self._expose(t, stamp_ns)
+                    elif self.pub_cam[t].has_subscribers():  # nobody watching: do not spend a render
                         if self.pacer is not None:
                             self.pacer.before_frame(t, self.rt.stop)
                         self.pub_cam[t].put(self._camera_msg(t, cell.render_camera(t), stamp_ns))
@@ -230,6 +276,8 @@ class SimBridge:
                             self.pacer.frame_sent(t, stamp_ns)
                     else:
                         self.rt.node.counters.inc("camera_unwatched")
+            if self.realism.on:
+                self._deliver(stamp_ns)
             if n_over and step % n_over == 0:
                 rgb = cell.render_overview()
                 h, w = rgb.shape[:2]
@@ -249,6 +297,7 @@ class SimBridge:
                     ch.publish_status(phase="running")
             for r in self.robots.values():
                 r.step_hand(dt)
+            self.realism.step()
             cell.step()
             step += 1
             if args.duration and cell.time - sim0 >= args.duration:
@@ -263,7 +312,7 @@ class SimBridge:
         log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step,
                                           wall=round(time.monotonic() - wall0, 3),
                                           **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",
-                                                                         "camera_unwatched")}))
+                                                                         "camera_unwatched", "camera_dropped")}))
 
 
 def run(args: argparse.Namespace) -> int:

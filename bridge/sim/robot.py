@@ -7,6 +7,7 @@ import numpy as np
 from pickbus.bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec
 from pickbus.bridge.sim.hand import HandState, SimHand
 from pickbus.bridge.sim.physics import SimCell
+from pickbus.bridge.sim.realism.robot import RobotNoise
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import WorldConfig
 
@@ -34,8 +35,9 @@ def spec_from_world(world: WorldConfig, control_period_s: float) -> RobotSpec:
 class SimRobot(RobotInterface):
     """Reads and drives one arm of a :class:`SimCell`; the cell's owner steps the physics."""
 
-    def __init__(self, cell: SimCell, team: str, world: WorldConfig) -> None:
+    def __init__(self, cell: SimCell, team: str, world: WorldConfig, noise: RobotNoise | None = None) -> None:
         self.name = team
+        self._noise = noise  #: realism: the readings' measurement noise (None = exact)
         self._cell = cell
         self._arm = cell.arm(team)
         self._spec = spec_from_world(world, cell.timestep)
@@ -59,12 +61,13 @@ class SimRobot(RobotInterface):
 
     def observe(self) -> Observation:
         h = self._hand_state
-        return Observation(
+        obs = Observation(
             stamp_ns=int(round(self._cell.time * 1e9)),
             q=self._arm.q(), dq=self._arm.dq(), tau_ext=self._arm.tau_ext(),
             gripper_width=h.width, gripper_speed=h.speed, gripper_force=h.force,
             is_grasped=h.is_grasped, gripper_moving=h.is_moving, gripper_command_id=h.command_id,
         )
+        return obs if self._noise is None else self._noise.apply(obs)
 
     def send_action(self, action: Action) -> Applied:
         q = np.asarray(action.q_ref, float)

@@ -14,9 +14,15 @@ counted at the end of the full match, from the same physics.
 
 Services run under the launcher's supervisor with their compose restart policies: a player that
 exits mid-match (a crash) is restarted, reported on stderr and counted in the JSON's
-``restarts`` ({service: n}); it does not abort the match. The sim is never restarted (a new sim
-would be a new match): the sim or the referee exiting for good ends the match, with the final
-score if it came. SIGTERM stops the match like Ctrl-C, every service with it.
+``restarts`` ({service: n}); it does not abort the match. The referee is restarted on a failure
+too (it scores from the sim's truth, so a new one carries on); it exits 0 after the final score.
+The sim is never restarted (a new sim would be a new match): the sim exiting, or the referee
+exiting for good, ends the match, with the final score if it came. SIGTERM stops the match like
+Ctrl-C, every service with it.
+
+``pickbus swap SERVICE --set KEY=VALUE`` replaces a service of the running match through the
+launcher's control socket (:mod:`pickbus.launch.control`), e.g. ``pickbus swap strategy-blue
+--set policy=predictive``; the successor strategy resumes the match from the bus.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout
 from pickbus.launch import Stack, interrupt_on_term, load_graph
+from pickbus.launch.control import ControlServer
 from pickbus.services.strategy.policies import POLICIES
 from pickbus.v1 import camera_pb2, common_pb2, match_pb2
 
@@ -58,7 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sim waits for perception's detections of each frame (default %(default)s: a score "
                              "that does not depend on the machine's load)")
     parser.add_argument("--perturb", action="store_true", help="hidden calibration perturbations")
-    parser.add_argument("--record", default=None, metavar="FILE.mcap", help="record the session")
+    parser.add_argument("--realism", default="off", choices=("off", "typical", "harsh"),
+                        help="sim-to-real effects in the sim (camera, robot readings, world), hidden from the "
+                             "services (default %(default)s)")
+    parser.add_argument("--record", default=None, metavar="FILE.mcap",
+                        help="record the session (a folder, or a path ending in /: a new file per recorder start)")
     parser.add_argument("--video", default=None, metavar="FILE.mp4", help="MP4 from the fixed overview camera")
     parser.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second")
     parser.add_argument("--logs", default=None, help="folder for the service logs (default: a temp folder)")
@@ -93,7 +104,8 @@ def _environment(args: argparse.Namespace, teams: list[str], policy: dict[str, s
               "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy}
     env: dict[str, dict[str, str]] = {n: dict(common) for n in names + ["recorder"]}
     env["sim-match"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_PACE": args.pace,
-                             "PICKBUS_SIM_DURATION": str(args.duration + 3.0)})
+                             "PICKBUS_SIM_DURATION": str(args.duration + 3.0),
+                             "PICKBUS_REALISM": getattr(args, "realism", "off")})
     for t in teams:
         env[f"strategy-{t}"]["PICKBUS_POLICY"] = policy[t]
     sim_args = ["--perturb"] if args.perturb else []
@@ -102,8 +114,12 @@ def _environment(args: argparse.Namespace, teams: list[str], policy: dict[str, s
     extra: dict[str, list[str]] = {"sim-match": sim_args}
     if args.record:
         rec = Path(args.record).resolve()
-        rec.parent.mkdir(parents=True, exist_ok=True)
-        extra["recorder"] = ["--output", str(rec)]
+        if args.record.endswith("/") or rec.is_dir():  # a folder: a new file per recorder start (restarts)
+            rec.mkdir(parents=True, exist_ok=True)
+            extra["recorder"] = ["--output", str(rec) + "/"]
+        else:
+            rec.parent.mkdir(parents=True, exist_ok=True)
+            extra["recorder"] = ["--output", str(rec)]
     return _Plan(names, env, extra)
 
 
@@ -221,6 +237,7 @@ def _result(args: argparse.Namespace, policy: dict[str, str], seen: _Watched, fi
     result = {"score": me["score"], "static_stacked": me["static_stacked"], "dynamic_stacked": me["dynamic_stacked"],
               "toppled": me["toppled"], "excluded": me["excluded"], "sim_time_s": round(final.match_time_s, 3), "wall_time_s": round(wall, 1),
               "seed": args.seed, "strategy": args.strategy, "team": args.team, "perturbed": args.perturb,
+              "realism": getattr(args, "realism", "off"),
               "teams": per_team, "services": seen.live, "strategies_done_at_s": seen.finished_at,
               "exit_codes": codes, "restarts": restarts, "logs": str(logs),
               "events": [{"team": e.team, "kind": e.kind, "block": e.block_id, "t": round(e.header.stamp_ns * 1e-9, 2)}
@@ -248,9 +265,11 @@ def run(args: argparse.Namespace) -> int:
         if " exited " in text or " restarted " in text:
             _progress(text)
 
-    # players restart by their compose policy; the sim never (a new sim would be a new match)
-    with interrupt_on_term(), Stack(endpoint, logs, graph, supervise=True, restart={"sim-match": "no"},
-                                    on_event=on_event) as stack:
+    # players restart by their compose policy, the referee on a failure; the sim never (a new sim
+    # would be a new match)
+    with interrupt_on_term(), Stack(endpoint, logs, graph, supervise=True,
+                                    restart={"sim-match": "no", "referee": "on-failure"},
+                                    on_event=on_event) as stack, ControlServer(stack, cell, endpoint):
         # the recorder first (after the router), so it sees the session from sim time 0
         first = ["router"] + (["recorder"] if args.record else [])
         stack.start(first, plan.env, plan.extra)

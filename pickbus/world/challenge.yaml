@@ -146,6 +146,36 @@ perturb:                          # uniform +- ranges, applied only when request
   turntable_speed_frac: 0.30      # actual speed = nominal x (1 + u)
   turntable_centre: 0.01          # turntable centre per axis (dynamic blocks move with it)
 
+realism:                          # sim-to-real effects: `--realism off|typical|harsh` (sim only, hidden
+                                  # from the services like perturb). Magnitudes and their sources: README,
+                                  # "Realism levels". Values below are `typical`; `harsh` = camera and robot
+                                  # effects x harsh_factor plus the sun from harsh_light_dir.
+  harsh_factor: 2.0
+  harsh_light_dir: [0.7, -0.5, -0.5]   # low side light (direction the light travels, world)
+  harsh_light_diffuse: 0.75
+  camera:
+    read_noise_dn: 1.5            # DN std at 8 bit (small-pixel CMOS webcam, EMVA 1288 style figures)
+    shot_gain_dn: 0.05            # DN per electron (~5,000 e- full well over 255 DN): var = 0.05 x signal
+    exposure_s: 0.008             # 8 ms: an indoor webcam's auto exposure under lab lighting
+    blur_depth_m: 0.35            # the camera's translation blurs a scene about this far (the work distance)
+    light_amplitude: 0.08         # +-8 % exposure / light level drift (auto exposure hunting, daylight)
+    light_period_s: [47.0, 113.0]
+    distortion: [-0.06, 0.03, 0.0004, -0.0003, 0.0]   # plumb_bob, mild barrel of a ~78 deg HFOV webcam lens
+    jpeg_quality: 80              # MJPEG webcams stream at ~75-85 quality
+    latency_s: [0.030, 0.080]     # exposure to arrival over USB + driver (UVC webcams, measured 30-80 ms)
+    drop_probability: 0.01        # one frame in 100 lost (USB bandwidth, driver queue)
+  robot:
+    q_noise_rad: 0.00005          # joint position: 1 sigma of the encoders' reading noise
+    dq_noise_rad_s: 0.002         # joint velocity (differentiated positions at 1 kHz, filtered)
+    tau_ext_noise_nm: 0.05        # libfranka tau_ext_hat_filtered: 1 sigma after its filter
+    tau_ext_bias_nm: 0.3          # per-joint constant offset of the model-based external torque estimate
+    gripper_width_noise_m: 0.0001 # Franka Hand width reading
+  world:
+    block_friction_frac: 0.20     # +-20 % sliding friction per block (wood / printed cubes, pads)
+    block_mass_frac: 0.20         # +-20 % mass per block
+    turntable_drift_frac: 0.03    # the turntable's speed drifts +-3 % (DC motor under load)
+    turntable_drift_period_s: [71.0, 29.0]
+
 sim:                              # simulation choices (not challenge facts)
   timestep: 0.002                 # s
   turntable_mass: 2.0             # kg, upper disk

@@ -30,6 +30,8 @@ from pickbus.geometry import FloatArray
 __all__ = [
     "TEAMS",
     "FACES",
+    "REALISM_LEVELS",
+    "RealismConfig",
     "BlockKind",
     "BlockSpec",
     "TeamRobot",
@@ -233,6 +235,60 @@ class PerturbConfig:
     turntable_centre: float  #: m per axis
 
 
+#: Realism levels of the sim (``--realism``): no effect, the typical magnitudes, twice them + a side light.
+REALISM_LEVELS: tuple[str, ...] = ("off", "typical", "harsh")
+
+
+@dataclass(frozen=True)
+class CameraRealismConfig:
+    """Eye-in-hand camera effects at the ``typical`` level (8-bit digital numbers DN, s, px)."""
+
+    read_noise_dn: float  #: read noise std (DN)
+    shot_gain_dn: float  #: shot noise: variance = shot_gain_dn x signal (DN^2, signal in DN)
+    exposure_s: float  #: exposure time: motion blur from the camera's own motion during it (s)
+    blur_depth_m: float  #: scene depth at which the camera's translation is turned into image motion (m)
+    light_amplitude: float  #: exposure / light level x (1 + a sin(...)) over the match (fraction)
+    light_period_s: tuple[float, float]  #: periods of the two slow light-level waves (s)
+    distortion: tuple[float, float, float, float, float]  #: OpenCV plumb_bob k1 k2 p1 p2 k3 (published)
+    jpeg_quality: int  #: JPEG quality of every frame (harsh: 100 - 2 x (100 - this))
+    latency_s: tuple[float, float]  #: exposure -> arrival, uniform in [lo, hi] (s; harsh: x2)
+    drop_probability: float  #: chance that a frame never arrives
+
+
+@dataclass(frozen=True)
+class RobotRealismConfig:
+    """Robot measurement effects at the ``typical`` level (rad, rad/s, N m, m): std of white noise
+    on every sample, and a per-joint constant bias of the external torque (uniform +- this)."""
+
+    q_noise_rad: float
+    dq_noise_rad_s: float
+    tau_ext_noise_nm: float
+    tau_ext_bias_nm: float
+    gripper_width_noise_m: float
+
+
+@dataclass(frozen=True)
+class WorldRealismConfig:
+    """Physical variation of the world (``typical`` and ``harsh`` alike)."""
+
+    block_friction_frac: float  #: each block's sliding friction x (1 + u), u uniform in +- this
+    block_mass_frac: float  #: each block's mass (and inertia) x (1 + u), u uniform in +- this
+    turntable_drift_frac: float  #: turntable speed x (1 + d(t)), |d| <= this (two slow waves)
+    turntable_drift_period_s: tuple[float, float]  #: periods of the two waves (s)
+
+
+@dataclass(frozen=True)
+class RealismConfig:
+    """Sim-to-real effects, applied by the sim only (hidden from the services, like the perturbation)."""
+
+    harsh_factor: float  #: ``harsh`` multiplies the camera and robot effects by this
+    harsh_light_dir: tuple[float, float, float]  #: ``harsh``: the sun comes from this direction (world)
+    harsh_light_diffuse: float  #: ... with this diffuse level (0..1)
+    camera: CameraRealismConfig
+    robot: RobotRealismConfig
+    world: WorldRealismConfig
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """MuJoCo simulation choices (not challenge facts)."""
@@ -311,6 +367,7 @@ class WorldConfig:
     panda: PandaConfig
     match: MatchConfig
     perturb: PerturbConfig
+    realism: RealismConfig
     sim: SimConfig
 
     # -- robots and frames
@@ -483,6 +540,11 @@ def _validate(w: WorldConfig) -> None:
     for key, v in positive.items():
         if not v > 0:
             raise ConfigError(f"world.{key}: must be positive, got {v}")
+    rc = w.realism.camera
+    if not (0 < rc.latency_s[0] <= rc.latency_s[1] and 0 <= rc.drop_probability < 1 and 1 <= rc.jpeg_quality <= 100
+            and rc.exposure_s >= 0 and rc.blur_depth_m > 0 and w.realism.harsh_factor >= 1):
+        raise ConfigError("world.realism: need 0 < latency lo <= hi, 0 <= drop_probability < 1, jpeg_quality in "
+                          "1..100, exposure_s >= 0, blur_depth_m > 0, harsh_factor >= 1")
     if not 0 < w.camera.hfov_deg < 180:
         raise ConfigError("world.camera.hfov_deg: must be in (0, 180)")
 
