@@ -54,6 +54,7 @@ class Arm:
         self._pub_target = node.publisher(keys.JOINT_TARGET, R.JointTarget, arm=arm)
         self._pub_traj = node.publisher(keys.JOINT_TRAJECTORY, R.JointTrajectory, arm=arm)
         self._pub_stop = node.publisher(keys.STOP, R.StopCommand, arm=arm)
+        self._pub_recover = node.publisher(keys.RECOVER, R.RecoverCommand, arm=arm)
         self.kin_timeout_s = kin_timeout_s
         self._results: dict[int, R.CommandResult] = {}
         self._results_lock = threading.Lock()  # threads share the answers: see result_for
@@ -173,3 +174,11 @@ class Arm:
         self._pub_stop.put(R.StopCommand(command_id=cid))
         self._await_result(cid, timeout_s)
         self._await_arrival(cid, timeout_s)
+
+    def recover(self, timeout_s: float = 30.0) -> None:
+        """Clear a robot error so it moves again (a real arm: libfranka's automatic error recovery after
+        a reflex; the sim: nothing to clear). Blocks until the bridge answers; raises
+        :class:`MotionError` (``NOT_READY`` with the reason) when it could not recover."""
+        cid = next(_ids)
+        self._pub_recover.put(R.RecoverCommand(command_id=cid))
+        self._await_result(cid, timeout_s)
