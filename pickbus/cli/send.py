@@ -4,6 +4,7 @@
   pickbus send gripper --arm blue move 0.08
   pickbus send gripper --arm blue grasp 0.05 --force 40
   pickbus send stop --arm blue
+  pickbus send recover --arm blue       # clear a reflex (libfranka automatic error recovery)
 
 Waits for the bridge's ``command_result`` and prints it; exit code 0 if accepted, 3 if refused.
 """
@@ -22,11 +23,11 @@ from pickbus.bus.node import Node
 from pickbus.v1 import robot_pb2
 
 INTERMIXED = True
-HELP = "Send a joint target, a gripper command or a stop to an arm and print the bridge's answer."
+HELP = "Send a joint target, a gripper command, a stop or a recover to an arm and print the bridge's answer."
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("what", choices=("joints", "gripper", "stop"))
+    parser.add_argument("what", choices=("joints", "gripper", "stop", "recover"))
     parser.add_argument("values", nargs="*", help="joints: 7 angles (rad); gripper: move|grasp|stop|homing [width]")
     parser.add_argument("--arm", default="blue", choices=keys.ARMS)
     parser.add_argument("--speed", type=float, default=0.1, help="gripper speed, m/s")
@@ -57,6 +58,9 @@ def run(args: argparse.Namespace) -> int:
             grip = G(command_id=cid, mode=mode, width=width, speed=args.speed, force=args.force,
                      epsilon_inner=0.01, epsilon_outer=0.01)
             node.publisher(keys.GRIPPER_COMMAND, G, arm=args.arm).put(grip)
+        elif args.what == "recover":
+            node.publisher(keys.RECOVER, robot_pb2.RecoverCommand, arm=args.arm).put(
+                robot_pb2.RecoverCommand(command_id=cid))
         else:
             node.publisher(keys.STOP, robot_pb2.StopCommand, arm=args.arm).put(
                 robot_pb2.StopCommand(command_id=cid))
