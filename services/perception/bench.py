@@ -14,6 +14,11 @@ yaw error modulo 90 deg, top-face and static/dynamic correctness, ``fps`` of the
 joint lookup + detect + fuse of RGB8 messages, single thread), and the turntable tracker's angular
 velocity error after 1, 3, 10 s at 0.03, 0.0523, 0.08 rad/s with its 2 s-ahead prediction error.
 Human lines first; with ``--json`` one JSON object is the last line of stdout.
+
+``--realism typical|harsh``: every rendered frame goes through the sim bridge's camera effects
+(:mod:`pickbus.bridge.sim.realism`: noise, motion blur, light level, lens distortion, JPEG) and
+perception gets the published intrinsics with the distortion, as from ``pickbus sim --realism``; the
+world varies too (block friction and mass, turntable drift). The JSON gains ``realism``.
 """
 
 from __future__ import annotations
@@ -35,11 +40,13 @@ import cv2  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from pickbus.bridge.sim.realism.sim import SimRealism  # noqa: E402
 from pickbus.geometry import FloatArray, grasp_yaw, up_face, yaw_error_mod90  # noqa: E402
 from pickbus.testing.sim_rig import SimRig, View, grey as to_grey  # noqa: E402
 from pickbus.v1 import camera_pb2  # noqa: E402
 from pickbus.world.config import WorldConfig, load_world  # noqa: E402
 
+from .detector import Intrinsics  # noqa: E402
 from .service import PerceptionPipeline  # noqa: E402
 from .state_buffer import JointStateBuffer  # noqa: E402
 from .tracker import TurntableTracker  # noqa: E402
@@ -76,6 +83,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--perturb", action="store_true",
                         help="apply the hidden perturbation (camera mounting off by up to 1 cm / 2 deg, ...): "
                              "scores what an uncalibrated camera costs")
+    parser.add_argument("--realism", default="off", choices=("off", "typical", "harsh"),
+                        help="the sim bridge's camera effects on every frame, the distortion in the intrinsics "
+                             "(default %(default)s)")
     parser.add_argument("--save-images", default=None, help="folder to write the rendered views (PNG) into")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
 
@@ -107,6 +117,25 @@ class _Scores:
     gross_list: list[str] = field(default_factory=list)
 
 
+class _Webcam:
+    """What perception receives from the rig's camera at a realism level (the sim bridge's effects,
+    JPEG decoded as perception decodes it; the published intrinsics with the lens distortion)."""
+
+    def __init__(self, rig: SimRig, level: str, seed: int) -> None:
+        self.team = rig.team
+        self.realism = SimRealism(rig.cell, rig.world, seed, level, (rig.team,))
+        cam = self.realism.camera(rig.team)
+        k = rig.K
+        self.K = k if cam is None else Intrinsics(k.width, k.height, k.fx, k.fy, k.cx, k.cy, cam.distortion)
+
+    def grey(self, rgb: np.ndarray) -> np.ndarray:
+        cam = self.realism.camera(self.team)
+        if cam is None:
+            return to_grey(rgb)
+        jpeg = cam.encode(self.realism.expose(self.team, rgb))
+        return np.asarray(cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE), np.uint8)
+
+
 def _viewpoints(rig: SimRig) -> list[tuple[str, str, FloatArray]]:
     """(category, label, T_base_tcp) for one seed; hover targets come from the truth of the blocks."""
     w, team = rig.world, rig.team
@@ -132,9 +161,9 @@ def _viewpoints(rig: SimRig) -> list[tuple[str, str, FloatArray]]:
     return out
 
 
-def _score_view(v: View, pipe: PerceptionPipeline, sc: _Scores, verbose: list[str]) -> None:
-    grey = v.grey
-    res = pipe.process_grey(grey, v.K, v.q, v.stamp_ns)
+def _score_view(v: View, pipe: PerceptionPipeline, sc: _Scores, verbose: list[str], cam: _Webcam | None = None) -> None:
+    grey = v.grey if cam is None else cam.grey(v.rgb)
+    res = pipe.process_grey(grey, v.K if cam is None else cam.K, v.q, v.stamp_ns)
     found = {b.block_id: b for b in res.blocks}
     sc.views += 1
     for bid in sorted(v.visible):
@@ -190,10 +219,11 @@ def _fps(views: list[View], pipe: PerceptionPipeline, n: int) -> dict[str, float
 
 
 def _tracking(world0: WorldConfig, team: str, speed: float, seed: int, seconds: float, rate: float,
-              log: list[str], perturb: bool = False) -> dict[str, Any]:
+              log: list[str], perturb: bool = False, realism: str = "off") -> dict[str, Any]:
     del world0  # the tracking worlds differ from the detection world only in the turntable speed
     world = load_world(overrides={"turntable": {"speed": speed}})
     rig = SimRig(world, seed, team, perturb)
+    cam = _Webcam(rig, realism, seed)
     try:
         pipe = PerceptionPipeline(world, team)
         c = pipe.fuser.turntable_centre_base
@@ -210,8 +240,8 @@ def _tracking(world0: WorldConfig, team: str, speed: float, seed: int, seconds: 
         errs: dict[str, float | None] = {}
         while True:
             el = cell.time - t0
-            grey = to_grey(cell.render_camera(team))
-            res = pipe.process_grey(grey, rig.K, rig.arm.q(), int(round(cell.time * 1e9)))
+            grey = cam.grey(cell.render_camera(team))
+            res = pipe.process_grey(grey, cam.K, rig.arm.q(), int(round(cell.time * 1e9)))
             tr.add(cell.time, res.blocks)
             while marks and el >= marks[0] - 1e-6:
                 st = tr.state()
@@ -220,6 +250,7 @@ def _tracking(world0: WorldConfig, team: str, speed: float, seed: int, seconds: 
                 marks.pop(0)
             if el >= seconds - 1e-6:
                 break
+            cam.realism.step()
             cell.step(nstep)
         st = tr.state()
         true = cell.turntable_speed()
@@ -249,9 +280,10 @@ def run(args: argparse.Namespace) -> int:
     sc = _Scores()
     views_all: list[View] = []
     lines: list[str] = []
-    print(f"perception bench: seeds {args.seeds}, team {team}", flush=True)
+    print(f"perception bench: seeds {args.seeds}, team {team}, realism {args.realism}", flush=True)
     for seed in args.seeds:
         rig = SimRig(world, seed, team, args.perturb)
+        cam = _Webcam(rig, args.realism, seed)
         try:
             lines.clear()
             for category, label, T in _viewpoints(rig):
@@ -261,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
                     continue
                 v = rig.capture(category, f"s{seed} {label}")
                 views_all.append(v)
-                _score_view(v, pipe, sc, lines)
+                _score_view(v, pipe, sc, lines, cam)
                 if args.save_images:
                     os.makedirs(args.save_images, exist_ok=True)
                     name = f"seed{seed}_{label.replace(' ', '_').replace('@', '_')}.png"
@@ -274,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
     fps = _fps(views_all, pipe, args.fps_frames)
     track_lines: list[str] = []
     tracks = [_tracking(world, team, s, args.track_seed, args.track_seconds, args.track_rate, track_lines,
-                        args.perturb)
+                        args.perturb, args.realism)
               for s in args.speeds]
 
     vis = sum(sc.visible.values())
@@ -294,6 +326,7 @@ def run(args: argparse.Namespace) -> int:
         "seeds": args.seeds,
         "team": team,
         "perturb": bool(args.perturb),
+        "realism": args.realism,
         "views": sc.views,
         "views_skipped": sc.skipped,
         "blocks_in_view": vis,
