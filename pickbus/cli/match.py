@@ -47,6 +47,7 @@ from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout
 from pickbus.launch import Stack, interrupt_on_term, load_graph
 from pickbus.launch.control import ControlServer
+from pickbus.launch.latch import Latch
 from pickbus.services.strategy.policies import POLICIES
 from pickbus.v1 import camera_pb2, common_pb2, match_pb2
 
@@ -275,7 +276,9 @@ def run(args: argparse.Namespace) -> int:
         stack.start(first, plan.env, plan.extra)
         stack.start(plan.names, plan.env, plan.extra)
         with Node("match", BusConfig(cell=cell, connect=(endpoint,))) as node:
+            latch = Latch(node)  # a strategy's successor reads its predecessor's state from here
             seen = _watch(stack, node, args, teams, logs, t_wall, video)
+            latch.close()
         codes = {**stack.stop(), **seen.early_codes}
         restarts = stack.restarts()
     if video is not None:

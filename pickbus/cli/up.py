@@ -26,6 +26,7 @@ from pathlib import Path
 
 from pickbus.launch import Interrupted, LaunchError, LogStream, Stack, default_compose_path, load_graph, read_env_file
 from pickbus.launch import select
+from pickbus.launch.control import ControlServer
 
 HELP = "Run the cell of compose.yaml as local processes: dependency order, health waits, restart policies, one log."
 
@@ -89,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     chosen = "--only" if args.only else f"profiles: {','.join(p for p in profiles if p) or 'none'}"
     console.say(f"starting {', '.join(names)} ({chosen})")
     rc = 0
+    # `pickbus swap SERVICE --set K=V` talks to this launcher through its control socket
+    control = ControlServer(stack, variables.get("PICKBUS_CELL") or "default", args.router).__enter__()
     try:
         stack.start(names, {n: {"PICKBUS_LOG_FORMAT": args.log_format} for n in names})
         console.say("every service started; Ctrl-C stops them")
@@ -109,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         console.say(f"error: {exc}")
         rc = 1
     finally:
+        control.__exit__()
         stack.stop()
         console.say("stopped")
     return rc

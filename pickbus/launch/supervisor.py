@@ -327,6 +327,40 @@ class Stack:
             self.running.remove(r)
         return terminate_group(r.popen, r.svc.stop_grace_s if timeout_s is None else timeout_s)
 
+    def replace(self, name: str, env: Mapping[str, str], *, stop_first: bool) -> tuple[Running, Running]:
+        """Start a new process of ``name`` with its environment updated by ``env`` (a swap; the
+        command stays compose's): (old, new). ``stop_first``: the old one is stopped (SIGTERM, grace)
+        before the new one starts, so the two never run together; otherwise both run until
+        :meth:`retire` stops the old one (once the new one is healthy). The new one is supervised with
+        the same restart policy and keeps the old one's restart count. LaunchError if ``name`` does not
+        run in this stack."""
+        with self._lock:
+            old = self.find(name)
+            if old is None or old.done:
+                raise LaunchError(f"{name} does not run in this stack")
+            if stop_first:
+                self.running.remove(old)
+        if stop_first:
+            code = terminate_group(old.popen, old.svc.stop_grace_s)
+            self._report(f"{name} stopped for a swap ({describe_exit(code)})")
+        new_env = dict(old.env)
+        new_env.update(env)
+        popen = self._spawn(name, old.argv, new_env, old.log_path)
+        new = Running(old.svc, popen, old.log_path, old.argv, new_env, old.policy, restarts=old.restarts)
+        with self._lock:
+            self.running.append(new)
+        self._report(f"{name} started as a replacement (pid {popen.pid})")
+        return old, new
+
+    def retire(self, r: Running) -> int:
+        """Stop one process of the stack for good (the old one of a swap, or a failed replacement)."""
+        with self._lock:
+            if r in self.running:
+                self.running.remove(r)
+        code = terminate_group(r.popen, r.svc.stop_grace_s)
+        self._report(f"{r.name} pid {r.popen.pid} stopped ({describe_exit(code)})")
+        return code
+
     def stop(self, timeout_s: float | None = None) -> dict[str, int]:
         """Stop everything in reverse start order (SIGTERM to each group, SIGKILL after ``timeout_s``,
         default each service's stop_grace_period); each service's exit code (-9: had to be killed)."""

@@ -31,6 +31,7 @@ import numpy.typing as npt
 import yaml
 from foxglove_schemas_protobuf import CompressedImage_pb2
 
+from pickbus import faults
 from pickbus.bus import keys
 from pickbus.bus.transforms import pose_from_matrix
 from pickbus.errors import BusTimeout, ConfigError
@@ -65,6 +66,10 @@ HELP = "Run the perception service: block poses from an arm's camera and the tur
 U8Array = npt.NDArray[np.uint8]
 
 _log = logging.getLogger("pickbus.perception")
+
+#: Fault point (``PICKBUS_FAULTS=perception.lossy_camera:N``: the next N camera frames): a lossy camera
+#: link, 1 frame in 5 dropped and the others handled 100 ms late (the fault suite's camera fault).
+LOSSY_CAMERA = faults.point("perception.lossy_camera", "the next frames: 1 in 5 dropped, the others 100 ms late")
 _KIND = {"static": perception_pb2.STATIC, "dynamic": perception_pb2.DYNAMIC}
 
 
@@ -413,6 +418,8 @@ class PerceptionService:
             state=common_pb2.ServiceStatus.DEGRADED if degraded else common_pb2.ServiceStatus.RUNNING,
             phase=phase, last_error=self.last_error, extra=extra)
 
+    _lossy = 0
+
     def loop(self) -> None:
         """Process images until the runtime is asked to stop."""
         while not self.rt.stop.is_set():
@@ -420,6 +427,13 @@ class PerceptionService:
                 msg = self.sub_image.recv(timeout_s=0.2)
             except BusTimeout:
                 continue
+            if LOSSY_CAMERA.fire():  # a lossy camera link (the fault suite): 1 frame in 5 lost, the rest 100 ms late
+                self._lossy += 1
+                if self._lossy % 5 == 0:
+                    self.node.counters.inc("fault_frames_dropped")
+                    continue
+                time.sleep(0.1)
+                self.node.counters.inc("fault_frames_delayed")
             try:
                 self.handle_image(msg)
             except Exception as exc:  # a bug must not take the service down: count, log, go on

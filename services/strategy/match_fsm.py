@@ -6,6 +6,7 @@ States (``State``) and their handlers live in :class:`MatchFsm`; every transitio
 Common states::
 
     INIT -> SPOT_STATIC -> PICK_STATIC -> CALIBRATE (first block only) -> MEASURE_TOP
+    INIT -> RESUME (started mid-match: model rebuilt from the bus, see :mod:`.resume`) -> PLACE | ...
                          \\-> (failed grasp: counted, retried from a fresh SPOT_STATIC)
     PICK_STATIC -> PLACE -> MEASURE_TOP -> SPOT_STATIC | <policy's dynamic phase>
     MEASURE_TOP (stack confirmed from perception after every placement) -> REBUILD (toppled: why)
@@ -51,11 +52,13 @@ from .handeye import calibrate_with_first_block
 from .motion import Motion, MotionFailed
 from .observe import kind_of
 from .policies import POLICIES, make_policy
+from .resume import MatchWindow, StatePublisher, resume
 from .rebuild import FALLEN_PICK_S, check_stack, find_fallen, free_site, rebuild_scores_more
 from .stacking import HeldBlock, StackModel, leave_stack, look_at, place_block, place_tilt, retreat_from_top, set_down
 from .states import State
 from .static import StaticTarget, pick_static, spot_static
 from .turntable import TurntableModel
+from pickbus.v1 import match_pb2
 
 __all__ = ["State", "MatchFsm", "POLICIES", "MatchStats"]
 
@@ -90,11 +93,16 @@ class MatchFsm:
     """One team's match. ``run()`` blocks until the match is over or ``stop`` is set."""
 
     def __init__(self, node: Node, world: WorldConfig, team: str, policy: str, duration_s: float,
-                 stop: threading.Event, *, max_attempts: int = 3) -> None:
+                 stop: threading.Event, *, max_attempts: int = 3, window: MatchWindow | None = None,
+                 resuming: bool = False, prior: match_pb2.StrategyState | None = None) -> None:
         self.node = node
         self.team = team
         self.policy = make_policy(policy)  # ConfigError naming the valid ones
-        self.duration = float(duration_s)
+        self.window = window
+        self._duration = float(duration_s)
+        self.resuming = resuming  #: started mid-match: RESUME after INIT
+        self.prior = prior  #: the predecessor's StrategyState (None: rebuild from observation alone)
+        self.publisher: StatePublisher | None = None
         self.stop = stop
         self.geo = TeamGeometry.from_world(world, team)
         self.motion = Motion(node, team, world, stop=stop)
@@ -125,12 +133,18 @@ class MatchFsm:
             State.PERIODIC_LEAVE: self._periodic_leave, State.OBSERVE_TURNTABLE: self._observe_turntable,
             State.CHOOSE_TARGET: self._choose_target, State.INTERCEPT: self._intercept, State.PARK: self._park,
             State.REBUILD: self._rebuild, State.PICK_FALLEN: self._pick_fallen,
+            State.RESUME: lambda: resume(self),
         }
 
     # -- clock -----------------------------------------------------------------------------------
 
     def now(self) -> float:
         return self.node.clock.now()
+
+    @property
+    def duration(self) -> float:
+        """Bus time (s) at which the match ends: the MatchStart's start + length, else sim t = 0 + --duration."""
+        return self.window.end_s if self.window is not None else self._duration
 
     def remaining(self) -> float:
         return self.duration - self.now()
@@ -149,6 +163,8 @@ class MatchFsm:
         self.stats.transitions += 1
         self.state = to
         self._state_t0 = t
+        if self.publisher is not None:
+            self.publisher.changed()
 
     def run(self) -> MatchStats:
         """Play until DONE (match over) or stop; returns the stats."""
@@ -213,6 +229,8 @@ class MatchFsm:
 
     def _init(self) -> tuple[State, str]:
         self.motion.q()  # joint state present
+        if self.resuming:
+            return State.RESUME, f"started mid-match (t={self.now():.1f} s): rebuild from the bus"
         self.motion.open()
         return State.SPOT_STATIC, "gripper open, joint state live"
 

@@ -5,6 +5,12 @@ default predictive), ``--duration`` (env ``PICKBUS_DURATION``, default 240 sim s
 bus flags. The instance is named ``strategy-<team>``. It waits for the sim clock, plays the match
 (:class:`.match_fsm.MatchFsm`), then idles (its status stays up) until SIGTERM.
 
+State on the bus (:mod:`.resume`): the match's end comes from the referee's latched MatchStart (else
+sim t = 0 + ``--duration``); the strategy publishes its StrategyState latched (1 Hz and on change).
+Started more than RESUME_AFTER_S after the match start (a restart, ``pickbus swap``), it resumes:
+from the predecessor's StrategyState when there is one, and from observation (gripper, goal and
+static platforms) in any case.
+
 Fault points (``PICKBUS_FAULTS``, see :mod:`pickbus.faults`): ``strategy.grasp_high`` aims the next
 static grasp 4 cm too high; an unknown ``strategy.*`` name is refused at start.
 """
@@ -29,6 +35,7 @@ from pickbus.world.config import load_world
 
 from .match_fsm import MatchFsm
 from .policies import POLICIES
+from .resume import RESUME_AFTER_S, MatchWindow, StatePublisher, read_state
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -76,7 +83,18 @@ def run(args: argparse.Namespace) -> int:
         if not rt.node.clock.wait_for_sim(args.start_timeout):
             rt.log.error("no sim clock", extra=kv(timeout_s=args.start_timeout))
             return 1
-        fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop)
+        window = MatchWindow(rt.node, args.duration)
+        t0 = rt.node.clock.now()  # bus s when this strategy joined (the sim keeps running meanwhile)
+        if t0 > RESUME_AFTER_S:
+            window.wait(1.5)  # latched at 1 Hz: there within a second once the referee runs
+        late = t0 - window.start_s > RESUME_AFTER_S
+        prior = read_state(rt.node, args.team, 2.0) if late else None
+        rt.log.info("match window", extra=kv(start_s=window.start_s, duration_s=window.duration_s,
+                                             from_bus=window.seen.is_set(), resuming=late,
+                                             prior_state=None if prior is None else prior.phase))
+        fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop, window=window,
+                       resuming=late, prior=prior)
+        fsm.publisher = StatePublisher(rt.node, fsm).start()
         holder["fsm"] = fsm
         worker = threading.Thread(target=fsm.run, name="match", daemon=True)
         worker.start()
@@ -87,4 +105,5 @@ def run(args: argparse.Namespace) -> int:
         else:
             rt.log.info("match over, idling until stopped", extra=kv(state=fsm.state.value, stack=fsm.stack.count))
             rt.wait()
+        fsm.publisher.close()
     return 0

@@ -9,6 +9,7 @@ __all__ = ["State"]
 
 class State(str, enum.Enum):
     INIT = "INIT"
+    RESUME = "RESUME"
     SPOT_STATIC = "SPOT_STATIC"
     PICK_STATIC = "PICK_STATIC"
     CALIBRATE = "CALIBRATE"
