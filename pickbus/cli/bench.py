@@ -18,6 +18,7 @@ BENCHES: dict[str, str] = {
     "recorder": "pickbus.services.recorder.bench",
     "perception": "pickbus.services.perception.bench",
     "match": "pickbus.services.strategy.bench",
+    "faults": "pickbus.cli.bench_faults",
 }
 
 
