@@ -26,6 +26,7 @@ from pickbus.bridge.real.config import FR3_LIMITS
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
+from pickbus.client import Arm
 from pickbus.testing.arm_client import ArmClient
 from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
 from pickbus.testing.procs import Proc, proc_env, start_proc
@@ -168,6 +169,14 @@ def test_losing_the_lease_holder_brakes_the_arm(client: ArmClient, gateway: tupl
     assert 0.02 < q0[0] - client.q()[0] < 0.55, "braked part-way"
 
 
+def test_recover_while_running_is_accepted(client: ArmClient) -> None:
+    cid = client.new_id()
+    client.node.publisher(keys.RECOVER, R.RecoverCommand, arm=ARM).put(R.RecoverCommand(command_id=cid))
+    r = client.result(cid)
+    assert r.accepted and "nothing to recover" in r.message
+    assert r.command_type == "pickbus.v1.RecoverCommand"
+
+
 def test_pickbus_status_shows_bridge_kind_real(gateway: tuple[BusConfig, Proc]) -> None:
     out = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "status", "--json"], env=proc_env(gateway[0]),
                          capture_output=True, text=True, timeout=60)
@@ -211,3 +220,41 @@ def test_config_refuses_unknown_keys_and_only_narrows_limits(tmp_path: Path) -> 
     assert np.allclose(spec.max_velocity, [1, 1, 1, 1, 5.26, 4.18, 5.26]), "overrides narrow, never widen"
     panda = spec_for(load_config(None), load_world())
     assert np.allclose(panda.upper, load_world().panda.joint_upper), "the Panda's limits are the world's"
+
+
+def test_reflex_then_recover_over_the_bus(router: str, franky: Proc, gateway: tuple[BusConfig, Proc]) -> None:
+    """A reflex ends control (the fault point gateway.reflex: franky-sim itself never reflexes):
+    fault, motions refused NOT_READY; ``Arm.recover()`` runs libfranka's automatic error recovery on
+    the peer; fault -> recovering -> running, and the arm moves again."""
+    assert gateway[1].stop() == 0, "the module's gateway stops cleanly (franky-sim takes one client)"
+    sim = start_franky_sim()   # the module's franky-sim was killed by the test before
+    bus = BusConfig(cell="gwrecover", connect=(router,))
+    env = proc_env(bus)
+    env["PICKBUS_FAULTS"] = "gateway.reflex"
+    gw = start_proc("gateway-reflex", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip", "127.0.0.1",
+                                       "--model", "fr3", "--realtime-ignore", "--arm", ARM, "--no-gripper"], env=env)
+    try:
+        with Node("recover-client", bus) as node:
+            cl = ArmClient(node, ARM, truth=False)
+            cl.status.wait_latest(90.0, lambda m: m.phase == "running")
+            q0 = cl.q()
+            cid = cl.new_id()
+            cl.pub_target.put(R.JointTarget(command_id=cid, position=list(q0 + np.array([0.1, 0, 0, 0, 0, 0, 0]))))
+            assert cl.result(cid).accepted   # checked and accepted; its first cycle ends in the reflex
+            st = cl.status.wait_latest(60.0, lambda m: m.state == common_pb2.ServiceStatus.FAULT)
+            assert st.phase == "fault" and "injected reflex" in st.state_reason
+            cid = cl.new_id()
+            cl.pub_target.put(R.JointTarget(command_id=cid, position=list(q0)))
+            r = cl.result(cid)
+            assert not r.accepted and r.code == R.NOT_READY and "reflex" in r.message
+            Arm(node, ARM).recover()   # the client API; raises MotionError if the gateway could not recover
+            cl.status.wait_latest(60.0, lambda m: m.phase == "running" and m.state == common_pb2.ServiceStatus.RUNNING)
+            log = gw.log()
+            assert "running -> fault (reflex: injected reflex" in log
+            assert "fault -> recovering (recover command" in log and "recovering -> running" in log
+            goal = q0 + np.array([0.1, 0, 0, 0, 0, 0, 0])
+            js = cl.move(goal, timeout_s=120.0)
+            assert np.max(np.abs(np.asarray(js.position) - goal)) < 5e-3, "moves again after the recovery"
+    finally:
+        assert gw.stop() == 0, gw.log()[-3000:]
+        sim.stop()

@@ -13,7 +13,10 @@ refusals, tracker and lease. Three kinds of thread, so neither the bus nor the g
 
 Phases, each change logged ``from -> to (why)``: ``connecting`` -> ``idle`` (connected, state read)
 -> ``running`` (in control) -> ``fault`` (a reflex: motion commands are refused NOT_READY until
-recovered; or a lost connection: reconnect attempts every second) -> ``stopped``. The service's and
+recovered; or a lost connection: reconnect attempts every second) -> ``recovering`` (a ``recover``
+command on ``robot/<arm>/recover``: libfranka's automatic error recovery, then control restarts:
+``running``; answered on ``command_result`` once done, refused NOT_READY with the reason when the
+recovery fails) -> ``stopped``. A ``recover`` while running is accepted (nothing to clear). The service's and
 the arm's status are FAULT with the reason while in ``fault``, and carry ``bridge_kind: real``.
 
 Time: there is no sim clock on a real cell, so the bus clock is wall time and every stamp is the
@@ -29,20 +32,27 @@ import threading
 import time
 from pathlib import Path
 
+from pickbus import faults
+from pickbus.bridge import limits
 from pickbus.bridge.arm_channel import ArmChannel
 from pickbus.bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
 from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys
+from pickbus.errors import PickbusError
 from pickbus.log import kv
 from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.v1 import common_pb2
+from pickbus.v1 import common_pb2, robot_pb2
 from pickbus.world.config import load_world
 
 HELP = "Run the libfranka gateway: a real Panda/FR3 (or franky-sim) on the bus with the sim's API."
 
 __all__ = ["Gateway", "add_arguments", "run", "HELP", "PHASES"]
 
-PHASES = ("connecting", "idle", "running", "fault", "stopped")
+PHASES = ("connecting", "idle", "running", "fault", "recovering", "stopped")
+#: wall seconds a ``recover`` command waits for the control thread's recovery
+RECOVER_TIMEOUT_S = 30.0
+REFLEX = faults.point("gateway.reflex", "the next motion a command starts ends in a reflex: control stops and the "
+                                        "gateway goes to fault until a recover command (as after a robot's reflex)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,6 +90,10 @@ class Gateway:
         self.reason = ""
         self.channel: ArmChannel | None = None
         self._lock = threading.Lock()
+        self._recover_lock = threading.Lock()
+        self._recover_req = threading.Event()
+        self._recover_done = threading.Event()
+        self._recover_verdict = limits.OK
 
     # -- phases --------------------------------------------------------------------------------
     def _to(self, phase: str, why: str) -> None:
@@ -140,8 +154,14 @@ class Gateway:
                 ch.observe_only()
                 ch.tracker.hold(self.robot.q_d)
                 self._to("running", f"joint-position control ({self.cfg.control_mode})")
+                moving = False
                 while not self.rt.stop.is_set():
                     ch.control_step()
+                    if ch.tracker.active != moving:
+                        moving = ch.tracker.active
+                        if moving and REFLEX.fire():
+                            self.robot.stop_control()
+                            raise RobotFault("reflex", "injected reflex (fault point gateway.reflex)")
                     late = self.robot.last_period_s
                     ch.counters.inc("cycles")
                     if late > 1.5 * period:
@@ -152,8 +172,39 @@ class Gateway:
                 self._to("fault", str(e))
         self.robot.stop_control()
 
+    def recover_command(self) -> limits.Verdict:
+        """A ``recover`` command (the channel's intake thread): recovery runs on the control thread;
+        the verdict once it is done."""
+        if self.phase == "running" and self.robot.ready:
+            return limits.Verdict(limits.OK.code, "nothing to recover: running")
+        if self.phase != "fault":
+            return limits.Verdict(robot_pb2.NOT_READY, f"cannot recover while {self.phase}: {self.reason}")
+        with self._recover_lock:
+            self._recover_done.clear()
+            self._recover_req.set()
+            if not self._recover_done.wait(RECOVER_TIMEOUT_S):
+                self._recover_req.clear()
+                return limits.Verdict(robot_pb2.NOT_READY, f"recovery did not finish within {RECOVER_TIMEOUT_S:g} s")
+            return self._recover_verdict
+
+    def _recover(self) -> None:
+        """libfranka's automatic error recovery (control thread, in a fault); sets the verdict."""
+        self._recover_req.clear()
+        self._to("recovering", "recover command: libfranka automatic error recovery")
+        try:
+            self.robot.recover()
+            self._recover_verdict = limits.OK
+            self.rt.node.counters.inc("recoveries")
+        except RobotFault as e:
+            self._recover_verdict = limits.Verdict(robot_pb2.NOT_READY, f"recovery failed: {e}")
+            self._to("fault", f"recovery failed: {e}")
+        self._recover_done.set()
+
     def _in_fault(self, ch: ArmChannel) -> None:
-        """Keep the state fresh while in a fault; reconnect after a lost connection."""
+        """Keep the state fresh while in a fault; recover when asked; reconnect after a lost connection."""
+        if self._recover_req.is_set():
+            self._recover()
+            return
         try:
             ch.observe_only()
         except RobotFault as e:
@@ -173,6 +224,7 @@ class Gateway:
         if not self._connect():
             return
         self.channel = ch = ArmChannel(self.rt.node, self.robot, self.arm)
+        ch.recover_handler = self.recover_command
         if self.lease:
             ch.hold_lease(self.lease.format(arm=self.arm))
         control = threading.Thread(target=self._control_loop, name=f"control-{self.arm}", daemon=True)
@@ -215,6 +267,10 @@ def run(args: argparse.Namespace) -> int:
     # pylibfranka holds the GIL in its blocking calls (readOnce waits for the robot's next state):
     # a short switch interval hands the bus threads the GIL between cycles, not 5 ms late
     sys.setswitchinterval(2e-4)
+    try:
+        faults.check("gateway.")
+    except PickbusError as e:
+        raise SystemExit(f"pickbus gateway: {e}")
     with ServiceRuntime("gateway", args, clock=False, status_fn=status) as rt:
         gw = Gateway(rt, cfg, args.arm, args.lease, args.world)
         holder.append(gw)

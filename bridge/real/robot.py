@@ -251,7 +251,8 @@ class FrankaRobot(RobotInterface):
         if self._robot is None:
             raise RobotFault("network", "not connected")
         self.stop_control()
-        self._robot.automatic_error_recovery()
+        with self._faults():
+            self._robot.automatic_error_recovery()
         self._fault = ""
 
     @property
