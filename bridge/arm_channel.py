@@ -39,6 +39,7 @@ from google.protobuf.message import Message
 
 from pickbus.bridge import limits
 from pickbus.bridge.interface import Action, Observation, RobotInterface, Vec
+from pickbus.bridge.lease import ArmLease
 from pickbus.bridge.tracker import TrajectoryTracker, prepare_trajectory
 from pickbus.bus import keys
 from pickbus.bus.counters import Counters
@@ -103,6 +104,8 @@ class ArmChannel:
         self._last_phase = -1
         self.frame_id = f"{arm}/panda_link0"
         self._lease_watch: object | None = None
+        # the exclusive lease (bridge/lease.py): commands from anyone but its holder are refused
+        self.lease = ArmLease(node, arm, self.counters, lambda: self._enqueue(R.StopCommand(command_id=0)))
         #: runs a ``recover`` command (intake thread) and says how it went; None: ``robot.recover()``
         self.recover_handler: Callable[[], limits.Verdict] | None = None
         self._threads = [threading.Thread(target=self._intake_loop, name=f"intake-{arm}", daemon=True)]
@@ -127,6 +130,7 @@ class ArmChannel:
         self._grip_jobs.put(None)
         for t in self._threads:
             t.join(timeout=5.0)
+        self.lease.close()
 
     # -- lease ---------------------------------------------------------------------------------
     def hold_lease(self, service: str) -> None:
@@ -136,6 +140,8 @@ class ArmChannel:
         crash or a lost connection removes its token, and the arm brakes instead of finishing a
         motion nobody supervises any more.
         """
+
+        self.lease.reserve(service)   # and only it may acquire the exclusive lease
 
         def on_change(name: str, alive: bool) -> None:
             if name != service:
@@ -180,6 +186,10 @@ class ArmChannel:
     def _intake(self, seq: int, cmd: Command) -> None:
         if isinstance(cmd, _MOTION) and seq < self._stop_seq:
             self._result(cmd, cmd.command_id, limits.Verdict(R.PREEMPTED, "a stop received after it came first"))
+            return
+        held = self.lease.check(cmd)   # NOT_LEASE_HOLDER unless sent under the lease (a stop always passes)
+        if not held.ok:
+            self._result(cmd, cmd.command_id, held)
             return
         if isinstance(cmd, R.RecoverCommand):   # for a robot that is not ready: no NOT_READY check
             self._result(cmd, cmd.command_id, self._recover())
@@ -341,3 +351,4 @@ class ArmChannel:
 
     def publish_status(self, phase: str, fault: str = "") -> None:
         self.pub_status.put(self.status_message(phase, fault))
+        self.lease.publish()   # lease_state at the status rate (and on every change)

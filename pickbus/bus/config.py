@@ -51,6 +51,7 @@ class BusConfig:
     users_file, acl_file: router only: the user/password dictionary and the ACL (JSON) it enforces.
     secrets: a ``pickbus certs`` folder the other security fields are filled from by
         :meth:`for_identity` (default: ``PICKBUS_SECRETS``).
+    identity: whose credentials to take from ``secrets`` (default: the node's, see ``for_identity``).
     """
 
     cell: str = DEFAULT_CELL
@@ -66,6 +67,7 @@ class BusConfig:
     users_file: str = ""
     acl_file: str = ""
     secrets: str = dataclasses.field(default_factory=lambda: os.environ.get("PICKBUS_SECRETS", ""))
+    identity: str = ""
 
     def __post_init__(self) -> None:
         if self.mode not in _MODES:
@@ -114,9 +116,9 @@ class BusConfig:
         d = Path(self.secrets)
         if not d.is_dir():
             raise ConfigError(f"PICKBUS_SECRETS={self.secrets}: no such folder (make one with `pickbus certs`)")
-        who = "router" if self.mode == "router" else identity
+        who = "router" if self.mode == "router" else (self.identity or identity)
         mine = d / who
-        upd: dict[str, str] = {}
+        upd: dict[str, Any] = {}
         if not self.user and (mine / "password").is_file():
             upd["user"], upd["password"] = who, (mine / "password").read_text().strip()
         if not self.tls_cert and (mine / "cert.pem").is_file() and (d / "ca.pem").is_file():

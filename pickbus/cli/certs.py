@@ -17,12 +17,10 @@ from pathlib import Path
 
 from pickbus.bus.config import DEFAULT_CELL
 from pickbus.errors import ConfigError
-from pickbus.security.acl import acl
-from pickbus.security.certs import write_secrets
+from pickbus.security import SUBJECTS, make_secrets
 from pickbus.security.identities import SERVICES
 
 HELP = "Make the secure profile's CA, per-service certificates and passwords, and the router's ACL."
-_SUBJECTS = {"user": (True, False), "cert": (False, True), "both": (True, True)}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,24 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cell", default=os.environ.get("PICKBUS_CELL", DEFAULT_CELL),
                         help="the cell the ACL is written for (env PICKBUS_CELL)")
     parser.add_argument("--days", type=int, default=365, help="certificate validity, days")
-    parser.add_argument("--acl-subject", default="both", choices=sorted(_SUBJECTS),
+    parser.add_argument("--acl-subject", default="both", choices=sorted(SUBJECTS),
                         help="what an ACL subject matches: the user name, the certificate's common name, or both")
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
     try:
-        names = write_secrets(out, args.services.split(","), days=args.days)
+        summary = make_secrets(Path(args.out), args.cell, args.services.split(","), subject=args.acl_subject,
+                               days=args.days)
     except ConfigError as exc:
         raise SystemExit(str(exc)) from None
-    if "router" not in names and not (out / "router" / "password").exists():
-        write_secrets(out, ["router"], days=args.days)
-    every = sorted(p.name for p in out.iterdir() if (p / "password").is_file())
-    users, certs = _SUBJECTS[args.acl_subject]
-    block = acl(args.cell, every, usernames=users, cert_common_names=certs)
-    path = out / "router" / "acl.json"
-    path.write_text(json.dumps(block, indent=1))
-    os.chmod(path, 0o600)
-    print(json.dumps({"out": str(out), "issued": names, "identities": every, "cell": args.cell,
-                      "acl_rules": len(block["rules"]), "acl_subject": args.acl_subject}))
+    print(json.dumps(summary))
     return 0

@@ -18,6 +18,7 @@ not arrived), :class:`KinematicsError` (with the service's KinCode), BusTimeout.
 from pickbus.client.arm import Arm, ArmState, KinematicsError, MotionError
 from pickbus.client.detections import Block, Detections, PerceptionError
 from pickbus.client.gripper import Gripper, GripperError
+from pickbus.client.lease import Lease, LeaseError, lease_for
 
-__all__ = ["Arm", "ArmState", "Block", "Detections", "Gripper", "GripperError", "KinematicsError", "MotionError",
-           "PerceptionError"]
+__all__ = ["Arm", "ArmState", "Block", "Detections", "Gripper", "GripperError", "KinematicsError", "Lease",
+           "LeaseError", "MotionError", "PerceptionError", "lease_for"]

@@ -17,6 +17,7 @@ from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.bus.transforms import matrix_from_pose, pose_from_matrix
 from pickbus.client._wait import result_for, wait_for
+from pickbus.client.lease import lease_for
 from pickbus.errors import BusTimeout, CodedError
 from pickbus.geometry import FloatArray as Vec
 from pickbus.v1 import kinematics_pb2 as K
@@ -56,6 +57,7 @@ class Arm:
         self._pub_stop = node.publisher(keys.STOP, R.StopCommand, arm=arm)
         self._pub_recover = node.publisher(keys.RECOVER, R.RecoverCommand, arm=arm)
         self.kin_timeout_s = kin_timeout_s
+        self.lease = lease_for(node, arm)   # motions carry its id; acquired on the first motion
         self._results: dict[int, R.CommandResult] = {}
         self._results_lock = threading.Lock()  # threads share the answers: see result_for
         self._settled_ns = 0  # bus time of the last arrival this client saw: plans start from a state after it
@@ -117,7 +119,8 @@ class Arm:
                        wait: bool = True) -> int:
         """Go to ``q`` (rad) time-optimally; blocks until arrived (unless ``wait=False``). Returns the command id."""
         cid = next(_ids)
-        self._pub_target.put(R.JointTarget(command_id=cid, position=np.asarray(q, float).tolist(), velocity_scale=velocity_scale))
+        self._pub_target.put(R.JointTarget(command_id=cid, position=np.asarray(q, float).tolist(), velocity_scale=velocity_scale,
+                                        lease=self.lease.ensure()))
         self._await_result(cid, timeout_s)
         if wait:
             self._await_arrival(cid, timeout_s)
@@ -136,6 +139,7 @@ class Arm:
         traj = R.JointTrajectory()
         traj.CopyFrom(trajectory)
         traj.command_id = cid
+        traj.lease = self.lease.ensure()
         self._pub_traj.put(traj)
         self._await_result(cid, timeout_s)
         if wait:
@@ -171,7 +175,7 @@ class Arm:
     def stop(self, timeout_s: float = 10.0) -> None:
         """Brake smoothly and hold; blocks until stopped."""
         cid = next(_ids)
-        self._pub_stop.put(R.StopCommand(command_id=cid))
+        self._pub_stop.put(R.StopCommand(command_id=cid, lease=self.lease.id))   # a stop needs no lease
         self._await_result(cid, timeout_s)
         self._await_arrival(cid, timeout_s)
 

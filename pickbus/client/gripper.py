@@ -8,6 +8,7 @@ from __future__ import annotations
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.client._wait import wait_for
+from pickbus.client.lease import lease_for
 from pickbus.errors import CodedError
 from pickbus.v1 import gripper_pb2, robot_pb2 as R
 
@@ -29,11 +30,13 @@ class Gripper:
         self.timeout_s = timeout_s
         self._gs = node.subscribe(keys.GRIPPER_STATE, R.GripperState, queue_size=1, arm=arm)
         self._ev = node.subscribe(keys.GRIPPER_EVENTS, gripper_pb2.GripperEvent, queue_size=32, arm=arm)
+        self.lease = lease_for(node, arm)   # the arm's lease: the gripper service forwards its id to the bridge
 
     def state(self, timeout_s: float = 2.0) -> R.GripperState:
         return wait_for(self.node, self._gs, lambda _: True, timeout_s, f"gripper state of {self.arm}")
 
     def _call(self, cmd: R.GripperCommand) -> gripper_pb2.GripperResult:
+        cmd.lease = self.lease.ensure()
         r = self.node.query(keys.GRIPPER_ACTION, cmd, gripper_pb2.GripperResult, arm=self.arm, timeout_s=self.timeout_s)
         if r.code != R.REFUSAL_NONE:
             raise GripperError(R.RefusalCode.Name(r.code), r.message)

@@ -77,6 +77,10 @@ class Motion:
         self.team = team
         self.arm = Arm(node, team, kin_timeout_s=5.0)
         self.hand = Gripper(node, team, timeout_s=6.0)
+        try:   # hold the arm's exclusive lease (renewed by our liveliness token); commands carry its id
+            self.arm.lease.acquire()
+        except PickbusError as exc:   # the first motion asks again
+            _log.warning("arm lease not acquired", extra=kv(error=str(exc)))
         self.model = PandaModel.from_world(world)
         self.ik: IKSolver = make_solver("production", self.model)
         self.vel_limit = np.asarray(world.panda.velocity_limit, float)

@@ -1,0 +1,107 @@
+"""Lease: this node's hold on an arm's exclusive lease (see ``bridge/lease.py`` for the bridge side).
+
+One :class:`Lease` per node and arm (:func:`lease_for`), shared by that node's :class:`~pickbus.client.Arm`
+and :class:`~pickbus.client.Gripper`. Its holder name is the node's service name; the node's liveliness
+token renews it (a node without a token cannot hold a lease). :meth:`Lease.ensure` acquires it on
+first use and returns the lease id every command carries; :meth:`Lease.acquire` with
+``takeover=True`` takes it from another holder deliberately. A takeover by someone else is seen on
+``lease_state``: the id is dropped and the next command asks again (and is refused while the other
+holds it: :class:`LeaseError` with code ``NOT_LEASE_HOLDER`` and the holder named in the text).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import weakref
+
+from pickbus.bus import keys
+from pickbus.bus.node import Node
+from pickbus.errors import CodedError
+from pickbus.log import kv
+from pickbus.v1 import robot_pb2 as R
+
+__all__ = ["Lease", "LeaseError", "lease_for"]
+
+_log = logging.getLogger("pickbus.client")
+L = R.LeaseRequest
+
+
+class LeaseError(CodedError):
+    """The bridge refused a lease request (``code``: the RefusalCode name, ``NOT_LEASE_HOLDER`` while
+    another service holds the arm; the text names it)."""
+
+
+class Lease:
+    """The exclusive lease of ``arm`` for ``node`` (holder: ``node.service``)."""
+
+    def __init__(self, node: Node, arm: str, *, timeout_s: float = 5.0) -> None:
+        self.node = node
+        self.arm = arm
+        self.timeout_s = timeout_s
+        self._lock = threading.Lock()
+        self._id = ""
+        self.holder = ""            # the holder named by the bridge's last word
+        self.lost_reason = ""       # why this node lost it (takeover by X, ...), "" if never
+        self._state = node.subscribe(keys.LEASE_STATE, R.LeaseState, self._on_state, queue_size=1, arm=arm)
+
+    @property
+    def id(self) -> str:
+        """The lease id while this node holds the lease, else ``""``."""
+        return self._id
+
+    def _on_state(self, s: R.LeaseState) -> None:
+        self.holder = s.holder
+        with self._lock:
+            if self._id and s.holder != self.node.service:
+                self._id = ""
+                self.lost_reason = s.reason or f"now held by {s.holder or 'nobody'}"
+                _log.warning("arm lease lost", extra=kv(arm=self.arm, holder=s.holder, reason=s.reason))
+
+    def _ask(self, action: "R.LeaseRequest.Action.ValueType") -> R.LeaseReply:
+        r = self.node.query(keys.LEASE, R.LeaseRequest(action=action, holder=self.node.service), R.LeaseReply,
+                            arm=self.arm, timeout_s=self.timeout_s)
+        self.holder = r.holder
+        return r
+
+    def acquire(self, *, takeover: bool = False) -> str:
+        """Acquire (or, ``takeover=True``, take over) the lease; returns its id. LeaseError if refused."""
+        with self._lock:
+            r = self._ask(L.TAKEOVER if takeover else L.ACQUIRE)
+            if not r.granted:
+                raise LeaseError(R.RefusalCode.Name(r.code), r.message)
+            self._id = r.lease_id
+            self.lost_reason = ""
+        _log.info("arm lease held", extra=kv(arm=self.arm, holder=self.node.service, takeover=takeover))
+        return r.lease_id
+
+    def ensure(self) -> str:
+        """The lease id, acquiring the lease first if this node does not hold it."""
+        return self._id or self.acquire()
+
+    def release(self) -> None:
+        """Give the lease back (nothing if this node does not hold it)."""
+        with self._lock:
+            if not self._id:
+                return
+            self._id = ""
+            r = self._ask(L.RELEASE)
+        if not r.granted:
+            _log.warning("lease release refused", extra=kv(arm=self.arm, reason=r.message))
+
+    def query(self) -> R.LeaseReply:
+        """Who holds the lease (``holder``, ``""`` = free) and the bridge's text."""
+        return self._ask(L.QUERY)
+
+
+_LEASES: "weakref.WeakKeyDictionary[Node, dict[str, Lease]]" = weakref.WeakKeyDictionary()
+_LOCK = threading.Lock()
+
+
+def lease_for(node: Node, arm: str) -> Lease:
+    """The one Lease of ``node`` on ``arm`` (made on first use)."""
+    with _LOCK:
+        per = _LEASES.setdefault(node, {})
+        if arm not in per:
+            per[arm] = Lease(node, arm)
+        return per[arm]
