@@ -186,6 +186,7 @@ class Observer:
         self.limit_violations = 0
         self.max_speed_window: float | None = None  #: max joint speed while a window is open
         self._window = False
+        self._window_until_alive = ""  #: the window closes when this service's token comes back
         self.alive: dict[str, bool] = {}
         self.alive_changes: list[tuple[float, str, bool]] = []
         self.status: dict[str, _Status] = {}
@@ -217,10 +218,15 @@ class Observer:
         with self._lock:
             self.alive[name] = up
             self.alive_changes.append((time.monotonic(), name, up))
+            if up and name == self._window_until_alive:
+                self._window = False
 
-    def speed_window(self, on: bool) -> None:
+    def speed_window(self, on: bool, until_alive: str = "") -> None:
+        """Open (``on``) or close the window of :attr:`max_speed_window`; an open one closes by
+        itself when ``until_alive``'s token appears (a successor that may move the arm)."""
         with self._lock:
-            self._window = on
+            self._window = on and not (until_alive and self.alive.get(until_alive, False))
+            self._window_until_alive = until_alive if on else ""
             if on:
                 self.max_speed_window = None
 
@@ -314,13 +320,14 @@ def inject(name: str, match: MatchProcess, obs: Observer, timeout_s: float = 240
         _killpg(pid, signal.SIGKILL)
         if f.service.startswith("strategy-"):
             time.sleep(1.0)  # the bridge notices the token gone and brakes (lease)
-            obs.speed_window(True)
+            obs.speed_window(True, until_alive=bus)
         back = obs.wait_back(bus if bus != "router" else "router", pid, t0, timeout_s)
         if f.service.startswith("strategy-"):
             with obs._lock:
                 res.brake_max_speed = obs.max_speed_window
             obs.speed_window(False)
-            res.brake_held = res.brake_max_speed is not None and res.brake_max_speed < 0.05
+            # no sample in the window: the successor was up within the second (nothing to judge)
+            res.brake_held = res.brake_max_speed is None or res.brake_max_speed < 0.05
     elif f.kind == "stop":
         _killpg(pid, signal.SIGSTOP)
         time.sleep(3.0)
