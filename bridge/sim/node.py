@@ -167,7 +167,8 @@ class SimBridge:
             self.rt.node.counters.inc("camera_dropped")
             return
         rgb = self.realism.expose(team, self.cell.render_camera(team))
-        self._pending[team].append((int(round(arrive * 1e9)), self._camera_msg(team, rgb, stamp_ns)))
+        # stamp 0 means "stamp on put" to the publisher: the frame exposed at t = 0 says 1 ns
+        self._pending[team].append((int(round(arrive * 1e9)), self._camera_msg(team, rgb, max(1, stamp_ns))))
 
     def _deliver(self, stamp_ns: int) -> None:
         """Realism: publish the frames whose arrival time has come (pacing waits here, per frame)."""

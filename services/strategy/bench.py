@@ -4,6 +4,10 @@ For every strategy in ``--strategies`` and every seed in ``--seeds`` (ranges lik
 one match (``--duration`` sim s, blue alone); with ``--perturb`` the same again with the hidden
 calibration perturbation; with ``--two-team-seeds`` red (``--two-team-red``, default periodic) vs blue
 predictive on one bus.
+With ``--realism typical[,harsh]`` every strategy/seed also runs with the sim's realism at each
+level (perturbed too when ``--perturb``); ``realism.off`` is the comparable set without realism
+from the same run (the perturbed set with ``--perturb``, else the plain one); ``--realism-only``
+skips the sets that comparison does not need.
 Per run it reads the match's JSON result and the strategy's final ``strategy summary`` log record
 (failed grasps, time to the 4th static block), and saves both as ``<logs>/<run>.result.json``;
 ``--resume --logs DIR`` reuses those, so an interrupted bench continues where it stopped.
@@ -15,6 +19,9 @@ Human lines go to stdout as runs finish; with ``--json`` the LAST stdout line is
                                "t_fourth_static_median_s", "static4_within_90s", "runs": [...]}},
      "perturbed": {"<name>": {... same ..., "ratio_to_unperturbed"}},
      "two_team": {"runs": [...], "blue_score_median", "red_score_median", "sum_median"},
+     "realism": {"<level>": {"<name>": {"score_median", "score_min", "dynamic_stacked_median", "toppled_runs",
+                                        "excluded": [[...blocks the referee excluded...] per run],
+                                        "ratio_to_off", ...}}},
      "targets": {...}, "config": {...}, "wall_time_s": ...}
 """
 
@@ -63,6 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--perturb", action="store_true", help="also run every strategy/seed perturbed")
     parser.add_argument("--perturb-strategies", default=None,
                         help="strategies for the perturbed set (default: --strategies)")
+    parser.add_argument("--realism", default="",
+                        help="also run every strategy/seed with the sim's realism at these levels (typical, harsh; "
+                             "comma-separated), perturbed when --perturb; compared with the same set without")
+    parser.add_argument("--realism-only", action="store_true",
+                        help="with --realism --perturb: skip the unperturbed set (only what the comparison needs)")
     parser.add_argument("--two-team-seeds", "--two-team", dest="two_team_seeds", default="",
                         help="seeds for red (--two-team-red) vs blue predictive on one bus (e.g. 1-3; default none)")
     parser.add_argument("--two-team-red", default="periodic", choices=POLICIES,
@@ -97,10 +109,11 @@ def read_summary(log_path: Path) -> dict[str, Any]:
 
 
 def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, two_team: bool,
-           logs_root: Path) -> dict[str, Any]:
+           logs_root: Path, realism: str = "off") -> dict[str, Any]:
     red = getattr(args, "two_team_red", "periodic")
     tt = "2team" if red == "periodic" else f"2team-red{red}"
-    tag = f"{tt if two_team else strategy}{'-perturb' if perturb else ''}-seed{seed}"
+    real = "" if realism == "off" else f"-realism-{realism}"
+    tag = f"{tt if two_team else strategy}{'-perturb' if perturb else ''}{real}-seed{seed}"
     logs = logs_root / tag
     saved = logs_root / f"{tag}.result.json"
     if args.resume and saved.exists():
@@ -116,6 +129,8 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
            "--logs", str(logs), "--json", "--wall-timeout", str(args.match_timeout - 30)]
     if perturb:
         cmd.append("--perturb")
+    if realism != "off":
+        cmd += ["--realism", realism]
     if two_team:
         cmd += ["--teams", "red,blue", "--opponent-strategy", red]
     t0 = time.monotonic()
@@ -135,6 +150,7 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
     res.setdefault("strategy", strategy)
     res["bench_wall_s"] = round(time.monotonic() - t0, 1)
     res["perturbed"] = perturb
+    res["realism"] = realism
     for team in (("red", "blue") if two_team else ("blue",)):
         s = read_summary(logs / f"strategy-{team}.log")
         res.setdefault("strategy_summary", {})[team] = {
@@ -186,6 +202,7 @@ def aggregate(runs: list[dict[str, Any]], duration_s: float) -> dict[str, Any]:
         "static4_within_90s": sum(1 for r in ok if _t4(r) <= 90.0),
         "duration_s": duration_s,
         "scores": scores,
+        "excluded": [r.get("excluded", []) for r in ok],
     }
 
 
@@ -221,8 +238,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"bench match: strategies {strategies}, seeds {seeds}, duration {args.duration} s"
           f"{', perturbed too' if args.perturb else ''}{f', two-team seeds {tt_seeds}' if tt_seeds else ''}; "
           f"logs {logs_root}", flush=True)
-    out: dict[str, Any] = {"strategies": {}, "perturbed": {}, "two_team": {}}
-    for strat in strategies:
+    levels = [x.strip() for x in args.realism.split(",") if x.strip() and x.strip() != "off"]
+    if any(x not in ("typical", "harsh") for x in levels):
+        raise SystemExit(f"bad --realism {args.realism!r}; valid: typical, harsh")
+    out: dict[str, Any] = {"strategies": {}, "perturbed": {}, "two_team": {}, "realism": {}}
+    skip_plain = bool(levels and args.realism_only and args.perturb)
+    for strat in ([] if skip_plain else strategies):
         runs = []
         for seed in seeds:
             r = _match(seed, strat, args, False, False, logs_root)
@@ -247,6 +268,26 @@ def run(args: argparse.Namespace) -> int:
                                            if base and agg["score_median"] is not None else None)
             out["perturbed"][strat] = agg
             print(f"{strat} perturbed: median {agg['score_median']}  ratio {agg['ratio_to_unperturbed']}", flush=True)
+    for level in levels:
+        base_set = out["perturbed"] if args.perturb else out["strategies"]
+        out["realism"].setdefault("off", {})
+        for strat in strategies:
+            runs = []
+            for seed in seeds:
+                r = _match(seed, strat, args, args.perturb, False, logs_root, realism=level)
+                print(_line(f"{strat} {level}", r), flush=True)
+                runs.append(r)
+            agg = aggregate(runs, args.duration)
+            agg["runs"] = [_compact(r) for r in runs]
+            off = base_set.get(strat, {})
+            out["realism"]["off"][strat] = {k: off.get(k) for k in ("score_median", "score_min", "dynamic_stacked_median",
+                                                                     "toppled_runs", "excluded", "scores")}
+            agg["ratio_to_off"] = (round(agg["score_median"] / off["score_median"], 3)
+                                   if off.get("score_median") and agg["score_median"] is not None else None)
+            agg["perturbed"] = bool(args.perturb)
+            out["realism"].setdefault(level, {})[strat] = agg
+            print(f"{strat} realism {level}: median {agg['score_median']}  min {agg['score_min']}  "
+                  f"ratio to off {agg['ratio_to_off']}  toppled runs {agg['toppled_runs']}", flush=True)
     if tt_seeds:
         runs = []
         for seed in tt_seeds:
@@ -273,7 +314,14 @@ def run(args: argparse.Namespace) -> int:
         "predictive_beats_periodic": (pred.get("score_median") or 0) > (peri.get("score_median") or 0)
         if pred and peri else None,
     }
+    typ = out["realism"].get("typical", {}).get("predictive")
+    if typ:
+        out["targets"].update({
+            "realism_typical_ge_90pct_of_off": (typ.get("ratio_to_off") or 0) >= 0.9,
+            "realism_typical_min_ge_46000": (typ.get("score_min") or 0) >= 46000,
+            "realism_typical_no_topple": typ.get("toppled_runs") == 0})
     out["config"] = {"seeds": seeds, "strategies": strategies, "duration_s": args.duration, "perturb": args.perturb,
+                     "realism": levels,
                      "two_team_seeds": tt_seeds, "speed": args.speed, "logs": str(logs_root)}
     out["wall_time_s"] = round(time.monotonic() - t0, 1)
     print(f"targets: {out['targets']}  wall {out['wall_time_s']} s", flush=True)
@@ -284,7 +332,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _compact(r: dict[str, Any]) -> dict[str, Any]:
     keep = ("seed", "strategy", "score", "static_stacked", "dynamic_stacked", "toppled", "sim_time_s", "wall_time_s",
-            "bench_wall_s", "perturbed", "teams", "strategy_summary", "error", "logs")
+            "bench_wall_s", "perturbed", "realism", "excluded", "teams", "strategy_summary", "error", "logs")
     out = {k: r[k] for k in keep if k in r}
     out["t_fourth_static_s"] = None if _t4(r) == float("inf") else _t4(r)
     return out
