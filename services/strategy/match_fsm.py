@@ -69,6 +69,12 @@ GRASP_HIGH = faults.point("strategy.grasp_high", "the next static grasp is aimed
                           "observation): the width check fails and the block is retried from a fresh look")
 
 
+#: Sim s from an interception's end to the hand clear of the stack after the placement (place_block
+#: with its slow release and retreat took 6-7.5 s in matches; the referee counts only released blocks,
+#: so the last interception must leave this much before the end).
+PLACE_AND_CLEAR_S = 10.0
+
+
 #: States whose first motion is a large joint move away from wherever the hand is.
 LEAVES_STACK_AREA = frozenset({State.SPOT_STATIC, State.OBSERVE_TURNTABLE, State.INTERCEPT, State.PERIODIC_APPROACH,
                                State.RECENTRE, State.REBUILD, State.PICK_FALLEN})
@@ -514,8 +520,8 @@ class MatchFsm:
             return State.OBSERVE_TURNTABLE, "no reachable block in the model"
         if plan.t_descend - self.now() > 12.0 and not self._recently_observed():
             return State.OBSERVE_TURNTABLE, f"next known block {plan.name} only in {plan.t_descend - self.now():.1f} s: look"
-        if plan.t_descend + predictive_policy.T_END + 6.0 > self.duration:
-            return State.PARK, "the next interception would not be stacked before the end"
+        if plan.t_descend + predictive_policy.T_END + PLACE_AND_CLEAR_S > self.duration:
+            return State.PARK, "the next interception would not be stacked and released before the end"
         self.plan = plan
         return State.INTERCEPT, f"{plan.name} in {plan.t_descend - self.now():.1f} s"
 
