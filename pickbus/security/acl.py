@@ -41,6 +41,8 @@ _ROBOT_OUT = (K.JOINT_STATE, K.GRIPPER_STATE, K.CAMERA_IMAGE, K.MOTION_STATE, K.
               K.LEASE_STATE)
 _QUERIES = (K.FK, K.JACOBIAN, K.IK, K.PLAN, K.GRIPPER_ACTION, K.PREDICT, K.LEASE)
 _KIN = (K.FK, K.JACOBIAN, K.IK, K.PLAN)
+#: Keys the match launcher latches (pickbus/launch/latch.py: it answers gets on them for a successor).
+_LATCHED = (K.STRATEGY_STATE, K.MATCH_START)
 #: Everything a strategy (or an operator) watches of its arm and the match.
 _WATCH = (*_ROBOT_OUT, K.DETECTIONS, K.TURNTABLE, K.DEBUG_IMAGE, K.GRIPPER_EVENTS, K.MATCH_START, K.STRATEGY_STATE,
           K.SCORE, K.MATCH_EVENTS)
@@ -72,7 +74,7 @@ def _perception(arm: str) -> Access:
 
 def _strategy(arm: str) -> Access:
     return Access(pub=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.RECOVER, K.STRATEGY_STATE),
-                  sub=_WATCH, query=_QUERIES, arm=arm)
+                  sub=_WATCH, query=(*_QUERIES, *_LATCHED), arm=arm)
 
 
 ACCESS: dict[str, Access] = {
@@ -89,12 +91,13 @@ ACCESS: dict[str, Access] = {
     "recorder": Access(read_all=True, any_status=True),
     "view": Access(sub=(K.JOINT_STATE, K.CAMERA_IMAGE, K.COMMAND_RESULT, K.ROBOT_STATUS, K.DETECTIONS, K.DEBUG_IMAGE,
                         K.SCORE, K.MATCH_EVENTS), any_status=True),
-    "match": Access(sub=(K.SCORE, K.MATCH_EVENTS, K.MATCH_START, K.LEASE_STATE), any_status=True),
+    "match": Access(sub=(K.SCORE, K.MATCH_EVENTS, K.OVERVIEW_IMAGE, K.LEASE_STATE, *_LATCHED), serve=_LATCHED,
+                    any_status=True),
     "demo": Access(pub=_COMMANDS, query=_QUERIES, read_all=True, any_status=True),
     "health": Access(sub=(K.ROBOT_STATUS,), any_status=True),
     "operator": Access(pub=_COMMANDS, sub=(*_WATCH, K.CLOCK), query=_QUERIES, any_status=True),
     "tests": Access(pub=tuple(k for k in keys.KEYS if k.kind in ("pub", "sub")), query=_QUERIES,
-                    serve=tuple(k for k in keys.KEYS if k.kind == "query"), read_all=True, any_status=True),
+                    serve=tuple(k for k in keys.KEYS if k.kind != "token"), read_all=True, any_status=True),
 }
 
 #: The identities allowed to read ``sim/truth`` (a test checks the generated ACL against it).
