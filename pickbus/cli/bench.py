@@ -19,6 +19,7 @@ BENCHES: dict[str, str] = {
     "perception": "pickbus.services.perception.bench",
     "match": "pickbus.services.strategy.bench",
     "faults": "pickbus.cli.bench_faults",
+    "security": "pickbus.cli.bench_security",
 }
 
 
