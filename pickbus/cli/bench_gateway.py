@@ -5,26 +5,39 @@ then over the bus: ``connect_s`` (the gateway's connect to the robot, its ``conn
 ``cmd_to_motion_ms_p50`` / ``_p99`` (a joint target put on the bus to the first joint state that
 differs from the one before it, wall ms), ``tracking_err_rms_mrad`` / ``_max_mrad`` (measured minus
 commanded joint position along a 2 s trajectory), ``missed_cycles_per_10k`` (the robot's late
-periods over all control cycles). Not yet measured here: the match's bus traffic beside it and the
-replayed match (``replay_commands_accepted`` of ``replay_commands``).
+periods over all control cycles), and a recorded sim match replayed onto the gateway
+(:mod:`pickbus.cli.gateway_replay`: ``replay_commands_accepted`` of ``replay_commands``, what the
+sim accepted and the gateway refused with its reasons, motions completed, the replay's tracking
+error; ``--replay FILE.mcap``, else a 60 s static match is recorded first). Beside it, unless
+``--no-traffic``, a match's worth of bus traffic (one arm's sim streams: 500 Hz joint state, 30 Hz
+800x448 RGB8 camera, clock, truth) in another cell through the same router, from its own process.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
+from pickbus.bridge.interface import RobotSpec
+from pickbus.bridge.real.config import load_config, spec_for
 from pickbus.bus import keys
+from pickbus.cli.gateway_replay import compare, read_recording
+from pickbus.cli.gateway_replay import replay as run_replay
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.testing.arm_client import ArmClient
 from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
 from pickbus.testing.procs import Proc, proc_env, start_proc
 from pickbus.v1 import common_pb2, robot_pb2
+from pickbus.world.config import load_world
 
 HELP = "libfranka gateway against franky-sim: connect time, command-to-motion latency, tracking, missed cycles."
 R = robot_pb2
@@ -34,6 +47,32 @@ ARM = "blue"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--moves", type=int, default=30, help="joint targets timed for cmd_to_motion")
+    parser.add_argument("--replay", type=Path, default=None,
+                        help="a sim match's MCAP to replay onto the gateway (default: record a 60 s static match)")
+    parser.add_argument("--no-replay", action="store_true", help="skip the replay")
+    parser.add_argument("--replay-rate", type=float, default=1.0, help="pickbus play --rate of the replay")
+    parser.add_argument("--no-replay-panda", dest="replay_panda", action="store_false",
+                        help="skip the second replay through a gateway configured as a Panda (the sim's limits)")
+    parser.add_argument("--no-traffic", action="store_true", help="no match traffic beside the gateway")
+
+
+def traffic_main() -> None:
+    """The traffic process: one arm's sim streams on ``$PICKBUS_CELL`` until killed."""
+    from pickbus.testing.traffic import SimTraffic
+
+    with Node("bench-traffic", BusConfig.from_env()) as node:
+        SimTraffic(node, arms=("blue",)).run(24 * 3600.0)
+
+
+def _record_match(out: Path) -> Path:
+    """A 60 s static match of seed 0, recorded (the replay's input)."""
+    path = out / "match.mcap"
+    cmd = [sys.executable, "-m", "pickbus.cli.main", "match", "--seed", "0", "--strategy", "static", "--duration",
+           "60", "--speed", "max", "--record", str(path), "--logs", str(out / "logs")]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    if r.returncode != 0 or not path.exists():
+        raise RuntimeError(f"recording the match failed:\n{r.stderr[-3000:]}")
+    return path
 
 
 def _cmd_to_motion(cl: ArmClient, moves: int) -> list[float]:
@@ -75,27 +114,56 @@ def _tracking(cl: ArmClient) -> np.ndarray:
             return np.asarray(errs)
 
 
+def _gateway(bus: BusConfig, model: str) -> Proc:
+    return start_proc(f"gateway-{model}", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
+                                           "127.0.0.1", "--model", model, "--realtime-ignore", "--arm", ARM],
+                      env=proc_env(bus))
+
+
+def _spec(model: str) -> RobotSpec:
+    return spec_for(load_config(None, model=model), load_world())
+
+
 def run(args: argparse.Namespace) -> int:
     if not FRANKY_SIM.exists():
         print(f"franky-sim not installed at {FRANKY_SIM}: make franky-sim", file=sys.stderr)
         return 2
+    tmp = Path(tempfile.mkdtemp(prefix="pickbus-bench-gateway-"))
+    rec_path = None if args.no_replay else (args.replay or _record_match(tmp))
+    load0 = os.getloadavg()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs: list[Proc] = [start_proc("router", [sys.executable, "-m", "pickbus.cli.main", "router", "--listen",
                                                endpoint])]
     try:
         procs.append(start_franky_sim())
         bus = BusConfig(cell="benchgw", connect=(endpoint,))
-        procs.append(start_proc("gateway", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
-                                            "127.0.0.1", "--model", "fr3", "--realtime-ignore", "--arm", ARM],
-                                env=proc_env(bus)))
+        if not args.no_traffic:
+            procs.append(start_proc("traffic", [sys.executable, "-c", "from pickbus.cli.bench_gateway import "
+                                                "traffic_main; traffic_main()"],
+                                    env=proc_env(BusConfig(cell="benchgw-traffic", connect=(endpoint,)))))
+        gw = _gateway(bus, "fr3")
+        procs.append(gw)
         with Node("bench-gateway", bus) as node:
             cl = ArmClient(node, ARM, truth=False)
+            svc = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service="gateway")
             cl.status.wait_latest(60.0, lambda m: m.phase == "running")
             lat = np.asarray(_cmd_to_motion(cl, args.moves))
             err = _tracking(cl)
-            svc = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service="gateway")
+            replay: dict[str, object] = {}
+            if rec_path is not None:
+                rec = read_recording(rec_path, ARM)
+                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, args.replay_rate), _spec("fr3"))
+                replay["replay_file"] = str(rec_path)
             time.sleep(1.2)
             c = {x.name: x.value for x in svc.wait_latest(10.0).counters}
+            if rec_path is not None and args.replay_panda:
+                gw.stop()   # franky-sim takes one client: the same peer behind a gateway configured as a Panda
+                gw = _gateway(bus, "panda")
+                procs.append(gw)
+                pid = gw.popen.pid
+                svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
+                pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, args.replay_rate), _spec("panda"))
+                replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
     finally:
         for p in reversed(procs):
             p.stop()
@@ -108,6 +176,9 @@ def run(args: argparse.Namespace) -> int:
         "tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
         "tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
         "moves": len(lat),
+        "traffic_beside": not args.no_traffic,
+        "load_avg_1m_start_end": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
+        **replay,
     }
     for k, v in res.items():
         print(f"{k}: {v}")

@@ -1,0 +1,226 @@
+"""A recorded sim match replayed onto the gateway: hardware in the loop through playback.
+
+:func:`read_recording` takes from an MCAP of a sim match (``pickbus match --record``) what one arm
+was told and what the sim made of it: the arm's commands on ``joint_target``, ``joint_trajectory``,
+``stop`` and ``gripper_command`` (ids, kinds), the sim's ``command_result`` for each, the motion
+phases the sim reported per command, the joint state at each arrival and before the first command.
+:func:`replay` moves the gateway's arm to that first configuration, runs ``pickbus play FILE
+--topics <the four command keys>`` onto the gateway's cell (the recorded timing, the recorded
+command ids) while it watches the gateway's answers, motion states and joint states, and
+:func:`compare` says how many commands the gateway accepted of those replayed, which the sim
+accepted and the gateway refused (with the gateway's reason), how many motions the sim completed
+that the gateway completed too, the tracking error (measured minus commanded joint positions, the
+peer's own report) and how far the gateway's arrivals are from the sim's (different arms: the
+FR3 of franky-sim against the sim's Panda).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+
+from pickbus.bridge import limits
+from pickbus.bridge.interface import RobotSpec
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.testing.arm_client import ArmClient
+from pickbus.testing.procs import proc_env
+from pickbus.v1 import robot_pb2
+
+__all__ = ["Recording", "read_recording", "replay", "compare", "COMMAND_KEYS"]
+
+R = robot_pb2
+MS = R.MotionState
+#: the arm's command keys a replay sends (key-table row names)
+COMMAND_KEYS = ("joint_target", "joint_trajectory", "stop", "gripper_command")
+_TYPES: dict[str, Any] = {"pickbus.v1.JointTarget": R.JointTarget, "pickbus.v1.JointTrajectory": R.JointTrajectory,
+                          "pickbus.v1.StopCommand": R.StopCommand, "pickbus.v1.GripperCommand": R.GripperCommand,
+                          "pickbus.v1.CommandResult": R.CommandResult, "pickbus.v1.MotionState": R.MotionState,
+                          "pickbus.v1.JointState": R.JointState}
+
+
+@dataclasses.dataclass
+class Recording:
+    """What the sim was told and did, for one arm. Times: the recording's log time (bus = sim), ns."""
+
+    commands: list[tuple[int, str, int]]            # (log time, key name, command id), in order
+    messages: dict[int, Any]                        # command id -> the recorded command
+    sim_results: dict[int, R.CommandResult]         # command id -> the sim's answer
+    sim_phases: dict[int, set[int]]                 # command id -> motion phases the sim reported
+    sim_arrival_q: dict[int, np.ndarray]            # command id -> joint state when the sim reported ARRIVED
+    q_start: np.ndarray                             # joint state just before the first command (rad)
+    duration_s: float
+
+
+def read_recording(path: Path, arm: str = "blue") -> Recording:
+    """The arm's commands and the sim's answers from an MCAP recording of a sim match."""
+    commands: list[tuple[int, str, int]] = []
+    messages: dict[int, Any] = {}
+    results: dict[int, R.CommandResult] = {}
+    phases: dict[int, set[int]] = {}
+    arrival: dict[int, np.ndarray] = {}
+    q_last: np.ndarray | None = None
+    q_start: np.ndarray | None = None
+    t_first = t_last = None
+    suffix = {f"/robot/{arm}/{k}": k for k in (*COMMAND_KEYS, "command_result", "motion_state", "joint_state")}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for schema, ch, m in reader.iter_messages(log_time_order=True):
+            t_first = m.log_time if t_first is None else t_first
+            t_last = m.log_time
+            kind = next((k for s, k in suffix.items() if ch.topic.endswith(s)), None)
+            cls = _TYPES.get(schema.name) if schema is not None else None
+            if kind is None or cls is None:
+                continue
+            msg = cls.FromString(m.data)
+            if kind == "joint_state":
+                q_last = np.asarray(msg.position, float)
+            elif kind == "command_result":
+                results.setdefault(msg.command_id, msg)
+            elif kind == "motion_state":
+                phases.setdefault(msg.command_id, set()).add(msg.phase)
+                if msg.phase == MS.ARRIVED and msg.command_id not in arrival and q_last is not None:
+                    arrival[msg.command_id] = q_last
+            else:
+                if q_start is None and q_last is not None:
+                    q_start = q_last
+                commands.append((m.log_time, kind, msg.command_id))
+                messages[msg.command_id] = msg
+    if q_start is None:
+        raise ValueError(f"{path}: no commands of robot/{arm} after a joint state")
+    return Recording(commands, messages, results, phases, arrival, q_start,
+                     ((t_last or 0) - (t_first or 0)) * 1e-9)
+
+
+class _Watch:
+    """The gateway's answers, motion states and tracking error while the replay runs (callbacks)."""
+
+    def __init__(self, node: Node, arm: str) -> None:
+        self.lock = threading.Lock()
+        self.results: dict[int, R.CommandResult] = {}
+        self.phases: dict[int, set[int]] = {}
+        self.arrival_q: dict[int, np.ndarray] = {}
+        self.err: list[float] = []
+        self.q = np.zeros(7)
+        self._subs = [
+            node.subscribe(keys.COMMAND_RESULT, R.CommandResult, self._on_result, arm=arm),
+            node.subscribe(keys.MOTION_STATE, R.MotionState, self._on_motion, arm=arm),
+            node.subscribe(keys.JOINT_STATE, R.JointState, self._on_joint, arm=arm),
+        ]
+
+    def _on_result(self, r: R.CommandResult) -> None:
+        with self.lock:
+            self.results.setdefault(r.command_id, r)
+
+    def _on_motion(self, m: R.MotionState) -> None:
+        with self.lock:
+            self.phases.setdefault(m.command_id, set()).add(m.phase)
+            if m.phase == MS.ARRIVED and m.command_id not in self.arrival_q:
+                self.arrival_q[m.command_id] = self.q.copy()
+
+    def _on_joint(self, js: R.JointState) -> None:
+        q = np.asarray(js.position, float)
+        with self.lock:
+            self.q = q
+            if len(js.position_cmd) == 7:
+                self.err.append(float(np.max(np.abs(q - np.asarray(js.position_cmd)))))
+
+
+def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
+           rate: float = 1.0) -> _Watch:
+    """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto ``bus``."""
+    cl.move(rec.q_start, timeout_s=120.0)
+    watch = _Watch(node, arm)
+    topics = [f"pickbus/*/robot/{arm}/{k}" for k in COMMAND_KEYS]
+    cmd = [sys.executable, "-m", "pickbus.cli.main", "play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
+           "--rate", str(rate), "--no-progress", "--latched"]
+    out = subprocess.run(cmd, env=proc_env(bus), capture_output=True, text=True,
+                         timeout=rec.duration_s / max(rate, 1e-3) + 120)
+    if out.returncode != 0:
+        raise RuntimeError(f"pickbus play failed ({out.returncode}):\n{out.stderr[-3000:]}")
+    deadline = time.monotonic() + 30.0   # the last motion's end
+    while time.monotonic() < deadline:
+        with watch.lock:
+            last = rec.commands[-1][2] if rec.commands else 0
+            done = last in watch.results and (watch.phases.get(last, set()) & {MS.ARRIVED, MS.STOPPED}
+                                               or rec.commands[-1][1] == "gripper_command")
+        if done:
+            break
+        time.sleep(0.2)
+    time.sleep(1.0)
+    return watch
+
+
+def _own_limits(spec: RobotSpec, msg: Any) -> str:
+    """Why a recorded trajectory breaks ``spec``'s limits on its own (started where it starts), or ''."""
+    if not isinstance(msg, R.JointTrajectory) or not msg.points:
+        return ""
+    v, _ = limits.check_trajectory(spec, msg, np.asarray(msg.points[0].position, float))
+    return "" if v.ok else f"{R.RefusalCode.Name(v.code)}: {v.message}"
+
+
+def _after(rec: Recording, watch: _Watch, c: int) -> str:
+    """What came before refused command ``c``: ``stop`` (a guarded move stopped: the gateway's arm
+    braked elsewhere than the sim's), ``refused`` (the previous motion was refused here: a cascade)
+    or ``unfinished`` (the previous motion had not arrived here when it came: the peer lags the
+    reference, or the FR3's lower limits make it slower)."""
+    order = [x for _, k, x in rec.commands if k != "gripper_command"]
+    i = order.index(c) if c in order else 0
+    if i == 0:
+        return "first"
+    prev = order[i - 1]
+    if isinstance(rec.messages.get(prev), R.StopCommand):
+        return "stop"
+    r = watch.results.get(prev)
+    if r is not None and not r.accepted:
+        return "refused"
+    return "unfinished"
+
+
+def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
+    """The replay's figures (see the module docstring). ``spec``: the gateway's limits; a refusal is
+    ``own_limits`` when the recorded trajectory breaks them wherever the arm is, else ``start_state``
+    (the arm was not where the sim's was when it came; ``after`` says what came before, see :func:`_after`)."""
+    done = {MS.ARRIVED, MS.STOPPED}
+    with watch.lock:
+        ids = [c for _, _, c in rec.commands]
+        kinds = {c: k for _, k, c in rec.commands}
+        answered = [c for c in ids if c in watch.results]
+        accepted = [c for c in answered if watch.results[c].accepted]
+        sim_ok = [c for c in ids if c in rec.sim_results and rec.sim_results[c].accepted]
+        refused = {c: watch.results[c] for c in sim_ok if c in watch.results and not watch.results[c].accepted}
+        motions = [c for c in sim_ok if kinds[c] in ("joint_target", "joint_trajectory")]
+        sim_done = [c for c in motions if rec.sim_phases.get(c, set()) & done]
+        gw_done = [c for c in sim_done if watch.phases.get(c, set()) & done]
+        both = [c for c in gw_done if c in rec.sim_arrival_q and c in watch.arrival_q]
+        diff = [float(np.max(np.abs(watch.arrival_q[c] - rec.sim_arrival_q[c]))) for c in both]
+        err = np.asarray(watch.err) if watch.err else np.zeros(1)
+    return {
+        "replay_commands": len(ids),
+        "replay_commands_answered": len(answered),
+        "replay_commands_accepted": len(accepted),
+        "replay_sim_accepted": len(sim_ok),
+        "replay_refused_sim_accepted": [
+            {"command_id": c, "key": kinds[c], "code": R.RefusalCode.Name(r.code), "reason": r.message,
+             "cause": "own_limits" if _own_limits(spec, rec.messages.get(c)) else "start_state",
+             "after": _after(rec, watch, c)}
+            for c, r in refused.items()],
+        "replay_refused_after": {a: sum(1 for c in refused if _after(rec, watch, c) == a)
+                                 for a in ("first", "stop", "refused", "unfinished")},
+        "replay_refused_own_limits": sum(1 for c in refused if _own_limits(spec, rec.messages.get(c))),
+        "replay_motions_sim_completed": len(sim_done),
+        "replay_motions_completed": len(gw_done),
+        "replay_tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
+        "replay_tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
+        "replay_arrival_vs_sim_max_mrad": round(1e3 * max(diff), 2) if diff else None,
+        "replay_arrival_vs_sim_median_mrad": round(1e3 * float(np.median(diff)), 2) if diff else None,
+    }
