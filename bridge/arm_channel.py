@@ -6,7 +6,8 @@ Inputs (``pickbus/<cell>/robot/<arm>/...``): ``joint_target``, ``joint_trajector
 
 Three places, so that neither bus latency nor the size of a command ever reaches the control loop:
 
-- Zenoh callbacks decode and enqueue into a bounded inbox (oldest dropped and counted). A ``stop``
+- Zenoh callbacks decode and enqueue into a bounded inbox (oldest dropped, counted and answered
+  ``PREEMPTED``, so a flood loses no command silently). A ``stop``
   also goes straight to the loop (no wait behind a command being checked) and preempts every
   motion received before it.
 - The intake thread checks each command against the robot's limits (refusals: a RefusalCode and
@@ -157,6 +158,7 @@ class ArmChannel:
 
     # -- inbox (Zenoh callback threads) ----------------------------------------------------------
     def _enqueue(self, msg: Message) -> None:
+        dropped: Command | None = None
         with self._wake:
             self._seq += 1
             if isinstance(msg, R.StopCommand):   # straight to the loop: a brake waits for no check
@@ -164,9 +166,14 @@ class ArmChannel:
                 self._goals.append(Goal("stop", msg.command_id))
             if len(self._inbox) == self._inbox.maxlen:
                 self.counters.inc("dropped")
+                dropped = self._inbox[0][1]
             self._inbox.append((self._seq, msg))  # type: ignore[arg-type]
             self._wake.notify()
         self.counters.inc("received")
+        if dropped is not None:  # a flood: the oldest waiting command is answered, never silently lost
+            verdict = limits.OK if isinstance(dropped, R.StopCommand) else limits.Verdict(
+                R.PREEMPTED, f"dropped unchecked: the inbox of {self._inbox.maxlen} commands was full (newer ones came)")
+            self._result(dropped, dropped.command_id, verdict)
 
     # -- intake thread: checks, results, goals ----------------------------------------------------
     def _intake_loop(self) -> None:

@@ -20,6 +20,7 @@ BENCHES: dict[str, str] = {
     "match": "pickbus.services.strategy.bench",
     "faults": "pickbus.cli.bench_faults",
     "security": "pickbus.cli.bench_security",
+    "fuzz": "pickbus.cli.bench_fuzz",
 }
 
 
@@ -29,8 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pickbus.cli.main import OneLineParser
+
     mod = importlib.import_module(BENCHES[args.what])
-    p = argparse.ArgumentParser(prog=f"pickbus bench {args.what}", description=getattr(mod, "HELP", ""))
+    p = OneLineParser(prog=f"pickbus bench {args.what}", description=getattr(mod, "HELP", ""))
     mod.add_arguments(p)
     sub = p.parse_args(args.rest)
     return int(mod.run(sub) or 0)

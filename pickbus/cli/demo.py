@@ -131,7 +131,9 @@ def _pick_and_place(node: Node, world: WorldConfig, team: str, out: Path) -> dic
 def _match(args: argparse.Namespace, out: Path) -> int:
     from pickbus.cli import match
 
-    p = argparse.ArgumentParser()
+    from pickbus.cli.main import OneLineParser
+
+    p = OneLineParser(prog="pickbus demo")
     match.add_arguments(p)
     margs = p.parse_args(["--seed", str(args.seed), "--team", args.team, "--strategy", args.strategy,
                           "--speed", args.speed, "--duration", str(args.duration),

@@ -487,7 +487,7 @@ def load_world(path: Path | None = None, overrides: Mapping[str, Any] | None = N
     except FileNotFoundError as e:
         raise ConfigError(f"world config {p} not found") from e
     except yaml.YAMLError as e:
-        raise ConfigError(f"world config {p}: invalid YAML: {e}") from e
+        raise ConfigError(f"world config {p}: invalid YAML: {' '.join(str(e).split())}") from e
     if not isinstance(raw, Mapping):
         raise ConfigError(f"world config {p}: top level must be a mapping")
     if overrides:

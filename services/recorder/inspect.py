@@ -221,4 +221,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(d))
     else:
         print(format_text(d, args.full))
+    if not d.get("indexed"):  # summarised from a scan: say so, and exit non-zero (as `pickbus mcap check`)
+        print(f"pickbus inspect: error: {args.file} is truncated (no index, {d.get('truncated_bytes', 0)} bytes of "
+              f"incomplete tail); run `pickbus mcap recover {args.file} FIXED.mcap`", file=sys.stderr)
+        return 1
     return 0

@@ -128,7 +128,7 @@ class Player:
             summary = self.reader.get_summary()
         except (McapError, Exception) as exc:
             self._f.close()
-            raise ValueError(f"{opts.file}: not a readable, indexed MCAP file ({exc}); if the recording was cut off, "
+            raise ValueError(f"{opts.file}: not a readable, indexed MCAP file ({exc or type(exc).__name__}); if the recording was cut off, "
                              f"run `pickbus mcap recover {opts.file} FIXED.mcap`") from None
         if summary is None or summary.statistics is None:
             self._f.close()
