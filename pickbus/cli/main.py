@@ -9,7 +9,9 @@ import importlib
 import logging
 import os
 import sys
-from typing import Protocol, Sequence, cast
+from typing import NoReturn, Protocol, Sequence, cast
+
+from pickbus.errors import PickbusError
 
 __all__ = ["main", "VERBS"]
 
@@ -56,6 +58,13 @@ VERBS: dict[str, tuple[str, str]] = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A usage error is one line naming the problem (the usage itself is in ``--help``)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _load(verb: str) -> VerbModule:
     module_name, _ = VERBS[verb]
     return cast(VerbModule, importlib.import_module(module_name))
@@ -63,7 +72,7 @@ def _load(verb: str) -> VerbModule:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    top = argparse.ArgumentParser(
+    top = OneLineParser(
         prog="pickbus",
         description="pickbus: Panda pick-and-place cell over Zenoh. `pickbus VERB --help` for each verb.",
     )
@@ -77,11 +86,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if argv else 2
     verb = argv[0]
     mod = _load(verb)
-    parser = argparse.ArgumentParser(prog=f"pickbus {verb}", description=mod.HELP)
+    parser = OneLineParser(prog=f"pickbus {verb}", description=mod.HELP)
     mod.add_arguments(parser)
     # verbs with free positional lists (e.g. `send joints 0 -0.7 ...`) allow options anywhere
     args = parser.parse_intermixed_args(argv[1:]) if getattr(mod, "INTERMIXED", False) else parser.parse_args(argv[1:])
-    return int(mod.run(args) or 0)
+    try:
+        return int(mod.run(args) or 0)
+    except (PickbusError, OSError) as exc:  # a bad file, config or bus: one line, no traceback
+        if os.environ.get("PICKBUS_TRACEBACK"):
+            raise
+        print(f"pickbus {verb}: error: {exc}", file=sys.stderr)
+        return 1
 
 
 def entry() -> None:
