@@ -9,6 +9,7 @@ from the table to their tops and the turntable a cylinder (from :func:`pickbus.k
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
@@ -53,6 +54,11 @@ def plan_request(req: K.PlanRequest, handlers: "KinematicsHandlers") -> K.PlanRe
         return K.PlanResponse(code=K.KIN_MALFORMED_REQUEST, message=f"arm {req.arm!r} is not red or blue")
     if len(req.start) != 7:
         return K.PlanResponse(code=K.KIN_MALFORMED_REQUEST, message=f"start has {len(req.start)} values, expected 7")
+    scalars = {"dt": req.dt, "velocity_scale": req.velocity_scale, "acceleration_scale": req.acceleration_scale,
+               "max_tcp_speed": req.max_tcp_speed}
+    bad = [k for k, v in scalars.items() if not math.isfinite(v)]
+    if bad:  # never silently replaced by a default
+        return K.PlanResponse(code=K.KIN_NOT_FINITE, message=f"{', '.join(bad)} not finite")
     safety = _safety(req.arm, req.allow_table_contact) if req.arm else SafetySpec()
     start = np.asarray(req.start, float)
     common: dict[str, Any] = dict(dt=req.dt if req.dt > 0 else 0.01, velocity_scale=_scale(req.velocity_scale),

@@ -111,6 +111,8 @@ class KinematicsHandlers:
         if solver is None:
             return K.IKResponse(code=K.KIN_UNKNOWN_SOLVER, solver=name,
                                 message=f"unknown solver {name!r}; valid: {', '.join(sorted(self.solvers))}")
+        if not math.isfinite(req.timeout_s):
+            return K.IKResponse(code=K.KIN_NOT_FINITE, message="timeout_s not finite", solver=name)
         code, msg, T = _target_matrix(req)
         if code != K.KIN_OK:
             return K.IKResponse(code=code, message=msg, solver=name)
