@@ -18,6 +18,11 @@
 #   red     the red team as well (with --profile match and PICKBUS_TEAMS=red,blue)
 #   record  the recorder: a new MCAP file per start in the `recordings` volume
 #   view    the live Foxglove WebSocket view (`pickbus view`): ws://127.0.0.1:8765 for the Foxglove app
+#   secure  `certs`, a one-shot that makes the secrets (a CA, a certificate and password per service,
+#           the router's ACL generated from the key table) in the `secrets` volume:
+#           `docker compose --profile secure run --rm certs`; then any profile with
+#           PICKBUS_SECRETS=/run/pickbus-secrets runs authenticated (user/password + mutual TLS) under
+#           the ACL (README: Security). Secrets live only in that volume, never in the repository.
 # The project is named by COMPOSE_PROJECT_NAME in `.env` (docker-compose 1.29 rejects a top-level
 # `name:`). Every container uses the host's network (loopback endpoints, no multicast scouting).
 # compose.zenoh-router.yaml swaps `pickbus router` for the official eclipse/zenoh router image.
@@ -41,6 +46,8 @@ x-pickbus-base: &base
     PICKBUS_LOG_FORMAT: json
     MUJOCO_GL: egl
     PYOPENGL_PLATFORM: egl
+    PICKBUS_SECRETS: ${PICKBUS_SECRETS:-}   # the secure profile: the mounted secrets folder (empty: plain)
+  volumes: ["secrets:/run/pickbus-secrets:ro"]
 
 # A service's probe: `pickbus health NAME` (exit 0: liveliness token up, ServiceStatus RUNNING).
 x-health: &health
@@ -189,7 +196,7 @@ services:
     environment:
       <<: *env
       PICKBUS_SEED: ${PICKBUS_SEED:-0}
-    volumes: ["recordings:/runs"]
+    volumes: ["recordings:/runs", "secrets:/run/pickbus-secrets:ro"]
     # a folder: each start writes a new <cell>-<UTC time>.mcap, so a restart never meets its own file
     command: ["pickbus", "record", "--output", "/runs/"]
     healthcheck:
@@ -204,5 +211,17 @@ services:
       <<: *health
       test: ["CMD", "pickbus", "health", "view", "--timeout", "10"]
 
+  # the secure profile's secrets (one-shot: `docker compose --profile secure run --rm certs`)
+  certs:
+    <<: *base
+    profiles: ["secure"]
+    restart: "no"
+    volumes: ["secrets:/run/pickbus-secrets"]
+    command: ["pickbus", "certs", "--out", "/run/pickbus-secrets"]
+    healthcheck:   # a one-shot: nothing waits for it
+      <<: *health
+      test: ["CMD", "pickbus", "health", "certs", "--timeout", "10"]
+
 volumes:
   recordings: {}
+  secrets: {}

@@ -121,6 +121,6 @@ def test_the_match_profile_carries_the_start_barrier_the_lease_and_the_pacing() 
 
 def test_the_recorder_writes_a_new_file_per_start_on_the_recordings_volume() -> None:
     rec = _services()["recorder"]
-    assert rec["volumes"] == ["recordings:/runs"]
+    assert rec["volumes"][0] == "recordings:/runs"   # (and the secure profile's secrets, read-only)
     assert rec["command"][-2:] == ["--output", "/runs/"]   # a folder: a new <cell>-<time>.mcap per start
     assert "recordings" in yaml.safe_load(COMPOSE.read_text())["volumes"]
