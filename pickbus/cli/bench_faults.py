@@ -14,7 +14,8 @@ lossy-camera        perception swapped (``pickbus swap``) for one that drops 1 c
                     ``perception.lossy_camera``)
 ==================  =====================================================================================
 
-The cut of the link between two meshed routers for 5 s is not in this bench (see the README).
+mesh-cut            a match across two meshed routers (``compose.two-host.yaml``), each router's link to
+                    the other through a TCP relay; both links cut for 5 s (its own match, no recording)
 
 Per fault the checks are: the arm never leaves its joint limits; while the strategy is gone the
 arm is braked and held (joint speeds below 0.05 rad/s from 1 s after the kill); a service that
@@ -50,7 +51,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from pickbus.bus import keys
-from pickbus.bus.config import BusConfig
+from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout
 from pickbus.kin.panda import PandaModel
@@ -102,7 +103,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--first-at", type=float, default=25.0, help="sim s of the first fault")
     parser.add_argument("--gap", type=float, default=12.0, help="sim s between faults (serial mode)")
     parser.add_argument("--swap-at", type=float, default=90.0, help="sim s of the periodic -> predictive swap")
-    parser.add_argument("--skip", default="", help="comma-separated parts to skip: undisturbed, faults, swap")
+    parser.add_argument("--skip", default="", help="comma-separated parts to skip: undisturbed, faults, mesh, swap")
     parser.add_argument("--workdir", default=None, help="folder for logs and recordings (default: a temp folder)")
 
 
@@ -187,6 +188,9 @@ class Observer:
         self.max_speed_window: float | None = None  #: max joint speed while a window is open
         self._window = False
         self._window_until_alive = ""  #: the window closes when this service's token comes back
+        self._window_from_ns = 0  #: joint states stamped before this (bus ns) do not count
+        self._joint_ns = 0
+        self._window_gone = False
         self.alive: dict[str, bool] = {}
         self.alive_changes: list[tuple[float, str, bool]] = []
         self.status: dict[str, _Status] = {}
@@ -202,9 +206,10 @@ class Observer:
         bad = any(not math.isfinite(v) or v < lo - 1e-3 or v > hi + 1e-3 for v, lo, hi in zip(q, self.lo, self.hi))
         sp = max((abs(v) for v in m.velocity), default=0.0)
         with self._lock:
+            self._joint_ns = m.header.stamp_ns
             if bad:
                 self.limit_violations += 1
-            if self._window:
+            if self._window and m.header.stamp_ns >= self._window_from_ns:
                 self.max_speed_window = max(self.max_speed_window or 0.0, sp)
 
     def _on_status(self, m: common_pb2.ServiceStatus) -> None:
@@ -218,14 +223,20 @@ class Observer:
         with self._lock:
             self.alive[name] = up
             self.alive_changes.append((time.monotonic(), name, up))
-            if up and name == self._window_until_alive:
-                self._window = False
+            if name == self._window_until_alive:
+                if not up:
+                    self._window_gone = True
+                elif self._window_gone:  # the successor's token: it may move the arm from now on
+                    self._window = False
 
-    def speed_window(self, on: bool, until_alive: str = "") -> None:
-        """Open (``on``) or close the window of :attr:`max_speed_window`; an open one closes by
-        itself when ``until_alive``'s token appears (a successor that may move the arm)."""
+    def speed_window(self, on: bool, until_alive: str = "", after_bus_s: float = 0.0) -> None:
+        """Open (``on``) or close the window of :attr:`max_speed_window`, counting joint states from
+        ``after_bus_s`` bus s on (the time to brake); an open one closes by itself when
+        ``until_alive``'s token appears (a successor that may move the arm)."""
         with self._lock:
-            self._window = on and not (until_alive and self.alive.get(until_alive, False))
+            self._window_from_ns = self._joint_ns + int(after_bus_s * 1e9)
+            self._window = on
+            self._window_gone = False
             self._window_until_alive = until_alive if on else ""
             if on:
                 self.max_speed_window = None
@@ -275,6 +286,8 @@ class FaultResult:
 
     name: str
     injected_at_s: float = 0.0
+    wall_from: float = 0.0  #: epoch s of the injection and of the end of the recovery
+    wall_to: float = 0.0
     recovery_s: float | None = None
     rejoined: bool = False
     degraded: list[str] = field(default_factory=list)
@@ -288,7 +301,7 @@ class FaultResult:
     note: str = ""
 
     def as_json(self) -> dict[str, Any]:
-        r = {k: v for k, v in self.__dict__.items() if k != "name"}
+        r = {k: v for k, v in self.__dict__.items() if k not in ("name", "wall_from", "wall_to")}
         for k in ("recovery_s", "brake_max_speed", "gap_s"):
             if r[k] is not None:
                 r[k] = round(float(r[k]), 3)
@@ -314,14 +327,14 @@ def inject(name: str, match: MatchProcess, obs: Observer, timeout_s: float = 240
     bus = _BUS_NAME.get(f.service, f.service)
     v0 = obs.limit_violations
     t0 = time.monotonic()
+    res.wall_from = time.time()
     if f.kind == "kill":
         if f.service.startswith("strategy-"):
-            obs.speed_window(False)
+            # the bridge notices the token gone and brakes (lease): judged from 1 bus s after the
+            # kill until the successor's token appears
+            obs.speed_window(True, until_alive=bus, after_bus_s=1.0)
         _killpg(pid, signal.SIGKILL)
-        if f.service.startswith("strategy-"):
-            time.sleep(1.0)  # the bridge notices the token gone and brakes (lease)
-            obs.speed_window(True, until_alive=bus)
-        back = obs.wait_back(bus if bus != "router" else "router", pid, t0, timeout_s)
+        back = obs.wait_back(bus, pid, t0, timeout_s)
         if f.service.startswith("strategy-"):
             with obs._lock:
                 res.brake_max_speed = obs.max_speed_window
@@ -343,6 +356,7 @@ def inject(name: str, match: MatchProcess, obs: Observer, timeout_s: float = 240
         res.note = str(ans.get("message", ""))
         time.sleep(20.0)  # the window: about 20 s of frames
     res.recovery_s = back
+    res.wall_to = time.time()
     res.rejoined = back is not None
     res.degraded = obs.degraded_between(t0, time.monotonic(), bus)
     res.limit_violations = obs.limit_violations - v0
@@ -351,41 +365,46 @@ def inject(name: str, match: MatchProcess, obs: Observer, timeout_s: float = 240
 
 # -- recordings -----------------------------------------------------------------------------------
 
-def recording_gaps(rec_dir: Path, cell: str, services: list[str]) -> tuple[bool, int, dict[str, float]]:
-    """(every file readable, file count, per service the longest gap (s, log time) between two of its
-    status messages across the files)."""
-    from mcap.reader import NonSeekingReader, make_reader
+def recording_gaps(rec_dir: Path, cell: str, services: list[str]) -> tuple[bool, int, dict[str, list[int]]]:
+    """(every file readable, file count, per service the sorted wall times (ns, the statuses'
+    ``header.wall_ns``) of its ServiceStatus messages across the files). A file cut by a
+    SIGKILL is read as far as its last complete record (:func:`pickbus.services.recorder.recover.scan`,
+    what ``pickbus mcap recover`` keeps)."""
+    from mcap.records import Channel, Message
+
+    from pickbus.services.recorder.recover import ScanReport, scan
 
     topics = {f"pickbus/{cell}/{s}/status": s for s in services}
     times: dict[str, list[int]] = {s: [] for s in services}
     ok = True
     files = sorted(rec_dir.glob("*.mcap"))
     for p in files:
+        chans: dict[int, str] = {}
+        rep = ScanReport()
         try:
             with open(p, "rb") as fh:
-                try:
-                    it = make_reader(fh).iter_messages(topics=list(topics))
-                    rows = [(ch.topic, msg.log_time) for _, ch, msg in it]
-                except Exception:  # a file cut by SIGKILL: no summary, read it as a stream
-                    fh.seek(0)
-                    rows = []
-                    try:
-                        for _, ch, msg in NonSeekingReader(fh).iter_messages(topics=list(topics)):
-                            rows.append((ch.topic, msg.log_time))
-                    except Exception:
-                        pass  # the cut end: what came before it is kept
-        except OSError:
+                for rec in scan(fh, rep):
+                    if isinstance(rec, Channel):
+                        chans[rec.id] = rec.topic
+                    elif isinstance(rec, Message) and chans.get(rec.channel_id) in topics:
+                        m = common_pb2.ServiceStatus()
+                        m.ParseFromString(rec.data)
+                        times[topics[chans[rec.channel_id]]].append(m.header.wall_ns)
+        except (OSError, ValueError):
             ok = False
             continue
-        if not rows:
+        if rep.messages == 0:
             ok = False
-        for topic, t in rows:
-            times[topics[topic]].append(t)
-    gaps = {}
-    for s, ts in times.items():
+    for ts in times.values():
         ts.sort()
-        gaps[s] = max((b - a for a, b in zip(ts, ts[1:])), default=0) * 1e-9
-    return ok and bool(files), len(files), gaps
+    return ok and bool(files), len(files), times
+
+
+def gap_in(ts: list[int], t0: float, t1: float) -> float | None:
+    """The longest gap (s) between two wall times of ``ts`` (ns) that overlaps [t0, t1] (epoch s)."""
+    a, b = int(t0 * 1e9), int(t1 * 1e9)
+    gaps = [(y - x) * 1e-9 for x, y in zip(ts, ts[1:]) if y >= a and x <= b]
+    return max(gaps) if gaps else None
 
 
 # -- the bench ------------------------------------------------------------------------------------
@@ -433,15 +452,16 @@ def _play_with_faults(workdir: Path, tag: str, args: argparse.Namespace, names: 
         if m.proc.poll() is None:
             m.kill()
     cell = str(m.info.get("cell", f"match{args.seed}"))
-    ok, nfiles, gaps = recording_gaps(m.record_dir, cell, sorted({_BUS_NAME.get(FAULTS[n].service, FAULTS[n].service)
+    ok, nfiles, stamps = recording_gaps(m.record_dir, cell, sorted({_BUS_NAME.get(FAULTS[n].service, FAULTS[n].service)
                                                                    for n in names}))
     res["recording"] = {"readable": ok, "files": nfiles}
     res["limit_violations"] = total_violations
     for r in results:
         r.score = _score(res)
         svc = _BUS_NAME.get(FAULTS[r.name].service, FAULTS[r.name].service)
-        r.gap_s = gaps.get(svc)
-        gap_ok = (nfiles >= 2) if r.name == "kill-recorder" else (r.gap_s is not None and r.gap_s > 1.5)
+        r.gap_s = gap_in(stamps.get(svc, []), r.wall_from, r.wall_to)
+        # a status is published once a wall second: a gap of more than 2 s is the missing service
+        gap_ok = (nfiles >= 2) if r.name == "kill-recorder" else (r.gap_s is not None and r.gap_s > 2.0)
         if FAULTS[r.name].kind == "lossy":
             gap_ok = True  # perception is swapped without a gap (the new one is healthy first)
         r.survived = bool(r.rejoined and r.score is not None and ok and gap_ok and r.limit_violations == 0
@@ -483,7 +503,14 @@ def run(args: argparse.Namespace) -> int:
     out["faults_tried"] = len(results)
     out["faults_survived"] = sum(1 for r in results if r.survived)
     out["faults"] = {r.name: r.as_json() for r in results}
-    out["faults_not_run"] = ["mesh-cut (two meshed routers, link cut 5 s): not in this bench"]
+    if "mesh" not in skip:
+        _progress("mesh-cut match: two meshed routers, both links cut for 5 s")
+        m = mesh_cut(workdir, args)
+        m.score_undisturbed = undisturbed
+        results.append(m)
+        out["faults"]["mesh-cut"] = m.as_json()
+        out["faults_tried"] = len(results)
+        out["faults_survived"] = sum(1 for r in results if r.survived)
     out.update(_fuzz())
     if "swap" not in skip:
         out["swap"] = _swap(workdir, args)
@@ -533,3 +560,168 @@ def _swap(workdir: Path, args: argparse.Namespace) -> dict[str, Any]:
     pres = p_only.result(timeout_s=300.0 + args.duration * 30.0)
     return {"score": _score(res), "score_periodic_only": _score(pres), "swapped": swap_ans,
             "wall_time_s": res.get("wall_time_s"), "periodic_only_wall_time_s": pres.get("wall_time_s")}
+
+
+# -- the link between two meshed routers ------------------------------------------------------------
+
+class LinkProxy:
+    """A TCP relay from ``listen`` (127.0.0.1:port) to ``target``: one router's link to its peer.
+    :meth:`cut` closes every relayed connection and refuses new ones for a while (a cable pulled)."""
+
+    def __init__(self, target_port: int) -> None:
+        import socket as _s
+
+        self._socket = _s
+        self.target = ("127.0.0.1", target_port)
+        self.port = free_port()
+        self._lock = threading.Lock()
+        self._conns: list[Any] = []
+        self._cut_until = 0.0
+        self._stop = threading.Event()
+        self._srv = _s.create_server(("127.0.0.1", self.port))
+        self._srv.settimeout(0.2)
+        threading.Thread(target=self._accept, name="link-proxy", daemon=True).start()
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.port}"
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                c, _ = self._srv.accept()
+            except (TimeoutError, OSError):
+                continue
+            if time.monotonic() < self._cut_until:
+                c.close()
+                continue
+            try:
+                u = self._socket.create_connection(self.target, timeout=2.0)
+            except OSError:
+                c.close()
+                continue
+            u.settimeout(None)
+            with self._lock:
+                self._conns += [c, u]
+            for a, b in ((c, u), (u, c)):
+                threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
+
+    def _pump(self, a: Any, b: Any) -> None:
+        try:
+            while True:
+                data = a.recv(65536)
+                if not data:
+                    break
+                b.sendall(data)
+        except OSError:
+            pass
+        for s in (a, b):
+            try:
+                s.close()
+            except OSError:
+                pass
+
+    def cut(self, seconds: float) -> None:
+        """Drop the link now and refuse it for ``seconds`` wall s."""
+        self._cut_until = time.monotonic() + seconds
+        with self._lock:
+            conns, self._conns = self._conns, []
+        for s in conns:
+            try:
+                s.shutdown(self._socket.SHUT_RDWR)
+                s.close()
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self.cut(0.0)
+        self._srv.close()
+
+
+TWO_HOST = Path(__file__).resolve().parent.parent.parent / "compose.two-host.yaml"
+_ROBOT_SIDE = ["router", "sim", "gripper"]
+_COMPUTE_SIDE = ["router", "kinematics", f"perception-{TEAM}", f"strategy-{TEAM}", "referee"]
+
+
+def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> FaultResult:
+    """A match across two meshed routers (``compose.two-host.yaml``: robot host A with the sim and the
+    gripper, compute host B with the rest), each router's link to the other through a
+    :class:`LinkProxy`; at ``--first-at`` both links are cut for ``cut_s`` s. Recovery: from the cut
+    to every compute service seen alive again from A."""
+    from pickbus.launch import Stack, load_graph
+
+    res = FaultResult("mesh-cut")
+    port_a, port_b = free_port(), free_port()
+    a, b = f"tcp/127.0.0.1:{port_a}", f"tcp/127.0.0.1:{port_b}"
+    to_b, to_a = LinkProxy(port_b), LinkProxy(port_a)
+    logs = workdir / "mesh-cut"
+    cell = f"mesh{args.seed}"
+    stacks = []
+    obs_a: Observer | None = None
+    obs_b: Observer | None = None
+    try:
+        for role, own, peer, names in (("robot", a, to_b.endpoint, _ROBOT_SIDE),
+                                       ("compute", b, to_a.endpoint, _COMPUTE_SIDE)):
+            graph = load_graph(TWO_HOST, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
+            st = Stack(own, logs / role, graph, supervise=True, restart={"sim": "no"})
+            env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": TEAM, "PICKBUS_DURATION": str(args.duration),
+                       "PICKBUS_SEED": str(args.seed), "PICKBUS_POLICY": args.strategy,
+                       "PICKBUS_SIM_DURATION": str(args.duration + 3.0), "PICKBUS_SPEED": "max",
+                       "PICKBUS_EXIT_ON_FINAL": "0"} for n in names}
+            st.start(names, env)
+            stacks.append(st)
+        obs_a, obs_b = Observer(cell, a), Observer(cell, b)
+        compute = {"kinematics", f"perception-{TEAM}", f"strategy-{TEAM}", "referee", "router-compute"}
+        if not obs_b.wait_time(args.first_at, lambda: True if stacks[0].find("sim") is None else
+                               stacks[0].find("sim").popen.poll() is None):  # type: ignore[union-attr]
+            res.note = "the match ended before the cut"
+            return res
+        res.injected_at_s = round(obs_b.match_time(), 2)
+        res.wall_from = time.time()
+        v0 = obs_a.limit_violations
+        obs_a.speed_window(True, until_alive=f"strategy-{TEAM}", after_bus_s=1.0)
+        t0 = time.monotonic()
+        to_b.cut(cut_s)
+        to_a.cut(cut_s)
+        back = None
+        end = t0 + 120.0
+        while time.monotonic() < end:
+            with obs_a._lock:
+                up = all(obs_a.alive.get(n, False) for n in compute)
+            if up and time.monotonic() > t0 + cut_s:
+                back = time.monotonic() - t0
+                break
+            time.sleep(0.1)
+        res.wall_to = time.time()
+        with obs_a._lock:
+            res.brake_max_speed = obs_a.max_speed_window
+        obs_a.speed_window(False)
+        res.brake_held = res.brake_max_speed is None or res.brake_max_speed < 0.05
+        res.recovery_s, res.rejoined = back, back is not None
+        res.degraded = sorted(set(obs_a.degraded_between(t0, time.monotonic(), "")) |
+                              set(obs_b.degraded_between(t0, time.monotonic(), "")))
+        final = None
+        end = time.monotonic() + 300.0 + args.duration * 30.0
+        while final is None and time.monotonic() < end:
+            try:
+                s = obs_b.score.recv(timeout_s=5.0)
+            except BusTimeout:
+                continue
+            final = s if s.final else None
+        res.limit_violations = obs_a.limit_violations - v0
+        if final is not None:
+            res.score = round(sum(t.score for t in final.teams if t.team == TEAM), 1)
+        alive_all = all(all(st.alive().values()) for st in stacks)
+        res.survived = bool(res.rejoined and final is not None and res.limit_violations == 0 and res.brake_held
+                            and alive_all)
+        res.note = f"no recording in this layout; services all up at the end: {alive_all}"
+        return res
+    finally:
+        for o in (obs_a, obs_b):
+            if o is not None:
+                o.close()
+        for st in reversed(stacks):
+            st.stop()
+        to_b.close()
+        to_a.close()

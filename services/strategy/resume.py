@@ -12,19 +12,23 @@ MATCH_START); without one, sim t = 0 is the start and ``--duration`` the length,
 
 :func:`resume` is the RESUME state of a strategy that starts mid-match (a restart or a swap):
 
-1. brake, then lift the hand 6 cm straight up (it may have been stopped next to a block);
-2. the predecessor's StrategyState, when one of this team is on the bus, seeds the model: stack
-   height and top pose, static blocks taken, the camera correction, the counters;
-3. the gripper says whether a block is held (a block in the hand is placed first, recentred since its
-   offset in the hand is unknown);
-4. the stack is measured from perception: without a seed, from high above the goal platform first
-   (the camera above any stack the arm can build), then the close check of :func:`.rebuild.check_stack`
-   (MEASURE_TOP's), which adopts a stack higher than believed and notices a toppled one;
-5. the static platform is looked at: the static blocks not seen there are no longer to be picked.
+1. the predecessor's StrategyState, when one of this team is on the bus (the launcher's latch keeps
+   it while no strategy runs), seeds the model: stack height and top pose, static blocks taken, the
+   camera correction, the counters;
+2. the gripper says whether a block is held (a block in the hand is placed first, recentred since
+   its offset in the hand is unknown);
+3. brake, then lift the hand straight up: 6 cm, and with a block in the hand at least 15 cm above
+   the believed stack top (it may have been stopped just above it);
+4. without a seed the stack is measured from high above the goal platform (the camera above the
+   stack); with the hand free, then the close check of :func:`.rebuild.check_stack` (MEASURE_TOP's),
+   which adopts a stack higher than believed and notices a toppled one (with a block in the hand,
+   MEASURE_TOP does it right after that block is placed);
+5. with the hand free, the static platform is looked at: the static blocks not seen there are done.
 
-Without a StrategyState (a different strategy before, a crash before the first publish) steps 3-5
-rebuild everything the match needs from observation; the camera correction stays nominal until a
-first block is calibrated on an empty goal platform (the normal CALIBRATE step).
+Without a StrategyState (a crash before the first publish, no launcher) steps 2-5 rebuild what the
+match needs from observation; the camera correction is then the nominal mounting when the stack is
+not empty (exact in an unperturbed cell, a few mm off with ``--perturb``), and calibrated on the
+first block by the normal CALIBRATE step when it is.
 """
 
 from __future__ import annotations
@@ -210,13 +214,17 @@ def restore(fsm: "MatchFsm", m: match_pb2.StrategyState) -> None:
             fsm.attempts[k.split(".", 1)[1]] = v
 
 
-def _lift(fsm: "MatchFsm") -> None:
-    """Brake, then 6 cm straight up (never a free joint move: the arm stopped wherever it was)."""
+def _lift(fsm: "MatchFsm", holding: bool) -> None:
+    """Brake, then straight up (never a free joint move: the arm stopped wherever it was): 6 cm, and
+    with a block in the hand at least 15 cm above the believed stack top, clear of it."""
     fsm.motion.halt()
     try:
         T = fsm.motion.tcp()
         up = T.copy()
-        up[2, 3] = min(0.75, float(T[2, 3]) + 0.06)
+        z = float(T[2, 3]) + 0.06
+        if holding and float(np.linalg.norm(T[:2, 3] - fsm.stack.top_xy())) < 0.15:
+            z = max(z, fsm.stack.top_z() + 0.15)
+        up[2, 3] = min(0.75, z)
         fsm.motion.line(up, velocity_scale=0.4, max_speed=0.1)
     except MotionFailed as exc:
         fsm.node.counters.inc("resume_no_lift")
@@ -253,35 +261,40 @@ def _stack_from_high(fsm: "MatchFsm") -> int:
 def resume(fsm: "MatchFsm") -> tuple[State, str]:
     """The RESUME state (see the module doc): the next state and why."""
     fsm.node.counters.inc("resumed")
-    _lift(fsm)
     seeded = fsm.prior is not None
     if fsm.prior is not None:
         restore(fsm, fsm.prior)
     holding = fsm.motion.holding()
+    _lift(fsm, holding)
     if holding:
         fsm.held = HeldBlock("held?", "dynamic", np.zeros(3), centred=False)
     high = None if seeded else _stack_from_high(fsm)
-    chk = check_stack(fsm.motion, fsm.perceiver, fsm.geo, fsm.stack, fsm.corr)
-    if chk.verdict == "toppled":
-        fsm.fallen = chk.fallen
+    verdict = "seeded" if seeded else "seen from high"
+    chk = None
+    if not holding:  # with a block in the hand, the close look waits for MEASURE_TOP after placing it
+        chk = check_stack(fsm.motion, fsm.perceiver, fsm.geo, fsm.stack, fsm.corr)
+        verdict = chk.verdict
+        if chk.verdict == "toppled":
+            fsm.fallen = chk.fallen
     if not fsm.corr.calibrated and fsm.stack.count > 0:
         # nothing to read the correction back from and no empty platform to calibrate on: the
         # nominal mounting (exact in an unperturbed cell; a few mm off with --perturb)
         fsm.corr.calibrated = True
         fsm.node.counters.inc("resume_nominal_camera")
-    gave_up = {n for n, k in fsm.attempts.items() if k >= fsm.max_attempts}
-    try:
-        seen = {t.name for t in spot_static(fsm.motion, fsm.perceiver, fsm.geo, fsm.corr, set())}
-        fsm.static_done |= {f"static_{fsm.team}_{i}" for i in range(4)} - seen - gave_up
-    except MotionFailed as exc:
-        _log.warning("static platform not looked at on resume", extra=kv(error=str(exc)))
+    if not holding:
+        gave_up = {n for n, k in fsm.attempts.items() if k >= fsm.max_attempts}
+        try:
+            seen = {t.name for t in spot_static(fsm.motion, fsm.perceiver, fsm.geo, fsm.corr, set())}
+            fsm.static_done |= {f"static_{fsm.team}_{i}" for i in range(4)} - seen - gave_up
+        except MotionFailed as exc:
+            _log.warning("static platform not looked at on resume", extra=kv(error=str(exc)))
     why = (f"resumed at t={fsm.now():.1f} s ({'from the predecessor state' if seeded else 'from observation'}): "
-           f"stack {fsm.stack.count} ({chk.verdict}{'' if high is None else f', {high} seen from high'}), "
+           f"stack {fsm.stack.count} ({verdict}{'' if high is None else f', {high} seen from high'}), "
            f"static left {4 - len(fsm.static_done)}, holding {holding}, calibrated {fsm.corr.calibrated}")
-    _log.info("resume", extra=kv(event="resume", seeded=seeded, stack=fsm.stack.count, verdict=chk.verdict,
+    _log.info("resume", extra=kv(event="resume", seeded=seeded, stack=fsm.stack.count, verdict=verdict,
                                  static_done=sorted(fsm.static_done), holding=holding, t=round(fsm.now(), 2)))
     if fsm.held is not None:
         return State.PLACE, why + "; the held block first"
-    if chk.verdict == "toppled" and chk.fallen:
+    if chk is not None and chk.verdict == "toppled" and chk.fallen:
         return State.REBUILD, why
     return fsm._after_stack()[0], why
