@@ -12,10 +12,9 @@ sigstop             SIGSTOP kinematics for 3 s, then SIGCONT
 lossy-camera        perception swapped (``pickbus swap``) for one that drops 1 camera frame in 5 and
                     handles the others 100 ms late for 600 frames (20 s at 30 Hz; fault point
                     ``perception.lossy_camera``)
-==================  =====================================================================================
-
 mesh-cut            a match across two meshed routers (``compose.two-host.yaml``), each router's link to
                     the other through a TCP relay; both links cut for 5 s (its own match, no recording)
+==================  =====================================================================================
 
 Per fault the checks are: the arm never leaves its joint limits; while the strategy is gone the
 arm is braked and held (joint speeds below 0.05 rad/s from 1 s after the kill); a service that
