@@ -6,7 +6,7 @@ then over the bus: ``connect_s`` (the gateway's connect to the robot, its ``conn
 differs from the one before it, wall ms), ``tracking_err_rms_mrad`` / ``_max_mrad`` (measured minus
 commanded joint position along a 2 s trajectory), ``missed_cycles_per_10k`` (the robot's late
 periods over all control cycles), and a recorded sim match replayed onto the gateway
-(:mod:`pickbus.cli.gateway_replay`: ``replay_commands_accepted`` of ``replay_commands``, what the
+(:mod:`pickbus.cli.bench_gateway_replay`: ``replay_commands_accepted`` of ``replay_commands``, what the
 sim accepted and the gateway refused with its reasons, motions completed, the replay's tracking
 error; ``--replay FILE.mcap``, else a 60 s static match is recorded first). Beside it, unless
 ``--no-traffic``, a match's worth of bus traffic (one arm's sim streams: 500 Hz joint state, 30 Hz
@@ -29,10 +29,10 @@ import numpy as np
 from pickbus.bridge.interface import RobotSpec
 from pickbus.bridge.real.config import load_config, spec_for
 from pickbus.bus import keys
-from pickbus.cli.gateway_replay import compare, read_recording
-from pickbus.cli.gateway_replay import replay as run_replay
+from pickbus.cli.bench_gateway_replay import compare, read_recording
+from pickbus.cli.bench_gateway_replay import replay as run_replay
 from pickbus.bus.config import BusConfig, free_port
-from pickbus.bus.node import Node
+from pickbus.bus.node import Node, Subscriber
 from pickbus.testing.arm_client import ArmClient
 from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
 from pickbus.testing.procs import Proc, proc_env, start_proc
@@ -50,7 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--replay", type=Path, default=None,
                         help="a sim match's MCAP to replay onto the gateway (default: record a 60 s static match)")
     parser.add_argument("--no-replay", action="store_true", help="skip the replay")
-    parser.add_argument("--replay-rate", type=float, default=1.0, help="pickbus play --rate of the replay")
+    parser.add_argument("--replay-rate", type=float, default=0.0,
+                        help="pickbus play --rate of the replay (0 = auto: 0.8 x the peer's measured real-time "
+                             "factor, its control cycles per wall second / 1000; franky-sim runs slower than real "
+                             "time on a loaded machine)")
     parser.add_argument("--no-replay-panda", dest="replay_panda", action="store_false",
                         help="skip the second replay through a gateway configured as a Panda (the sim's limits)")
     parser.add_argument("--no-traffic", action="store_true", help="no match traffic beside the gateway")
@@ -120,6 +123,20 @@ def _gateway(bus: BusConfig, model: str) -> Proc:
                       env=proc_env(bus))
 
 
+def _peer_rtf(svc: Subscriber[common_pb2.ServiceStatus], pid: int, window_s: float = 4.0) -> float:
+    """The peer's real-time factor: the gateway's control cycles per wall second / 1 kHz."""
+    def cycles() -> tuple[float, int]:
+        m = svc.wait_latest(10.0, lambda m: m.pid == pid)
+        return time.monotonic(), next((c.value for c in m.counters if c.name == "cycles"), 0)
+
+    svc.drain()
+    t0, c0 = cycles()
+    time.sleep(window_s)
+    svc.drain()
+    t1, c1 = cycles()
+    return (c1 - c0) / max(t1 - t0, 1e-3) / 1000.0
+
+
 def _spec(model: str) -> RobotSpec:
     return spec_for(load_config(None, model=model), load_world())
 
@@ -152,8 +169,10 @@ def run(args: argparse.Namespace) -> int:
             replay: dict[str, object] = {}
             if rec_path is not None:
                 rec = read_recording(rec_path, ARM)
-                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, args.replay_rate), _spec("fr3"))
-                replay["replay_file"] = str(rec_path)
+                rtf = _peer_rtf(svc, gw.popen.pid)
+                rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
+                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("fr3"))
+                replay.update(replay_file=str(rec_path), replay_rate=rate, replay_peer_rtf=round(rtf, 3))
             time.sleep(1.2)
             c = {x.name: x.value for x in svc.wait_latest(10.0).counters}
             if rec_path is not None and args.replay_panda:
@@ -162,7 +181,10 @@ def run(args: argparse.Namespace) -> int:
                 procs.append(gw)
                 pid = gw.popen.pid
                 svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
-                pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, args.replay_rate), _spec("panda"))
+                rtf = _peer_rtf(svc, pid)
+                rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
+                pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("panda"))
+                pd.update(replay_rate=rate, replay_peer_rtf=round(rtf, 3))
                 replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
     finally:
         for p in reversed(procs):
