@@ -71,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
 
     def status() -> common_pb2.ServiceStatus:
         fsm = holder.get("fsm")
+        if "rt" not in holder:  # the first status, before the runtime is handed back
+            return common_pb2.ServiceStatus(service=name, state=common_pb2.ServiceStatus.STARTING, phase="starting")
         node: Node = holder["rt"].node
         if fsm is None:
             return node.status_message(state=common_pb2.ServiceStatus.STARTING, phase="starting")
