@@ -53,7 +53,9 @@ class Lease:
     def _on_state(self, s: R.LeaseState) -> None:
         self.holder = s.holder
         with self._lock:
-            if self._id and s.holder != self.node.service:
+            # only a new holder takes it from a live holder (a takeover); a "free" state is one put
+            # before our grant that arrived after the reply (our own release clears the id itself)
+            if self._id and s.holder and s.holder != self.node.service:
                 self._id = ""
                 self.lost_reason = s.reason or f"now held by {s.holder or 'nobody'}"
                 _log.warning("arm lease lost", extra=kv(arm=self.arm, holder=s.holder, reason=s.reason))
