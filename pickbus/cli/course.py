@@ -1,0 +1,261 @@
+"""``pickbus course run PATH/TO/final.py --team blue``: a course solution, unchanged, in a match.
+
+The graph is the match's (``compose.yaml``'s ``match`` profile, :mod:`pickbus.cli.match`): router,
+sim-match (start barrier, lease, pacing), kinematics, gripper, referee, perception-<team>, with
+the course script in place of ``strategy-<team>``: ``python -m pickbus.course.host SCRIPT`` with the
+drop-in ``core`` / ``rospy`` (:mod:`pickbus.course.compat`) and the solution's repository root on
+``PYTHONPATH``, run from the script's folder, parameters (``team``, ``--param K=V``) in
+``PICKBUS_COURSE_PARAMS``. The script's node is ``strategy-<team>``: its liveliness token (the
+arm's lease, and the sim's start barrier) appears when the script's ENTER prompt is answered, so
+sim time starts at 0 then.
+
+Course solutions sleep and time themselves with the wall clock (``time.sleep``, ``time.time``), so
+the sim runs at real time (``--speed 1``, no perception pacing by default). The result reports the
+real-time factor the machine achieved; below :data:`RTF_OK` the result says so (``real_time``:
+false, ``warning``), since the script then saw a slower world than the course's.
+
+The last stdout line is one JSON object: the match's fields (score, static_stacked,
+dynamic_stacked, toppled, excluded, sim_time_s, wall_time_s, events, ...) plus ``script``,
+``root``, ``script_exit`` (exit code, error, whether ENTER came), ``real_time_factor``,
+``real_time_factor_min`` (the slowest 10 s window) and ``real_time``. Exit code 0 with a final
+score, 1 without (e.g. the script failed before ENTER: ``error`` and ``script_exit`` say why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node
+from pickbus.cli.match import _environment, _result, _Video, _Watched
+from pickbus.course.host import COMPAT_DIR, find_root
+from pickbus.errors import BusTimeout
+from pickbus.launch import Stack, interrupt_on_term, load_graph
+from pickbus.v1 import camera_pb2, match_pb2
+
+HELP = "Run a course solution (labs/final/final.py) unchanged against the sim: drop-in core and rospy, JSON result."
+
+#: below this real-time factor the result says the machine did not keep up
+RTF_OK = 0.9
+#: the slowest window of the real-time factor is taken over this many wall seconds
+RTF_WINDOW_S = 10.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    run = sub.add_parser("run", help="play one match with the script as the team's strategy")
+    run.add_argument("script", help="the solution's script, e.g. ~/meam520_labs/labs/final/final.py")
+    run.add_argument("--team", default="blue", choices=keys.ARMS, help="the script's team (rospy param 'team')")
+    run.add_argument("--seed", type=int, default=0, help="world seed")
+    run.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds from ENTER")
+    run.add_argument("--speed", default="1", help="sim pacing (default 1 = real time, what course code expects)")
+    run.add_argument("--pace", default="none", choices=("none", "perception"),
+                     help="also hold sim time for perception's detections of each frame (default: no)")
+    run.add_argument("--perturb", action="store_true", help="hidden calibration perturbations")
+    run.add_argument("--realism", default="off", choices=("off", "typical", "harsh"), help="sim-to-real effects")
+    run.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                     help="another rospy parameter (VALUE parsed as JSON when it can be), repeatable")
+    run.add_argument("--root", default=None, help="the solution's repository root (default: found from the script)")
+    run.add_argument("--start-timeout", type=float, default=180.0,
+                     help="wall s the sim waits for the script's ENTER before giving up")
+    run.add_argument("--record", default=None, metavar="FILE.mcap", help="record the session")
+    run.add_argument("--video", default=None, metavar="FILE.mp4", help="MP4 from the fixed overview camera")
+    run.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second")
+    run.add_argument("--logs", default=None, help="folder for the service logs, the script's output among them "
+                                                   "(strategy-<team>.log; default: a temp folder)")
+    run.add_argument("--wall-timeout", type=float, default=0.0, help="give up after this many wall s (0 = auto)")
+    run.add_argument("--json", action="store_true", help="(the JSON line is always printed last)")
+    run.add_argument("script_args", nargs="*", help="arguments for the script (after --)")
+
+
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _params(team: str, pairs: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {"team": team}
+    for p in pairs:
+        key, eq, value = p.partition("=")
+        if not eq or not key:
+            raise SystemExit(f"--param {p!r}: use KEY=VALUE")
+        try:
+            out[key.lstrip("/~")] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.lstrip("/~")] = value
+    return out
+
+
+@dataclasses.dataclass
+class _Timing:
+    """Samples of (wall monotonic s, bus s) once sim time runs: the achieved real-time factor."""
+
+    samples: list[tuple[float, float]] = dataclasses.field(default_factory=list)
+
+    def add(self, wall: float, sim: float) -> None:
+        if sim > 0 and (not self.samples or sim > self.samples[-1][1]):
+            self.samples.append((wall, sim))
+
+    def overall(self) -> float | None:
+        if len(self.samples) < 2 or self.samples[-1][0] <= self.samples[0][0]:
+            return None
+        (w0, s0), (w1, s1) = self.samples[0], self.samples[-1]
+        return (s1 - s0) / (w1 - w0)
+
+    def slowest(self, window_s: float = RTF_WINDOW_S) -> float | None:
+        """The lowest factor over any span of at least ``window_s`` wall s (None if none is that long)."""
+        best: float | None = None
+        for i, (w1, s1) in enumerate(self.samples):
+            for w0, s0 in reversed(self.samples[:i]):
+                if w1 - w0 >= window_s:
+                    r = (s1 - s0) / (w1 - w0)
+                    best = r if best is None else min(best, r)
+                    break
+        return best
+
+
+def _watch(stack: Stack, node: Node, args: argparse.Namespace, strat: str, logs: Path, t_wall: float,
+           video: _Video | None, timing: _Timing) -> tuple[_Watched, str]:
+    """Follow the match to its final score; ends early when the script exits before ENTER, or when
+    the sim or the referee is gone. Returns what was seen and why it ended early ("" if it did not)."""
+    score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=4)
+    events = node.subscribe(keys.MATCH_EVENTS, match_pb2.MatchEvent, queue_size=1024)
+    if video is not None:
+        node.subscribe(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage, video.on_frame)
+    seen = _Watched(None, [], [], None, {})
+    limit = args.wall_timeout or (300.0 + args.start_timeout + args.duration * 30.0)
+    last_print = -10.0
+    why = ""
+    while time.monotonic() - t_wall < limit:
+        running = node.clock.source == "sim" and node.clock.now() > 0
+        if running:
+            timing.add(time.monotonic(), node.clock.now())
+        if not running and stack.finished(strat):
+            why = "the script exited before the match started (before its ENTER prompt)"
+            break
+        if seen.ended_at is None:
+            ended = [n for n in ("sim-match", "referee") if stack.finished(n)]
+            if ended:
+                seen.ended_at = time.monotonic()
+                why = f"{' and '.join(ended)} exited for good"
+                _progress(f"{why}: the match ends; logs in {logs}")
+        elif time.monotonic() - seen.ended_at > 5.0:
+            break
+        try:
+            s = score.recv(timeout_s=1.0)
+        except BusTimeout:
+            continue
+        if not seen.live and s.match_time_s > 0:
+            seen.live = node.live_services()
+        if s.final:
+            seen.final = s
+            why = ""
+            break
+        if s.match_time_s - last_print >= 10.0:
+            last_print = s.match_time_s
+            r = timing.overall()
+            parts = " ".join(f"{ts.team}={ts.score:.0f} ({ts.static_stacked}s+{ts.dynamic_stacked}d)" for ts in s.teams)
+            _progress(f"t={s.match_time_s:5.1f}s  {parts}  wall={time.monotonic() - t_wall:.0f}s"
+                      + (f"  rtf={r:.2f}" if r is not None else ""))
+    else:
+        why = why or f"no final score within {limit:.0f} wall s"
+    timing.add(time.monotonic(), node.clock.now())
+    seen.events = events.drain()
+    return seen, why
+
+
+def _script_report(path: Path) -> dict[str, Any]:
+    try:
+        loaded = json.loads(path.read_text())
+        return loaded if isinstance(loaded, dict) else {}
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def _real_time(timing: _Timing) -> dict[str, Any]:
+    rtf, slowest = timing.overall(), timing.slowest()
+    out: dict[str, Any] = {"real_time_factor": None if rtf is None else round(rtf, 3),
+                           "real_time_factor_min": None if slowest is None else round(slowest, 3),
+                           "real_time": rtf is not None and rtf >= RTF_OK}
+    if rtf is not None and rtf < RTF_OK:
+        out["warning"] = (f"the machine did not keep up with real time: sim time ran at {rtf:.2f}x wall time "
+                          f"(slowest {RTF_WINDOW_S:.0f} s: {slowest if slowest is not None else rtf:.2f}x); the "
+                          "script's wall-clock sleeps and time.time() saw a slower world than the course's")
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
+    script = Path(args.script).expanduser().resolve()
+    if not script.is_file():
+        raise SystemExit(f"no such script: {script}")
+    root = Path(args.root).expanduser().resolve() if args.root else find_root(script)
+    team = args.team
+    strat = f"strategy-{team}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cell = f"course{args.seed}"
+    logs = Path(args.logs).resolve() if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-course-"))
+    logs.mkdir(parents=True, exist_ok=True)
+    report = logs / "course-report.json"
+    report.unlink(missing_ok=True)
+    ns = argparse.Namespace(**vars(args), strategy="course", fast_finish=False)
+    plan = _environment(ns, [team], {team: "course"}, cell)
+    plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(args.start_timeout)]
+    py_path = [str(COMPAT_DIR), str(root)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
+    plan.env[strat].update({"PYTHONPATH": os.pathsep.join(py_path), "PYTHONUNBUFFERED": "1",
+                            "PICKBUS_COURSE_PARAMS": json.dumps(_params(team, args.param)),
+                            "PICKBUS_COURSE_ROOT": str(root), "PICKBUS_COURSE_REPORT": str(report)})
+    graph = load_graph()
+    graph[strat] = dataclasses.replace(
+        graph[strat], command=(sys.executable, "-m", "pickbus.course.host", str(script), "--", *args.script_args))
+    _progress(f"course run: {script} (root {root}) as {strat}, seed {args.seed}, {args.duration:.0f} s at "
+              f"speed {args.speed}; logs in {logs} (the script's output: {strat}.log)")
+    t_wall = time.monotonic()
+    video = _Video(args.video, args.video_fps) if args.video else None
+    timing = _Timing()
+
+    def on_event(text: str) -> None:
+        if " exited " in text or " restarted " in text:
+            _progress(text)
+
+    # the script is never restarted (a second run would start over mid-match), nor the sim
+    with interrupt_on_term(), Stack(endpoint, logs, graph, supervise=True, restart={"sim-match": "no", strat: "no"},
+                                    on_event=on_event) as stack:
+        stack.start(["router"] + (["recorder"] if args.record else []), plan.env, plan.extra)
+        stack.start(plan.names, plan.env, plan.extra)
+        with Node("course-runner", BusConfig(cell=cell, connect=(endpoint,))) as node:
+            seen, why = _watch(stack, node, args, strat, logs, t_wall, video, timing)
+        codes = {**stack.stop(), **seen.early_codes}
+        restarts = stack.restarts()
+    if video is not None:
+        video.close()
+    wall = time.monotonic() - t_wall
+    script_exit = _script_report(report)
+    extra: dict[str, Any] = {"script": str(script), "root": str(root), "speed": args.speed,
+                             "script_exit": script_exit, **_real_time(timing)}
+    if seen.final is None:
+        print(json.dumps({"error": why or "no final score", **extra, "logs": str(logs), "seed": args.seed,
+                          "team": team, "wall_time_s": round(wall, 1), "restarts": restarts, "exit_codes": codes}))
+        return 1
+    result = _result(ns, {team: "course"}, seen, seen.final, codes, restarts, wall, logs)
+    result.update(extra)
+    if "warning" in result:
+        _progress(f"warning: {result['warning']}")
+    print(json.dumps(result))
+    if not args.logs and all(c == 0 for c in codes.values()) and script_exit.get("exit_code", 1) == 0:
+        shutil.rmtree(logs, ignore_errors=True)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "run":
+        return _run(args)
+    raise SystemExit(f"unknown action {args.action!r}; valid: run")

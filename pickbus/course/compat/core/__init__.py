@@ -1,0 +1,1 @@
+"""``core``: the course framework's package (interfaces, utils, safety) on pickbus."""

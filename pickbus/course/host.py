@@ -1,0 +1,160 @@
+"""The process that runs a course script: ``python -m pickbus.course.host SCRIPT [-- ARGS...]``.
+
+What the course's ``roslaunch ... final.launch`` gave the script, given here:
+
+- ``sys.path``: the script's folder, then the drop-in modules (:mod:`pickbus.course.compat`:
+  ``core``, ``rospy``), then the solution's repository root (``PICKBUS_COURSE_ROOT``, else
+  :func:`find_root`), so ``from lib.calculateFK import FK`` finds the solution's own code and
+  ``core`` is never the solution's ROS copy. The working directory is the script's folder.
+- ``input()`` (the "Press ENTER to begin" prompt) starts the match: the session takes the lease
+  and the sim's start barrier opens (:meth:`pickbus.course.session.CourseSession.start`). A later
+  ``input()`` returns "" at once.
+- SIGTERM / SIGINT (the match is over): rospy shutdown (hooks run), then the script is stopped.
+
+When the script ends, ``PICKBUS_COURSE_REPORT`` (if set) gets a JSON object: ``exit_code``,
+``error`` (the exception's last line, e.g. which rospy call is not supported), ``started`` (ENTER
+came), ``phase``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import builtins
+import json
+import os
+import runpy
+import signal
+import sys
+import traceback
+import types
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "find_root", "COMPAT_DIR", "ROS_MODULES"]
+
+COMPAT_DIR = Path(__file__).resolve().parent / "compat"
+#: ROS packages course code may import that the layer does not provide (for a clearer message)
+ROS_MODULES = frozenset({"tf", "tf2_ros", "franka_interface", "franka_core_msgs", "geometry_msgs", "sensor_msgs",
+                         "std_msgs", "cv_bridge", "rospkg", "roslib", "actionlib", "image_geometry",
+                         "gazebo_msgs", "meam520_labs", "trajectory_msgs", "control_msgs", "visualization_msgs"})
+_state: dict[str, Any] = {"input_calls": 0}
+
+
+def find_root(script: Path) -> Path:
+    """The solution's repository root: the parent of the ``labs`` folder the script is in (the
+    course's layout, ``labs/final/final.py``); else the nearest folder above it with a ``lib``,
+    ``core`` or ``.git`` in it (never ``/`` or the home folder); else the script's own folder."""
+    here = script.resolve()
+    for d in here.parents:
+        if d.name == "labs":
+            return d.parent
+    stop = {Path("/"), Path.home().resolve()}
+    for d in here.parents:
+        if d in stop:
+            break
+        if any((d / n).exists() for n in ("lib", "core", ".git")):
+            return d
+    return here.parent
+
+
+def _input(prompt: object = "") -> str:
+    """The course's ENTER: the first call starts the match; later ones return "" at once."""
+    from pickbus.course.session import note, session
+
+    print(prompt, end="", flush=True)
+    _state["input_calls"] += 1
+    s = session()
+    if not s.started:
+        note("ENTER: taking the arm and starting the match")
+        s.start()
+    print(flush=True)
+    return ""
+
+
+def _on_signal(signum: int, frame: types.FrameType | None) -> None:
+    from pickbus.course import lifecycle
+
+    lifecycle.shutdown(signal.Signals(signum).name)
+    raise SystemExit(0)
+
+
+def _error_text(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}"
+    if isinstance(exc, ModuleNotFoundError) and (exc.name or "").split(".")[0] in ROS_MODULES:
+        text += (" (a ROS package: the pickbus course layer provides core.interfaces, core.utils, core.safety "
+                 "and a minimal rospy only)")
+    return text
+
+
+def _report(code: int, error: str) -> None:
+    path = os.environ.get("PICKBUS_COURSE_REPORT", "")
+    if not path:
+        return
+    from pickbus.course.session import current
+
+    s = current()
+    out = {"exit_code": code, "error": error, "started": bool(s is not None and s.started),
+           "phase": s.phase if s is not None else "not_connected", "input_calls": _state["input_calls"]}
+    try:
+        Path(path).write_text(json.dumps(out))
+    except OSError as exc:
+        print(f"[pickbus] cannot write the course report {path}: {exc}", file=sys.stderr, flush=True)
+
+
+def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
+    here = os.getcwd()
+    rest = [p for p in sys.path if p not in ("", ".", here)]
+    sys.path[:] = [str(script.parent), str(COMPAT_DIR), str(root)] + rest
+    os.chdir(script.parent)
+    sys.argv = [str(script), *script_args]
+    builtins.input = _input
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+        return 0, ""
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        return code, "" if code == 0 else f"SystemExit: {exc.code}"
+    except KeyboardInterrupt:
+        return 0, ""
+    except BaseException as exc:
+        traceback.print_exc()
+        return 1, _error_text(exc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m pickbus.course.host",
+                                     description="Run a course script with the pickbus course layer.")
+    parser.add_argument("script", help="the solution's script, e.g. labs/final/final.py")
+    parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments for the script (after --)")
+    ns = parser.parse_args(argv)
+    script = Path(ns.script).resolve()
+    if not script.is_file():
+        print(f"[pickbus] no such script: {script}", file=sys.stderr)
+        return 2
+    root = Path(os.environ["PICKBUS_COURSE_ROOT"]) if os.environ.get("PICKBUS_COURSE_ROOT") else find_root(script)
+    script_args = [a for a in ns.args if a != "--"] if ns.args[:1] == ["--"] else list(ns.args)
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    from pickbus.course import lifecycle
+    from pickbus.service import watch_launcher
+
+    watch_launcher(lambda: os.kill(os.getpid(), signal.SIGTERM))
+    code, error = _run(script, script_args, root)
+    from pickbus.course.session import current, note
+
+    s = current()
+    if s is not None:
+        s.phase = "finished" if code == 0 else "failed"
+    note(f"the script ended ({'exit code ' + str(code)}{': ' + error if error else ''})")
+    _report(code, error)
+    lifecycle.shutdown("the script ended")
+    if s is not None:
+        s.close()
+    return code
+
+
+if __name__ == "__main__":
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)  # zenoh's threads must not meet interpreter finalisation (see pickbus.cli.main.entry)

@@ -1,0 +1,262 @@
+"""The course framework on the bus (``pickbus course run``, :mod:`pickbus.course`).
+
+- A course-style solution (``tests/course_solution``: the template's shape, its own FK/IK in
+  ``lib/``) runs unchanged through ``pickbus course run`` and scores > 0 (the whole match graph,
+  real processes).
+- A script calling a ``rospy`` API the layer lacks fails with a message naming the call.
+- The course classes against a real sim and gripper service (in this process, as a script uses
+  them): two threads moving the arm and the gripper together; ``safe_move_to_position`` refusing a
+  configuration below the table (nothing moves); two threads commanding the arm client at once.
+- The layer's pure parts: the name table, the course's transform conventions, the move timing,
+  the camera-frame conversion, rospy parameters and time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.course import UnsupportedCall, names, rospy_api
+from pickbus.course.arm import ArmController
+from pickbus.course.moves import course_duration, quintic_trajectory
+from pickbus.course.params import set_params
+from pickbus.course.safety import Safety, lowest_point
+from pickbus.course.session import CourseSession, install
+from pickbus.course.utils import pitch, roll, transform, trans, yaw
+from pickbus.kin.fk import fk_tcp
+from pickbus.kin.panda import PandaModel
+from pickbus.launch import Stack, load_graph
+from pickbus.world.config import load_world
+
+ROOT = Path(__file__).resolve().parent.parent
+SOLUTION = ROOT / "tests" / "course_solution" / "labs" / "final" / "final.py"
+TEAM = "blue"
+WORLD = load_world()
+
+
+def _last_json(stdout: str) -> dict[str, object]:
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
+    assert lines, f"no JSON line in the output:\n{stdout[-2000:]}"
+    out = json.loads(lines[-1])
+    assert isinstance(out, dict)
+    return out
+
+
+# -- the whole thing: a course solution through `pickbus course run` ------------------------------
+def test_course_solution_runs_unchanged_and_scores(tmp_path: Path) -> None:
+    """The test solution, not one line changed for pickbus, stacks at least one static block."""
+    logs = tmp_path / "logs"
+    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "course", "run", str(SOLUTION), "--team", TEAM,
+                        "--seed", "1", "--duration", "35", "--logs", str(logs), "--json"],
+                       capture_output=True, text=True, timeout=1500, cwd=tmp_path)
+    script_log = (logs / f"strategy-{TEAM}.log").read_text() if (logs / f"strategy-{TEAM}.log").exists() else ""
+    assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
+    r = _last_json(p.stdout)
+    assert r["score"] > 0 and r["static_stacked"] >= 1, f"{r}\n--- script:\n{script_log[-3000:]}"  # type: ignore[operator]
+    exit_ = r["script_exit"]
+    assert isinstance(exit_, dict) and exit_["started"] is True, r
+    # the script saw the course's prompt, and its start move ran once the match started
+    assert "Press ENTER to begin" in script_log and "match started: move to" in script_log
+    assert "stacked cube" in script_log
+    # the achieved real-time factor is reported, and a machine that did not keep up is named
+    rtf = r["real_time_factor"]
+    assert isinstance(rtf, float) and rtf > 0
+    assert r["real_time"] is (rtf >= 0.9)
+    if not r["real_time"]:
+        assert "did not keep up" in str(r["warning"])
+
+
+def test_unsupported_rospy_call_fails_naming_it(tmp_path: Path) -> None:
+    """A script asking rospy for what the stand-in lacks stops with NotImplementedError naming it."""
+    labs = tmp_path / "labs" / "final"
+    labs.mkdir(parents=True)
+    script = labs / "final.py"
+    script.write_text("import rospy\n"
+                      "team = rospy.get_param('team')\n"
+                      "rospy.init_node('team_script')\n"
+                      "rospy.Subscriber('/block_detections', object, lambda m: None)\n")
+    report = tmp_path / "report.json"
+    env = dict(os.environ, PICKBUS_COURSE_PARAMS=json.dumps({"team": TEAM}), PICKBUS_COURSE_REPORT=str(report))
+    p = subprocess.run([sys.executable, "-m", "pickbus.course.host", str(script)], capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert p.returncode == 1
+    assert "rospy.Subscriber is not supported" in p.stderr
+    r = json.loads(report.read_text())
+    assert r["exit_code"] == 1 and "rospy.Subscriber" in r["error"] and r["started"] is False
+    assert "NotImplementedError" in p.stderr or "UnsupportedCall" in r["error"]
+    with pytest.raises(NotImplementedError, match="rospy.wait_for_service"):
+        rospy_api.unsupported("wait_for_service")
+
+
+# -- the course classes on a real sim ------------------------------------------------------------
+@pytest.fixture(scope="module")
+def course() -> Iterator[CourseSession]:
+    """Router, sim (no camera) and the gripper service; a course session (started) in this process."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cell = "coursetest"
+    logs = Path(tempfile.mkdtemp(prefix="pickbus-course-test-"))
+    services = ["router", "sim", "gripper"]
+    st = Stack(endpoint, logs, load_graph())
+    env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": TEAM} for n in services}
+    env["sim"].update({"PICKBUS_SEED": "2", "PICKBUS_SPEED": "2"})
+    st.start(services, env, {"sim": ["--no-camera"]})
+    s: CourseSession | None = None
+    try:
+        s = CourseSession(TEAM, BusConfig(cell=cell, connect=(endpoint,)), started=True)
+        if not s.node.clock.wait_for_sim(90.0):
+            raise AssertionError("sim did not start: " + (logs / "sim.log").read_text()[-2000:])
+        deadline = time.monotonic() + 60
+        while "gripper" not in s.node.live_services():
+            if time.monotonic() > deadline:
+                raise AssertionError("the gripper service did not come up: " + (logs / "gripper.log").read_text()[-2000:])
+            time.sleep(0.2)
+        install(s)
+        yield s
+    finally:
+        install(None)
+        if s is not None:
+            s.close()
+        codes = st.stop()
+    assert all(c == 0 for c in codes.values()), f"unclean shutdown: {codes}"
+
+
+def test_two_threads_move_arm_and_gripper_together(course: CourseSession) -> None:
+    arm = ArmController()
+    q0 = arm.get_positions()
+    q1 = q0 + np.array([0.35, 0.0, 0.0, 0.25, 0.0, 0.25, 0.0])
+    grips: list[bool] = []
+    errors: list[BaseException] = []
+
+    def move() -> None:
+        try:
+            arm.safe_move_to_position(q1, timeout=30.0)
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    def grip() -> None:
+        try:
+            grips.append(arm.exec_gripper_cmd(0.02))
+            grips.append(arm.exec_gripper_cmd(0.07))
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=move), threading.Thread(target=grip)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert not errors, errors
+    assert not any(t.is_alive() for t in threads)
+    assert grips == [True, True]
+    assert float(np.max(np.abs(arm.get_positions() - q1))) < 0.01
+    assert abs(float(sum(arm.get_gripper_state()["position"])) - 0.07) < 0.004
+    arm.safe_move_to_position(q0, timeout=30.0)
+
+
+def test_arm_client_answers_each_thread(course: CourseSession) -> None:
+    """Two threads sending arm commands at once each get their own command's answer."""
+    q = course.joint_state().q
+    got: list[int] = []
+    errors: list[BaseException] = []
+
+    def send(offset: float) -> None:
+        try:
+            for k in range(6):
+                got.append(course.arm.move_to_joints(q + offset * (k % 2), velocity_scale=0.2, wait=False))
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=send, args=(d,)) for d in (0.02, -0.02)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors, errors
+    assert len(set(got)) == 12
+    course.arm.move_to_joints(q, timeout_s=30.0)
+
+
+def test_safe_move_refuses_below_the_table(course: CourseSession, capsys: pytest.CaptureFixture[str]) -> None:
+    arm = ArmController()
+    q_bad = [0.0, 1.5, 0.0, -0.9, 0.0, 2.6, 0.785]
+    assert lowest_point(q_bad)[1] < 0.0  # the hand would be in the table
+    q_before = arm.get_positions()
+    arm.safe_move_to_position(q_bad)
+    assert "Robot will hit the table" in capsys.readouterr().out
+    course.node.clock.sleep(1.0, wall_timeout_s=30.0)
+    assert float(np.max(np.abs(arm.get_positions() - q_before))) < 2e-3
+
+
+# -- pure parts ------------------------------------------------------------------------------------
+def test_name_table_maps_world_and_course_names() -> None:
+    t = names.table("blue")
+    assert t["static_blue_0"] == "cube1_static" and t["static_blue_3"] == "cube4_static"
+    assert t["dynamic_0"] == "cube5_dynamic" and t["dynamic_7"] == "cube12_dynamic"
+    assert names.course_name("static_red_1", "blue") is None          # not ours: no course name
+    assert names.course_name("static_red_1", "red") == "cube2_static"
+    assert all(names.world_name(c, "blue") == w for w, c in t.items())
+    assert {s.name for s in WORLD.block_specs} >= set(t)
+
+
+def test_course_transform_conventions() -> None:
+    a = 0.3
+    c, s = np.cos(a), np.sin(a)
+    assert np.allclose(pitch(a)[:3, :3], [[c, 0, -s], [0, 1, 0], [s, 0, c]])   # the course's own pitch
+    assert np.allclose(roll(a)[:3, :3], [[1, 0, 0], [0, c, -s], [0, s, c]])
+    assert np.allclose(yaw(a)[:3, :3], [[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    T = transform([0.1, 0.2, 0.3], [0.1, 0.2, 0.3])
+    assert np.allclose(T, trans([0.1, 0.2, 0.3]) @ roll(0.1) @ pitch(0.2) @ yaw(0.3))
+
+
+def test_move_duration_follows_the_course_formula_within_the_limits() -> None:
+    m = PandaModel.from_world(WORLD)
+    q0 = np.array(WORLD.panda.neutral, float)
+    q1 = q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0])
+    assert course_duration(q0, q1, 0.15, m.vmax) == pytest.approx(2.0 / 2.61 / 0.15)
+    assert course_duration(q0, q0 + 0.01, 0.5, m.vmax) == pytest.approx(0.5 / 0.5)   # 0.5 s a joint at least
+    traj, T = quintic_trajectory(q0, q1, course_duration(q0, q1, 0.15, m.vmax), m)
+    assert T == pytest.approx(2.0 / 2.61 / 0.15)
+    pts = np.array([p.position for p in traj.points])
+    vel = np.array([p.velocity for p in traj.points])
+    assert np.allclose(pts[-1], q1) and np.all(np.abs(vel) <= m.vmax)
+    _, T_fast = quintic_trajectory(q0, q1, course_duration(q0, q1, 1.0, m.vmax), m)   # ratio 1: stretched
+    assert T_fast > 2.0 / 2.61
+
+
+def test_camera_frame_detection_matches_the_course_formula() -> None:
+    """H_camera_block = inv(FK(q) @ H_ee_camera) @ T_base_block, so a script's
+    FK(q) @ H_ee_camera @ H_camera_block gives the block back in the base frame."""
+    q = np.array([0.1, -0.4, 0.0, -2.2, 0.0, 1.9, 0.7])
+    T_base_block = transform([0.55, 0.17, 0.2254], [0.0, 0.0, 0.4])
+    T_base_camera = fk_tcp(q) @ WORLD.T_ee_camera
+    H = np.linalg.inv(T_base_camera) @ T_base_block
+    assert H[2, 3] > 0  # in front of the camera
+    assert np.allclose(fk_tcp(q) @ WORLD.T_ee_camera @ H, T_base_block)
+
+
+def test_safety_and_rospy_parameters() -> None:
+    assert Safety().test_new_configuration(WORLD.panda.neutral)
+    assert not Safety().test_new_configuration([0.0, 1.5, 0.0, -0.9, 0.0, 2.6, 0.785])
+    set_params({"team": "red", "/speed": 0.5})
+    try:
+        assert rospy_api.get_param("team") == "red" and rospy_api.get_param("~speed") == 0.5
+        assert rospy_api.get_param("missing", 3) == 3
+        with pytest.raises(KeyError):
+            rospy_api.get_param("missing")
+    finally:
+        set_params({})
+    d = rospy_api.Duration(1.5)
+    assert d.secs == 1 and d.nsecs == 500_000_000 and d.to_sec() == 1.5
+    assert (rospy_api.Time(3.0) - rospy_api.Time(1.0)).to_sec() == 2.0
+    assert isinstance(UnsupportedCall("x"), NotImplementedError)
