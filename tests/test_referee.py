@@ -206,6 +206,10 @@ def test_referee_process_excludes_a_block_touching_a_robot_at_the_final_time(rou
             deadline = time.monotonic() + 60.0
             t = 0.0
             got: list[match_pb2.MatchScore] = []
+            while time.monotonic() < deadline and not got:  # the referee is up (a loaded machine starts it late)
+                truth.put(world(t))
+                time.sleep(0.05)
+                got += scores.drain()
             while time.monotonic() < deadline and not any(s.final for s in got):
                 truth.put(world(t))
                 t += 0.1
