@@ -204,7 +204,7 @@ def test_referee_process_excludes_a_block_touching_a_robot_at_the_final_time(rou
                 return m
 
             deadline = time.monotonic() + 60.0
-            t = 0.0
+            t = 0.01  # a stamp of 0 would be stamped on put with the bus (wall) clock
             got: list[match_pb2.MatchScore] = []
             while time.monotonic() < deadline and not got:  # the referee is up (a loaded machine starts it late)
                 truth.put(world(t))
