@@ -36,6 +36,7 @@ import threading
 from typing import Callable, Deque, NamedTuple, Union
 
 import numpy as np
+import zenoh
 from google.protobuf.message import Message
 
 from pickbus.bridge import limits
@@ -114,13 +115,12 @@ class ArmChannel:
             self._threads.append(threading.Thread(target=self._gripper_loop, name=f"gripper-{arm}", daemon=True))
         for t in self._threads:
             t.start()
-        self._subs = [
-            node.subscribe(keys.JOINT_TARGET, R.JointTarget, self._enqueue, arm=arm),
-            node.subscribe(keys.JOINT_TRAJECTORY, R.JointTrajectory, self._enqueue, arm=arm),
-            node.subscribe(keys.JOINT_STREAM, R.JointStreamTarget, self._enqueue, arm=arm),
-            node.subscribe(keys.STOP, R.StopCommand, self._enqueue, arm=arm),
-            node.subscribe(keys.GRIPPER_COMMAND, R.GripperCommand, self._enqueue, arm=arm),
-            node.subscribe(keys.RECOVER, R.RecoverCommand, self._enqueue, arm=arm),
+        self._subs = [  # a payload above MAX_COMMAND_BYTES is refused TOO_LARGE before it is decoded
+            node.subscribe(row, cls, self._enqueue, arm=arm, max_bytes=limits.MAX_COMMAND_BYTES,
+                           on_too_large=self._refuser(cls))
+            for row, cls in ((keys.JOINT_TARGET, R.JointTarget), (keys.JOINT_TRAJECTORY, R.JointTrajectory),
+                             (keys.JOINT_STREAM, R.JointStreamTarget), (keys.STOP, R.StopCommand),
+                             (keys.GRIPPER_COMMAND, R.GripperCommand), (keys.RECOVER, R.RecoverCommand))
         ]
 
     def close(self) -> None:
@@ -157,6 +157,19 @@ class ArmChannel:
         self._lease_watch = self.node.watch_alive(service, on_change)
 
     # -- inbox (Zenoh callback threads) ----------------------------------------------------------
+    def _refuser(self, cls: type[Message]) -> Callable[[zenoh.ZBytes], None]:
+        """Answers an oversized ``cls`` payload TOO_LARGE (its command id read without decoding it)."""
+
+        def refuse(payload: zenoh.ZBytes) -> None:
+            size = len(payload)
+            self.counters.inc("received")
+            self._result(cls(), limits.command_id_of(payload.to_bytes()), limits.Verdict(
+                R.TOO_LARGE, f"{cls.DESCRIPTOR.name} of {size / 1e6:.1f} MB refused before decoding: the bridge takes "
+                f"at most {limits.MAX_COMMAND_BYTES / 1e6:g} MB (a trajectory of at most "
+                f"{limits.MAX_TRAJECTORY_POINTS} points)"))
+
+        return refuse
+
     def _enqueue(self, msg: Message) -> None:
         dropped: Command | None = None
         with self._wake:

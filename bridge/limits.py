@@ -15,7 +15,7 @@ from pickbus.bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
 __all__ = ["Verdict", "check_positions", "check_target", "check_trajectory", "check_stream", "check_gripper", "OK",
-           "MAX_TRAJECTORY_POINTS"]
+           "MAX_TRAJECTORY_POINTS", "MAX_COMMAND_BYTES", "command_id_of"]
 
 R = robot_pb2
 
@@ -34,7 +34,50 @@ OK = Verdict(R.REFUSAL_NONE, "accepted")
 #: times what the planner sends (about 100 points a second). Checks run off the control loop, but
 #: the bound keeps one command's checking and memory small.
 MAX_TRAJECTORY_POINTS = 10_000
+#: The largest command payload the bridge decodes (bytes; refused TOO_LARGE before parsing beyond):
+#: a trajectory of MAX_TRAJECTORY_POINTS points with velocities is about 1.3 MB.
+MAX_COMMAND_BYTES = 8_000_000
 _POS_EPS = 1e-6
+
+
+def command_id_of(data: bytes, scan_fields: int = 8) -> int:
+    """The ``command_id`` (field 2, a varint) of a serialized command, read from its first
+    ``scan_fields`` top-level fields without parsing the rest; 0 if it is not there."""
+    i, n = 0, len(data)
+
+    def varint(j: int) -> tuple[int, int]:
+        v, shift = 0, 0
+        while j < n and shift < 70:
+            b = data[j]
+            v |= (b & 0x7F) << shift
+            j += 1
+            if not b & 0x80:
+                return v, j
+            shift += 7
+        raise ValueError("truncated varint")
+
+    try:
+        for _ in range(scan_fields):
+            if i >= n:
+                return 0
+            tag, i = varint(i)
+            field, wire_type = tag >> 3, tag & 7
+            if wire_type == 0:
+                v, i = varint(i)
+                if field == 2:
+                    return v
+            elif wire_type == 1:
+                i += 8
+            elif wire_type == 2:
+                ln, i = varint(i)
+                i += ln
+            elif wire_type == 5:
+                i += 4
+            else:
+                return 0
+    except ValueError:
+        return 0
+    return 0
 
 
 def check_positions(spec: RobotSpec, q: Sequence[float], what: str = "position") -> tuple[Verdict, Vec]:

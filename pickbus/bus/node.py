@@ -148,6 +148,8 @@ class Subscriber(Generic[M]):
         callback: Callable[[M], None] | None,
         queue_size: int,
         with_key: bool = False,
+        max_bytes: int = 0,
+        on_too_large: Callable[[zenoh.ZBytes], None] | None = None,
     ) -> None:
         self.key = key_expr
         self.cls = cls
@@ -161,10 +163,29 @@ class Subscriber(Generic[M]):
         self.received = 0
         self.dropped = 0
         self.rejected = 0
+        self._max_bytes = max_bytes
+        self._on_too_large = on_too_large
         self._sub = node.session.declare_subscriber(key_expr, self._on_sample)
+
+    def _too_large(self, sample: zenoh.Sample) -> None:
+        """A payload above ``max_bytes``: counted ``too_large`` and dropped before it is decoded."""
+        node = self._node
+        self.rejected += 1
+        node.counters.inc("too_large")
+        node.ratelog.warning(f"{self.key}:too_large", "dropped sample", key=str(sample.key_expr), reason="too_large",
+                             size=len(sample.payload), max_bytes=self._max_bytes)
+        if self._on_too_large is not None:
+            try:
+                self._on_too_large(sample.payload)
+            except Exception as exc:
+                node.counters.inc("handler_error")
+                node.ratelog.warning(f"{self.key}:handler", "handler failed", key=self.key, error=repr(exc))
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         node = self._node
+        if self._max_bytes and len(sample.payload) > self._max_bytes:
+            self._too_large(sample)
+            return
         try:
             msg = decode(sample.payload.to_bytes(), str(sample.encoding), self.cls)
         except DecodeFailure as exc:
@@ -337,11 +358,16 @@ class Node:
         return Publisher(self, key_expr, cls, drop_when_congested=drop_when_congested, qos=spec.qos)
 
     def subscribe(self, spec: KeySpec, cls: type[M], callback: Callable[[M], None] | None = None, *,
-                  arm: str | None = None, service: str | None = None, queue_size: int = 64) -> Subscriber[M]:
-        """Subscribe to row ``spec`` (``arm="*"``: every arm); KeyTypeError if it carries another type."""
+                  arm: str | None = None, service: str | None = None, queue_size: int = 64, max_bytes: int = 0,
+                  on_too_large: Callable[[zenoh.ZBytes], None] | None = None) -> Subscriber[M]:
+        """Subscribe to row ``spec`` (``arm="*"``: every arm); KeyTypeError if it carries another type.
+
+        max_bytes > 0: a larger payload is dropped before it is decoded (counted ``too_large``) and
+        handed to ``on_too_large`` (e.g. to answer it), so its size never turns into parsed memory.
+        """
         key_expr = spec.expr(self.cell, arm, service)
         _check(spec, key_expr, ("pub", "sub"), (spec.msg_type, cls))
-        return Subscriber(self, key_expr, cls, callback, queue_size)
+        return Subscriber(self, key_expr, cls, callback, queue_size, max_bytes=max_bytes, on_too_large=on_too_large)
 
     def queryable(self, spec: KeySpec, req_cls: type[Req], resp_cls: type[Resp],
                   handler: Callable[[Req], Resp], *, arm: str | None = None,
