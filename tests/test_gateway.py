@@ -87,6 +87,7 @@ def test_connects_and_publishes_the_peers_state(client: ArmClient, gateway: tupl
         s = svc.wait_latest(10.0)
         assert s.bridge_kind == "real" and s.phase == "running"
     assert "idle -> running" in gateway[1].log() and "connecting -> idle (connected" in gateway[1].log()
+    assert "own process" in gateway[1].log(), "the 1 kHz loop runs in its own process (--control process)"
 
 
 def test_moves_to_two_configurations(client: ArmClient) -> None:

@@ -36,6 +36,8 @@ from pickbus import faults
 from pickbus.bridge import limits
 from pickbus.bridge.arm_channel import ArmChannel
 from pickbus.bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
+from pickbus.bridge.real.control_proc import REFLEX
+from pickbus.bridge.real.proc_robot import ProcessRobot, TrackerProxy
 from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys
 from pickbus.errors import PickbusError
@@ -51,8 +53,7 @@ __all__ = ["Gateway", "add_arguments", "run", "HELP", "PHASES"]
 PHASES = ("connecting", "idle", "running", "fault", "recovering", "stopped")
 #: wall seconds a ``recover`` command waits for the control thread's recovery
 RECOVER_TIMEOUT_S = 30.0
-REFLEX = faults.point("gateway.reflex", "the next motion a command starts ends in a reflex: control stops and the "
-                                        "gateway goes to fault until a recover command (as after a robot's reflex)")
+CONTROL = ("process", "thread")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lease", default=env("PICKBUS_LEASE", ""),
                         help="service holding the arm's lease, {arm} for the arm: the arm brakes when it vanishes")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (the Panda's limits)")
+    parser.add_argument("--control", choices=CONTROL, default=env("PICKBUS_GATEWAY_CONTROL", "process") or "process",
+                        help="where the 1 kHz loop runs: its own process (default; no GIL shared with the bus side) "
+                             "or a thread of the gateway (env PICKBUS_GATEWAY_CONTROL)")
     add_bus_args(parser)
 
 
@@ -79,13 +83,16 @@ class Gateway:
     """The phase machine, the control thread and the publisher for one arm."""
 
     def __init__(self, rt: ServiceRuntime, cfg: GatewayConfig, arm: str, lease: str = "",
-                 world_path: str | None = None) -> None:
+                 world_path: str | None = None, control: str = "process") -> None:
         self.rt = rt
         self.cfg = cfg
         self.arm = arm
         self.lease = lease
         world = load_world(Path(world_path)) if world_path else load_world()
-        self.robot = FrankaRobot(cfg, spec_for(cfg, world), arm)
+        self.control = control
+        spec = spec_for(cfg, world)
+        self.robot: FrankaRobot | ProcessRobot = ProcessRobot(cfg, spec, arm) if control == "process" \
+            else FrankaRobot(cfg, spec, arm)
         self.phase = "connecting"
         self.reason = ""
         self.channel: ArmChannel | None = None
@@ -141,18 +148,19 @@ class Gateway:
 
     # -- control thread ------------------------------------------------------------------------
     def _control_loop(self) -> None:
-        ch = self.channel
-        if ch is None:
+        """Thread mode: the 1 kHz loop in a thread of this process (see :mod:`.control_proc` for the other)."""
+        ch, robot = self.channel, self.robot
+        if ch is None or not isinstance(robot, FrankaRobot):
             return
-        period = self.robot.spec.control_period_s
+        period = robot.spec.control_period_s
         while not self.rt.stop.is_set():
             if self.phase == "fault":
                 self._in_fault(ch)
                 continue
             try:
-                self.robot.start_control()
+                robot.start_control()
                 ch.observe_only()
-                ch.tracker.hold(self.robot.q_d)
+                ch.tracker.hold(robot.q_d)
                 self._to("running", f"joint-position control ({self.cfg.control_mode})")
                 moving = False
                 while not self.rt.stop.is_set():
@@ -160,17 +168,17 @@ class Gateway:
                     if ch.tracker.active != moving:
                         moving = ch.tracker.active
                         if moving and REFLEX.fire():
-                            self.robot.stop_control()
+                            robot.stop_control()
                             raise RobotFault("reflex", "injected reflex (fault point gateway.reflex)")
-                    late = self.robot.last_period_s
+                    late = robot.last_period_s
                     ch.counters.inc("cycles")
                     if late > 1.5 * period:
                         ch.counters.inc("missed_cycles", int(round(late / period)) - 1)
             except RobotFault as e:
-                self.robot.fault(str(e))
+                robot.fault(str(e))
                 ch.counters.inc(f"fault_{e.kind}")
                 self._to("fault", str(e))
-        self.robot.stop_control()
+        robot.stop_control()
 
     def recover_command(self) -> limits.Verdict:
         """A ``recover`` command (the channel's intake thread): recovery runs on the control thread;
@@ -181,7 +189,10 @@ class Gateway:
             return limits.Verdict(robot_pb2.NOT_READY, f"cannot recover while {self.phase}: {self.reason}")
         with self._recover_lock:
             self._recover_done.clear()
-            self._recover_req.set()
+            if isinstance(self.robot, ProcessRobot) and self.robot.ctl is not None:
+                self.robot.ctl.send("recover")   # the control process answers "recovered"
+            else:
+                self._recover_req.set()
             if not self._recover_done.wait(RECOVER_TIMEOUT_S):
                 self._recover_req.clear()
                 return limits.Verdict(robot_pb2.NOT_READY, f"recovery did not finish within {RECOVER_TIMEOUT_S:g} s")
@@ -219,6 +230,55 @@ class Gateway:
             return
         self.rt.stop.wait(0.01)
 
+    # -- control process: the relay between it and the channel -------------------------------
+    def _relay_loop(self) -> None:
+        """Process mode: forward the channel's checked goals to the control process, take its
+        phases and recovery answers, and mirror its state (observation, reference, motion state,
+        counters) into the channel for publishing; every millisecond."""
+        ch, robot = self.channel, self.robot
+        if ch is None or not isinstance(robot, ProcessRobot):
+            return
+        proxy = TrackerProxy(ch.last_observation.q)
+        ch.tracker = proxy
+        seen: dict[str, int] = {}
+        gone = False
+        while not self.rt.stop.is_set() and robot.ctl is not None:
+            ctl = robot.ctl
+            for ev in ctl.events():
+                if ev[0] == "phase":
+                    _, phase, why = ev
+                    if phase == "fault":
+                        robot.fault_reason = robot.last_error = why
+                        ch.counters.inc(f"fault_{why.split(':')[0]}")
+                    elif phase in ("running", "idle"):
+                        robot.fault_reason = ""
+                    self._to(phase, why)
+                elif ev[0] == "recovered":
+                    ok, text = bool(ev[1]), str(ev[2])
+                    self._recover_verdict = limits.Verdict(limits.OK.code, text) if ok \
+                        else limits.Verdict(robot_pb2.NOT_READY, text)
+                    if ok:
+                        self.rt.node.counters.inc("recoveries")
+                    self._recover_done.set()
+            goals = ch._goals   # the intake thread's checked goals (and stops straight from the callbacks)
+            try:
+                while goals:
+                    ctl.send("goal", goals.popleft())
+            except OSError:  # the control process is gone: reported below
+                pass
+            obs = robot.observe()
+            proxy.update(robot.ref, robot.tracker_state, robot.active)
+            ch._last_obs = obs
+            for k, v in robot.counters.items():
+                if v != seen.get(k, 0):
+                    ch.counters.inc(k, v - seen.get(k, 0))
+                    seen[k] = v
+            if not ctl.proc.is_alive() and not gone:
+                gone = True
+                robot.fault_reason = robot.last_error = f"the control process exited ({ctl.proc.exitcode})"
+                self._to("fault", robot.fault_reason)
+            self.rt.stop.wait(0.001)
+
     # -- main: publisher -----------------------------------------------------------------------
     def run(self) -> None:
         if not self._connect():
@@ -227,7 +287,8 @@ class Gateway:
         ch.recover_handler = self.recover_command
         if self.lease:
             ch.hold_lease(self.lease.format(arm=self.arm))
-        control = threading.Thread(target=self._control_loop, name=f"control-{self.arm}", daemon=True)
+        loop = self._relay_loop if isinstance(self.robot, ProcessRobot) else self._control_loop
+        control = threading.Thread(target=loop, name=f"control-{self.arm}", daemon=True)
         control.start()
         n_state = keys.JOINT_STATE.period_s
         n_slow, n_status = keys.GRIPPER_STATE.period_s, keys.ROBOT_STATUS.period_s
@@ -272,7 +333,7 @@ def run(args: argparse.Namespace) -> int:
     except PickbusError as e:
         raise SystemExit(f"pickbus gateway: {e}")
     with ServiceRuntime("gateway", args, clock=False, status_fn=status) as rt:
-        gw = Gateway(rt, cfg, args.arm, args.lease, args.world)
+        gw = Gateway(rt, cfg, args.arm, args.lease, args.world, args.control)
         holder.append(gw)
         gw.run()
     return 0

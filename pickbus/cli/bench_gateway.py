@@ -56,6 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "time on a loaded machine)")
     parser.add_argument("--no-replay-panda", dest="replay_panda", action="store_false",
                         help="skip the second replay through a gateway configured as a Panda (the sim's limits)")
+    parser.add_argument("--control", default="thread,process",
+                        help="gateway --control modes measured in turn, the last one also replays (default %(default)s)")
     parser.add_argument("--no-traffic", action="store_true", help="no match traffic beside the gateway")
 
 
@@ -117,24 +119,37 @@ def _tracking(cl: ArmClient) -> np.ndarray:
             return np.asarray(errs)
 
 
-def _gateway(bus: BusConfig, model: str) -> Proc:
-    return start_proc(f"gateway-{model}", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
-                                           "127.0.0.1", "--model", model, "--realtime-ignore", "--arm", ARM],
-                      env=proc_env(bus))
+def _gateway(bus: BusConfig, model: str, control: str) -> Proc:
+    return start_proc(f"gateway-{model}-{control}", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
+                                                     "127.0.0.1", "--model", model, "--realtime-ignore", "--arm", ARM,
+                                                     "--control", control], env=proc_env(bus))
+
+
+def _counters(svc: Subscriber[common_pb2.ServiceStatus], pid: int) -> dict[str, int]:
+    """The gateway's counters from a status published after now."""
+    return {x.name: x.value for x in _fresh_status(svc, pid).counters}
+
+
+def _fresh_status(svc: Subscriber[common_pb2.ServiceStatus], pid: int, timeout_s: float = 10.0) -> common_pb2.ServiceStatus:
+    """The next status of the gateway process ``pid`` published after this call."""
+    svc.drain()
+    deadline = time.monotonic() + timeout_s
+    while True:
+        m = svc.recv(timeout_s=max(0.01, deadline - time.monotonic()))
+        if m.pid == pid:
+            return m
 
 
 def _peer_rtf(svc: Subscriber[common_pb2.ServiceStatus], pid: int, window_s: float = 4.0) -> float:
     """The peer's real-time factor: the gateway's control cycles per wall second / 1 kHz."""
     def cycles() -> tuple[float, int]:
-        m = svc.wait_latest(10.0, lambda m: m.pid == pid)
+        m = _fresh_status(svc, pid)
         return time.monotonic(), next((c.value for c in m.counters if c.name == "cycles"), 0)
 
-    svc.drain()
     t0, c0 = cycles()
     time.sleep(window_s)
-    svc.drain()
     t1, c1 = cycles()
-    return (c1 - c0) / max(t1 - t0, 1e-3) / 1000.0
+    return max((c1 - c0) / max(t1 - t0, 1e-3) / 1000.0, 0.05)
 
 
 def _spec(model: str) -> RobotSpec:
@@ -158,50 +173,67 @@ def run(args: argparse.Namespace) -> int:
             procs.append(start_proc("traffic", [sys.executable, "-c", "from pickbus.cli.bench_gateway import "
                                                 "traffic_main; traffic_main()"],
                                     env=proc_env(BusConfig(cell="benchgw-traffic", connect=(endpoint,)))))
-        gw = _gateway(bus, "fr3")
-        procs.append(gw)
+        modes = [m.strip() for m in args.control.split(",") if m.strip()]
+        by_control: dict[str, dict[str, object]] = {}
         with Node("bench-gateway", bus) as node:
             cl = ArmClient(node, ARM, truth=False)
             svc = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service="gateway")
-            cl.status.wait_latest(60.0, lambda m: m.phase == "running")
-            lat = np.asarray(_cmd_to_motion(cl, args.moves))
-            err = _tracking(cl)
+            gw: Proc | None = None
+            for mode in modes:   # the same measurements with the loop in a thread, then in its own process
+                if gw is not None:
+                    gw.stop()   # franky-sim takes one client
+                gw = _gateway(bus, "fr3", mode)
+                procs.append(gw)
+                pid = gw.popen.pid
+                svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
+                c0 = _counters(svc, pid)
+                lat = np.asarray(_cmd_to_motion(cl, args.moves))
+                err = _tracking(cl)
+                c1 = _counters(svc, pid)
+                cycles = c1.get("cycles", 0) - c0.get("cycles", 0)
+                by_control[mode] = {
+                    "connect_s": round(c1.get("connect_ms", 0) / 1e3, 3),
+                    "missed_cycles_per_10k": round(1e4 * (c1.get("missed_cycles", 0) - c0.get("missed_cycles", 0))
+                                                   / max(cycles, 1), 2),
+                    "cycles": cycles,
+                    "cmd_to_motion_ms_p50": round(float(np.percentile(lat, 50)), 2),
+                    "cmd_to_motion_ms_p99": round(float(np.percentile(lat, 99)), 2),
+                    "tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
+                    "tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
+                    "moves": len(lat),
+                    "load_avg_1m": round(os.getloadavg()[0], 2),
+                }
             replay: dict[str, object] = {}
-            if rec_path is not None:
+            if rec_path is not None and gw is not None:
                 rec = read_recording(rec_path, ARM)
                 rtf = _peer_rtf(svc, gw.popen.pid)
                 rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
                 replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("fr3"))
                 replay.update(replay_file=str(rec_path), replay_rate=rate, replay_peer_rtf=round(rtf, 3))
-            time.sleep(1.2)
-            c = {x.name: x.value for x in svc.wait_latest(10.0).counters}
-            if rec_path is not None and args.replay_panda:
-                gw.stop()   # franky-sim takes one client: the same peer behind a gateway configured as a Panda
-                gw = _gateway(bus, "panda")
-                procs.append(gw)
-                pid = gw.popen.pid
-                svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
-                rtf = _peer_rtf(svc, pid)
-                rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
-                pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("panda"))
-                pd.update(replay_rate=rate, replay_peer_rtf=round(rtf, 3))
-                replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
+                if args.replay_panda:
+                    gw.stop()   # the same peer behind a gateway configured as a Panda (the sim's limits)
+                    gw = _gateway(bus, "panda", modes[-1])
+                    procs.append(gw)
+                    pid = gw.popen.pid
+                    svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
+                    rtf = _peer_rtf(svc, pid)
+                    rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
+                    pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("panda"))
+                    pd.update(replay_rate=rate, replay_peer_rtf=round(rtf, 3))
+                    replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
     finally:
         for p in reversed(procs):
             p.stop()
-    res = {
-        "connect_s": round(c.get("connect_ms", 0) / 1e3, 3),
-        "missed_cycles_per_10k": round(1e4 * c.get("missed_cycles", 0) / max(c.get("cycles", 1), 1), 2),
-        "cycles": c.get("cycles", 0),
-        "cmd_to_motion_ms_p50": round(float(np.percentile(lat, 50)), 2),
-        "cmd_to_motion_ms_p99": round(float(np.percentile(lat, 99)), 2),
-        "tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
-        "tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
-        "moves": len(lat),
-        "traffic_beside": not args.no_traffic,
-        "load_avg_1m_start_end": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
-        **replay,
-    }
+    main = by_control[modes[-1]]
+    res: dict[str, object] = {**main, "control": modes[-1], "traffic_beside": not args.no_traffic,
+                              "load_avg_1m_start_end": [round(load0[0], 2), round(os.getloadavg()[0], 2)]}
+    if len(modes) > 1:
+        a, b = by_control[modes[0]], by_control[modes[-1]]
+        res["by_control"] = by_control
+        for k in ("missed_cycles_per_10k", "cmd_to_motion_ms_p99", "cmd_to_motion_ms_p50"):
+            va, vb = float(a[k]), float(b[k])   # type: ignore[arg-type]
+            res[f"{k}_ratio_{modes[0]}_vs_{modes[-1]}"] = round(va / vb, 2) if vb > 0 else None
+    res.update(replay)
     for k, v in res.items():
         print(f"{k}: {v}")
     if args.json:

@@ -48,13 +48,18 @@ _TYPES: dict[str, Any] = {"pickbus.v1.JointTarget": R.JointTarget, "pickbus.v1.J
                           "pickbus.v1.JointState": R.JointState}
 
 
+#: a command: (its type's full name, its id); ids are unique per client, and the gripper service and
+#: the strategy's arm client are two clients (their ids may coincide)
+CmdKey = tuple[str, int]
+
+
 @dataclasses.dataclass
 class Recording:
     """What the sim was told and did, for one arm. Times: the recording's log time (bus = sim), ns."""
 
-    commands: list[tuple[int, str, int]]            # (log time, key name, command id), in order
-    messages: dict[int, Any]                        # command id -> the recorded command
-    sim_results: dict[int, R.CommandResult]         # command id -> the sim's answer
+    commands: list[tuple[int, str, CmdKey]]         # (log time, key name, command), in order
+    messages: dict[CmdKey, Any]                     # command -> the recorded command
+    sim_results: dict[CmdKey, R.CommandResult]      # command -> the sim's answer
     sim_phases: dict[int, set[int]]                 # command id -> motion phases the sim reported
     sim_arrival_q: dict[int, np.ndarray]            # command id -> joint state when the sim reported ARRIVED
     q_start: np.ndarray                             # joint state just before the first command (rad)
@@ -63,9 +68,9 @@ class Recording:
 
 def read_recording(path: Path, arm: str = "blue") -> Recording:
     """The arm's commands and the sim's answers from an MCAP recording of a sim match."""
-    commands: list[tuple[int, str, int]] = []
-    messages: dict[int, Any] = {}
-    results: dict[int, R.CommandResult] = {}
+    commands: list[tuple[int, str, CmdKey]] = []
+    messages: dict[CmdKey, Any] = {}
+    results: dict[CmdKey, R.CommandResult] = {}
     phases: dict[int, set[int]] = {}
     arrival: dict[int, np.ndarray] = {}
     q_last: np.ndarray | None = None
@@ -85,7 +90,7 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
             if kind == "joint_state":
                 q_last = np.asarray(msg.position, float)
             elif kind == "command_result":
-                results.setdefault(msg.command_id, msg)
+                results.setdefault((msg.command_type, msg.command_id), msg)
             elif kind == "motion_state":
                 phases.setdefault(msg.command_id, set()).add(msg.phase)
                 if msg.phase == MS.ARRIVED and msg.command_id not in arrival and q_last is not None:
@@ -93,8 +98,9 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
             else:
                 if q_start is None and q_last is not None:
                     q_start = q_last
-                commands.append((m.log_time, kind, msg.command_id))
-                messages[msg.command_id] = msg
+                key = (msg.DESCRIPTOR.full_name, msg.command_id)
+                commands.append((m.log_time, kind, key))
+                messages[key] = msg
     if q_start is None:
         raise ValueError(f"{path}: no commands of robot/{arm} after a joint state")
     return Recording(commands, messages, results, phases, arrival, q_start,
@@ -106,7 +112,7 @@ class _Watch:
 
     def __init__(self, node: Node, arm: str) -> None:
         self.lock = threading.Lock()
-        self.results: dict[int, R.CommandResult] = {}
+        self.results: dict[CmdKey, R.CommandResult] = {}
         self.phases: dict[int, set[int]] = {}
         self.arrival_q: dict[int, np.ndarray] = {}
         self.err: list[float] = []
@@ -119,7 +125,7 @@ class _Watch:
 
     def _on_result(self, r: R.CommandResult) -> None:
         with self.lock:
-            self.results.setdefault(r.command_id, r)
+            self.results.setdefault((r.command_type, r.command_id), r)
 
     def _on_motion(self, m: R.MotionState) -> None:
         with self.lock:
@@ -150,8 +156,8 @@ def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmCl
     deadline = time.monotonic() + 30.0   # the last motion's end
     while time.monotonic() < deadline:
         with watch.lock:
-            last = rec.commands[-1][2] if rec.commands else 0
-            done = last in watch.results and (watch.phases.get(last, set()) & {MS.ARRIVED, MS.STOPPED}
+            last = rec.commands[-1][2] if rec.commands else ("", 0)
+            done = last in watch.results and (watch.phases.get(last[1], set()) & {MS.ARRIVED, MS.STOPPED}
                                                or rec.commands[-1][1] == "gripper_command")
         if done:
             break
@@ -168,7 +174,7 @@ def _own_limits(spec: RobotSpec, msg: Any) -> str:
     return "" if v.ok else f"{R.RefusalCode.Name(v.code)}: {v.message}"
 
 
-def _after(rec: Recording, watch: _Watch, c: int) -> str:
+def _after(rec: Recording, watch: _Watch, c: CmdKey) -> str:
     """What came before refused command ``c``: ``stop`` (a guarded move stopped: the gateway's arm
     braked elsewhere than the sim's), ``refused`` (the previous motion was refused here: a cascade)
     or ``unfinished`` (the previous motion had not arrived here when it came: the peer lags the
@@ -199,9 +205,9 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         sim_ok = [c for c in ids if c in rec.sim_results and rec.sim_results[c].accepted]
         refused = {c: watch.results[c] for c in sim_ok if c in watch.results and not watch.results[c].accepted}
         motions = [c for c in sim_ok if kinds[c] in ("joint_target", "joint_trajectory")]
-        sim_done = [c for c in motions if rec.sim_phases.get(c, set()) & done]
-        gw_done = [c for c in sim_done if watch.phases.get(c, set()) & done]
-        both = [c for c in gw_done if c in rec.sim_arrival_q and c in watch.arrival_q]
+        sim_done = [c for c in motions if rec.sim_phases.get(c[1], set()) & done]
+        gw_done = [c for c in sim_done if watch.phases.get(c[1], set()) & done]
+        both = [c[1] for c in gw_done if c[1] in rec.sim_arrival_q and c[1] in watch.arrival_q]
         diff = [float(np.max(np.abs(watch.arrival_q[c] - rec.sim_arrival_q[c]))) for c in both]
         err = np.asarray(watch.err) if watch.err else np.zeros(1)
     return {
@@ -210,7 +216,7 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         "replay_commands_accepted": len(accepted),
         "replay_sim_accepted": len(sim_ok),
         "replay_refused_sim_accepted": [
-            {"command_id": c, "key": kinds[c], "code": R.RefusalCode.Name(r.code), "reason": r.message,
+            {"command_id": c[1], "key": kinds[c], "code": R.RefusalCode.Name(r.code), "reason": r.message,
              "cause": "own_limits" if _own_limits(spec, rec.messages.get(c)) else "start_state",
              "after": _after(rec, watch, c)}
             for c, r in refused.items()],
