@@ -10,7 +10,9 @@
 #   (none)  router, kinematics, gripper: in every deployment
 #   sim     the MuJoCo bridge, paced by the wall clock (PICKBUS_SPEED, default 1 = real time)
 #   real    the libfranka gateway (`pickbus gateway`: PICKBUS_ROBOT_IP, PICKBUS_ROBOT_MODEL) instead of
-#           the sim, speaking the same keys
+#           the sim, speaking the same keys, and the real camera (`pickbus camera`: PICKBUS_CAMERA_SOURCE,
+#           the calibration file in PICKBUS_CONFIG_DIR, default ./config/camera.yaml; a USB camera also
+#           needs `devices: [/dev/video0]` in an override file)
 #   match   one match: a sim that holds sim time until every player is alive (start barrier), that
 #           stops an arm whose strategy dies (lease) and waits for each camera frame's detections
 #           (pacing), plus perception, strategy and the referee, which exits after the final score
@@ -99,6 +101,20 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "pickbus", "health", "gateway", "--timeout", "10"]
+
+  camera-blue:           # the real eye-in-hand camera beside the gateway (the sim renders its own)
+    <<: *pickbus
+    profiles: ["real"]
+    environment:
+      <<: *env
+      PICKBUS_ARM: blue
+      PICKBUS_CAMERA_SOURCE: ${PICKBUS_CAMERA_SOURCE:-0}     # a device index, a video file or a stream URL
+      PICKBUS_CAMERA_CALIBRATION: ${PICKBUS_CAMERA_CALIBRATION:-/run/pickbus-config/camera.yaml}
+    volumes: ["secrets:/run/pickbus-secrets:ro", "${PICKBUS_CONFIG_DIR:-./config}:/run/pickbus-config:ro"]
+    command: ["pickbus", "camera"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "pickbus", "health", "camera-blue", "--timeout", "10"]
 
   kinematics:
     <<: *pickbus
