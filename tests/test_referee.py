@@ -84,9 +84,13 @@ def test_referee_process_reports_a_toppled_stack_and_the_final_score(router: str
                 return m
 
             deadline = time.monotonic() + 60.0
-            t = 0.0
+            t = 0.01  # a stamp of 0 would be stamped on put with the bus (wall) clock
             seen: list[match_pb2.MatchEvent] = []
             got: list[match_pb2.MatchScore] = []
+            while time.monotonic() < deadline and not got:  # the referee is up (a loaded machine starts it late)
+                truth.put(world(t, fallen=False))
+                time.sleep(0.05)
+                got += scores.drain()
             while time.monotonic() < deadline and not any(s.final for s in got):
                 truth.put(world(t, fallen=t >= 3.0))
                 t += 0.1
