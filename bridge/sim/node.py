@@ -60,9 +60,18 @@ def _speed(text: str) -> float:
     return v
 
 
+def _teams(text: str) -> str:
+    """``blue``, ``red`` or ``red,blue``: refused before anything starts (a usage error), not on the bus."""
+    teams = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in teams if t not in keys.ARMS]
+    if bad or not teams:
+        raise argparse.ArgumentTypeError(f"unknown team(s) {', '.join(bad) or repr(text)}; valid: {', '.join(keys.ARMS)}")
+    return text
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     env = os.environ.get
-    parser.add_argument("--teams", default=env("PICKBUS_TEAMS", "blue"),
+    parser.add_argument("--teams", type=_teams, default=env("PICKBUS_TEAMS", "blue"),
                         help="arms to simulate: blue, red or red,blue (env PICKBUS_TEAMS, default %(default)s)")
     parser.add_argument("--seed", type=int, default=int(env("PICKBUS_SEED", "0")), help="world seed (env PICKBUS_SEED)")
     parser.add_argument("--speed", type=_speed, default=_speed(env("PICKBUS_SPEED", "1")),

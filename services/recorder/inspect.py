@@ -215,7 +215,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         d = summarize(args.file, scan_messages=args.scan)
     except (OSError, ValueError) as exc:
-        print(f"pickbus inspect: error: {exc}", file=sys.stderr)
+        text = str(exc) if args.file in str(exc) else f"{args.file}: {exc}"
+        print(f"pickbus inspect: error: {text}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(d))
