@@ -8,6 +8,7 @@ services`` lists it and ``pickbus health router`` probes it like the others.
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import threading
@@ -41,6 +42,9 @@ class Router:
         cfg = BusConfig(cell=cell, mode="router", listen=endpoints, connect=endpoints,
                         peers=peers).for_identity(NAME)
         self.secure = cfg.secure
+        self.acl = bool(cfg.acl_file)
+        #: the endpoints as served (``tls/`` when mutual TLS is configured)
+        self.listening = tuple(json.loads(cfg.zenoh_json())["listen"]["endpoints"])
         self.peers = peers
         self.name = name
         self.endpoints = endpoints

@@ -39,8 +39,10 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     watch_launcher(stop.set)  # a launcher killed outright takes its router with it
     peers = tuple(e for e in args.peers.split(",") if e)
-    with Router(endpoints, cell=args.cell, peers=peers, name=args.name):
-        log.info("router listening", extra=kv(endpoints=list(endpoints), peers=list(peers), cell=args.cell))
+    with Router(endpoints, cell=args.cell, peers=peers, name=args.name) as router:
+        # secure: user/password + mutual TLS (tcp/ endpoints served as tls/) + the ACL (PICKBUS_SECRETS)
+        log.info("router listening", extra=kv(endpoints=list(router.listening), peers=list(peers), cell=args.cell,
+                                              secure=router.secure, acl=router.acl))
         stop.wait()
     log.info("router stopped")
     return 0
