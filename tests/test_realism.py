@@ -152,7 +152,8 @@ def test_a_straight_edge_shows_the_distortion_and_undistorts_straight() -> None:
     img = np.full((h, w, 3), 200, np.uint8)
     img[:30] = 30
     cam = CameraEffects(cfg, K, rng_for(0, "edge"))
-    out = cv2.imdecode(np.frombuffer(cam.encode(cam.apply(img, 0.0)), np.uint8), cv2.IMREAD_GRAYSCALE)
+    out = np.asarray(cv2.imdecode(np.frombuffer(cam.encode(cam.apply(img, 0.0)), np.uint8), cv2.IMREAD_GRAYSCALE),
+                     np.uint8)
 
     def edge_rows(g: np.ndarray) -> np.ndarray:
         cols = np.arange(40, w - 40, 20)
@@ -165,7 +166,7 @@ def test_a_straight_edge_shows_the_distortion_and_undistorts_straight() -> None:
     bowed = edge_rows(out)
     assert bowed.max() - bowed.min() >= 2.5, bowed
     Km = np.array([[f, 0, K[2]], [0, f, K[3]], [0, 0, 1.0]])
-    straight = edge_rows(cv2.undistort(out, Km, np.asarray(cam.distortion)))
+    straight = edge_rows(np.asarray(cv2.undistort(out, Km, np.asarray(cam.distortion)), np.uint8))
     assert straight.max() - straight.min() <= 1.5, straight
     off = CameraEffects(scaled(WORLD.realism, "off").camera, K, rng_for(0, "edge"))
     assert not off.active and np.array_equal(off.apply(img, 0.0), img)
