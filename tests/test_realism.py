@@ -200,14 +200,14 @@ def test_world_varies_block_friction_mass_and_the_turntable_speed(cell: SimCell)
     for k in (kf, km):
         assert np.all(np.abs(k - 1) <= 0.2 + 1e-9) and np.std(k) > 0.03
     assert r.drift is not None
-    speeds = []
-    for _ in range(60):  # 60 s of sim time, the drift's reference every 1 s
+    k = np.array([r.drift.factor(t) for t in np.arange(0.0, 240.0, 0.5)])
+    assert np.all(np.abs(k - 1) <= WORLD.realism.world.turntable_drift_frac + 1e-9)
+    assert k.max() - k.min() > 0.02, "the speed drifts over a match"
+    for _ in range(10):  # 5 s of physics: the disk turns at the drifting speed
         r.step()
-        cell.step(500)
-        speeds.append(cell.turntable_speed())
-    k = np.array(speeds) / cell.layout.turntable_speed
-    assert np.all(np.abs(k - 1) <= WORLD.realism.world.turntable_drift_frac + 0.005)
-    assert k.max() - k.min() > 0.01, "the speed drifts"
+        cell.step(250)
+    want = cell.layout.turntable_speed * r.drift.factor(cell.time)
+    assert cell.turntable_speed() == pytest.approx(want, rel=0.005)
 
 
 def test_off_changes_nothing(cell: SimCell) -> None:
