@@ -113,7 +113,7 @@ def course() -> Iterator[CourseSession]:
     st.start(services, env, {"sim": ["--no-camera"]})
     s: CourseSession | None = None
     try:
-        s = CourseSession(TEAM, BusConfig(cell=cell, connect=(endpoint,)), started=True)
+        s = CourseSession(TEAM, BusConfig(cell=cell, connect=(endpoint,)))
         if not s.node.clock.wait_for_sim(90.0):
             raise AssertionError("sim did not start: " + (logs / "sim.log").read_text()[-2000:])
         deadline = time.monotonic() + 60
@@ -121,6 +121,7 @@ def course() -> Iterator[CourseSession]:
             if time.monotonic() > deadline:
                 raise AssertionError("the gripper service did not come up: " + (logs / "gripper.log").read_text()[-2000:])
             time.sleep(0.2)
+        s.start()   # ENTER: the lease (the sim runs already: no barrier here)
         install(s)
         yield s
     finally:
@@ -185,6 +186,23 @@ def test_arm_client_answers_each_thread(course: CourseSession) -> None:
     assert not errors, errors
     assert len(set(got)) == 12
     course.arm.move_to_joints(q, timeout_s=30.0)
+
+
+def test_streamed_targets_move_the_arm_and_stop_when_the_stream_stops(course: CourseSession) -> None:
+    """safe_set_joint_positions_velocities on joint_stream: small steps at 50 Hz follow; a jump is refused."""
+    arm = ArmController()
+    q0 = arm.get_positions()
+    clock = course.node.clock
+    for k in range(1, 41):   # 0.2 rad on joint 1 in 40 steps of 5 mrad, 20 ms of bus time apart
+        arm.safe_set_joint_positions_velocities(q0 + np.array([0.005 * k, 0, 0, 0, 0, 0, 0]), np.zeros(7))
+        clock.sleep(0.02, wall_timeout_s=5.0)
+    clock.sleep(1.0, wall_timeout_s=30.0)   # the stream has stopped: the arm brakes and holds
+    q1 = arm.get_positions()
+    assert abs(q1[0] - (q0[0] + 0.2)) < 0.02
+    arm.safe_set_joint_positions_velocities(q1 + np.array([0.5, 0, 0, 0, 0, 0, 0]), np.zeros(7))   # too far
+    clock.sleep(0.5, wall_timeout_s=30.0)
+    assert float(np.max(np.abs(arm.get_positions() - q1))) < 2e-3
+    arm.safe_move_to_position(q0, timeout=30.0)
 
 
 def test_safe_move_refuses_below_the_table(course: CourseSession, capsys: pytest.CaptureFixture[str]) -> None:
