@@ -55,7 +55,7 @@ from pickbus.v1 import common_pb2, robot_pb2
 from pickbus.world.config import load_world
 
 __all__ = ["FuzzCell", "FuzzReport", "Target", "targets", "run_fuzz", "FUZZ_ATTACHMENT", "DEFAULT_SERVICES",
-           "CONSUMERS", "SafetyMonitor", "peak_rss_mb", "trajectory_bytes", "CRASH_COUNTERS"]
+           "CONSUMERS", "SafetyMonitor", "peak_rss_mb", "trajectory_bytes", "CRASH_COUNTERS", "fuzz_counts"]
 
 FUZZ_ATTACHMENT = b"pickbus-fuzz"
 DEFAULT_SERVICES = ("router", "sim", "kinematics", "gripper", "perception-blue", "strategy-blue", "referee",
@@ -560,6 +560,12 @@ def run_fuzz(cell: FuzzCell | None = None, *, max_examples: int = 300, seed: int
     finally:
         if own:
             c.close()
+
+
+def fuzz_counts(max_examples: int = 320, seed: int = 0) -> dict[str, Any]:
+    """A fresh cell fuzzed (:func:`run_fuzz`), as plain data: ``inputs``, ``crashes`` and the rest of
+    the :class:`FuzzReport` (``pickbus bench faults`` takes its ``fuzz_inputs`` / ``fuzz_crashes``)."""
+    return run_fuzz(max_examples=max_examples, seed=seed).summary()
 
 
 def _driving(driver: "_Driver", t: Target, cases: st.SearchStrategy[Case], n: int, seed: int) -> Callable[[], None]:
