@@ -25,6 +25,7 @@ import os
 import runpy
 import signal
 import sys
+import threading
 import traceback
 import types
 from pathlib import Path
@@ -101,6 +102,24 @@ def _report(code: int, error: str) -> None:
         print(f"[pickbus] cannot write the course report {path}: {exc}", file=sys.stderr, flush=True)
 
 
+def _join_script_threads() -> None:
+    """As the interpreter would at exit: wait for the script's non-daemon threads (until shutdown)."""
+    from pickbus.course import lifecycle
+
+    while not lifecycle.is_shutdown():
+        alive = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon and t.is_alive()]
+        if not alive:
+            return
+        alive[0].join(timeout=0.2)
+
+
+def _quiet_signal(signum: int, frame: types.FrameType | None) -> None:
+    """After the script: a stop only marks the shutdown (the host is closing anyway)."""
+    from pickbus.course import lifecycle
+
+    lifecycle.shutdown(signal.Signals(signum).name)
+
+
 def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     here = os.getcwd()
     rest = [p for p in sys.path if p not in ("", ".", here)]
@@ -110,6 +129,7 @@ def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     builtins.input = _input
     try:
         runpy.run_path(str(script), run_name="__main__")
+        _join_script_threads()
         return 0, ""
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
@@ -140,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
 
     watch_launcher(lambda: os.kill(os.getpid(), signal.SIGTERM))
     code, error = _run(script, script_args, root)
+    signal.signal(signal.SIGTERM, _quiet_signal)
+    signal.signal(signal.SIGINT, _quiet_signal)
     from pickbus.course.session import current, note
 
     s = current()
