@@ -37,7 +37,7 @@ from pickbus.bridge import limits
 from pickbus.bridge.arm_channel import ArmChannel
 from pickbus.bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
 from pickbus.bridge.real.control_proc import REFLEX
-from pickbus.bridge.real.proc_robot import ProcessRobot, TrackerProxy
+from pickbus.bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
 from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys
 from pickbus.errors import PickbusError
@@ -96,6 +96,7 @@ class Gateway:
         self.phase = "connecting"
         self.reason = ""
         self.channel: ArmChannel | None = None
+        self._proxy: TrackerProxy | None = None
         self._lock = threading.Lock()
         self._recover_lock = threading.Lock()
         self._recover_req = threading.Event()
@@ -238,8 +239,6 @@ class Gateway:
         ch, robot = self.channel, self.robot
         if ch is None or not isinstance(robot, ProcessRobot):
             return
-        proxy = TrackerProxy(ch.last_observation.q)
-        ch.tracker = proxy
         seen: dict[str, int] = {}
         gone = False
         while not self.rt.stop.is_set() and robot.ctl is not None:
@@ -250,7 +249,7 @@ class Gateway:
                     if phase == "fault":
                         robot.fault_reason = robot.last_error = why
                         ch.counters.inc(f"fault_{why.split(':')[0]}")
-                    elif phase in ("running", "idle"):
+                    elif phase == "running":
                         robot.fault_reason = ""
                     self._to(phase, why)
                 elif ev[0] == "recovered":
@@ -260,15 +259,7 @@ class Gateway:
                     if ok:
                         self.rt.node.counters.inc("recoveries")
                     self._recover_done.set()
-            goals = ch._goals   # the intake thread's checked goals (and stops straight from the callbacks)
-            try:
-                while goals:
-                    ctl.send("goal", goals.popleft())
-            except OSError:  # the control process is gone: reported below
-                pass
-            obs = robot.observe()
-            proxy.update(robot.ref, robot.tracker_state, robot.active)
-            ch._last_obs = obs
+            self._mirror()
             for k, v in robot.counters.items():
                 if v != seen.get(k, 0):
                     ch.counters.inc(k, v - seen.get(k, 0))
@@ -279,12 +270,27 @@ class Gateway:
                 self._to("fault", robot.fault_reason)
             self.rt.stop.wait(0.001)
 
+    def _mirror(self) -> None:
+        """Process mode: the control process's latest state into the channel (observation, reference,
+        motion state) from shared memory."""
+        ch, robot, proxy = self.channel, self.robot, self._proxy
+        if ch is None or proxy is None or not isinstance(robot, ProcessRobot) or robot.ctl is None:
+            return
+        obs = robot.observe()
+        proxy.update(robot.ref, robot.tracker_state, robot.active)
+        ch._last_obs = obs
+
     # -- main: publisher -----------------------------------------------------------------------
     def run(self) -> None:
         if not self._connect():
             return
         self.channel = ch = ArmChannel(self.rt.node, self.robot, self.arm)
         ch.recover_handler = self.recover_command
+        if isinstance(self.robot, ProcessRobot) and self.robot.ctl is not None:
+            # the channel's tracker and goal queue are the control process's: its reference and motion
+            # state mirrored, checked goals sent to it at once
+            self._proxy = ch.tracker = TrackerProxy(ch.last_observation.q)
+            ch._goals = GoalPipe(self.robot.ctl)  # type: ignore[assignment]
         if self.lease:
             ch.hold_lease(self.lease.format(arm=self.arm))
         loop = self._relay_loop if isinstance(self.robot, ProcessRobot) else self._control_loop
@@ -295,6 +301,7 @@ class Gateway:
         t_slow = t_status = 0.0
         while not self.rt.stop.is_set():
             now = time.monotonic()
+            self._mirror()   # process mode: the freshest state, not the relay's of up to 1 ms ago
             stamp = ch.last_observation.stamp_ns
             ch.publish_joint_state(stamp)
             if now - t_slow >= n_slow:

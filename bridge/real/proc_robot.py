@@ -9,7 +9,11 @@ control process's tracker wrote, for the joint-state and motion-state messages.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
+
+from pickbus.bridge.arm_channel import Goal
 
 from pickbus.bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec, Vec
 from pickbus.bridge.real.config import GatewayConfig
@@ -18,7 +22,32 @@ from pickbus.bridge.real.robot import RobotFault, _Hand
 from pickbus.bridge.tracker import TrackerState, TrajectoryTracker
 from pickbus.v1 import robot_pb2
 
-__all__ = ["ProcessRobot", "TrackerProxy"]
+__all__ = ["ProcessRobot", "TrackerProxy", "GoalPipe"]
+
+
+class GoalPipe:
+    """Stands in for the channel's goal queue: a checked goal appended by the intake thread (or a
+    stop by a Zenoh callback) goes to the control process at once, with no relay in between."""
+
+    def __init__(self, ctl: ControlProcess) -> None:
+        self._ctl = ctl
+        self._lock = threading.Lock()   # one writer on the pipe at a time
+
+    def append(self, goal: Goal) -> None:
+        with self._lock:
+            try:
+                self._ctl.send("goal", goal)
+            except OSError:  # the control process is gone: the gateway reports the fault
+                pass
+
+    def popleft(self) -> Goal:
+        raise IndexError("goals go straight to the control process")
+
+    def clear(self) -> None:
+        """Nothing is queued here."""
+
+    def __len__(self) -> int:
+        return 0
 
 
 class TrackerProxy(TrajectoryTracker):
@@ -78,7 +107,7 @@ class ProcessRobot(RobotInterface):
             ctl.close()
             raise
         self.ctl = ctl
-        self.fault_reason = ""
+        self.fault_reason = "control not started yet"   # until the control process reports running
 
     def disconnect(self) -> None:
         if self.ctl is not None:
