@@ -12,7 +12,9 @@ generated from the key table, secrets in a temp folder), then:
 - ``authorised_delivered``: the control, the same put and read by identities with the rule;
 - ``rtt_p50_us_plain`` / ``rtt_p50_us_secure`` and ``rtt_ratio_secure``: a typed round trip (a
   JointState out and back through an echo node) on each router, batches alternating so both see the
-  same load (goal <= 1.15);
+  same load (goal <= 1.15); ``rtt_ratio_acl_only``: a third router with user/password and the ACL but
+  no TLS, to tell the ACL's cost from the encryption's;
+- ``match_stacked_plain`` / ``_secure``: [static, dynamic, toppled] of each match;
 - ``match_score_plain`` / ``match_score_secure``: ``pickbus match`` on the same seed without and with
   ``PICKBUS_SECRETS`` (``--match-duration 0`` skips it).
 """
@@ -184,9 +186,12 @@ def _rtt(buses: dict[str, TestBus], pings: int) -> dict[str, float]:
             echo.close()
     p50 = {k: float(np.percentile(np.asarray(v), 50)) * 1e6 for k, v in times.items()}
     p99 = {k: float(np.percentile(np.asarray(v), 99)) * 1e6 for k, v in times.items()}
-    return {"rtt_p50_us_plain": round(p50["plain"], 1), "rtt_p50_us_secure": round(p50["secure"], 1),
-            "rtt_p99_us_plain": round(p99["plain"], 1), "rtt_p99_us_secure": round(p99["secure"], 1),
-            "rtt_ratio_secure": round(p50["secure"] / p50["plain"], 3)}
+    out = {f"rtt_p50_us_{k}": round(v, 1) for k, v in p50.items()}
+    out.update({f"rtt_p99_us_{k}": round(v, 1) for k, v in p99.items()})
+    out["rtt_ratio_secure"] = round(p50["secure"] / p50["plain"], 3)
+    if "acl_only" in p50:
+        out["rtt_ratio_acl_only"] = round(p50["acl_only"] / p50["plain"], 3)
+    return out
 
 
 def _match(args: argparse.Namespace, secrets: Path | None) -> dict[str, Any]:
@@ -208,10 +213,11 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="pickbus-bench-security-") as td:
         tmp = Path(td)
         with TestBus(tmp / "plain", cell="benchsec", secure=False) as plain, \
-                TestBus(tmp / "secure", cell="benchsec", secure=True) as secure:
+                TestBus(tmp / "secure", cell="benchsec", secure=True) as secure, \
+                TestBus(tmp / "acl", cell="benchsec", secure=True, tls=False) as acl_only:
             attempts = _connections(secure, tmp)
             attempts.update(_puts_reads_queries(secure, args.repeat))
-            rtt = _rtt({"plain": plain, "secure": secure}, args.pings)
+            rtt = _rtt({"plain": plain, "secure": secure, "acl_only": acl_only}, args.pings)
         controls = {k: attempts.pop(k) for k in list(attempts) if k.startswith("control_")}
         result: dict[str, Any] = {
             "attempts": {k: v[0] for k, v in attempts.items()},
@@ -228,6 +234,8 @@ def run(args: argparse.Namespace) -> int:
             result.update(match_seed=args.seed, match_strategy=args.strategy, match_duration_s=args.match_duration,
                           match_score_plain=mp.get("score"), match_score_secure=ms.get("score"),
                           match_wall_s_plain=mp.get("wall_time_s"), match_wall_s_secure=ms.get("wall_time_s"))
+            for name, m in (("plain", mp), ("secure", ms)):
+                result[f"match_stacked_{name}"] = [m.get("static_stacked"), m.get("dynamic_stacked"), m.get("toppled")]
             for name, m in (("plain", mp), ("secure", ms)):
                 if "error" in m:
                     result[f"match_error_{name}"] = m["error"]

@@ -35,16 +35,20 @@ def wait_port(endpoint: str, timeout_s: float = 30.0) -> None:
 
 class TestBus:
     """A ``pickbus router`` process on a free loopback port in ``cell``; with ``secure``, a secrets
-    folder in ``tmp`` (every identity, the ACL for ``cell``) that the router and every config use."""
+    folder in ``tmp`` (every identity, the ACL for ``cell``) that the router and every config use;
+    ``tls=False``: user/password and the ACL without mutual TLS (to tell the costs apart)."""
 
     __test__ = False   # not a pytest class
 
-    def __init__(self, tmp: Path, cell: str, *, secure: bool, subject: str = "both") -> None:
+    def __init__(self, tmp: Path, cell: str, *, secure: bool, subject: str = "both", tls: bool = True) -> None:
         self.cell = cell
         self.secure = secure
         self.secrets = tmp / "secrets" if secure else None
         if self.secrets is not None:
-            make_secrets(self.secrets, cell, subject=subject)
+            make_secrets(self.secrets, cell, subject=subject if tls else "user")
+            if not tls:   # user/password and the ACL over plain TCP (no certificates in the folder)
+                for cert in self.secrets.glob("*/cert.pem"):
+                    cert.unlink()
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.router: Proc = start_proc("router", [sys.executable, "-m", "pickbus.cli.main", "router", "--listen",
                                                   self.endpoint], env=self.env())
