@@ -24,13 +24,15 @@ import time
 from typing import Iterator
 
 import pytest
+from google.protobuf.message import Message
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from pickbus.bridge import limits
 from pickbus.bridge.sim.robot import spec_from_world
 from pickbus.bus import keys
 from pickbus.testing.fuzz import FuzzCell, SafetyMonitor, _Results, run_fuzz, targets
-from pickbus.testing.fuzz_payloads import joint_values
+from pickbus.testing.fuzz_payloads import joint_values, message_strategy
 from pickbus.testing.fuzz_stress import flood, huge_trajectory, take_lease
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world
@@ -140,3 +142,12 @@ def _answer(cell: FuzzCell, msg: robot_pb2.JointTarget) -> robot_pb2.CommandResu
     finally:
         pub.undeclare()
         results.close()
+
+
+@settings(max_examples=200, derandomize=True, database=None, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.sampled_from([robot_pb2.JointTarget, robot_pb2.JointTrajectory, robot_pb2.JointStreamTarget,
+                        robot_pb2.StopCommand, robot_pb2.GripperCommand, robot_pb2.RecoverCommand]).flatmap(
+    lambda cls: message_strategy(cls, depth=2)))
+def test_an_oversized_command_is_answered_under_its_own_id(msg: Message) -> None:
+    """The bridge answers a payload it will not decode with the id read from the raw bytes."""
+    assert limits.command_id_of(msg.SerializeToString()) == getattr(msg, "command_id")
