@@ -186,6 +186,8 @@ class MatchFsm:
                     break
                 self.node.counters.inc("motion_failed")
                 self.node.counters.inc(f"motion_failed_{exc.code}")
+                if "NOT_LEASE_HOLDER" in str(exc):
+                    self._reacquire_lease(str(exc))
                 nxt, why = State.RECOVER, f"{self.state.value.lower()} failed: {exc}"
             except PickbusError as exc:
                 self.node.counters.inc("bus_error")
@@ -195,6 +197,17 @@ class MatchFsm:
             self.goto(nxt, why)
         self.summary()
         return self.stats
+
+    def _reacquire_lease(self, why: str) -> None:
+        """The bridge freed the arm's lease while this strategy still ran (its token vanished for a
+        moment: a router restart, a cut link): take it again (a live other holder keeps it)."""
+        try:
+            self.motion.arm.lease.acquire()
+            self.node.counters.inc("lease_reacquired")
+            _log.warning("arm lease acquired again", extra=kv(why=why))
+        except PickbusError as exc:
+            self.node.counters.inc("lease_reacquire_failed")
+            _log.warning("arm lease not acquired again", extra=kv(error=str(exc)))
 
     def summary(self) -> None:
         snap = self.node.counters.snapshot()
