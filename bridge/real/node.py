@@ -1,15 +1,21 @@
 """``pickbus gateway``: one real Panda / FR3 (libfranka) on the bus, speaking what the sim speaks.
 
 The same :class:`~pickbus.bridge.arm_channel.ArmChannel` as the sim: the same keys, checks,
-refusals, tracker and lease. Three kinds of thread, so neither the bus nor the gripper reaches the
-1 kHz loop:
+refusals and lease. Neither the bus nor the gripper reaches the 1 kHz loop:
 
-- the control thread runs libfranka's joint-position control; each cycle is only
-  :meth:`ArmChannel.control_step` (read the state, take ready goals, tick the tracker, write);
-  cycles the robot reports as late are counted ``missed_cycles``;
+- ``--control process`` (the default): the loop runs in its own process
+  (:mod:`.control_proc`: libfranka's joint-position control, the tracker, the goals it was given;
+  each cycle only read, take goals, watchdog, tick, write); checked goals go to it over a pipe the
+  moment the intake thread (or, for a stop, the Zenoh callback) has them (:class:`.proc_robot.GoalPipe`),
+  its state comes back through shared memory, mirrored into the channel every millisecond by a
+  relay thread that also takes its phase changes; ``--control thread``: the loop is a thread of
+  this process, each cycle :meth:`ArmChannel.control_step` (pylibfranka holds the GIL in
+  ``readOnce``, so the bus side and the loop delay each other); cycles the robot reports as late
+  are counted ``missed_cycles`` in both;
 - the publisher (the main thread) puts joint state at 500 Hz, gripper and motion state at 50 Hz
   and the status at 1 Hz from the latest observation;
-- the channel's intake thread and gripper worker (checks, command results, blocking hand calls).
+- the channel's intake thread and gripper worker (checks, command results, blocking hand calls;
+  the hand itself in its own process).
 
 Phases, each change logged ``from -> to (why)``: ``connecting`` -> ``idle`` (connected, state read)
 -> ``running`` (in control) -> ``fault`` (a reflex: motion commands are refused NOT_READY until
