@@ -77,15 +77,23 @@ class CameraEffects:
         self.size = (int(w), int(h))
         self.distortion: tuple[float, ...] = tuple(float(d) for d in cfg.distortion) \
             if any(d != 0 for d in cfg.distortion) else ()
-        self._maps: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
+        self._maps: tuple[npt.NDArray[np.int16], npt.NDArray[np.uint16]] | None = None
         if self.distortion:
             K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
             u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
             # for each output (distorted) pixel, where the ideal pinhole image has it
             und = cv2.undistortPoints(pts, K, np.asarray(self.distortion), P=K).reshape(h, w, 2)
-            self._maps = (und[..., 0].astype(np.float32), und[..., 1].astype(np.float32))
+            m1, m2 = cv2.convertMaps(und[..., 0].astype(np.float32), und[..., 1].astype(np.float32), cv2.CV_16SC2)
+            self._maps = (np.asarray(m1, np.int16), np.asarray(m2, np.uint16))  # fixed point: faster remap
         self._phase = rng.uniform(0.0, 2 * math.pi, 2)
+        #: unit normal samples, drawn once: each frame takes a slice at a random offset (a frame's
+        #: noise is white and independent of the last one's for all practical purposes, ~50x cheaper)
+        n = int(w) * int(h) * 3
+        self._pool = rng.standard_normal(2 * n, dtype=np.float32)
+        #: noise std (DN) by 8-bit level: read noise and shot noise
+        lv = np.arange(256, dtype=np.float64)
+        self._sigma_lut = np.sqrt(cfg.read_noise_dn ** 2 + cfg.shot_gain_dn * lv).astype(np.float32)
         self._last_delivery_s = -math.inf
 
     @property
@@ -112,14 +120,16 @@ class CameraEffects:
         if k is not None:
             img = np.asarray(cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE), np.uint8)
         gain = self.light_gain(t_s)
-        if c.read_noise_dn <= 0 and c.shot_gain_dn <= 0 and gain == 1.0:
+        if gain != 1.0:  # exposure: a lookup table per frame (saturating at 255)
+            lut = np.clip(np.arange(256, dtype=np.float64) * gain + 0.5, 0, 255).astype(np.uint8)
+            img = np.asarray(cv2.LUT(img, lut), np.uint8)
+        if c.read_noise_dn <= 0 and c.shot_gain_dn <= 0:
             return np.ascontiguousarray(img)
-        f = img.astype(np.float32)
-        if gain != 1.0:
-            f *= np.float32(gain)
-        if c.read_noise_dn > 0 or c.shot_gain_dn > 0:
-            sigma = np.sqrt(np.float32(c.read_noise_dn ** 2) + np.float32(c.shot_gain_dn) * np.maximum(f, 0.0))
-            f += sigma * self.rng.standard_normal(f.shape, dtype=np.float32)
+        n = img.size
+        start = int(self.rng.integers(0, self._pool.size - n))
+        noise = self._pool[start:start + n].reshape(img.shape)
+        f = self._sigma_lut[img] * noise
+        f += img
         out: U8 = np.clip(f + 0.5, 0, 255).astype(np.uint8)
         return out
 
