@@ -85,7 +85,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", default=None, help="keep every run's service logs under this folder")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the results already saved under --logs (<run>.result.json) instead of replaying")
-    parser.add_argument("--match-timeout", type=float, default=900.0, help="wall s per match before it is killed")
+    parser.add_argument("--match-timeout", type=float, default=1800.0,
+                        help="wall s per match before it is killed (a realism match on a loaded 2-core machine took 20+ min)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
 
 
