@@ -50,6 +50,7 @@ Resp = TypeVar("Resp", bound=Message)
 
 _log = logging.getLogger("pickbus.bus")
 _HOST = socket.gethostname()
+_U64_MAX = 2**64 - 1  #: the largest value a Counter (uint64) holds
 
 
 def _check(spec: KeySpec, key_expr: str, kinds: tuple[str, ...], *types: tuple[str, type[Message]]) -> None:
@@ -433,7 +434,9 @@ class Node:
                                        host=_HOST, pid=os.getpid())
         counts = self.counters.snapshot()
         counts.update(dict(extra))
-        msg.counters.extend(common_pb2.Counter(name=k, value=v) for k, v in sorted(counts.items()))
+        # a counter fed by hostile input (a sequence gap of 2^64) must not break the status: saturate
+        msg.counters.extend(common_pb2.Counter(name=k, value=min(max(int(v), 0), _U64_MAX))
+                            for k, v in sorted(counts.items()))
         return msg
 
     def start_status(self, status_fn: Callable[[], common_pb2.ServiceStatus] | None = None) -> None:

@@ -2,7 +2,7 @@
 
 :class:`FuzzCell` starts real services as processes on a private router (the compose graph through
 :class:`pickbus.launch.Stack`: router, sim, kinematics, gripper, perception, strategy, referee,
-recorder). :func:`run_fuzz` then sends hypothesis-generated bad input
+recorder, the Foxglove view). :func:`run_fuzz` then sends hypothesis-generated bad input
 (:mod:`pickbus.testing.fuzz_payloads`: random bytes, truncated and wrong-type messages, bad
 encodings, NaN / inf / huge / out-of-limit values, out-of-order and duplicate sequence numbers) to
 every key a service subscribes to and every queryable, all derived from the key table
@@ -59,9 +59,9 @@ __all__ = ["FuzzCell", "FuzzReport", "Target", "targets", "run_fuzz", "FUZZ_ATTA
 
 FUZZ_ATTACHMENT = b"pickbus-fuzz"
 DEFAULT_SERVICES = ("router", "sim", "kinematics", "gripper", "perception-blue", "strategy-blue", "referee",
-                    "recorder")
+                    "recorder", "view")
 #: Counters of exceptions a service caught (a bug, though not a dead process): each one is a crash.
-CRASH_COUNTERS = ("handler_error", "internal_error", "intake_error")
+CRASH_COUNTERS = ("handler_error", "internal_error", "intake_error", "callback_error", "derive_error")
 #: The reject counters every node keeps (:mod:`pickbus.bus.codec`).
 REJECT_CODES = ("decode_error", "wrong_type", "bad_encoding")
 #: Kinds a row may get (default: all); a well-formed clock would be a second sim, not bad input.
@@ -309,7 +309,8 @@ class FuzzCell:
             env.setdefault(n, {}).update({"PICKBUS_DURATION": "1000000", "PICKBUS_POLICY": "static",
                                           "PICKBUS_EXIT_ON_FINAL": "0"})
         extra = {"sim": ["--camera-rate", str(camera_rate_hz)],
-                 "recorder": ["--output", str(self.log_dir / "fuzz.mcap"), "--no-foxglove"]}
+                 "recorder": ["--output", str(self.log_dir / "fuzz.mcap")],
+                 "view": ["--port", str(free_port())]}
         self.node: Node | None = None
         try:
             self.stack.start(list(self.services), env, extra)
@@ -594,7 +595,7 @@ def _run(cell: FuzzCell, max_examples: int, seed: int, rows: Sequence[str] | Non
         raise RuntimeError("the fuzz cell is closed")
     t_wall = time.monotonic()
     tgts = [t for t in targets(cell.cell, cell.arm, cell.players) if rows is None or t.row in rows]
-    watched = [s for s in cell.players if s != "recorder"] + [f"robot/{cell.arm}"]
+    watched = list(cell.players) + [f"robot/{cell.arm}"]
     statuses = _Statuses(node)
     safety = SafetyMonitor(node, cell.arm, cell.model)
     gone: list[str] = []

@@ -143,6 +143,14 @@ def default_world_path() -> Path | None:
 # ---------------------------------------------------------------------------------------------
 # small helpers
 # ---------------------------------------------------------------------------------------------
+def _enum_name(enum: Any, value: int) -> str:
+    """An enum value's name; a value this build does not know (proto3 enums are open) as ``UNKNOWN_<n>``."""
+    try:
+        return str(enum.Name(value))
+    except ValueError:
+        return f"UNKNOWN_{value}"
+
+
 def stamp(ns: int) -> Timestamp:
     """A protobuf Timestamp from nanoseconds (bus time)."""
     ns = max(0, int(ns))
@@ -306,7 +314,7 @@ def detections_scene(d: perception_pb2.BlockDetections, arm: str, edge: float = 
             timestamp=stamp(t), frame_id=frame, id=f"{arm}/detected/{b.block_id or i}", lifetime=life,
             cubes=[_cube(b.pose, edge, rgba)],
             metadata=[KeyValuePair(key="confidence", value=f"{b.confidence:.2f}"),
-                      KeyValuePair(key="kind", value=perception_pb2.BlockKind.Name(b.kind)),
+                      KeyValuePair(key="kind", value=_enum_name(perception_pb2.BlockKind, b.kind)),
                       KeyValuePair(key="up_face", value=b.up_face)]))
     return SceneUpdate(entities=ents)
 
@@ -328,7 +336,7 @@ def truth_scene(truth: sim_pb2.SimTruth, edge: float = DEFAULT_EDGE_M, t_ns: int
         ents.append(SceneEntity(timestamp=stamp(t), frame_id=frame, id=f"truth/{b.block_id}",
                                 cubes=[_cube(b.pose, edge, rgba)],
                                 metadata=[KeyValuePair(key="team", value=b.team),
-                                          KeyValuePair(key="kind", value=perception_pb2.BlockKind.Name(b.kind))]))
+                                          KeyValuePair(key="kind", value=_enum_name(perception_pb2.BlockKind, b.kind))]))
     return SceneUpdate(entities=ents)
 
 
@@ -355,7 +363,7 @@ def command_result_log(cr: robot_pb2.CommandResult, arm: str, t_ns: int = 0) -> 
     if cr.accepted:
         msg, level = f"{arm}: {what} {cr.command_id} accepted", Log.INFO
     else:
-        msg = f"{arm}: {what} {cr.command_id} refused ({robot_pb2.RefusalCode.Name(cr.code)}): {cr.message}"
+        msg = f"{arm}: {what} {cr.command_id} refused ({_enum_name(robot_pb2.RefusalCode, cr.code)}): {cr.message}"
         level = Log.WARNING
     return Log(timestamp=stamp(_stamp_of(cr.header, t_ns)), level=level, name=f"robot/{arm}", message=msg)
 
@@ -364,7 +372,7 @@ def status_log(st: common_pb2.ServiceStatus, prev: common_pb2.ServiceStatus | No
     """A Log line when a service's state, phase or last error changed (None otherwise)."""
     if prev is not None and (prev.state, prev.phase, prev.last_error) == (st.state, st.phase, st.last_error):
         return None
-    state = common_pb2.ServiceStatus.State.Name(st.state)
+    state = _enum_name(common_pb2.ServiceStatus.State, st.state)
     level = {common_pb2.ServiceStatus.FAULT: Log.ERROR, common_pb2.ServiceStatus.DEGRADED: Log.WARNING}.get(
         st.state, Log.INFO)
     msg = f"{st.service}: {state}" + (f" phase={st.phase}" if st.phase else "")

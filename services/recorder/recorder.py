@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from google.protobuf.message import DecodeError
 
 import pickbus
 from pickbus.bus import keys
@@ -412,6 +413,9 @@ class Recorder:
                 key, type_name, t, data, with_image = self._derive_q.popleft()
             try:
                 derived = self.deriver.derive(key, type_name, t, data, with_image)
+            except DecodeError:  # bytes that are not the type their encoding names (recorded as they came)
+                self._inc("derive_decode_error")
+                continue
             except Exception as exc:
                 self._inc("derive_error")
                 _log.debug("derive failed", extra=kv(key=key, error=repr(exc)))

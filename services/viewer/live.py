@@ -19,7 +19,7 @@ from typing import Callable
 
 import foxglove
 import zenoh
-from google.protobuf.message import Message
+from google.protobuf.message import DecodeError, Message
 
 from pickbus.bus.wire import descriptor_for, file_descriptor_set, parse_encoding
 from pickbus.log import kv
@@ -118,6 +118,9 @@ class LiveView:
             return
         try:
             derived = self.deriver.derive(key, type_name, t, data, with_image)
+        except DecodeError:  # bytes that are not the type their encoding names: a reject, not a bug
+            self.counts["decode_error"] += 1
+            return
         except Exception as exc:
             self.counts["derive_error"] += 1
             _log.debug("derive failed", extra=kv(key=key, error=repr(exc)))
