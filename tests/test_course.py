@@ -58,7 +58,7 @@ def test_course_solution_runs_unchanged_and_scores(tmp_path: Path) -> None:
     """The test solution, not one line changed for pickbus, stacks at least one static block."""
     logs = tmp_path / "logs"
     p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "course", "run", str(SOLUTION), "--team", TEAM,
-                        "--seed", "1", "--duration", "35", "--logs", str(logs), "--json"],
+                        "--seed", "1", "--duration", "30", "--logs", str(logs), "--json"],
                        capture_output=True, text=True, timeout=1500, cwd=tmp_path)
     script_log = (logs / f"strategy-{TEAM}.log").read_text() if (logs / f"strategy-{TEAM}.log").exists() else ""
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"

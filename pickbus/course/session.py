@@ -145,7 +145,7 @@ class CourseSession:
         """Call ``cb`` with the joint state at :data:`STATE_CALLBACK_HZ` (on the bus's thread)."""
         self._listeners.append(cb)
 
-    def joint_state(self, timeout_s: float = 30.0) -> JointSample:
+    def joint_state(self, timeout_s: float = 120.0) -> JointSample:
         """The newest joint state, waiting up to ``timeout_s`` wall s for the first one."""
         end = time.monotonic() + timeout_s
         while True:
@@ -204,7 +204,7 @@ class CourseSession:
             note(f"match started: {what}")
             action()
 
-    def _take_lease(self, timeout_s: float = 10.0) -> None:
+    def _take_lease(self, timeout_s: float = 30.0) -> None:
         """Declare the ``strategy-<team>`` token (the sim's barrier and the arm's lease renewal), then
         acquire the arm's lease (retried while the bridge has not seen the token yet)."""
         if self._token is None:
