@@ -259,3 +259,24 @@ def test_reflex_then_recover_over_the_bus(router: str, franky: Proc, gateway: tu
     finally:
         assert gw.stop() == 0, gw.log()[-3000:]
         sim.stop()
+
+
+def test_the_loop_in_a_thread_still_moves_the_arm(router: str, franky: Proc) -> None:
+    """``--control thread`` (the loop in a thread of the gateway, for comparison): it connects, runs
+    and moves the arm as the default process layout does."""
+    sim = start_franky_sim()
+    bus = BusConfig(cell="gwthread", connect=(router,))
+    gw = start_proc("gateway-thread", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip", "127.0.0.1",
+                                       "--model", "fr3", "--realtime-ignore", "--arm", ARM, "--no-gripper",
+                                       "--control", "thread"], env=proc_env(bus))
+    try:
+        with Node("thread-client", bus) as node:
+            cl = ArmClient(node, ARM, truth=False)
+            cl.status.wait_latest(90.0, lambda m: m.phase == "running")
+            goal = np.clip(cl.q() + np.array([0.1, -0.1, 0, 0.1, 0, 0, 0]), LOWER + 0.05, UPPER - 0.05)
+            js = cl.move(goal, timeout_s=120.0)
+            assert np.max(np.abs(np.asarray(js.position) - goal)) < 5e-3
+            assert "own process" not in gw.log() and "idle -> running" in gw.log()
+    finally:
+        assert gw.stop() == 0, gw.log()[-3000:]
+        sim.stop()
