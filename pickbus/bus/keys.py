@@ -123,8 +123,8 @@ JOINT_STATE = _row("joint_state", f"{_ROBOT}/joint_state", "pickbus.v1.JointStat
 GRIPPER_STATE = _row("gripper_state", f"{_ROBOT}/gripper_state", "pickbus.v1.GripperState", "pub", (50.0, "bus", ""),
                      _ROBOT_SIDE, "m, m/s, N", "Finger width, grasp state")
 CAMERA_IMAGE = _row("camera_image", f"{_ROBOT}/camera/image", "pickbus.v1.CameraImage", "pub",
-                    (30.0, "bus", "the world's camera.rate_hz"), _ROBOT_SIDE, "px",
-                    "Eye-in-hand image 800x448 with intrinsics")
+                    (30.0, "bus", "the world's camera.rate_hz"), "sim | camera", "px",
+                    "Eye-in-hand image 800x448 with intrinsics (and distortion; a real camera: pickbus camera)")
 MOTION_STATE = _row("motion_state", f"{_ROBOT}/motion_state", "pickbus.v1.MotionState", "pub", (50.0, "bus", ""),
                     _ROBOT_SIDE, "rad, s", "Progress and arrival of the executing motion")
 COMMAND_RESULT = _row("command_result", f"{_ROBOT}/command_result", "pickbus.v1.CommandResult", "pub",
