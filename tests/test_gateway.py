@@ -248,14 +248,15 @@ def test_reflex_then_recover_over_the_bus(router: str, franky: Proc, gateway: tu
             cl.pub_target.put(R.JointTarget(command_id=cid, position=list(q0)))
             r = cl.result(cid)
             assert not r.accepted and r.code == R.NOT_READY and "reflex" in r.message
-            Arm(node, ARM).recover()   # the client API; raises MotionError if the gateway could not recover
+            arm = Arm(node, ARM)
+            arm.recover()   # the client API (under the arm's lease); raises MotionError if it could not recover
             cl.status.wait_latest(60.0, lambda m: m.phase == "running" and m.state == common_pb2.ServiceStatus.RUNNING)
             log = gw.log()
             assert "running -> fault (reflex: injected reflex" in log
             assert "fault -> recovering (recover command" in log and "recovering -> running" in log
             goal = q0 + np.array([0.1, 0, 0, 0, 0, 0, 0])
-            js = cl.move(goal, timeout_s=120.0)
-            assert np.max(np.abs(np.asarray(js.position) - goal)) < 5e-3, "moves again after the recovery"
+            arm.move_to_joints(goal, timeout_s=120.0)
+            assert np.max(np.abs(cl.q() - goal)) < 5e-3, "moves again after the recovery"
     finally:
         assert gw.stop() == 0, gw.log()[-3000:]
         sim.stop()

@@ -184,5 +184,5 @@ class Arm:
         a reflex; the sim: nothing to clear). Blocks until the bridge answers; raises
         :class:`MotionError` (``NOT_READY`` with the reason) when it could not recover."""
         cid = next(_ids)
-        self._pub_recover.put(R.RecoverCommand(command_id=cid))
+        self._pub_recover.put(R.RecoverCommand(command_id=cid, lease=self.lease.ensure()))   # only the holder recovers
         self._await_result(cid, timeout_s)
