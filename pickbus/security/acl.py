@@ -21,7 +21,9 @@ egress: from the router to it):
 A subscriber's key expression must fit inside a rule's, so the recorder's ``pickbus/<cell>/**`` has
 its own broad read rule (``read_all``). With several matching subjects one Allow wins, so each
 identity is one subject (its user name and, with mutual TLS, its certificate's common name).
-Only ``referee``, ``recorder``, ``demo`` and ``tests`` read ``sim/truth``.
+Only ``referee``, ``recorder``, ``demo`` and ``tests`` read ``sim/truth``. An identity may declare
+only its own liveliness token (and its aliases'), so a lease holder's name is authenticated; the
+``tests`` identity may take any name (test clients are lease holders under many names).
 """
 
 from __future__ import annotations
