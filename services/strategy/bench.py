@@ -311,7 +311,7 @@ def run(args: argparse.Namespace) -> int:
         "static4_within_90s": f"{stat.get('static4_within_90s')}/{n} (target >= 9/10)" if stat else None,
         "predictive_median_ge_40000": (pred.get("score_median") or 0) >= 40000 if pred else None,
         "perturbed_ge_80pct": (out["perturbed"].get("predictive", {}).get("ratio_to_unperturbed") or 0) >= 0.8
-        if out["perturbed"].get("predictive") else None,
+        if out["perturbed"].get("predictive", {}).get("ratio_to_unperturbed") is not None else None,
         "predictive_beats_periodic": (pred.get("score_median") or 0) > (peri.get("score_median") or 0)
         if pred and peri else None,
     }
