@@ -62,7 +62,7 @@ franky-sim: $(STAMP_FRANKY)
 
 test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY)
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q --durations=20 tests
 
 bench: setup
 	$(BIN)/pickbus bench bus --json

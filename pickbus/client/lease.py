@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import weakref
 
 from pickbus.bus import keys
@@ -69,7 +70,14 @@ class Lease:
     def acquire(self, *, takeover: bool = False) -> str:
         """Acquire (or, ``takeover=True``, take over) the lease; returns its id. LeaseError if refused."""
         with self._lock:
-            r = self._ask(L.TAKEOVER if takeover else L.ACQUIRE)
+            # a node's liveliness token reaches the bridge a moment after the node joins: until the
+            # bridge has seen it, the answer is NOT_READY; ask again for up to timeout_s (wall)
+            deadline = time.monotonic() + self.timeout_s
+            while True:
+                r = self._ask(L.TAKEOVER if takeover else L.ACQUIRE)
+                if r.granted or r.code != R.NOT_READY or time.monotonic() > deadline:
+                    break
+                time.sleep(0.05)
             if not r.granted:
                 raise LeaseError(R.RefusalCode.Name(r.code), r.message)
             self._id = r.lease_id
