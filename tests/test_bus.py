@@ -47,6 +47,10 @@ def test_bad_samples_are_counted_not_fatal(bus: BusConfig) -> None:
         tx.publisher(keys.JOINT_TARGET, robot_pb2.JointTarget, arm="blue").put(robot_pb2.JointTarget(command_id=7, position=[0.0] * 7))
         good = sub.recv(timeout_s=2.0)
         assert good.command_id == 7
+        # the good target (control class: interactive priority, express) may overtake the raw puts
+        deadline = time.monotonic() + 10.0
+        while sub.rejected < 3 and time.monotonic() < deadline:
+            time.sleep(0.02)
         c = rx.counters.snapshot()
         assert c.get("decode_error") == 1 and c.get("wrong_type") == 1 and c.get("bad_encoding") == 1
         assert sub.rejected == 3

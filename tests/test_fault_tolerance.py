@@ -25,7 +25,8 @@ from typing import Any, Iterator
 import pytest
 
 from pickbus.bus import keys
-from pickbus.cli.bench_faults import CLI, FaultResult, MatchProcess, Observer, gap_in, inject, recording_gaps
+from pickbus.cli.bench_faults import (CLI, FaultResult, MatchProcess, Observer, gap_in, gap_visible, inject,
+                                      recording_gaps)
 from pickbus.v1 import common_pb2, match_pb2
 
 pytestmark = pytest.mark.slow
@@ -132,4 +133,4 @@ def test_the_recording_is_readable_and_shows_the_gaps(faulted: dict[str, Any]) -
     by = _by_name(faulted)
     for name, svc in (("kill-strategy", "strategy-blue"), ("kill-perception", "perception-blue")):
         gap = gap_in(stamps[svc], by[name].wall_from, by[name].wall_to)
-        assert gap is not None and gap > 2.0, f"{name}: no gap in {svc}'s status ({gap})"
+        assert gap_visible(stamps[svc], gap), f"{name}: no gap in {svc}'s status ({gap} s)"

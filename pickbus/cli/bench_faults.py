@@ -40,6 +40,7 @@ import json
 import math
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -399,6 +400,16 @@ def recording_gaps(rec_dir: Path, cell: str, services: list[str]) -> tuple[bool,
     return ok and bool(files), len(files), times
 
 
+def gap_visible(ts: list[int], gap_s: float | None) -> bool:
+    """Whether a gap (s) in a service's status times ``ts`` (ns) stands out from its normal period:
+    more than 1.3 x its median interval (a status a wall second: a gap over 1.3 s is the missing
+    service; a fast restart on a quiet machine leaves 1.5-2 s)."""
+    if gap_s is None or len(ts) < 3:
+        return False
+    median = statistics.median(b - a for a, b in zip(ts, ts[1:])) * 1e-9
+    return gap_s > 1.3 * median
+
+
 def gap_in(ts: list[int], t0: float, t1: float) -> float | None:
     """The longest gap (s) between two wall times of ``ts`` (ns) that overlaps [t0, t1] (epoch s)."""
     a, b = int(t0 * 1e9), int(t1 * 1e9)
@@ -459,8 +470,7 @@ def _play_with_faults(workdir: Path, tag: str, args: argparse.Namespace, names: 
         r.score = _score(res)
         svc = _BUS_NAME.get(FAULTS[r.name].service, FAULTS[r.name].service)
         r.gap_s = gap_in(stamps.get(svc, []), r.wall_from, r.wall_to)
-        # a status is published once a wall second: a gap of more than 2 s is the missing service
-        gap_ok = (nfiles >= 2) if r.name == "kill-recorder" else (r.gap_s is not None and r.gap_s > 2.0)
+        gap_ok = (nfiles >= 2) if r.name == "kill-recorder" else gap_visible(stamps.get(svc, []), r.gap_s)
         if FAULTS[r.name].kind == "lossy":
             gap_ok = True  # perception is swapped without a gap (the new one is healthy first)
         r.survived = bool(r.rejoined and r.score is not None and ok and gap_ok and r.limit_violations == 0
