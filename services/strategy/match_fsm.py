@@ -75,6 +75,10 @@ GRASP_HIGH = faults.point("strategy.grasp_high", "the next static grasp is aimed
 PLACE_AND_CLEAR_S = 10.0
 
 
+#: s added to the measured interception cycle when choosing the order two interceptions ahead.
+CYCLE_MARGIN_S = 1.0
+
+
 #: States whose first motion is a large joint move away from wherever the hand is.
 LEAVES_STACK_AREA = frozenset({State.SPOT_STATIC, State.OBSERVE_TURNTABLE, State.INTERCEPT, State.PERIODIC_APPROACH,
                                State.RECENTRE, State.REBUILD, State.PICK_FALLEN})
@@ -124,6 +128,8 @@ class MatchFsm:
         self.attempts: dict[str, int] = {}
         self.max_attempts = max_attempts
         self.plan: predictive_policy.Intercept | None = None
+        self._cycle_s = 16.0  #: s from a descent start to the next possible one (running estimate)
+        self._last_descend: float | None = None
         self.periodic_descents = 0
         self._state_t0 = 0.0
         self._recover_times: list[float] = []
@@ -411,6 +417,11 @@ class MatchFsm:
             self.stats.grasp_failures += 1
             return self._after_stack()[0], f"re-grasp of {name} failed ({why})"
         got.kind = "dynamic" if name.startswith("dynamic") else "static"
+        if not got.centred:
+            # picked like a static block but with an uncalibrated camera (a calibration that timed
+            # out on a loaded machine): as centred as a pick gets here; another recentre would loop
+            self.node.counters.inc("recentred_uncalibrated")
+            got.centred = True
         self.held = got
         self.node.counters.inc("recentred")
         return State.PLACE, f"{name} re-grasped centred"
@@ -520,6 +531,10 @@ class MatchFsm:
     def _choose_target(self) -> tuple[State, str]:
         if self.remaining() < 8.0:
             return State.PARK, "too little time left for an interception"
+        # leave the stack first: the retreat takes 0.5-1.5 s, and the interception's timing must
+        # start from where the hand really is (chosen at the stack, all 30 interceptions of 9 bench
+        # runs arrived 0.4-1.7 s late at the hover pose and were retried: 2-3 s lost each)
+        leave_stack(self.motion, self.stack)
         q = self.motion.q()
         T0 = self.motion.tcp(q)
         # the arm can be at a hover pose in ~1.2-2 s from anywhere near; add the margin to look
@@ -528,7 +543,14 @@ class MatchFsm:
         if tilt is None:
             self.stack.full = True
             return State.PARK, f"no hand pose reaches above a {self.stack.count}-block stack"
-        plan = predictive_policy.choose_target(self.motion, self.geo, self.turntable, t_ready, tilt=tilt)
+        if self._last_descend is not None:  # one interception's descent to the next possible one
+            sample = t_ready - self._last_descend
+            if 8.0 < sample < 40.0:
+                self._cycle_s = 0.5 * self._cycle_s + 0.5 * sample
+            self._last_descend = None
+        t_last = self.duration - predictive_policy.T_END - PLACE_AND_CLEAR_S
+        plan = predictive_policy.choose_target(self.motion, self.geo, self.turntable, t_ready, tilt=tilt,
+                                               cycle_s=self._cycle_s + CYCLE_MARGIN_S, t_last=t_last)
         if plan is None:
             return State.OBSERVE_TURNTABLE, "no reachable block in the model"
         if plan.t_descend - self.now() > 12.0 and not self._recently_observed():
@@ -560,5 +582,6 @@ class MatchFsm:
             return State.CHOOSE_TARGET if self._fresh_candidates() else State.OBSERVE_TURNTABLE, \
                 f"interception of {plan.name} failed ({why}): retry"
         self.held = held
+        self._last_descend = plan.t_descend
         return State.PLACE, f"{held.name} held"
 

@@ -4,10 +4,11 @@
    angular velocity and centre, and corrected sightings of every visible block
    (:class:`~.turntable.TurntableModel`). Omega is measured, never assumed.
 2. **Choose** the block that can be in the hand soonest (all dynamic blocks are worth the same, so
-   the earliest interception maximises points per second): for each tracked block, the earliest
-   time after the arm can get there at which the whole tracking path (hover, descent, close,
-   lift) stays inside the reach (local IK); perception's ``predict`` answers for the chosen block
-   as a cross-check.
+   the earliest interception maximises points per second): for each tracked block, the window
+   of descent starts after the arm can get there at which the whole tracking path (hover,
+   descent, close, lift) stays inside the reach (local IK); a look two interceptions ahead takes
+   the block that leaves the reach first when the soonest one would lose it (see
+   :func:`choose_target`); perception's ``predict`` answers for the chosen block as a cross-check.
 3. **Hover** above where the block will be when the descent starts and wait, looking: the camera
    (5 cm off the TCP) sees the block arrive, giving a fresh sighting from a short distance.
 4. **Descend in sync**: one time-parameterised joint path (DLS through the predicted TCP poses
@@ -37,7 +38,7 @@ from .stacking import HeldBlock, tcp_yaw
 from .static import GRASP_ABOVE_CENTRE
 from .turntable import TurntableModel
 
-__all__ = ["Intercept", "observe_turntable", "choose_target", "intercept", "observation_pose"]
+__all__ = ["Intercept", "Window", "observe_turntable", "choose_target", "reach_window", "intercept", "observation_pose"]
 
 _log = logging.getLogger("pickbus.strategy.predictive")
 
@@ -180,29 +181,85 @@ def _yaw_ref(motion: Motion, model: TurntableModel, name: str, t: float, tilt: f
     return best
 
 
+@dataclass(frozen=True)
+class Window:
+    """When one block can be intercepted: the first and the last descent start (bus s) from which
+    the whole tracking path stays in reach, seen from ``t_ready``."""
+
+    name: str
+    t_start: float
+    t_exit: float
+    yaw_branch: float
+    p_at_start: F64
+
+
+def reach_window(motion: Motion, geo: TeamGeometry, model: TurntableModel, name: str, t_ready: float,
+                 t_stop: float, step_s: float = 0.25, tilt: float = 0.0) -> Window | None:
+    """The block's interception window starting at or after ``t_ready`` and before ``t_stop``
+    (bus s), or None. The exit is where the arc leaves the reach, backed off until the path
+    (from that descent start) is reachable; the exit is an estimate (IK at a few points)."""
+    r = model.radius(name)
+    if r < 0.195 or r > geo.radius:
+        return None
+    t = t_ready
+    while t < t_stop:
+        if geo.in_reach_angle(model.angle(name, t), r):
+            yref = _yaw_ref(motion, model, name, t, tilt)
+            if _reachable(motion, geo, model, name, t, yref, tilt):
+                pr = model.predict(name, t)
+                if pr is None:
+                    return None
+                te = t
+                while te - t < 60.0 and geo.in_reach_angle(model.angle(name, te + step_s + T_LIFT), r):
+                    te += step_s
+                while te > t and not _reachable(motion, geo, model, name, te,
+                                                _yaw_ref(motion, model, name, te, tilt), tilt):
+                    te -= 4 * step_s
+                return Window(name, t, max(t, te), yref, pr[0])
+        t += step_s
+    return None
+
+
 def choose_target(motion: Motion, geo: TeamGeometry, model: TurntableModel, t_ready: float,
-                  horizon_s: float = 30.0, step_s: float = 0.25, tilt: float = 0.0) -> Intercept | None:
-    """The interception that starts soonest at or after ``t_ready`` (bus s), or None."""
+                  horizon_s: float = 30.0, step_s: float = 0.25, tilt: float = 0.0,
+                  cycle_s: float | None = None, t_last: float | None = None) -> Intercept | None:
+    """The interception to start next (at or after ``t_ready``, bus s), or None.
+
+    Greedy (the soonest start) unless a look two interceptions ahead says otherwise: with
+    ``cycle_s`` (s from one descent start to the earliest next one: place, look, leave, travel),
+    of every ordered pair of windows (A then B, B no earlier than A's start + ``cycle_s`` and
+    inside its window, and no later than ``t_last``) the one whose second start is soonest gives
+    the first. This is earliest-deadline-first for blocks close together on the disk: two blocks
+    a few seconds apart are both taken when the one that leaves the reach first goes first,
+    instead of the second going round the disk again (a full turn is ~110 s)."""
     if model.omega is None:
         return None
-    best: Intercept | None = None
-    for name in list(model.blocks):
-        r = model.radius(name)
-        if r < 0.195 or r > geo.radius:
-            continue
-        t = t_ready
-        t_stop = t_ready + horizon_s if best is None else min(t_ready + horizon_s, best.t_descend)
-        while t < t_stop:
-            ang = model.angle(name, t)
-            if geo.in_reach_angle(ang, r):
-                yref = _yaw_ref(motion, model, name, t, tilt)
-                if _reachable(motion, geo, model, name, t, yref, tilt):
-                    pr = model.predict(name, t)
-                    assert pr is not None
-                    best = Intercept(name, t, yref, pr[0], tilt)
-                    break
-            t += step_s
-    return best
+    wins = [w for name in list(model.blocks)
+            if (w := reach_window(motion, geo, model, name, t_ready, t_ready + horizon_s, step_s, tilt)) is not None]
+    if not wins:
+        return None
+    first = min(wins, key=lambda w: w.t_start)
+    if cycle_s is not None and len(wins) > 1:
+        best: tuple[float, float, Window] | None = None
+        for a in wins:
+            if t_last is not None and a.t_start > t_last:
+                continue
+            for b in wins:
+                if b is a:
+                    continue
+                s_b = max(b.t_start, a.t_start + cycle_s)
+                if s_b > b.t_exit or (t_last is not None and s_b > t_last):
+                    continue
+                key = (s_b, a.t_start, a)
+                if best is None or key[:2] < best[:2]:
+                    best = key
+        if best is not None and best[2] is not first:
+            motion.node.counters.inc("choose_lookahead")
+            _log.info("interception order from the look ahead",
+                      extra=kv(first=best[2].name, greedy=first.name, cycle_s=round(cycle_s, 2),
+                               windows={w.name: [round(w.t_start, 2), round(w.t_exit, 2)] for w in wins}))
+            first = best[2]
+    return Intercept(first.name, first.t_start, first.yaw_branch, first.p_at_start, tilt)
 
 
 def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: CameraCorrection,
