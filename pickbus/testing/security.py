@@ -36,19 +36,26 @@ def wait_port(endpoint: str, timeout_s: float = 30.0) -> None:
 class TestBus:
     """A ``pickbus router`` process on a free loopback port in ``cell``; with ``secure``, a secrets
     folder in ``tmp`` (every identity, the ACL for ``cell``) that the router and every config use;
-    ``tls=False``: user/password and the ACL without mutual TLS (to tell the costs apart)."""
+    ``tls=False``: user/password and the ACL without mutual TLS, ``usrpwd=False``: no user/password,
+    ``acl=False``: no ACL (variants to tell the costs apart)."""
 
     __test__ = False   # not a pytest class
 
-    def __init__(self, tmp: Path, cell: str, *, secure: bool, subject: str = "both", tls: bool = True) -> None:
+    def __init__(self, tmp: Path, cell: str, *, secure: bool, subject: str = "both", tls: bool = True,
+                 usrpwd: bool = True, acl: bool = True) -> None:
         self.cell = cell
         self.secure = secure
         self.secrets = tmp / "secrets" if secure else None
         if self.secrets is not None:
-            make_secrets(self.secrets, cell, subject=subject if tls else "user")
+            make_secrets(self.secrets, cell, subject=subject if tls and usrpwd else ("user" if usrpwd else "cert"))
             if not tls:   # user/password and the ACL over plain TCP (no certificates in the folder)
                 for cert in self.secrets.glob("*/cert.pem"):
                     cert.unlink()
+            if not usrpwd:   # mutual TLS without user/password (no passwords, no user dictionary)
+                for pw in (*self.secrets.glob("*/password"), self.secrets / "router" / "users.txt"):
+                    pw.unlink()
+            if not acl:   # authentication only: the router enforces no ACL
+                (self.secrets / "router" / "acl.json").unlink()
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.router: Proc = start_proc("router", [sys.executable, "-m", "pickbus.cli.main", "router", "--listen",
                                                   self.endpoint], env=self.env())
