@@ -24,7 +24,7 @@ from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.errors import BusTimeout, ConfigError
-from pickbus.services.camera.calibration import load_calibration
+from pickbus.calibration import read_calibration
 from pickbus.testing.procs import proc_env, start_proc
 from pickbus.testing.sim_rig import SimRig, View
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2
@@ -102,10 +102,11 @@ def test_calibration_formats_and_refusals(tmp_path: Path, world: WorldConfig) ->
     pj.write_text('{"intrinsics": {"width": 800, "height": 448, "fx": 500, "fy": 501, "cx": 399.5, "cy": 223.5, '
                   '"distortion": [-0.1, 0.01, 0, 0, 0]}}')
     for p in (plain, ros, fs_path, pj):
-        c = load_calibration(p)
+        c = read_calibration(p).intrinsics
+        assert c is not None, p
         assert (c.width, c.height, c.fx, c.fy, c.cx, c.cy) == (800, 448, 500.0, 501.0, 399.5, 223.5), p
         assert np.allclose(c.distortion, [-0.1, 0.01, 0, 0, 0]), p
-    T = load_calibration(fs_path).T_ee_camera
+    T = read_calibration(fs_path).T_ee_camera
     assert T is not None and np.allclose(T, world.T_ee_camera)
     bad = {
         "unknown": f"width: 800\nheight: 448\ncamera_matrix: {K}\nfocal: 3\n",
@@ -119,7 +120,7 @@ def test_calibration_formats_and_refusals(tmp_path: Path, world: WorldConfig) ->
         p = tmp_path / f"bad-{name}.yaml"
         p.write_text(text)
         with pytest.raises(ConfigError):
-            load_calibration(p)
+            read_calibration(p)
 
 
 def _publish_joint_states(node: Node, q: np.ndarray, stop: threading.Event) -> None:

@@ -31,7 +31,7 @@ from pickbus.service import ServiceRuntime, add_bus_args
 from pickbus.v1 import camera_pb2, common_pb2
 from pickbus.world.config import load_world
 
-from .calibration import CameraCalibration, load_calibration
+from pickbus.calibration import Intrinsics, read_calibration
 from .source import Grabbed, SourceError, VideoSource, source_kind
 
 HELP = "Run a real camera (OpenCV VideoCapture: device, file or URL) as an arm's camera/image with its calibration."
@@ -64,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_args(parser)
 
 
-def image_message(g: Grabbed, cal: CameraCalibration, T_ee_camera: np.ndarray, arm: str, encoding: str,
+def image_message(g: Grabbed, cal: Intrinsics, T_ee_camera: np.ndarray, arm: str, encoding: str,
                   jpeg_quality: int = 90) -> E:
     """A ``CameraImage`` of frame ``g`` with the calibration (intrinsics, distortion, extrinsics)."""
     h, w = g.rgb.shape[:2]
@@ -90,7 +90,7 @@ def image_message(g: Grabbed, cal: CameraCalibration, T_ee_camera: np.ndarray, a
 class CameraService:
     """The grab -> stamp -> publish loop with its phases (see the module docstring)."""
 
-    def __init__(self, rt: ServiceRuntime, args: argparse.Namespace, cal: CameraCalibration,
+    def __init__(self, rt: ServiceRuntime, args: argparse.Namespace, cal: Intrinsics,
                  T_ee_camera: np.ndarray) -> None:
         self.rt = rt
         self.args = args
@@ -180,10 +180,14 @@ def run(args: argparse.Namespace) -> int:
     if source_kind(args.source) == "file" and not Path(args.source).is_file():
         raise SystemExit(f"pickbus camera: video file {args.source!r} does not exist")
     try:
-        cal = load_calibration(args.calibration)
+        calib = read_calibration(args.calibration)
     except ConfigError as e:
         raise SystemExit(f"pickbus camera: {e}")
-    T = cal.T_ee_camera
+    if calib.intrinsics is None:
+        raise SystemExit(f"pickbus camera: calibration {args.calibration} gives no intrinsics "
+                         "(width, height, camera_matrix, or intrinsics: {...})")
+    cal = calib.intrinsics
+    T = calib.T_ee_camera
     if T is None:
         world = load_world(Path(args.world)) if args.world else load_world()
         T = world.T_ee_camera
@@ -196,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
         return holder[0].status()
 
     with ServiceRuntime(f"camera-{args.arm}", args, status_fn=status) as rt:
-        if cal.T_ee_camera is None:
+        if calib.T_ee_camera is None:
             rt.log.warning("the calibration has no T_ee_camera: publishing the world's nominal mounting")
         svc = CameraService(rt, args, cal, np.asarray(T, float))
         holder.append(svc)

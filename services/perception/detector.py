@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from pickbus.calibration import Intrinsics
 from pickbus.errors import CodedError
 from pickbus.geometry import FloatArray
 from pickbus.v1 import camera_pb2
@@ -60,51 +61,6 @@ class ImageRejected(CodedError):
     """An image that cannot be processed. ``code`` is one of :data:`REJECT_REASONS`."""
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole camera, OpenCV convention. fx, fy, cx, cy in px; distortion = plumb_bob k1 k2 p1 p2 k3."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    distortion: tuple[float, ...] = ()
-
-    @property
-    def K(self) -> FloatArray:
-        """3x3 camera matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    @property
-    def D(self) -> FloatArray:
-        """Distortion vector (5,) (zeros when none)."""
-        d = np.zeros(5)
-        d[: min(5, len(self.distortion))] = self.distortion[:5]
-        return d
-
-    def check(self) -> None:
-        """Raise :class:`ImageRejected` (``bad_intrinsics``) unless the numbers are usable."""
-        vals = (self.fx, self.fy, self.cx, self.cy, *self.distortion)
-        if not all(math.isfinite(v) for v in vals):
-            raise ImageRejected("bad_intrinsics", f"non-finite intrinsics {vals}")
-        if not (self.fx > 0 and self.fy > 0):
-            raise ImageRejected("bad_intrinsics", f"focal lengths must be > 0 px, got fx={self.fx} fy={self.fy}")
-        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
-            raise ImageRejected("bad_intrinsics", f"principal point ({self.cx}, {self.cy}) outside the "
-                                                  f"{self.width}x{self.height} image")
-        if len(self.distortion) not in (0, 4, 5, 8, 12, 14):
-            raise ImageRejected("bad_intrinsics", f"{len(self.distortion)} distortion coefficients; "
-                                                  "valid: 0, 4, 5, 8, 12 or 14")
-
-    @classmethod
-    def from_hfov(cls, width: int, height: int, hfov_deg: float) -> "Intrinsics":
-        """Ideal pinhole with square pixels and the centre at the image centre (e.g. the sim camera)."""
-        f = width / 2 / math.tan(math.radians(hfov_deg) / 2)
-        return cls(width, height, f, f, width / 2, height / 2)
-
-
 def intrinsics_from_msg(msg: camera_pb2.CameraImage) -> Intrinsics | None:
     """The intrinsics carried by an image message, or None if the field is absent or all zero."""
     if not msg.HasField("intrinsics"):
@@ -142,7 +98,9 @@ def decode_image(
         raise ImageRejected("missing_intrinsics", "the image carries no intrinsics and none are configured")
     if (K.width, K.height) != (w, h):
         raise ImageRejected("size_mismatch", f"image is {w}x{h} px but the intrinsics are for {K.width}x{K.height}")
-    K.check()
+    why = K.problem()
+    if why:
+        raise ImageRejected("bad_intrinsics", why)
     enc = msg.encoding
     E = camera_pb2.CameraImage
     if enc == E.RGB8:

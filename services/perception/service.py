@@ -28,7 +28,6 @@ from typing import Any
 import cv2
 import numpy as np
 import numpy.typing as npt
-import yaml
 from foxglove_schemas_protobuf import CompressedImage_pb2
 
 from pickbus import faults
@@ -45,7 +44,9 @@ from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2
 from pickbus.world.config import WorldConfig, load_world
 
 from .blocks import BlockEstimate, BlockFuser
-from .detector import ImageRejected, Intrinsics, TagDetection, TagDetector, decode_image, image_bgr
+from pickbus.calibration import Intrinsics, read_calibration
+
+from .detector import ImageRejected, TagDetection, TagDetector, decode_image, image_bgr
 from .state_buffer import JointStateBuffer
 from .tracker import Prediction, TrackState, TurntableTracker
 
@@ -97,36 +98,14 @@ class CameraCalibration:
 
     @classmethod
     def from_file(cls, path: Path, world: WorldConfig, *, check_size: bool = True) -> "CameraCalibration":
-        """Read a YAML calibration (``intrinsics`` and/or ``T_ee_camera``); the rest from the world."""
-        try:
-            raw = yaml.safe_load(Path(path).read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ConfigError(f"calibration {path}: {exc}") from exc
-        if not isinstance(raw, dict):
-            raise ConfigError(f"calibration {path}: top level must be a mapping with intrinsics and/or T_ee_camera")
-        unknown = sorted(set(raw) - {"intrinsics", "T_ee_camera"})
-        if unknown:
-            raise ConfigError(f"calibration {path}: unknown key(s) {', '.join(unknown)}; valid: intrinsics, T_ee_camera")
-        T = world.T_ee_camera
-        if "T_ee_camera" in raw:
-            T = np.asarray(raw["T_ee_camera"], dtype=float)
-            if T.shape != (4, 4) or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6) \
-                    or not np.allclose(T[3], [0, 0, 0, 1]):
-                raise ConfigError(f"calibration {path}: T_ee_camera must be a 4x4 rigid transform")
-        K: Intrinsics | None = None
+        """Read a calibration file (:func:`pickbus.calibration.read_calibration`: the pickbus format
+        ``intrinsics`` and/or ``T_ee_camera``, or OpenCV's); what it does not give, from the world."""
+        cal = read_calibration(path)
+        T = world.T_ee_camera if cal.T_ee_camera is None else cal.T_ee_camera
+        K = cal.intrinsics
         size = (world.camera.width, world.camera.height) if check_size else None
-        if "intrinsics" in raw:
-            k = raw["intrinsics"]
-            need = ("width", "height", "fx", "fy", "cx", "cy")
-            if not isinstance(k, dict) or any(n not in k for n in need):
-                raise ConfigError(f"calibration {path}: intrinsics needs {', '.join(need)} (+ optional distortion)")
-            K = Intrinsics(int(k["width"]), int(k["height"]), float(k["fx"]), float(k["fy"]), float(k["cx"]),
-                           float(k["cy"]), tuple(float(d) for d in k.get("distortion", ()) or ()))
-            try:
-                K.check()
-            except ImageRejected as exc:
-                raise ConfigError(f"calibration {path}: {exc.message}") from None
-            size = (K.width, K.height) if check_size else None
+        if K is not None and check_size:
+            size = (K.width, K.height)
         return cls(T, K, size)
 
 
