@@ -37,11 +37,10 @@ from typing import Any
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.cli.match import _environment, _result, _Video, _Watched
+from pickbus.cli.match import environment, result as match_result
+from pickbus.cli.watch import Video, WatchHooks, progress, watch_match
 from pickbus.course.host import COMPAT_DIR, find_root
-from pickbus.errors import BusTimeout
 from pickbus.launch import Stack, interrupt_on_term, load_graph
-from pickbus.v1 import camera_pb2, match_pb2
 
 HELP = "Run a course solution (labs/final/final.py) unchanged against the sim: drop-in core and rospy, JSON result."
 
@@ -76,10 +75,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--wall-timeout", type=float, default=0.0, help="give up after this many wall s (0 = auto)")
     run.add_argument("--json", action="store_true", help="(the JSON line is always printed last)")
     run.add_argument("script_args", nargs="*", help="arguments for the script (after --)")
-
-
-def _progress(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
 
 
 def _params(team: str, pairs: list[str]) -> dict[str, Any]:
@@ -123,54 +118,24 @@ class _Timing:
         return best
 
 
-def _watch(stack: Stack, node: Node, args: argparse.Namespace, strat: str, logs: Path, t_wall: float,
-           video: _Video | None, timing: _Timing) -> tuple[_Watched, str]:
-    """Follow the match to its final score; ends early when the script exits before ENTER, or when
-    the sim or the referee is gone. Returns what was seen and why it ended early ("" if it did not)."""
-    score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=4)
-    events = node.subscribe(keys.MATCH_EVENTS, match_pb2.MatchEvent, queue_size=1024)
-    if video is not None:
-        node.subscribe(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage, video.on_frame)
-    seen = _Watched(None, [], [], None, {})
-    limit = args.wall_timeout or (300.0 + args.start_timeout + args.duration * 30.0)
-    last_print = -10.0
-    why = ""
-    while time.monotonic() - t_wall < limit:
-        running = node.clock.source == "sim" and node.clock.now() > 0
+class _CourseHooks(WatchHooks):
+    """The course run's additions to the watch: the achieved real-time factor, and an end when the
+    script exits before the match started (before its ENTER prompt)."""
+
+    def __init__(self, node: Node, stack: Stack, strat: str, timing: _Timing) -> None:
+        self.node, self.stack, self.strat, self.timing = node, stack, strat, timing
+
+    def tick(self) -> str | None:
+        running = self.node.clock.source == "sim" and self.node.clock.now() > 0
         if running:
-            timing.add(time.monotonic(), node.clock.now())
-        if not running and stack.finished(strat):
-            why = "the script exited before the match started (before its ENTER prompt)"
-            break
-        if seen.ended_at is None:
-            ended = [n for n in ("sim-match", "referee") if stack.finished(n)]
-            if ended:
-                seen.ended_at = time.monotonic()
-                why = f"{' and '.join(ended)} exited for good"
-                _progress(f"{why}: the match ends; logs in {logs}")
-        elif time.monotonic() - seen.ended_at > 5.0:
-            break
-        try:
-            s = score.recv(timeout_s=1.0)
-        except BusTimeout:
-            continue
-        if not seen.live and s.match_time_s > 0:
-            seen.live = node.live_services()
-        if s.final:
-            seen.final = s
-            why = ""
-            break
-        if s.match_time_s - last_print >= 10.0:
-            last_print = s.match_time_s
-            r = timing.overall()
-            parts = " ".join(f"{ts.team}={ts.score:.0f} ({ts.static_stacked}s+{ts.dynamic_stacked}d)" for ts in s.teams)
-            _progress(f"t={s.match_time_s:5.1f}s  {parts}  wall={time.monotonic() - t_wall:.0f}s"
-                      + (f"  rtf={r:.2f}" if r is not None else ""))
-    else:
-        why = why or f"no final score within {limit:.0f} wall s"
-    timing.add(time.monotonic(), node.clock.now())
-    seen.events = events.drain()
-    return seen, why
+            self.timing.add(time.monotonic(), self.node.clock.now())
+        if not running and self.stack.finished(self.strat):
+            return "the script exited before the match started (before its ENTER prompt)"
+        return None
+
+    def suffix(self) -> str:
+        r = self.timing.overall()
+        return f"  rtf={r:.2f}" if r is not None else ""
 
 
 def _script_report(path: Path) -> dict[str, Any]:
@@ -207,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
     report = logs / "course-report.json"
     report.unlink(missing_ok=True)
     ns = argparse.Namespace(**vars(args), strategy="course", fast_finish=False)
-    plan = _environment(ns, [team], {team: "course"}, cell)
+    plan = environment(ns, [team], {team: "course"}, cell)
     plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(args.start_timeout)]
     py_path = [str(COMPAT_DIR), str(root)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
     plan.env[strat].update({"PYTHONPATH": os.pathsep.join(py_path), "PYTHONUNBUFFERED": "1",
@@ -216,15 +181,15 @@ def _run(args: argparse.Namespace) -> int:
     graph = load_graph()
     graph[strat] = dataclasses.replace(
         graph[strat], command=(sys.executable, "-m", "pickbus.course.host", str(script), "--", *args.script_args))
-    _progress(f"course run: {script} (root {root}) as {strat}, seed {args.seed}, {args.duration:.0f} s at "
+    progress(f"course run: {script} (root {root}) as {strat}, seed {args.seed}, {args.duration:.0f} s at "
               f"speed {args.speed}; logs in {logs} (the script's output: {strat}.log)")
     t_wall = time.monotonic()
-    video = _Video(args.video, args.video_fps) if args.video else None
+    video = Video(args.video, args.video_fps) if args.video else None
     timing = _Timing()
 
     def on_event(text: str) -> None:
         if " exited " in text or " restarted " in text:
-            _progress(text)
+            progress(text)
 
     # the script is never restarted (a second run would start over mid-match), nor the sim
     with interrupt_on_term(), Stack(endpoint, logs, graph, supervise=True, restart={"sim-match": "no", strat: "no"},
@@ -232,7 +197,10 @@ def _run(args: argparse.Namespace) -> int:
         stack.start(["router"] + (["recorder"] if args.record else []), plan.env, plan.extra)
         stack.start(plan.names, plan.env, plan.extra)
         with Node("course-runner", BusConfig(cell=cell, connect=(endpoint,))) as node:
-            seen, why = _watch(stack, node, args, strat, logs, t_wall, video, timing)
+            seen, why = watch_match(stack, node, t_wall=t_wall, logs=logs, video=video,
+                                    limit_s=args.wall_timeout or (300.0 + args.start_timeout + args.duration * 30.0),
+                                    hooks=_CourseHooks(node, stack, strat, timing))
+            timing.add(time.monotonic(), node.clock.now())
         codes = {**stack.stop(), **seen.early_codes}
         restarts = stack.restarts()
     if video is not None:
@@ -245,10 +213,10 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps({"error": why or "no final score", **extra, "logs": str(logs), "seed": args.seed,
                           "team": team, "wall_time_s": round(wall, 1), "restarts": restarts, "exit_codes": codes}))
         return 1
-    result = _result(ns, {team: "course"}, seen, seen.final, codes, restarts, wall, logs)
+    result = match_result(ns, {team: "course"}, seen, seen.final, codes, restarts, wall, logs)
     result.update(extra)
     if "warning" in result:
-        _progress(f"warning: {result['warning']}")
+        progress(f"warning: {result['warning']}")
     print(json.dumps(result))
     if not args.logs and all(c == 0 for c in codes.values()) and script_exit.get("exit_code", 1) == 0:
         shutil.rmtree(logs, ignore_errors=True)

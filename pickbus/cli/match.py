@@ -30,26 +30,21 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
-import numpy as np
-
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.errors import BusTimeout
 from pickbus.launch import Stack, interrupt_on_term, load_graph
 from pickbus.launch.control import ControlServer
 from pickbus.launch.latch import Latch
+from pickbus.cli.watch import Video, WatchHooks, Watched, progress, watch_match
 from pickbus.services.strategy.policies import POLICIES
-from pickbus.v1 import camera_pb2, common_pb2, match_pb2
+from pickbus.v1 import common_pb2, match_pb2
 
 HELP = "Play one match (router, sim, kinematics, gripper, perception, strategy, referee) and print a JSON result."
 
@@ -81,8 +76,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="(the JSON line is always printed last)")
 
 
-def _progress(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
 
 
 @dataclass
@@ -94,7 +87,7 @@ class _Plan:
     extra: dict[str, list[str]]
 
 
-def _environment(args: argparse.Namespace, teams: list[str], policy: dict[str, str], cell: str) -> _Plan:
+def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, str], cell: str) -> _Plan:
     """The services of one match and what they are told (cell, teams, seed, pacing, policies, outputs).
 
     The start barrier (PICKBUS_WAIT_FOR) and the lease (PICKBUS_LEASE) are compose's, on sim-match;
@@ -124,106 +117,30 @@ def _environment(args: argparse.Namespace, teams: list[str], policy: dict[str, s
     return _Plan(names, env, extra)
 
 
-class _Video:
-    """MP4 of the overview camera, opened at the first frame (its size); ``fps`` frames per sim second."""
+class _FastFinish(WatchHooks):
+    """Once every strategy reports phase DONE, stop the perception services (the sim then renders
+    no camera nobody watches and plays the rest of the match faster)."""
 
-    def __init__(self, path: str, fps: float) -> None:
-        self.path = path
-        self.fps = fps
-        self._lock = threading.Lock()
-        self._writer: Any = None
+    def __init__(self, node: Node, stack: Stack, teams: list[str], enabled: bool) -> None:
+        self.stack, self.teams, self.enabled = stack, teams, enabled
+        self.phases: dict[str, str] = {}
+        for t in teams:
+            node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, self._on_status, service=f"strategy-{t}")
 
-    def on_frame(self, m: camera_pb2.CameraImage) -> None:
-        img = np.frombuffer(m.data, np.uint8).reshape(m.height, m.width, 3)
-        with self._lock:
-            if self._writer is None:
-                Path(self.path).parent.mkdir(parents=True, exist_ok=True)
-                self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"mp4v"), self.fps,
-                                               (m.width, m.height))
-            self._writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    def _on_status(self, m: common_pb2.ServiceStatus) -> None:
+        self.phases[m.service] = m.phase
 
-    def close(self) -> None:
-        with self._lock:
-            if self._writer is not None:
-                self._writer.release()
-
-
-@dataclass
-class _Watched:
-    """What watching the match saw: the final score (None if it never came), the match events, the
-    live services once the match ran, when every strategy was DONE (match s), the exit codes of
-    services stopped early and when (wall monotonic s) the sim or the referee exited for good."""
-
-    final: match_pb2.MatchScore | None
-    events: list[match_pb2.MatchEvent]
-    live: list[str]
-    finished_at: float | None
-    early_codes: dict[str, int]
-    ended_at: float | None = None
-
-
-def _watch(stack: Stack, node: Node, args: argparse.Namespace, teams: list[str], logs: Path,
-           t_wall: float, video: _Video | None) -> _Watched:
-    """Follow the score until it is final, the sim or the referee is gone for good or the wall limit
-    passes; print progress every 10 match s and, with fast finish, stop perception once every
-    strategy is DONE. Other services that exit are the supervisor's (restarted by policy)."""
-    score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=4)
-    events = node.subscribe(keys.MATCH_EVENTS, match_pb2.MatchEvent, queue_size=1024)
-    if video is not None:
-        node.subscribe(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage, video.on_frame)
-    phases: dict[str, str] = {}
-
-    def on_status(m: common_pb2.ServiceStatus) -> None:
-        phases[m.service] = m.phase
-
-    for t in teams:
-        node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, on_status, service=f"strategy-{t}")
-    seen = _Watched(None, [], [], None, {})
-    limit = args.wall_timeout or (300.0 + args.duration * 30.0)
-    last_print = -10.0
-    while time.monotonic() - t_wall < limit:
-        if seen.ended_at is None:
-            ended = [n for n in ("sim-match", "referee") if stack.finished(n)]
-            if ended:
-                seen.ended_at = time.monotonic()
-                _progress(f"{' and '.join(ended)} exited for good: the match ends; logs in {logs}")
-        elif time.monotonic() - seen.ended_at > 5.0:  # a final score already on its way still counts
-            break
-        try:
-            s = score.recv(timeout_s=1.0)
-        except Exception:
-            continue
-        if not seen.live and s.match_time_s > 0:
-            seen.live = node.live_services()
-        if (args.fast_finish and seen.finished_at is None
-                and all(phases.get(f"strategy-{t}") == "DONE" for t in teams)):
+    def on_score(self, s: match_pb2.MatchScore, seen: Watched) -> None:
+        if (self.enabled and seen.finished_at is None
+                and all(self.phases.get(f"strategy-{t}") == "DONE" for t in self.teams)):
             seen.finished_at = s.match_time_s
-            _progress(f"t={s.match_time_s:5.1f}s  every strategy is DONE: perception stopped, "
+            progress(f"t={s.match_time_s:5.1f}s  every strategy is DONE: perception stopped, "
                       f"the sim plays the rest of the match without cameras")
-            for t in teams:
-                seen.early_codes[f"perception-{t}"] = stack.stop_one(f"perception-{t}") or 0
-        if s.final:
-            seen.final = s
-            break
-        if s.match_time_s - last_print >= 10.0:
-            last_print = s.match_time_s
-            parts = " ".join(f"{ts.team}={ts.score:.0f} ({ts.static_stacked}s+{ts.dynamic_stacked}d)"
-                             for ts in s.teams)
-            _progress(f"t={s.match_time_s:5.1f}s  {parts}  wall={time.monotonic() - t_wall:.0f}s")
-    seen.events = events.drain()
-    # The referee puts its final event and its final score on two keys: the event may arrive just
-    # after the score that ended the watch.
-    deadline = time.monotonic() + 2.0
-    while seen.final is not None and not any(e.kind == "final" for e in seen.events) \
-            and time.monotonic() < deadline:
-        try:
-            seen.events.append(events.recv(timeout_s=max(0.01, deadline - time.monotonic())))
-        except BusTimeout:
-            break
-    return seen
+            for t in self.teams:
+                seen.early_codes[f"perception-{t}"] = self.stack.stop_one(f"perception-{t}") or 0
 
 
-def _result(args: argparse.Namespace, policy: dict[str, str], seen: _Watched, final: match_pb2.MatchScore,
+def result(args: argparse.Namespace, policy: dict[str, str], seen: Watched, final: match_pb2.MatchScore,
             codes: dict[str, int], restarts: dict[str, int], wall: float, logs: Path) -> dict[str, Any]:
     """The JSON result of the module doc, for ``args.team`` with every team's details."""
     evs = seen.events
@@ -258,13 +175,13 @@ def run(args: argparse.Namespace) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     cell = f"match{args.seed}"
     logs = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-match-"))
-    plan = _environment(args, teams, policy, cell)
+    plan = environment(args, teams, policy, cell)
     graph = load_graph()  # a later --output on the command line wins over compose's default path
     t_wall = time.monotonic()
-    video = _Video(args.video, args.video_fps) if args.video else None
+    video = Video(args.video, args.video_fps) if args.video else None
     def on_event(text: str) -> None:
         if " exited " in text or " restarted " in text:
-            _progress(text)
+            progress(text)
 
     # players restart by their compose policy, the referee on a failure; the sim never (a new sim
     # would be a new match)
@@ -277,7 +194,9 @@ def run(args: argparse.Namespace) -> int:
         stack.start(plan.names, plan.env, plan.extra)
         with Node("match", BusConfig(cell=cell, connect=(endpoint,))) as node:
             latch = Latch(node)  # a strategy's successor reads its predecessor's state from here
-            seen = _watch(stack, node, args, teams, logs, t_wall, video)
+            seen, _ = watch_match(stack, node, limit_s=args.wall_timeout or (300.0 + args.duration * 30.0),
+                                  t_wall=t_wall, logs=logs, video=video,
+                                  hooks=_FastFinish(node, stack, teams, args.fast_finish))
             latch.close()
         codes = {**stack.stop(), **seen.early_codes}
         restarts = stack.restarts()
@@ -288,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"error": "no final score", "logs": str(logs), "seed": args.seed, "team": args.team,
                           "strategy": args.strategy, "wall_time_s": round(wall, 1), "restarts": restarts}))
         return 1
-    print(json.dumps(_result(args, policy, seen, seen.final, codes, restarts, wall, logs)))
+    print(json.dumps(result(args, policy, seen, seen.final, codes, restarts, wall, logs)))
     if not args.logs and all(c == 0 for c in codes.values()):
         shutil.rmtree(logs, ignore_errors=True)
     return 0

@@ -1,0 +1,145 @@
+"""Watching a running match from the command line: the one loop ``pickbus match`` and ``pickbus
+course run`` share.
+
+:func:`watch_match` follows ``match/score`` until the final score, until the sim or the referee has
+exited for good (a final score already on its way still counts for 5 s), or until the wall limit;
+it prints progress every 10 match s and collects the match events. What a caller adds goes through
+:class:`WatchHooks`: a reason to stop before each wait, a look at each score, a progress suffix.
+:class:`Video` writes the overview camera to an MP4.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pickbus.bus import keys
+from pickbus.bus.node import Node
+from pickbus.errors import BusTimeout
+from pickbus.launch import Stack
+from pickbus.v1 import camera_pb2, match_pb2
+
+__all__ = ["Video", "Watched", "WatchHooks", "watch_match", "progress"]
+
+#: Services whose exit for good ends the match (the sim is never restarted; the referee scores).
+MATCH_ENDERS = ("sim-match", "referee")
+
+
+def progress(msg: str) -> None:
+    """One progress line on stderr (stdout keeps the JSON result)."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+class Video:
+    """MP4 of the overview camera, opened at the first frame (its size); ``fps`` frames per sim second."""
+
+    def __init__(self, path: str, fps: float) -> None:
+        self.path = path
+        self.fps = fps
+        self._lock = threading.Lock()
+        self._writer: Any = None
+
+    def on_frame(self, m: camera_pb2.CameraImage) -> None:
+        img = np.frombuffer(m.data, np.uint8).reshape(m.height, m.width, 3)
+        with self._lock:
+            if self._writer is None:
+                Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+                self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"mp4v"), self.fps,
+                                               (m.width, m.height))
+            self._writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+    def close(self) -> None:
+        with self._lock:
+            if self._writer is not None:
+                self._writer.release()
+
+
+@dataclass
+class Watched:
+    """What watching the match saw: the final score (None if it never came), the match events, the
+    live services once the match ran, when every strategy was DONE (match s), the exit codes of
+    services stopped early and when (wall monotonic s) the sim or the referee exited for good."""
+
+    final: match_pb2.MatchScore | None = None
+    events: list[match_pb2.MatchEvent] = field(default_factory=list)
+    live: list[str] = field(default_factory=list)
+    finished_at: float | None = None
+    early_codes: dict[str, int] = field(default_factory=dict)
+    ended_at: float | None = None
+
+
+class WatchHooks:
+    """What a caller adds to :func:`watch_match`; the defaults add nothing."""
+
+    def tick(self) -> str | None:
+        """Called before each wait for a score: a reason to stop watching now, or None."""
+        return None
+
+    def on_score(self, s: match_pb2.MatchScore, seen: Watched) -> None:
+        """Called with every score that is not the final one."""
+
+    def suffix(self) -> str:
+        """Text appended to each progress line."""
+        return ""
+
+
+def watch_match(stack: Stack, node: Node, *, limit_s: float, t_wall: float, logs: Path,
+                video: Video | None = None, hooks: WatchHooks | None = None) -> tuple[Watched, str]:
+    """Follow the match (see the module doc) from wall monotonic ``t_wall`` for at most ``limit_s``
+    wall s. Returns what was seen and why watching ended early ("" when the final score came)."""
+    h = hooks or WatchHooks()
+    score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=4)
+    events = node.subscribe(keys.MATCH_EVENTS, match_pb2.MatchEvent, queue_size=1024)
+    if video is not None:
+        node.subscribe(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage, video.on_frame)
+    seen = Watched()
+    last_print = -10.0
+    why = ""
+    while time.monotonic() - t_wall < limit_s:
+        stop = h.tick()
+        if stop:
+            why = stop
+            break
+        if seen.ended_at is None:
+            ended = [n for n in MATCH_ENDERS if stack.finished(n)]
+            if ended:
+                seen.ended_at = time.monotonic()
+                why = f"{' and '.join(ended)} exited for good"
+                progress(f"{why}: the match ends; logs in {logs}")
+        elif time.monotonic() - seen.ended_at > 5.0:  # a final score already on its way still counts
+            break
+        try:
+            s = score.recv(timeout_s=1.0)
+        except BusTimeout:
+            continue
+        if not seen.live and s.match_time_s > 0:
+            seen.live = node.live_services()
+        if s.final:
+            seen.final = s
+            why = ""
+            break
+        h.on_score(s, seen)
+        if s.match_time_s - last_print >= 10.0:
+            last_print = s.match_time_s
+            parts = " ".join(f"{ts.team}={ts.score:.0f} ({ts.static_stacked}s+{ts.dynamic_stacked}d)" for ts in s.teams)
+            progress(f"t={s.match_time_s:5.1f}s  {parts}  wall={time.monotonic() - t_wall:.0f}s{h.suffix()}")
+    else:
+        why = why or f"no final score within {limit_s:.0f} wall s"
+    seen.events = events.drain()
+    # The referee puts its final event and its final score on two keys: the event may arrive just
+    # after the score that ended the watch.
+    deadline = time.monotonic() + 2.0
+    while seen.final is not None and not any(e.kind == "final" for e in seen.events) \
+            and time.monotonic() < deadline:
+        try:
+            seen.events.append(events.recv(timeout_s=max(0.01, deadline - time.monotonic())))
+        except BusTimeout:
+            break
+    return seen, why
