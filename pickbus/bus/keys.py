@@ -91,24 +91,13 @@ class KeySpec(NamedTuple):
 
 
 def _row(name: str, template: str, msg_type: str, kind: str, rate: tuple[float | None, str, str],
-         producer: str, units: str, description: str, reply_type: str = "", qos: str | None = None) -> KeySpec:
+         producer: str, units: str, description: str, reply_type: str = "", qos: str = "data") -> KeySpec:
     hz, basis, when = rate
     if (hz is None) != (basis == "") or (basis and basis not in BASES):
         raise ValueError(f"key {name!r}: a rate needs a basis in {BASES}, no rate needs none")
-    if qos is None:
-        qos = _QOS_BY_NAME.get(name, "data")
     if qos not in QOS:
         raise ValueError(f"key {name!r}: qos {qos!r} is not one of {', '.join(QOS)}")
     return KeySpec(name, template, msg_type, kind, hz, basis, when, producer, units, description, reply_type, qos)
-
-
-#: Keys outside the default ``data`` class (a row may also say ``qos=`` itself).
-_QOS_BY_NAME = {
-    **{n: "control" for n in ("joint_target", "joint_trajectory", "joint_stream", "stop", "recover",
-                              "gripper_command", "command_result", "motion_state", "lease_state")},
-    **{n: "sensor" for n in ("clock", "joint_state", "gripper_state")},
-    **{n: "bulk" for n in ("camera_image", "overview_image", "debug_image")},
-}
 
 
 _ROBOT = "pickbus/{cell}/robot/{arm}"
@@ -116,40 +105,43 @@ _PERCEPTION = "pickbus/{cell}/perception/{arm}"
 _ROBOT_SIDE = "sim | gateway"
 
 CLOCK = _row("clock", "pickbus/{cell}/clock", "pickbus.v1.Clock", "pub", (250.0, "sim", "every 2nd step"), "sim",
-             "ns", "Sim time; every service's bus clock follows it when present")
+             "ns", "Sim time; every service's bus clock follows it when present", qos="sensor")
 JOINT_STATE = _row("joint_state", f"{_ROBOT}/joint_state", "pickbus.v1.JointState", "pub",
                    (500.0, "bus", "every physics step in the sim"), _ROBOT_SIDE, "rad, rad/s, N m",
-                   "Measured joint positions, velocities, external torques, tracked reference")
+                   "Measured joint positions, velocities, external torques, tracked reference", qos="sensor")
 GRIPPER_STATE = _row("gripper_state", f"{_ROBOT}/gripper_state", "pickbus.v1.GripperState", "pub", (50.0, "bus", ""),
-                     _ROBOT_SIDE, "m, m/s, N", "Finger width, grasp state")
+                     _ROBOT_SIDE, "m, m/s, N", "Finger width, grasp state", qos="sensor")
 CAMERA_IMAGE = _row("camera_image", f"{_ROBOT}/camera/image", "pickbus.v1.CameraImage", "pub",
                     (30.0, "bus", "the world's camera.rate_hz"), "sim | camera", "px",
-                    "Eye-in-hand image 800x448 with intrinsics (and distortion; a real camera: pickbus camera)")
+                    "Eye-in-hand image 800x448 with intrinsics (and distortion; a real camera: pickbus camera)",
+                    qos="bulk")
 MOTION_STATE = _row("motion_state", f"{_ROBOT}/motion_state", "pickbus.v1.MotionState", "pub", (50.0, "bus", ""),
-                    _ROBOT_SIDE, "rad, s", "Progress and arrival of the executing motion")
+                    _ROBOT_SIDE, "rad, s", "Progress and arrival of the executing motion", qos="control")
 COMMAND_RESULT = _row("command_result", f"{_ROBOT}/command_result", "pickbus.v1.CommandResult", "pub",
-                      (None, "", "per command"), _ROBOT_SIDE, "-", "Accepted or refused (code + text)")
+                      (None, "", "per command"), _ROBOT_SIDE, "-", "Accepted or refused (code + text)", qos="control")
 ROBOT_STATUS = _row("robot_status", f"{_ROBOT}/status", "pickbus.v1.ServiceStatus", "pub", (1.0, "bus", ""),
                     _ROBOT_SIDE, "-", "Phase and counters: received, refused, decode errors, drops")
 JOINT_TARGET = _row("joint_target", f"{_ROBOT}/joint_target", "pickbus.v1.JointTarget", "sub", (None, "", "any"),
-                    "clients", "rad", "Go to a configuration (time-optimal, jerk-limited)")
+                    "clients", "rad", "Go to a configuration (time-optimal, jerk-limited)", qos="control")
 JOINT_TRAJECTORY = _row("joint_trajectory", f"{_ROBOT}/joint_trajectory", "pickbus.v1.JointTrajectory", "sub",
                         (None, "", "any"), "clients", "rad, s",
-                        "Follow a time-parameterised trajectory (preempts the running one)")
+                        "Follow a time-parameterised trajectory (preempts the running one)", qos="control")
 JOINT_STREAM = _row("joint_stream", f"{_ROBOT}/joint_stream", "pickbus.v1.JointStreamTarget", "sub",
                     (None, "", "continuously"), "clients", "rad, rad/s",
-                    "Streamed position or velocity targets: latest wins, the arm brakes 100 ms after the last")
+                    "Streamed position or velocity targets: latest wins, the arm brakes 100 ms after the last",
+                    qos="control")
 STOP = _row("stop", f"{_ROBOT}/stop", "pickbus.v1.StopCommand", "sub", (None, "", "any"), "clients", "-",
-            "Decelerate smoothly and hold")
+            "Decelerate smoothly and hold", qos="control")
 GRIPPER_COMMAND = _row("gripper_command", f"{_ROBOT}/gripper_command", "pickbus.v1.GripperCommand", "sub",
                        (None, "", "any"), "clients", "m, m/s, N",
-                       "The robot's raw Franka Hand command (move, grasp, stop, home); answered on command_result")
+                       "The robot's raw Franka Hand command (move, grasp, stop, home); answered on command_result",
+                       qos="control")
 RECOVER = _row("recover", f"{_ROBOT}/recover", "pickbus.v1.RecoverCommand", "sub", (None, "", "any"), "clients", "-",
-               "Clear a robot error (libfranka automatic error recovery); answered on command_result")
+               "Clear a robot error (libfranka automatic error recovery); answered on command_result", qos="control")
 LEASE = _row("lease", f"{_ROBOT}/lease", "pickbus.v1.LeaseRequest", "query", (None, "", "on request"), _ROBOT_SIDE,
              "-", "Acquire, release, take over or query the arm's exclusive lease", "pickbus.v1.LeaseReply")
 LEASE_STATE = _row("lease_state", f"{_ROBOT}/lease_state", "pickbus.v1.LeaseState", "pub", (1.0, "bus", "and on change"),
-                   _ROBOT_SIDE, "-", "Who holds the arm's lease, since when, takeovers")
+                   _ROBOT_SIDE, "-", "Who holds the arm's lease, since when, takeovers", qos="control")
 MATCH_START = _row("match_start", "pickbus/{cell}/match/start", "pickbus.v1.MatchStart", "pub",
                    (1.0, "bus", "from the start, latched"), "referee | operator", "ns, s",
                    "When the match started on the bus clock and how long it lasts (a real cell has no sim t = 0)")
@@ -160,7 +152,7 @@ SIM_TRUTH = _row("sim_truth", "pickbus/{cell}/sim/truth", "pickbus.v1.SimTruth",
                  "m, quaternion", "Ground truth of every block: referee and tests only")
 OVERVIEW_IMAGE = _row("overview_image", "pickbus/{cell}/sim/overview/image", "pickbus.v1.CameraImage", "pub",
                       (None, "", "at `pickbus sim --overview-rate` (off by default)"), "sim", "px",
-                      "Fixed overview camera (sim only)")
+                      "Fixed overview camera (sim only)", qos="bulk")
 FK = _row("fk", "pickbus/{cell}/kinematics/fk", "pickbus.v1.FKRequest", "query", (None, "", "on request"),
           "kinematics", "m, rad", "Forward kinematics of all links and TCP", "pickbus.v1.FKResponse")
 JACOBIAN = _row("jacobian", "pickbus/{cell}/kinematics/jacobian", "pickbus.v1.JacobianRequest", "query",
@@ -184,7 +176,7 @@ PREDICT = _row("predict", f"{_PERCEPTION}/predict", "pickbus.v1.PredictRequest",
                "perception", "m, quaternion", "Pose of a turntable block at a future bus time",
                "pickbus.v1.PredictResponse")
 DEBUG_IMAGE = _row("debug_image", f"{_PERCEPTION}/debug_image", "foxglove.CompressedImage", "pub", (5.0, "bus", ""),
-                   "perception", "px", "Annotated camera image: tags, block axes, names")
+                   "perception", "px", "Annotated camera image: tags, block axes, names", qos="bulk")
 SCORE = _row("score", "pickbus/{cell}/referee/score", "pickbus.v1.MatchScore", "pub", (1.0, "bus", "and a final"),
              "referee", "points, mm", "Live score and final summary")
 MATCH_EVENTS = _row("match_events", "pickbus/{cell}/referee/events", "pickbus.v1.MatchEvent", "pub",
