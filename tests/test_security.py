@@ -5,6 +5,7 @@ the key table, on a real router with real sessions and a real sim.
 - an authenticated identity without the rule puts on the command keys: the bridge never sees the
   sample (its ``received`` counter does not move) and the arm does not move;
 - the strategy's identity cannot read ``sim/truth`` (the referee's can);
+- ``pickbus match-start`` (the operator) and the referee start a match, the strategy cannot;
 - the ACL is generated from the key table: only the truth readers have a rule on ``sim/truth``;
 - a short match under ``secure`` scores as without it on the same seed.
 (A second authorised client without the lease is refused NOT_LEASE_HOLDER: tests/test_lease.py,
@@ -33,7 +34,8 @@ from pickbus.security import make_secrets
 from pickbus.security.acl import ACCESS, TRUTH_READERS, acl
 from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.security import TestBus
-from pickbus.v1 import common_pb2, robot_pb2 as R, sim_pb2
+from pickbus.cli.match_start import start_message
+from pickbus.v1 import common_pb2, match_pb2, robot_pb2 as R, sim_pb2
 
 ARM = "blue"
 
@@ -133,6 +135,31 @@ def test_the_strategy_cannot_read_truth_but_the_referee_can(secure: tuple[TestBu
         got = r_truth.received
     assert got >= 5
     assert s_truth.received == 0 and not raw, "the strategy's identity read sim/truth"
+
+
+def test_the_operator_and_the_referee_start_a_match_but_the_strategy_cannot(secure: tuple[TestBus, Proc]) -> None:
+    """``pickbus match-start`` runs as the operator (its ACL: publish and read ``match/start``), the
+    referee's MatchStart arrives too; the strategy's identity cannot forge one (it would change the
+    time every service thinks is left)."""
+    tb, _ = secure
+    with Node("perception-blue", tb.config("perception-blue")) as watch, \
+            Node("strategy-blue", tb.config("strategy-blue")) as strat:
+        seen = watch.subscribe(keys.MATCH_START, match_pb2.MatchStart, queue_size=64)
+        time.sleep(0.5)
+        forged = strat.publisher(keys.MATCH_START, match_pb2.MatchStart)
+        for _ in range(3):
+            forged.put(start_message(1, 9999.0, "strategy-blue"))
+        p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "match-start", "--duration", "2", "--by",
+                            "operator"], env=tb.env(), capture_output=True, text=True, timeout=180)
+        assert p.returncode == 0, p.stderr[-3000:]
+        with Node("referee", tb.config("referee")) as ref:
+            time.sleep(0.5)
+            ref.publisher(keys.MATCH_START, match_pb2.MatchStart).put(start_message(2, 240.0, "referee"))
+            time.sleep(1.0)
+        got = seen.drain()
+    by = {m.started_by for m in got}
+    assert by == {"operator", "referee"}, by
+    assert all(m.duration_s in (2.0, 240.0) for m in got)
 
 
 def test_the_acl_comes_from_the_key_table() -> None:

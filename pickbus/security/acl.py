@@ -97,7 +97,9 @@ ACCESS: dict[str, Access] = {
                     any_status=True),
     "demo": Access(pub=_COMMANDS, query=_QUERIES, read_all=True, any_status=True),
     "health": Access(sub=(K.ROBOT_STATUS,), any_status=True),
-    "operator": Access(pub=_COMMANDS, sub=(*_WATCH, K.CLOCK), query=_QUERIES, any_status=True),
+    # the shell tools; pickbus match-start publishes the match start of a wall-clock cell (and reads
+    # it first: a second start is refused)
+    "operator": Access(pub=(*_COMMANDS, K.MATCH_START), sub=(*_WATCH, K.CLOCK), query=_QUERIES, any_status=True),
     "tests": Access(pub=tuple(k for k in keys.KEYS if k.kind in ("pub", "sub")), query=_QUERIES,
                     serve=tuple(k for k in keys.KEYS if k.kind != "token"), read_all=True, any_status=True),
 }

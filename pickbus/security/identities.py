@@ -1,9 +1,10 @@
 """Service identities: who a bus session is, for authentication and the ACL.
 
 A session's identity is ``PICKBUS_IDENTITY`` when set, else its node name mapped by
-:data:`ALIASES` (the shell tools are the ``operator``; a probe's process id suffix is dropped:
-``health-4242`` is ``health``). The identity is the Zenoh user name, the certificate's common name
-and the ACL subject, and names the folder of its secrets (``pickbus certs``).
+:data:`ALIASES` (the shell tools, ``pickbus match-start`` included, are the ``operator``; a
+probe's process id suffix is dropped: ``health-4242`` is ``health``). The identity is the Zenoh
+user name, the certificate's common name and the ACL subject, and names the folder of its secrets
+(``pickbus certs``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ __all__ = ["identity_for", "ALIASES", "SERVICES"]
 #: Node names of the shell tools and helpers, by the identity they run as.
 ALIASES: dict[str, str] = {
     "cli-send": "operator", "cli-services": "operator", "echo": "operator", "status": "operator",
-    "health": "health",
+    "match-start": "operator", "health": "health",
 }
 
 #: Every identity ``pickbus certs`` makes by default (the compose graph, the shell tools, the tests).
