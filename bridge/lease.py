@@ -6,7 +6,9 @@ LeaseReply) and publishes ``.../lease_state`` (LeaseState) on every change and a
 - ACQUIRE: granted when the arm is free (or already held by the asker, who gets its lease id back),
   and only to a holder whose liveliness token ``pickbus/<cell>/alive/<holder>`` is present (under
   the ``secure`` profile the ACL lets an identity declare only its own token, so the holder's name
-  is authenticated). The reply carries a random ``lease_id`` that only the holder receives.
+  is authenticated). The reply carries a random ``lease_id`` that only the holder receives; it
+  starts with this bridge run's random epoch (``<epoch>.<random>``), so a lease from before a bridge
+  restart is told apart from a released one.
 - renewal: the holder's liveliness token. When it vanishes (a crash, a lost connection) the lease is
   released and the arm brakes and holds.
 - RELEASE: only by the holder. TAKEOVER: deliberate; the arm brakes (the old holder's motion is not
@@ -15,7 +17,11 @@ LeaseReply) and publishes ``.../lease_state`` (LeaseState) on every change and a
 - :meth:`ArmLease.check`: a command from anyone but the holder (its ``lease`` field is not the
   lease id) is refused ``NOT_LEASE_HOLDER`` with text naming the holder. A ``stop`` is accepted from
   anyone, lease or not: safety first, anyone who may reach the arm may brake it. A free arm takes
-  commands without a lease (as before the lease existed), unless ``required``.
+  commands without a lease (as before the lease existed), unless ``required``. A command carrying a
+  lease this bridge run never granted (the bridge restarted since: its holder still has the old id)
+  is refused ``NOT_LEASE_HOLDER`` saying so (counted ``lease_stale``): never accepted, never silently
+  dropped; the client sees the free lease on ``lease_state`` and acquires it again
+  (:class:`pickbus.client.lease.Lease`).
 - reserved (``--lease 'strategy-{arm}'`` / ``PICKBUS_LEASE``): only that service may acquire or take
   over the lease (``pickbus match`` and compose's match profile set it to the strategy), and the arm
   brakes when its token vanishes, whether it took the lease or not.
@@ -24,6 +30,7 @@ LeaseReply) and publishes ``.../lease_state`` (LeaseState) on every change and a
 from __future__ import annotations
 
 import logging
+import re
 import secrets
 import threading
 from typing import Callable
@@ -40,6 +47,8 @@ from pickbus.v1 import robot_pb2 as R
 __all__ = ["ArmLease"]
 
 _log = logging.getLogger("pickbus.bridge")
+#: The form of a lease id: this bridge run's epoch, a dot, the random part.
+_LEASE_ID = re.compile(r"^[0-9a-f]{8}\.[0-9a-f]{24}$")
 L = R.LeaseRequest
 
 
@@ -63,6 +72,7 @@ class ArmLease:
         self._reason = "free"
         self._takeovers = 0
         self._alive: set[str] = set()
+        self.epoch = secrets.token_hex(4)   # this bridge run: the prefix of every lease id it grants
         self._pub = node.publisher(keys.LEASE_STATE, R.LeaseState, arm=arm)
         self._watch = node.watch_alive("*", self._on_alive)
         self._q = node.queryable(keys.LEASE, R.LeaseRequest, R.LeaseReply, self.handle, workers=1, arm=arm)
@@ -97,7 +107,7 @@ class ArmLease:
         """Change the holder (lock held)."""
         self._previous = self.holder
         self.holder = holder
-        self._id = secrets.token_hex(12) if holder else ""
+        self._id = f"{self.epoch}.{secrets.token_hex(12)}" if holder else ""
         self._since_ns = self.node.clock.now_ns() if holder else 0
         self._reason = reason
 
@@ -170,6 +180,12 @@ class ArmLease:
         lease = str(getattr(cmd, "lease", ""))
         with self._lock:
             holder, lid = self.holder, self._id
+        if lease and lease != lid and _LEASE_ID.match(lease) and not lease.startswith(self.epoch + "."):
+            self._counters.inc("lease_stale")
+            what = f"held by {holder}" if holder else "free"
+            return limits.Verdict(R.NOT_LEASE_HOLDER, f"arm {self.arm}: the lease this command carries is not from "
+                                                      f"this bridge run (it restarted since; the lease is {what} "
+                                                      "now): acquire it again")
         if not holder:
             if lease:    # a lease that is no longer valid (released, its holder gone)
                 return limits.Verdict(R.NOT_LEASE_HOLDER, f"arm {self.arm}'s lease is free: the lease this command "

@@ -23,7 +23,7 @@ from pickbus.bus.node import Node, Subscriber
 from pickbus.client import Arm, LeaseError, lease_for
 from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.security import TestBus
-from pickbus.v1 import robot_pb2 as R
+from pickbus.v1 import common_pb2, robot_pb2 as R
 
 ARM = "blue"
 
@@ -160,5 +160,40 @@ def test_a_reserved_lease_is_only_for_its_service(tmp_path: Path) -> None:
                     lease_for(other, ARM).acquire(takeover=True)
                 assert e.value.code == "NOT_LEASE_HOLDER" and "reserved for ctl-blue" in e.value.message
                 assert lease_for(ctl, ARM).acquire()
+        finally:
+            assert sim.stop() == 0
+
+
+def test_a_lease_from_before_a_bridge_restart_is_refused_and_acquired_again(tmp_path: Path) -> None:
+    """The bridge restarts while a client holds the lease: a command carrying the old id is refused
+    NOT_LEASE_HOLDER saying the bridge restarted (not accepted, not unanswered), the client drops the
+    id on its own (the new bridge's free lease_state, confirmed by a query) and its next motion
+    acquires a new lease and runs."""
+    argv = [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--speed", "1", "--teams", ARM]
+    with TestBus(tmp_path, cell="leaserestart", secure=False) as tb:
+        sim = start_proc("sim-restart-1", argv, env=tb.env())
+        try:
+            with Node("ctl-restart", tb.config()) as node:
+                arm = Arm(node, ARM)
+                q0 = arm.state(timeout_s=90.0).q
+                old = arm.lease.acquire()
+                arm.move_to_joints(q0 + np.array([0.05, 0, 0, 0, 0, 0, 0]), timeout_s=30.0)
+                assert sim.stop() == 0
+                sim = start_proc("sim-restart-2", argv, env=tb.env())
+                res = node.subscribe(keys.COMMAND_RESULT, R.CommandResult, queue_size=64, arm=ARM)
+                status = node.subscribe(keys.ROBOT_STATUS, common_pb2.ServiceStatus, queue_size=1, arm=ARM)
+                status.recv(timeout_s=90.0)   # the new bridge runs
+                pub = node.publisher(keys.JOINT_TARGET, R.JointTarget, arm=ARM)
+                time.sleep(0.5)
+                pub.put(R.JointTarget(command_id=9101, position=list(q0), lease=old))
+                r = _result(res, 9101)
+                assert not r.accepted and r.code == R.NOT_LEASE_HOLDER, r
+                assert "restarted" in r.message and "acquire it again" in r.message, r.message
+                deadline = time.monotonic() + 30.0
+                while arm.lease.id == old and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                assert arm.lease.id == "" and "no longer has this lease" in arm.lease.lost_reason
+                arm.move_to_joints(q0, timeout_s=30.0)   # acquires a new lease on the way
+                assert arm.lease.id and arm.lease.id != old
         finally:
             assert sim.stop() == 0

@@ -7,6 +7,13 @@ first use and returns the lease id every command carries; :meth:`Lease.acquire` 
 ``takeover=True`` takes it from another holder deliberately. A takeover by someone else is seen on
 ``lease_state``: the id is dropped and the next command asks again (and is refused while the other
 holds it: :class:`LeaseError` with code ``NOT_LEASE_HOLDER`` and the holder named in the text).
+
+A bridge that restarted has forgotten every lease: its ``lease_state`` says the arm is free while
+this node still has the old id, and a command carrying it is refused ``NOT_LEASE_HOLDER`` ("not
+from this bridge run"). A free ``lease_state`` while holding an id is checked with a QUERY (a free
+state put just before our grant may arrive after it); when the bridge confirms that this node does
+not hold the lease, the id is dropped (``lost_reason`` says why) and the next command acquires it
+again.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import weakref
 
 from pickbus.bus import keys
 from pickbus.bus.node import Node
-from pickbus.errors import CodedError
+from pickbus.errors import CodedError, PickbusError
 from pickbus.log import kv
 from pickbus.v1 import robot_pb2 as R
 
@@ -40,8 +47,10 @@ class Lease:
         self.node = node
         self.arm = arm
         self.timeout_s = timeout_s
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()      # one request at a time (acquire, release)
+        self._id_lock = threading.Lock()   # the id and lost_reason; never held while asking the bridge
         self._id = ""
+        self._checking = False      # a check of a free lease_state is under way
         self.holder = ""            # the holder named by the bridge's last word
         self.lost_reason = ""       # why this node lost it (takeover by X, ...), "" if never
         self._state = node.subscribe(keys.LEASE_STATE, R.LeaseState, self._on_state, queue_size=1, arm=arm)
@@ -53,17 +62,45 @@ class Lease:
 
     def _on_state(self, s: R.LeaseState) -> None:
         self.holder = s.holder
-        with self._lock:
-            # only a new holder takes it from a live holder (a takeover); a "free" state is one put
-            # before our grant that arrived after the reply (our own release clears the id itself)
+        check = ""
+        with self._id_lock:
+            # a new holder takes it from us (a takeover); a "free" state may be one put before our
+            # grant that arrived after the reply, or a restarted bridge's: ask the bridge (our own
+            # release clears the id itself)
             if self._id and s.holder and s.holder != self.node.service:
                 self._id = ""
-                self.lost_reason = s.reason or f"now held by {s.holder or 'nobody'}"
+                self.lost_reason = s.reason or f"now held by {s.holder}"
                 _log.warning("arm lease lost", extra=kv(arm=self.arm, holder=s.holder, reason=s.reason))
+            elif self._id and not s.holder and not self._checking:
+                self._checking = True
+                check = self._id
+        if check:   # not on the bus's callback thread: the check waits for a reply
+            threading.Thread(target=self._check_free, args=(check, s.reason), name=f"lease-check-{self.arm}",
+                             daemon=True).start()
 
-    def _ask(self, action: "R.LeaseRequest.Action.ValueType") -> R.LeaseReply:
+    def _check_free(self, lease_id: str, reason: str) -> None:
+        """The bridge said the arm is free while this node holds ``lease_id``: drop the id if the
+        bridge confirms (it restarted, or freed the lease); keep it if it names this node."""
+        try:
+            r = self._ask(L.QUERY, timeout_s=min(self.timeout_s, 2.0))
+        except PickbusError:
+            return   # no answer (a bridge still starting): the next free state asks again
+        finally:
+            with self._id_lock:
+                self._checking = False
+        if r.holder == self.node.service:
+            return
+        with self._id_lock:
+            if self._id != lease_id:
+                return   # acquired again meanwhile
+            self._id = ""
+            self.lost_reason = (f"the bridge no longer has this lease (lease_state: {reason or 'free'}; "
+                                f"{r.message}): it restarted or freed it; the next command acquires it again")
+        _log.warning("arm lease lost", extra=kv(arm=self.arm, holder=r.holder, reason=self.lost_reason))
+
+    def _ask(self, action: "R.LeaseRequest.Action.ValueType", timeout_s: float | None = None) -> R.LeaseReply:
         r = self.node.query(keys.LEASE, R.LeaseRequest(action=action, holder=self.node.service), R.LeaseReply,
-                            arm=self.arm, timeout_s=self.timeout_s)
+                            arm=self.arm, timeout_s=self.timeout_s if timeout_s is None else timeout_s)
         self.holder = r.holder
         return r
 
@@ -80,8 +117,9 @@ class Lease:
                 time.sleep(0.05)
             if not r.granted:
                 raise LeaseError(R.RefusalCode.Name(r.code), r.message)
-            self._id = r.lease_id
-            self.lost_reason = ""
+            with self._id_lock:
+                self._id = r.lease_id
+                self.lost_reason = ""
         _log.info("arm lease held", extra=kv(arm=self.arm, holder=self.node.service, takeover=takeover))
         return r.lease_id
 
@@ -92,9 +130,10 @@ class Lease:
     def release(self) -> None:
         """Give the lease back (nothing if this node does not hold it)."""
         with self._lock:
-            if not self._id:
-                return
-            self._id = ""
+            with self._id_lock:
+                if not self._id:
+                    return
+                self._id = ""
             r = self._ask(L.RELEASE)
         if not r.granted:
             _log.warning("lease release refused", extra=kv(arm=self.arm, reason=r.message))
