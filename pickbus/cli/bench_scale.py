@@ -43,6 +43,7 @@ from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.bus.wire import read_header
 from pickbus.testing.procs import Proc, start_proc
+from pickbus.testing.synthetic_cell import SyntheticCell
 from pickbus.testing.traffic import H, W, make_frames
 from pickbus.v1 import camera_pb2, robot_pb2
 from pickbus.world.config import load_world
@@ -53,6 +54,13 @@ CLI = [sys.executable, "-m", "pickbus.cli.main"]
 ARMS = ("red", "blue")
 CELL_COUNTS = (1, 2, 4)
 _RESULT = "RESULT "
+#: ``--cell`` kinds: what one cell of the bench is
+CELL_KINDS = {
+    "synthetic": "one light process per cell: both arms behind the real bridge arm channel (limits checks, "
+                 "command_result) on kinematic robots, joint state 500 Hz, two 800x448 RGB8 cameras 30 Hz",
+    "sim": "a real MuJoCo 'pickbus sim --no-camera --teams red,blue --speed 1' plus a camera process "
+           "(physics of both arms at 500 Hz: heavy, on a small machine the sims' CPU dominates)",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,19 +70,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=25.0, help="joint targets per cell and second")
     parser.add_argument("--camera-hz", type=float, default=30.0, help="images per camera and second")
     parser.add_argument("--topologies", default="one_router,two_routers", help="comma-separated")
-    parser.add_argument("--role", choices=("camera", "consumer"), default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--cell", choices=tuple(CELL_KINDS), default="synthetic",
+                        help="what a cell is: " + "; ".join(f"{k}: {v}" for k, v in CELL_KINDS.items()))
+    parser.add_argument("--role", choices=("cell", "camera", "consumer"), default=None, help=argparse.SUPPRESS)
     parser.add_argument("--router", default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--cell", default="scale0", help=argparse.SUPPRESS)
+    parser.add_argument("--cell-name", default="scale0", help=argparse.SUPPRESS)
 
 
 # ------------------------------------------------------------------------------------- helper roles
+def _cell(args: argparse.Namespace) -> int:
+    """One synthetic cell (:class:`pickbus.testing.synthetic_cell.SyntheticCell`) until SIGTERM."""
+    cell: list[SyntheticCell] = []
+    signal.signal(signal.SIGTERM, lambda *_: cell[0].stop.set() if cell else sys.exit(0))
+    with Node(f"bridge-{args.cell_name}", BusConfig(cell=args.cell_name, connect=(args.router,)), clock=False) as node:
+        cell.append(SyntheticCell(node, ARMS, args.camera_hz))
+        cell[0].run()
+        print(f"steps {cell[0].steps} skipped {cell[0].steps_skipped} images {cell[0].images}", flush=True)
+    return 0
+
+
 def _camera(args: argparse.Namespace) -> int:
     """Publish both arms' camera images of one cell at ``--camera-hz`` (sequence in the header; frames
     that are late by more than a period are skipped, never sent in a burst)."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     frames = make_frames(4)
-    with Node(f"camera-{args.cell}", BusConfig(cell=args.cell, connect=(args.router,)), clock=False) as node:
+    with Node(f"camera-{args.cell_name}", BusConfig(cell=args.cell_name, connect=(args.router,)),
+              clock=False) as node:
         pubs = {arm: node.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm=arm) for arm in ARMS}
         period = 1.0 / args.camera_hz
         t_next, k = time.monotonic(), 0
@@ -149,7 +171,7 @@ class _Controller:
         self._lock = threading.Lock()
         self.node.subscribe(keys.COMMAND_RESULT, robot_pb2.CommandResult, self._on_result, arm="*")
         self._id = 0
-        self._js = self.node.subscribe(keys.JOINT_STATE, robot_pb2.JointState, arm="red", queue_size=1)
+        self._js: Any = self.node.subscribe(keys.JOINT_STATE, robot_pb2.JointState, arm="red", queue_size=1)
 
     def _on_result(self, res: robot_pb2.CommandResult) -> None:
         t, wall_ns = time.perf_counter(), time.time_ns()
@@ -171,12 +193,17 @@ class _Controller:
             return sum(1 for t0 in self.sent.values() if t0 < t)
 
     def ready(self, timeout_s: float) -> bool:
-        """The cell's sim publishes joint states (it is up)."""
+        """The cell publishes joint states (it is up). Then the joint-state subscription is undeclared:
+        the controller's process decodes only command results (the consumer takes the sensor load)."""
+        if self._js is None:
+            return True
         try:
             self._js.wait_latest(timeout_s)
-            return True
         except Exception:
             return False
+        self._js.undeclare()
+        self._js = None
+        return True
 
     def send(self) -> None:
         for arm, pub in self.pubs.items():
@@ -199,7 +226,7 @@ class _Topology:
         self.robot = f"tcp/127.0.0.1:{free_port()}"
         self.compute = self.robot if name == "one_router" else f"tcp/127.0.0.1:{free_port()}"
         self.routers: list[Proc] = []
-        self.cells: list[tuple[Proc, Proc]] = []
+        self.cells: list[list[Proc]] = []  # per cell, its processes
         self.controllers: list[_Controller] = []
         self.consumer: Proc | None = None
         eps = [self.robot] if self.robot == self.compute else [self.robot, self.compute]
@@ -216,15 +243,18 @@ class _Topology:
         while "ready" not in self.consumer.log() and time.monotonic() < deadline:
             time.sleep(0.1)
 
-    def grow(self, n: int, camera_hz: float) -> None:
+    def grow(self, n: int, camera_hz: float, kind: str) -> None:
         while len(self.cells) < n:
             cell = f"scale{len(self.cells)}"
             env = dict(self.env, PICKBUS_ROUTER=self.robot, PICKBUS_CELL=cell)
-            sim = start_proc(f"sim-{cell}", [*CLI, "sim", "--no-camera", "--teams", ",".join(ARMS), "--speed", "1"],
-                             env)
-            cam = start_proc(f"camera-{cell}", [*CLI, "bench", "scale", "--role", "camera", "--router", self.robot,
-                                                "--cell", cell, "--camera-hz", str(camera_hz)], env)
-            self.cells.append((sim, cam))
+            role = [*CLI, "bench", "scale", "--router", self.robot, "--cell-name", cell, "--camera-hz", str(camera_hz)]
+            if kind == "sim":
+                self.cells.append([
+                    start_proc(f"sim-{cell}", [*CLI, "sim", "--no-camera", "--teams", ",".join(ARMS), "--speed", "1"],
+                               env),
+                    start_proc(f"camera-{cell}", [*role, "--role", "camera"], env)])
+            else:
+                self.cells.append([start_proc(f"cell-{cell}", [*role, "--role", "cell"], env)])
             self.controllers.append(_Controller(self.compute, cell))
         for c in self.controllers:
             if not c.ready(120.0):
@@ -232,6 +262,10 @@ class _Topology:
 
     def router_cpu_s(self) -> float:
         return sum(_cpu_s(r.popen.pid) for r in self.routers)
+
+    def cells_cpu_s(self, n: int) -> float:
+        """CPU seconds so far of the first ``n`` cells' processes."""
+        return sum(_cpu_s(p.popen.pid) for procs in self.cells[:n] for p in procs)
 
     def stop_consumer(self) -> dict[str, Any]:
         assert self.consumer is not None
@@ -242,9 +276,9 @@ class _Topology:
     def close(self) -> None:
         for c in self.controllers:
             c.close()
-        for sim, cam in self.cells:
-            cam.stop()
-            sim.stop()
+        for procs in self.cells:
+            for p in reversed(procs):
+                p.stop()
         if self.consumer is not None and self.consumer.alive():
             self.consumer.stop()
         for r in self.routers:
@@ -257,23 +291,23 @@ def _window(topo: _Topology, n: int, args: argparse.Namespace) -> dict[str, Any]
     t_end_warm = time.monotonic() + args.warmup_s
     for c in topo.controllers[:n]:
         c.reset()
-    t0 = cpu0 = 0.0
+    t0 = cpu0 = ccpu0 = 0.0
     t_next = time.monotonic()
     measuring = False
     t_stop = float("inf")
     while time.monotonic() < t_stop:
         if not measuring and time.monotonic() >= t_end_warm:
-            measuring, t0, cpu0 = True, time.time(), topo.router_cpu_s()
+            measuring, t0, cpu0, ccpu0 = True, time.time(), topo.router_cpu_s(), topo.cells_cpu_s(n)
             t_stop = time.monotonic() + args.measure_s
         for c in topo.controllers[:n]:
             c.send()
         t_next += period
         time.sleep(max(0.0, t_next - time.monotonic()))
-    t1, cpu1 = time.time(), topo.router_cpu_s()
+    t1, cpu1, ccpu1 = time.time(), topo.router_cpu_s(), topo.cells_cpu_s(n)
     time.sleep(1.0)  # the last answers
     rtts = [(r, b) for c in topo.controllers[:n] for (t, r, b) in list(c.rtts) if t0 <= t <= t1]
     lost = sum(c.unanswered() for c in topo.controllers[:n])
-    return {"t0": t0, "t1": t1, "cpu_s": cpu1 - cpu0, "rtts": rtts, "lost": lost, "load": os.getloadavg()[0]}
+    return {"t0": t0, "t1": t1, "cpu_s": cpu1 - cpu0, "cell_cpu_s": ccpu1 - ccpu0, "rtts": rtts, "lost": lost, "load": os.getloadavg()[0]}
 
 
 def _row(topo: str, n: int, w: dict[str, Any], seen: dict[str, Any], camera_hz: float) -> dict[str, Any]:
@@ -304,6 +338,7 @@ def _row(topo: str, n: int, w: dict[str, Any], seen: dict[str, Any], camera_hz: 
         "image_mb_s_delivered": round(len(imgs) * W * H * 3 / dur / 1e6, 1),
         "joint_states_delivered_per_s": round(joints / dur, 1), "joint_states_target_per_s": 500 * len(ARMS) * n,
         "router_cpu_pct": round(cpu_pct, 1), "router_cpu_per_cell_pct": round(cpu_pct / n, 1),
+        "cell_cpu_per_cell_pct": round(100.0 * w["cell_cpu_s"] / dur / n, 1),
         "load_average_1min": round(w["load"], 1),
     }
 
@@ -314,7 +349,7 @@ def _run_topology(name: str, args: argparse.Namespace, env: dict[str, str]) -> l
     try:
         topo.start_consumer()
         for n in CELL_COUNTS:
-            topo.grow(n, args.camera_hz)
+            topo.grow(n, args.camera_hz, args.cell)
             windows.append((n, _window(topo, n, args)))
             print(f"{name}: {n} cell(s) measured", flush=True)
         seen = topo.stop_consumer()
@@ -331,6 +366,8 @@ def _ratio(rows: list[dict[str, Any]], topo: str, field: str = "rtt_p99_ms") -> 
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.role == "cell":
+        return _cell(args)
     if args.role == "camera":
         return _camera(args)
     if args.role == "consumer":
@@ -352,7 +389,10 @@ def run(args: argparse.Namespace) -> int:
     ratio, ratio2 = _ratio(rows, "one_router"), _ratio(rows, "two_routers")
     print(f"control rtt p99 4 cells / 1 cell: one router {ratio}, two routers {ratio2} (goal <= 2)")
     if args.json:
-        print(json.dumps({"cells": rows, "rtt_p99_ratio_4_vs_1": ratio, "rtt_p99_ratio_4_vs_1_two_routers": ratio2,
+        ratios = [r for r in (ratio, ratio2) if r is not None]
+        print(json.dumps({"cell_kind": args.cell, "cell_description": CELL_KINDS[args.cell], "cells": rows,
+                          "rtt_p99_ratio_4_vs_1": ratio, "rtt_p99_ratio_4_vs_1_two_routers": ratio2,
                           "return_leg_p99_ratio_4_vs_1": _ratio(rows, "one_router", "return_leg_p99_ms"),
-                          "goal_met": ratio is not None and ratio <= 2.0, "cores": os.cpu_count()}))
+                          "goal_met": bool(ratios) and all(r <= 2.0 for r in ratios),
+                          "load_average": [round(x, 2) for x in os.getloadavg()], "cores": os.cpu_count()}))
     return 0
