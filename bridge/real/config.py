@@ -49,6 +49,10 @@ class GatewayConfig:
     realtime_ignore: ``RealtimeConfig.kIgnore`` (kernels without PREEMPT_RT; never on a real cell
     if avoidable). gripper: whether a Franka Hand is attached. limit_scale: fraction (0, 1] of the
     model's velocity, acceleration and jerk limits the tracker may use. limits: per-joint overrides.
+    rt_priority: SCHED_FIFO priority (1-99) of the control loop (its process, or its thread with
+    ``--control thread``); the bus side (intake, Zenoh, publishing) asks for half of it; 0: the
+    default scheduling. Where the system does not permit it (no root / CAP_SYS_NICE) the gateway
+    falls back to a lower nice value, or to the default, and logs what it got.
     """
 
     robot_ip: str = "127.0.0.1"
@@ -58,12 +62,15 @@ class GatewayConfig:
     gripper: bool = True
     limit_scale: float = 1.0
     limits: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
+    rt_priority: int = 80
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ConfigError(f"model {self.model!r}: one of {', '.join(MODELS)}")
         if self.control_mode not in CONTROL_MODES:
             raise ConfigError(f"control_mode {self.control_mode!r}: one of {', '.join(CONTROL_MODES)}")
+        if not 0 <= self.rt_priority <= 99:
+            raise ConfigError(f"rt_priority {self.rt_priority}: 0 (default scheduling) to 99")
         if not 0.0 < self.limit_scale <= 1.0:
             raise ConfigError(f"limit_scale {self.limit_scale}: in (0, 1]")
         for k, v in self.limits.items():

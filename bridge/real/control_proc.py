@@ -15,7 +15,13 @@ Between the processes:
 - the state goes child -> parent through shared memory under a sequence lock: stamp (wall ns: the
   bus clock of a real cell), q, dq, tau_ext (7 each), the reference, the tracker's command id,
   phase, progress, time left and goal, and the counters ``cycles``, ``missed_cycles``,
-  ``reference_clipped``, ``stream_watchdog``.
+  ``reference_clipped``, ``stream_watchdog``;
+- after every state it writes, the child puts one byte on a wake pipe (non-blocking: a full pipe
+  drops it), so the parent's publisher blocks until a fresh state is there instead of polling: a
+  joint state goes on the bus within microseconds of the robot's, not up to a publishing period late.
+
+The child asks for SCHED_FIFO at ``rt_priority`` (:func:`.priority.raise_priority`: falls back
+quietly where not permitted) and reports what it got with ``connected``.
 
 :class:`ControlProcess` is the parent's handle; :func:`control_main` the child.
 """
@@ -24,6 +30,8 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
+import os
+import select
 import time
 from multiprocessing.connection import Connection
 from typing import Any
@@ -34,6 +42,7 @@ from pickbus import faults
 from pickbus.bridge.arm_channel import STREAM_TIMEOUT_NS, Goal
 from pickbus.bridge.interface import Action, RobotSpec, Vec
 from pickbus.bridge.real.config import GatewayConfig
+from pickbus.bridge.real.priority import raise_priority
 from pickbus.bridge.tracker import TrackerState, TrajectoryTracker
 
 __all__ = ["ControlProcess", "control_main", "SharedState", "REFLEX"]
@@ -55,9 +64,10 @@ MODES = ("unknown", "kOther", "kIdle", "kMove", "kGuiding", "kReflex", "kUserSto
 class SharedState:
     """The child's latest state in shared memory (``ints`` int64, ``dbls`` float64), sequence-locked."""
 
-    def __init__(self, ints: Any, dbls: Any) -> None:
+    def __init__(self, ints: Any, dbls: Any, wake_fd: int = -1) -> None:
         self.ints = ints
         self.dbls = dbls
+        self.wake_fd = wake_fd          # the writer's end of the wake pipe (-1: none)
 
     @classmethod
     def create(cls, ctx: Any) -> "SharedState":
@@ -79,6 +89,11 @@ class SharedState:
         d[_ACTIVE] = 1.0 if active else 0.0
         i[_MODE] = MODES.index(mode) if mode in MODES else 0
         i[_SEQ] += 1                   # even: consistent
+        if self.wake_fd >= 0:
+            try:
+                os.write(self.wake_fd, b"\x01")
+            except (BlockingIOError, BrokenPipeError):   # the reader is behind (it drains) or gone
+                pass
 
     def count(self, slot: int, n: int = 1) -> None:
         self.ints[slot] += n
@@ -109,11 +124,17 @@ def _apply(tracker: TrajectoryTracker, g: Goal) -> None:
         tracker.stream_velocity(g.values, g.command_id)
 
 
-def control_main(cfg: GatewayConfig, spec: RobotSpec, conn: Connection, ints: Any, dbls: Any) -> None:
+def control_main(cfg: GatewayConfig, spec: RobotSpec, conn: Connection, ints: Any, dbls: Any,
+                 wake: Connection | None = None) -> None:
     """The child: connect, then control cycles, faults, recovery and reconnection until ``quit``."""
     from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 
-    shm = SharedState(ints, dbls)
+    sched = raise_priority(cfg.rt_priority)
+    wake_fd = -1
+    if wake is not None:
+        wake_fd = wake.fileno()
+        os.set_blocking(wake_fd, False)
+    shm = SharedState(ints, dbls, wake_fd)
     robot = FrankaRobot(dataclasses.replace(cfg, gripper=False), spec, "control")
     t0 = time.monotonic()
     try:
@@ -122,7 +143,7 @@ def control_main(cfg: GatewayConfig, spec: RobotSpec, conn: Connection, ints: An
     except RobotFault as e:
         conn.send(("error", str(e)))
         return
-    conn.send(("connected", time.monotonic() - t0))
+    conn.send(("connected", time.monotonic() - t0, sched))
     tracker = TrajectoryTracker(spec, obs.q)
     shm.write(obs.stamp_ns, obs.q, obs.dq, obs.tau_ext, obs.q, tracker.state(obs.q), False, obs.robot_mode)
     period = spec.control_period_s
@@ -227,16 +248,45 @@ class ControlProcess:
         ctx = multiprocessing.get_context("spawn")
         self.shm = SharedState.create(ctx)
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=control_main, args=(cfg, spec, child, self.shm.ints, self.shm.dbls),
+        self._wake_r, wake_w = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(target=control_main, args=(cfg, spec, child, self.shm.ints, self.shm.dbls, wake_w),
                                 name="franka-control", daemon=True)
         self.proc.start()
+        wake_w.close()   # the child has its own copy
+        self._wake_fd = self._wake_r.fileno()
+        os.set_blocking(self._wake_fd, False)
+        #: the child's scheduling (``SCHED_FIFO 80``, ``nice -10 (...)``, ``default (...)``)
+        self.scheduling = ""
 
     def wait_connected(self, timeout_s: float = 30.0) -> tuple[bool, str | float]:
         """(True, seconds to connect) or (False, why)."""
         if not self.conn.poll(timeout_s):
             return False, f"the control process did not answer within {timeout_s:g} s"
-        kind, value = self.conn.recv()
-        return (True, float(value)) if kind == "connected" else (False, str(value))
+        kind, value, *rest = self.conn.recv()
+        if kind == "connected":
+            self.scheduling = str(rest[0]) if rest else ""
+            return True, float(value)
+        return False, str(value)
+
+    def wait_state(self, timeout_s: float) -> bool:
+        """Block until the child wrote a new state (its wake byte) or ``timeout_s`` passed; True if
+        one came. Drains the pipe: several states since the last call count as one wake."""
+        try:
+            ready, _, _ = select.select([self._wake_fd], [], [], max(0.0, timeout_s))
+        except (OSError, ValueError):   # closed
+            return False
+        if not ready:
+            return False
+        try:
+            data = os.read(self._wake_fd, 4096)
+        except BlockingIOError:
+            return False
+        except OSError:
+            return False
+        if not data:   # the child is gone (EOF): do not spin on a readable, empty pipe
+            time.sleep(max(0.0, timeout_s))
+            return False
+        return True
 
     def send(self, *msg: Any) -> None:
         self.conn.send(msg)
@@ -270,3 +320,4 @@ class ControlProcess:
         if self.proc.is_alive():
             self.proc.terminate()
             self.proc.join(timeout_s)
+        self._wake_r.close()

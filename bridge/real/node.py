@@ -7,13 +7,19 @@ refusals and lease. Neither the bus nor the gripper reaches the 1 kHz loop:
   (:mod:`.control_proc`: libfranka's joint-position control, the tracker, the goals it was given;
   each cycle only read, take goals, watchdog, tick, write); checked goals go to it over a pipe the
   moment the intake thread (or, for a stop, the Zenoh callback) has them (:class:`.proc_robot.GoalPipe`),
-  its state comes back through shared memory, mirrored into the channel every millisecond by a
-  relay thread that also takes its phase changes; ``--control thread``: the loop is a thread of
+  its state comes back through shared memory; ``--control thread``: the loop is a thread of
   this process, each cycle :meth:`ArmChannel.control_step` (pylibfranka holds the GIL in
   ``readOnce``, so the bus side and the loop delay each other); cycles the robot reports as late
   are counted ``missed_cycles`` in both;
 - the publisher (the main thread) puts joint state at 500 Hz, gripper and motion state at 50 Hz
-  and the status at 1 Hz from the latest observation;
+  and the status at 1 Hz from the latest observation. In process mode it is woken by the control
+  process after every state it writes (a wake pipe, no polling sleep), takes its phase changes and
+  recovery answers, mirrors its state into the channel and publishes every second state the
+  moment it is read (a state the robot reported reaches the bus within about a cycle, not up to a
+  publishing period later); in thread mode it runs on a 2 ms timer;
+- scheduling: the control loop (its process, or its thread) asks for SCHED_FIFO at
+  ``--rt-priority`` (default 80), the bus side at half of it; where that is not permitted the
+  gateway falls back to a lower nice value or the default and logs what it got (``scheduling``);
 - the channel's intake thread and gripper worker (checks, command results, blocking hand calls;
   the hand itself in its own process).
 
@@ -43,6 +49,7 @@ from pickbus.bridge import limits
 from pickbus.bridge.arm_channel import ArmChannel
 from pickbus.bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
 from pickbus.bridge.real.control_proc import REFLEX
+from pickbus.bridge.real.priority import raise_priority
 from pickbus.bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
 from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys
@@ -79,6 +86,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lease", default=env("PICKBUS_LEASE", ""),
                         help="service holding the arm's lease, {arm} for the arm: the arm brakes when it vanishes")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (the Panda's limits)")
+    parser.add_argument("--rt-priority", type=int, default=None,
+                        help="SCHED_FIFO priority of the control loop, 1-99 (the bus side gets half; 0 = default "
+                             "scheduling; falls back to nice or the default where not permitted; env "
+                             "PICKBUS_GATEWAY_RT_PRIORITY, default 80)")
     parser.add_argument("--control", choices=CONTROL, default=env("PICKBUS_GATEWAY_CONTROL", "process") or "process",
                         help="where the 1 kHz loop runs: its own process (default; no GIL shared with the bus side) "
                              "or a thread of the gateway (env PICKBUS_GATEWAY_CONTROL)")
@@ -108,6 +119,9 @@ class Gateway:
         self._recover_req = threading.Event()
         self._recover_done = threading.Event()
         self._recover_verdict = limits.OK
+        self._seen: dict[str, int] = {}   # process mode: the control process's counters already counted
+        self._gone = False
+        self._t_slow = self._t_status = 0.0
 
     # -- phases --------------------------------------------------------------------------------
     def _to(self, phase: str, why: str) -> None:
@@ -160,6 +174,7 @@ class Gateway:
         if ch is None or not isinstance(robot, FrankaRobot):
             return
         period = robot.spec.control_period_s
+        self.rt.log.info("control thread scheduling", extra=kv(scheduling=raise_priority(self.cfg.rt_priority)))
         while not self.rt.stop.is_set():
             if self.phase == "fault":
                 self._in_fault(ch)
@@ -238,17 +253,15 @@ class Gateway:
         self.rt.stop.wait(0.01)
 
     # -- control process: the relay between it and the channel -------------------------------
-    def _relay_loop(self) -> None:
-        """Process mode: forward the channel's checked goals to the control process, take its
-        phases and recovery answers, and mirror its state (observation, reference, motion state,
-        counters) into the channel for publishing; every millisecond."""
+    def _relay_once(self) -> None:
+        """Process mode (the publisher, after each wake): take the control process's phases and
+        recovery answers, its counters, and notice when it is gone."""
         ch, robot = self.channel, self.robot
-        if ch is None or not isinstance(robot, ProcessRobot):
+        if ch is None or not isinstance(robot, ProcessRobot) or robot.ctl is None:
             return
-        seen: dict[str, int] = {}
-        gone = False
-        while not self.rt.stop.is_set() and robot.ctl is not None:
-            ctl = robot.ctl
+        seen = self._seen
+        ctl = robot.ctl
+        if ctl.conn.poll():
             for ev in ctl.events():
                 if ev[0] == "phase":
                     _, phase, why = ev
@@ -265,16 +278,14 @@ class Gateway:
                     if ok:
                         self.rt.node.counters.inc("recoveries")
                     self._recover_done.set()
-            self._mirror()
-            for k, v in robot.counters.items():
-                if v != seen.get(k, 0):
-                    ch.counters.inc(k, v - seen.get(k, 0))
-                    seen[k] = v
-            if not ctl.proc.is_alive() and not gone:
-                gone = True
-                robot.fault_reason = robot.last_error = f"the control process exited ({ctl.proc.exitcode})"
-                self._to("fault", robot.fault_reason)
-            self.rt.stop.wait(0.001)
+        for k, v in robot.counters.items():
+            if v != seen.get(k, 0):
+                ch.counters.inc(k, v - seen.get(k, 0))
+                seen[k] = v
+        if not self._gone and not ctl.proc.is_alive():
+            self._gone = True
+            robot.fault_reason = robot.last_error = f"the control process exited ({ctl.proc.exitcode})"
+            self._to("fault", robot.fault_reason)
 
     def _mirror(self) -> None:
         """Process mode: the control process's latest state into the channel (observation, reference,
@@ -287,6 +298,43 @@ class Gateway:
         ch._last_obs = obs
 
     # -- main: publisher -----------------------------------------------------------------------
+    def _publish_slow(self, ch: ArmChannel, now: float, stamp: int) -> None:
+        """Gripper and motion state at 50 Hz, the status at 1 Hz (``now``: monotonic s)."""
+        if now - self._t_slow >= keys.GRIPPER_STATE.period_s:
+            ch.publish_gripper_state(stamp)
+            ch.publish_motion_state(stamp)
+            self._t_slow = now
+        if now - self._t_status >= keys.ROBOT_STATUS.period_s:
+            ch.publish_status(self.phase, self.fault)
+            self._t_status = now
+
+    def _publish_timer(self, ch: ArmChannel) -> None:
+        """Thread mode: the latest observation on a 500 Hz timer."""
+        n_state = keys.JOINT_STATE.period_s
+        while not self.rt.stop.is_set():
+            now = time.monotonic()
+            stamp = ch.last_observation.stamp_ns
+            ch.publish_joint_state(stamp)
+            self._publish_slow(ch, now, stamp)
+            self.rt.stop.wait(max(0.0, n_state - (time.monotonic() - now)))
+
+    def _publish_process(self, ch: ArmChannel, robot: ProcessRobot) -> None:
+        """Process mode: woken by each state the control process writes; every second state (500 Hz
+        at the robot's 1 kHz) goes on the bus the moment it is read. Without states (a fault, a
+        control process gone) the latest one still goes out every publishing period."""
+        n_state = keys.JOINT_STATE.period_s
+        t_pub = 0.0
+        while not self.rt.stop.is_set() and robot.ctl is not None:
+            robot.ctl.wait_state(n_state)
+            self._relay_once()
+            self._mirror()
+            now = time.monotonic()
+            if now - t_pub >= 0.75 * n_state:   # 1.5 ms: every second 1 kHz state, not every one
+                stamp = ch.last_observation.stamp_ns
+                ch.publish_joint_state(stamp)
+                t_pub = now
+                self._publish_slow(ch, now, stamp)
+
     def run(self) -> None:
         if not self._connect():
             return
@@ -299,26 +347,16 @@ class Gateway:
             ch._goals = GoalPipe(self.robot.ctl)  # type: ignore[assignment]
         if self.lease:
             ch.hold_lease(self.lease.format(arm=self.arm))
-        loop = self._relay_loop if isinstance(self.robot, ProcessRobot) else self._control_loop
-        control = threading.Thread(target=loop, name=f"control-{self.arm}", daemon=True)
-        control.start()
-        n_state = keys.JOINT_STATE.period_s
-        n_slow, n_status = keys.GRIPPER_STATE.period_s, keys.ROBOT_STATUS.period_s
-        t_slow = t_status = 0.0
-        while not self.rt.stop.is_set():
-            now = time.monotonic()
-            self._mirror()   # process mode: the freshest state, not the relay's of up to 1 ms ago
-            stamp = ch.last_observation.stamp_ns
-            ch.publish_joint_state(stamp)
-            if now - t_slow >= n_slow:
-                ch.publish_gripper_state(stamp)
-                ch.publish_motion_state(stamp)
-                t_slow = now
-            if now - t_status >= n_status:
-                ch.publish_status(self.phase, self.fault)
-                t_status = now
-            self.rt.stop.wait(max(0.0, n_state - (time.monotonic() - now)))
-        control.join(timeout=5.0)
+        control: threading.Thread | None = None
+        if isinstance(self.robot, ProcessRobot) and self.robot.ctl is not None:
+            self.rt.log.info("control process scheduling", extra=kv(scheduling=self.robot.ctl.scheduling))
+            self._publish_process(ch, self.robot)
+        else:
+            control = threading.Thread(target=self._control_loop, name=f"control-{self.arm}", daemon=True)
+            control.start()
+            self._publish_timer(ch)
+        if control is not None:
+            control.join(timeout=5.0)
         ch.close()
         self.robot.disconnect()
         self._to("stopped", "asked to stop")
@@ -326,8 +364,11 @@ class Gateway:
 
 def run(args: argparse.Namespace) -> int:
     try:
+        rt_env = os.environ.get("PICKBUS_GATEWAY_RT_PRIORITY")
         cfg = load_config(args.config, robot_ip=args.robot_ip, model=args.model, control_mode=args.control_mode,
-                          realtime_ignore=args.realtime_ignore, gripper=args.gripper)
+                          realtime_ignore=args.realtime_ignore, gripper=args.gripper,
+                          rt_priority=args.rt_priority if args.rt_priority is not None
+                          else (int(rt_env) if rt_env else None))
     except (ConfigError, OSError) as e:
         raise SystemExit(f"pickbus gateway: {e}")
     holder: list[Gateway] = []
@@ -345,7 +386,11 @@ def run(args: argparse.Namespace) -> int:
         faults.check("gateway.")
     except PickbusError as e:
         raise SystemExit(f"pickbus gateway: {e}")
+    # the bus side (this thread, and Zenoh's and the channel's threads started after it) at half the
+    # control loop's priority: a command's intake and the state's publishing are on the motion's path
+    bus_sched = raise_priority(cfg.rt_priority // 2)
     with ServiceRuntime("gateway", args, clock=False, status_fn=status) as rt:
+        rt.log.info("bus side scheduling", extra=kv(scheduling=bus_sched))
         gw = Gateway(rt, cfg, args.arm, args.lease, args.world, args.control)
         holder.append(gw)
         gw.run()

@@ -11,6 +11,13 @@ sim accepted and the gateway refused with its reasons, motions completed, the re
 error; ``--replay FILE.mcap``, else a 60 s static match is recorded first). Beside it, unless
 ``--no-traffic``, a match's worth of bus traffic (one arm's sim streams: 500 Hz joint state, 30 Hz
 800x448 RGB8 camera, clock, truth) in another cell through the same router, from its own process.
+
+The first command of a gateway's session is timed apart (``cmd_to_motion_first_ms``, not in the
+percentiles): it pays one-time costs on the bus (its result and the joint states behind it came
+15-20 ms late here while the gateway had put the result within 1 ms and its control process had
+moved the reference within 2.5 ms of the put; traced with stamps in the gateway), the same for every
+client's first command on a fresh route, not the gateway's path; the percentiles are over the
+``--moves`` after it.
 """
 
 from __future__ import annotations
@@ -46,10 +53,14 @@ ARM = "blue"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--moves", type=int, default=30, help="joint targets timed for cmd_to_motion")
+    parser.add_argument("--moves", type=int, default=100,
+                        help="joint targets timed for cmd_to_motion (p99 of fewer than 100 is the maximum)")
     parser.add_argument("--replay", type=Path, default=None,
                         help="a sim match's MCAP to replay onto the gateway (default: record a 60 s static match)")
     parser.add_argument("--no-replay", action="store_true", help="skip the replay")
+    parser.add_argument("--no-realign", dest="realign", action="store_false",
+                        help="replay the recording in one piece, as recorded: no realignment after the recorded "
+                             "stops of guarded moves (whose end the sim's blocks decided; see bench_gateway_replay)")
     parser.add_argument("--replay-rate", type=float, default=0.0,
                         help="pickbus play --rate of the replay (0 = auto: 0.8 x the peer's measured real-time "
                              "factor, its control cycles per wall second / 1000; franky-sim runs slower than real "
@@ -81,10 +92,11 @@ def _record_match(out: Path) -> Path:
 
 
 def _cmd_to_motion(cl: ArmClient, moves: int) -> list[float]:
-    """Wall ms from a target's put to the first joint state that moved (one move at a time)."""
+    """Wall ms from a target's put to the first joint state that moved (one move at a time);
+    ``moves + 1`` of them, the first one of the session first in the list (see :func:`run`)."""
     out = []
     q0 = cl.q()
-    for i in range(moves):
+    for i in range(moves + 1):
         before = np.asarray(cl.js.wait_latest(5.0).position)
         goal = q0 + np.array([0.05 if i % 2 == 0 else 0.0, 0, 0, 0, 0, 0, 0])
         cid = cl.new_id()
@@ -187,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
                 pid = gw.popen.pid
                 svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
                 c0 = _counters(svc, pid)
-                lat = np.asarray(_cmd_to_motion(cl, args.moves))
+                first, *rest = _cmd_to_motion(cl, args.moves)
+                lat = np.asarray(rest)
                 err = _tracking(cl)
                 c1 = _counters(svc, pid)
                 cycles = c1.get("cycles", 0) - c0.get("cycles", 0)
@@ -198,6 +211,8 @@ def run(args: argparse.Namespace) -> int:
                     "cycles": cycles,
                     "cmd_to_motion_ms_p50": round(float(np.percentile(lat, 50)), 2),
                     "cmd_to_motion_ms_p99": round(float(np.percentile(lat, 99)), 2),
+                    "cmd_to_motion_ms_max": round(float(lat.max()), 2),
+                    "cmd_to_motion_first_ms": round(first, 2),
                     "tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
                     "tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
                     "moves": len(lat),
@@ -208,8 +223,10 @@ def run(args: argparse.Namespace) -> int:
                 rec = read_recording(rec_path, ARM)
                 rtf = _peer_rtf(svc, gw.popen.pid)
                 rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
-                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("fr3"))
-                replay.update(replay_file=str(rec_path), replay_rate=rate, replay_peer_rtf=round(rtf, 3))
+                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, _spec("fr3"), args.realign),
+                                 _spec("fr3"))
+                replay.update(replay_file=str(rec_path), replay_rate=rate, replay_peer_rtf=round(rtf, 3),
+                              replay_realign=args.realign)
                 if args.replay_panda:
                     gw.stop()   # the same peer behind a gateway configured as a Panda (the sim's limits)
                     gw = _gateway(bus, "panda", modes[-1])
@@ -218,7 +235,8 @@ def run(args: argparse.Namespace) -> int:
                     svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
                     rtf = _peer_rtf(svc, pid)
                     rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
-                    pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate), _spec("panda"))
+                    pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, _spec("panda"),
+                                                 args.realign), _spec("panda"))
                     pd.update(replay_rate=rate, replay_peer_rtf=round(rtf, 3))
                     replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
     finally:

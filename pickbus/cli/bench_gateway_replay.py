@@ -12,6 +12,21 @@ accepted and the gateway refused (with the gateway's reason), how many motions t
 that the gateway completed too, the tracking error (measured minus commanded joint positions, the
 peer's own report) and how far the gateway's arrivals are from the sim's (different arms: the
 FR3 of franky-sim against the sim's Panda).
+
+**Realignment: only what the robot cannot reproduce.** The recorded match touched blocks that are
+not in franky-sim's world: a guarded move ended with a ``stop`` because the finger met a block, and
+where the sim's arm then stood was decided by the block (the contact held it back, and the stop came
+when the sim's arm had gone as far as the block let it). The next recorded motion starts from there
+(a trajectory's first segment runs from the measured state), so replayed as recorded the gateway
+refuses it for the world's sake, not its own (ACCELERATION_LIMIT / VELOCITY_LIMIT / START_TOO_FAR from
+an arm that went on through the missing block). The replay therefore plays the recording in segments
+(``pickbus play --start/--end``), split before each motion that follows a recorded ``stop``; at each
+split, once the arm has braked, it measures how far the gateway's arm is from the sim's recorded
+joint state at that command's time, says what the gateway would have answered from where it is
+(the same checks), and, when they differ by more than :data:`REALIGN_TOL_RAD`, moves the arm there
+with a ``joint_target`` of its own (not a recorded command: never counted as one). Everything is in
+the report (``replay_realigned``: before which command, after what, the distance, the joint and the
+refusal it avoided). ``realign=False`` replays the recording in one piece as recorded.
 """
 
 from __future__ import annotations
@@ -64,6 +79,13 @@ class Recording:
     sim_arrival_q: dict[int, np.ndarray]            # command id -> joint state when the sim reported ARRIVED
     q_start: np.ndarray                             # joint state just before the first command (rad)
     duration_s: float
+    t_first: int = 0                                # the recording's first message (log time, ns)
+    q_at: dict[CmdKey, np.ndarray] = dataclasses.field(default_factory=dict)   # command -> sim's q then
+
+
+#: a gateway arm farther than this from the sim's (max over joints, rad) is realigned before a motion
+#: that follows a recorded stop
+REALIGN_TOL_RAD = 1e-3
 
 
 def read_recording(path: Path, arm: str = "blue") -> Recording:
@@ -73,6 +95,7 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
     results: dict[CmdKey, R.CommandResult] = {}
     phases: dict[int, set[int]] = {}
     arrival: dict[int, np.ndarray] = {}
+    q_at: dict[CmdKey, np.ndarray] = {}
     q_last: np.ndarray | None = None
     q_start: np.ndarray | None = None
     t_first = t_last = None
@@ -101,10 +124,25 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
                 key = (msg.DESCRIPTOR.full_name, msg.command_id)
                 commands.append((m.log_time, kind, key))
                 messages[key] = msg
+                if q_last is not None:
+                    q_at.setdefault(key, q_last)
     if q_start is None:
         raise ValueError(f"{path}: no commands of robot/{arm} after a joint state")
     return Recording(commands, messages, results, phases, arrival, q_start,
-                     ((t_last or 0) - (t_first or 0)) * 1e-9)
+                     ((t_last or 0) - (t_first or 0)) * 1e-9, t_first or 0, q_at)
+
+
+def split_points(rec: Recording) -> list[tuple[int, str, CmdKey]]:
+    """The recorded motions that follow a recorded ``stop`` (gripper commands in between do not
+    count): where the world, not the commands, decided the arm's state (see the module docstring)."""
+    out = []
+    prev = ""
+    for t, k, c in rec.commands:
+        if k in ("joint_target", "joint_trajectory") and prev == "stop":
+            out.append((t, k, c))
+        if k != "gripper_command":
+            prev = k
+    return out
 
 
 class _Watch:
@@ -117,6 +155,8 @@ class _Watch:
         self.arrival_q: dict[int, np.ndarray] = {}
         self.err: list[float] = []
         self.q = np.zeros(7)
+        self.realigned: list[dict[str, Any]] = []
+        self.segments = 0
         self._subs = [
             node.subscribe(keys.COMMAND_RESULT, R.CommandResult, self._on_result, arm=arm),
             node.subscribe(keys.MOTION_STATE, R.MotionState, self._on_motion, arm=arm),
@@ -141,18 +181,78 @@ class _Watch:
                 self.err.append(float(np.max(np.abs(q - np.asarray(js.position_cmd)))))
 
 
-def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
-           rate: float = 1.0) -> _Watch:
-    """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto ``bus``."""
-    cl.move(rec.q_start, timeout_s=120.0)
-    watch = _Watch(node, arm)
+def _play(rec_path: Path, rec: Recording, bus: BusConfig, arm: str, rate: float, lo_ns: int | None,
+          hi_ns: int | None) -> None:
+    """``pickbus play`` of the arm's command keys from log time ``lo_ns`` to ``hi_ns`` (None: the ends)."""
     topics = [f"pickbus/*/robot/{arm}/{k}" for k in COMMAND_KEYS]
     cmd = [sys.executable, "-m", "pickbus.cli.main", "play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
            "--rate", str(rate), "--no-progress", "--latched"]
+    if lo_ns is not None:
+        cmd += ["--start", f"{(lo_ns - rec.t_first) * 1e-9:.9f}"]
+    if hi_ns is not None:
+        cmd += ["--end", f"{(hi_ns - rec.t_first) * 1e-9:.9f}"]
     out = subprocess.run(cmd, env=proc_env(bus), capture_output=True, text=True,
                          timeout=rec.duration_s / max(rate, 1e-3) + 120)
     if out.returncode != 0:
         raise RuntimeError(f"pickbus play failed ({out.returncode}):\n{out.stderr[-3000:]}")
+
+
+def _would(spec: RobotSpec, msg: Any, q: np.ndarray) -> str:
+    """What the gateway's checks say to recorded motion ``msg`` from ``q``: '' (accepted) or CODE: why."""
+    if isinstance(msg, R.JointTrajectory):
+        v, _ = limits.check_trajectory(spec, msg, q)
+    elif isinstance(msg, R.JointTarget):
+        v, _ = limits.check_target(spec, msg)
+    else:
+        return ""
+    return "" if v.ok else f"{R.RefusalCode.Name(v.code)}: {v.message}"
+
+
+def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, split: tuple[int, str, CmdKey]) -> None:
+    """Before recorded motion ``split`` (after a recorded stop): wait for the arm to brake, then move
+    it to the sim's joint state at that command's time if it is farther than REALIGN_TOL_RAD; noted."""
+    _, key, c = split
+    q_sim = rec.q_at.get(c)
+    if q_sim is None:
+        return
+    prev_stop = max((x[1] for t, k, x in rec.commands if k == "stop" and t < split[0]), default=0)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:   # the stop's braking done (STOPPED), the arm at rest
+        with watch.lock:
+            braked = MS.STOPPED in watch.phases.get(prev_stop, set()) or MS.ARRIVED in watch.phases.get(prev_stop, set())
+        if braked:
+            break
+        time.sleep(0.05)
+    time.sleep(0.2)
+    with watch.lock:
+        q_gw = watch.q.copy()
+    d = np.abs(q_gw - q_sim)
+    note: dict[str, Any] = {"before_command_id": c[1], "key": key, "after": "stop",
+                            "distance_mrad": round(1e3 * float(d.max()), 2), "joint": int(np.argmax(d)) + 1,
+                            "would_refuse": _would(spec, rec.messages.get(c), q_gw), "moved": False}
+    if d.max() > REALIGN_TOL_RAD:
+        try:
+            cl.move(q_sim, timeout_s=60.0)
+            note["moved"] = True
+        except (AssertionError, TimeoutError) as e:   # refused (e.g. outside the FR3's limits) or no arrival
+            note["realign_failed"] = str(e)
+    watch.realigned.append(note)
+
+
+def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
+           rate: float = 1.0, spec: RobotSpec | None = None, realign: bool = True) -> _Watch:
+    """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto
+    ``bus``: in segments, realigned after recorded stops (``spec``: the gateway's limits, for what it
+    would have answered; see the module docstring), or in one piece (``realign=False``)."""
+    cl.move(rec.q_start, timeout_s=120.0)
+    watch = _Watch(node, arm)
+    splits = split_points(rec) if realign and spec is not None else []
+    bounds: list[int | None] = [None, *[t - 500 for t, _, _ in splits], None]   # 0.5 us before each split
+    for i, (lo, hi) in enumerate(zip(bounds, bounds[1:])):
+        if i > 0 and spec is not None:
+            _realign(rec, watch, cl, spec, splits[i - 1])
+        _play(rec_path, rec, bus, arm, rate, lo, hi)
+        watch.segments += 1
     deadline = time.monotonic() + 30.0   # the last motion's end
     while time.monotonic() < deadline:
         with watch.lock:
@@ -210,7 +310,11 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         both = [c[1] for c in gw_done if c[1] in rec.sim_arrival_q and c[1] in watch.arrival_q]
         diff = [float(np.max(np.abs(watch.arrival_q[c] - rec.sim_arrival_q[c]))) for c in both]
         err = np.asarray(watch.err) if watch.err else np.zeros(1)
+        realigned = list(watch.realigned)
     return {
+        "replay_segments": watch.segments,
+        "replay_realigned": realigned,
+        "replay_realign_moves": sum(1 for r in realigned if r.get("moved")),
         "replay_commands": len(ids),
         "replay_commands_answered": len(answered),
         "replay_commands_accepted": len(accepted),
