@@ -233,14 +233,25 @@ class MatchFsm:
         """What to do once the hand is free (after a place or a failed pick)."""
         if self._static_possible():
             return State.SPOT_STATIC, "static blocks first"
-        if self.fallen and not self.stack.full and self.remaining() > FALLEN_PICK_S + 2.0:
-            f = self.fallen[0]
-            left = self._turntable_left()
-            if rebuild_scores_more(f, left):
-                return State.PICK_FALLEN, f"rebuild with {f.name} (scores more than the turntable, {left} block(s) left there)"
+        fallen = self._fallen_next(self._turntable_left())
+        if fallen is not None:
+            return fallen
         if self.policy.entry is not None and self.stack.full:
             return State.PARK, "the stack is as high as the arm reaches"
         return self.policy.resume(self.turntable.omega is not None and self._fresh_candidates())
+
+    def _fallen_next(self, turntable_left: int, why: str = "") -> tuple[State, str] | None:
+        """PICK_FALLEN when a fallen block in reach scores more per second than the turntable
+        (dynamic ones first, then the nearest; with ``turntable_left`` 0 any fallen block does), or None."""
+        if not self.fallen or self.stack.full or self.remaining() <= FALLEN_PICK_S + 2.0:
+            return None
+        order = sorted(range(len(self.fallen)), key=lambda i: (not self.fallen[i].name.startswith("dynamic"), i))
+        f = self.fallen[order[0]]
+        if not rebuild_scores_more(f, turntable_left):
+            return None
+        self.fallen.insert(0, self.fallen.pop(order[0]))
+        return State.PICK_FALLEN, (why or f"rebuild with {f.name} (scores more than the turntable, "
+                                          f"{turntable_left} block(s) left there)")
 
     def _static_possible(self) -> bool:
         gave_up = {n for n, k in self.attempts.items() if k >= self.max_attempts}
@@ -551,6 +562,11 @@ class MatchFsm:
         t_last = self.duration - predictive_policy.T_END - PLACE_AND_CLEAR_S
         plan = predictive_policy.choose_target(self.motion, self.geo, self.turntable, t_ready, tilt=tilt,
                                                cycle_s=self._cycle_s + CYCLE_MARGIN_S, t_last=t_last)
+        if plan is None or plan.t_descend - self.now() > FALLEN_PICK_S:
+            # nothing to intercept soon: a fallen block in reach fills the wait
+            fallen = self._fallen_next(0, "nothing on the turntable within reach soon: rebuild with a fallen block")
+            if fallen is not None:
+                return fallen
         if plan is None:
             return State.OBSERVE_TURNTABLE, "no reachable block in the model"
         if plan.t_descend - self.now() > 12.0 and not self._recently_observed():

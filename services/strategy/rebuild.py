@@ -31,10 +31,10 @@ from .calibration import CameraCorrection
 from .geometry import F64, TeamGeometry, hand_pose
 from .motion import Motion, MotionFailed
 from .observe import BlockView, StackSighting, kind_of, look, stack_from_views
-from .stacking import PlacedBlock, StackModel, look_at, reachable_camera_distance
+from .stacking import TALL_STACK_Z, PlacedBlock, StackModel, look_at, reachable_camera_distance
 from .static import StaticTarget
 
-__all__ = ["StackCheck", "check_stack", "find_fallen", "free_site", "rebuild_scores_more", "FALLEN_PICK_S",
+__all__ = ["StackCheck", "check_stack", "rise_beside", "find_fallen", "free_site", "rebuild_scores_more", "FALLEN_PICK_S",
            "INTERCEPT_S"]
 
 _log = logging.getLogger("pickbus.strategy.rebuild")
@@ -139,6 +139,28 @@ def _tilted_look(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stac
     return None
 
 
+def rise_beside(motion: Motion, stack: StackModel, z: float, radius: float = 0.25) -> bool:
+    """Straight up to TCP height ``z`` (m) when the hand is beside the stack (within ``radius`` m of
+    its axis) and lower, so that the joint move to a look above the stack starts at the look's
+    height: a 10-high stack was knocked over by the joint move from the retreat pose, level with its
+    top, to the look pose above it (bench seed 3, the look right after the 10th placement). True if
+    it rose."""
+    T = motion.tcp()
+    z0 = float(T[2, 3])
+    if stack.count == 0 or float(np.linalg.norm(T[:2, 3] - stack.top_xy())) > radius or z0 >= z - 0.01:
+        return False
+    for zz in (z, 0.5 * (z + z0)):
+        up = T.copy()
+        up[2, 3] = zz
+        try:
+            motion.line(up, velocity_scale=0.5, max_speed=0.3, fallback_joint=False)
+            motion.node.counters.inc("stack_look_rise")
+            return True
+        except MotionFailed:
+            continue
+    return False
+
+
 def check_stack(motion: Motion, det: Detections, geo: TeamGeometry, stack: StackModel,
                 corr: CameraCorrection, distance: float = 0.2) -> StackCheck:
     """Look at the stack and decide whether it stands (see the module doc); updates ``stack``
@@ -148,6 +170,8 @@ def check_stack(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stack
     xy = stack.top_xy()
     views: dict[str, tuple[F64, F64]] = {}
     d = reachable_camera_distance(motion, geo, xy, top, distance)
+    if d is not None and top > TALL_STACK_Z:  # beside a low stack the joint move passes above it
+        rise_beside(motion, stack, float(geo.tcp_for_camera_over(xy, top + d)[2, 3]))
     first = look_at(motion, det, geo, xy, top, d) if d is not None else _tilted_look(motion, det, geo, stack)
     views.update(_corrected(first, corr))
     sight = _read(views, stack, geo)
