@@ -65,11 +65,13 @@ CELL_KINDS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON object as the last line")
-    parser.add_argument("--measure-s", type=float, default=6.0, help="measured window per configuration (wall s)")
+    parser.add_argument("--measure-s", type=float, default=10.0, help="measured window per configuration (wall s)")
     parser.add_argument("--warmup-s", type=float, default=2.0, help="warm-up before each window (wall s)")
-    parser.add_argument("--rate", type=float, default=25.0, help="joint targets per cell and second")
+    parser.add_argument("--rate", type=float, default=50.0, help="joint targets per arm and second")
     parser.add_argument("--camera-hz", type=float, default=30.0, help="images per camera and second")
     parser.add_argument("--topologies", default="one_router,two_routers", help="comma-separated")
+    parser.add_argument("--counts", default=",".join(map(str, CELL_COUNTS)),
+                        help="comma-separated cell counts, growing (default %(default)s; the ratio needs 1 and 4)")
     parser.add_argument("--cell", choices=tuple(CELL_KINDS), default="synthetic",
                         help="what a cell is: " + "; ".join(f"{k}: {v}" for k, v in CELL_KINDS.items()))
     parser.add_argument("--role", choices=("cell", "camera", "consumer"), default=None, help=argparse.SUPPRESS)
@@ -348,7 +350,7 @@ def _run_topology(name: str, args: argparse.Namespace, env: dict[str, str]) -> l
     windows: list[tuple[int, dict[str, Any]]] = []
     try:
         topo.start_consumer()
-        for n in CELL_COUNTS:
+        for n in sorted({int(c) for c in args.counts.split(",") if c.strip()}):
             topo.grow(n, args.camera_hz, args.cell)
             windows.append((n, _window(topo, n, args)))
             print(f"{name}: {n} cell(s) measured", flush=True)
