@@ -75,6 +75,11 @@ GRASP_HIGH = faults.point("strategy.grasp_high", "the next static grasp is aimed
 PLACE_AND_CLEAR_S = 10.0
 
 
+#: s: a next interception further away than this is preceded by a fresh look at the arc (2-4 s, in
+#: the slack), which may show a block not yet in the model that comes sooner (a 10 s wait for a
+#: known block let an unseen one pass in a bench run, 12 s was the threshold then).
+LOOK_FIRST_S = 7.0
+
 #: s added to the measured interception cycle when choosing the order two interceptions ahead.
 CYCLE_MARGIN_S = 1.0
 
@@ -569,7 +574,7 @@ class MatchFsm:
                 return fallen
         if plan is None:
             return State.OBSERVE_TURNTABLE, "no reachable block in the model"
-        if plan.t_descend - self.now() > 12.0 and not self._recently_observed():
+        if plan.t_descend - self.now() > LOOK_FIRST_S and not self._recently_observed():
             return State.OBSERVE_TURNTABLE, f"next known block {plan.name} only in {plan.t_descend - self.now():.1f} s: look"
         if plan.t_descend + predictive_policy.T_END + PLACE_AND_CLEAR_S > self.duration:
             return State.PARK, "the next interception would not be stacked and released before the end"

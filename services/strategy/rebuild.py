@@ -153,7 +153,7 @@ def rise_beside(motion: Motion, stack: StackModel, z: float, radius: float = 0.2
         up = T.copy()
         up[2, 3] = zz
         try:
-            motion.line(up, velocity_scale=0.5, max_speed=0.3, fallback_joint=False)
+            motion.line(up, velocity_scale=0.8, max_speed=0.5, fallback_joint=False)
             motion.node.counters.inc("stack_look_rise")
             return True
         except MotionFailed:
