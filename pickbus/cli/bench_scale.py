@@ -33,7 +33,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -65,9 +65,9 @@ CELL_KINDS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON object as the last line")
-    parser.add_argument("--measure-s", type=float, default=10.0, help="measured window per configuration (wall s)")
+    parser.add_argument("--measure-s", type=float, default=12.0, help="measured window per configuration (wall s)")
     parser.add_argument("--warmup-s", type=float, default=2.0, help="warm-up before each window (wall s)")
-    parser.add_argument("--rate", type=float, default=50.0, help="joint targets per arm and second")
+    parser.add_argument("--rate", type=float, default=25.0, help="joint targets per arm and second")
     parser.add_argument("--camera-hz", type=float, default=30.0, help="images per camera and second")
     parser.add_argument("--topologies", default="one_router,two_routers", help="comma-separated")
     parser.add_argument("--counts", default=",".join(map(str, CELL_COUNTS)),
@@ -132,22 +132,31 @@ def _consumer(args: argparse.Namespace) -> int:
         with lock:
             images.append((time.time(), key, seq))
 
-    def on_joint(sample: Any) -> None:
-        cell = str(sample.key_expr).split("/", 2)[1]
-        if not cell.startswith("scale"):
-            return
-        b = int(time.time() * 10)
-        with lock:
-            per = joints.setdefault(cell, {})
-            per[b] = per.get(b, 0) + 1
+    arrivals: dict[str, list[float]] = {}
 
+    def on_joint_of(cell: str) -> Callable[[Any], None]:
+        times = arrivals.setdefault(cell, [])
+        now = time.time
+
+        def on_joint(_sample: Any) -> None:  # one append per sample: the count is all we need
+            times.append(now())
+
+        return on_joint
+
+    cells = [f"scale{i}" for i in range(max(int(c) for c in args.counts.split(",") if c.strip()))]
     with Node("scale-consumer", BusConfig(cell="scale0", connect=(args.router,)), clock=False) as node:
-        subs = [node.session.declare_subscriber(keys.CAMERA_IMAGE.template.format(cell="*", arm="*"), on_image),
-                node.session.declare_subscriber(keys.JOINT_STATE.template.format(cell="*", arm="*"), on_joint)]
+        subs = [node.session.declare_subscriber(keys.CAMERA_IMAGE.template.format(cell="*", arm="*"), on_image)]
+        subs += [node.session.declare_subscriber(keys.JOINT_STATE.template.format(cell=c, arm="*"), on_joint_of(c))
+                 for c in cells]
         print("ready", flush=True)
         stop.wait()
         for s in subs:
             s.undeclare()
+    for cell, times in arrivals.items():
+        per = joints.setdefault(cell, {})
+        for t in times:
+            b = int(t * 10)
+            per[b] = per.get(b, 0) + 1
     with lock:
         print(_RESULT + json.dumps({"images": images, "joints": joints}), flush=True)
     return 0
@@ -207,14 +216,14 @@ class _Controller:
         self._js = None
         return True
 
-    def send(self) -> None:
-        for arm, pub in self.pubs.items():
-            self._id += 1
-            msg = robot_pb2.JointTarget(command_id=self._id, position=self.poses[self._id // 2 % 2].tolist(),
-                                        velocity_scale=0.3)
-            with self._lock:
-                self.sent[self._id] = time.perf_counter()
-            pub.put(msg)
+    def send(self, arm: str) -> None:
+        """One joint target to ``arm`` (the two poses alternate every second target of the cell)."""
+        self._id += 1
+        msg = robot_pb2.JointTarget(command_id=self._id, position=self.poses[self._id // 2 % 2].tolist(),
+                                    velocity_scale=0.3)
+        with self._lock:
+            self.sent[self._id] = time.perf_counter()
+        self.pubs[arm].put(msg)
 
     def close(self) -> None:
         self.node.close()
@@ -223,8 +232,8 @@ class _Controller:
 class _Topology:
     """The routers of one topology and the cells started on them."""
 
-    def __init__(self, name: str, env: dict[str, str]) -> None:
-        self.name, self.env = name, env
+    def __init__(self, name: str, env: dict[str, str], counts: str) -> None:
+        self.name, self.env, self.counts = name, env, counts
         self.robot = f"tcp/127.0.0.1:{free_port()}"
         self.compute = self.robot if name == "one_router" else f"tcp/127.0.0.1:{free_port()}"
         self.routers: list[Proc] = []
@@ -240,7 +249,7 @@ class _Topology:
 
     def start_consumer(self) -> None:
         self.consumer = start_proc("scale-consumer", [*CLI, "bench", "scale", "--role", "consumer",
-                                                      "--router", self.compute], self.env)
+                                                      "--router", self.compute, "--counts", self.counts], self.env)
         deadline = time.monotonic() + 30.0
         while "ready" not in self.consumer.log() and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -289,7 +298,10 @@ class _Topology:
 
 def _window(topo: _Topology, n: int, args: argparse.Namespace) -> dict[str, Any]:
     """Send targets through warm-up and window; returns the window's bounds, CPU and round trips."""
-    period = 1.0 / args.rate
+    # every arm of every cell has its own controller, none in step with another: the period is cut
+    # into one slot per arm, so the targets of different arms and cells do not leave in one burst
+    slots = [(c, arm) for c in topo.controllers[:n] for arm in ARMS]
+    period = 1.0 / args.rate / len(slots)
     t_end_warm = time.monotonic() + args.warmup_s
     for c in topo.controllers[:n]:
         c.reset()
@@ -301,10 +313,10 @@ def _window(topo: _Topology, n: int, args: argparse.Namespace) -> dict[str, Any]
         if not measuring and time.monotonic() >= t_end_warm:
             measuring, t0, cpu0, ccpu0 = True, time.time(), topo.router_cpu_s(), topo.cells_cpu_s(n)
             t_stop = time.monotonic() + args.measure_s
-        for c in topo.controllers[:n]:
-            c.send()
-        t_next += period
-        time.sleep(max(0.0, t_next - time.monotonic()))
+        for c, arm in slots:
+            c.send(arm)
+            t_next += period
+            time.sleep(max(0.0, t_next - time.monotonic()))
     t1, cpu1, ccpu1 = time.time(), topo.router_cpu_s(), topo.cells_cpu_s(n)
     time.sleep(1.0)  # the last answers
     rtts = [(r, b) for c in topo.controllers[:n] for (t, r, b) in list(c.rtts) if t0 <= t <= t1]
@@ -346,7 +358,7 @@ def _row(topo: str, n: int, w: dict[str, Any], seen: dict[str, Any], camera_hz: 
 
 
 def _run_topology(name: str, args: argparse.Namespace, env: dict[str, str]) -> list[dict[str, Any]]:
-    topo = _Topology(name, env)
+    topo = _Topology(name, env, args.counts)
     windows: list[tuple[int, dict[str, Any]]] = []
     try:
         topo.start_consumer()
