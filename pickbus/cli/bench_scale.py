@@ -1,26 +1,35 @@
 """``pickbus bench scale``: 1, 2 and 4 cells of full-rate sensor traffic through one router and
 through two meshed routers; the control round trip under that load, image delivery, router CPU.
 
-A cell here is what a real one puts on the bus: a real ``pickbus sim --no-camera --teams red,blue
---speed 1`` (MuJoCo, both arms: joint state at 500 Hz per arm, gripper and motion state, clock,
-truth, status; its arm channels answer commands) plus a camera process publishing both arms'
-800x448 RGB8 images at 30 Hz (frames from :func:`pickbus.testing.traffic.make_frames`), each in its
-own cell ``scale<i>``. On the other side of the bus, a consumer process subscribes every cell's
-images and joint states (as perception and the strategy would) and this process is the
-controller: per cell, joint targets at ``--rate`` Hz, each timed from the put to its
-``command_result`` (the arm channel's accept, after the sim's next control step).
+What a cell is (``--cell``, JSON ``cell_kind``):
 
-Topologies: ``one_router`` (every process on one router) and ``two_routers`` (sims and cameras on
-router A, the robot host; consumer and controller on router B, the compute host; the routers meshed
-with ``--peers``, so every image and every command crosses both). For each of 1, 2, 4 cells, after
-a warm-up, one window of ``--measure-s`` wall seconds gives: control round trip p50 / p99 (ms),
-the return leg alone (the result's header ``wall_ns``, stamped at the sim's put, to its arrival:
-bus and router, without the sim's control-step wait and scheduling), images published per second
-(from the images' header sequence numbers) and delivered per second,
-joint states delivered per second, and router CPU (both routers in the mesh) per cell, in % of one
-core, from ``/proc/<pid>/stat``. JSON keys: ``cells`` (the rows), ``rtt_p99_ratio_4_vs_1`` (one
-router), ``rtt_p99_ratio_4_vs_1_two_routers``, ``return_leg_p99_ratio_4_vs_1``, ``goal_met``
-(``rtt_p99_ratio_4_vs_1`` <= 2). On a small, busy machine the sims' scheduling dominates the tail.
+- ``synthetic`` (default): one light process per cell ``scale<i>``
+  (:class:`pickbus.testing.synthetic_cell.SyntheticCell`): both arms behind the REAL bridge
+  :class:`~pickbus.bridge.arm_channel.ArmChannel` (inbox, intake thread, limits and lease checks,
+  ``command_result`` on the bus, the ruckig tracker) on kinematic robots (the joints are where the
+  reference is; no physics), joint state of both arms at 500 Hz, gripper and motion state at 50 Hz,
+  status at 1 Hz, and both arms' 800x448 RGB8 images at ``--camera-hz`` (30 Hz).
+- ``sim``: a real ``pickbus sim --no-camera --teams red,blue --speed 1`` (MuJoCo, both arms at
+  500 Hz) plus a camera process publishing both arms' images, per cell. Heavy: on a 2-core machine
+  four sims and four camera processes saturate the CPU, and the tail measures that.
+
+On the other side of the bus, a consumer process subscribes every cell's images and joint states
+(as perception and the strategy would) and this process is the controller: for every arm of every
+cell, joint targets at ``--rate`` Hz (each arm's controller in its own slot of the period, as
+independent strategies are, not all in one burst), each timed from the put to its
+``command_result`` (the arm channel's accept after its limits check).
+
+Topologies: ``one_router`` (every process on one router) and ``two_routers`` (cells on router A,
+the robot host; consumer and controller on router B, the compute host; the routers meshed with
+``--peers``, so every image and every command crosses both). For each of 1, 2, 4 cells
+(``--counts``), after a warm-up, one window of ``--measure-s`` wall seconds gives: control round
+trip p50 / p99 (ms), the return leg alone (the result's header ``wall_ns``, stamped at the cell's
+put, to its arrival: bus and router), images published per second (from the images' header
+sequence numbers) and delivered per second, joint states delivered per second, router CPU (both
+routers in the mesh) and the cells' own CPU per cell, in % of one core, from ``/proc/<pid>/stat``.
+JSON keys: ``cell_kind``, ``cells`` (the rows), ``rtt_p99_ratio_4_vs_1`` (one router),
+``rtt_p99_ratio_4_vs_1_two_routers``, ``return_leg_p99_ratio_4_vs_1``, ``goal_met`` (every
+measured ratio <= 2), ``load_average``. Timings on a shared machine depend on its load: say it.
 """
 
 from __future__ import annotations
