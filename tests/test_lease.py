@@ -3,7 +3,8 @@
 Real router, real sim process, real clients: a holder's commands run, anyone else's are refused
 NOT_LEASE_HOLDER with the holder named (a stop is accepted from anyone), a deliberate takeover is
 seen by the old holder, the lease goes with its holder's liveliness token, ``pickbus send`` fails
-naming the holder, and a reserved lease (``--lease``) is only for its service.
+naming the holder, a reserved lease (``--lease``) is only for its service, and a lease from before
+a bridge restart is refused saying so and acquired again.
 """
 
 from __future__ import annotations
