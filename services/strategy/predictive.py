@@ -33,7 +33,7 @@ from pickbus.kin.poses import top_down_pose
 from .calibration import CameraCorrection
 from .geometry import F64, TeamGeometry, hand_pose
 from .motion import Motion, MotionFailed
-from .observe import look, predict
+from .observe import fuse, look, predict
 from .stacking import HeldBlock, tcp_yaw
 from .static import GRASP_ABOVE_CENTRE
 from .turntable import TurntableModel
@@ -46,6 +46,8 @@ _log = logging.getLogger("pickbus.strategy.predictive")
 T_DESCEND, T_CLOSE, T_LIFT, T_END = 1.0, 1.1, 1.65, 2.3
 CAMERA_DISTANCE = 0.17  #: m from the camera to the block top at the hover pose
 LIFT = 0.12       #: m lifted after the grasp
+#: s: with no frame at all in the hover look, descend on a sighting at most this old (bus s)
+BLIND_MAX_AGE_S = 6.0
 
 
 @dataclass(frozen=True)
@@ -282,11 +284,21 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
     # wait at the hover pose, looking; keep the freshest sighting of the target
     T_bc = motion.tcp(q_h) @ geo.T_ee_camera
     motion.node.clock.sleep_until(plan.t_descend - lead_s, wall_timeout_s=60.0)
-    views = look(perceiver, settle_s=0.05, frames=6,
-                 timeout_s=max(0.05, min(lead_s - 0.35, plan.t_descend - 0.25 - motion.now())))
+    got = perceiver.collect(6, after_s=motion.now() + 0.05,
+                            timeout_s=max(0.05, min(lead_s - 0.35, plan.t_descend - 0.25 - motion.now())))
+    views = fuse(got)
+    if not got:
+        motion.node.counters.inc("look_no_frames")
     seen = model.add_views({k: v for k, v in views.items() if k == name}, corr, T_bc,
                            float(geo.turntable_xyz[2]), e)
-    if not seen:
+    if not seen and not got and motion.now() - model.blocks[name].t_s < BLIND_MAX_AGE_S:
+        # no frame in the window (frame latency, a dropped frame): that says nothing about the
+        # block; the model's sighting is fresh enough to descend on (realism typical, seed 6: the
+        # interception was abandoned for this and the next 40 s of the match had no target)
+        motion.node.counters.inc("intercept_blind")
+        _log.info("no frame at the hover pose: descending on the model", extra=kv(
+            block=name, sighting_age_s=round(motion.now() - model.blocks[name].t_s, 2)))
+    elif not seen:
         motion.node.counters.inc("intercept_not_seen")
         if name not in views:
             model.missed(name)  # taken by the other team, knocked over, or not where predicted
