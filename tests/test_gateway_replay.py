@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pickbus.bridge.real.config import ConfigError, load_config, spec_for
-from pickbus.bridge.real.priority import raise_priority
+from pickbus.sched import raise_priority
 from pickbus.cli.bench_gateway_replay import Recording, _would, split_points
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world

@@ -20,7 +20,7 @@ Between the processes:
   drops it), so the parent's publisher blocks until a fresh state is there instead of polling: a
   joint state goes on the bus within microseconds of the robot's, not up to a publishing period late.
 
-The child asks for SCHED_FIFO at ``rt_priority`` (:func:`.priority.raise_priority`: falls back
+The child asks for SCHED_FIFO at ``rt_priority`` (:func:`pickbus.sched.raise_priority`: falls back
 quietly where not permitted) and reports what it got with ``connected``.
 
 :class:`ControlProcess` is the parent's handle; :func:`control_main` the child.
@@ -42,7 +42,7 @@ from pickbus import faults
 from pickbus.bridge.arm_channel import STREAM_TIMEOUT_NS, Goal
 from pickbus.bridge.interface import Action, RobotSpec, Vec
 from pickbus.bridge.real.config import GatewayConfig
-from pickbus.bridge.real.priority import raise_priority
+from pickbus.sched import raise_priority
 from pickbus.bridge.tracker import TrackerState, TrajectoryTracker
 
 __all__ = ["ControlProcess", "control_main", "SharedState", "REFLEX"]

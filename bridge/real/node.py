@@ -49,7 +49,7 @@ from pickbus.bridge import limits
 from pickbus.bridge.arm_channel import ArmChannel
 from pickbus.bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
 from pickbus.bridge.real.control_proc import REFLEX
-from pickbus.bridge.real.priority import raise_priority
+from pickbus.sched import raise_priority
 from pickbus.bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
 from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys

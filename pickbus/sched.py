@@ -1,4 +1,4 @@
-"""Real-time scheduling for the gateway's processes, where the system permits it.
+"""Real-time scheduling for the control path's processes (gateway, router), where the system permits it.
 
 :func:`raise_priority` asks for ``SCHED_FIFO`` at a priority (Linux: the calling thread, and the
 threads it starts afterwards inherit it); without the permission (no root, no ``CAP_SYS_NICE``, no
