@@ -52,10 +52,12 @@ class Received:
 
 def _receive(router: str, level: str, n_frames: int = 24) -> Received:
     """Start a sim at ``level``, collect ``n_frames`` camera frames (with the sim time at which each
-    arrived, from the clock) and the joint readings of the arm at rest, stop it."""
+    arrived, from the clock) and the joint readings of the arm at rest, stop it. At half real time:
+    the machine's own delivery delay (an image is bulk traffic; a loaded CI machine once added
+    ~20 ms at p90) then counts half in sim time, against the simulated 30-80 ms."""
     bus = BusConfig(cell=f"realism{level}", connect=(router,))
     sim = start_proc(f"sim-{level}", [sys.executable, "-m", "pickbus.cli.main", "sim", "--teams", ARM, "--seed", "2",
-                                      "--speed", "1", "--realism", level], env=proc_env(bus))
+                                      "--speed", "0.5", "--realism", level], env=proc_env(bus))
     try:
         with Node("probe", bus) as node:
             lock = threading.Lock()

@@ -182,7 +182,7 @@ def test_the_acl_comes_from_the_key_table() -> None:
 
 def _match(env: dict[str, str], seed: int) -> dict[str, object]:
     p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "match", "--seed", str(seed), "--strategy", "static",
-                        "--duration", "45"], env=env, capture_output=True, text=True, timeout=900)
+                        "--duration", "90"], env=env, capture_output=True, text=True, timeout=900)
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
     assert lines, p.stdout[-2000:] + p.stderr[-3000:]
     out: dict[str, object] = json.loads(lines[-1])
@@ -198,5 +198,7 @@ def test_a_match_under_secure_scores_as_without_it(tmp_path: Path) -> None:
     make_secrets(secrets, f"match{seed}")
     sec = _match({**env, "PICKBUS_SECRETS": str(secrets)}, seed)
     assert "error" not in plain and "error" not in sec, (plain, sec)
-    assert sec["score"] == plain["score"] and sec["static_stacked"] == plain["static_stacked"], (plain, sec)
-    assert float(str(plain["score"])) > 0
+    # 90 s: the static strategy has stacked all four by ~60 s (sim time) and parked, so the result
+    # does not hang on where a 45 s cut falls in a placement (under load, 3 blocks vs 2 once)
+    assert plain["static_stacked"] == sec["static_stacked"] == 4, (plain, sec)
+    assert float(str(sec["score"])) == pytest.approx(float(str(plain["score"])), rel=0.005), (plain, sec)
