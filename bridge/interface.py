@@ -17,7 +17,8 @@ import numpy.typing as npt
 from pickbus.geometry import FloatArray as Vec
 from pickbus.v1 import robot_pb2
 
-__all__ = ["Vec", "RobotSpec", "Observation", "Action", "Applied", "RobotInterface", "Frame", "CameraInterface"]
+__all__ = ["Vec", "RobotSpec", "Observation", "Action", "Applied", "RobotInterface", "InProcessRobot", "Frame",
+           "CameraInterface"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +114,28 @@ class RobotInterface(abc.ABC):
     @abc.abstractmethod
     def send_gripper(self, cmd: robot_pb2.GripperCommand) -> None:
         """Start a Franka Hand operation (move, grasp, stop, homing); validated by the caller."""
+
+
+class InProcessRobot(RobotInterface):
+    """A robot with no connection to make (an in-process sim arm, a kinematic test arm): its spec is
+    ``self._spec`` (set by the subclass), ``connect``/``disconnect`` only flip ``is_connected``."""
+
+    _spec: RobotSpec
+    _connected: bool = False
+
+    @property
+    def spec(self) -> RobotSpec:
+        return self._spec
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
 
 
 class Frame(NamedTuple):

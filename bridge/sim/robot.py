@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pickbus.bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec
+from pickbus.bridge.interface import Action, Applied, InProcessRobot, Observation, RobotSpec
 from pickbus.bridge.sim.hand import HandState, SimHand
 from pickbus.bridge.sim.physics import SimCell
 from pickbus.bridge.sim.realism.robot import RobotNoise
@@ -32,7 +32,7 @@ def spec_from_world(world: WorldConfig, control_period_s: float) -> RobotSpec:
     )
 
 
-class SimRobot(RobotInterface):
+class SimRobot(InProcessRobot):
     """Reads and drives one arm of a :class:`SimCell`; the cell's owner steps the physics."""
 
     def __init__(self, cell: SimCell, team: str, world: WorldConfig, noise: RobotNoise | None = None) -> None:
@@ -43,21 +43,6 @@ class SimRobot(RobotInterface):
         self._spec = spec_from_world(world, cell.timestep)
         self._hand = SimHand(self._arm, self._spec.gripper_max_width)
         self._hand_state: HandState = self._hand.step(cell.timestep)
-        self._connected = False
-
-    @property
-    def spec(self) -> RobotSpec:
-        return self._spec
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
 
     def observe(self) -> Observation:
         h = self._hand_state

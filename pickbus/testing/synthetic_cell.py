@@ -32,7 +32,7 @@ import time
 import numpy as np
 
 from pickbus.bridge.arm_channel import ArmChannel
-from pickbus.bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec, Vec
+from pickbus.bridge.interface import Action, Applied, InProcessRobot, Observation, RobotSpec, Vec
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.testing.traffic import H, W, make_frames
@@ -58,7 +58,7 @@ def kinematic_spec(world: WorldConfig, control_period_s: float = CONTROL_PERIOD_
                      gripper_max_force=p.gripper.max_force, control_period_s=control_period_s)
 
 
-class KinematicRobot(RobotInterface):
+class KinematicRobot(InProcessRobot):
     """One arm that is where its reference is (no physics). ``stamp_ns`` is set by the owner's loop
     (:meth:`set_time`); joint values in rad, rad/s; widths in m."""
 
@@ -73,21 +73,6 @@ class KinematicRobot(RobotInterface):
         self._force = 0.0
         self._grip_id = 0
         self._stamp_ns = 0
-        self._connected = False
-
-    @property
-    def spec(self) -> RobotSpec:
-        return self._spec
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
 
     def set_time(self, stamp_ns: int) -> None:
         """The robot clock of the next observation (ns)."""
