@@ -11,6 +11,9 @@
    :func:`choose_target`); perception's ``predict`` answers for the chosen block as a cross-check.
 3. **Hover** above where the block will be when the descent starts and wait, looking: the camera
    (5 cm off the TCP) sees the block arrive, giving a fresh sighting from a short distance.
+   Frames without the block abandon the interception (the block is not where predicted); no frame
+   at all (frame latency, a dropped frame) says nothing about it, and the descent goes on the
+   arc look's sighting when that is at most ``BLIND_MAX_AGE_S`` old (counter ``intercept_blind``).
 4. **Descend in sync**: one time-parameterised joint path (DLS through the predicted TCP poses
    every 20 ms) that follows the block's predicted position and yaw while descending, holds while
    the fingers close (width-checked grasp), then lifts. The in-hand offset is the predicted block
