@@ -36,7 +36,7 @@ def motion() -> Iterator[SimMotion]:
 
 def _model(geo: TeamGeometry, omega: float, at_deg: dict[str, float]) -> TurntableModel:
     """Blocks at ``R`` and polar angles (deg from the arc's middle, in insertion order) at t = 0."""
-    m = TurntableModel(centre=geo.turntable_xyz.copy(), omega=omega, omega_std=0.0, t_track=0.0)
+    m = TurntableModel(centre=geo.turntable_xyz.copy(), omega=omega, omega_std=0.0, t_look=0.0)
     z = float(geo.turntable_xyz[2]) + 0.5 * geo.edge
     for name, deg in at_deg.items():
         a = geo.nearest_angle + math.radians(deg) * math.copysign(1.0, omega)

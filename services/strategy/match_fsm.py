@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -135,8 +134,6 @@ class MatchFsm:
         self.max_attempts = max_attempts
         self.plan: predictive_policy.Intercept | None = None
         self._cycle_s = 16.0  #: s from a descent start to the next possible one (running estimate)
-        #: bus s of the last look at the whole arc (a hover look at one block sees only that block)
-        self._t_arc_look = -math.inf
         self._last_descend: float | None = None
         self.periodic_descents = 0
         self._state_t0 = 0.0
@@ -543,7 +540,6 @@ class MatchFsm:
         if self.remaining() < 8.0:
             return State.PARK, "too little time left for an interception"
         n = predictive_policy.observe_turntable(self.motion, self.perceiver, self.geo, self.corr, self.turntable)
-        self._t_arc_look = self.now()
         if self.turntable.omega is None:
             return State.OBSERVE_TURNTABLE, f"{n} block(s) seen, turntable not tracked yet"
         return State.CHOOSE_TARGET, f"{n} block(s) seen, omega {self.turntable.omega:.4f} rad/s"
@@ -586,10 +582,9 @@ class MatchFsm:
         return State.INTERCEPT, f"{plan.name} in {plan.t_descend - self.now():.1f} s"
 
     def _recently_observed(self, s: float = 4.0) -> bool:
-        """Whether the whole arc was looked at in the last ``s`` bus seconds. The hover look of a
-        failed interception does not count: it sees the target's neighbourhood only, and a 10 s wait
-        after it for a known block let unseen ones pass (realism bench, typical seed 6)."""
-        return self.now() - self._t_arc_look < s
+        """Whether the whole arc was looked at in the last ``s`` bus seconds (a hover look sees only
+        the target's neighbourhood and does not count)."""
+        return self.now() - self.turntable.t_look < s
 
     def _intercept(self) -> tuple[State, str]:
         if self.plan is None:

@@ -36,7 +36,7 @@ from pickbus.kin.poses import top_down_pose
 from .calibration import CameraCorrection
 from .geometry import F64, TeamGeometry, hand_pose
 from .motion import Motion, MotionFailed
-from .observe import fuse, look, predict
+from .observe import look, look_frames, predict
 from .stacking import HeldBlock, tcp_yaw
 from .static import GRASP_ABOVE_CENTRE
 from .turntable import TurntableModel
@@ -84,6 +84,7 @@ def observe_turntable(motion: Motion, perceiver: Detections, geo: TeamGeometry, 
     views = look(perceiver, frames=max(3, int(dur_s * 25)), timeout_s=dur_s, settle_s=0.1)
     model.update_track(perceiver, corr, T_bc)
     n = model.add_views(views, corr, T_bc, float(geo.turntable_xyz[2]), geo.edge)
+    model.t_look = motion.now()
     motion.node.counters.inc("turntable_looks")
     return n
 
@@ -287,20 +288,18 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
     # wait at the hover pose, looking; keep the freshest sighting of the target
     T_bc = motion.tcp(q_h) @ geo.T_ee_camera
     motion.node.clock.sleep_until(plan.t_descend - lead_s, wall_timeout_s=60.0)
-    got = perceiver.collect(6, after_s=motion.now() + 0.05,
-                            timeout_s=max(0.05, min(lead_s - 0.35, plan.t_descend - 0.25 - motion.now())))
-    views = fuse(got)
-    if not got:
-        motion.node.counters.inc("look_no_frames")
+    n_frames, views = look_frames(perceiver, settle_s=0.05, frames=6,
+                                  timeout_s=max(0.05, min(lead_s - 0.35, plan.t_descend - 0.25 - motion.now())))
+    age_s = motion.now() - model.blocks[name].t_s  # of the sighting the plan was made on
     seen = model.add_views({k: v for k, v in views.items() if k == name}, corr, T_bc,
                            float(geo.turntable_xyz[2]), e)
-    if not seen and not got and motion.now() - model.blocks[name].t_s < BLIND_MAX_AGE_S:
+    if not seen and not n_frames and age_s < BLIND_MAX_AGE_S:
         # no frame in the window (frame latency, a dropped frame): that says nothing about the
         # block; the model's sighting is fresh enough to descend on (realism typical, seed 6: the
         # interception was abandoned for this and the next 40 s of the match had no target)
         motion.node.counters.inc("intercept_blind")
-        _log.info("no frame at the hover pose: descending on the model", extra=kv(
-            block=name, sighting_age_s=round(motion.now() - model.blocks[name].t_s, 2)))
+        _log.info("no frame at the hover pose: descending on the model",
+                  extra=kv(block=name, sighting_age_s=round(age_s, 2)))
     elif not seen:
         motion.node.counters.inc("intercept_not_seen")
         if name not in views:

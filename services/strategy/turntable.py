@@ -53,7 +53,7 @@ class TurntableModel:
     blocks: dict[str, DiskBlock] = field(default_factory=dict)
     gone: set[str] = field(default_factory=set)
     misses: dict[str, int] = field(default_factory=dict)
-    t_track: float = -math.inf
+    t_look: float = -math.inf  #: bus s of the last look at the whole arc (:func:`~.predictive.observe_turntable`)
 
     def update_track(self, perceiver: Detections, corr: CameraCorrection, T_bc: F64 | None) -> bool:
         """Take omega and the centre from the newest track; True if there is one."""
@@ -64,7 +64,6 @@ class TurntableModel:
         c = np.array([tr.centre_base.x, tr.centre_base.y, tr.centre_base.z])
         if np.all(np.isfinite(c)) and float(np.linalg.norm(c[:2] - self.centre[:2])) < 0.05:
             self.centre = corr.correct(c, T_bc) if T_bc is not None else c
-        self.t_track = tr.header.stamp_ns * 1e-9
         return True
 
     def add_views(self, views: dict[str, BlockView], corr: CameraCorrection, T_bc: F64, surface_z: float,
