@@ -1,5 +1,5 @@
-"""Shared fixtures: a real router process on a free port and bus configs (process helpers are in
-:mod:`pickbus.testing.procs`)."""
+"""Shared fixtures: a real router process on a free port, bus configs, and one plain match under
+typical realism that two test files read (process helpers are in :mod:`pickbus.testing.procs`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from pickbus.bus.config import BusConfig, free_port  # noqa: E402
-from pickbus.testing.procs import start_proc  # noqa: E402
+from pickbus.testing.procs import MatchRun, plain_env, run_match, start_proc  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -36,3 +36,15 @@ def cell(request: pytest.FixtureRequest) -> str:
 @pytest.fixture()
 def bus(router: str, cell: str) -> BusConfig:
     return BusConfig(cell=cell, connect=(router,))
+
+
+@pytest.fixture(scope="session")
+def typical_static_match() -> MatchRun:
+    """One 90 s static match on seed 2 under ``--realism typical --perturb``, plain (no secure profile).
+
+    Read by tests/test_realism_match.py (the static blocks are stacked under realism) and by
+    tests/test_security.py (the same match under ``secure`` scores as this one): one match, not two.
+    90 s: the four static blocks are on the stack by about 65 s of sim time, so the score does not
+    hang on where the end falls in a placement."""
+    args = ["--seed", "2", "--strategy", "static", "--duration", "90", "--realism", "typical", "--perturb"]
+    return MatchRun(args, run_match(args, env=plain_env()))

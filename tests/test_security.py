@@ -7,7 +7,8 @@ the key table, on a real router with real sessions and a real sim.
 - the strategy's identity cannot read ``sim/truth`` (the referee's can);
 - ``pickbus match-start`` (the operator) and the referee start a match, the strategy cannot;
 - the ACL is generated from the key table: only the truth readers have a rule on ``sim/truth``;
-- a short match under ``secure`` scores as without it on the same seed.
+- a short match under ``secure`` scores as without it on the same seed (the plain one is the
+  session's ``typical_static_match``, which tests/test_realism_match.py reads too).
 (A second authorised client without the lease is refused NOT_LEASE_HOLDER: tests/test_lease.py,
 which runs plain and secure.)
 """
@@ -15,8 +16,6 @@ which runs plain and secure.)
 from __future__ import annotations
 
 import concurrent.futures
-import json
-import os
 import subprocess
 import sys
 import time
@@ -32,8 +31,9 @@ from pickbus.bus.node import Node
 from pickbus.errors import BusError
 from pickbus.security import make_secrets
 from pickbus.security.acl import ACCESS, TRUTH_READERS, acl
-from pickbus.testing.procs import Proc, start_proc
+from pickbus.testing.procs import MatchRun, Proc, plain_env, run_match, start_proc
 from pickbus.testing.security import TestBus
+from pickbus.cli.match import match_cell
 from pickbus.cli.match_start import start_message
 from pickbus.v1 import common_pb2, match_pb2, robot_pb2 as R, sim_pb2
 
@@ -180,25 +180,16 @@ def test_the_acl_comes_from_the_key_table() -> None:
     assert set(ACCESS) >= {"sim", "strategy-blue", "referee", "recorder", "gripper", "kinematics"}
 
 
-def _match(env: dict[str, str], seed: int) -> dict[str, object]:
-    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "match", "--seed", str(seed), "--strategy", "static",
-                        "--duration", "90"], env=env, capture_output=True, text=True, timeout=900)
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-    assert lines, p.stdout[-2000:] + p.stderr[-3000:]
-    out: dict[str, object] = json.loads(lines[-1])
-    return out
-
-
 @pytest.mark.slow
-def test_a_match_under_secure_scores_as_without_it(tmp_path: Path) -> None:
-    seed = 3
-    env = {k: v for k, v in os.environ.items() if k not in ("PICKBUS_SECRETS", "PICKBUS_IDENTITY")}
-    plain = _match(env, seed)
+def test_a_match_under_secure_scores_as_without_it(typical_static_match: MatchRun, tmp_path: Path) -> None:
+    """The session's plain match (static, seed 2, typical realism: tests/conftest.py) run again under
+    ``secure`` with the same arguments: every service authenticated and under the ACL."""
+    plain = typical_static_match.result
     secrets = tmp_path / "secrets"
-    make_secrets(secrets, f"match{seed}")
-    sec = _match({**env, "PICKBUS_SECRETS": str(secrets)}, seed)
+    make_secrets(secrets, match_cell(int(plain["seed"])))  # the ACL of the match's own cell
+    sec = run_match(typical_static_match.args, env={**plain_env(), "PICKBUS_SECRETS": str(secrets)})
     assert "error" not in plain and "error" not in sec, (plain, sec)
-    # 90 s: the static strategy has stacked all four by ~60 s (sim time) and parked, so the result
-    # does not hang on where a 45 s cut falls in a placement (under load, 3 blocks vs 2 once)
+    # 90 s: the static strategy has stacked all four by ~65 s (sim time) and parked, so the result
+    # does not hang on where the end falls in a placement (a 45 s cut gave 3 blocks vs 2 once, under load)
     assert plain["static_stacked"] == sec["static_stacked"] == 4, (plain, sec)
-    assert float(str(sec["score"])) == pytest.approx(float(str(plain["score"])), rel=0.005), (plain, sec)
+    assert float(sec["score"]) == pytest.approx(float(plain["score"]), rel=0.005), (plain, sec)

@@ -237,7 +237,8 @@ def test_strategy_never_subscribes_to_truth() -> None:
         seen = 0
         t_end = time.monotonic() + 60.0
         placed = 0
-        while time.monotonic() < t_end and node.clock.now() < 35.0:
+        # from start-up through the first grasp: the strategy has subscribed to everything it uses
+        while time.monotonic() < t_end and node.clock.now() < 35.0 and placed < 1:
             if probe.has_subscribers():
                 seen += 1
             s = status.latest()

@@ -48,6 +48,12 @@ from pickbus.v1 import common_pb2, match_pb2
 
 HELP = "Play one match (router, sim, kinematics, gripper, perception, strategy, referee) and print a JSON result."
 
+def match_cell(seed: int) -> str:
+    """The cell a match on ``seed`` runs in (its keys are ``pickbus/<cell>/...``; the secure
+    profile's ACL is made for it)."""
+    return f"match{seed}"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--team", default="blue", choices=keys.ARMS, help="the team whose result is reported")
@@ -173,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit(f"--team {args.team} is not in --teams {','.join(teams)}")
     policy = {t: (args.strategy if t == args.team else args.opponent_strategy) for t in teams}
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cell = f"match{args.seed}"
+    cell = match_cell(args.seed)
     logs = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-match-"))
     plan = environment(args, teams, policy, cell)
     graph = load_graph()  # a later --output on the command line wins over compose's default path

@@ -1,18 +1,22 @@
 """Real service processes for tests and benches: start one with its output in a log file, stop it
-with SIGTERM (then SIGKILL), and the environment that points a process at a test bus.
+with SIGTERM (then SIGKILL), the environment that points a process at a test bus, and a whole
+``pickbus match`` run for its JSON result.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
+from typing import Any, NamedTuple
 
 from pickbus.bus.config import BusConfig
 from pickbus.launch import terminate
 
-__all__ = ["Proc", "start_proc", "proc_env"]
+__all__ = ["Proc", "start_proc", "proc_env", "MATCH_TIMEOUT_S", "MatchRun", "plain_env", "run_match"]
 
 
 class Proc:
@@ -51,3 +55,35 @@ def proc_env(bus: BusConfig) -> dict[str, str]:
     env["PICKBUS_CELL"] = bus.cell
     env["PICKBUS_LOG_FORMAT"] = "json"
     return env
+
+
+def plain_env() -> dict[str, str]:
+    """This process's environment without the secure profile's variables (a plain, unauthenticated run)."""
+    return {k: v for k, v in os.environ.items() if k not in ("PICKBUS_SECRETS", "PICKBUS_IDENTITY")}
+
+
+MATCH_TIMEOUT_S = 1600.0  #: wall s a test's match may take (a loaded machine runs far slower than real time)
+
+
+class MatchRun(NamedTuple):
+    """A finished ``pickbus match``: the arguments it ran with (without ``--json``) and its JSON result."""
+
+    args: list[str]
+    result: dict[str, Any]
+
+
+def run_match(args: list[str], env: dict[str, str] | None = None,
+              timeout_s: float = MATCH_TIMEOUT_S) -> dict[str, Any]:
+    """``pickbus match ARGS --json`` as a child process; its JSON result (the last ``{`` line).
+
+    The result has ``_stderr`` (the tail of the match's log stream) added, for assertion messages.
+    Raises RuntimeError with the output's tail when the match printed no JSON result."""
+    argv = [sys.executable, "-m", "pickbus.cli.main", "match", *args, "--json"]
+    p = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout_s)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    if not lines:
+        raise RuntimeError(f"no JSON result from {' '.join(args)} (rc {p.returncode}):\n"
+                           f"{p.stdout[-2000:]}\n{p.stderr[-3000:]}")
+    out: dict[str, Any] = json.loads(lines[-1])
+    out["_stderr"] = p.stderr[-3000:]
+    return out
