@@ -33,7 +33,7 @@ import collections
 import logging
 import queue
 import threading
-from typing import Callable, Deque, NamedTuple, Union
+from typing import Callable, Deque, NamedTuple, Protocol, Union
 
 import numpy as np
 import zenoh
@@ -49,7 +49,7 @@ from pickbus.bus.node import Node
 from pickbus.log import kv
 from pickbus.v1 import common_pb2, robot_pb2
 
-__all__ = ["ArmChannel", "Goal", "STREAM_TIMEOUT_NS"]
+__all__ = ["ArmChannel", "Goal", "GoalQueue", "STREAM_TIMEOUT_NS"]
 
 Command = Union[robot_pb2.JointTarget, robot_pb2.JointTrajectory, robot_pb2.StopCommand, robot_pb2.GripperCommand,
                 robot_pb2.JointStreamTarget, robot_pb2.RecoverCommand]
@@ -75,6 +75,19 @@ class Goal(NamedTuple):
     gripper: robot_pb2.GripperCommand | None = None
 
 
+class GoalQueue(Protocol):
+    """Where checked goals go from the intake thread (a stop: from a Zenoh callback) to whoever runs
+    the control step: the channel's own deque, or :meth:`ArmChannel.delegate_control`'s queue."""
+
+    def append(self, goal: Goal) -> None: ...
+
+    def popleft(self) -> Goal: ...
+
+    def clear(self) -> None: ...
+
+    def __len__(self) -> int: ...
+
+
 class ArmChannel:
     """Bus endpoints + command handling for one arm. Call :meth:`control_step` every control period;
     :meth:`close` stops the intake and gripper threads."""
@@ -89,7 +102,7 @@ class ArmChannel:
         self._wake = threading.Condition()
         self._seq = 0
         self._stop_seq = 0            # motions received before the newest stop are preempted
-        self._goals: Deque[Goal] = collections.deque()   # intake -> control step (deque ops are atomic)
+        self._goals: GoalQueue = collections.deque()   # intake -> control step (deque ops are atomic)
         self._closed = threading.Event()
         self._grip_jobs: queue.Queue[robot_pb2.GripperCommand | None] = queue.Queue()
         self._stream_id = 0           # the command id of the stream the loop follows (0: none)
@@ -310,6 +323,18 @@ class ArmChannel:
     @property
     def last_observation(self) -> Observation:
         return self._last_obs
+
+    def delegate_control(self, tracker: TrajectoryTracker, goals: GoalQueue) -> None:
+        """Someone else runs the control step (the real gateway's control process): the channel keeps
+        its bus endpoints, checks, lease and answers; each checked goal goes to ``goals`` the moment it
+        is accepted, and ``tracker`` gives the reference and motion state the channel publishes. Then
+        :meth:`mirror` replaces :meth:`control_step`. Call before the first command arrives."""
+        self.tracker = tracker
+        self._goals = goals
+
+    def mirror(self, obs: Observation) -> None:
+        """The latest observation, from whoever runs the control step (see :meth:`delegate_control`)."""
+        self._last_obs = obs
 
     def _apply(self, g: Goal, obs: Observation) -> None:
         stream = g.kind.startswith("stream")

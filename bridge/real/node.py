@@ -295,7 +295,7 @@ class Gateway:
             return
         obs = robot.observe()
         proxy.update(robot.ref, robot.tracker_state, robot.active)
-        ch._last_obs = obs
+        ch.mirror(obs)
 
     # -- main: publisher -----------------------------------------------------------------------
     def _publish_slow(self, ch: ArmChannel, now: float, stamp: int) -> None:
@@ -343,8 +343,8 @@ class Gateway:
         if isinstance(self.robot, ProcessRobot) and self.robot.ctl is not None:
             # the channel's tracker and goal queue are the control process's: its reference and motion
             # state mirrored, checked goals sent to it at once
-            self._proxy = ch.tracker = TrackerProxy(ch.last_observation.q)
-            ch._goals = GoalPipe(self.robot.ctl)  # type: ignore[assignment]
+            self._proxy = TrackerProxy(ch.last_observation.q)
+            ch.delegate_control(self._proxy, GoalPipe(self.robot.ctl))
         if self.lease:
             ch.hold_lease(self.lease.format(arm=self.arm))
         control: threading.Thread | None = None

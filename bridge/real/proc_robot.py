@@ -26,8 +26,9 @@ __all__ = ["ProcessRobot", "TrackerProxy", "GoalPipe"]
 
 
 class GoalPipe:
-    """Stands in for the channel's goal queue: a checked goal appended by the intake thread (or a
-    stop by a Zenoh callback) goes to the control process at once, with no relay in between."""
+    """The channel's :class:`~pickbus.bridge.arm_channel.GoalQueue` in process mode (see
+    :meth:`~pickbus.bridge.arm_channel.ArmChannel.delegate_control`): a checked goal appended by the
+    intake thread (or a stop by a Zenoh callback) goes to the control process at once, with no relay."""
 
     def __init__(self, ctl: ControlProcess) -> None:
         self._ctl = ctl
