@@ -75,3 +75,15 @@ def test_far_apart_blocks_keep_the_soonest_start(motion: SimMotion) -> None:
     plan = predictive.choose_target(motion, geo, model, 0.5, cycle_s=12.0, t_last=200.0)
     assert plan is not None and plan.name == "now"
     assert motion.node.counters.get("choose_lookahead") == 0
+
+
+@pytest.mark.parametrize("seen, n_frames, in_views, age_s, verdict", [
+    (True, 6, True, 1.0, "seen"),          # the hover look refreshed the target: descend on it
+    (False, 0, False, 2.0, "blind"),       # no frame at all, a fresh arc sighting: descend on the model
+    (False, 0, False, predictive.BLIND_MAX_AGE_S + 1.0, "gone"),   # no frame and an old sighting
+    (False, 6, False, 2.0, "gone"),        # frames without the target: it is not where predicted
+    (False, 6, True, 2.0, "unconfirmed"),  # detected but not taken into the model: descend on it
+])
+def test_the_hover_look_descends_blind_only_without_frames(seen: bool, n_frames: int, in_views: bool,
+                                                           age_s: float, verdict: str) -> None:
+    assert predictive.hover_verdict(seen, n_frames, in_views, age_s) == verdict

@@ -41,7 +41,8 @@ from .stacking import HeldBlock, tcp_yaw
 from .static import GRASP_ABOVE_CENTRE
 from .turntable import TurntableModel
 
-__all__ = ["Intercept", "Window", "observe_turntable", "choose_target", "reach_window", "intercept", "observation_pose"]
+__all__ = ["Intercept", "Window", "observe_turntable", "choose_target", "reach_window", "intercept", "observation_pose",
+           "hover_verdict", "BLIND_MAX_AGE_S"]
 
 _log = logging.getLogger("pickbus.strategy.predictive")
 
@@ -268,6 +269,22 @@ def choose_target(motion: Motion, geo: TeamGeometry, model: TurntableModel, t_re
     return Intercept(first.name, first.t_start, first.yaw_branch, first.p_at_start, tilt)
 
 
+def hover_verdict(seen: bool, n_frames: int, in_views: bool, age_s: float) -> str:
+    """What the look from the hover pose says about the interception (step 3 of the module doc).
+
+    seen: the look refreshed the target's sighting in the model. n_frames: frames the look got.
+    in_views: the target was among the detections (even if the model did not take the view).
+    age_s: s since the sighting the plan was made on (bus clock).
+    Returns ``"seen"``, ``"unconfirmed"`` (detected, not taken: descend on the model),
+    ``"blind"`` (no frame at all, a sighting at most :data:`BLIND_MAX_AGE_S` old: descend on the
+    model) or ``"gone"`` (frames without the target, or no frame and an old sighting: abandon)."""
+    if seen:
+        return "seen"
+    if not n_frames and age_s < BLIND_MAX_AGE_S:
+        return "blind"
+    return "unconfirmed" if in_views else "gone"
+
+
 def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: CameraCorrection,
               model: TurntableModel, plan: Intercept, *, lead_s: float = 0.6) -> tuple[HeldBlock | None, str]:
     """Hover, refresh, descend in sync, grasp, lift (see the module doc). (held, "") or (None, why)."""
@@ -293,16 +310,17 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
     age_s = motion.now() - model.blocks[name].t_s  # of the sighting the plan was made on
     seen = model.add_views({k: v for k, v in views.items() if k == name}, corr, T_bc,
                            float(geo.turntable_xyz[2]), e)
-    if not seen and not n_frames and age_s < BLIND_MAX_AGE_S:
+    verdict = hover_verdict(seen > 0, n_frames, name in views, age_s)
+    if verdict == "blind":
         # no frame in the window (frame latency, a dropped frame): that says nothing about the
         # block; the model's sighting is fresh enough to descend on (realism typical, seed 6: the
         # interception was abandoned for this and the next 40 s of the match had no target)
         motion.node.counters.inc("intercept_blind")
         _log.info("no frame at the hover pose: descending on the model",
                   extra=kv(block=name, sighting_age_s=round(age_s, 2)))
-    elif not seen:
+    elif verdict != "seen":
         motion.node.counters.inc("intercept_not_seen")
-        if name not in views:
+        if verdict == "gone":
             model.missed(name)  # taken by the other team, knocked over, or not where predicted
             return None, "target not seen from the hover pose"
     cross = predict(perceiver, name, plan.t_descend)
