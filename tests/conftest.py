@@ -44,7 +44,7 @@ def typical_static_match() -> MatchRun:
 
     Read by tests/test_realism_match.py (the static blocks are stacked under realism) and by
     tests/test_security.py (the same match under ``secure`` scores as this one): one match, not two.
-    90 s: the four static blocks are on the stack by about 65 s of sim time, so the score does not
-    hang on where the end falls in a placement."""
+    90 s: the fourth static block was on the stack at 61-63 s of sim time in every run of session 6's
+    typical-realism bench, so the score does not hang on where the end falls in a placement."""
     args = ["--seed", "2", "--strategy", "static", "--duration", "90", "--realism", "typical", "--perturb"]
     return MatchRun(args, run_match(args, env=plain_env()))

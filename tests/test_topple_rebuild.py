@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 from pickbus.testing.faults import fault_env
+from pickbus.testing.procs import run_match
 
 DURATION = 140.0  # room for the rebuild to retry: one fallen pick may fail (a block lying against the platform)
 
@@ -35,11 +34,9 @@ def _records(path: Path) -> list[dict[str, object]]:
 def test_knocked_stack_is_noticed_within_2_s_and_rebuilt() -> None:
     logs = Path(tempfile.mkdtemp(prefix="pickbus-topple-test-"))
     env = {**os.environ, **fault_env("strategy.knock_top")}
-    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "match", "--seed", "3", "--strategy", "static",
-                        "--duration", str(DURATION), "--speed", "max", "--logs", str(logs), "--json"],
-                       env=env, capture_output=True, text=True, timeout=1500)
-    assert p.returncode == 0, f"match failed: {p.stderr[-2000:]}; logs in {logs}"
-    result = json.loads(p.stdout.strip().splitlines()[-1])
+    result = run_match(["--seed", "3", "--strategy", "static", "--duration", str(DURATION), "--speed", "max",
+                        "--logs", str(logs)], env=env, timeout_s=1500)
+    assert result["_rc"] == 0, f"match failed: {result['_stderr'][-2000:]}; logs in {logs}"
     recs = _records(logs / "strategy-blue.log")
     knocked = [r for r in recs if r.get("event") == "knocked"]
     assert len(knocked) == 1, f"the fault point did not fire once; logs in {logs}"

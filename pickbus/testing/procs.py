@@ -76,14 +76,18 @@ def run_match(args: list[str], env: dict[str, str] | None = None,
               timeout_s: float = MATCH_TIMEOUT_S) -> dict[str, Any]:
     """``pickbus match ARGS --json`` as a child process; its JSON result (the last ``{`` line).
 
-    The result has ``_stderr`` (the tail of the match's log stream) added, for assertion messages.
-    Raises RuntimeError with the output's tail when the match printed no JSON result."""
-    argv = [sys.executable, "-m", "pickbus.cli.main", "match", *args, "--json"]
+    The match is told to give up 100 s before ``timeout_s`` (``--wall-timeout``), so that a slow run
+    ends with its own error and its services stopped instead of being killed. The result has
+    ``_rc`` (the exit code) and ``_stderr`` (the tail of the match's log stream) added, for
+    assertions. Raises RuntimeError with the output's tail when the match printed no JSON result."""
+    argv = [sys.executable, "-m", "pickbus.cli.main", "match", *args, "--json",
+            "--wall-timeout", str(max(60.0, timeout_s - 100.0))]
     p = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout_s)
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
     if not lines:
         raise RuntimeError(f"no JSON result from {' '.join(args)} (rc {p.returncode}):\n"
                            f"{p.stdout[-2000:]}\n{p.stderr[-3000:]}")
     out: dict[str, Any] = json.loads(lines[-1])
+    out["_rc"] = p.returncode
     out["_stderr"] = p.stderr[-3000:]
     return out
