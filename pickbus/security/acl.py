@@ -43,6 +43,8 @@ _ROBOT_OUT = (K.JOINT_STATE, K.GRIPPER_STATE, K.CAMERA_IMAGE, K.MOTION_STATE, K.
               K.LEASE_STATE)
 _QUERIES = (K.FK, K.JACOBIAN, K.IK, K.PLAN, K.GRIPPER_ACTION, K.PREDICT, K.LEASE)
 _KIN = (K.FK, K.JACOBIAN, K.IK, K.PLAN)
+#: Every row someone publishes (a test rig, or a replay of any recorded key).
+_ANY_PUB = tuple(k for k in keys.KEYS if k.kind in ("pub", "sub"))
 #: Keys the match launcher latches (pickbus/launch/latch.py: it answers gets on them for a successor).
 _LATCHED = (K.STRATEGY_STATE, K.MATCH_START)
 #: Everything a strategy (or an operator) watches of its arm and the match.
@@ -100,7 +102,12 @@ ACCESS: dict[str, Access] = {
     # the shell tools; pickbus match-start publishes the match start of a wall-clock cell (and reads
     # it first: a second start is refused)
     "operator": Access(pub=(*_COMMANDS, K.MATCH_START), sub=(*_WATCH, K.CLOCK), query=_QUERIES, any_status=True),
-    "tests": Access(pub=tuple(k for k in keys.KEYS if k.kind in ("pub", "sub")), query=_QUERIES,
+    # pickbus play: a replay publishes whichever recorded keys it is given (a replaced service's
+    # inputs, an arm's commands), asks for the lease of the arms it commands (it plays them under its
+    # own lease, services/recorder/play_lease.py) and watches their lease and answers; no truth
+    "player": Access(pub=_ANY_PUB, sub=(K.LEASE_STATE, K.COMMAND_RESULT),
+                     query=(K.LEASE,)),
+    "tests": Access(pub=_ANY_PUB, query=_QUERIES,
                     serve=tuple(k for k in keys.KEYS if k.kind != "token"), read_all=True, any_status=True),
 }
 

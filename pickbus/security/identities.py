@@ -24,7 +24,7 @@ ALIASES: dict[str, str] = {
 SERVICES: tuple[str, ...] = (
     "router", "sim", "gateway", "kinematics", "gripper", "perception-blue", "perception-red", "camera-blue",
     "camera-red", "strategy-blue", "strategy-red", "referee", "recorder", "view", "match", "demo", "health",
-    "operator", "tests",
+    "operator", "player", "tests",
 )
 
 _PID = re.compile(r"^(.*?)-\d+$")

@@ -1,5 +1,11 @@
 """``pickbus play FILE.mcap``: replay a recording onto the bus (the CLI verb; the replay itself,
-its timing, latched keys, ``--replace`` and ``--clock``: :mod:`.player`).
+its timing, latched keys, ``--replace`` and ``--clock``: :mod:`.player`; the player's own arm
+lease in the commands it plays, ``--no-lease``: :mod:`.play_lease`).
+
+Exit codes: 0 played, 2 a bad file or nothing to play, 3 an arm's lease refused (another client
+holds it, or it is reserved: ``--no-lease`` plays the commands as recorded). ``--json`` prints one
+line at the end: messages published, and for the arm commands ``replay_relayed_lease`` (commands
+played with the player's lease instead of the recorded one) and the bridge's answers to them.
 
 A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
 """
@@ -7,6 +13,7 @@ A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import threading
@@ -19,10 +26,11 @@ from pickbus.v1 import common_pb2
 
 from .options import DEFAULT_LATCHED
 from .play_timing import set_timer_slack
-from .player import Player, PlayOptions
+from .play_lease import ReplayLeaseError
+from .player import Player, PlayOptions, PlayStats
 from .progress import Progress
 
-__all__ = ["HELP", "add_arguments", "options_from_args", "run", "parse_rate"]
+__all__ = ["HELP", "add_arguments", "options_from_args", "run", "parse_rate", "summary"]
 
 HELP = "Replay an MCAP recording onto the bus (original timing x --rate, --clock, --replace SERVICE)."
 
@@ -63,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--progress-bar", action="store_true", help="draw the bar even if stderr is not a terminal")
     parser.add_argument("--realtime", action="store_true",
                         help="publish from a SCHED_FIFO thread (needs CAP_SYS_NICE; tighter timing on a busy machine)")
+    parser.add_argument("--no-lease", dest="lease", action="store_false",
+                        help="play arm commands exactly as recorded, with the recorded lease (default: take each "
+                             "commanded arm's lease as the player and put it in every command played)")
+    parser.add_argument("--drain", type=float, default=5.0,
+                        help="at the end, wall seconds to wait for the bridge's answers before releasing the lease")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary of the replay at the end")
     parser.add_argument("--dry-run", action="store_true", help="print what would be replayed and exit")
     add_bus_args(parser)
 
@@ -73,7 +87,16 @@ def options_from_args(args: argparse.Namespace) -> PlayOptions:
         end_s=args.end, clock=args.clock, clock_hz=args.clock_hz, replace=tuple(args.replace),
         latched=tuple(args.latched), latch_period_s=args.latch_period,
         progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
-        cell=args.cell or os.environ.get("PICKBUS_CELL") or None, realtime=args.realtime)
+        cell=args.cell or os.environ.get("PICKBUS_CELL") or None, realtime=args.realtime, lease=args.lease,
+        drain_s=args.drain)
+
+
+def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
+    """The ``--json`` line: what was published and, for arm commands, the lease relayed and the answers."""
+    out: dict[str, object] = {"published": st.published, "loops": st.loops, "wall_s": round(wall_s, 2),
+                              "late_p99_ms": round(st.lateness_ms(99), 3)}
+    out.update(st.lease.as_dict() if st.lease is not None else {"replay_relayed_lease": 0})
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -107,9 +130,12 @@ def run(args: argparse.Namespace) -> int:
 
         def status() -> common_pb2.ServiceStatus:
             st = player.stats
+            ls = st.lease
             return rt.node.status_message(phase="playing", extra=[
                 ("published", st.published), ("loops", st.loops), ("latched_republished", st.latched_republished),
-                ("replaced_keys", len(replaced))])
+                ("replaced_keys", len(replaced)), ("replay_relayed_lease", ls.relayed_lease if ls else 0),
+                ("replay_commands_accepted", ls.accepted if ls else 0),
+                ("replay_commands_refused", sum(ls.refused.values()) if ls else 0)])
 
         rt = ServiceRuntime("player", args, clock=False, status_fn=status)
         try:
@@ -125,12 +151,20 @@ def run(args: argparse.Namespace) -> int:
             stopper.start()
             progress = None if opts.progress == "none" else Progress(opts.progress, opts.rate, rt.log)
             t0 = time.monotonic()
-            st = player.run(rt.node, progress)
+            try:
+                st = player.run(rt.node, progress)
+            except ReplayLeaseError as exc:
+                rt.log.error("replay lease refused", extra=kv(code=exc.code, reason=exc.message))
+                print(f"pickbus play: error: no lease: {exc}", file=sys.stderr)
+                return 3
             wall = time.monotonic() - t0
             rt.log.info("played", extra=kv(published=st.published, mb=round(st.bytes / 1e6, 1), loops=st.loops,
                                            wall_s=round(wall, 2), late_p50_ms=round(st.lateness_ms(50), 3),
                                            late_p99_ms=round(st.lateness_ms(99), 3),
-                                           latched_republished=st.latched_republished))
+                                           latched_republished=st.latched_republished,
+                                           **(st.lease.as_dict() if st.lease is not None else {})))
+            if args.json:
+                print(json.dumps(summary(st, wall)), flush=True)
         finally:
             rt.close()
     finally:

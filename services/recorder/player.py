@@ -25,6 +25,12 @@ publishing thread sleeps until each deadline (timer slack 1 us, a short spin for
   keys with the latest value (``session.get(key)`` gets it at once).
 * The target cell is ``--cell`` / ``PICKBUS_CELL`` if given, else the recorded cell: the second
   chunk of every key is rewritten to it.
+* Arm commands (``robot/<arm>/joint_target``, ``joint_trajectory``, ``joint_stream``, ``stop``,
+  ``gripper_command``, ``recover``): the recorded ones carry the recorded client's lease, which no
+  live bridge honours, so the player takes each commanded arm's lease under its own identity before
+  the first message, plays every command with the lease it holds instead of the recorded one
+  (``relayed_lease``; the file is unchanged), counts the bridge's answers, and releases the lease at
+  the end (:mod:`.play_lease`). ``--no-lease``: the commands go out exactly as recorded.
 
 A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
 """
@@ -45,10 +51,11 @@ from mcap.reader import make_reader
 from mcap.records import Channel
 
 from pickbus.bus import keys
-from pickbus.bus.wire import encoding_string
+from pickbus.bus.wire import encoding_string, parse_encoding
 from pickbus.v1 import common_pb2
 
 from .options import DEFAULT_LATCHED, matches_any
+from .play_lease import LeaseStats, ReplayLease
 from .play_reader import read_ahead
 from .play_timing import SPIN_NS, realtime_thread
 from .progress import Progress
@@ -86,6 +93,8 @@ class PlayOptions:
     delay_s: float = 0.5
     cell: str | None = None
     realtime: bool = False
+    lease: bool = True        # take the arms' leases and relay them in the commands (see .play_lease)
+    drain_s: float = 5.0      # at the end, wall s to wait for the bridge's answers before releasing
 
 
 @dataclass
@@ -99,6 +108,7 @@ class PlayStats:
     latched_republished: int = 0
     late_ns: collections.deque[int] = field(default_factory=lambda: collections.deque(maxlen=200_000))
     per_topic: collections.Counter[str] = field(default_factory=collections.Counter)
+    lease: LeaseStats | None = None   # the player's own lease, when it commanded an arm
 
     def lateness_ms(self, p: float) -> float:
         if not self.late_ns:
@@ -158,6 +168,7 @@ class Player:
         self.latest: dict[int, bytes] = {}
         self._queryables: list[Any] = []
         self._stop = threading.Event()
+        self.relay: ReplayLease | None = None
 
     # -- planning ----------------------------------------------------------------------------------
     def _cell_from_topics(self) -> str:
@@ -314,6 +325,7 @@ class Player:
         lo = self.lo
         stats = self.stats
         outs = self.outs
+        relay = self.relay
         perf = time.perf_counter_ns
         try:
             # prefill: let the reader get ahead (1 s of log time, 96 MB or the end) before the clock starts
@@ -337,6 +349,8 @@ class Player:
                 if item is None:
                     return True
                 cid, t, data = item
+                if relay is not None and relay.handles(cid):
+                    data = relay.rewrite(cid, data)   # the player's lease, not the recorded one
                 if not wall0:
                     wall0 = perf() - int(max(0, t - lo) / rate if rate > 0 else 0)
                 if rate > 0:
@@ -375,9 +389,27 @@ class Player:
             if not stop_was:
                 self._stop.clear()
 
+    def command_channels(self) -> dict[int, tuple[str, str]]:
+        """Every declared channel: id -> (remapped key, full type name); the relay picks the commands."""
+        return {cid: (o.topic, parse_encoding(o.encoding)[1]) for cid, o in self.outs.items()}
+
     def run(self, node: Any, progress: "Progress | None") -> PlayStats:
-        """Declare, wait ``delay_s``, play (looping if asked), undeclare."""
+        """Declare, take the commanded arms' leases (unless ``lease=False``; ReplayLeaseError when
+        refused), wait ``delay_s``, play (looping if asked), wait for the answers, release, undeclare."""
         self.declare(node.session)
+        if self.opts.lease:
+            relay = ReplayLease(node, self.command_channels(), drain_s=self.opts.drain_s)
+            if relay.arms:
+                self.relay = relay
+                self.stats.lease = relay.stats
+                try:
+                    relay.acquire()
+                except Exception:
+                    relay.close()
+                    self.undeclare()
+                    raise
+            else:
+                relay.close()
         clock_pub = None
         if self.synth_clock:
             clock_pub = node.publisher(keys.CLOCK, common_pb2.Clock)  # (the node is in the target cell)
@@ -402,5 +434,9 @@ class Player:
                     break
         finally:
             self._stop.set()
+            if self.relay is not None:
+                self.relay.drain()
+                self.relay.release()
+                self.relay.close()
             self.undeclare()
         return self.stats
