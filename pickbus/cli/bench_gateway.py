@@ -7,8 +7,10 @@ differs from the one before it, wall ms), ``tracking_err_rms_mrad`` / ``_max_mra
 commanded joint position along a 2 s trajectory), ``missed_cycles_per_10k`` (the robot's late
 periods over all control cycles), and a recorded sim match replayed onto the gateway
 (:mod:`pickbus.cli.bench_gateway_replay`: ``replay_commands_accepted`` of ``replay_commands``, what the
-sim accepted and the gateway refused with its reasons, motions completed, the replay's tracking
-error; ``--replay FILE.mcap``, else a 60 s static match is recorded first). Beside it, unless
+sim accepted and the gateway refused with its reasons, motions completed and what became of every
+accepted motion that did not arrive, ``replay_relayed_lease`` (commands the player sent under its
+own lease instead of the recorded one), the replay's tracking error; ``--replay FILE.mcap``, else
+a 60 s static match is recorded first). Beside it, unless
 ``--no-traffic``, a match's worth of bus traffic (one arm's sim streams: 500 Hz joint state, 30 Hz
 800x448 RGB8 camera, clock, truth) in another cell through the same router, from its own process.
 
@@ -61,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-realign", dest="realign", action="store_false",
                         help="replay the recording in one piece, as recorded: no realignment after the recorded "
                              "stops of guarded moves (whose end the sim's blocks decided; see bench_gateway_replay)")
+    parser.add_argument("--no-lease", dest="lease", action="store_false",
+                        help="replay the recorded leases (pickbus play --no-lease): the gateway refuses them as not "
+                             "from its run; by default the player takes the arm's lease and relays it")
     parser.add_argument("--replay-rate", type=float, default=0.0,
                         help="pickbus play --rate of the replay (0 = auto: 0.8 x the peer's measured real-time "
                              "factor, its control cycles per wall second / 1000; franky-sim runs slower than real "
@@ -131,7 +136,8 @@ def _tracking(cl: ArmClient) -> np.ndarray:
             return np.asarray(errs)
 
 
-def _gateway(bus: BusConfig, model: str, control: str) -> Proc:
+def start_gateway(bus: BusConfig, model: str, control: str) -> Proc:
+    """``pickbus gateway`` to franky-sim on 127.0.0.1 (``--model``, ``--control``), no lease reservation."""
     return start_proc(f"gateway-{model}-{control}", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
                                                      "127.0.0.1", "--model", model, "--realtime-ignore", "--arm", ARM,
                                                      "--control", control], env=proc_env(bus))
@@ -152,7 +158,7 @@ def _fresh_status(svc: Subscriber[common_pb2.ServiceStatus], pid: int, timeout_s
             return m
 
 
-def _peer_rtf(svc: Subscriber[common_pb2.ServiceStatus], pid: int, window_s: float = 4.0) -> float:
+def peer_rtf(svc: Subscriber[common_pb2.ServiceStatus], pid: int, window_s: float = 4.0) -> float:
     """The peer's real-time factor: the gateway's control cycles per wall second / 1 kHz."""
     def cycles() -> tuple[float, int]:
         m = _fresh_status(svc, pid)
@@ -164,7 +170,7 @@ def _peer_rtf(svc: Subscriber[common_pb2.ServiceStatus], pid: int, window_s: flo
     return max((c1 - c0) / max(t1 - t0, 1e-3) / 1000.0, 0.05)
 
 
-def _spec(model: str) -> RobotSpec:
+def gateway_spec(model: str) -> RobotSpec:
     return spec_for(load_config(None, model=model), load_world())
 
 
@@ -194,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
             for mode in modes:   # the same measurements with the loop in a thread, then in its own process
                 if gw is not None:
                     gw.stop()   # franky-sim takes one client
-                gw = _gateway(bus, "fr3", mode)
+                gw = start_gateway(bus, "fr3", mode)
                 procs.append(gw)
                 pid = gw.popen.pid
                 svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
@@ -221,22 +227,22 @@ def run(args: argparse.Namespace) -> int:
             replay: dict[str, object] = {}
             if rec_path is not None and gw is not None:
                 rec = read_recording(rec_path, ARM)
-                rtf = _peer_rtf(svc, gw.popen.pid)
+                rtf = peer_rtf(svc, gw.popen.pid)
                 rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
-                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, _spec("fr3"), args.realign),
-                                 _spec("fr3"))
+                replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, gateway_spec("fr3"),
+                                                 args.realign, lease=args.lease), gateway_spec("fr3"))
                 replay.update(replay_file=str(rec_path), replay_rate=rate, replay_peer_rtf=round(rtf, 3),
                               replay_realign=args.realign)
                 if args.replay_panda:
                     gw.stop()   # the same peer behind a gateway configured as a Panda (the sim's limits)
-                    gw = _gateway(bus, "panda", modes[-1])
+                    gw = start_gateway(bus, "panda", modes[-1])
                     procs.append(gw)
                     pid = gw.popen.pid
                     svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
-                    rtf = _peer_rtf(svc, pid)
+                    rtf = peer_rtf(svc, pid)
                     rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
-                    pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, _spec("panda"),
-                                                 args.realign), _spec("panda"))
+                    pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, gateway_spec("panda"),
+                                                 args.realign, lease=args.lease), gateway_spec("panda"))
                     pd.update(replay_rate=rate, replay_peer_rtf=round(rtf, 3))
                     replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
     finally:

@@ -27,11 +27,22 @@ joint state at that command's time, says what the gateway would have answered fr
 with a ``joint_target`` of its own (not a recorded command: never counted as one). Everything is in
 the report (``replay_realigned``: before which command, after what, the distance, the joint and the
 refusal it avoided). ``realign=False`` replays the recording in one piece as recorded.
+
+**The lease.** The recorded commands carry the recorded client's lease, which this bridge run never
+granted; ``pickbus play`` takes the arm's lease as ``player`` for each segment, plays every command
+with it and releases it at the segment's end (so the realignment moves between segments find the
+arm free), and says on its ``--json`` line how many commands it relayed the lease in
+(``replay_relayed_lease``, summed over the segments). ``lease=False`` (``--no-lease``) plays the
+recorded leases, and a live bridge refuses them: ``NOT_LEASE_HOLDER ... not from this bridge run``.
+What became of every accepted motion (arrived, ended by its recorded stop, or why not):
+:mod:`pickbus.cli.replay_outcomes`.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import json
 import subprocess
 import sys
 import threading
@@ -47,6 +58,7 @@ from pickbus.bridge.interface import RobotSpec
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
+from pickbus.cli.replay_outcomes import COMPLETED, outcomes
 from pickbus.testing.arm_client import ArmClient
 from pickbus.testing.procs import proc_env
 from pickbus.v1 import robot_pb2
@@ -157,6 +169,7 @@ class _Watch:
         self.q = np.zeros(7)
         self.realigned: list[dict[str, Any]] = []
         self.segments = 0
+        self.played: list[dict[str, Any]] = []   # each segment's ``pickbus play --json`` line
         self._subs = [
             node.subscribe(keys.COMMAND_RESULT, R.CommandResult, self._on_result, arm=arm),
             node.subscribe(keys.MOTION_STATE, R.MotionState, self._on_motion, arm=arm),
@@ -182,19 +195,22 @@ class _Watch:
 
 
 def _play(rec_path: Path, rec: Recording, bus: BusConfig, arm: str, rate: float, lo_ns: int | None,
-          hi_ns: int | None) -> None:
-    """``pickbus play`` of the arm's command keys from log time ``lo_ns`` to ``hi_ns`` (None: the ends)."""
+          hi_ns: int | None, env: dict[str, str] | None = None, lease: bool = True) -> dict[str, Any]:
+    """``pickbus play`` of the arm's command keys from log time ``lo_ns`` to ``hi_ns`` (None: the ends);
+    its ``--json`` summary. ``env``: the player's environment (default: ``bus``'s router and cell)."""
     topics = [f"pickbus/*/robot/{arm}/{k}" for k in COMMAND_KEYS]
     cmd = [sys.executable, "-m", "pickbus.cli.main", "play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
-           "--rate", str(rate), "--no-progress", "--latched"]
+           "--rate", str(rate), "--no-progress", "--json", "--latched", *([] if lease else ["--no-lease"])]
     if lo_ns is not None:
         cmd += ["--start", f"{(lo_ns - rec.t_first) * 1e-9:.9f}"]
     if hi_ns is not None:
         cmd += ["--end", f"{(hi_ns - rec.t_first) * 1e-9:.9f}"]
-    out = subprocess.run(cmd, env=proc_env(bus), capture_output=True, text=True,
+    out = subprocess.run(cmd, env=env or proc_env(bus), capture_output=True, text=True,
                          timeout=rec.duration_s / max(rate, 1e-3) + 120)
     if out.returncode != 0:
         raise RuntimeError(f"pickbus play failed ({out.returncode}):\n{out.stderr[-3000:]}")
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    return json.loads(lines[-1]) if lines else {}
 
 
 def _would(spec: RobotSpec, msg: Any, q: np.ndarray) -> str:
@@ -240,10 +256,12 @@ def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, spli
 
 
 def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
-           rate: float = 1.0, spec: RobotSpec | None = None, realign: bool = True) -> _Watch:
+           rate: float = 1.0, spec: RobotSpec | None = None, realign: bool = True, *,
+           env: dict[str, str] | None = None, lease: bool = True) -> _Watch:
     """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto
     ``bus``: in segments, realigned after recorded stops (``spec``: the gateway's limits, for what it
-    would have answered; see the module docstring), or in one piece (``realign=False``)."""
+    would have answered; see the module docstring), or in one piece (``realign=False``). ``env``:
+    the player's environment (a ``secure`` bus's secrets); ``lease=False``: ``--no-lease``."""
     cl.move(rec.q_start, timeout_s=120.0)
     watch = _Watch(node, arm)
     splits = split_points(rec) if realign and spec is not None else []
@@ -251,7 +269,7 @@ def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmCl
     for i, (lo, hi) in enumerate(zip(bounds, bounds[1:])):
         if i > 0 and spec is not None:
             _realign(rec, watch, cl, spec, splits[i - 1])
-        _play(rec_path, rec, bus, arm, rate, lo, hi)
+        watch.played.append(_play(rec_path, rec, bus, arm, rate, lo, hi, env, lease))
         watch.segments += 1
     deadline = time.monotonic() + 30.0   # the last motion's end
     while time.monotonic() < deadline:
@@ -311,6 +329,8 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         diff = [float(np.max(np.abs(watch.arrival_q[c] - rec.sim_arrival_q[c]))) for c in both]
         err = np.asarray(watch.err) if watch.err else np.zeros(1)
         realigned = list(watch.realigned)
+        ends = outcomes(rec, watch.results, watch.phases)
+    n_motions = sum(1 for _, k, _ in rec.commands if k in ("joint_target", "joint_trajectory"))
     return {
         "replay_segments": watch.segments,
         "replay_realigned": realigned,
@@ -329,6 +349,13 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         "replay_refused_own_limits": sum(1 for c in refused if _own_limits(spec, rec.messages.get(c))),
         "replay_motions_sim_completed": len(sim_done),
         "replay_motions_completed": len(gw_done),
+        "replay_relayed_lease": sum(int(p.get("replay_relayed_lease", 0)) for p in watch.played),
+        "replay_motions": n_motions,
+        "replay_motions_accepted": len(ends),
+        "replay_motions_accepted_completed": sum(1 for e in ends if e["outcome"] in COMPLETED),
+        "replay_motion_outcomes": dict(collections.Counter(e["outcome"] for e in ends)),
+        "replay_motions_not_completed": [e for e in ends if e["outcome"] not in COMPLETED],
+        "replay_motions_stopped_by_recorded_stop": [e for e in ends if e["outcome"] == "stopped_by_recorded_stop"],
         "replay_tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
         "replay_tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
         "replay_arrival_vs_sim_max_mrad": round(1e3 * max(diff), 2) if diff else None,

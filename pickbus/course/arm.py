@@ -198,19 +198,35 @@ class ArmController:
         self._s.defer(f"move to {np.round(goal, 3).tolist()}", lambda: self._move(goal, timeout, threshold, test))
 
     def _move(self, goal: FloatArray, timeout: float, threshold: float, test: Callable[[], bool] | None) -> None:
-        with self._lock:
-            ratio = self._speed
-        q_now = self._s.joint_state().q
-        traj, _ = quintic_trajectory(q_now, goal, course_duration(q_now, goal, ratio, self._vmax), self._s.model)
-        try:
-            cid = self._s.arm.execute(traj, wait=False)
-        except MotionError as exc:
-            note(f"move refused by the robot: {exc}")
-            return
-        except PickbusError as exc:
-            note(f"move not sent: {exc}")
-            return
+        for attempt in (1, 2):
+            with self._lock:
+                ratio = self._speed
+            q_now = self._s.joint_state().q
+            traj, _ = quintic_trajectory(q_now, goal, course_duration(q_now, goal, ratio, self._vmax), self._s.model)
+            try:
+                cid = self._s.arm.execute(traj, wait=False)
+                break
+            except MotionError as exc:
+                if attempt == 1 and exc.code == "NOT_LEASE_HOLDER" and self._lease_again(exc):
+                    continue
+                note(f"move refused by the robot: {exc}")
+                return
+            except PickbusError as exc:
+                note(f"move not sent: {exc}")
+                return
         self._wait_arrival(cid, goal, timeout, threshold, test)
+
+    def _lease_again(self, refused: MotionError) -> bool:
+        """A move refused NOT_LEASE_HOLDER: the bridge restarted (a lease from another bridge run) or
+        freed the lease (its token went with a router restart). Acquire it again, never a takeover
+        (another holder keeps the arm: False); True when the move may be sent again."""
+        try:
+            self._s.arm.lease.acquire()
+        except PickbusError as exc:
+            note(f"move refused by the robot: {refused}; the lease was not granted again: {exc}")
+            return False
+        note(f"move refused ({refused.message}): the arm's lease acquired again, the move sent again")
+        return True
 
     def _wait_arrival(self, cid: int, goal: FloatArray, timeout: float, threshold: float,
                       test: Callable[[], bool] | None) -> bool:

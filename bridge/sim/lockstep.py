@@ -1,0 +1,246 @@
+"""Lockstep time, the coordinator's side: the sim advances from t to t + dt only when every
+participant is done with t (``pickbus sim --clock lockstep``; the participant's side and the
+protocol are :mod:`pickbus.bus.lockstep`).
+
+Per physics step the sim publishes what the robot publishes at t (joint state, images, ...). When
+the step is *due* it publishes ``LockstepRelease(t)`` naming each participant's latest Done marker,
+and waits until every participant of the barrier has a Done marker for t and every query a
+participant awaits is held by a participant that answers it later (a blocking gripper action).
+A step is due when a participant's deadline has come (``wake_at``), when the sim sent a key a
+waiting thread wakes on (``wake_on``), when a participant sent one at the previous tick, when a
+participant joins, or at least every ``heartbeat_s`` of sim time. Other steps run without a
+barrier: nobody would do anything at them, so skipping them changes nothing but the wall time.
+
+A participant silent for ``grace_s`` wall seconds while the clock waits for it, or whose liveliness
+token vanishes, is dropped from the barrier (logged, counted ``lockstep_dropped``, shown in
+``pickbus status``); it rejoins with its next marker (a restarted process is a new run).
+The declared participants (``--lockstep-participants``, ``{arm}`` standing for each arm: from the
+match graph in ``compose.yaml``) must all join before sim time starts.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from pickbus.bus import keys
+from pickbus.bus.node import Node
+from pickbus.log import kv
+from pickbus.v1 import lockstep_pb2
+
+__all__ = ["LockstepCoordinator", "GRACE_S", "HEARTBEAT_S"]
+
+_log = logging.getLogger("pickbus.sim.lockstep")
+GRACE_S = 5.0
+HEARTBEAT_S = 0.1
+
+
+@dataclass
+class _Member:
+    """A participant as the coordinator sees it."""
+
+    name: str
+    latest: lockstep_pb2.LockstepDone
+    last_heard: float
+    in_barrier: bool = False
+    dropped: int = 0
+    dropped_at: tuple[int, int] = (-1, -1)  # (run, n) of the marker it was dropped at
+
+
+class LockstepCoordinator:
+    """The barrier of one sim (see the module doc)."""
+
+    def __init__(self, node: Node, declared: tuple[str, ...], grace_s: float = GRACE_S,
+                 heartbeat_s: float = HEARTBEAT_S) -> None:
+        if not grace_s > 0 or not heartbeat_s > 0:
+            raise ValueError(f"lockstep grace and heartbeat must be > 0 s, got {grace_s}, {heartbeat_s}")
+        self.node = node
+        self.declared = declared
+        self.grace_s = float(grace_s)
+        self.heartbeat_ns = int(heartbeat_s * 1e9)
+        self._cond = threading.Condition(threading.RLock())
+        self._members: dict[str, _Member] = {}
+        self._gone: set[str] = set()
+        self._release_no = 0
+        self._next_ns = 0
+        self._wake_on: set[str] = set()
+        self._any = False
+        self._matches: dict[tuple[str, str], bool] = {}
+        self.releases = 0
+        self.steps = 0
+        self.tick_ns = 0
+        self._holding_for: dict[str, str] = {}
+        node.sent_keys = set()
+        self._pub = node.publisher(keys.LOCKSTEP_RELEASE, lockstep_pb2.LockstepRelease)
+        self._pub_state = node.publisher(keys.LOCKSTEP_STATE, lockstep_pb2.LockstepState)
+        self._sub = node.raw_subscribe(keys.LOCKSTEP_DONE.expr(node.cell, service="*"), self._on_done)
+        self._alive = node.watch_alive("*", self._on_alive)
+        self._state_at = 0.0
+
+    # -- input -----------------------------------------------------------------------------------
+    def _on_done(self, data: bytes) -> None:
+        try:
+            d = lockstep_pb2.LockstepDone.FromString(data)
+        except Exception:
+            self.node.counters.inc("decode_error")
+            return
+        with self._cond:
+            m = self._members.get(d.participant)
+            if m is None:
+                self._members[d.participant] = _Member(d.participant, d, time.monotonic())
+                _log.info("lockstep: participant joined", extra=kv(participant=d.participant))
+            elif d.run != m.latest.run or d.n > m.latest.n:
+                if d.run != m.latest.run:
+                    _log.info("lockstep: participant restarted", extra=kv(participant=d.participant))
+                    m.in_barrier = False
+                m.latest, m.last_heard = d, time.monotonic()
+            self._gone.discard(d.participant)
+            self._cond.notify_all()
+
+    def _on_alive(self, service: str, alive: bool) -> None:
+        if alive:
+            return
+        with self._cond:
+            m = self._members.get(service)
+            if m is not None and m.in_barrier:
+                self._drop(m, "its liveliness token vanished")
+            self._gone.add(service)
+            self._cond.notify_all()
+
+    def _drop(self, m: _Member, why: str) -> None:
+        """(holding the lock) Take ``m`` out of the barrier until its next marker."""
+        m.in_barrier = False
+        m.dropped += 1
+        m.dropped_at = (int(m.latest.run), int(m.latest.n))
+        self.node.counters.inc("lockstep_dropped")
+        _log.warning("lockstep: participant dropped from the barrier",
+                     extra=kv(participant=m.name, why=why, tick_ns=self.tick_ns))
+
+    # -- the barrier -------------------------------------------------------------------------------
+    def wait_joined(self, stop: threading.Event, timeout_s: float) -> bool:
+        """Hold sim time at its start until every declared participant has said it is here."""
+        end = time.monotonic() + timeout_s
+        with self._cond:
+            while not stop.is_set():
+                missing = [p for p in self.declared if p not in self._members]
+                if not missing:
+                    _log.info("lockstep: every participant joined", extra=kv(participants=list(self.declared)))
+                    return True
+                if time.monotonic() > end:
+                    _log.error("lockstep: participants never joined", extra=kv(missing=missing))
+                    return False
+                self._cond.wait(0.2)
+        return False
+
+    def _wakes(self, key: str) -> bool:
+        if self._any:
+            return True
+        for pat in self._wake_on:
+            hit = self._matches.get((pat, key))
+            if hit is None:
+                try:
+                    hit = zenoh.KeyExpr(pat).intersects(zenoh.KeyExpr(key))
+                except Exception:
+                    hit = True
+                self._matches[(pat, key)] = hit
+            if hit:
+                return True
+        return False
+
+    def due(self, t_ns: int) -> bool:
+        """Whether step ``t_ns`` needs a barrier (call after the step's publications)."""
+        sent = self.node.sent_keys or set()
+        with self._cond:
+            joining = any(not m.in_barrier and m.name not in self._gone and
+                          (int(m.latest.run), int(m.latest.n)) != m.dropped_at for m in self._members.values())
+            hit = t_ns >= self._next_ns or joining or any(self._wakes(k) for k in sent)
+        sent.clear()
+        self.steps += 1
+        return hit
+
+    def release(self, t_ns: int, stop: threading.Event) -> None:
+        """Release tick ``t_ns`` and wait until the barrier is done with it (or drops who is silent)."""
+        with self._cond:
+            for m in self._members.values():  # joiners and the dropped who spoke again
+                if (not m.in_barrier and m.name not in self._gone
+                        and (int(m.latest.run), int(m.latest.n)) != m.dropped_at):
+                    if m.dropped:
+                        _log.info("lockstep: participant rejoined", extra=kv(participant=m.name))
+                    m.in_barrier = True
+            barrier = [m for m in self._members.values() if m.in_barrier]
+            self._release_no += 1
+            rel = lockstep_pb2.LockstepRelease(tick_ns=t_ns, release=self._release_no, marks=[
+                lockstep_pb2.LockstepMark(participant=m.name, n=m.latest.n, run=m.latest.run) for m in barrier])
+            rel.header.stamp_ns = max(1, t_ns)
+            self.tick_ns = t_ns
+            t_rel = time.monotonic()
+            for m in barrier:
+                m.last_heard = max(m.last_heard, t_rel)
+        self._pub.put(rel)
+        self.releases += 1
+        with self._cond:
+            while not stop.is_set():
+                waiting = self._waiting_for(t_ns)
+                if not waiting:
+                    break
+                now = time.monotonic()
+                for name, why in waiting.items():
+                    m = self._members[name]
+                    if now - m.last_heard > self.grace_s:
+                        self._drop(m, f"silent {now - m.last_heard:.1f} s while the clock waited for it ({why})")
+                self._holding_for = waiting
+                self._publish_state()
+                self._cond.wait(0.05)
+            self._holding_for = {}
+            self._plan_next(t_ns)
+        self._publish_state()
+
+    def _waiting_for(self, t_ns: int) -> dict[str, str]:
+        """(holding the lock) Barrier members the clock still waits for, with why."""
+        barrier = [m for m in self._members.values() if m.in_barrier]
+        out = {m.name: "busy at this tick" for m in barrier if m.latest.tick_ns != t_ns}
+        held = {q for m in barrier for q in m.latest.holding}
+        for m in barrier:
+            if m.name not in out:
+                missing = [q for q in m.latest.awaiting if q not in held]
+                if missing:
+                    out[m.name] = f"a reply on its way ({missing[0]})"
+        return out
+
+    def _plan_next(self, t_ns: int) -> None:
+        """(holding the lock) The next due tick from the markers of tick ``t_ns``."""
+        barrier = [m.latest for m in self._members.values() if m.in_barrier]
+        self._wake_on = {k for d in barrier for k in d.wake_on}
+        self._any = "**" in self._wake_on
+        nxt = t_ns + self.heartbeat_ns
+        deadlines = [d.wake_at_ns for d in barrier if d.wake_at_ns > 0]
+        if deadlines:
+            nxt = min(nxt, max(min(deadlines), t_ns + 1))
+        if any(self._wakes(k) for d in barrier for k in d.sent):
+            nxt = t_ns + 1  # the next step
+        self._next_ns = nxt
+
+    # -- state -------------------------------------------------------------------------------------
+    def _publish_state(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._state_at < 1.0:
+            return
+        self._state_at = now
+        with self._cond:
+            msg = lockstep_pb2.LockstepState(tick_ns=self.tick_ns, releases=self.releases, steps=self.steps,
+                                             grace_s=self.grace_s, participants=[
+                lockstep_pb2.LockstepParticipant(participant=m.name, in_barrier=m.in_barrier,
+                                                 done_tick_ns=m.latest.tick_ns, dropped=m.dropped,
+                                                 holding_for=self._holding_for.get(m.name, ""))
+                for m in sorted(self._members.values(), key=lambda m: m.name)])
+        msg.header.stamp_ns = max(1, self.tick_ns)
+        self._pub_state.put(msg)
+
+    def summary(self) -> dict[str, object]:
+        with self._cond:
+            return {"releases": self.releases, "steps": self.steps,
+                    "dropped": {m.name: m.dropped for m in self._members.values() if m.dropped}}

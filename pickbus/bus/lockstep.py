@@ -1,0 +1,326 @@
+"""Lockstep time, a participant's side: this process is done with the present, and says so.
+
+With ``PICKBUS_CLOCK=lockstep`` the sim (the coordinator, :mod:`pickbus.bridge.sim.lockstep`)
+advances sim time only when every participant of the match graph is done with the present tick.
+A participant (a :class:`~pickbus.bus.node.Node` whose service is listed in
+``PICKBUS_LOCKSTEP_PARTICIPANTS``) runs this agent:
+
+1. Subscribers do not hand samples to the service when they arrive: they are decoded and kept
+   (:meth:`LockstepAgent.hold`).
+2. A ``LockstepRelease`` for tick *t* arrives. The agent waits until it has every participant's
+   Done marker the release names (each participant's messages precede its marker: one session,
+   one priority, so FIFO), then delivers, in one deterministic order (stamp, key, seq, bytes),
+   every kept sample stamped before *t* and the sim's own samples stamped *t*, sets the bus clock
+   to *t* and wakes every waiting thread (a new *epoch*).
+3. Every registered thread (:meth:`LockstepAgent.register`: the service's logic threads, query
+   handlers) re-checks what it waits for. When each one waits again, on the bus clock or on a
+   message, having seen this epoch, the process is *settled*: the agent publishes
+   ``LockstepDone`` (tick, marker number, its earliest deadline, the keys it waits on, the keys it
+   sent, the queries it waits on and holds). A query reply or request that comes later in the
+   same tick makes it busy again; settled again, it sends the next marker.
+
+Queries: a thread that queries waits for the reply (``awaiting``); a participant that answers
+holds the query (``holding``) from when it starts the handler (only when settled, so the answer
+is a function of the tick's state) until it replies. The coordinator advances only when every
+awaited query is held by a participant whose handler waits on time (the gripper's blocking
+actions): an answered one is on its way back.
+
+Every wait in a participant goes through :meth:`pickbus.bus.clock.BusClock.wait` (the bus clock,
+a message, or both); a thread's wall-clock sleep would hold no barrier, so none is used.
+Threads that are not registered (Zenoh's, the status heartbeat) are not waited for.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable
+
+from pickbus.bus import keys
+from pickbus.log import kv
+from pickbus.v1 import lockstep_pb2
+
+if TYPE_CHECKING:
+    from pickbus.bus.node import Node, Subscriber
+
+__all__ = ["LockstepAgent", "clock_mode", "participants_from_env", "CLOCK_MODES", "ANY"]
+
+_log = logging.getLogger("pickbus.lockstep")
+
+CLOCK_MODES = ("realtime", "lockstep")
+#: wake_on entry meaning "any message"
+ANY = "**"
+#: wall seconds a release waits for the Done markers it names before delivering anyway
+MARK_WAIT_S = 5.0
+
+
+def clock_mode() -> str:
+    """``PICKBUS_CLOCK``: ``realtime`` (default) or ``lockstep``; ValueError lists the modes."""
+    mode = (os.environ.get("PICKBUS_CLOCK", "") or "realtime").strip().lower()
+    if mode not in CLOCK_MODES:
+        raise ValueError(f"PICKBUS_CLOCK={mode!r}; valid: {', '.join(CLOCK_MODES)}")
+    return mode
+
+
+def participants_from_env(arms: tuple[str, ...] = keys.ARMS) -> tuple[str, ...]:
+    """``PICKBUS_LOCKSTEP_PARTICIPANTS``: comma-separated service instance names, ``{arm}``
+    standing for each of ``arms`` (compose.yaml declares them once for the match graph)."""
+    raw = os.environ.get("PICKBUS_LOCKSTEP_PARTICIPANTS", "")
+    names = (p.strip() for p in raw.split(",") if p.strip())
+    return tuple(dict.fromkeys(n.format(arm=a) for n in names for a in arms))
+
+
+@dataclass
+class _Thread:
+    """A registered thread's wait: the epoch it last checked, its deadline and wake-up keys."""
+
+    name: str
+    waiting: bool = False
+    seen: int = -1
+    deadline_ns: int = 0
+    on: tuple[str, ...] = ()
+    awaiting: str = ""
+
+
+@dataclass(order=True)
+class _Held:
+    """A sample kept for delivery, in delivery order."""
+
+    stamp_ns: int
+    key: str
+    seq: int
+    data: bytes
+    sub: Any = field(compare=False)
+    msg: Any = field(compare=False)
+    coordinator: bool = field(compare=False, default=False)
+
+
+class LockstepAgent:
+    """A participant's barrier agent (see the module doc). ``cond`` is the node's one condition."""
+
+    def __init__(self, node: "Node", cond: threading.Condition) -> None:
+        self.node = node
+        self.name = node.service
+        self.cond = cond
+        self.epoch = 0
+        self._threads: dict[int, _Thread] = {}
+        self._held: list[_Held] = []
+        self._release: lockstep_pb2.LockstepRelease | None = None
+        self._tick_ns = -1
+        self._n = 0
+        self._dirty = True
+        self._sent: set[str] = set()
+        self._marks: dict[str, tuple[int, int]] = {}  # participant -> (run, latest Done marker number)
+        self.run = secrets.randbits(63)
+        self._pending_queries: list[Callable[[], object]] = []
+        self._holding: dict[str, int] = {}  # query id -> handlers in progress
+        self._closed = False
+        self.releases = 0
+        self._pub = node.publisher(keys.LOCKSTEP_DONE, lockstep_pb2.LockstepDone, service=self.name)
+        self._sub_rel = node.raw_subscribe(keys.LOCKSTEP_RELEASE.expr(node.cell), self._on_release)
+        self._sub_done = node.raw_subscribe(keys.LOCKSTEP_DONE.expr(node.cell, service="*"), self._on_done)
+        self._thread = threading.Thread(target=self._loop, name=f"{self.name}-lockstep", daemon=True)
+        self._thread.start()
+
+    # -- called by the node's endpoints ----------------------------------------------------------
+    def hold(self, sub: "Subscriber[Any]", msg: Any, key: str, data: bytes) -> None:
+        """Keep a decoded sample until the release that delivers it (a Zenoh thread calls this)."""
+        h = getattr(msg, "header", None)
+        stamp = int(h.stamp_ns) if h is not None else 0
+        seq = int(h.seq) if h is not None else 0
+        with self.cond:
+            self._held.append(_Held(stamp, key, seq, data, sub, msg, sub.coordinator_origin))
+
+    def sent(self, key: str) -> None:
+        """A publisher of this node put on ``key`` (reported in the next marker)."""
+        with self.cond:
+            self._sent.add(key)
+
+    def defer_query(self, start: Callable[[], object], qid: str) -> None:
+        """A query arrived: start its handler (``start``) once this process is settled."""
+        with self.cond:
+            self._pending_queries.append(start)
+            if qid:
+                self._holding[qid] = self._holding.get(qid, 0) + 1
+            self._dirty = True
+            self.cond.notify_all()
+
+    def query_done(self, qid: str) -> None:
+        with self.cond:
+            if qid in self._holding:
+                self._holding[qid] -= 1
+                if self._holding[qid] <= 0:
+                    del self._holding[qid]
+            self._dirty = True
+            self.cond.notify_all()
+
+    def wake(self) -> None:
+        """Something every waiter must re-check arrived (a query reply): a new epoch."""
+        with self.cond:
+            self.epoch += 1
+            self._dirty = True
+            self.cond.notify_all()
+
+    # -- threads ---------------------------------------------------------------------------------
+    def register(self, name: str = "") -> None:
+        """Count the calling thread: the barrier waits for it whenever it is not waiting."""
+        with self.cond:
+            self._threads[threading.get_ident()] = _Thread(name or threading.current_thread().name)
+            self._dirty = True
+
+    def unregister(self) -> None:
+        with self.cond:
+            self._threads.pop(threading.get_ident(), None)
+            self._dirty = True
+            self.cond.notify_all()
+
+    def begin_wait(self, deadline_ns: int, on: tuple[str, ...], awaiting: str = "") -> bool:
+        """The calling thread (holding ``cond``) is about to wait; False if it is not registered."""
+        th = self._threads.get(threading.get_ident())
+        if th is None:
+            return False
+        th.waiting, th.seen, th.deadline_ns, th.on, th.awaiting = True, self.epoch, deadline_ns, on, awaiting
+        self.cond.notify_all()  # the agent may be settled now
+        return True
+
+    def end_wait(self) -> None:
+        th = self._threads.get(threading.get_ident())
+        if th is not None and th.waiting:
+            th.waiting = False
+            self._dirty = True
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def _on_release(self, data: bytes) -> None:
+        try:
+            rel = lockstep_pb2.LockstepRelease.FromString(data)
+        except Exception:
+            self.node.counters.inc("decode_error")
+            return
+        with self.cond:
+            if self._release is None or rel.release > self._release.release:
+                self._release = rel
+            self.cond.notify_all()
+
+    def _on_done(self, data: bytes) -> None:
+        try:
+            d = lockstep_pb2.LockstepDone.FromString(data)
+        except Exception:
+            self.node.counters.inc("decode_error")
+            return
+        with self.cond:
+            run, n = self._marks.get(d.participant, (-1, -1))
+            if d.run != run or d.n > n:
+                self._marks[d.participant] = (int(d.run), int(d.n))
+            self.cond.notify_all()
+
+    def _has_mark(self, m: lockstep_pb2.LockstepMark) -> bool:
+        run, n = self._marks.get(m.participant, (-1, -1))
+        return run == m.run and n >= m.n
+
+    def _settled(self) -> bool:
+        if self._release is not None or self._pending_queries:
+            return False
+        return all(t.waiting and t.seen == self.epoch for t in self._threads.values())
+
+    def _loop(self) -> None:
+        last_join = 0.0
+        while True:
+            with self.cond:
+                while not self._closed:
+                    if self._release is not None:
+                        break
+                    if self._pending_queries and self._tick_ns >= 0 and self._settled_but_queries():
+                        break
+                    if self._settled() and self._dirty and self._tick_ns >= 0:
+                        break
+                    if self._tick_ns < 0 and time.monotonic() - last_join >= 0.5:
+                        break
+                    self.cond.wait(0.5)
+                if self._closed:
+                    return
+                rel = self._release
+            if rel is not None:
+                self._deliver(rel)
+                continue
+            with self.cond:
+                if self._tick_ns < 0:
+                    last_join = time.monotonic()
+                    self._publish_done()
+                    continue
+                if self._pending_queries and self._settled_but_queries():
+                    starts, self._pending_queries = self._pending_queries, []
+                else:
+                    starts = []
+                    if self._settled() and self._dirty:
+                        self._dirty = False
+                        self._publish_done()
+            for start in starts:
+                start()
+
+    def _settled_but_queries(self) -> bool:
+        return self._release is None and all(t.waiting and t.seen == self.epoch for t in self._threads.values())
+
+    def _deliver(self, rel: lockstep_pb2.LockstepRelease) -> None:
+        """Wait for the named markers, then deliver the tick's samples in order and wake everyone."""
+        end = time.monotonic() + MARK_WAIT_S
+        with self.cond:
+            while not self._closed:
+                missing = [m.participant for m in rel.marks
+                           if m.participant != self.name and not self._has_mark(m)]
+                if not missing:
+                    break
+                left = end - time.monotonic()
+                if left <= 0:
+                    self.node.counters.inc("lockstep_marks_late")
+                    self.node.ratelog.warning("marks", "lockstep: delivering without markers", missing=missing,
+                                              tick_ns=rel.tick_ns)
+                    break
+                self.cond.wait(min(left, 0.1))
+            t = int(rel.tick_ns)
+            due = [h for h in self._held if h.stamp_ns < t or (h.coordinator and h.stamp_ns <= t)]
+            if due:
+                self._held = [h for h in self._held if not (h.stamp_ns < t or (h.coordinator and h.stamp_ns <= t))]
+                due.sort()
+            for h in due:
+                h.sub.deliver(h.msg, h.key)
+            self._tick_ns = t
+            self.node.clock.update(t)
+            self.releases += 1
+            if self._release is rel:
+                self._release = None
+            self.epoch += 1
+            self._dirty = True
+            self.cond.notify_all()
+
+    def _publish_done(self) -> None:
+        """(holding ``cond``) The marker of the present state."""
+        self._n += 1
+        deadlines = [t.deadline_ns for t in self._threads.values() if t.waiting and t.deadline_ns > 0]
+        on: set[str] = set()
+        for t in self._threads.values():
+            if t.waiting:
+                on.update(t.on)
+        msg = lockstep_pb2.LockstepDone(participant=self.name, tick_ns=self._tick_ns, n=self._n, run=self.run,
+                                        wake_at_ns=min(deadlines) if deadlines else 0, wake_on=sorted(on),
+                                        sent=sorted(self._sent),
+                                        awaiting=sorted({t.awaiting for t in self._threads.values()
+                                                         if t.waiting and t.awaiting}),
+                                        holding=sorted(self._holding))
+        self._sent.clear()
+        msg.header.stamp_ns = max(1, self._tick_ns)
+        self._pub.put(msg)
+
+    def busy_threads(self) -> list[str]:
+        """Names of the registered threads that are not waiting (what holds the clock here)."""
+        with self.cond:
+            return sorted(t.name for t in self._threads.values() if not t.waiting or t.seen != self.epoch)
+
+    def close(self) -> None:
+        with self.cond:
+            self._closed = True
+            self.cond.notify_all()
+        _log.debug("lockstep agent closed", extra=kv(participant=self.name, releases=self.releases))

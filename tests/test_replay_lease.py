@@ -1,0 +1,184 @@
+"""A recorded match replayed onto live bridges (issue 28): every recorded command accepted.
+
+One short static match is recorded (module fixture). Its blue arm's commands are replayed with
+``pickbus play`` (through the gateway bench's replay: moved to the first configuration, played in
+segments, realigned after the recorded stops of guarded moves) onto a fresh sim bridge under
+``secure`` (a new bridge run, so a new lease epoch; the player with its own identity and
+credentials) and onto the gateway against franky-sim. Counted, not sampled: every recorded command
+is relayed with the player's lease and accepted, every recorded motion arrives or is ended by its
+recorded stop (a guarded move, as in the recording); while the player holds the lease a command
+carrying the recorded (old) lease from another client is refused, and so is one after the replay,
+and ``--no-lease`` still plays the recorded lease, refused as not from this bridge run.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+import pytest
+
+from pickbus.bridge.real.config import load_config, spec_for
+from pickbus.bus import keys
+from pickbus.bus.node import Node
+from pickbus.cli.bench_gateway import peer_rtf, start_gateway
+from pickbus.cli.bench_gateway_replay import Recording, _play, compare, read_recording, replay
+from pickbus.cli.replay_outcomes import COMPLETED
+from pickbus.testing.arm_client import ArmClient
+from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
+from pickbus.testing.procs import run_match, start_proc
+from pickbus.testing.security import TestBus
+from pickbus.v1 import common_pb2, robot_pb2 as R
+from pickbus.world.config import load_world
+
+ARM = "blue"
+MOTIONS = ("joint_target", "joint_trajectory")
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Recording]:
+    """A 35 s static match of seed 0, recorded once for every replay here."""
+    out = tmp_path_factory.mktemp("replay-lease")
+    path = out / "match.mcap"
+    run_match(["--seed", "0", "--strategy", "static", "--duration", "35", "--speed", "max", "--record", str(path),
+               "--logs", str(out / "logs")])
+    rec = read_recording(path, ARM)
+    assert any(k in MOTIONS for _, k, _ in rec.commands) and any(k == "stop" for _, k, _ in rec.commands)
+    assert all(getattr(m, "lease", "") for m in rec.messages.values()), "the recorded commands carry a lease"
+    return path, rec
+
+
+def _recorded_lease(rec: Recording) -> str:
+    return str(next(m.lease for m in rec.messages.values() if getattr(m, "lease", "")))
+
+
+class _Intruder:
+    """Another client on the bus: once the player holds the arm's lease, it sends a joint target
+    with the recorded lease and one with none (both must be refused: the player's lease is exclusive)."""
+
+    def __init__(self, node: Node, old_lease: str) -> None:
+        self.node = node
+        self.old = old_lease
+        self.results: dict[int, R.CommandResult] = {}
+        self._res = node.subscribe(keys.COMMAND_RESULT, R.CommandResult, queue_size=256, arm=ARM)
+        self._state = node.subscribe(keys.LEASE_STATE, R.LeaseState, queue_size=4, arm=ARM)
+        self._pub = node.publisher(keys.JOINT_TARGET, R.JointTarget, arm=ARM)
+        self._js = node.subscribe(keys.JOINT_STATE, R.JointState, queue_size=1, arm=ARM)
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def send(self, cid: int, lease: str, timeout_s: float = 30.0) -> R.CommandResult:
+        q = list(self._js.wait_latest(10.0).position)
+        self._pub.put(R.JointTarget(command_id=cid, position=q, lease=lease))
+        deadline = time.monotonic() + timeout_s
+        while cid not in self.results:
+            self.results.update({r.command_id: r for r in self._res.drain()})
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no answer to the intruder's command {cid}")
+            time.sleep(0.02)
+        return self.results[cid]
+
+    def _run(self) -> None:
+        self._state.wait_latest(600.0, lambda s: s.holder == "player")
+        self.send(990001, self.old)
+        self.send(990002, "")
+
+
+def _check_counts(fig: dict[str, Any], rec: Recording) -> None:
+    """Every recorded command relayed and accepted, every recorded motion completed."""
+    n = len(rec.commands)
+    assert fig["replay_relayed_lease"] == n, fig
+    assert fig["replay_commands_answered"] == n and fig["replay_commands_accepted"] == n, \
+        (fig["replay_commands_accepted"], n, fig["replay_refused_sim_accepted"])
+    assert fig["replay_motions_accepted"] == fig["replay_motions"] == sum(1 for _, k, _ in rec.commands if k in MOTIONS)
+    assert fig["replay_motions_accepted_completed"] == fig["replay_motions"], fig["replay_motions_not_completed"]
+    for e in fig["replay_motions_stopped_by_recorded_stop"]:   # explained: a guarded move, as recorded
+        assert "guarded move" in e["reason"], e
+
+
+def _check_intruder(intruder: _Intruder) -> None:
+    intruder.thread.join(60.0)
+    old, none = intruder.results.get(990001), intruder.results.get(990002)
+    assert old is not None and not old.accepted and old.code == R.NOT_LEASE_HOLDER and "bridge run" in old.message, old
+    assert none is not None and not none.accepted and none.code == R.NOT_LEASE_HOLDER and "player" in none.message, none
+    after = intruder.send(990003, intruder.old)
+    assert not after.accepted and after.code == R.NOT_LEASE_HOLDER and "bridge run" in after.message, after
+
+
+def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple[Path, Recording],
+                                                                tmp_path: Path) -> None:
+    path, rec = recording
+    speed = 0.5   # a pace this machine keeps; the replay follows it a little slower
+    with TestBus(tmp_path, cell="replaysim", secure=True) as tb:
+        sim = start_proc("sim-replay", [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--seed", "0",
+                                        "--speed", str(speed), "--teams", ARM], env=tb.env())
+        try:
+            bus = tb.config("tests")
+            with Node("tests", bus) as node:
+                cl = ArmClient(node, ARM, truth=False)
+                cl.js.wait_latest(90.0)
+                rtf = _sim_rtf(node)
+                # --no-lease: today's behaviour, the recorded lease refused as not from this bridge run
+                cl.move(rec.q_start, timeout_s=120.0)
+                cl.res.drain()
+                summary = _play(path, rec, bus, ARM, 0.9 * min(rtf, speed), None, rec.t_first + 3_000_000_000, tb.env(),
+                                lease=False)
+                assert summary["replay_relayed_lease"] == 0
+                answers = cl.res.drain()
+                assert answers and all(not r.accepted and "bridge run" in r.message for r in answers), answers
+
+                intruder = _Intruder(node, _recorded_lease(rec))
+                spec = spec_for(load_config(None, model="panda"), load_world())   # the sim's Panda limits
+                watch = replay(path, rec, bus, node, cl, ARM, 0.9 * min(rtf, speed), spec, env=tb.env())
+                fig = compare(rec, watch, spec)
+                print({k: v for k, v in fig.items() if k != "replay_realigned"})
+                _check_counts(fig, rec)
+                _check_intruder(intruder)
+        finally:
+            assert sim.stop() == 0
+
+
+def _sim_rtf(node: Node, window_s: float = 3.0) -> float:
+    """Sim seconds per wall second, from the sim's clock."""
+    clock = node.subscribe(keys.CLOCK, common_pb2.Clock, queue_size=1)
+    a, t0 = clock.wait_latest(30.0).sim_time_ns, time.monotonic()
+    time.sleep(window_s)
+    b, t1 = clock.wait_latest(30.0).sim_time_ns, time.monotonic()
+    return max((b - a) * 1e-9 / (t1 - t0), 0.05)
+
+
+@pytest.fixture()
+def gateway_bus(tmp_path: Path) -> Iterator[tuple[TestBus, int]]:
+    if not FRANKY_SIM.exists():
+        pytest.skip(f"franky-sim not installed at {FRANKY_SIM} (make franky-sim)")
+    franky = start_franky_sim()
+    tb = TestBus(tmp_path, cell="replaygw", secure=False)
+    gw = start_gateway(tb.config(), "fr3", "process")
+    try:
+        yield tb, gw.popen.pid
+    finally:
+        rc = gw.stop()
+        franky.stop()
+        tb.close()
+        assert rc == 0, gw.log()[-3000:]
+
+
+def test_replay_onto_the_gateway_accepts_every_recorded_command(recording: tuple[Path, Recording],
+                                                                gateway_bus: tuple[TestBus, int]) -> None:
+    path, rec = recording
+    tb, pid = gateway_bus
+    bus = tb.config()
+    with Node("tests", bus) as node:
+        svc = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service="gateway")
+        svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
+        cl = ArmClient(node, ARM, truth=False)
+        rate = round(min(1.0, 0.6 * peer_rtf(svc, pid)), 3)   # open loop: the peer runs slower than real time
+        intruder = _Intruder(node, _recorded_lease(rec))
+        spec = spec_for(load_config(None, model="fr3"), load_world())
+        fig = compare(rec, replay(path, rec, bus, node, cl, ARM, rate, spec), spec)
+        print({k: v for k, v in fig.items() if k != "replay_realigned"})
+        _check_counts(fig, rec)
+        _check_intruder(intruder)
