@@ -30,7 +30,6 @@ from __future__ import annotations
 import json
 import logging
 import threading
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -465,7 +464,7 @@ class MatchFsm:
         if len(self._recover_times) > 5:  # failing over and over within 2 s of sim time: robot gone?
             self.node.counters.inc("recover_backoff")
             _log.error("repeated failures: backing off", extra=kv(failures=len(self._recover_times), t=round(t, 2)))
-            time.sleep(1.0)
+            self.motion.sleep(1.0)
         self.motion.halt()
         T = self.motion.tcp()
         near_top = (float(np.linalg.norm(T[:2, 3] - self.stack.top_xy())) < 0.08
@@ -542,7 +541,8 @@ class MatchFsm:
         n = predictive_policy.observe_turntable(self.motion, self.perceiver, self.geo, self.corr, self.turntable)
         if self.turntable.omega is None:
             return State.OBSERVE_TURNTABLE, f"{n} block(s) seen, turntable not tracked yet"
-        return State.CHOOSE_TARGET, f"{n} block(s) seen, omega {self.turntable.omega:.4f} rad/s"
+        return State.CHOOSE_TARGET, (f"{n} block(s) seen, omega {self.turntable.omega:.4f} rad/s "
+                                     f"({self.turntable.omega_source})")
 
     def _choose_target(self) -> tuple[State, str]:
         if self.remaining() < 8.0:

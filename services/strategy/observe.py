@@ -17,7 +17,7 @@ from pickbus.errors import PickbusError
 from pickbus.geometry import FloatArray as F64, grasp_yaw
 from pickbus.v1 import perception_pb2 as P
 
-__all__ = ["BlockView", "look", "look_frames", "track", "predict", "fuse", "kind_of", "F64", "StackSighting", "stack_from_views",
+__all__ = ["BlockView", "look", "look_frames", "collect", "track", "predict", "fuse", "kind_of", "F64", "StackSighting", "stack_from_views",
            "resting_flat"]
 
 @dataclass(frozen=True)
@@ -52,10 +52,16 @@ def look_frames(det: Detections, *, settle_s: float = 0.12, frames: int = 4, tim
                 kind: str | None = None) -> tuple[int, dict[str, BlockView]]:
     """:func:`look`, with how many frames arrived: 0 frames says nothing about what is there,
     where frames without a block say it is not in view."""
+    got = collect(det, settle_s=settle_s, frames=frames, timeout_s=timeout_s)
+    return len(got), fuse(got, kind)
+
+
+def collect(det: Detections, *, settle_s: float = 0.12, frames: int = 4, timeout_s: float = 1.5) -> list[Frame]:
+    """The frames of :func:`look`, unfused (counted ``look_no_frames`` when none came)."""
     got = det.collect(frames, after_s=det.node.clock.now() + settle_s, timeout_s=timeout_s)
     if not got:
         det.node.counters.inc("look_no_frames")
-    return len(got), fuse(got, kind)
+    return got
 
 
 def track(det: Detections, max_age_s: float = 3.0) -> P.TurntableTrack | None:

@@ -36,7 +36,7 @@ from pickbus.kin.poses import top_down_pose
 from .calibration import CameraCorrection
 from .geometry import F64, TeamGeometry, hand_pose
 from .motion import Motion, MotionFailed
-from .observe import look, look_frames, predict
+from .observe import collect, fuse, look_frames, predict, track
 from .stacking import HeldBlock, tcp_yaw
 from .static import GRASP_ABOVE_CENTRE
 from .turntable import TurntableModel
@@ -82,12 +82,24 @@ def observe_turntable(motion: Motion, perceiver: Detections, geo: TeamGeometry, 
     q = motion.solve(T)
     motion.joints(q)
     T_bc = motion.tcp(q) @ geo.T_ee_camera
-    views = look(perceiver, frames=max(3, int(dur_s * 25)), timeout_s=dur_s, settle_s=0.1)
-    model.update_track(perceiver, corr, T_bc)
-    n = model.add_views(views, corr, T_bc, float(geo.turntable_xyz[2]), geo.edge)
+    frames = collect(perceiver, frames=max(3, int(dur_s * 25)), timeout_s=dur_s, settle_s=0.1)
+    surface_z = float(geo.turntable_xyz[2])
+    model.add_frames(frames, corr, T_bc, surface_z, geo.edge)
+    rejected = model.rejected_tracks
+    model.update_track(perceiver, corr, T_bc, motion.now())
+    if model.rejected_tracks > rejected:
+        motion.node.counters.inc("omega_track_rejected")
+        _log.warning("tracker omega disagrees with the own looks: own looks' omega taken",
+                     extra=kv(omega=model.omega, omega_std=model.omega_std, track_omega=_track_omega(perceiver)))
+    n = model.add_views(fuse(frames), corr, T_bc, surface_z, geo.edge)
     model.t_look = motion.now()
     motion.node.counters.inc("turntable_looks")
     return n
+
+
+def _track_omega(perceiver: Detections) -> float | None:
+    tr = track(perceiver)
+    return None if tr is None else round(float(tr.omega_rad_s), 5)
 
 
 def _yaw_near(yaw: float, ref: float) -> float:

@@ -9,6 +9,11 @@ For a block last seen (corrected) at ``p_k`` at time ``t_k``::
 ``omega`` (rad/s, CCW +) and ``c`` come from the tracker (``TurntableTrack``), never from the
 world config's nominal speed; ``p_k`` are the strategy's own looks corrected with the camera
 calibration (the tracker's centre too, with the pose of the camera that observed it).
+
+The tracker's omega is taken only when it agrees with what the strategy's own arc looks say
+(:class:`.spin.OwnSpin`, from the frames of each look): a tracker whose window holds frames from
+before this strategy started (a swap, see :mod:`.spin`) can be far off with a small sigma; then
+the own looks' omega is the model's (counter ``omega_track_rejected``) until the two agree again.
 """
 
 from __future__ import annotations
@@ -19,11 +24,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pickbus.client import Detections
+from pickbus.client.detections import Frame
 from pickbus.geometry import grasp_yaw
+from pickbus.v1 import perception_pb2 as P
 
 from .calibration import CameraCorrection
 from .geometry import F64
 from .observe import BlockView, track
+from .spin import OwnSpin, Spin, agree
 
 __all__ = ["DiskBlock", "TurntableModel"]
 
@@ -54,17 +62,51 @@ class TurntableModel:
     gone: set[str] = field(default_factory=set)
     misses: dict[str, int] = field(default_factory=dict)
     t_look: float = -math.inf  #: bus s of the last look at the whole arc (:func:`~.predictive.observe_turntable`)
+    spin: OwnSpin = field(default_factory=OwnSpin)  #: omega from the strategy's own looks
+    omega_source: str = ""  #: "track" | "own looks" | "" (none yet)
+    rejected_tracks: int = 0  #: tracks not taken: their omega disagreed with the own looks'
 
-    def update_track(self, perceiver: Detections, corr: CameraCorrection, T_bc: F64 | None) -> bool:
-        """Take omega and the centre from the newest track; True if there is one."""
-        tr = track(perceiver)
-        if tr is None or not math.isfinite(tr.omega_std_rad_s) or tr.omega_std_rad_s > 0.01:
-            return False
-        self.omega, self.omega_std = float(tr.omega_rad_s), float(tr.omega_std_rad_s)
-        c = np.array([tr.centre_base.x, tr.centre_base.y, tr.centre_base.z])
-        if np.all(np.isfinite(c)) and float(np.linalg.norm(c[:2] - self.centre[:2])) < 0.05:
-            self.centre = corr.correct(c, T_bc) if T_bc is not None else c
+    def update_track(self, perceiver: Detections, corr: CameraCorrection, T_bc: F64 | None, now_s: float) -> bool:
+        """:meth:`take_track` of the newest track; True if omega is known now."""
+        return self.take_track(track(perceiver), corr, T_bc, now_s)
+
+    def take_track(self, tr: P.TurntableTrack | None, corr: CameraCorrection, T_bc: F64 | None, now_s: float) -> bool:
+        """Omega and the centre from ``tr`` when its omega agrees with the own looks' (or there is
+        no own estimate yet), else omega from the own looks; True if omega is known now."""
+        own = self.spin.estimate(now_s)
+        usable = tr is not None and math.isfinite(tr.omega_std_rad_s) and tr.omega_std_rad_s <= 0.01
+        if tr is not None and usable and (own is None or agree(own, tr.omega_rad_s, tr.omega_std_rad_s)):
+            self.omega, self.omega_std, self.omega_source = float(tr.omega_rad_s), float(tr.omega_std_rad_s), "track"
+            c = np.array([tr.centre_base.x, tr.centre_base.y, tr.centre_base.z])
+            if np.all(np.isfinite(c)) and float(np.linalg.norm(c[:2] - self.centre[:2])) < 0.05:
+                self.centre = corr.correct(c, T_bc) if T_bc is not None else c
+            return True
+        if usable:
+            self.rejected_tracks += 1
+        return self._take_own(own)
+
+    def _take_own(self, own: Spin | None) -> bool:
+        if own is None or not math.isfinite(own.std) or own.std > 0.01:
+            return self.omega is not None
+        self.omega, self.omega_std, self.omega_source = own.omega, own.std, "own looks"
         return True
+
+    def add_frames(self, frames: list[Frame], corr: CameraCorrection, T_bc: F64, surface_z: float,
+                   edge: float) -> int:
+        """Record the angle about the disk centre of every dynamic block resting on the disk in each
+        frame of an arc look (for :attr:`spin`); returns how many sightings."""
+        n = 0
+        for f in frames:
+            for b in f.blocks:
+                if not b.name.startswith("dynamic") or b.name in self.gone:
+                    continue
+                p = corr.correct(b.T_base_block[:3, 3], T_bc)
+                if abs(p[2] - (surface_z + 0.5 * edge)) > 0.02:
+                    continue
+                d = p[:2] - self.centre[:2]
+                self.spin.add(b.name, f.stamp_s, math.atan2(float(d[1]), float(d[0])))
+                n += 1
+        return n
 
     def add_views(self, views: dict[str, BlockView], corr: CameraCorrection, T_bc: F64, surface_z: float,
                   edge: float) -> int:
