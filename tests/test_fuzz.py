@@ -1,9 +1,11 @@
 """Bad input on a real cell: property-based fuzzing of every key a service subscribes to and every
 queryable, then oversized and flooding commands.
 
-One cell (router, sim, kinematics, gripper, perception, strategy, referee, recorder, each its own
-process on a private router: :class:`pickbus.testing.fuzz.FuzzCell`). Hypothesis runs on fixed
-seeds (``derandomize`` for the @given test), so CI sends the same inputs every time:
+One cell (router, sim, kinematics, gripper, each arm's perception and strategy (blue and red), referee,
+recorder, view, each its own process on a private router: :class:`pickbus.testing.fuzz.FuzzCell`).
+Hypothesis runs on fixed seeds (``derandomize`` for the @given test), so CI sends the same inputs
+every time. The test sends a small budget in two rounds (a check after each); ``pickbus bench fuzz``
+sends 10,000 inputs:
 
 - every target of the key table gets random bytes, truncated and wrong-type messages, bad
   encodings, NaN / inf / huge / out-of-limit values and out-of-order / duplicate sequence
@@ -51,13 +53,15 @@ def cell() -> Iterator[FuzzCell]:
 
 
 def test_every_input_is_fuzzed_and_no_service_crashes(cell: FuzzCell) -> None:
-    rep = run_fuzz(cell, max_examples=320, seed=0)
+    rep = run_fuzz(cell, inputs=500, batch=3, seed=0)
     logs = f"logs in {cell.log_dir}"
     print(f"fuzz: {rep.inputs} inputs, {rep.crashes} crashes, bridge peak RSS {rep.bridge_peak_rss_mb} MB, "
-          f"{rep.wall_s} s")
+          f"{rep.wall_s} s, checks {rep.checkpoints}")
     assert rep.crashes == 0, (rep.crashed, logs)
     assert all(cell.alive().values()), (cell.alive(), logs)
-    rows = {t.row for t in targets(cell.cell, cell.arm, cell.players)}
+    assert len(rep.checkpoints) >= 2 and all(c["crashed"] == 0 for c in rep.checkpoints), rep.checkpoints
+    rows = {t.name for t in targets(cell.cell, cell.arms, cell.players)}
+    assert {"joint_target/blue", "joint_target/red", "camera_image/red", "predict/red"} <= rows, rows
     assert set(rep.per_target) == rows, f"not fuzzed: {rows - set(rep.per_target)}"
     assert set(rep.per_kind) == {"random", "truncated", "wrong_type", "bad_encoding", "values", "sequence"}
     assert rep.unanswered == [], rep.unanswered
@@ -65,10 +69,11 @@ def test_every_input_is_fuzzed_and_no_service_crashes(cell: FuzzCell) -> None:
     assert rep.ok_on_non_finite == [], rep.ok_on_non_finite
     assert rep.limit_violations == [] and rep.joint_states > 100, rep.limit_violations
     # the rejects are really there: every consumer counted some, the bridge refused commands by code
-    for svc in ("sim", "kinematics", "gripper", "perception-blue", "strategy-blue", "referee"):
+    for svc in ("sim", "kinematics", "gripper", "perception-blue", "strategy-blue", "perception-red", "strategy-red",
+                "referee"):
         assert sum(rep.counted[svc].get(c, 0) for c in ("decode_error", "wrong_type", "bad_encoding")) > 0, svc
     refusals = {code for row in ("joint_target", "joint_trajectory", "joint_stream", "gripper_command")
-                for code in rep.rejects.get(row, {})}
+                for arm in cell.arms for code in rep.rejects.get(f"{row}/{arm}", {})}
     assert refusals & {"POSITION_LIMIT", "WRONG_DOF", "NOT_FINITE", "VELOCITY_LIMIT", "GRIPPER_RANGE"}, refusals
 
 

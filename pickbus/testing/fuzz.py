@@ -47,7 +47,7 @@ from pickbus.bus import keys, wire
 from pickbus.bus.codec import DecodeFailure, decode
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.errors import BusError
+from pickbus.errors import BusError, ConfigError
 from pickbus.kin.panda import PandaModel
 from pickbus.launch import Stack, load_graph
 from pickbus.testing.fuzz_payloads import Case, case_strategy, pickbus_types
@@ -58,8 +58,10 @@ __all__ = ["FuzzCell", "FuzzReport", "Target", "targets", "run_fuzz", "FUZZ_ATTA
            "CONSUMERS", "SafetyMonitor", "peak_rss_mb", "trajectory_bytes", "CRASH_COUNTERS", "fuzz_counts"]
 
 FUZZ_ATTACHMENT = b"pickbus-fuzz"
-DEFAULT_SERVICES = ("router", "sim", "kinematics", "gripper", "perception-blue", "strategy-blue", "referee",
-                    "recorder", "view")
+#: The arms a fuzz cell simulates (each with its perception and strategy).
+DEFAULT_ARMS = ("blue", "red")
+DEFAULT_SERVICES = ("router", "sim", "kinematics", "gripper", "perception-blue", "strategy-blue", "perception-red",
+                    "strategy-red", "referee", "recorder", "view")
 #: Counters of exceptions a service caught (a bug, though not a dead process): each one is a crash.
 CRASH_COUNTERS = ("handler_error", "internal_error", "intake_error", "callback_error", "derive_error")
 #: The reject counters every node keeps (:mod:`pickbus.bus.codec`).
@@ -99,7 +101,7 @@ def peak_rss_mb(pid: int) -> float:
 
 
 class Target(NamedTuple):
-    """One fuzzed input: a key-table row, its concrete key, the input type and who consumes it."""
+    """One fuzzed input: a key-table row (for one arm), its concrete key, the input type and who consumes it."""
 
     row: str
     key: str
@@ -107,14 +109,23 @@ class Target(NamedTuple):
     cls: type[Message]
     reply_cls: type[Message] | None
     consumers: tuple[str, ...]
+    arm: str | None = None          # the arm of an ``{arm}`` row
+
+    @property
+    def name(self) -> str:
+        """The row, with its arm for an arm's row (``joint_target/red``): how the report names it."""
+        return self.row if self.arm is None else f"{self.row}/{self.arm}"
 
 
-def targets(cell: str, arm: str = "blue", running: Sequence[str] = DEFAULT_SERVICES) -> list[Target]:
-    """Every row of the key table that carries a message (not liveliness tokens), for ``arm``.
+def targets(cell: str, arms: str | Sequence[str] = ("blue",), running: Sequence[str] = DEFAULT_SERVICES) -> list[Target]:
+    """Every row of the key table that carries a message (not liveliness tokens), once per arm of
+    ``arms`` for a row with ``{arm}``.
 
-    ``consumers`` keeps only the services in ``running``. Rows whose type is unknown are skipped.
+    ``consumers`` keeps only the services in ``running`` (a row without an arm: the consumers of
+    every arm). Rows whose type is unknown are skipped.
     """
     wire.load_types()
+    arm_list = [arms] if isinstance(arms, str) else list(arms)
     out = []
     for row in keys.KEYS:
         if row.kind == "token":
@@ -123,10 +134,15 @@ def targets(cell: str, arm: str = "blue", running: Sequence[str] = DEFAULT_SERVI
         if cls is None:
             continue
         reply = wire.message_class(row.reply_type) if row.reply_type else None
-        a = arm if "{arm}" in row.template else None
         svc = _GHOST if "{service}" in row.template else None
-        who = tuple(c.format(arm=arm) for c in CONSUMERS.get(row.name, ()))
-        out.append(Target(row.name, row.expr(cell, a, svc), row.kind, cls, reply, tuple(c for c in who if c in running)))
+        for a in (arm_list if "{arm}" in row.template else [None]):
+            who: list[str] = []
+            for c in CONSUMERS.get(row.name, ()):
+                for x in ([a] if a is not None else arm_list):
+                    name = c.format(arm=x)
+                    if name in running and name not in who:
+                        who.append(name)
+            out.append(Target(row.name, row.expr(cell, a, svc), row.kind, cls, reply, tuple(who), a))
     return out
 
 
@@ -287,23 +303,30 @@ class _Results:
 class FuzzCell:
     """Real services of the compose graph on a private router (a context manager: leaving stops them).
 
-    The sim runs at real time with the camera at ``camera_rate_hz`` (sim time; perception still gets
-    real images), the strategy plays ``static`` with a match too long to end, the referee does not
-    exit on a final score and the recorder writes into ``log_dir``.
+    The sim runs at real time with both arms of ``arms`` and the camera at ``camera_rate_hz`` (sim
+    time; perception still gets real images), each strategy plays ``static`` with a match too long
+    to end, the referee does not exit on a final score and the recorder writes into ``log_dir``.
+    ``services`` defaults to the router, sim, kinematics, gripper, referee, recorder and view, and
+    each arm's perception and strategy. :attr:`arm` is the first arm (the stress inputs' arm).
     """
 
-    def __init__(self, services: Sequence[str] = DEFAULT_SERVICES, *, cell: str | None = None, arm: str = "blue",
-                 seed: int = 0, log_dir: Path | None = None, camera_rate_hz: float = 2.0,
-                 start_timeout_s: float = 180.0) -> None:
-        self.services = tuple(services)
-        self.arm = arm
+    def __init__(self, services: Sequence[str] | None = None, *, cell: str | None = None,
+                 arms: Sequence[str] = DEFAULT_ARMS, seed: int = 0, log_dir: Path | None = None,
+                 camera_rate_hz: float = 2.0, start_timeout_s: float = 180.0) -> None:
+        if not arms or any(x not in keys.ARMS for x in arms):
+            raise ConfigError(f"fuzz cell arms must be some of {', '.join(keys.ARMS)}; got {list(arms)}")
+        self.arms = tuple(arms)
+        self.arm = self.arms[0]
+        self.services = tuple(services) if services is not None else tuple(
+            s for s in DEFAULT_SERVICES if not s.endswith(tuple(f"-{x}" for x in keys.ARMS if x not in self.arms)))
         self.cell = cell or f"fuzz{os.getpid()}"
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.bus = BusConfig(cell=self.cell, connect=(self.endpoint,))
         self.log_dir = log_dir or Path(tempfile.mkdtemp(prefix="pickbus-fuzz-"))
         self.model = PandaModel.from_world(load_world())
         self.stack = Stack(self.endpoint, self.log_dir, load_graph())
-        env: dict[str, dict[str, str]] = {n: {"PICKBUS_CELL": self.cell, "PICKBUS_TEAMS": arm} for n in self.services}
+        teams = ",".join(self.arms)
+        env: dict[str, dict[str, str]] = {n: {"PICKBUS_CELL": self.cell, "PICKBUS_TEAMS": teams} for n in self.services}
         env.setdefault("sim", {}).update({"PICKBUS_SEED": str(seed), "PICKBUS_SPEED": "1"})
         for n in ("strategy-blue", "strategy-red", "referee"):
             env.setdefault(n, {}).update({"PICKBUS_DURATION": "1000000", "PICKBUS_POLICY": "static",
@@ -316,12 +339,12 @@ class FuzzCell:
             self.stack.start(list(self.services), env, extra)
             self.node = Node("fuzzer", self.bus)
             if not self.node.clock.wait_for_sim(start_timeout_s):
-                raise RuntimeError(f"the sim did not start; logs in {self.log_dir}")
+                raise BusError(f"the sim did not start; logs in {self.log_dir}")
             want = set(self.players)
             end = time.monotonic() + start_timeout_s
             while not want <= set(self.node.live_services()):
                 if time.monotonic() > end:
-                    raise RuntimeError(f"not alive: {sorted(want - set(self.node.live_services()))}; "
+                    raise BusError(f"not alive: {sorted(want - set(self.node.live_services()))}; "
                                        f"logs in {self.log_dir}")
                 time.sleep(0.3)
         except BaseException:
@@ -373,7 +396,9 @@ class FuzzReport(NamedTuple):
     decoding predicts; uncounted: ``service: code seen < expected``; unanswered: queries without a
     reply; ok_on_non_finite: queries with a NaN / inf number answered OK; limit_violations: values
     outside the limits the bridge published; joint_states: bridge joint states checked;
-    bridge_peak_rss_mb: the sim's VmHWM at the end.
+    bridge_peak_rss_mb: the sim's VmHWM at the end; checkpoints: what each check during the
+    campaign found (``inputs`` sent by then, ``wall_s``, its ``crashed``, ``uncounted``,
+    ``unanswered`` and ``limit_violations`` counts); targets: the rows fuzzed (per arm).
     """
 
     inputs: int
@@ -392,6 +417,8 @@ class FuzzReport(NamedTuple):
     joint_states: int
     bridge_peak_rss_mb: float
     wall_s: float
+    checkpoints: list[dict[str, Any]]
+    targets: int
 
     def summary(self) -> dict[str, Any]:
         """The report as plain JSON-able data."""
@@ -451,31 +478,39 @@ class _Driver:
         self.expected: dict[str, dict[str, int]] = {}
         self.unanswered: list[str] = []
         self.ok_on_non_finite: list[str] = []
-        self.cids: dict[int, str] = {}   # command id -> target row (bridge answers)
+        #: (arm, command id, target name (kind)) of every decodable command sent, in order
+        self.cids: list[tuple[str, int, str]] = []
+        self.cids_checked = 0
         self._ids = itertools.count(2**62)
-        self.lease = ""
-        self.results = _Results(node, cell.arm)
+        self.leases: dict[str, str] = {}
+        self.results = {a: _Results(node, a) for a in cell.arms}
 
     def next_id(self) -> int:
         return next(self._ids)
 
-    def lease_id(self) -> str:
-        return self.lease
+    def lease_of(self, arm: str | None) -> Callable[[], str]:
+        """The lease id of ``arm`` as the case strategies read it ("" for none)."""
+        def lease() -> str:
+            return self.leases.get(arm or "", "")
+        return lease
 
-    def take_lease(self) -> None:
-        """Take the arm's lease over (as this node's service), so fuzzed commands reach the limit checks."""
-        req = robot_pb2.LeaseRequest(action=robot_pb2.LeaseRequest.TAKEOVER, holder=self.node.service)
-        try:
-            rep = self.node.query(keys.LEASE, req, robot_pb2.LeaseReply, arm=self.cell.arm, timeout_s=5.0)
-        except BusError:
-            return  # a bridge without a lease takes commands without one
-        self.lease = rep.lease_id if rep.granted else ""
+    def take_leases(self) -> None:
+        """Take each arm's lease over (as this node's service), so fuzzed commands reach the limit checks."""
+        for arm in self.cell.arms:
+            req = robot_pb2.LeaseRequest(action=robot_pb2.LeaseRequest.TAKEOVER, holder=self.node.service)
+            try:
+                rep = self.node.query(keys.LEASE, req, robot_pb2.LeaseReply, arm=arm, timeout_s=5.0)
+            except BusError:
+                continue  # a bridge without a lease takes commands without one
+            self.leases[arm] = rep.lease_id if rep.granted else ""
 
-    def release_lease(self) -> None:
-        if self.lease:
+    def release_leases(self) -> None:
+        for arm, lease in self.leases.items():
+            if not lease:
+                continue
             req = robot_pb2.LeaseRequest(action=robot_pb2.LeaseRequest.RELEASE, holder=self.node.service)
             try:
-                self.node.query(keys.LEASE, req, robot_pb2.LeaseReply, arm=self.cell.arm, timeout_s=5.0)
+                self.node.query(keys.LEASE, req, robot_pb2.LeaseReply, arm=arm, timeout_s=5.0)
             except BusError:
                 pass
 
@@ -488,20 +523,22 @@ class _Driver:
         self.per_kind[case.kind] = self.per_kind.get(case.kind, 0) + 1
         for payload, enc in case.samples:
             self.inputs += 1
-            self.per_target[t.row] = self.per_target.get(t.row, 0) + 1
+            self.per_target[t.name] = self.per_target.get(t.name, 0) + 1
             encoding = zenoh.Encoding(enc)
             code, msg = _classify(payload, str(encoding), t.cls)
             if code != "ok":
-                self._bump(self.rejects, t.row, code)
+                self._bump(self.rejects, t.name, code)
                 for c in t.consumers:
                     self._bump(self.expected, c, code)
             if t.kind == "query":
                 self._query(t, payload, encoding, code, msg)
-            else:
-                self.node.session.put(t.key, payload, encoding=encoding, attachment=FUZZ_ATTACHMENT)
-                if msg is not None and t.kind == "sub" and "command_id" in msg.DESCRIPTOR.fields_by_name:
-                    self.cids[int(getattr(msg, "command_id"))] = f"{t.row} ({case.kind})"
-                time.sleep(0.002)
+                continue
+            # BLOCK, not Zenoh's default DROP: a sample the router dropped would be an uncounted reject
+            self.node.session.put(t.key, payload, encoding=encoding, attachment=FUZZ_ATTACHMENT,
+                                  congestion_control=zenoh.CongestionControl.BLOCK)
+            if msg is not None and t.kind == "sub" and t.arm is not None and \
+                    "command_id" in msg.DESCRIPTOR.fields_by_name:
+                self.cids.append((t.arm, int(getattr(msg, "command_id")), f"{t.name} ({case.kind})"))
 
     def _query(self, t: Target, payload: bytes, encoding: zenoh.Encoding, code: str, req: Message | None) -> None:
         answered = False
@@ -518,55 +555,64 @@ class _Driver:
                 verdict = "error"
         if not answered:
             if t.consumers:  # someone should have answered
-                self.unanswered.append(f"{t.row}: no reply within {self.query_timeout_s} s ({code})")
+                self.unanswered.append(f"{t.name}: no reply within {self.query_timeout_s} s ({code})")
             return
         if code != "ok" and verdict != code:
-            self.unanswered.append(f"{t.row}: a {code} request answered {verdict!r}, not with its code")
+            self.unanswered.append(f"{t.name}: a {code} request answered {verdict!r}, not with its code")
         if verdict != "ok" and code == "ok":
-            self._bump(self.rejects, t.row, verdict)
+            self._bump(self.rejects, t.name, verdict)
         if code == "ok" and verdict == "ok" and req is not None and _non_finite(req) and \
                 len(self.ok_on_non_finite) < 50:
-            self.ok_on_non_finite.append(f"{t.row}: {req}".replace("\n", " ")[:400])
+            self.ok_on_non_finite.append(f"{t.name}: {req}".replace("\n", " ")[:400])
 
-    def bridge_refusals(self) -> None:
-        """Attribute the bridge's refusals (by command id) to the command rows; a command the bridge
-        took in (it decoded) but never answered is unanswered (a stream answers only its first target)."""
-        for cid, row in self.cids.items():
-            got = self.results.get(cid)
-            if not got and not row.startswith("joint_stream") and "sim" in self.cell.players:
-                self.unanswered.append(f"{row}: command {cid} got no command_result")
+    def bridge_refusals(self, upto: int) -> None:
+        """Attribute the bridge's refusals (by command id) to the command rows, for the commands sent
+        before the ``upto``-th (those not attributed yet); a command the bridge took in (it decoded)
+        but never answered is unanswered (a stream answers only its first target)."""
+        bridged = "sim" in self.cell.players
+        for arm, cid, label in self.cids[self.cids_checked:upto]:
+            got = self.results[arm].get(cid)
+            if not got and bridged and not label.startswith("joint_stream"):
+                self.unanswered.append(f"{label}: command {cid} got no command_result")
             for r in got:
                 if not r.accepted:
-                    self._bump(self.rejects, row.split(" ")[0], robot_pb2.RefusalCode.Name(r.code))
+                    self._bump(self.rejects, label.split(" ")[0], robot_pb2.RefusalCode.Name(r.code))
+        self.cids_checked = max(self.cids_checked, upto)
 
     def close(self) -> None:
-        self.results.close()
+        for r in self.results.values():
+            r.close()
 
 
-def run_fuzz(cell: FuzzCell | None = None, *, max_examples: int = 300, seed: int = 0,
+def run_fuzz(cell: FuzzCell | None = None, *, inputs: int = 10_000, checks: int = 5, batch: int = 0, seed: int = 0,
              rows: Sequence[str] | None = None, query_timeout_s: float = 15.0, settle_s: float = 2.5,
-             services: Sequence[str] = DEFAULT_SERVICES, take_lease: bool = True) -> FuzzReport:
+             services: Sequence[str] | None = None, take_lease: bool = True) -> FuzzReport:
     """Fuzz a running cell (or a new :class:`FuzzCell` of ``services``, stopped afterwards).
 
-    max_examples hypothesis examples in all (a ``sequence`` example sends several samples), shared
-    equally by the rows ``rows`` (default: every row of :func:`targets`; at least one each), from
-    ``seed``. Deterministic for a seed. take_lease: take the arm's lease over from its holder (the
-    strategy) first, so that most commands carry it and their values reach the bridge's limit
-    checks (released at the end).
+    Sends at least ``inputs`` samples and queries (a ``sequence`` example sends several) in rounds:
+    each round gives every target of ``rows`` (default: every row of :func:`targets` for each arm
+    of the cell) the same number of hypothesis examples, ``batch`` (default: sized so that the
+    campaign takes about ``checks`` rounds, at least :data:`MIN_BATCH`), and ends with a check (every process alive with its token, no caught
+    exception, every reject counted, every query and command answered, nothing outside the
+    limits; :attr:`FuzzReport.checkpoints`). A process gone ends the campaign at that check. The
+    last check waits ``settle_s`` first. Deterministic for a seed. take_lease: take each arm's
+    lease over from its holder (the strategy) first, so that most commands carry it and their
+    values reach the bridge's limit checks (released at the end).
     """
     own = cell is None
     c = cell if cell is not None else FuzzCell(services)
     try:
-        return _run(c, max_examples, seed, rows, query_timeout_s, settle_s, take_lease)
+        return _Campaign(c, rows, query_timeout_s, take_lease).run(inputs, checks, batch, seed, settle_s)
     finally:
         if own:
             c.close()
 
 
-def fuzz_counts(max_examples: int = 320, seed: int = 0) -> dict[str, Any]:
-    """A fresh cell fuzzed (:func:`run_fuzz`), as plain data: ``inputs``, ``crashes`` and the rest of
-    the :class:`FuzzReport` (``pickbus bench faults`` takes its ``fuzz_inputs`` / ``fuzz_crashes``)."""
-    return run_fuzz(max_examples=max_examples, seed=seed).summary()
+def fuzz_counts(inputs: int = 10_000, seed: int = 0) -> dict[str, Any]:
+    """A fresh cell fuzzed (:func:`run_fuzz`) with ``inputs`` inputs, as plain data: ``inputs``,
+    ``crashes`` and the rest of the :class:`FuzzReport` (``pickbus bench faults`` takes its
+    ``fuzz_inputs`` / ``fuzz_crashes``)."""
+    return run_fuzz(inputs=inputs, seed=seed).summary()
 
 
 def _driving(driver: "_Driver", t: Target, cases: st.SearchStrategy[Case], n: int, seed: int) -> Callable[[], None]:
@@ -588,71 +634,132 @@ def _kind_in(kinds: tuple[str, ...]) -> Callable[[Case], bool]:
     return ok
 
 
-def _run(cell: FuzzCell, max_examples: int, seed: int, rows: Sequence[str] | None, query_timeout_s: float,
-         settle_s: float, take_lease: bool) -> FuzzReport:
-    node = cell.node
-    if node is None:
-        raise RuntimeError("the fuzz cell is closed")
-    t_wall = time.monotonic()
-    tgts = [t for t in targets(cell.cell, cell.arm, cell.players) if rows is None or t.row in rows]
-    watched = list(cell.players) + [f"robot/{cell.arm}"]
-    statuses = _Statuses(node)
-    safety = SafetyMonitor(node, cell.arm, cell.model)
-    gone: list[str] = []
-    alive_watch = node.watch_alive("*", lambda name, up: None if up or name not in cell.players
-                                   else gone.append(f"{name} lost its liveliness token"))
-    driver = _Driver(cell, node, tgts, query_timeout_s)
-    try:
-        before = statuses.counters_after(watched, time.monotonic() - 10.0, 15.0)
-        others = pickbus_types()
-        if take_lease:
-            driver.take_lease()
-        per_row = {t.row: case_strategy(t.cls, others, model=cell.model, command_ids=driver.next_id,
-                                        lease=driver.lease_id) for t in tgts}
+#: Inputs per example, about (a ``sequence`` example sends 3 to 9): sizes the rounds.
+_INPUTS_PER_EXAMPLE = 1.7
+#: The fewest examples a target gets in one hypothesis run by default (each run's first example is
+#: the simplest one, so small runs would send mostly that).
+MIN_BATCH = 20
 
-        per_target = max(1, max_examples // max(1, len(tgts)))
-        for i, t in enumerate(tgts):  # every target gets its share: none is left out by chance
-            allowed = ROW_KINDS.get(t.row)
-            cases = per_row[t.row] if allowed is None else per_row[t.row].filter(_kind_in(allowed))
 
-            _driving(driver, t, cases, per_target, seed * 1000 + i)()
+class _Campaign:
+    """One :func:`run_fuzz`: the monitors, the driver, the rounds and their checks."""
+
+    def __init__(self, cell: FuzzCell, rows: Sequence[str] | None, query_timeout_s: float, take_lease: bool) -> None:
+        node = cell.node
+        if node is None:
+            raise BusError("the fuzz cell is closed")
+        self.cell = cell
+        self.t0 = time.monotonic()
+        self.tgts = [t for t in targets(cell.cell, cell.arms, cell.players) if rows is None or t.row in rows]
+        self.watched = list(cell.players) + [f"robot/{a}" for a in cell.arms if "sim" in cell.players]
+        self.statuses = _Statuses(node)
+        self.safety = [SafetyMonitor(node, a, cell.model) for a in cell.arms]
+        self.gone: list[str] = []
+        self.alive_watch = node.watch_alive("*", self._on_alive)
+        self.driver = _Driver(cell, node, self.tgts, query_timeout_s)
+        self.take_lease = take_lease
+        self.before: dict[str, dict[str, int]] = {}
+        self.counted: dict[str, dict[str, int]] = {}
+        self.crash_counts: dict[tuple[str, str], int] = {}
+        self.crashed: list[str] = []
+        self.uncounted: list[str] = []
+        self.checkpoints: list[dict[str, Any]] = []
+
+    def _on_alive(self, name: str, up: bool) -> None:
+        if not up and name in self.cell.players:
+            self.gone.append(f"{name} lost its liveliness token")
+
+    def run(self, inputs: int, checks: int, batch: int, seed: int, settle_s: float) -> FuzzReport:
+        d = self.driver
+        try:
+            self.before = self.statuses.counters_after(self.watched, time.monotonic() - 10.0, 15.0)
+            if self.take_lease:
+                d.take_leases()
+            others = pickbus_types()
+            cases = []
+            for t in self.tgts:
+                cs = case_strategy(t.cls, others, model=self.cell.model, command_ids=d.next_id, lease=d.lease_of(t.arm))
+                allowed = ROW_KINDS.get(t.row)
+                cases.append(cs if allowed is None else cs.filter(_kind_in(allowed)))
+            # every target gets its share in every round: none is left out by chance
+            per_round = batch if batch > 0 else max(MIN_BATCH, math.ceil(
+                inputs / (_INPUTS_PER_EXAMPLE * max(1, len(self.tgts)) * max(1, checks))))
+            rnd = 0
+            cids_at_last_check = 0
+            while True:
+                for i, t in enumerate(self.tgts):
+                    _driving(d, t, cases[i], per_round, seed * 100_000 + rnd * 1000 + i)()
+                rnd += 1
+                done = d.inputs >= inputs
+                # commands of the rounds before this one have had a round to be answered; at the end, all
+                upto = len(d.cids) if done else cids_at_last_check
+                cids_at_last_check = len(d.cids)
+                dead = self.check(settle_s if done else 1.0, upto, final=done)
+                if done or dead:
+                    break
+            return self.report()
+        finally:
+            d.release_leases()
+            d.close()
+            for m in self.safety:
+                m.close()
+            self.statuses.close()
+            undeclare: Callable[[], Any] | None = getattr(self.alive_watch, "undeclare", None)
+            if undeclare is not None:
+                undeclare()
+
+    def check(self, settle_s: float, cids_upto: int, final: bool) -> bool:
+        """Check the cell after the inputs so far; record a checkpoint. True if a process is gone."""
+        d = self.driver
         t_end = time.monotonic()
         time.sleep(settle_s)
-        after = statuses.counters_after(watched, t_end + 1.2, 15.0)
-        driver.bridge_refusals()
-        crashed = list(gone)
-        for name, code in cell.exit_codes().items():
-            if code is not None:
-                crashed.append(f"{name} exited (code {code})")
-        counted: dict[str, dict[str, int]] = {}
-        for name in watched:
-            if name not in after:
-                if not any(x.startswith(name) for x in crashed):
-                    crashed.append(f"{name} published no status after the fuzzing")
-                continue
-            b, a = before.get(name, {}), after[name]
-            delta = {k: a[k] - b.get(k, 0) for k in a if a[k] != b.get(k, 0) and
-                     (k in REJECT_CODES or k in CRASH_COUNTERS or k.startswith("refused") or "rejected" in k)}
-            counted[name] = delta
-            for k in CRASH_COUNTERS:
-                if delta.get(k, 0) > 0:
-                    crashed.append(f"{name}: {k} +{delta[k]} (a caught exception; see its log)")
-        uncounted = [f"{svc}: {code} counted {counted.get(svc, {}).get(code, 0)} < {n} sent"
-                     for svc, codes in driver.expected.items() for code, n in codes.items()
-                     if svc in counted and counted[svc].get(code, 0) < n]
-        return FuzzReport(
-            inputs=driver.inputs, examples=driver.examples, crashes=len(crashed), crashed=crashed,
-            per_target=driver.per_target, per_kind=driver.per_kind, rejects=driver.rejects, counted=counted,
-            expected=driver.expected, uncounted=uncounted, unanswered=driver.unanswered,
-            ok_on_non_finite=driver.ok_on_non_finite, limit_violations=list(safety.violations),
-            joint_states=safety.samples, bridge_peak_rss_mb=round(cell.peak_rss_mb("sim"), 1),
-            wall_s=round(time.monotonic() - t_wall, 1))
-    finally:
-        driver.release_lease()
-        driver.close()
-        safety.close()
-        statuses.close()
-        undeclare: Callable[[], Any] | None = getattr(alive_watch, "undeclare", None)
-        if undeclare is not None:
-            undeclare()
+        d.bridge_refusals(cids_upto)
+        dead = list(self.gone) + [f"{n} exited (code {code})" for n, code in self.cell.exit_codes().items()
+                                  if code is not None]
+        reported = self._count(t_end + min(settle_s, 1.2), 15.0 if final else 6.0, dead)
+        crashed = dead + [f"{name}: {k} +{n} (a caught exception; see its log)"
+                          for (name, k), n in self.crash_counts.items()]
+        crashed += [f"{name} published no status after the fuzzing" for name in self.watched
+                    if name not in reported and not any(x.startswith(name) for x in crashed)]
+        self.crashed = crashed
+        violations = sum(len(m.violations) for m in self.safety)
+        self.checkpoints.append({"inputs": d.inputs, "wall_s": round(time.monotonic() - self.t0, 1),
+                                 "crashed": len(crashed), "uncounted": len(self.uncounted),
+                                 "unanswered": len(d.unanswered), "limit_violations": violations})
+        return bool(dead)
 
+    def _count(self, t_min: float, timeout_s: float, dead: list[str]) -> set[str]:
+        """The counter deltas since the start from statuses received after ``t_min``, until every
+        reject the fuzzer expects is counted (a busy service may count late) or ``timeout_s``; the
+        services that published a status meanwhile."""
+        d = self.driver
+        end = time.monotonic() + timeout_s
+        reported: set[str] = set()
+        while True:
+            after = self.statuses.counters_after(self.watched, t_min, max(0.0, end - time.monotonic()))
+            reported |= set(after)
+            for name, a in after.items():
+                b = self.before.get(name, {})
+                self.counted[name] = {k: a[k] - b.get(k, 0) for k in a if a[k] != b.get(k, 0) and
+                                      (k in REJECT_CODES or k in CRASH_COUNTERS or k.startswith("refused") or
+                                       "rejected" in k)}
+                for k in CRASH_COUNTERS:
+                    n = self.counted[name].get(k, 0)
+                    if n > 0:
+                        self.crash_counts[(name, k)] = max(n, self.crash_counts.get((name, k), 0))
+            self.uncounted = [f"{svc}: {code} counted {self.counted.get(svc, {}).get(code, 0)} < {n} sent"
+                              for svc, codes in d.expected.items() for code, n in codes.items()
+                              if svc in self.counted and self.counted[svc].get(code, 0) < n]
+            if (not self.uncounted and reported >= set(self.watched)) or time.monotonic() >= end or dead:
+                return reported
+            t_min = time.monotonic()
+
+    def report(self) -> FuzzReport:
+        d = self.driver
+        return FuzzReport(
+            inputs=d.inputs, examples=d.examples, crashes=len(self.crashed), crashed=self.crashed,
+            per_target=d.per_target, per_kind=d.per_kind, rejects=d.rejects, counted=self.counted,
+            expected=d.expected, uncounted=self.uncounted, unanswered=d.unanswered,
+            ok_on_non_finite=d.ok_on_non_finite, limit_violations=[v for m in self.safety for v in m.violations],
+            joint_states=sum(m.samples for m in self.safety), bridge_peak_rss_mb=round(self.cell.peak_rss_mb("sim"), 1),
+            wall_s=round(time.monotonic() - self.t0, 1), checkpoints=self.checkpoints, targets=len(self.tgts))

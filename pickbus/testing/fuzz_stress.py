@@ -17,6 +17,7 @@ import zenoh
 
 from pickbus.bus import keys
 from pickbus.bus.codec import encoding_for
+from pickbus.errors import BusError
 from pickbus.testing.fuzz import FUZZ_ATTACHMENT, FuzzCell, SafetyMonitor, _Results, _Statuses, trajectory_bytes
 from pickbus.v1 import robot_pb2
 
@@ -57,14 +58,15 @@ class StressResult(NamedTuple):
 def take_lease(cell: FuzzCell, holder: str = "fuzzer") -> str:
     """Take the arm's lease over for ``holder`` (the fuzz node's name); its id ("" if none)."""
     if cell.node is None:
-        raise RuntimeError("the fuzz cell is closed")
+        raise BusError("the fuzz cell is closed")
     req = robot_pb2.LeaseRequest(action=robot_pb2.LeaseRequest.TAKEOVER, holder=holder)
     rep = cell.node.query(keys.LEASE, req, robot_pb2.LeaseReply, arm=cell.arm, timeout_s=10.0)
     return rep.lease_id if rep.granted else ""
 
 
 def _current_q(cell: FuzzCell) -> list[float]:
-    assert cell.node is not None
+    if cell.node is None:
+        raise BusError("the fuzz cell is closed")
     sub = cell.node.subscribe(keys.JOINT_STATE, robot_pb2.JointState, queue_size=1, arm=cell.arm)
     try:
         return list(sub.wait_latest(10.0).position_cmd)
@@ -75,7 +77,7 @@ def _current_q(cell: FuzzCell) -> list[float]:
 def _run(cell: FuzzCell, name: str, payloads: list[tuple[int, bytes]], wait_s: float, pace_s: float = 0.0) -> StressResult:
     node = cell.node
     if node is None:
-        raise RuntimeError("the fuzz cell is closed")
+        raise BusError("the fuzz cell is closed")
     arm_status = f"robot/{cell.arm}"
     statuses = _Statuses(node)
     results = _Results(node, cell.arm)
