@@ -13,6 +13,8 @@ Common states::
     REBUILD (look for the fallen blocks) -> PICK_FALLEN (when it scores more) -> PLACE ...
     RECENTRE (a block held off-centre: set down, re-grasped turned 90 deg) -> PLACE
     RECOVER (a motion failed: lift clear; keep a held block) -> PLACE | SPOT_STATIC | dynamic
+    PLACE after two identical failures: another approach, a re-grasp, the block set aside
+                         (:mod:`.escalate` over :mod:`.failures`: never a third identical try)
     PARK (match over or nothing left) -> DONE
 
 Dynamic phase per policy (:mod:`.policies` says where it starts and resumes):
@@ -31,7 +33,7 @@ import json
 import logging
 import threading
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Hashable
 
 import numpy as np
 
@@ -46,6 +48,8 @@ from pickbus.world.config import WorldConfig
 from . import periodic as periodic_policy
 from . import predictive as predictive_policy
 from .calibration import CameraCorrection
+from .escalate import place_plan, set_aside
+from .failures import FailureMemory
 from .geometry import F64, TeamGeometry
 from .handeye import calibrate_with_first_block
 from .motion import Motion, MotionFailed
@@ -141,6 +145,9 @@ class MatchFsm:
         self.fallen_tried: set[str] = set()
         self.placed_names: set[str] = set()
         self._place_retries = 0
+        self.failures = FailureMemory()  #: failures per (step, plan): what RECOVER must not repeat
+        self.attempt: Hashable = None  #: the plan signature the current handler is trying (None: none)
+        self.aside: dict[int, set[str]] = {}  #: stack level -> blocks set aside there (placement failed)
         self._handlers: dict[State, Callable[[], tuple[State, str]]] = {
             State.INIT: self._init, State.SPOT_STATIC: self._spot_static, State.PICK_STATIC: self._pick_static,
             State.CALIBRATE: self._calibrate, State.PLACE: self._place, State.MEASURE_TOP: self._measure_top,
@@ -187,6 +194,7 @@ class MatchFsm:
         self._state_t0 = self.now()
         while self.state != State.DONE and not self.stop.is_set():
             handler = self._handlers[self.state]
+            self.attempt = None
             try:
                 if self.state in LEAVES_STACK_AREA:
                     leave_stack(self.motion, self.stack)  # never start a big joint move next to the stack
@@ -202,6 +210,9 @@ class MatchFsm:
             except PickbusError as exc:
                 self.node.counters.inc("bus_error")
                 nxt, why = State.RECOVER, f"{self.state.value.lower()} bus error: {exc}"
+            if self.attempt is not None and nxt == State.RECOVER:
+                n = self.failures.record(self.state.value, self.attempt, why, self.now())
+                why = f"{why} [failure {n} of plan {self.attempt}]"
             if self.remaining() <= 0 and nxt not in (State.PARK, State.DONE):
                 nxt, why = State.PARK, f"match over at t={self.now():.1f} s"
             self.goto(nxt, why)
@@ -361,17 +372,26 @@ class MatchFsm:
             return State.RECENTRE, f"{self.held.name} held off-centre"
         if self.stack.full:
             return State.PARK, "the stack is as high as the arm reaches"
-        r = place_block(self.motion, self.geo, self.stack, self.held)
+        base, opt = place_plan(self, self.held)
+        if opt is None:
+            return set_aside(self, self.held, base)
+        self.attempt = (base, opt.name)
+        if opt.name == "regrasp":  # an action, not a try: used up when taken
+            self.failures.record(State.PLACE.value, self.attempt, "regrasp taken", self.now())
+            self.held.centred = False
+            return State.RECENTRE, f"{self.held.name}: placing failed twice directly and twice guarded: pick it again"
+        r = place_block(self.motion, self.geo, self.stack, self.held, guarded_approach=opt.name != "direct")
         if not r.ok:
             self.stats.place_failures += 1
             if r.why == "unreachable":
                 self.stack.full = True
                 return State.PARK, f"cannot reach above a {self.stack.count}-block stack"
-            return State.RECOVER, f"place failed: {r.why}"
+            return State.RECOVER, f"place failed ({opt.name}): {r.why}"
         held, self.held = self.held, None
         self._place_retries = 0
+        self.failures.clear(State.PLACE.value)
         self._placed(held)
-        return State.MEASURE_TOP, f"{held.name} on the stack ({self.stack.count} high)"
+        return State.MEASURE_TOP, f"{held.name} on the stack ({self.stack.count} high, {opt.name})"
 
     def _measure_top(self) -> tuple[State, str]:
         """After every placement: confirm the stack (count and top pose) from perception; a topple

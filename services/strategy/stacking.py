@@ -30,7 +30,7 @@ from pickbus.log import kv
 from pickbus.geometry import wrap_grasp_yaw
 
 from .geometry import FINGERTIP_BELOW_TCP, F64, TeamGeometry, hand_pose
-from .motion import Motion, MotionFailed, lag_threshold
+from .motion import GuardResult, Motion, MotionFailed, lag_threshold
 from .observe import BlockView, look
 
 __all__ = ["HeldBlock", "PlacedBlock", "StackModel", "PlaceResult", "place_block", "place_tilt", "recentre",
@@ -195,9 +195,31 @@ TALL_STACK_Z = 0.40
 SIDE_OFFSET = 0.14
 
 
+#: Fault point: a wrong belief of where the block sits in the hand, as after an interception
+#: planned on a wrong turntable speed (issue 28): the held block hangs lower than believed.
+HELD_LOW = faults.point("strategy.held_low", "the next placement believes the held block 3 cm higher in the hand than "
+                        "it is (kept for the block's later placements): the approach to the stack top is blocked")
+
+#: Clearance (m) above the believed contact height at which a guarded approach ends its faster leg.
+GUARDED_CLEARANCE = 0.05
+#: m/s of the faster leg of a guarded approach (hover -> clearance), stopping on contact.
+GUARDED_APPROACH_SPEED = 0.08
+
+
 def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: HeldBlock, *,
-                clearance: float | None = None, guard_speed: float = 0.03, hover: float = 0.08) -> PlaceResult:
-    """Put the held block on the stack (see the module doc); updates ``stack`` on success."""
+                clearance: float | None = None, guard_speed: float = 0.03, hover: float = 0.08,
+                guarded_approach: bool = False) -> PlaceResult:
+    """Put the held block on the stack (see the module doc); updates ``stack`` on success.
+
+    ``guarded_approach`` (the escalation after two failed placements, :mod:`.failures`): the in-hand
+    height is not trusted: the approach ends GUARDED_CLEARANCE above the believed contact instead of
+    1.5-3 cm, and its last leg down from the hover pose is itself a guarded line (a contact there is
+    the placement's contact), so a block that hangs lower than believed lands instead of pressing
+    the stack top until the motion times out."""
+    if HELD_LOW.fire():
+        held.offset_tcp = held.offset_tcp - np.array([0.0, 0.0, 0.03])
+        _log.warning("fault point strategy.held_low: the held block is believed 3 cm higher in the hand",
+                     extra=kv(block=held.name))
     e = geo.edge
     target = stack.target_xy()
     surface = stack.top_z()
@@ -212,6 +234,8 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     o = held.offset_tcp
     if clearance is None:  # a measured stack and a known in-hand height need less margin
         clearance = 0.015 if (stack.goal_measured and held.z_known) else 0.03
+    if guarded_approach:
+        clearance = max(clearance, GUARDED_CLEARANCE)
     centre = np.array([target[0], target[1], surface + 0.5 * e])
     q_pre = None
     yaw = yaws[0]
@@ -255,6 +279,17 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         q_hover: F64 | None = motion.solve(T_hover, q_pre)
     except MotionFailed:
         q_hover = None
+    def down_to_pre() -> GuardResult | None:
+        """The last leg down to T_pre: a plain line, or guarded (a contact on the way: returned)."""
+        if not guarded_approach:
+            motion.line(T_pre, velocity_scale=0.6)
+            return None
+        motion.node.counters.inc("place_guarded_approach")
+        v = GUARDED_APPROACH_SPEED
+        g0 = motion.guarded_line(T_pre, max_speed=v, lag_m=lag_threshold(v))
+        return g0 if g0.contact else None
+
+    g_pre: GuardResult | None = None
     if tall:
         # a tall stack: come in from a waypoint nearer the base, already above the stack top
         z_t = z_pre + (hover if q_hover is not None else 0.0)
@@ -265,16 +300,16 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
             motion.line(T_pre, velocity_scale=0.4, max_speed=0.25, fallback_joint=False)
         else:
             motion.line(T_hover, velocity_scale=0.5, max_speed=0.3)
-            motion.line(T_pre, velocity_scale=0.6)
+            g_pre = down_to_pre()
     elif q_hover is not None:
         motion.joints(q_hover)
-        motion.line(T_pre, velocity_scale=0.6)
+        g_pre = down_to_pre()
     else:
         motion.node.counters.inc("place_unreachable")
         return PlaceResult(False, "unreachable", False, surface)
     # on a tall stack the arm is near the edge of its workspace, where the force estimate loses the
     # vertical: stop on tracking lag too (a 10th block was pressed down with 77 N before the force showed)
-    g = motion.guarded_line(at(z_contact - 0.015), max_speed=guard_speed, lag_m=lag_threshold(guard_speed))
+    g = g_pre or motion.guarded_line(at(z_contact - 0.015), max_speed=guard_speed, lag_m=lag_threshold(guard_speed))
     if not g.contact:
         # lower than expected: the stack is shorter (a fall?) - keep going down to the platform
         motion.node.counters.inc("place_no_contact")
@@ -286,6 +321,12 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
             return PlaceResult(False, "no_contact", False, surface)
     z_tcp = float(g.T_tcp[2, 3])
     surface_meas = surface + (z_tcp - z_contact)
+    if guarded_approach and stack.goal_measured and 0.0 < z_tcp - z_contact < 0.5 * e:
+        # the stack was confirmed by the camera and the in-hand height was the doubt: the block hung lower
+        motion.node.counters.inc("place_inhand_low")
+        _log.warning("the held block hung lower than believed", extra=kv(block=held.name,
+                                                                       low_mm=round((z_tcp - z_contact) * 1e3, 1)))
+        surface_meas = surface
     # gentle release: open just past the block, slowly; then get the fingers clear of it
     motion.open(min(0.08, e + 0.012), speed=0.04)
     if stack.count >= 2 and KNOCK_TOP.fire():
