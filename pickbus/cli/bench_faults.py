@@ -520,7 +520,7 @@ def run(args: argparse.Namespace) -> int:
         out["faults"]["mesh-cut"] = m.as_json()
         out["faults_tried"] = len(results)
         out["faults_survived"] = sum(1 for r in results if r.survived)
-    out.update(_fuzz())
+    out.update(_fuzz(args.seed))
     if "swap" not in skip:
         out["swap"] = _swap(workdir, args)
     out["load_end"] = _load()
@@ -529,15 +529,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fuzz() -> dict[str, Any]:
-    """``fuzz_inputs`` / ``fuzz_crashes`` from the fuzz suite's counts (null when it has none)."""
+def _fuzz(seed: int = 0) -> dict[str, Any]:
+    """``fuzz_inputs`` / ``fuzz_crashes`` from the fuzz suite's counts (null when it has none): a
+    fresh fuzz cell (both arms) sent 10,000 inputs on ``seed`` (``fuzz_wall_s``, ``fuzz_load``: the
+    1-min load average at its start and end)."""
+    t0, load0 = time.monotonic(), _load()
     try:
         mod = importlib.import_module("pickbus.testing.fuzz")
         fn = getattr(mod, "fuzz_counts", None)
         if fn is None:
             return {"fuzz_inputs": None, "fuzz_crashes": None, "fuzz_note": "pickbus.testing.fuzz has no fuzz_counts()"}
-        c = fn()
-        return {"fuzz_inputs": c.get("inputs"), "fuzz_crashes": c.get("crashes"), "fuzz": c}
+        _progress("fuzz: 10,000 inputs on a fresh cell")
+        c = fn(inputs=10_000, seed=seed)
+        return {"fuzz_inputs": c.get("inputs"), "fuzz_crashes": c.get("crashes"),
+                "fuzz_wall_s": round(time.monotonic() - t0, 1), "fuzz_load": [load0, _load()], "fuzz": c}
     except Exception as exc:  # the fuzz suite's failure is a figure, not this bench's crash
         return {"fuzz_inputs": None, "fuzz_crashes": None, "fuzz_note": f"fuzz counts failed: {exc!r}"}
 

@@ -635,7 +635,7 @@ def _kind_in(kinds: tuple[str, ...]) -> Callable[[Case], bool]:
 
 
 #: Inputs per example, about (a ``sequence`` example sends 3 to 9): sizes the rounds.
-_INPUTS_PER_EXAMPLE = 1.7
+_INPUTS_PER_EXAMPLE = 1.9
 #: The fewest examples a target gets in one hypothesis run by default (each run's first example is
 #: the simplest one, so small runs would send mostly that).
 MIN_BATCH = 20
