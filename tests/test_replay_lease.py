@@ -6,7 +6,8 @@ segments, realigned after the recorded stops of guarded moves) onto a fresh sim 
 ``secure`` (a new bridge run, so a new lease epoch; the player with its own identity and
 credentials) and onto the gateway against franky-sim. Counted, not sampled: every recorded command
 is relayed with the player's lease and accepted, every recorded motion arrives or is ended by its
-recorded stop (a guarded move, as in the recording); while the player holds the lease a command
+recorded stop (a guarded move, as in the recording), but for the one the recorded match ended in
+(``recording_ended``: the sim's did not arrive either); while the player holds the lease a command
 carrying the recorded (old) lease from another client is refused, and so is one after the replay,
 and ``--no-lease`` still plays the recorded lease, refused as not from this bridge run.
 """
@@ -94,7 +95,10 @@ def _check_counts(fig: dict[str, Any], rec: Recording) -> None:
     assert fig["replay_commands_answered"] == n and fig["replay_commands_accepted"] == n, \
         (fig["replay_commands_accepted"], n, fig["replay_refused_sim_accepted"])
     assert fig["replay_motions_accepted"] == fig["replay_motions"] == sum(1 for _, k, _ in rec.commands if k in MOTIONS)
-    assert fig["replay_motions_accepted_completed"] == fig["replay_motions"], fig["replay_motions_not_completed"]
+    last = [c for _, k, c in rec.commands if k != "gripper_command"][-1]
+    for e in fig["replay_motions_not_completed"]:   # only the motion the recorded match ended in, explained
+        assert e["outcome"] == "recording_ended" and e["command_id"] == last[1], e
+    assert fig["replay_motions_accepted_completed"] + len(fig["replay_motions_not_completed"]) == fig["replay_motions"]
     for e in fig["replay_motions_stopped_by_recorded_stop"]:   # explained: a guarded move, as recorded
         assert "guarded move" in e["reason"], e
 
@@ -182,3 +186,15 @@ def test_replay_onto_the_gateway_accepts_every_recorded_command(recording: tuple
         print({k: v for k, v in fig.items() if k != "replay_realigned"})
         _check_counts(fig, rec)
         _check_intruder(intruder)
+
+
+def test_the_player_relays_its_lease_on_every_arm_command_key_and_nothing_else() -> None:
+    """Which recorded keys get the player's lease: the arm's command keys (their types carry ``lease``)."""
+    from pickbus.services.recorder.play_lease import command_arm
+
+    for row, cls in ((keys.JOINT_TARGET, R.JointTarget), (keys.JOINT_TRAJECTORY, R.JointTrajectory),
+                     (keys.JOINT_STREAM, R.JointStreamTarget), (keys.STOP, R.StopCommand),
+                     (keys.GRIPPER_COMMAND, R.GripperCommand), (keys.RECOVER, R.RecoverCommand)):
+        assert command_arm(row.expr("c1", arm="red"), cls.DESCRIPTOR.full_name) == "red", row
+    assert command_arm(keys.JOINT_STATE.expr("c1", arm="blue"), R.JointState.DESCRIPTOR.full_name) == ""
+    assert command_arm("pickbus/c1/strategy/blue/state", "pickbus.v1.StrategyState") == ""

@@ -10,10 +10,13 @@ A recorded motion (``joint_target`` / ``joint_trajectory``) accepted on the repl
   gone a little farther down, and the realignment puts it back (see the replay's module docstring).
 - ``preempted``: the next recorded motion came before this one arrived (``reason`` says whether the
   sim's did arrive: the peer is slower, or it was preempted in the recording too).
+- ``recording_ended``: the last recorded motion, still running when the recorded match ended (the
+  sim reported no arrival for it, and its stop, if it was a guarded move, was never recorded): the
+  replay has nothing that could end it either.
 - ``not_arrived``: none of these by the end of the replay (``reason``: the last phase seen).
 
 :func:`outcomes` lists them; the replay counts a motion completed when it ``arrived`` or was
-``stopped_by_recorded_stop`` and explains every other one by its reason.
+``stopped_by_recorded_stop``, and explains every other one by its reason.
 """
 
 from __future__ import annotations
@@ -57,6 +60,10 @@ def outcomes(rec: _Rec, results: dict[CmdKey, R.CommandResult], phases: dict[int
             why = (f"recorded motion {nxt[1][1]} came before it arrived; " +
                    ("the sim's had arrived by then (this arm is slower)" if sim_arrived
                     else "preempted in the recording too"))
+        elif nxt is None and not sim_arrived:
+            outcome = "recording_ended"
+            why = ("the recorded match ended while it ran (the sim reported no arrival and the recording has no "
+                   "stop after it): nothing in the recording ends it")
         else:
             last = max(seen) if seen else 0
             outcome = "not_arrived"
