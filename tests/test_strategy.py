@@ -14,6 +14,8 @@ and short matches on the real stack (every service its own process, real physics
 
 from __future__ import annotations
 
+import json
+
 import math
 import tempfile
 import time
@@ -146,7 +148,7 @@ def _counters(msg: common_pb2.ServiceStatus) -> dict[str, int]:
 @pytest.fixture(scope="module")
 def short_match() -> Iterator[dict[str, object]]:
     cell = "strategytest"
-    st, node, logs = _start(cell, with_referee=True, faults=("strategy.grasp_high",))
+    st, node, logs = _start(cell, with_referee=True, faults=("strategy.grasp_high", "strategy.held_low"))
     out: dict[str, object] = {"logs": logs}
     try:
         score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=8)
@@ -206,6 +208,36 @@ def test_failed_grasp_is_retried_from_a_fresh_observation(short_match: dict[str,
     assert c.get("grasp_failed", 0) >= 1 and c.get("grasp_retries", 0) >= 1, c
     assert c.get("state_spot_static", 0) >= 5, c  # 4 blocks + at least one fresh look for the retry
     assert c.get("grasp_ok", 0) >= 4 and c.get("placed", 0) + c.get("calibrated", 0) >= 4, c
+
+
+def _transitions(logs: Path) -> list[dict[str, object]]:
+    out = []
+    for line in (logs / "strategy-blue.log").read_text().splitlines():
+        try:
+            d = json.loads(line)
+        except ValueError:
+            continue
+        if d.get("event") in ("transition", "escalate"):
+            out.append(d)
+    return out
+
+
+def test_a_blocked_placement_escalates_instead_of_a_third_identical_try(short_match: dict[str, object]) -> None:
+    """Fault point strategy.held_low (issue 28's failing place): the first placement believes its
+    block 3 cm higher in the hand, so the plain approach presses it onto the stack top. After two
+    identical failures the next try is another approach, and the block still ends on the stack."""
+    logs = short_match["logs"]
+    assert isinstance(logs, Path)
+    ev = _transitions(logs)
+    fails = [str(d["why"]) for d in ev if d.get("src") == "PLACE" and d.get("dst") == "RECOVER"]
+    assert not any("[failure 3 of plan" in w for w in fails), fails
+    direct = [w for w in fails if "'direct')]" in w]  # NOT_ARRIVED: the block pressed on the stack top
+    assert len(direct) == 2 and "[failure 2 of plan" in direct[1], fails
+    assert any(d.get("event") == "escalate" for d in ev), ev[-5:]
+    placed = [str(d["why"]) for d in ev if d.get("src") == "PLACE" and d.get("dst") == "MEASURE_TOP"]
+    assert any(", guarded)" in w or ", regrasped)" in w for w in placed), placed
+    c = _counters(short_match["status"])  # type: ignore[arg-type]
+    assert c.get("placed", 0) + c.get("calibrated", 0) >= 4, c
 
 
 def test_strategy_perception_kinematics_are_separate_processes(short_match: dict[str, object]) -> None:
