@@ -49,6 +49,10 @@ x-pickbus-base: &base
     MUJOCO_GL: egl
     PYOPENGL_PLATFORM: egl
     PICKBUS_SECRETS: ${PICKBUS_SECRETS:-}   # the secure profile: the mounted secrets folder (empty: plain)
+    # time: realtime (a real robot, a real camera) or lockstep (sim time advances only when every
+    # participant below is done with the present: a match is a function of its seed)
+    PICKBUS_CLOCK: ${PICKBUS_CLOCK:-realtime}
+    PICKBUS_LOCKSTEP_PARTICIPANTS: "gripper,perception-{arm},strategy-{arm}"
   volumes: ["secrets:/run/pickbus-secrets:ro"]
 
 # A service's probe: `pickbus health NAME` (exit 0: liveliness token up, ServiceStatus RUNNING).

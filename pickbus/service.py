@@ -88,6 +88,8 @@ class ServiceRuntime:
         self.stop = threading.Event()
         self.config = BusConfig.from_env(cell=getattr(args, "cell", None), connect=getattr(args, "router", None))
         self.node = Node(self.name, self.config, clock=clock)
+        if self.node.lockstep is not None:  # the main thread sets the service up: the barrier waits for it
+            self.node.lockstep.register("main")
         self._prev: dict[int, object] = {}
         for sig in (signal.SIGTERM, signal.SIGINT):
             self._prev[sig] = signal.signal(sig, self._on_signal)
@@ -128,8 +130,15 @@ class ServiceRuntime:
         self.stop.set()
         self.node.clock.close()
 
+    def detach(self) -> None:
+        """The main thread's set-up is over (its logic runs on :meth:`Node.spawn` threads): under
+        lockstep the barrier no longer waits for it. :meth:`wait` does this first."""
+        if self.node.lockstep is not None:
+            self.node.lockstep.unregister()
+
     def wait(self, timeout_s: float | None = None) -> bool:
         """Block until asked to stop (True) or until ``timeout_s`` (False)."""
+        self.detach()
         return self.stop.wait(timeout_s)
 
     def close(self) -> None:

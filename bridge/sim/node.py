@@ -34,11 +34,13 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
+from pickbus.bridge.sim.lockstep import GRACE_S, HEARTBEAT_S, LockstepCoordinator  # noqa: E402
 from pickbus.bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
 from pickbus.bridge.sim.physics import SimCell  # noqa: E402
 from pickbus.bridge.sim.realism.sim import SimRealism  # noqa: E402
 from pickbus.bridge.sim.robot import SimRobot  # noqa: E402
 from pickbus.bus import keys  # noqa: E402
+from pickbus.bus.lockstep import CLOCK_MODES, clock_mode  # noqa: E402
 from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402
 from pickbus.geometry import quat_xyzw_from_wxyz  # noqa: E402
 from pickbus.log import kv  # noqa: E402
@@ -80,6 +82,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="perception: hold sim time before a camera frame until the previous one's detections "
                              "are out, so results do not depend on the machine's load (env PICKBUS_PACE)")
     parser.add_argument("--pace-timeout", type=float, default=0.25, help="wall s to wait per frame when pacing")
+    parser.add_argument("--clock", default=clock_mode(), choices=CLOCK_MODES,
+                        help="lockstep: sim time advances only when every participant is done with the present "
+                             "(a match is a function of its seed; --speed and --pace do not apply); realtime: "
+                             "--speed/--pace pacing (env PICKBUS_CLOCK, default %(default)s)")
+    parser.add_argument("--lockstep-participants", default=env("PICKBUS_LOCKSTEP_PARTICIPANTS", ""),
+                        help="comma-separated services the lockstep barrier waits for, {arm} standing for each arm "
+                             "(env PICKBUS_LOCKSTEP_PARTICIPANTS)")
+    parser.add_argument("--lockstep-grace", type=float, default=float(env("PICKBUS_LOCKSTEP_GRACE", str(GRACE_S))),
+                        help="wall s a silent participant holds the clock before it is dropped from the barrier "
+                             "(env PICKBUS_LOCKSTEP_GRACE, default %(default)s)")
+    parser.add_argument("--lockstep-heartbeat", type=float, default=HEARTBEAT_S,
+                        help="sim s between barrier steps when no participant asks for one sooner")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
     parser.add_argument("--perturb", action="store_true", help="apply the hidden calibration perturbations")
     parser.add_argument("--realism", default=env("PICKBUS_REALISM", "off") or "off", choices=REALISM_LEVELS,
@@ -136,7 +150,13 @@ class SimBridge:
         self.pub_cam = {t: node.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm=t)
                         for t in self.teams}
         self.cam_rate = args.camera_rate or world.camera.rate_hz
-        self.pacer = PerceptionPacer(node, self.teams, args.pace_timeout) if args.pace == "perception" else None
+        self.lockstep: LockstepCoordinator | None = None
+        if getattr(args, "clock", "realtime") == "lockstep":
+            declared = tuple(dict.fromkeys(p.strip().format(arm=t) for p in args.lockstep_participants.split(",")
+                                           if p.strip() for t in self.teams))
+            self.lockstep = LockstepCoordinator(node, declared, args.lockstep_grace, args.lockstep_heartbeat)
+        self.pacer = (PerceptionPacer(node, self.teams, args.pace_timeout)
+                      if args.pace == "perception" and self.lockstep is None else None)
         self.rtf = 0.0
 
     def _camera_msg(self, team: str, rgb: np.ndarray, stamp_ns: int) -> camera_pb2.CameraImage:
@@ -236,6 +256,9 @@ class SimBridge:
         cell, args = self.cell, self.args
         if not self.wait_for_services():
             return
+        lock = self.lockstep
+        if lock is not None and not lock.wait_joined(self.rt.stop, args.wait_timeout):
+            return
         dt = cell.timestep
 
         def steps_per(hz: float) -> int:
@@ -305,6 +328,8 @@ class SimBridge:
                 rtf_wall, rtf_sim = now, cell.time
                 for ch in self.channels.values():
                     ch.publish_status(phase="running")
+            if lock is not None and lock.due(stamp_ns):
+                lock.release(stamp_ns, self.rt.stop)
             for r in self.robots.values():
                 r.step_hand(dt)
             self.realism.step()
@@ -312,13 +337,15 @@ class SimBridge:
             step += 1
             if args.duration and cell.time - sim0 >= args.duration:
                 break
-            if args.speed > 0:
+            if args.speed > 0 and lock is None:
                 ahead = (cell.time - sim0) / args.speed - (time.monotonic() - wall0)
                 if ahead > 0.002:
                     time.sleep(ahead)
         for ch in self.channels.values():
             ch.close()
         snap = self.rt.node.counters.snapshot()
+        if lock is not None:
+            log.info("lockstep summary", extra=kv(**lock.summary()))
         log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step,
                                           wall=round(time.monotonic() - wall0, 3),
                                           **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",

@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["KeySpec", "KeyParts", "KEYS", "key", "cell_keys", "split_key", "in_cell", "spec", "markdown_table",
-           "ARMS", "ROOT", "BASES", "QOS"]
+           "ARMS", "ROOT", "BASES", "QOS", "from_bridge"]
 
 ROOT = "pickbus"
 ARMS = ("red", "blue")
@@ -181,6 +181,15 @@ SCORE = _row("score", "pickbus/{cell}/referee/score", "pickbus.v1.MatchScore", "
              "referee", "points, mm", "Live score and final summary")
 MATCH_EVENTS = _row("match_events", "pickbus/{cell}/referee/events", "pickbus.v1.MatchEvent", "pub",
                     (None, "", "on change"), "referee", "-", "Stacked, removed, toppled, final")
+LOCKSTEP_RELEASE = _row("lockstep_release", "pickbus/{cell}/lockstep/release", "pickbus.v1.LockstepRelease", "pub",
+                        (None, "", "per released tick (lockstep clock only)"), "sim", "ns",
+                        "Lockstep time: sim time is now tick_ns; take what was sent before it, then run")
+LOCKSTEP_DONE = _row("lockstep_done", "pickbus/{cell}/lockstep/done/{service}", "pickbus.v1.LockstepDone", "pub",
+                     (None, "", "per released tick, and at a join"), "lockstep participants", "ns",
+                     "Lockstep time: a participant is done with a tick (every thread waits); its wake-ups and queries")
+LOCKSTEP_STATE = _row("lockstep_state", "pickbus/{cell}/lockstep/state", "pickbus.v1.LockstepState", "pub",
+                      (1.0, "wall", "lockstep clock only"), "sim", "ns, s",
+                      "Lockstep time: the barrier's participants and what each holds the clock for")
 SERVICE_STATUS = _row("service_status", "pickbus/{cell}/{service}/status", "pickbus.v1.ServiceStatus", "pub",
                       (1.0, "wall", ""), "every service", "-", "Health, phase and counters of a service")
 ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "token", (None, "", "-"),
@@ -190,7 +199,8 @@ KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
     JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
     SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
-    GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS, SERVICE_STATUS, ALIVE,
+    GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
+    LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, SERVICE_STATUS, ALIVE,
 )
 
 _BY_NAME = {k.name: k for k in KEYS}
@@ -202,6 +212,11 @@ def spec(name: str) -> KeySpec:
         return _BY_NAME[name]
     except KeyError:
         raise KeyError(f"no key named {name!r}; valid: {', '.join(_BY_NAME)}") from None
+
+
+def from_bridge(row: KeySpec) -> bool:
+    """True for a key the robot bridge publishes (the sim, under lockstep the coordinator)."""
+    return row.kind == "pub" and "sim" in (p.strip() for p in row.producer.split("|"))
 
 
 def key(row: KeySpec | str, cell: str, arm: str | None = None, service: str | None = None) -> str:

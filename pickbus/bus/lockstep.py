@@ -191,7 +191,8 @@ class LockstepAgent:
         th = self._threads.get(threading.get_ident())
         if th is not None and th.waiting:
             th.waiting = False
-            self._dirty = True
+            if th.seen != self.epoch:  # woken by something new: it may act, then wait again
+                self._dirty = True
 
     # -- the loop ----------------------------------------------------------------------------------
     def _on_release(self, data: bytes) -> None:
@@ -211,11 +212,14 @@ class LockstepAgent:
         except Exception:
             self.node.counters.inc("decode_error")
             return
+        if d.participant == self.name:
+            return
         with self.cond:
             run, n = self._marks.get(d.participant, (-1, -1))
             if d.run != run or d.n > n:
                 self._marks[d.participant] = (int(d.run), int(d.n))
-            self.cond.notify_all()
+                if self._release is not None:  # only a release waits for markers
+                    self.cond.notify_all()
 
     def _has_mark(self, m: lockstep_pb2.LockstepMark) -> bool:
         run, n = self._marks.get(m.participant, (-1, -1))
@@ -260,6 +264,7 @@ class LockstepAgent:
                         self._publish_done()
             for start in starts:
                 start()
+            starts.clear()  # a started handler's query must not outlive its reply here
 
     def _settled_but_queries(self) -> bool:
         return self._release is None and all(t.waiting and t.seen == self.epoch for t in self._threads.values())

@@ -36,6 +36,7 @@ from pickbus.bus.codec import DecodeFailure, decode, encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.counters import Counters
 from pickbus.bus.keys import KeySpec
+from pickbus.bus.lockstep import LockstepAgent, clock_mode, participants_from_env
 from pickbus.bus.wire import type_name
 from pickbus.errors import BusError, BusTimeout, KeyTypeError
 from pickbus.log import RateLimitedLog
@@ -77,7 +78,9 @@ _ZENOH_QOS = {
 
 def zenoh_qos(qos: str) -> tuple[zenoh.Priority, bool]:
     """(priority, express) of a traffic class; ValueError lists the classes."""
-    if os.environ.get("PICKBUS_QOS", "on").lower() in ("off", "0", "false", "no"):
+    if os.environ.get("PICKBUS_QOS", "on").lower() in ("off", "0", "false", "no") or clock_mode() == "lockstep":
+        # lockstep: one priority, batched in order, so a participant's messages reach each receiver
+        # before its Done marker (the barrier's FIFO argument, pickbus.bus.lockstep)
         return zenoh.Priority.DATA, False
     try:
         return _ZENOH_QOS[qos]
@@ -100,6 +103,7 @@ class Publisher(Generic[M]):
         self._pub = node.session.declare_publisher(key_expr, encoding=encoding_for(cls), congestion_control=cc,
                                                    priority=priority, express=express)
         self._has_header = "header" in cls.DESCRIPTOR.fields_by_name
+        self._tracked = not key_expr.startswith(f"{keys.ROOT}/{node.cell}/lockstep/")
 
     def put(self, msg: M, *, frame_id: str | None = None) -> int:
         """Publish ``msg``; returns its sequence number. A header's ``stamp_ns`` left 0 gets bus time."""
@@ -117,6 +121,8 @@ class Publisher(Generic[M]):
                 if frame_id is not None:
                     h.frame_id = frame_id
             self._pub.put(msg.SerializeToString())
+        if self._tracked:
+            self._node.note_sent(self.key)
         self._node.counters.inc("published")
         return seq
 
@@ -151,13 +157,18 @@ class Subscriber(Generic[M]):
         with_key: bool = False,
         max_bytes: int = 0,
         on_too_large: Callable[[zenoh.ZBytes], None] | None = None,
+        coordinator_origin: bool = False,
     ) -> None:
         self.key = key_expr
         self.cls = cls
         self._node = node
         self._callback = callback
         self._queue: collections.deque[M] = collections.deque(maxlen=max(1, queue_size))
-        self._cond = threading.Condition()
+        #: the node's one condition: every wait of the process re-checks on every message
+        self._cond = node.clock.cond
+        #: the sim (the lockstep coordinator) publishes this key: its samples stamped at a released
+        #: tick are delivered at that tick, everyone else's at the next one
+        self.coordinator_origin = coordinator_origin
         self._latest: M | None = None
         self._latest_key: str = ""
         self._latest_wall = 0.0
@@ -199,6 +210,14 @@ class Subscriber(Generic[M]):
             node.counters.inc("decode_error")
             node.ratelog.warning(f"{self.key}:internal", "dropped sample", key=str(sample.key_expr), error=repr(exc))
             return
+        if node.lockstep is not None:  # delivered by the release that covers its stamp
+            node.lockstep.hold(self, msg, str(sample.key_expr), sample.payload.to_bytes())
+            return
+        self.deliver(msg, str(sample.key_expr))
+
+    def deliver(self, msg: M, key: str) -> None:
+        """Hand a decoded message to the callback or the queue (at once, or at a lockstep release)."""
+        node = self._node
         self.received += 1
         node.counters.inc("received")
         if self._callback is not None:
@@ -208,25 +227,30 @@ class Subscriber(Generic[M]):
                 node.counters.inc("handler_error")
                 node.ratelog.warning(f"{self.key}:handler", "handler failed", key=self.key, error=repr(exc))
             with self._cond:
-                self._latest, self._latest_key, self._latest_wall = msg, str(sample.key_expr), time.monotonic()
+                self._latest, self._latest_key, self._latest_wall = msg, key, time.monotonic()
+                self._cond.notify_all()
             return
         with self._cond:
             if len(self._queue) == self._queue.maxlen:
                 self.dropped += 1
                 node.counters.inc("dropped")
             self._queue.append(msg)
-            self._latest, self._latest_key, self._latest_wall = msg, str(sample.key_expr), time.monotonic()
+            self._latest, self._latest_key, self._latest_wall = msg, key, time.monotonic()
             self._cond.notify_all()
 
+    def _timeouts(self, timeout_s: float | None) -> dict[str, Any]:
+        """A wait's timeout: bus seconds under lockstep (a match is a function of its seed), wall
+        seconds otherwise."""
+        if timeout_s is None:
+            return {}
+        return {"timeout_s": timeout_s} if self._node.clock.lockstep else {"wall_timeout_s": timeout_s}
+
     def recv(self, timeout_s: float | None = None) -> M:
-        """Next queued message (oldest first); raises BusTimeout after ``timeout_s`` wall seconds."""
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        """Next queued message (oldest first); raises BusTimeout after ``timeout_s`` seconds (wall
+        seconds; bus seconds under lockstep)."""
         with self._cond:
-            while not self._queue:
-                left = None if deadline is None else deadline - time.monotonic()
-                if left is not None and left <= 0:
-                    raise BusTimeout(f"no {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
-                self._cond.wait(left)
+            if not self._node.clock.wait(lambda: bool(self._queue), on=(self.key,), **self._timeouts(timeout_s)):
+                raise BusTimeout(f"no {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
             return self._queue.popleft()
 
     def drain(self) -> list[M]:
@@ -250,17 +274,23 @@ class Subscriber(Generic[M]):
         return self._latest_key
 
     def wait_latest(self, timeout_s: float, predicate: Callable[[M], bool] | None = None) -> M:
-        """Block until a message (satisfying ``predicate``) has arrived; returns it."""
-        deadline = time.monotonic() + timeout_s
+        """Block until a message (satisfying ``predicate``) has arrived; returns it. ``timeout_s``:
+        wall seconds (bus seconds under lockstep)."""
+        def ok() -> bool:
+            m = self._latest
+            return m is not None and (predicate is None or predicate(m))
+
         with self._cond:
-            while True:
-                m = self._latest
-                if m is not None and (predicate is None or predicate(m)):
-                    return m
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise BusTimeout(f"no matching {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
-                self._cond.wait(min(left, 0.05))
+            if not self._node.clock.wait(ok, on=(self.key,), **self._timeouts(timeout_s)):
+                raise BusTimeout(f"no matching {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
+            m = self._latest
+            if m is None:  # ok() said otherwise: never
+                raise BusTimeout(f"no {self.cls.DESCRIPTOR.full_name} on {self.key}")
+            return m
+
+    @property
+    def node(self) -> "Node":
+        return self._node
 
     def undeclare(self) -> None:
         self._sub.undeclare()
@@ -282,6 +312,12 @@ class Queryable(Generic[Req, Resp]):
         self._q = node.session.declare_queryable(key_expr, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
+        agent = self._node.lockstep
+        if agent is not None:  # answered once this participant is settled: a function of the tick
+            att = query.attachment
+            qid = att.to_string() if att is not None else ""
+            agent.defer_query(lambda: self._node.spawn(f"q:{self.key}", self._answer, query, on_exit=lambda: agent.query_done(qid)), qid)
+            return
         if self._pool is not None:
             self._pool.submit(self._answer, query)
         else:
@@ -297,6 +333,7 @@ class Queryable(Generic[Req, Resp]):
             node.counters.inc(exc.code)
             node.ratelog.warning(f"{self.key}:{exc.code}", "bad request", key=self.key, error=str(exc))
             query.reply_err(f"{exc.code}: {exc}")
+            query.drop()
             return
         node.counters.inc("requests")
         try:
@@ -305,8 +342,10 @@ class Queryable(Generic[Req, Resp]):
             node.counters.inc("handler_error")
             node.ratelog.warning(f"{self.key}:handler", "handler failed", key=self.key, error=repr(exc))
             query.reply_err(f"internal: {exc!r}")
+            query.drop()
             return
         query.reply(query.key_expr, resp.SerializeToString(), encoding=self._enc)
+        query.drop()  # the final reply goes now, not when the object is collected
 
     def undeclare(self) -> None:
         self._q.undeclare()
@@ -341,7 +380,16 @@ class Node:
             else None
         )
         self._clock_sub: Subscriber[common_pb2.Clock] | None = None
-        if clock:
+        self._query_ids = 0
+        #: the lockstep barrier agent when this service is a participant (PICKBUS_CLOCK=lockstep and
+        #: listed in PICKBUS_LOCKSTEP_PARTICIPANTS): the releases set its clock, not the clock key
+        self.lockstep: LockstepAgent | None = None
+        #: keys put since the lockstep coordinator last cleared it (None: not tracked)
+        self.sent_keys: set[str] | None = None
+        if clock and clock_mode() == "lockstep" and service in participants_from_env():
+            self.lockstep = LockstepAgent(self, self.clock.cond)
+            self.clock.agent = self.lockstep
+        elif clock:
             self._clock_sub = self.subscribe(keys.CLOCK, common_pb2.Clock, lambda c: self.clock.update(c.sim_time_ns))
         self._status_stop = threading.Event()
         self._status_kick = threading.Event()
@@ -368,7 +416,60 @@ class Node:
         """
         key_expr = spec.expr(self.cell, arm, service)
         _check(spec, key_expr, ("pub", "sub"), (spec.msg_type, cls))
-        return Subscriber(self, key_expr, cls, callback, queue_size, max_bytes=max_bytes, on_too_large=on_too_large)
+        return Subscriber(self, key_expr, cls, callback, queue_size, max_bytes=max_bytes, on_too_large=on_too_large,
+                          coordinator_origin=keys.from_bridge(spec))
+
+    def note_sent(self, key: str) -> None:
+        """A publisher of this node put on ``key``: told to the lockstep barrier (a participant's
+        marker lists it; the coordinator reads :attr:`sent_keys`)."""
+        if self.lockstep is not None:
+            self.lockstep.sent(key)
+        elif self.sent_keys is not None:
+            self.sent_keys.add(key)
+
+    def raw_subscribe(self, key_expr: str, callback: Callable[[bytes], None]) -> object:
+        """A plain subscription (payload bytes to ``callback`` on Zenoh's thread, errors counted):
+        for the lockstep protocol's own keys, which no barrier may hold."""
+        def on(sample: zenoh.Sample) -> None:
+            try:
+                callback(sample.payload.to_bytes())
+            except Exception as exc:
+                self.counters.inc("handler_error")
+                self.ratelog.warning(f"{key_expr}:handler", "handler failed", key=key_expr, error=repr(exc))
+
+        return self.session.declare_subscriber(key_expr, on)
+
+    def spawn(self, name: str, target: Callable[..., object], *args: object,
+              on_exit: Callable[[], None] | None = None) -> threading.Thread:
+        """Start a daemon thread running ``target(*args)``; under lockstep it is a registered
+        thread of the barrier (counted from before it starts until it ends)."""
+        agent = self.lockstep
+        ready = threading.Event()
+
+        def main() -> None:
+            if agent is not None:
+                agent.register(name)
+            ready.set()
+            try:
+                target(*args)
+            except Exception as exc:
+                self.counters.inc("thread_error")
+                self.ratelog.warning(f"thread:{name}", "thread failed", thread=name, error=repr(exc))
+            finally:
+                if on_exit is not None:
+                    on_exit()
+                if agent is not None:
+                    agent.unregister()
+
+        t = threading.Thread(target=main, name=name, daemon=True)
+        if agent is not None:
+            with agent.cond:  # registered before anyone can see the process settled without it
+                t.start()
+                while not ready.is_set():
+                    agent.cond.wait(0.01)
+        else:
+            t.start()
+        return t
 
     def queryable(self, spec: KeySpec, req_cls: type[Req], resp_cls: type[Resp],
                   handler: Callable[[Req], Resp], *, arm: str | None = None,
@@ -385,8 +486,11 @@ class Node:
         (KeyTypeError before sending if the row's types differ)."""
         key_expr = spec.expr(self.cell, arm)
         _check(spec, key_expr, ("query",), (spec.msg_type, type(request)), (spec.reply_type, resp_cls))
-        replies = self.session.get(key_expr, payload=request.SerializeToString(),
-                                   encoding=encoding_for(type(request)), timeout=timeout_s)
+        if self.lockstep is not None:
+            replies = self._lockstep_get(key_expr, request, timeout_s)
+        else:
+            replies = list(self.session.get(key_expr, payload=request.SerializeToString(),
+                                            encoding=encoding_for(type(request)), timeout=timeout_s))
         errors: list[str] = []
         for reply in replies:
             if reply.ok is not None:
@@ -400,6 +504,34 @@ class Node:
         if errors:
             raise BusError(f"{key_expr}: {'; '.join(errors)}")
         raise BusTimeout(f"no reply from {key_expr} within {timeout_s} s (is the service running?)")
+
+    def _lockstep_get(self, key_expr: str, request: Message, timeout_s: float) -> list[zenoh.Reply]:
+        """A participant's query: the thread waits (holding no barrier) for the first reply, with
+        ``timeout_s`` on the bus clock; its id tells the coordinator who awaits what."""
+        agent = self.lockstep
+        with self.clock.cond:
+            self._query_ids += 1
+            qid = f"{self.service}#{self._query_ids}"
+        got: list[zenoh.Reply] = []
+        finished = threading.Event()
+
+        def on_reply(r: zenoh.Reply) -> None:
+            with self.clock.cond:
+                got.append(r)
+            if agent is not None:
+                agent.wake()
+
+        def on_drop() -> None:
+            finished.set()
+            if agent is not None:
+                agent.wake()
+
+        self.session.get(key_expr, zenoh.handlers.Callback(on_reply, on_drop), payload=request.SerializeToString(),
+                         encoding=encoding_for(type(request)), attachment=qid, timeout=max(timeout_s, 3600.0),
+                         consolidation=zenoh.ConsolidationMode.NONE)
+        with self.clock.cond:
+            self.clock.wait(lambda: bool(got) or finished.is_set(), timeout_s=timeout_s, awaiting=qid)
+            return list(got)
 
     # -- liveliness --------------------------------------------------------------------------
     def live_services(self, timeout_s: float = 1.0) -> list[str]:
@@ -470,6 +602,8 @@ class Node:
         self._closed = True
         self._status_stop.set()
         self._status_kick.set()
+        if self.lockstep is not None:
+            self.lockstep.close()
         self.clock.close()
         if self._status_thread is not None and self._status_thread is not threading.current_thread():
             self._status_thread.join(timeout=5.0)

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from pickbus.bus import keys
+from pickbus.bus.lockstep import CLOCK_MODES
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.launch import Stack, interrupt_on_term, load_graph
@@ -61,11 +62,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--opponent-strategy", default="periodic", choices=list(POLICIES),
                         help="policy of the other team when both play (--teams red,blue)")
     parser.add_argument("--teams", default=None, help="teams on the bus: blue, red or red,blue (default: --team)")
-    parser.add_argument("--speed", default="max", help="sim pacing: 1, 4, max")
+    parser.add_argument("--clock", default="lockstep", choices=CLOCK_MODES,
+                        help="lockstep (default): sim time advances only when every participant (compose.yaml's "
+                             "PICKBUS_LOCKSTEP_PARTICIPANTS) is done with the present, so the match is a function of "
+                             "its seed, code and settings, as fast as the work allows; realtime: --speed/--pace")
+    parser.add_argument("--lockstep-grace", type=float, default=5.0,
+                        help="lockstep: wall s a silent participant holds the clock before it is dropped")
+    parser.add_argument("--speed", default="max", help="realtime clock: sim pacing 1, 4, max")
     parser.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds")
     parser.add_argument("--pace", default="perception", choices=("none", "perception"),
-                        help="sim waits for perception's detections of each frame (default %(default)s: a score "
-                             "that does not depend on the machine's load)")
+                        help="realtime clock: the sim waits for perception's detections of each frame (default "
+                             "%(default)s)")
     parser.add_argument("--perturb", action="store_true", help="hidden calibration perturbations")
     parser.add_argument("--realism", default="off", choices=("off", "typical", "harsh"),
                         help="sim-to-real effects in the sim (camera, robot readings, world), hidden from the "
@@ -101,9 +108,11 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
     players = ["kinematics", "gripper", "referee"] + [f"{r}-{t}" for t in teams for r in ("perception", "strategy")]
     names = ["router", "sim-match", *players]
     common = {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": ",".join(teams), "PICKBUS_DURATION": str(args.duration),
-              "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy}
+              "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy,
+              "PICKBUS_CLOCK": getattr(args, "clock", "realtime")}
     env: dict[str, dict[str, str]] = {n: dict(common) for n in names + ["recorder"]}
     env["sim-match"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_PACE": args.pace,
+                             "PICKBUS_LOCKSTEP_GRACE": str(getattr(args, "lockstep_grace", 5.0)),
                              "PICKBUS_SIM_DURATION": str(args.duration + 3.0),
                              "PICKBUS_REALISM": getattr(args, "realism", "off")})
     for t in teams:

@@ -145,12 +145,10 @@ class Detections:
         ``after_s + timeout_s`` (and a wall-time guard against a stalled clock); returns what there
         is then, possibly fewer or none."""
         t_end = after_s + timeout_s
-        wall_end = time.monotonic() + 10.0 + timeout_s * 20
-        while True:
-            got = self.frames_since(after_s)
-            if len(got) >= frames or self.node.clock.now() > t_end or time.monotonic() > wall_end:
-                return got
-            time.sleep(0.01)
+        clock = self.node.clock
+        clock.wait(lambda: len(self.frames_since(after_s)) >= frames, timeout_s=max(0.0, t_end - clock.now()),
+                   wall_timeout_s=None if clock.lockstep else 10.0 + timeout_s * 20, on=(self._frames.key,))
+        return self.frames_since(after_s)
 
     def turntable(self, max_age_s: float | None = None) -> P.TurntableTrack | None:
         """The tracker's newest estimate (omega, centre, tracked blocks); None before tracking, if

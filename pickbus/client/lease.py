@@ -114,7 +114,7 @@ class Lease:
                 r = self._ask(L.TAKEOVER if takeover else L.ACQUIRE)
                 if r.granted or r.code != R.NOT_READY or time.monotonic() > deadline:
                     break
-                time.sleep(0.05)
+                self.node.clock.sleep(0.05, wall_timeout_s=0.05)
             if not r.granted:
                 raise LeaseError(R.RefusalCode.Name(r.code), r.message)
             with self._id_lock:

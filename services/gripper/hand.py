@@ -30,7 +30,7 @@ class GripperService:
         self._pub = node.publisher(keys.GRIPPER_COMMAND, G, arm=arm)
         self._events = node.publisher(keys.GRIPPER_EVENTS, E, arm=arm)
         self._results: dict[int, robot_pb2.CommandResult] = {}
-        self._cond = threading.Condition()
+        self._cond = node.clock.cond  # the node's one condition: its waits are on the bus clock
         self._holding = False
         self._releasing = False
         self._state: robot_pb2.GripperState | None = None
@@ -77,28 +77,31 @@ class GripperService:
         clock = self.node.clock
         t0 = clock.now()
         self._pub.put(cmd)
-        wall_end = time.monotonic() + max(10.0, self.timeout_s * 20)
+        wall_s = None if clock.lockstep else max(10.0, self.timeout_s * 20)
+        result_key = keys.COMMAND_RESULT.expr(self.node.cell, self.arm)
+        state_key = keys.GRIPPER_STATE.expr(self.node.cell, self.arm)
         with self._cond:
-            while cid not in self._results:
-                if time.monotonic() > wall_end:
-                    return gripper_pb2.GripperResult(ok=False, command_id=cid, message="the bridge did not answer")
-                self._cond.wait(0.1)
+            if not clock.wait(lambda: cid in self._results, timeout_s=max(10.0, self.timeout_s * 20),
+                              wall_timeout_s=wall_s, on=(result_key,)):
+                return gripper_pb2.GripperResult(ok=False, command_id=cid, message="the bridge did not answer")
             res = self._results.pop(cid)
         if not res.accepted:
             return gripper_pb2.GripperResult(ok=False, code=res.code, message=res.message, command_id=cid)
         if cmd.mode == G.STOP:
             return gripper_pb2.GripperResult(ok=True, command_id=cid, message="stopped")
-        deadline = t0 + self.timeout_s
+        def stopped() -> bool:
+            st = self._state
+            return st is not None and st.command_id == cid and not st.is_moving
+
         with self._cond:
-            while True:
-                s = self._state
-                if s is not None and s.command_id == cid and not s.is_moving:
-                    break
-                if clock.now() > deadline or time.monotonic() > wall_end:
-                    w = s.width if s is not None else 0.0
-                    return gripper_pb2.GripperResult(ok=False, width=w, command_id=cid,
-                                                     message=f"fingers still moving after {self.timeout_s} s")
-                self._cond.wait(0.05)
+            if not clock.wait(stopped, timeout_s=max(0.0, t0 + self.timeout_s - clock.now()), wall_timeout_s=wall_s,
+                              on=(state_key,)):
+                w = self._state.width if self._state is not None else 0.0
+                return gripper_pb2.GripperResult(ok=False, width=w, command_id=cid,
+                                                 message=f"fingers still moving after {self.timeout_s} s")
+            s = self._state
+        if s is None:  # stopped() said otherwise: never
+            return gripper_pb2.GripperResult(ok=False, command_id=cid, message="no gripper state")
         dur = clock.now() - t0
         if cmd.mode == G.GRASP:
             msg = "object held" if s.is_grasped else f"nothing held: width {s.width:.4f} m outside the band"

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -411,7 +410,7 @@ class PerceptionService:
                 if self._lossy % 5 == 0:
                     self.node.counters.inc("fault_frames_dropped")
                     continue
-                time.sleep(0.1)
+                self.node.clock.sleep(0.1)
                 self.node.counters.inc("fault_frames_delayed")
             try:
                 self.handle_image(msg)
@@ -463,8 +462,7 @@ def run(args: argparse.Namespace) -> int:
             expected_size=list(calib.expected_size) if calib.expected_size else None,
             detections=svc.pub_det.key, turntable=svc.pub_track.key, predict=svc.q_predict.key,
             debug_image=svc.pub_debug.key))
-        worker = threading.Thread(target=svc.loop, name="perception-loop", daemon=True)
-        worker.start()
+        worker = rt.node.spawn("perception-loop", svc.loop)  # a lockstep participant's logic thread
         rt.wait()
         worker.join(timeout=2.0)
     return 0

@@ -118,12 +118,23 @@ class Motion:
         acc: list[F64] = []
         t_end = self.node.clock.now() + dur_s
         wall_end = time.monotonic() + 2.0
-        while self.node.clock.now() < t_end and time.monotonic() < wall_end:
+        while self.node.clock.now() < t_end and (self.node.clock.lockstep or time.monotonic() < wall_end):
+            last = self._js.latest()
             f = self.tcp_force()
             if f is not None:
                 acc.append(f)
-            time.sleep(0.003)
+            if not self._next_state(last, t_end):
+                break
         return np.mean(acc, axis=0) if acc else np.zeros(3)
+
+    def _next_state(self, last: object, t_end: float) -> bool:
+        """Wait (bus clock) for a joint state newer than ``last``, or a motion state, until bus time
+        ``t_end``; False once the clock is closed or ``t_end`` passed."""
+        js, ms = self._js, self._ms
+        ms0 = ms.latest()
+        return self.node.clock.wait(lambda: js.latest() is not last or ms.latest() is not ms0 or self.stop_event.is_set(),
+                                    timeout_s=max(0.0, t_end - self.node.clock.now()), on=(js.key, ms.key),
+                                    wall_timeout_s=None if self.node.clock.lockstep else 0.05)
 
     # -- IK ------------------------------------------------------------------------------------
 
@@ -315,7 +326,7 @@ class Motion:
                 break
             if self.node.clock.now() > t_end or time.monotonic() > wall_end or self.stop_event.is_set():
                 break
-            time.sleep(0.001)
+            self._next_state(self._js.latest(), t_end)
         t_c = self.node.clock.now()
         if contact:
             self.halt()
@@ -361,14 +372,14 @@ class Motion:
 
     def wait_motion(self, cid: int, timeout_s: float) -> bool:
         """Wait for motion ``cid`` to arrive (True) or the timeout (False)."""
-        t_end = self.node.clock.now() + timeout_s
-        wall_end = time.monotonic() + timeout_s * 20 + 10
-        while self.node.clock.now() < t_end and time.monotonic() < wall_end and not self.stop_event.is_set():
+        def arrived() -> bool:
             ms = self._ms.latest()
-            if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
-                return True
-            time.sleep(0.005)
-        return False
+            return ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED)
+
+        lockstep = self.node.clock.lockstep
+        self.node.clock.wait(lambda: arrived() or self.stop_event.is_set(), timeout_s=timeout_s, on=(self._ms.key,),
+                             wall_timeout_s=None if lockstep else timeout_s * 20 + 10)
+        return arrived()
 
     # -- gripper -------------------------------------------------------------------------------
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -98,8 +97,8 @@ def run(args: argparse.Namespace) -> int:
                        resuming=late, prior=prior)
         fsm.publisher = StatePublisher(rt.node, fsm).start()
         holder["fsm"] = fsm
-        worker = threading.Thread(target=fsm.run, name="match", daemon=True)
-        worker.start()
+        worker = rt.node.spawn("match", fsm.run)  # a lockstep participant's logic thread
+        rt.detach()
         while worker.is_alive() and not rt.stop.is_set():
             worker.join(timeout=0.5)
         if rt.stop.is_set():
