@@ -92,7 +92,8 @@ class ArmChannel:
     """Bus endpoints + command handling for one arm. Call :meth:`control_step` every control period;
     :meth:`close` stops the intake and gripper threads."""
 
-    def __init__(self, node: Node, robot: RobotInterface, arm: str, inbox_size: int = 16) -> None:
+    def __init__(self, node: Node, robot: RobotInterface, arm: str, inbox_size: int = 16,
+                 synchronous: bool = False) -> None:
         self.node = node
         self.robot = robot
         self.arm = arm
@@ -123,7 +124,13 @@ class ArmChannel:
         self.lease = ArmLease(node, arm, self.counters, lambda: self._enqueue(R.StopCommand(command_id=0)))
         #: runs a ``recover`` command (intake thread) and says how it went; None: ``robot.recover()``
         self.recover_handler: Callable[[], limits.Verdict] | None = None
-        self._threads = [threading.Thread(target=self._intake_loop, name=f"intake-{arm}", daemon=True)]
+        #: called with every command the intake takes, in order (the sim's command digest)
+        self.on_command: Callable[[Message], None] | None = None
+        #: synchronous: no intake thread; the loop's owner calls :meth:`take_commands` (lockstep: a
+        #: command is checked at the first step after it arrived, whatever the machine's load)
+        self.synchronous = synchronous
+        self._threads = ([] if synchronous else
+                         [threading.Thread(target=self._intake_loop, name=f"intake-{arm}", daemon=True)])
         if robot.gripper_blocks:
             self._threads.append(threading.Thread(target=self._gripper_loop, name=f"gripper-{arm}", daemon=True))
         for t in self._threads:
@@ -216,7 +223,22 @@ class ArmChannel:
                 _log.exception("intake failed", extra=kv(arm=self.arm, type=cmd.DESCRIPTOR.name))
                 self.counters.inc("intake_error")
 
+    def take_commands(self) -> None:
+        """Synchronous mode: check every command received so far (the caller's thread), in order."""
+        while True:
+            with self._wake:
+                if not self._inbox:
+                    return
+                seq, cmd = self._inbox.popleft()
+            try:
+                self._intake(seq, cmd)
+            except Exception:  # a bug in a check must not end the loop: refuse and go on
+                _log.exception("intake failed", extra=kv(arm=self.arm, type=cmd.DESCRIPTOR.name))
+                self.counters.inc("intake_error")
+
     def _intake(self, seq: int, cmd: Command) -> None:
+        if self.on_command is not None:
+            self.on_command(cmd)
         if isinstance(cmd, _MOTION) and seq < self._stop_seq:
             self._result(cmd, cmd.command_id, limits.Verdict(R.PREEMPTED, "a stop received after it came first"))
             return

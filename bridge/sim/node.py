@@ -34,6 +34,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
+from pickbus.bridge.sim.digest import CommandDigest  # noqa: E402
 from pickbus.bridge.sim.lockstep import GRACE_S, HEARTBEAT_S, LockstepCoordinator  # noqa: E402
 from pickbus.bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
 from pickbus.bridge.sim.physics import SimCell  # noqa: E402
@@ -140,7 +141,11 @@ class SimBridge:
         self.robots = {t: SimRobot(self.cell, t, world, self.realism.robot(t)) for t in self.teams}
         for r in self.robots.values():
             r.connect()
-        self.channels = {t: ArmChannel(node, r, t) for t, r in self.robots.items()}
+        lockstep = getattr(args, "clock", "realtime") == "lockstep"
+        self.channels = {t: ArmChannel(node, r, t, synchronous=lockstep) for t, r in self.robots.items()}
+        self.digest = CommandDigest(lambda: int(round(self.cell.time * 1e9)), os.environ.get("PICKBUS_COMMAND_LOG", ""))
+        for t, ch in self.channels.items():
+            ch.on_command = self.digest.taker(t)
         if args.lease:
             for t, ch in self.channels.items():
                 ch.hold_lease(args.lease.format(arm=t))
@@ -151,7 +156,7 @@ class SimBridge:
                         for t in self.teams}
         self.cam_rate = args.camera_rate or world.camera.rate_hz
         self.lockstep: LockstepCoordinator | None = None
-        if getattr(args, "clock", "realtime") == "lockstep":
+        if lockstep:
             declared = tuple(dict.fromkeys(p.strip().format(arm=t) for p in args.lockstep_participants.split(",")
                                            if p.strip() for t in self.teams))
             self.lockstep = LockstepCoordinator(node, declared, args.lockstep_grace, args.lockstep_heartbeat)
@@ -284,6 +289,8 @@ class SimBridge:
             stamp_ns = int(round(cell.time * 1e9))
             self.rt.node.clock.update(stamp_ns)  # the sim owns time: its own stamps are sim time
             for ch in self.channels.values():
+                if ch.synchronous:
+                    ch.take_commands()
                 ch.control_step()
             if step % n_state == 0:
                 for ch in self.channels.values():
@@ -346,7 +353,8 @@ class SimBridge:
         snap = self.rt.node.counters.snapshot()
         if lock is not None:
             log.info("lockstep summary", extra=kv(**lock.summary()))
-        log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step,
+        log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step, clock=args.clock,
+                                          command_hash=self.digest.hexdigest(), commands=self.digest.commands,
                                           wall=round(time.monotonic() - wall0, 3),
                                           **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",
                                                                          "camera_unwatched", "camera_dropped")}))

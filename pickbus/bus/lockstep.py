@@ -116,8 +116,9 @@ class LockstepAgent:
         self._sent: set[str] = set()
         self._marks: dict[str, tuple[int, int]] = {}  # participant -> (run, latest Done marker number)
         self.run = secrets.randbits(63)
-        self._pending_queries: list[Callable[[], object]] = []
+        self._pending_queries: list[tuple[int, Callable[[], object]]] = []  # (the asker's tick, start)
         self._holding: dict[str, int] = {}  # query id -> handlers in progress
+        self._queries = 0
         self._closed = False
         self.releases = 0
         self._pub = node.publisher(keys.LOCKSTEP_DONE, lockstep_pb2.LockstepDone, service=self.name)
@@ -140,10 +141,22 @@ class LockstepAgent:
         with self.cond:
             self._sent.add(key)
 
-    def defer_query(self, start: Callable[[], object], qid: str) -> None:
-        """A query arrived: start its handler (``start``) once this process is settled."""
+    def query_id(self) -> str:
+        """A new id for a query this participant sends: ``<name>#<n>@<tick ns>`` (the answerer
+        starts it no earlier than at that tick)."""
         with self.cond:
-            self._pending_queries.append(start)
+            self._queries += 1
+            return f"{self.name}#{self._queries}@{self._tick_ns}"
+
+    def defer_query(self, start: Callable[[], object], qid: str) -> None:
+        """A query arrived: start its handler (``start``) once this process is settled at (at least)
+        the asker's tick (a query id's ``@tick``; none: at once)."""
+        try:
+            tick = int(qid.rsplit("@", 1)[1]) if "@" in qid else -1
+        except ValueError:
+            tick = -1
+        with self.cond:
+            self._pending_queries.append((tick, start))
             if qid:
                 self._holding[qid] = self._holding.get(qid, 0) + 1
             self._dirty = True
@@ -237,7 +250,7 @@ class LockstepAgent:
                 while not self._closed:
                     if self._release is not None:
                         break
-                    if self._pending_queries and self._tick_ns >= 0 and self._settled_but_queries():
+                    if self._startable() and self._settled_but_queries():
                         break
                     if self._settled() and self._dirty and self._tick_ns >= 0:
                         break
@@ -255,8 +268,9 @@ class LockstepAgent:
                     last_join = time.monotonic()
                     self._publish_done()
                     continue
-                if self._pending_queries and self._settled_but_queries():
-                    starts, self._pending_queries = self._pending_queries, []
+                if self._startable() and self._settled_but_queries():
+                    starts = [st for tick, st in self._pending_queries if tick <= self._tick_ns]
+                    self._pending_queries = [(tick, st) for tick, st in self._pending_queries if tick > self._tick_ns]
                 else:
                     starts = []
                     if self._settled() and self._dirty:
@@ -265,6 +279,10 @@ class LockstepAgent:
             for start in starts:
                 start()
             starts.clear()  # a started handler's query must not outlive its reply here
+
+    def _startable(self) -> bool:
+        """(holding ``cond``) A query whose asker's tick this process has reached is waiting."""
+        return self._tick_ns >= 0 and any(tick <= self._tick_ns for tick, _ in self._pending_queries)
 
     def _settled_but_queries(self) -> bool:
         return self._release is None and all(t.waiting and t.seen == self.epoch for t in self._threads.values())

@@ -227,7 +227,7 @@ class Subscriber(Generic[M]):
                 node.counters.inc("handler_error")
                 node.ratelog.warning(f"{self.key}:handler", "handler failed", key=self.key, error=repr(exc))
             with self._cond:
-                self._latest, self._latest_key, self._latest_wall = msg, key, time.monotonic()
+                self._latest, self._latest_key, self._latest_wall = msg, key, self._age_clock()
                 self._cond.notify_all()
             return
         with self._cond:
@@ -235,7 +235,7 @@ class Subscriber(Generic[M]):
                 self.dropped += 1
                 node.counters.inc("dropped")
             self._queue.append(msg)
-            self._latest, self._latest_key, self._latest_wall = msg, key, time.monotonic()
+            self._latest, self._latest_key, self._latest_wall = msg, key, self._age_clock()
             self._cond.notify_all()
 
     def _timeouts(self, timeout_s: float | None) -> dict[str, Any]:
@@ -260,12 +260,18 @@ class Subscriber(Generic[M]):
             self._queue.clear()
             return out
 
+    def _age_clock(self) -> float:
+        """What a message's age is measured on: the bus clock under lockstep, else wall time."""
+        clock = self._node.clock
+        return clock.now() if clock.lockstep else time.monotonic()
+
     def latest(self, max_age_s: float | None = None) -> M | None:
-        """The most recent message, or None if none (or older than ``max_age_s`` wall seconds)."""
+        """The most recent message, or None if none (or older than ``max_age_s`` seconds: wall
+        seconds, bus seconds under lockstep)."""
         with self._cond:
             if self._latest is None:
                 return None
-            if max_age_s is not None and time.monotonic() - self._latest_wall > max_age_s:
+            if max_age_s is not None and self._age_clock() - self._latest_wall > max_age_s:
                 return None
             return self._latest
 
@@ -380,7 +386,6 @@ class Node:
             else None
         )
         self._clock_sub: Subscriber[common_pb2.Clock] | None = None
-        self._query_ids = 0
         #: the lockstep barrier agent when this service is a participant (PICKBUS_CLOCK=lockstep and
         #: listed in PICKBUS_LOCKSTEP_PARTICIPANTS): the releases set its clock, not the clock key
         self.lockstep: LockstepAgent | None = None
@@ -509,22 +514,20 @@ class Node:
         """A participant's query: the thread waits (holding no barrier) for the first reply, with
         ``timeout_s`` on the bus clock; its id tells the coordinator who awaits what."""
         agent = self.lockstep
-        with self.clock.cond:
-            self._query_ids += 1
-            qid = f"{self.service}#{self._query_ids}"
+        if agent is None:
+            raise BusError("a lockstep query needs a lockstep participant's node")
+        qid = agent.query_id()
         got: list[zenoh.Reply] = []
         finished = threading.Event()
 
         def on_reply(r: zenoh.Reply) -> None:
             with self.clock.cond:
                 got.append(r)
-            if agent is not None:
-                agent.wake()
+            agent.wake()
 
         def on_drop() -> None:
             finished.set()
-            if agent is not None:
-                agent.wake()
+            agent.wake()
 
         self.session.get(key_expr, zenoh.handlers.Callback(on_reply, on_drop), payload=request.SerializeToString(),
                          encoding=encoding_for(type(request)), attachment=qid, timeout=max(timeout_s, 3600.0),

@@ -182,6 +182,28 @@ def result(args: argparse.Namespace, policy: dict[str, str], seen: Watched, fina
     return result
 
 
+def sim_summary(log: Path) -> dict[str, Any]:
+    """From the sim's last log line: ``clock``, ``command_hash`` (:mod:`pickbus.bridge.sim.digest`),
+    ``commands``, and under lockstep ``lockstep`` (releases, steps, dropped participants)."""
+    out: dict[str, Any] = {}
+    try:
+        lines = log.read_text(errors="replace").splitlines()
+    except OSError:
+        return out
+    for line in lines:
+        if '"sim stopped"' not in line and '"lockstep summary"' not in line:
+            continue
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
+        if rec.get("msg") == "sim stopped":
+            out.update({k: rec[k] for k in ("clock", "command_hash", "commands") if k in rec})
+        else:
+            out["lockstep"] = {k: rec[k] for k in ("releases", "steps", "dropped") if k in rec}
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     teams = [t.strip() for t in (args.teams or args.team).split(",") if t.strip()]
     if args.team not in teams:
@@ -222,7 +244,9 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"error": "no final score", "logs": str(logs), "seed": args.seed, "team": args.team,
                           "strategy": args.strategy, "wall_time_s": round(wall, 1), "restarts": restarts}))
         return 1
-    print(json.dumps(result(args, policy, seen, seen.final, codes, restarts, wall, logs)))
+    out = result(args, policy, seen, seen.final, codes, restarts, wall, logs)
+    out.update(sim_summary(logs / "sim-match.log"))
+    print(json.dumps(out))
     if not args.logs and all(c == 0 for c in codes.values()):
         shutil.rmtree(logs, ignore_errors=True)
     return 0

@@ -324,7 +324,8 @@ class Motion:
             ms = self._ms.latest()  # motion state of the line: arrived?
             if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
                 break
-            if self.node.clock.now() > t_end or time.monotonic() > wall_end or self.stop_event.is_set():
+            if (self.node.clock.now() > t_end or self.stop_event.is_set()
+                    or (not self.node.clock.lockstep and time.monotonic() > wall_end)):
                 break
             self._next_state(self._js.latest(), t_end)
         t_c = self.node.clock.now()

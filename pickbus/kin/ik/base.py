@@ -10,6 +10,7 @@ exception.
 from __future__ import annotations
 
 import math
+import os
 import time
 from abc import ABC, abstractmethod
 from enum import IntEnum
@@ -37,6 +38,11 @@ __all__ = [
     "twist_error",
 ]
 
+
+
+def deterministic() -> bool:
+    """True under ``PICKBUS_CLOCK=lockstep``: solvers ignore their wall-clock budget."""
+    return os.environ.get("PICKBUS_CLOCK", "").strip().lower() == "lockstep"
 
 class IKCode(IntEnum):
     """Outcome of an IK request."""
@@ -149,7 +155,9 @@ class IKSolver(ABC):
                             f"target out of reach: link7 origin {dist:.3f} m from the shoulder "
                             f"(max {self._reach_max:.3f} m)")
         budget = self.timeout_s if timeout_s is None or timeout_s <= 0 else float(timeout_s)
-        att = self._solve(T, T_flange, seed, t0 + budget)
+        # lockstep time: no wall-clock budget (the iterations and restarts are bounded), so the same
+        # request gives the same answer on any machine at any load
+        att = self._solve(T, T_flange, seed, math.inf if deterministic() else t0 + budget)
         q = att.q
         ql = q.tolist()
         if not all(map(math.isfinite, ql)):
