@@ -115,43 +115,33 @@ def _check_intruder(intruder: _Intruder) -> None:
 def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple[Path, Recording],
                                                                 tmp_path: Path) -> None:
     path, rec = recording
-    speed = 0.5   # a pace this machine keeps; the replay follows it a little slower
     with TestBus(tmp_path, cell="replaysim", secure=True) as tb:
         sim = start_proc("sim-replay", [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--seed", "0",
-                                        "--speed", str(speed), "--teams", ARM], env=tb.env())
+                                        "--speed", "1", "--teams", ARM], env=tb.env())
         try:
             bus = tb.config("tests")
             with Node("tests", bus) as node:
                 cl = ArmClient(node, ARM, truth=False)
                 cl.js.wait_latest(90.0)
-                rtf = _sim_rtf(node)
                 # --no-lease: today's behaviour, the recorded lease refused as not from this bridge run
                 cl.move(rec.q_start, timeout_s=120.0)
                 cl.res.drain()
-                summary = _play(path, rec, bus, ARM, 0.9 * min(rtf, speed), None, rec.t_first + 3_000_000_000, tb.env(),
-                                lease=False)
+                summary = _play(path, rec, bus, ARM, 1.0, None, rec.t_first + 3_000_000_000, tb.env(), lease=False,
+                                follow_clock=True)
                 assert summary["replay_relayed_lease"] == 0
                 answers = cl.res.drain()
                 assert answers and all(not r.accepted and "bridge run" in r.message for r in answers), answers
 
                 intruder = _Intruder(node, _recorded_lease(rec))
                 spec = spec_for(load_config(None, model="panda"), load_world())   # the sim's Panda limits
-                watch = replay(path, rec, bus, node, cl, ARM, 0.9 * min(rtf, speed), spec, env=tb.env())
+                # timed on the sim's clock (--follow-clock): however slow the sim runs, no command comes early
+                watch = replay(path, rec, bus, node, cl, ARM, 1.0, spec, env=tb.env(), follow_clock=True)
                 fig = compare(rec, watch, spec)
                 print({k: v for k, v in fig.items() if k != "replay_realigned"})
                 _check_counts(fig, rec)
                 _check_intruder(intruder)
         finally:
             assert sim.stop() == 0
-
-
-def _sim_rtf(node: Node, window_s: float = 3.0) -> float:
-    """Sim seconds per wall second, from the sim's clock."""
-    clock = node.subscribe(keys.CLOCK, common_pb2.Clock, queue_size=1)
-    a, t0 = clock.wait_latest(30.0).sim_time_ns, time.monotonic()
-    time.sleep(window_s)
-    b, t1 = clock.wait_latest(30.0).sim_time_ns, time.monotonic()
-    return max((b - a) * 1e-9 / (t1 - t0), 0.05)
 
 
 @pytest.fixture()

@@ -195,12 +195,15 @@ class _Watch:
 
 
 def _play(rec_path: Path, rec: Recording, bus: BusConfig, arm: str, rate: float, lo_ns: int | None,
-          hi_ns: int | None, env: dict[str, str] | None = None, lease: bool = True) -> dict[str, Any]:
+          hi_ns: int | None, env: dict[str, str] | None = None, lease: bool = True,
+          follow_clock: bool = False) -> dict[str, Any]:
     """``pickbus play`` of the arm's command keys from log time ``lo_ns`` to ``hi_ns`` (None: the ends);
-    its ``--json`` summary. ``env``: the player's environment (default: ``bus``'s router and cell)."""
+    its ``--json`` summary. ``env``: the player's environment (default: ``bus``'s router and cell);
+    ``follow_clock``: timed on the target's bus clock (a sim's, ``--follow-clock``)."""
     topics = [f"pickbus/*/robot/{arm}/{k}" for k in COMMAND_KEYS]
     cmd = [sys.executable, "-m", "pickbus.cli.main", "play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
-           "--rate", str(rate), "--no-progress", "--json", "--latched", *([] if lease else ["--no-lease"])]
+           "--rate", str(rate), "--no-progress", "--json", "--latched", *([] if lease else ["--no-lease"]),
+           *(["--follow-clock"] if follow_clock else [])]
     if lo_ns is not None:
         cmd += ["--start", f"{(lo_ns - rec.t_first) * 1e-9:.9f}"]
     if hi_ns is not None:
@@ -257,11 +260,12 @@ def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, spli
 
 def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
            rate: float = 1.0, spec: RobotSpec | None = None, realign: bool = True, *,
-           env: dict[str, str] | None = None, lease: bool = True) -> _Watch:
+           env: dict[str, str] | None = None, lease: bool = True, follow_clock: bool = False) -> _Watch:
     """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto
     ``bus``: in segments, realigned after recorded stops (``spec``: the gateway's limits, for what it
     would have answered; see the module docstring), or in one piece (``realign=False``). ``env``:
-    the player's environment (a ``secure`` bus's secrets); ``lease=False``: ``--no-lease``."""
+    the player's environment (a ``secure`` bus's secrets); ``lease=False``: ``--no-lease``;
+    ``follow_clock``: ``--follow-clock`` (a sim target: timed on its clock, not the wall)."""
     cl.move(rec.q_start, timeout_s=120.0)
     watch = _Watch(node, arm)
     splits = split_points(rec) if realign and spec is not None else []
@@ -269,7 +273,7 @@ def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmCl
     for i, (lo, hi) in enumerate(zip(bounds, bounds[1:])):
         if i > 0 and spec is not None:
             _realign(rec, watch, cl, spec, splits[i - 1])
-        watch.played.append(_play(rec_path, rec, bus, arm, rate, lo, hi, env, lease))
+        watch.played.append(_play(rec_path, rec, bus, arm, rate, lo, hi, env, lease, follow_clock))
         watch.segments += 1
     deadline = time.monotonic() + 30.0   # the last motion's end
     while time.monotonic() < deadline:

@@ -26,6 +26,7 @@ from pickbus.v1 import common_pb2
 
 from .options import DEFAULT_LATCHED
 from .play_timing import set_timer_slack
+from .play_follow import NoClockError
 from .play_lease import ReplayLeaseError
 from .player import Player, PlayOptions, PlayStats
 from .progress import Progress
@@ -76,6 +77,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "commanded arm's lease as the player and put it in every command played)")
     parser.add_argument("--drain", type=float, default=5.0,
                         help="at the end, wall seconds to wait for the bridge's answers before releasing the lease")
+    parser.add_argument("--follow-clock", action="store_true",
+                        help="time the replay on the live bus clock (a sim's) instead of the wall clock")
     parser.add_argument("--json", action="store_true", help="print a JSON summary of the replay at the end")
     parser.add_argument("--dry-run", action="store_true", help="print what would be replayed and exit")
     add_bus_args(parser)
@@ -88,7 +91,7 @@ def options_from_args(args: argparse.Namespace) -> PlayOptions:
         latched=tuple(args.latched), latch_period_s=args.latch_period,
         progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
         cell=args.cell or os.environ.get("PICKBUS_CELL") or None, realtime=args.realtime, lease=args.lease,
-        drain_s=args.drain)
+        drain_s=args.drain, follow_clock=args.follow_clock)
 
 
 def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
@@ -157,6 +160,9 @@ def run(args: argparse.Namespace) -> int:
                 rt.log.error("replay lease refused", extra=kv(code=exc.code, reason=exc.message))
                 print(f"pickbus play: error: no lease: {exc}", file=sys.stderr)
                 return 3
+            except NoClockError as exc:
+                print(f"pickbus play: error: {exc}", file=sys.stderr)
+                return 2
             wall = time.monotonic() - t0
             rt.log.info("played", extra=kv(published=st.published, mb=round(st.bytes / 1e6, 1), loops=st.loops,
                                            wall_s=round(wall, 2), late_p50_ms=round(st.lateness_ms(50), 3),

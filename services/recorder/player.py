@@ -31,6 +31,8 @@ publishing thread sleeps until each deadline (timer slack 1 us, a short spin for
   the first message, plays every command with the lease it holds instead of the recorded one
   (``relayed_lease``; the file is unchanged), counts the bridge's answers, and releases the lease at
   the end (:mod:`.play_lease`). ``--no-lease``: the commands go out exactly as recorded.
+* ``--follow-clock``: deadlines on the live bus clock (a sim's time) instead of the wall clock, so a
+  sim that runs slower than the replay's pace gets no command early (:mod:`.play_follow`).
 
 A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
 """
@@ -55,6 +57,7 @@ from pickbus.bus.wire import encoding_string, parse_encoding
 from pickbus.v1 import common_pb2
 
 from .options import DEFAULT_LATCHED, matches_any
+from .play_follow import ClockFollower
 from .play_lease import LeaseStats, ReplayLease
 from .play_reader import read_ahead
 from .play_timing import SPIN_NS, realtime_thread
@@ -95,6 +98,7 @@ class PlayOptions:
     realtime: bool = False
     lease: bool = True        # take the arms' leases and relay them in the commands (see .play_lease)
     drain_s: float = 5.0      # at the end, wall s to wait for the bridge's answers before releasing
+    follow_clock: bool = False   # deadlines on the live bus clock (a sim's), not the wall (see .play_follow)
 
 
 @dataclass
@@ -169,6 +173,7 @@ class Player:
         self._queryables: list[Any] = []
         self._stop = threading.Event()
         self.relay: ReplayLease | None = None
+        self.follow: ClockFollower | None = None
 
     # -- planning ----------------------------------------------------------------------------------
     def _cell_from_topics(self) -> str:
@@ -326,6 +331,7 @@ class Player:
         stats = self.stats
         outs = self.outs
         relay = self.relay
+        follow = self.follow
         perf = time.perf_counter_ns
         try:
             # prefill: let the reader get ahead (1 s of log time, 96 MB or the end) before the clock starts
@@ -351,18 +357,25 @@ class Player:
                 cid, t, data = item
                 if relay is not None and relay.handles(cid):
                     data = relay.rewrite(cid, data)   # the player's lease, not the recorded one
-                if not wall0:
-                    wall0 = perf() - int(max(0, t - lo) / rate if rate > 0 else 0)
-                if rate > 0:
-                    target = wall0 + int((t - lo) / rate)
-                    while True:
-                        d = target - perf()
-                        if d <= 0:
-                            break
-                        if d > SPIN_NS:
-                            if self._stop.wait(min((d - SPIN_NS) / 1e9, 0.2)):
-                                return False
-                    stats.late_ns.append(perf() - target)
+                if follow is not None and rate > 0:   # --follow-clock: deadlines on the live bus clock
+                    if not wall0:
+                        wall0 = 1
+                        follow.anchor()
+                    if not follow.wait_until(int((t - lo) / rate), self._stop):
+                        return False
+                else:
+                    if not wall0:
+                        wall0 = perf() - int(max(0, t - lo) / rate if rate > 0 else 0)
+                    if rate > 0:
+                        target = wall0 + int((t - lo) / rate)
+                        while True:
+                            d = target - perf()
+                            if d <= 0:
+                                break
+                            if d > SPIN_NS:
+                                if self._stop.wait(min((d - SPIN_NS) / 1e9, 0.2)):
+                                    return False
+                        stats.late_ns.append(perf() - target)
                 out = outs[cid]
                 out.pub.put(data)
                 cursor[0] = t
@@ -397,6 +410,14 @@ class Player:
         """Declare, take the commanded arms' leases (unless ``lease=False``; ReplayLeaseError when
         refused), wait ``delay_s``, play (looping if asked), wait for the answers, release, undeclare."""
         self.declare(node.session)
+        if self.opts.follow_clock:
+            self.follow = ClockFollower(node)
+            try:
+                self.follow.wait_first(30.0, self._stop)
+            except Exception:
+                self.follow.close()
+                self.undeclare()
+                raise
         if self.opts.lease:
             relay = ReplayLease(node, self.command_channels(), drain_s=self.opts.drain_s)
             if relay.arms:
@@ -434,6 +455,8 @@ class Player:
                     break
         finally:
             self._stop.set()
+            if self.follow is not None:
+                self.follow.close()
             if self.relay is not None:
                 self.relay.drain()
                 self.relay.release()
