@@ -9,10 +9,17 @@ drop-in ``core`` / ``rospy`` (:mod:`pickbus.course.compat`) and the solution's r
 arm's lease, and the sim's start barrier) appears when the script's ENTER prompt is answered, so
 sim time starts at 0 then.
 
-Course solutions sleep and time themselves with the wall clock (``time.sleep``, ``time.time``), so
-the sim runs at real time (``--speed 1``, no perception pacing by default). The result reports the
-real-time factor the machine achieved; below :data:`RTF_OK` the result says so (``real_time``:
-false, ``warning``), since the script then saw a slower world than the course's.
+Time (``--clock``, default lockstep): the script's ``time.time`` / ``monotonic`` / ``perf_counter``
+/ ``sleep`` (and ``rospy``'s time) run on the bus clock (:mod:`pickbus.course.clock`), and the
+script's node (``strategy-<team>``) is a lockstep participant with every thread it starts: sim time
+advances only when the script (and gripper, perception) is done with the present, so a solution
+that paces itself with the clock sees the course's world at any machine speed, and the match is a
+function of its seed. ``--clock realtime`` paces the sim by ``--speed`` (default 1) instead, the
+script's clock still the bus's. ``--wall-time-calls`` gives the script the real ``time`` functions;
+a script on the wall clock needs a world on the wall clock, so it implies ``--clock realtime``
+(refused with ``--clock lockstep``). The result reports the real-time factor the machine achieved;
+with ``--wall-time-calls`` below :data:`RTF_OK` the result says so (``warning``), since the script
+then saw a slower world than the course's.
 
 The last stdout line is one JSON object: the match's fields (score, static_stacked,
 dynamic_stacked, toppled, excluded, sim_time_s, wall_time_s, events, ...) plus ``script``,
@@ -37,9 +44,10 @@ from typing import Any
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.cli.match import environment, result as match_result
+from pickbus.cli.match import environment, result as match_result, sim_summary
+from pickbus.bus.lockstep import CLOCK_MODES
 from pickbus.cli.watch import Video, WatchHooks, progress, watch_match
-from pickbus.course.host import COMPAT_DIR, find_root
+from pickbus.course.host import COMPAT_DIR, TIME_ENV, find_root
 from pickbus.launch import Stack, interrupt_on_term, load_graph
 
 HELP = "Run a course solution (labs/final/final.py) unchanged against the sim: drop-in core and rospy, JSON result."
@@ -57,9 +65,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--team", default="blue", choices=keys.ARMS, help="the script's team (rospy param 'team')")
     run.add_argument("--seed", type=int, default=0, help="world seed")
     run.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds from ENTER")
-    run.add_argument("--speed", default="1", help="sim pacing (default 1 = real time, what course code expects)")
+    run.add_argument("--clock", default=None, choices=CLOCK_MODES,
+                     help="lockstep (default): sim time advances only when the script (every thread of it), the "
+                          "gripper and perception are done with the present; realtime: --speed (the default with "
+                          "--wall-time-calls)")
+    run.add_argument("--lockstep-grace", type=float, default=5.0,
+                     help="lockstep: wall s a silent participant (e.g. a script thread blocked outside the bus "
+                          "clock) holds the clock before it is dropped from the barrier")
+    run.add_argument("--wall-time-calls", action="store_true",
+                     help="give the script the real time.time/monotonic/perf_counter/sleep (default: the bus "
+                          "clock's); implies --clock realtime")
+    run.add_argument("--speed", default="1", help="realtime clock: sim pacing (default 1 = real time)")
     run.add_argument("--pace", default="none", choices=("none", "perception"),
-                     help="also hold sim time for perception's detections of each frame (default: no)")
+                     help="realtime clock: also hold sim time for perception's detections of each frame (default: no)")
     run.add_argument("--perturb", action="store_true", help="hidden calibration perturbations")
     run.add_argument("--realism", default="off", choices=("off", "typical", "harsh"), help="sim-to-real effects")
     run.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
@@ -146,12 +164,23 @@ def _script_report(path: Path) -> dict[str, Any]:
         return {}
 
 
-def _real_time(timing: _Timing) -> dict[str, Any]:
+def clock_mode(args: argparse.Namespace) -> str:
+    """The run's clock: ``--clock``, else lockstep (realtime with ``--wall-time-calls``: a script on
+    the wall clock needs a world on it); SystemExit for lockstep with wall-time calls."""
+    if args.clock is None:
+        return "realtime" if args.wall_time_calls else "lockstep"
+    if args.clock == "lockstep" and args.wall_time_calls:
+        raise SystemExit("--wall-time-calls needs --clock realtime: under lockstep sim time stands still while "
+                         "the script sleeps in wall time")
+    return str(args.clock)
+
+
+def _real_time(timing: _Timing, wall_calls: bool) -> dict[str, Any]:
     rtf, slowest = timing.overall(), timing.slowest()
     out: dict[str, Any] = {"real_time_factor": None if rtf is None else round(rtf, 3),
                            "real_time_factor_min": None if slowest is None else round(slowest, 3),
                            "real_time": rtf is not None and rtf >= RTF_OK}
-    if rtf is not None and rtf < RTF_OK:
+    if wall_calls and rtf is not None and rtf < RTF_OK:
         out["warning"] = (f"the machine did not keep up with real time: sim time ran at {rtf:.2f}x wall time "
                           f"(slowest {RTF_WINDOW_S:.0f} s: {slowest if slowest is not None else rtf:.2f}x); the "
                           "script's wall-clock sleeps and time.time() saw a slower world than the course's")
@@ -171,18 +200,23 @@ def _run(args: argparse.Namespace) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     report = logs / "course-report.json"
     report.unlink(missing_ok=True)
-    ns = argparse.Namespace(**vars(args), strategy="course", fast_finish=False)
-    plan = environment(ns, [team], {team: "course"}, cell)
+    mode = clock_mode(args)
+    time_calls = "wall" if args.wall_time_calls else "bus"
+    ns = argparse.Namespace(**{**vars(args), "clock": mode}, strategy="course", fast_finish=False)
+    plan = environment(ns, [team], {team: "course"}, cell)   # PICKBUS_CLOCK for every service
     plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(args.start_timeout)]
     py_path = [str(COMPAT_DIR), str(root)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
     plan.env[strat].update({"PYTHONPATH": os.pathsep.join(py_path), "PYTHONUNBUFFERED": "1",
                             "PICKBUS_COURSE_PARAMS": json.dumps(_params(team, args.param)),
-                            "PICKBUS_COURSE_ROOT": str(root), "PICKBUS_COURSE_REPORT": str(report)})
+                            "PICKBUS_COURSE_ROOT": str(root), "PICKBUS_COURSE_REPORT": str(report),
+                            TIME_ENV: time_calls})
     graph = load_graph()
     graph[strat] = dataclasses.replace(
         graph[strat], command=(sys.executable, "-m", "pickbus.course.host", str(script), "--", *args.script_args))
-    progress(f"course run: {script} (root {root}) as {strat}, seed {args.seed}, {args.duration:.0f} s at "
-              f"speed {args.speed}; logs in {logs} (the script's output: {strat}.log)")
+    pacing = "lockstep" if mode == "lockstep" else f"realtime, speed {args.speed}"
+    progress(f"course run: {script} (root {root}) as {strat}, seed {args.seed}, {args.duration:.0f} s, clock "
+              f"{pacing}, the script's time calls on the {time_calls} clock; logs in {logs} (the script's output: "
+              f"{strat}.log)")
     t_wall = time.monotonic()
     video = Video(args.video, args.video_fps) if args.video else None
     timing = _Timing()
@@ -207,14 +241,16 @@ def _run(args: argparse.Namespace) -> int:
         video.close()
     wall = time.monotonic() - t_wall
     script_exit = _script_report(report)
-    extra: dict[str, Any] = {"script": str(script), "root": str(root), "speed": args.speed,
-                             "script_exit": script_exit, **_real_time(timing)}
+    extra: dict[str, Any] = {"script": str(script), "root": str(root), "clock": mode, "time_calls": time_calls,
+                             "speed": args.speed, "script_exit": script_exit,
+                             **_real_time(timing, args.wall_time_calls)}
     if seen.final is None:
         print(json.dumps({"error": why or "no final score", **extra, "logs": str(logs), "seed": args.seed,
                           "team": team, "wall_time_s": round(wall, 1), "restarts": restarts, "exit_codes": codes}))
         return 1
     result = match_result(ns, {team: "course"}, seen, seen.final, codes, restarts, wall, logs)
     result.update(extra)
+    result.update(sim_summary(logs / "sim-match.log"))   # clock, command_hash; under lockstep its releases
     if "warning" in result:
         progress(f"warning: {result['warning']}")
     print(json.dumps(result))

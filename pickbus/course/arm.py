@@ -13,8 +13,11 @@ opening). Times are bus (sim) seconds. What each call does on pickbus:
   the bridge's streaming command (``joint_stream``: the latest wins; the arm brakes 100 ms after
   the last one, so stream at 10 Hz or more, as a control loop does).
 - ``exec_gripper_cmd(pos, force=None)``: through the gripper service, blocking up to
-  :data:`GRIPPER_TIMEOUT_S`; a grasp with a force, a move without (its wait
-  guarded in wall time: :data:`GRIPPER_WALL_FACTOR`).
+  :data:`GRIPPER_TIMEOUT_S` (bus s under lockstep; off it the wait is in wall s, times
+  :data:`GRIPPER_WALL_FACTOR`); a grasp with a force, a move without.
+
+Every blocking wait here is the bus clock's (:meth:`pickbus.bus.clock.BusClock.wait`), so under
+lockstep the barrier sees the calling thread waiting, not computing.
 
 Several threads may call at once (e.g. one moving the arm while another runs the gripper): the
 arm client is thread-safe and this class keeps its own settings under a lock.
@@ -51,6 +54,8 @@ COURSE_NEUTRAL = (-0.01779206, -0.76012354, 0.01978261, -2.34205014, 0.02984053,
 #: slower than real time gets :data:`GRIPPER_WALL_FACTOR` times as long before it gives up
 GRIPPER_TIMEOUT_S = 15.0
 GRIPPER_WALL_FACTOR = 4.0
+#: how often ``safe_move_to_position``'s ``test()`` is called while the arm moves, bus s
+TEST_PERIOD_S = 0.01
 #: the course's gripper limits: width clamp (m), force clamp (N), default speed (m/s)
 GRIPPER_WIDTH = (0.0001, 0.2)
 GRIPPER_FORCE = (0.01, 50.0)
@@ -231,28 +236,47 @@ class ArmController:
     def _wait_arrival(self, cid: int, goal: FloatArray, timeout: float, threshold: float,
                       test: Callable[[], bool] | None) -> bool:
         """Until arrived, within ``threshold`` of ``goal``, preempted by another motion, ``test()``
-        (then stop) or ``timeout`` bus s (a wall-time guard against a stalled sim); True if arrived."""
+        (then stop; called every :data:`TEST_PERIOD_S` bus s, outside the wait) or ``timeout`` bus s
+        (off lockstep also a wall-time guard against a stalled sim); True if arrived. The wait is
+        the bus clock's: under lockstep the barrier sees this thread waiting."""
         clock = self._s.node.clock
-        t_end = clock.now() + timeout
-        wall_end = time.monotonic() + max(10.0, timeout * 20.0)
+        t_end_ns = clock.now_ns() + int(timeout * 1e9)
+        wall_end = None if clock.lockstep else time.monotonic() + max(10.0, timeout * 20.0)
         ours_seen = False
-        while True:
-            if test is not None and test():
-                self._s.arm.stop()
-                return False
+        outcome: list[bool] = []
+
+        def over() -> bool:   # holding the clock's condition: no script code here
+            nonlocal ours_seen
             ms = self._s.motion_state()
             if ms is not None:
                 if ms.command_id == cid:
                     ours_seen = True
                     if ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
-                        return ms.phase == R.MotionState.ARRIVED
+                        outcome.append(ms.phase == R.MotionState.ARRIVED)
+                        return True
                 elif ours_seen:  # another command (another thread's) took over
-                    return False
-            if float(np.max(np.abs(self._s.joint_state().q - goal))) < threshold:
+                    outcome.append(False)
+                    return True
+            js = self._s.history.latest()
+            if js is not None and float(np.max(np.abs(js.q - goal))) < threshold:
+                outcome.append(True)
                 return True
-            if clock.now() > t_end or time.monotonic() > wall_end:
+            return False
+
+        while True:
+            if test is not None and test():
+                self._s.arm.stop()
                 return False
-            time.sleep(0.005)
+            left = (t_end_ns - clock.now_ns()) * 1e-9
+            if left <= 0 or clock.closed:
+                return False
+            step = left if test is None else min(left, TEST_PERIOD_S)
+            wall = None if wall_end is None else wall_end - time.monotonic()
+            if wall is not None and wall <= 0:
+                return False
+            with clock.cond:
+                if clock.wait(over, timeout_s=step, wall_timeout_s=wall, on=(self._s.motion_key,)):
+                    return outcome[-1]
 
     # -- streamed commands -----------------------------------------------------------------------
     def _stream(self, position: FloatArray | None = None, velocity: FloatArray | None = None) -> None:
@@ -336,8 +360,9 @@ class ArmController:
     def _gripper(self, cmd: R.GripperCommand) -> bool:
         try:
             cmd.lease = self._s.arm.lease.ensure()   # the arm's lease: the gripper service forwards it
+            lockstep = self._s.node.clock.lockstep   # bus s under lockstep, wall s otherwise
             r = self._s.node.query(keys.GRIPPER_ACTION, cmd, gripper_pb2.GripperResult, arm=self._s.team,
-                                   timeout_s=GRIPPER_TIMEOUT_S * GRIPPER_WALL_FACTOR)
+                                   timeout_s=GRIPPER_TIMEOUT_S * (1.0 if lockstep else GRIPPER_WALL_FACTOR))
         except PickbusError as exc:
             note(f"gripper command did not finish: {exc}")
             return False

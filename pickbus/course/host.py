@@ -10,6 +10,11 @@ What the course's ``roslaunch ... final.launch`` gave the script, given here:
   and the sim's start barrier opens (:meth:`pickbus.course.session.CourseSession.start`). A later
   ``input()`` returns "" at once.
 - SIGTERM / SIGINT (the match is over): rospy shutdown (hooks run), then the script is stopped.
+- Time: with ``PICKBUS_COURSE_TIME=bus`` (what ``pickbus course run`` sets unless
+  ``--wall-time-calls``) the session is made before the script's first line (its main thread
+  registered with the lockstep barrier when the node is a participant) and the script's ``time``
+  calls and thread waits are put on the bus clock (:mod:`pickbus.course.clock`); unset or ``wall``,
+  the script has the real ones.
 
 When the script ends, ``PICKBUS_COURSE_REPORT`` (if set) gets a JSON object: ``exit_code``,
 ``error`` (the exception's last line, e.g. which rospy call is not supported), ``started`` (ENTER
@@ -31,7 +36,7 @@ import types
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "find_root", "COMPAT_DIR", "ROS_MODULES"]
+__all__ = ["main", "find_root", "COMPAT_DIR", "ROS_MODULES", "TIME_ENV"]
 
 COMPAT_DIR = Path(__file__).resolve().parent / "compat"
 #: ROS packages course code may import that the layer does not provide (for a clearer message)
@@ -39,6 +44,8 @@ ROS_MODULES = frozenset({"tf", "tf2_ros", "franka_interface", "franka_core_msgs"
                          "std_msgs", "cv_bridge", "rospkg", "roslib", "actionlib", "image_geometry",
                          "gazebo_msgs", "meam520_labs", "trajectory_msgs", "control_msgs", "visualization_msgs"})
 _state: dict[str, Any] = {"input_calls": 0}
+#: ``bus`` (the script's time on the bus clock) or ``wall`` (the default: the real time functions)
+TIME_ENV = "PICKBUS_COURSE_TIME"
 
 
 def find_root(script: Path) -> Path:
@@ -120,6 +127,25 @@ def _quiet_signal(signum: int, frame: types.FrameType | None) -> None:
     lifecycle.shutdown(signal.Signals(signum).name)
 
 
+def _bus_time() -> None:
+    """``PICKBUS_COURSE_TIME=bus``: the session first (the script's node; under lockstep the main
+    thread registered), then the script's clock (:func:`pickbus.course.clock.install`)."""
+    from pickbus.course import clock
+    from pickbus.course.session import session
+
+    session()
+    clock.register_main()
+    clock.install()
+
+
+def _script_main_over() -> None:
+    """The script's main code ended: under lockstep the barrier stops waiting for the main thread."""
+    from pickbus.course import clock
+
+    if clock.installed():
+        clock.unregister_main()
+
+
 def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     here = os.getcwd()
     rest = [p for p in sys.path if p not in ("", ".", here)]
@@ -128,7 +154,10 @@ def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     sys.argv = [str(script), *script_args]
     builtins.input = _input
     try:
-        runpy.run_path(str(script), run_name="__main__")
+        try:
+            runpy.run_path(str(script), run_name="__main__")
+        finally:
+            _script_main_over()
         _join_script_threads()
         return 0, ""
     except SystemExit as exc:
@@ -159,7 +188,19 @@ def main(argv: list[str] | None = None) -> int:
     from pickbus.service import watch_launcher
 
     watch_launcher(lambda: os.kill(os.getpid(), signal.SIGTERM))
-    code, error = _run(script, script_args, root)
+    mode = os.environ.get(TIME_ENV, "") or "wall"
+    if mode not in ("bus", "wall"):
+        print(f"[pickbus] {TIME_ENV}={mode!r}: valid are bus, wall", file=sys.stderr)
+        return 2
+    code, error = 0, ""
+    if mode == "bus":
+        try:
+            _bus_time()
+        except Exception as exc:  # no bus, no team: the script cannot run on the bus clock
+            code, error = 1, _error_text(exc)
+            print(f"[pickbus] cannot put the script on the bus clock: {error}", file=sys.stderr, flush=True)
+    if code == 0:
+        code, error = _run(script, script_args, root)
     signal.signal(signal.SIGTERM, _quiet_signal)
     signal.signal(signal.SIGINT, _quiet_signal)
     from pickbus.course.session import current, note

@@ -4,8 +4,9 @@ Provided: ``get_param`` / ``has_param`` (the runner's parameters, ``KeyError`` w
 no default is given), ``init_node``, ``sleep``, ``Time`` (``now``, ``to_sec``), ``Duration``,
 ``get_time``, ``get_rostime``, ``is_shutdown``, ``Rate``, ``spin``, ``loginfo`` / ``logwarn`` /
 ``logerr`` / ``logdebug`` / ``logfatal``, ``on_shutdown``, ``signal_shutdown``,
-``ROSException``, ``ROSInterruptException``. Time is the bus clock (sim time in a match), as
-ROS time is under ``use_sim_time``. Anything else raises :class:`~pickbus.course.UnsupportedCall`
+``ROSException``, ``ROSInterruptException``. Time is the bus clock (sim time in a match, 0 until it
+starts: :mod:`pickbus.course.clock`), as ROS time is under ``use_sim_time``, with or without
+``--wall-time-calls`` (that flag is about the ``time`` module); every sleep is one bus-clock wait. Anything else raises :class:`~pickbus.course.UnsupportedCall`
 (a ``NotImplementedError``) naming the call: :func:`unsupported`.
 """
 
@@ -34,9 +35,12 @@ class ROSInterruptException(ROSException, KeyboardInterrupt):
 
 
 def _clock_now() -> float:
+    """The script's bus time, s (:func:`pickbus.course.clock.now_s`: 0 until the match starts)."""
+    from pickbus.course import clock
     from pickbus.course.session import session
 
-    return session().node.clock.now()
+    session()
+    return clock.now_s()
 
 
 def get_param(name: str, default: Any = _MISSING) -> Any:
@@ -133,16 +137,17 @@ def is_shutdown() -> bool:
 
 
 def sleep(duration: float | Duration) -> None:
-    """Sleep ``duration`` s of bus time; ROSInterruptException when the process shuts down meanwhile."""
+    """Sleep ``duration`` s of bus time (:func:`pickbus.course.clock.sleep`: one bus-clock wait);
+    ROSInterruptException when the process shuts down meanwhile."""
+    from pickbus.course import clock
     from pickbus.course.session import session
 
     d = duration.to_sec() if isinstance(duration, Duration) else float(duration)
-    clock = session().node.clock
-    end = clock.now() + max(0.0, d)
-    while clock.now() < end:
-        if lifecycle.is_shutdown():
-            raise ROSInterruptException("rospy shutdown")
-        clock.sleep_until(min(end, clock.now() + 0.05), wall_timeout_s=0.1)
+    session()
+    if not lifecycle.is_shutdown():
+        clock.sleep(max(0.0, d), lifecycle.is_shutdown)
+    if lifecycle.is_shutdown():
+        raise ROSInterruptException("rospy shutdown")
 
 
 class Rate:
@@ -165,8 +170,13 @@ class Rate:
 
 
 def spin() -> None:
-    """Block until the process shuts down."""
-    lifecycle.wait()
+    """Block until the process shuts down (a bus-clock wait: under lockstep it holds no barrier)."""
+    from pickbus.course.session import session
+
+    clock = session().node.clock
+    while not lifecycle.is_shutdown() and not clock.closed:
+        with clock.cond:
+            clock.wait(lifecycle.is_shutdown, timeout_s=1.0, wall_timeout_s=None if clock.lockstep else 1.0)
 
 
 def _log(level: str, msg: Any, *args: Any) -> None:

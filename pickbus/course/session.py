@@ -128,6 +128,14 @@ class CourseSession:
             self._started.set()
             self.phase = "running"
         self._js = self.node.subscribe(keys.JOINT_STATE, R.JointState, self._on_joint_state, arm=team)
+        # under lockstep a participant's subscribers deliver only at the barrier's releases, and none
+        # comes before the start: until then the held world's state (stamped 0) is read directly
+        self._preview: list[Any] = []
+        self._pre_gripper: R.GripperState | None = None
+        if self.node.lockstep is not None and not started:
+            self._preview = [
+                self.node.raw_subscribe(keys.JOINT_STATE.expr(self.node.cell, team), self._preview_joints),
+                self.node.raw_subscribe(keys.GRIPPER_STATE.expr(self.node.cell, team), self._preview_gripper)]
         self.node.start_status(self._status)
 
     # -- state -----------------------------------------------------------------------------------
@@ -145,22 +153,50 @@ class CourseSession:
         """Call ``cb`` with the joint state at :data:`STATE_CALLBACK_HZ` (on the bus's thread)."""
         self._listeners.append(cb)
 
+    def _preview_joints(self, data: bytes) -> None:
+        """(lockstep, before the start) A joint state of the held world, read past the barrier."""
+        self._on_joint_state(R.JointState.FromString(data))
+        with self.node.clock.cond:
+            self.node.clock.cond.notify_all()
+
+    def _preview_gripper(self, data: bytes) -> None:
+        self._pre_gripper = R.GripperState.FromString(data)
+
+    def _end_preview(self) -> None:
+        """Time runs: the state comes from the barrier's releases only."""
+        for sub in self._preview:
+            try:
+                sub.undeclare()
+            except Exception:  # a closing session
+                pass
+        self._preview = []
+
     def joint_state(self, timeout_s: float = 120.0) -> JointSample:
-        """The newest joint state, waiting up to ``timeout_s`` wall s for the first one."""
-        end = time.monotonic() + timeout_s
-        while True:
-            s = self.history.latest()
-            if s is not None:
-                return s
-            if time.monotonic() > end:
-                raise CourseError(f"no joint state of the {self.team} arm within {timeout_s} s (is the sim running?)")
-            time.sleep(0.01)
+        """The newest joint state, waiting up to ``timeout_s`` s for the first one (bus s under
+        lockstep, wall s otherwise)."""
+        s = self.history.latest()
+        if s is not None:
+            return s
+        clock = self.node.clock
+        bus, wall = (timeout_s, None) if clock.lockstep else (None, timeout_s)
+        with clock.cond:
+            clock.wait(lambda: self.history.latest() is not None, timeout_s=bus, wall_timeout_s=wall, on=(self._js.key,))
+        s = self.history.latest()
+        if s is None:
+            raise CourseError(f"no joint state of the {self.team} arm within {timeout_s} s (is the sim running?)")
+        return s
 
     def gripper_state(self) -> R.GripperState | None:
-        return self._gs.latest()
+        g = self._gs.latest()
+        return g if g is not None else self._pre_gripper
 
     def motion_state(self) -> R.MotionState | None:
         return self._ms.latest()
+
+    @property
+    def motion_key(self) -> str:
+        """The motion state's key (a bus-clock wait's wake-up hint)."""
+        return self._ms.key
 
     def _status(self) -> common_pb2.ServiceStatus:
         return self.node.status_message(phase=self.phase)
@@ -187,14 +223,24 @@ class CourseSession:
         with self._lock:
             if self.started:
                 return
-            self.node.clock.wait_for_sim(5.0)  # the sim's held clock (paused at 0) comes within ms
-            t0 = self.node.clock.now_ns()
-            self._take_lease()
-            end = time.monotonic() + timeout_s
-            while self.node.clock.source == "sim" and self.node.clock.now_ns() <= t0:
-                if time.monotonic() > end:
+            clock = self.node.clock
+            if clock.lockstep:
+                # the token opens the sim's start barrier; the first release is time 0 (a registered
+                # thread's wait has no wall guard: the runner gives up on a sim that never starts)
+                self._take_lease()
+                with clock.cond:
+                    clock.wait(lambda: clock.source == "sim")
+                if clock.closed:
+                    raise CourseError("the bus closed before sim time started")
+                self._end_preview()
+            else:
+                clock.wait_for_sim(5.0)  # the sim's held clock (paused at 0) comes within ms
+                t0 = clock.now_ns()
+                self._take_lease()
+                with clock.cond:
+                    ran = clock.wait(lambda: clock.source != "sim" or clock.now_ns() > t0, wall_timeout_s=timeout_s)
+                if not ran:
                     raise CourseError(f"sim time did not start within {timeout_s} s after ENTER")
-                time.sleep(0.005)
             self.started_wall = time.monotonic()
             self._started.set()
             self.phase = "running"
@@ -210,6 +256,7 @@ class CourseSession:
         if self._token is None:
             self._token = self.node.session.liveliness().declare_token(
                 keys.ALIVE.expr(self.node.cell, service=self.node.service))
+        # before sim time runs (no barrier holds anyone yet): the retries are in wall time
         end = time.monotonic() + timeout_s
         while True:
             try:
@@ -224,6 +271,7 @@ class CourseSession:
                     raise CourseError(f"the {self.team} arm's bridge does not answer lease requests") from None
 
     def close(self) -> None:
+        self._end_preview()
         if self._token is not None:
             try:
                 self._token.undeclare()

@@ -19,10 +19,13 @@ __all__ = ["time_in_seconds", "trans", "roll", "pitch", "yaw", "transform"]
 
 
 def time_in_seconds() -> float:
-    """Bus time in seconds (sim time in a match), as the course's ROS time under ``use_sim_time``."""
+    """Bus time in seconds (sim time in a match; 0 until it starts), as the course's ROS time under
+    ``use_sim_time``."""
+    from pickbus.course import clock
     from pickbus.course.session import session
 
-    return session().node.clock.now()
+    session()
+    return clock.now_s()
 
 
 def trans(d: Sequence[float]) -> FloatArray:
