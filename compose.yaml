@@ -52,7 +52,7 @@ x-pickbus-base: &base
     # time: realtime (a real robot, a real camera) or lockstep (sim time advances only when every
     # participant below is done with the present: a match is a function of its seed)
     PICKBUS_CLOCK: ${PICKBUS_CLOCK:-realtime}
-    PICKBUS_LOCKSTEP_PARTICIPANTS: "gripper,perception-{arm},strategy-{arm}"
+    PICKBUS_LOCKSTEP_PARTICIPANTS: "gripper,referee,perception-{arm},strategy-{arm}"
   volumes: ["secrets:/run/pickbus-secrets:ro"]
 
 # A service's probe: `pickbus health NAME` (exit 0: liveliness token up, ServiceStatus RUNNING).

@@ -144,7 +144,7 @@ class ServiceRuntime:
     def close(self) -> None:
         self.deps.close()
         self.node.close()
-        self.log.info("stopped")
+        self.log.info("stopped", extra=kv(cpu_s=round(time.process_time(), 2)))
 
     def __enter__(self) -> "ServiceRuntime":
         return self

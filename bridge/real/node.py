@@ -53,6 +53,7 @@ from pickbus.sched import raise_priority
 from pickbus.bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
 from pickbus.bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys
+from pickbus.bus.lockstep import refuse_lockstep
 from pickbus.errors import PickbusError
 from pickbus.log import kv
 from pickbus.service import ServiceRuntime, add_bus_args
@@ -363,6 +364,7 @@ class Gateway:
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_lockstep("pickbus gateway")
     try:
         rt_env = os.environ.get("PICKBUS_GATEWAY_RT_PRIORITY")
         cfg = load_config(args.config, robot_ip=args.robot_ip, model=args.model, control_mode=args.control_mode,

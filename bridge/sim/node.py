@@ -163,6 +163,9 @@ class SimBridge:
         self.pacer = (PerceptionPacer(node, self.teams, args.pace_timeout)
                       if args.pace == "perception" and self.lockstep is None else None)
         self.rtf = 0.0
+        #: wall seconds of the loop by part (``sim stopped`` logs them: pickbus bench speed): physics,
+        #: arm-camera rendering, the lockstep barrier, and the whole loop (the rest is publishing)
+        self.timing = {"physics_s": 0.0, "render_s": 0.0, "barrier_s": 0.0, "loop_s": 0.0, "frames": 0.0}
 
     def _camera_msg(self, team: str, rgb: np.ndarray, stamp_ns: int) -> camera_pb2.CameraImage:
         fx, fy, cx, cy, w, h = self.cell.camera_intrinsics(team)
@@ -191,6 +194,14 @@ class SimBridge:
         msg.extrinsics.pose.CopyFrom(pose_from_matrix(T))
         return msg
 
+    def _render(self, team: str) -> np.ndarray:
+        """An arm camera's frame (its time counted ``render_s``)."""
+        t0 = time.perf_counter()
+        rgb = self.cell.render_camera(team)
+        self.timing["render_s"] += time.perf_counter() - t0
+        self.timing["frames"] += 1
+        return rgb
+
     def _expose(self, team: str, stamp_ns: int) -> None:
         """Realism: render and expose ``team``'s frame now (stamped now), to arrive after its latency."""
         cam = self.realism.camera(team)
@@ -200,7 +211,7 @@ class SimBridge:
         if arrive is None:
             self.rt.node.counters.inc("camera_dropped")
             return
-        rgb = self.realism.expose(team, self.cell.render_camera(team))
+        rgb = self.realism.expose(team, self._render(team))
         # stamp 0 means "stamp on put" to the publisher: the frame exposed at t = 0 says 1 ns
         self._pending[team].append((int(round(arrive * 1e9)), self._camera_msg(team, rgb, max(1, stamp_ns))))
 
@@ -285,6 +296,7 @@ class SimBridge:
         log.info("sim running", extra=kv(teams=list(self.teams), seed=args.seed, dt=dt,
                                           speed=args.speed or "max", camera=args.camera,
                                           realism=self.realism.summary()))
+        t_loop = time.perf_counter()
         while not self.rt.stop.is_set():
             stamp_ns = int(round(cell.time * 1e9))
             self.rt.node.clock.update(stamp_ns)  # the sim owns time: its own stamps are sim time
@@ -311,7 +323,7 @@ class SimBridge:
                     elif self.pub_cam[t].has_subscribers():  # nobody watching: do not spend a render
                         if self.pacer is not None:
                             self.pacer.before_frame(t, self.rt.stop)
-                        self.pub_cam[t].put(self._camera_msg(t, cell.render_camera(t), stamp_ns))
+                        self.pub_cam[t].put(self._camera_msg(t, self._render(t), stamp_ns))
                         if self.pacer is not None:
                             self.pacer.frame_sent(t, stamp_ns)
                     else:
@@ -335,12 +347,19 @@ class SimBridge:
                 rtf_wall, rtf_sim = now, cell.time
                 for ch in self.channels.values():
                     ch.publish_status(phase="running")
+            t_pub = time.perf_counter()
             if lock is not None and lock.due(stamp_ns):
                 lock.release(stamp_ns, self.rt.stop)
+            t_bar = time.perf_counter()
             for r in self.robots.values():
                 r.step_hand(dt)
             self.realism.step()
             cell.step()
+            t_phys = time.perf_counter()
+            self.timing["physics_s"] += t_phys - t_bar
+            self.timing["barrier_s"] += t_bar - t_pub
+            self.timing["loop_s"] += t_phys - t_loop
+            t_loop = t_phys
             step += 1
             if args.duration and cell.time - sim0 >= args.duration:
                 break
@@ -355,6 +374,8 @@ class SimBridge:
             log.info("lockstep summary", extra=kv(**lock.summary()))
         log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step, clock=args.clock,
                                           command_hash=self.digest.hexdigest(), commands=self.digest.commands,
+                                          cpu_s=round(time.process_time(), 2),
+                                          **{k: round(v, 2) for k, v in self.timing.items()},
                                           wall=round(time.monotonic() - wall0, 3),
                                           **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",
                                                                          "camera_unwatched", "camera_dropped")}))

@@ -47,7 +47,7 @@ from pickbus.v1 import lockstep_pb2
 if TYPE_CHECKING:
     from pickbus.bus.node import Node, Subscriber
 
-__all__ = ["LockstepAgent", "clock_mode", "participants_from_env", "CLOCK_MODES", "ANY"]
+__all__ = ["LockstepAgent", "clock_mode", "participants_from_env", "refuse_lockstep", "CLOCK_MODES", "ANY"]
 
 _log = logging.getLogger("pickbus.lockstep")
 
@@ -64,6 +64,13 @@ def clock_mode() -> str:
     if mode not in CLOCK_MODES:
         raise ValueError(f"PICKBUS_CLOCK={mode!r}; valid: {', '.join(CLOCK_MODES)}")
     return mode
+
+
+def refuse_lockstep(what: str) -> None:
+    """Hardware cannot pause time: exit with a clear error when ``PICKBUS_CLOCK=lockstep``."""
+    if clock_mode() == "lockstep":
+        raise SystemExit(f"{what}: refuses PICKBUS_CLOCK=lockstep: real hardware runs in real time and cannot "
+                         f"wait for a barrier; run the cell with PICKBUS_CLOCK=realtime (lockstep is for the sim)")
 
 
 def participants_from_env(arms: tuple[str, ...] = keys.ARMS) -> tuple[str, ...]:
@@ -121,6 +128,9 @@ class LockstepAgent:
         self._queries = 0
         self._closed = False
         self.releases = 0
+        #: PICKBUS_LOCKSTEP_TRACE=FILE: one line per release delivered and marker sent (to compare runs)
+        path = os.environ.get("PICKBUS_LOCKSTEP_TRACE", "")
+        self._trace = open(f"{path}.{self.name}", "w", encoding="utf-8") if path else None
         self._pub = node.publisher(keys.LOCKSTEP_DONE, lockstep_pb2.LockstepDone, service=self.name)
         self._sub_rel = node.raw_subscribe(keys.LOCKSTEP_RELEASE.expr(node.cell), self._on_release)
         self._sub_done = node.raw_subscribe(keys.LOCKSTEP_DONE.expr(node.cell, service="*"), self._on_done)
@@ -310,6 +320,9 @@ class LockstepAgent:
                 due.sort()
             for h in due:
                 h.sub.deliver(h.msg, h.key)
+            if self._trace is not None:
+                self._trace.write(f"R {t} " + " ".join(f"{h.stamp_ns}:{h.key.rsplit('/', 2)[-2:]}:{h.seq}" for h in due
+                                                      if "joint_state" not in h.key) + "\n")
             self._tick_ns = t
             self.node.clock.update(t)
             self.releases += 1
@@ -334,6 +347,10 @@ class LockstepAgent:
                                                          if t.waiting and t.awaiting}),
                                         holding=sorted(self._holding))
         self._sent.clear()
+        if self._trace is not None:
+            self._trace.write(f"D {self._tick_ns} n={self._n} at={msg.wake_at_ns} on={list(msg.wake_on)} "
+                              f"sent={list(msg.sent)} aw={list(msg.awaiting)} hold={list(msg.holding)}\n")
+            self._trace.flush()
         msg.header.stamp_ns = max(1, self._tick_ns)
         self._pub.put(msg)
 

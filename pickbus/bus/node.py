@@ -177,7 +177,7 @@ class Subscriber(Generic[M]):
         self.rejected = 0
         self._max_bytes = max_bytes
         self._on_too_large = on_too_large
-        self._sub = node.session.declare_subscriber(key_expr, self._on_sample)
+        self._sub = node.session.declare_subscriber(key_expr, node.callback(self._on_sample))
 
     def _too_large(self, sample: zenoh.Sample) -> None:
         """A payload above ``max_bytes``: counted ``too_large`` and dropped before it is decoded."""
@@ -371,6 +371,7 @@ class Node:
         self.service = service
         # the credentials of this node's identity (PICKBUS_SECRETS), from one place for every node
         self.config = (config or BusConfig.from_env()).for_identity(identity_for(service))
+        self._in_order = clock_mode() == "lockstep"
         self.cell = self.config.cell
         self.counters = Counters()
         self.ratelog = RateLimitedLog(logging.getLogger(f"pickbus.{service}"))
@@ -432,6 +433,14 @@ class Node:
         elif self.sent_keys is not None:
             self.sent_keys.add(key)
 
+    def callback(self, fn: Callable[[zenoh.Sample], None]) -> Any:
+        """A subscriber's handler. Under lockstep time it runs on Zenoh's receiving thread itself
+        (``indirect=False``), so the samples of one sender reach every subscriber of this session in
+        the order they were sent (the barrier's FIFO argument); otherwise on a thread of its own."""
+        if self._in_order:
+            return zenoh.handlers.Callback(fn, indirect=False)
+        return fn
+
     def raw_subscribe(self, key_expr: str, callback: Callable[[bytes], None]) -> object:
         """A plain subscription (payload bytes to ``callback`` on Zenoh's thread, errors counted):
         for the lockstep protocol's own keys, which no barrier may hold."""
@@ -442,7 +451,7 @@ class Node:
                 self.counters.inc("handler_error")
                 self.ratelog.warning(f"{key_expr}:handler", "handler failed", key=key_expr, error=repr(exc))
 
-        return self.session.declare_subscriber(key_expr, on)
+        return self.session.declare_subscriber(key_expr, self.callback(on))
 
     def spawn(self, name: str, target: Callable[..., object], *args: object,
               on_exit: Callable[[], None] | None = None) -> threading.Thread:

@@ -21,6 +21,8 @@ BENCHES: dict[str, str] = {
     "faults": "pickbus.cli.bench_faults",
     "security": "pickbus.cli.bench_security",
     "fuzz": "pickbus.cli.bench_fuzz",
+    "determinism": "pickbus.cli.bench_determinism",
+    "speed": "pickbus.cli.bench_speed",
 }
 
 

@@ -8,7 +8,10 @@ drops (queue overflows), decode errors (``decode_error`` + ``wrong_type`` + ``ba
 restarts (by its launcher's restart policy) and the last error. A token without a status (a
 client such as ``pickbus match``'s watcher) shows state ``-``.
 
-``--json``: one object ``{"cell": ..., "services": [row, ...]}`` (with every counter); ``--watch``:
+Under lockstep time a second table lists the barrier's participants (from the sim's
+``lockstep/state``): in the barrier or dropped, the tick each is done with, and what the clock waits
+for it for ("busy at this tick", "a reply on its way").
+``--json``: one object ``{"cell": ..., "services": [row, ...], "lockstep": {...} | null}`` (with every counter); ``--watch``:
 refresh every ``--interval`` s until Ctrl-C (with ``--json``, one object per line).
 """
 
@@ -25,7 +28,7 @@ from typing import Any
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
-from pickbus.v1 import common_pb2
+from pickbus.v1 import common_pb2, lockstep_pb2
 
 __all__ = ["HELP", "add_arguments", "run", "rows", "table"]
 
@@ -59,6 +62,33 @@ class _Latest:
     def get(self, name: str) -> tuple[common_pb2.ServiceStatus, float] | None:
         with self._lock:
             return self.by_name.get(name)
+
+    lockstep: lockstep_pb2.LockstepState | None = None
+
+    def on_lockstep(self, msg: lockstep_pb2.LockstepState) -> None:
+        self.lockstep = msg
+
+
+def lockstep_view(st: lockstep_pb2.LockstepState | None) -> dict[str, Any] | None:
+    """The barrier as a JSON object (None when the cell is not under lockstep time)."""
+    if st is None:
+        return None
+    return {"tick_s": round(st.tick_ns * 1e-9, 3), "releases": st.releases, "steps": st.steps, "grace_s": st.grace_s,
+            "participants": [{"name": p.participant, "in_barrier": p.in_barrier,
+                              "done_tick_s": round(p.done_tick_ns * 1e-9, 3), "holding_for": p.holding_for,
+                              "dropped": p.dropped} for p in st.participants]}
+
+
+def lockstep_table(view: dict[str, Any] | None) -> str:
+    """The barrier's participants as text ("" when not under lockstep time)."""
+    if view is None:
+        return ""
+    lines = [f"lockstep: sim time {view['tick_s']} s, {view['releases']} releases over {view['steps']} steps "
+             f"(grace {view['grace_s']} s)", f"{'PARTICIPANT':<18} {'BARRIER':<8} {'DONE AT':<9} HOLDS THE CLOCK FOR"]
+    for p in view["participants"]:
+        state = "in" if p["in_barrier"] else f"dropped x{p['dropped']}"
+        lines.append(f"{p['name']:<18} {state:<8} {p['done_tick_s']:<9} {p['holding_for'] or '-'}")
+    return "\n".join(lines)
 
 
 def _row(name: str, cell: str, seen: tuple[common_pb2.ServiceStatus, float] | None) -> dict[str, Any]:
@@ -111,17 +141,22 @@ def run(args: argparse.Namespace) -> int:
     latest = _Latest()
     with Node(f"status-{os.getpid()}", cfg, clock=False, liveliness=False) as node:
         node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, latest.on_status, service="*")
+        node.subscribe(keys.LOCKSTEP_STATE, lockstep_pb2.LockstepState, latest.on_lockstep)
         time.sleep(max(0.0, args.timeout))
         try:
             while True:
                 t0 = time.monotonic()
                 listing = rows(node.live_services(), latest, cfg.cell)
                 if args.json:
-                    print(json.dumps({"cell": cfg.cell, "services": listing}), flush=True)
+                    print(json.dumps({"cell": cfg.cell, "services": listing, "lockstep": lockstep_view(latest.lockstep)}),
+                          flush=True)
                 else:
                     if args.watch and sys.stdout.isatty():
                         sys.stdout.write("\x1b[H\x1b[2J")
                     print(table(listing), flush=True)
+                    extra = lockstep_table(lockstep_view(latest.lockstep))
+                    if extra:
+                        print(extra, flush=True)
                 if not args.watch:
                     return 0
                 time.sleep(max(0.0, args.interval - (time.monotonic() - t0)))

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from pickbus.bus import keys
+from pickbus.bus.lockstep import refuse_lockstep
 from pickbus.bus.transforms import pose_from_matrix
 from pickbus.errors import ConfigError
 from pickbus.log import kv
@@ -173,6 +174,7 @@ class CameraService:
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_lockstep("pickbus camera")
     if not args.source:
         raise SystemExit("pickbus camera: --source is required (a device index, a video file or a URL)")
     if not args.calibration:
