@@ -1,8 +1,8 @@
 """The course framework on the bus (``pickbus course run``, :mod:`pickbus.course`).
 
 - A course-style solution (``tests/course_solution``: the template's shape, its own FK/IK in
-  ``lib/``) runs unchanged through ``pickbus course run`` and scores > 0 (the whole match graph,
-  real processes).
+  ``lib/``) runs unchanged through ``pickbus course run`` (lockstep, the default) and scores > 0
+  (the whole match graph, real processes). The script's clock: tests/test_course_clock.py.
 - A script calling a ``rospy`` API the layer lacks fails with a message naming the call.
 - The course classes against a real sim and gripper service (in this process, as a script uses
   them): two threads moving the arm and the gripper together; ``safe_move_to_position`` refusing a
@@ -69,12 +69,12 @@ def test_course_solution_runs_unchanged_and_scores(tmp_path: Path) -> None:
     # the script saw the course's prompt, and its start move ran once the match started
     assert "Press ENTER to begin" in script_log and "match started: move to" in script_log
     assert "stacked cube" in script_log
-    # the achieved real-time factor is reported, and a machine that did not keep up is named
+    # lockstep (the default): the script's clock is the bus's, so however fast the machine ran (the
+    # real-time factor is reported) the script saw the course's world: no warning
     rtf = r["real_time_factor"]
     assert isinstance(rtf, float) and rtf > 0
     assert r["real_time"] is (rtf >= 0.9)
-    if not r["real_time"]:
-        assert "did not keep up" in str(r["warning"])
+    assert r["clock"] == "lockstep" and r["time_calls"] == "bus" and "warning" not in r, r
 
 
 def test_unsupported_rospy_call_fails_naming_it(tmp_path: Path) -> None:

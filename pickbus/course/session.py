@@ -272,6 +272,8 @@ class CourseSession:
 
     def close(self) -> None:
         self._end_preview()
+        if self.node.lockstep is not None:  # its last marker before the token goes: no rejoin after the drop
+            self.node.lockstep.close()
         if self._token is not None:
             try:
                 self._token.undeclare()
