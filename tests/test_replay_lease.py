@@ -134,8 +134,10 @@ def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple
 
                 intruder = _Intruder(node, _recorded_lease(rec))
                 spec = spec_for(load_config(None, model="panda"), load_world())   # the sim's Panda limits
-                # timed on the sim's clock (--follow-clock): however slow the sim runs, no command comes early
-                watch = replay(path, rec, bus, node, cl, ARM, 1.0, spec, env=tb.env(), follow_clock=True)
+                # timed on the sim's clock (--follow-clock): however slow the sim runs, no command comes early;
+                # at 0.8 of the recorded pace, as the bench replays (open loop: the recorded client sent its
+                # next motion a few ms of sim time after the arrival, and this arm need not arrive as soon)
+                watch = replay(path, rec, bus, node, cl, ARM, 0.8, spec, env=tb.env(), follow_clock=True)
                 fig = compare(rec, watch, spec)
                 print({k: v for k, v in fig.items() if k != "replay_realigned"})
                 _check_counts(fig, rec)
