@@ -140,8 +140,8 @@ def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple
                 watch = replay(path, rec, bus, node, cl, ARM, 0.8, spec, env=tb.env(), follow_clock=True)
                 fig = compare(rec, watch, spec)
                 print({k: v for k, v in fig.items() if k != "replay_realigned"})
-                _check_counts(fig, rec)
                 _check_intruder(intruder)
+                _check_counts(fig, rec)
         finally:
             assert sim.stop() == 0
 
@@ -176,8 +176,8 @@ def test_replay_onto_the_gateway_accepts_every_recorded_command(recording: tuple
         spec = spec_for(load_config(None, model="fr3"), load_world())
         fig = compare(rec, replay(path, rec, bus, node, cl, ARM, rate, spec), spec)
         print({k: v for k, v in fig.items() if k != "replay_realigned"})
-        _check_counts(fig, rec)
         _check_intruder(intruder)
+        _check_counts(fig, rec)
 
 
 def test_the_player_relays_its_lease_on_every_arm_command_key_and_nothing_else() -> None:
