@@ -27,7 +27,8 @@ reads the system clock). Threads that ``concurrent.futures`` pools start are not
 idle workers block in C, in ``queue.SimpleQueue.get``): work on them runs while sim time may pass.
 
 A script thread blocked in something not patched (a bare ``Lock.acquire`` held by a thread waiting
-on the bus clock, ``select``, a socket, ``subprocess``) holds the barrier: after the coordinator's
+on the bus clock, ``select``, a socket, ``subprocess``), or busy-waiting on the clock
+(``while time.time() < t: pass``: no time passes while it computes), holds the barrier: after the coordinator's
 grace (``--lockstep-grace``, wall s) the script is dropped from the barrier (logged, counted
 ``lockstep_dropped``, shown in ``pickbus status``), the match goes on without waiting for it, and it
 rejoins when it waits on the bus clock again (its next marker).
@@ -55,6 +56,8 @@ WALL_MODULES = ("pickbus", "zenoh", "logging", "threading", "concurrent", "queue
                 "socket", "ssl", "subprocess", "multiprocessing", "importlib", "google", "runpy")
 #: a timeout that never comes (bus s), for waits woken by a notification only
 FOREVER_S = 1e8
+#: the shortest timed wait on the bus clock, s (the next sim step ends it)
+MIN_WAIT_S = 1e-6
 
 _real = types.SimpleNamespace(
     time=_time.time, time_ns=_time.time_ns, monotonic=_time.monotonic, monotonic_ns=_time.monotonic_ns,
@@ -232,13 +235,13 @@ def _p_join(self: threading.Thread, timeout: float | None = None) -> None:
     s = _session()
     box: Any = self
     if (s is None or not script_thread() or not _bus_running(s) or self is threading.current_thread()
-            or not hasattr(box, "_pickbus_finished")):
+            or not hasattr(box, "_pickbus_finished") or (timeout is not None and timeout <= 0)):
         _real.join(self, timeout)
         return
     clock = s.node.clock
     with clock.cond:
         done = clock.wait(lambda: bool(box._pickbus_finished),
-                          timeout_s=FOREVER_S if timeout is None else max(0.0, timeout))
+                          timeout_s=FOREVER_S if timeout is None else max(MIN_WAIT_S, timeout))
     if done:
         _real.join(self)   # its run is over: only the thread's own teardown is left
 
@@ -262,9 +265,11 @@ def _p_wait(self: Any, timeout: float | None = None) -> bool:
     try:
         got = waiter.acquire(False)
         if not got and (timeout is None or timeout > 0):
+            # at least MIN_WAIT_S: a caller's remaining time left by float rounding (queue's
+            # ``endtime - time()`` = 1e-17 at the deadline) must let the clock move, not spin
             with clock.cond:
                 got = clock.wait(lambda: waiter.acquire(False),
-                                 timeout_s=FOREVER_S if timeout is None else float(timeout))
+                                 timeout_s=FOREVER_S if timeout is None else max(MIN_WAIT_S, float(timeout)))
         return got
     finally:
         self._acquire_restore(saved)
