@@ -45,7 +45,7 @@ TEAM = "blue"
 WORLD = load_world()
 
 
-def _last_json(stdout: str) -> dict[str, object]:
+def last_json(stdout: str) -> dict[str, object]:
     lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
     assert lines, f"no JSON line in the output:\n{stdout[-2000:]}"
     out = json.loads(lines[-1])
@@ -62,7 +62,7 @@ def test_course_solution_runs_unchanged_and_scores(tmp_path: Path) -> None:
                        capture_output=True, text=True, timeout=1500, cwd=tmp_path)
     script_log = (logs / f"strategy-{TEAM}.log").read_text() if (logs / f"strategy-{TEAM}.log").exists() else ""
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
-    r = _last_json(p.stdout)
+    r = last_json(p.stdout)
     assert r["score"] > 0 and r["static_stacked"] >= 1, f"{r}\n--- script:\n{script_log[-3000:]}"  # type: ignore[operator]
     exit_ = r["script_exit"]
     assert isinstance(exit_, dict) and exit_["started"] is True, r

@@ -28,20 +28,13 @@ import pytest
 from pickbus.cli import course as course_cli
 from pickbus.course.clock import EPOCH_S
 from pickbus.course.host import TIME_ENV
+from tests.test_course import last_json
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "tests" / "course_clock" / "labs" / "final" / "final.py"
 SLEEP_S = 3.0
 #: a bus-time wait ends at the first sim step at or after its deadline (2 ms steps)
 STEP = 0.005
-
-
-def _last_json(stdout: str) -> dict[str, object]:
-    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
-    assert lines, f"no JSON line in the output:\n{stdout[-2000:]}"
-    out = json.loads(lines[-1])
-    assert isinstance(out, dict)
-    return out
 
 
 def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
@@ -52,7 +45,7 @@ def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
                        capture_output=True, text=True, timeout=1200, cwd=tmp_path)
     script_log = (logs / "strategy-blue.log").read_text() if (logs / "strategy-blue.log").exists() else ""
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
-    r = _last_json(p.stdout)
+    r = last_json(p.stdout)
     assert r["clock"] == "lockstep" and r["time_calls"] == "bus", r
     assert isinstance(r["script_exit"], dict) and r["script_exit"]["exit_code"] == 0, r
     assert "warning" not in r   # the script saw the course's world whatever the machine's speed
