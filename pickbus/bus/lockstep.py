@@ -151,6 +151,11 @@ class LockstepAgent:
         with self.cond:
             self._sent.add(key)
 
+    @property
+    def tick_ns(self) -> int:
+        """The tick this participant has delivered (-1 before its first release)."""
+        return self._tick_ns
+
     def query_id(self) -> str:
         """A new id for a query this participant sends: ``<name>#<n>@<tick ns>`` (the answerer
         starts it no earlier than at that tick)."""

@@ -350,7 +350,11 @@ class Queryable(Generic[Req, Resp]):
             query.reply_err(f"internal: {exc!r}")
             query.drop()
             return
-        query.reply(query.key_expr, resp.SerializeToString(), encoding=self._enc)
+        agent = node.lockstep
+        if agent is not None:  # the tick it was answered at: the asker takes it no earlier than there
+            query.reply(query.key_expr, resp.SerializeToString(), encoding=self._enc, attachment=f"@{agent.tick_ns}")
+        else:
+            query.reply(query.key_expr, resp.SerializeToString(), encoding=self._enc)
         query.drop()  # the final reply goes now, not when the object is collected
 
     def undeclare(self) -> None:
@@ -526,12 +530,19 @@ class Node:
         if agent is None:
             raise BusError("a lockstep query needs a lockstep participant's node")
         qid = agent.query_id()
-        got: list[zenoh.Reply] = []
+        got: list[tuple[int, zenoh.Reply]] = []
         finished = threading.Event()
 
         def on_reply(r: zenoh.Reply) -> None:
+            tick = -1
+            att = r.ok.attachment if r.ok is not None else None
+            if att is not None:  # a participant answered at that tick: not to be taken before it
+                try:
+                    tick = int(att.to_string().lstrip("@"))
+                except ValueError:
+                    tick = -1
             with self.clock.cond:
-                got.append(r)
+                got.append((tick, r))
             agent.wake()
 
         def on_drop() -> None:
@@ -541,9 +552,12 @@ class Node:
         self.session.get(key_expr, zenoh.handlers.Callback(on_reply, on_drop), payload=request.SerializeToString(),
                          encoding=encoding_for(type(request)), attachment=qid, timeout=max(timeout_s, 3600.0),
                          consolidation=zenoh.ConsolidationMode.NONE)
+        def ready() -> bool:
+            return any(tick <= agent.tick_ns for tick, _ in got) or (finished.is_set() and not got)
+
         with self.clock.cond:
-            self.clock.wait(lambda: bool(got) or finished.is_set(), timeout_s=timeout_s, awaiting=qid)
-            return list(got)
+            self.clock.wait(ready, timeout_s=timeout_s, awaiting=qid)
+            return [r for tick, r in got if tick <= agent.tick_ns]
 
     # -- liveliness --------------------------------------------------------------------------
     def live_services(self, timeout_s: float = 1.0) -> list[str]:
