@@ -5,7 +5,8 @@
   exactly the sleep, ``time.time`` is the fixed epoch plus sim time (held at it before ENTER), its
   computing costs no sim time (main thread and a thread it started: both hold the barrier), and an
   ``Event`` / ``Queue`` timeout and ``rospy.sleep`` are bus seconds too. The state read before
-  ENTER (past the barrier: nothing is released before the start) is the held world's.
+  ENTER (past the barrier: nothing is released before the start) is the held world's;
+  ``on_state_callback`` is called through the match.
 - ``--wall-time-calls`` (the host with ``PICKBUS_COURSE_TIME=wall``) leaves the real functions; it
   implies ``--clock realtime`` and is refused with ``--clock lockstep``.
 
@@ -65,6 +66,8 @@ def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
     assert got["event_timed_out"] is True and got["event_timeout"] == pytest.approx(0.25, abs=STEP), msg
     assert got["queue_timeout"] == pytest.approx(0.2, abs=STEP), msg
     assert got["rospy_slept"] == pytest.approx(0.25, abs=STEP), msg
+    # on_state_callback (100 Hz of bus time) runs on a registered thread, through the sleeps
+    assert got["state_callbacks"] > 100 and got["last_callback_s"] >= SLEEP_S, msg
 
 
 def test_wall_time_calls_leave_the_real_clock(tmp_path: Path) -> None:

@@ -47,7 +47,7 @@ from typing import Any, Callable
 from pickbus.course.session import CourseSession, current, note
 
 __all__ = ["EPOCH_S", "WALL_MODULES", "install", "installed", "now_ns", "now_s", "sleep", "register_main",
-           "unregister_main", "script_thread"]
+           "unregister_main", "adopt_thread", "script_thread"]
 
 #: ``time.time()`` of sim time 0: 2024-01-01 00:00:00 UTC
 EPOCH_S = 1_704_067_200
@@ -179,6 +179,13 @@ def register_main() -> None:
         s.node.lockstep.register("script-main")
         with _lock:
             _script_threads.add(threading.get_ident())
+
+
+def adopt_thread() -> None:
+    """Count the calling thread (already registered with the barrier, e.g. by ``Node.spawn``) as a
+    script thread: its ``threading`` waits go on the bus clock."""
+    with _lock:
+        _script_threads.add(threading.get_ident())
 
 
 def unregister_main() -> None:

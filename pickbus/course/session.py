@@ -22,6 +22,7 @@ import os
 import sys
 import threading
 import time
+import traceback
 from typing import Any, Callable, NamedTuple
 
 import numpy as np
@@ -121,6 +122,8 @@ class CourseSession:
         self._token: Any = None
         self._listeners: list[Callable[[JointSample], None]] = []
         self._next_callback_ns = 0
+        self._pending_state: JointSample | None = None
+        self._dispatcher: threading.Thread | None = None
         self.phase = "waiting_for_enter"
         self.started_wall: float | None = None
         if started:
@@ -146,12 +149,37 @@ class CourseSession:
         self.history.add(s)
         if self._listeners and s.stamp_ns >= self._next_callback_ns:
             self._next_callback_ns = s.stamp_ns + int(1e9 / STATE_CALLBACK_HZ)
+            if self._dispatcher is not None:   # lockstep: on the registered dispatcher thread
+                self._pending_state = s
+                return
             for cb in list(self._listeners):
                 cb(s)
 
     def add_state_listener(self, cb: Callable[[JointSample], None]) -> None:
-        """Call ``cb`` with the joint state at :data:`STATE_CALLBACK_HZ` (on the bus's thread)."""
-        self._listeners.append(cb)
+        """Call ``cb`` with the joint state at :data:`STATE_CALLBACK_HZ`: on the bus's thread, or
+        under lockstep on a registered thread of the barrier (a script callback must not run in the
+        barrier agent's delivery, where a wait of it would stop the clock)."""
+        with self._lock:
+            self._listeners.append(cb)
+            if self.node.lockstep is not None and self._dispatcher is None:
+                self._dispatcher = self.node.spawn("course-state-callback", self._dispatch_states)
+
+    def _dispatch_states(self) -> None:
+        """(lockstep) Hand each due joint state to the listeners, waiting on the bus clock between."""
+        from pickbus.course import clock as script_clock   # its waits are the script's: on the bus clock
+
+        script_clock.adopt_thread()
+        clock = self.node.clock
+        while not clock.closed:
+            with clock.cond:
+                clock.wait(lambda: self._pending_state is not None, timeout_s=1.0 / STATE_CALLBACK_HZ)
+                s, self._pending_state = self._pending_state, None
+            if s is not None:
+                for cb in list(self._listeners):
+                    try:
+                        cb(s)
+                    except Exception:  # the script's callback: printed, as rospy prints a callback's error
+                        traceback.print_exc()
 
     def _preview_joints(self, data: bytes) -> None:
         """(lockstep, before the start) A joint state of the held world, read past the barrier."""

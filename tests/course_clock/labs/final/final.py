@@ -13,7 +13,8 @@ import rospy
 out = {"sleep_is_builtin": type(time.sleep).__name__ == "builtin_function_or_method", "pre": time.time()}
 if rospy.has_param("arm"):
     from core.interfaces import ArmController
-    arm = ArmController()
+    calls = []
+    arm = ArmController(on_state_callback=lambda state: calls.append(state["timestamp"]["secs"]))
     out["q_before_enter"] = [float(v) for v in arm.get_positions()]
 BUS = rospy.get_param("bus", True)   # False: no bus to talk to (the wall-clock check runs the host alone)
 rospy_time = rospy.get_time if BUS else time.time
@@ -71,6 +72,8 @@ if BUS:
     rospy.sleep(0.25)
     out["rospy_slept"] = rospy_time() - a
 out["end"] = time.time()
+if rospy.has_param("arm"):
+    out["state_callbacks"], out["last_callback_s"] = len(calls), calls[-1] if calls else None
 with open(rospy.get_param("out"), "w") as f:
     json.dump(out, f)
 print("clock script done", out)
