@@ -1,5 +1,6 @@
 """The command digest: one hash of every arm and gripper command a sim took, in order, with the sim
-time it took each at (``command_hash`` in ``pickbus match``'s result and the sim's last log line).
+time it took each at (``command_hash`` in ``pickbus match``'s result and the sim's last log line),
+up to the match's end (``PICKBUS_DURATION``).
 
 Two matches whose digests agree sent the same commands at the same sim times: the strongest
 check that they played the same match. Command ids, leases and the header's wall-clock time and
@@ -19,8 +20,11 @@ __all__ = ["CommandDigest"]
 class CommandDigest:
     """SHA-256 over (sim time ns, arm, type, command without ids, lease or wall time)."""
 
-    def __init__(self, now_ns: Callable[[], int], log_path: str = "") -> None:
+    def __init__(self, now_ns: Callable[[], int], log_path: str = "", until_ns: int = 0) -> None:
         self._now_ns = now_ns
+        #: commands taken after this sim time (the match's end: the stops of a shutdown, timed by
+        #: signals) are not counted; 0: all
+        self.until_ns = until_ns
         self._h = hashlib.sha256()
         self.commands = 0
         #: ``PICKBUS_COMMAND_LOG``: one line per command (sim ns, arm, type, its hash), to find where
@@ -32,6 +36,8 @@ class CommandDigest:
         return lambda cmd: self.add(arm, cmd)
 
     def add(self, arm: str, cmd: Message) -> None:
+        if self.until_ns and self._now_ns() > self.until_ns:
+            return
         c = type(cmd)()
         c.CopyFrom(cmd)
         for name in ("command_id", "lease"):

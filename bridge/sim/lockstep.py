@@ -55,12 +55,15 @@ class LockstepCoordinator:
     """The barrier of one sim (see the module doc)."""
 
     def __init__(self, node: Node, declared: tuple[str, ...], grace_s: float = GRACE_S,
-                 heartbeat_s: float = HEARTBEAT_S) -> None:
+                 heartbeat_s: float = HEARTBEAT_S, until_ns: int = 0) -> None:
         if not grace_s > 0 or not heartbeat_s > 0:
             raise ValueError(f"lockstep grace and heartbeat must be > 0 s, got {grace_s}, {heartbeat_s}")
         self.node = node
         self.declared = declared
         self.grace_s = float(grace_s)
+        #: drops after this tick (the match is over: services are being stopped) are not counted in
+        #: :meth:`summary`; 0: all
+        self.until_ns = until_ns
         self.heartbeat_ns = int(heartbeat_s * 1e9)
         self._cond = threading.Condition(threading.RLock())
         self._members: dict[str, _Member] = {}
@@ -93,10 +96,13 @@ class LockstepCoordinator:
             if m is None:
                 self._members[d.participant] = _Member(d.participant, d, time.monotonic())
                 _log.info("lockstep: participant joined", extra=kv(participant=d.participant))
-            elif d.run != m.latest.run or d.n > m.latest.n:
-                if d.run != m.latest.run:
-                    _log.info("lockstep: participant restarted", extra=kv(participant=d.participant))
-                    m.in_barrier = False
+            elif d.run != m.latest.run:  # a new process under that name (a restart, a swap's successor)
+                _log.info("lockstep: participant restarted", extra=kv(participant=d.participant))
+                m.in_barrier = False
+                m.latest, m.last_heard = d, time.monotonic()
+            elif d.participant in self._gone:
+                return  # a late marker of a process whose token is gone (it is closing): no rejoin
+            elif d.n > m.latest.n:
                 m.latest, m.last_heard = d, time.monotonic()
             self._gone.discard(d.participant)
             self._cond.notify_all()
@@ -114,7 +120,8 @@ class LockstepCoordinator:
     def _drop(self, m: _Member, why: str) -> None:
         """(holding the lock) Take ``m`` out of the barrier until its next marker."""
         m.in_barrier = False
-        m.dropped += 1
+        if not self.until_ns or self.tick_ns <= self.until_ns:
+            m.dropped += 1
         m.dropped_at = (int(m.latest.run), int(m.latest.n))
         self.node.counters.inc("lockstep_dropped")
         _log.warning("lockstep: participant dropped from the barrier",

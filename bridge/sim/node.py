@@ -143,7 +143,9 @@ class SimBridge:
             r.connect()
         lockstep = getattr(args, "clock", "realtime") == "lockstep"
         self.channels = {t: ArmChannel(node, r, t, synchronous=lockstep) for t, r in self.robots.items()}
-        self.digest = CommandDigest(lambda: int(round(self.cell.time * 1e9)), os.environ.get("PICKBUS_COMMAND_LOG", ""))
+        match_s = float(os.environ.get("PICKBUS_DURATION", "0") or 0)
+        self.digest = CommandDigest(lambda: int(round(self.cell.time * 1e9)), os.environ.get("PICKBUS_COMMAND_LOG", ""),
+                                    until_ns=int(match_s * 1e9))
         for t, ch in self.channels.items():
             ch.on_command = self.digest.taker(t)
         if args.lease:
@@ -159,7 +161,8 @@ class SimBridge:
         if lockstep:
             declared = tuple(dict.fromkeys(p.strip().format(arm=t) for p in args.lockstep_participants.split(",")
                                            if p.strip() for t in self.teams))
-            self.lockstep = LockstepCoordinator(node, declared, args.lockstep_grace, args.lockstep_heartbeat)
+            self.lockstep = LockstepCoordinator(node, declared, args.lockstep_grace, args.lockstep_heartbeat,
+                                                until_ns=int(match_s * 1e9))
         self.pacer = (PerceptionPacer(node, self.teams, args.pace_timeout)
                       if args.pace == "perception" and self.lockstep is None else None)
         self.rtf = 0.0
