@@ -132,7 +132,8 @@ def _start(cell: str, with_referee: bool, faults: tuple[str, ...] = ()) -> tuple
     st = Stack(endpoint, logs, load_graph())
     players = ["kinematics", "gripper", "perception-blue", "strategy-blue"] + (["referee"] if with_referee else [])
     names = ["router", "sim", *players]
-    env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(DURATION)} for n in names}
+    env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(DURATION),
+               "PICKBUS_CLOCK": "lockstep"} for n in names}  # lockstep: the match is a function of its seed
     env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SPEED": "max", "PICKBUS_WAIT_FOR": ",".join(players),
                        "PICKBUS_SIM_DURATION": str(DURATION + 5.0)})
     env["strategy-blue"].update({"PICKBUS_POLICY": "static", **(fault_env(*faults) if faults else {})})
@@ -156,7 +157,7 @@ def short_match() -> Iterator[dict[str, object]]:
         status = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus,
                                 queue_size=1, service="strategy-blue")
         assert node.clock.wait_for_sim(120.0), (logs / "sim.log").read_text()[-2000:]
-        deadline = time.monotonic() + 400.0
+        deadline = time.monotonic() + 1500.0  # a guard only: under lockstep the load changes no outcome
         final = None
         live: list[str] = []
         pids: dict[str, int] = {}
