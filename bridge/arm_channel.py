@@ -217,11 +217,7 @@ class ArmChannel:
                 if self._closed.is_set():
                     return
                 seq, cmd = self._inbox.popleft()
-            try:
-                self._intake(seq, cmd)
-            except Exception:  # a bug in a check must not end the intake: refuse and go on
-                _log.exception("intake failed", extra=kv(arm=self.arm, type=cmd.DESCRIPTOR.name))
-                self.counters.inc("intake_error")
+            self._take(seq, cmd)
 
     def take_commands(self) -> None:
         """Synchronous mode: check every command received so far (the caller's thread), in order."""
@@ -230,11 +226,14 @@ class ArmChannel:
                 if not self._inbox:
                     return
                 seq, cmd = self._inbox.popleft()
-            try:
-                self._intake(seq, cmd)
-            except Exception:  # a bug in a check must not end the loop: refuse and go on
-                _log.exception("intake failed", extra=kv(arm=self.arm, type=cmd.DESCRIPTOR.name))
-                self.counters.inc("intake_error")
+            self._take(seq, cmd)
+
+    def _take(self, seq: int, cmd: Command) -> None:
+        try:
+            self._intake(seq, cmd)
+        except Exception:  # a bug in a check must not end the intake: refuse and go on
+            _log.exception("intake failed", extra=kv(arm=self.arm, type=cmd.DESCRIPTOR.name))
+            self.counters.inc("intake_error")
 
     def _intake(self, seq: int, cmd: Command) -> None:
         if self.on_command is not None:

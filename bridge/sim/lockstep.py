@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import zenoh
 
 from pickbus.bus import keys
+from pickbus.bus.lockstep import parse
 from pickbus.bus.node import Node
 from pickbus.log import kv
 from pickbus.v1 import lockstep_pb2
@@ -86,10 +87,8 @@ class LockstepCoordinator:
 
     # -- input -----------------------------------------------------------------------------------
     def _on_done(self, data: bytes) -> None:
-        try:
-            d = lockstep_pb2.LockstepDone.FromString(data)
-        except Exception:
-            self.node.counters.inc("decode_error")
+        d = parse(self.node, lockstep_pb2.LockstepDone, data)
+        if d is None:
             return
         with self._cond:
             m = self._members.get(d.participant)

@@ -38,7 +38,9 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, TypeVar
+
+from google.protobuf.message import Message
 
 from pickbus.bus import keys
 from pickbus.log import kv
@@ -47,7 +49,7 @@ from pickbus.v1 import lockstep_pb2
 if TYPE_CHECKING:
     from pickbus.bus.node import Node, Subscriber
 
-__all__ = ["LockstepAgent", "clock_mode", "participants_from_env", "refuse_lockstep", "CLOCK_MODES", "ANY"]
+__all__ = ["LockstepAgent", "parse", "clock_mode", "participants_from_env", "refuse_lockstep", "CLOCK_MODES", "ANY"]
 
 _log = logging.getLogger("pickbus.lockstep")
 
@@ -79,6 +81,18 @@ def participants_from_env(arms: tuple[str, ...] = keys.ARMS) -> tuple[str, ...]:
     raw = os.environ.get("PICKBUS_LOCKSTEP_PARTICIPANTS", "")
     names = (p.strip() for p in raw.split(",") if p.strip())
     return tuple(dict.fromkeys(n.format(arm=a) for n in names for a in arms))
+
+
+M = TypeVar("M", bound=Message)
+
+
+def parse(node: "Node", cls: type[M], data: bytes) -> M | None:
+    """A lockstep message from raw bytes, or None (counted ``decode_error``) if it does not parse."""
+    try:
+        return cls.FromString(data)
+    except Exception:
+        node.counters.inc("decode_error")
+        return None
 
 
 @dataclass
@@ -224,10 +238,8 @@ class LockstepAgent:
 
     # -- the loop ----------------------------------------------------------------------------------
     def _on_release(self, data: bytes) -> None:
-        try:
-            rel = lockstep_pb2.LockstepRelease.FromString(data)
-        except Exception:
-            self.node.counters.inc("decode_error")
+        rel = parse(self.node, lockstep_pb2.LockstepRelease, data)
+        if rel is None:
             return
         with self.cond:
             if self._release is None or rel.release > self._release.release:
@@ -235,12 +247,8 @@ class LockstepAgent:
             self.cond.notify_all()
 
     def _on_done(self, data: bytes) -> None:
-        try:
-            d = lockstep_pb2.LockstepDone.FromString(data)
-        except Exception:
-            self.node.counters.inc("decode_error")
-            return
-        if d.participant == self.name:
+        d = parse(self.node, lockstep_pb2.LockstepDone, data)
+        if d is None or d.participant == self.name:
             return
         with self.cond:
             run, n = self._marks.get(d.participant, (-1, -1))
