@@ -104,6 +104,8 @@ class Arm:
         if r2 is None:
             raise BusTimeout(f"robot/{self.arm} did not answer command {cid} (is the bridge running?)")
         if not r2.accepted:
+            if r2.code == R.NOT_LEASE_HOLDER:  # a dead lease id: the next command acquires a new one
+                self.lease.refused(self.lease.id, r2.message)
             raise MotionError(R.RefusalCode.Name(r2.code), r2.message)
         return r2
 

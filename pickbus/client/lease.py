@@ -123,6 +123,17 @@ class Lease:
         _log.info("arm lease held", extra=kv(arm=self.arm, holder=self.node.service, takeover=takeover))
         return r.lease_id
 
+    def refused(self, lease_id: str, reason: str) -> None:
+        """A command sent under ``lease_id`` was refused NOT_LEASE_HOLDER: the id is dead (a
+        restarted bridge, a takeover); the next command acquires the lease again, at once rather
+        than at the next ``lease_state``."""
+        with self._id_lock:
+            if not lease_id or self._id != lease_id:
+                return
+            self._id = ""
+            self.lost_reason = f"a command under it was refused: {reason}"
+        _log.warning("arm lease lost", extra=kv(arm=self.arm, reason=self.lost_reason))
+
     def ensure(self) -> str:
         """The lease id, acquiring the lease first if this node does not hold it."""
         return self._id or self.acquire()
