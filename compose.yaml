@@ -148,6 +148,8 @@ services:
       PICKBUS_SEED: ${PICKBUS_SEED:-0}
       PICKBUS_SPEED: ${PICKBUS_SPEED:-max}
       PICKBUS_PACE: perception                 # pacing: each frame waits for the previous one's detections
+      # auto: under lockstep the sim renders only the frames perception's clients look at
+      PICKBUS_CAMERA_DEMAND: ${PICKBUS_CAMERA_DEMAND:-auto}
       PICKBUS_LEASE: "strategy-{arm}"          # lease: an arm whose strategy dies stops smoothly
       # start barrier: sim time stays at 0 until these are alive ({arm}: each simulated arm)
       PICKBUS_WAIT_FOR: "kinematics,gripper,referee,perception-{arm},strategy-{arm}"

@@ -4,7 +4,8 @@ Publishes at the key table's rates (:mod:`pickbus.bus.keys`, rounded to whole ph
 per arm (``pickbus/<cell>/robot/<arm>/...``): ``joint_state`` (500 Hz sim time: every step at the
 default 2 ms step), ``gripper_state`` and ``motion_state`` (50 Hz), ``camera/image`` (800x448 RGB8
 or JPEG, with intrinsics) at the world's camera rate (30 Hz sim time; a frame no subscriber matches
-is not rendered, counted ``camera_unwatched``), ``command_result`` per command, ``status`` (1 Hz).
+is not rendered, counted ``camera_unwatched``, nor with camera demand on, the lockstep default, one
+no consumer asked for, counted ``camera_undemanded``: :mod:`.demand`), ``command_result`` per command, ``status`` (1 Hz).
 Commands also on ``joint_stream`` (streamed targets, braking 100 ms of sim time after the last).
 Per cell: ``clock`` (250 Hz: every 2nd step) and ground truth on ``sim/truth`` (10 Hz) for the
 referee and tests only. Accepts ``joint_target``,
@@ -35,6 +36,7 @@ import numpy as np  # noqa: E402
 
 from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
 from pickbus.bridge.sim.digest import CommandDigest  # noqa: E402
+from pickbus.bridge.sim.demand import DEMAND_MODES, CameraDemands, demand_on  # noqa: E402
 from pickbus.bridge.sim.lockstep import GRACE_S, HEARTBEAT_S, LockstepCoordinator  # noqa: E402
 from pickbus.bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
 from pickbus.bridge.sim.physics import SimCell  # noqa: E402
@@ -104,6 +106,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-camera", dest="camera", action="store_false", help="do not render arm cameras")
     parser.add_argument("--camera-rate", type=float, default=None, help="camera rate, Hz sim time (default: world config)")
     parser.add_argument("--camera-encoding", choices=("rgb8", "jpeg", "png"), default="rgb8")
+    parser.add_argument("--camera-demand", choices=DEMAND_MODES, default=env("PICKBUS_CAMERA_DEMAND", "auto") or "auto",
+                        help="on: render an arm camera only while a consumer demands frames (camera_demand key); "
+                             "off: whenever anyone subscribes; auto: on under lockstep time "
+                             "(env PICKBUS_CAMERA_DEMAND, default %(default)s)")
     parser.add_argument("--overview-rate", type=float, default=0.0, help="overview camera rate, Hz (0 = off)")
     parser.add_argument("--state-decimation", type=int, default=1, help="publish joint state every N steps")
     parser.add_argument("--timestep", type=float, default=None, help="physics step, s (default: world config)")
@@ -157,6 +163,8 @@ class SimBridge:
         self.pub_cam = {t: node.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm=t)
                         for t in self.teams}
         self.cam_rate = args.camera_rate or world.camera.rate_hz
+        self.demands = CameraDemands(node, self.teams, demand_on(getattr(args, "camera_demand", "off"),
+                                                                 getattr(args, "clock", "realtime")))
         self.lockstep: LockstepCoordinator | None = None
         if lockstep:
             declared = tuple(dict.fromkeys(p.strip().format(arm=t) for p in args.lockstep_participants.split(",")
@@ -321,7 +329,9 @@ class SimBridge:
                                                     sim_time_ns=stamp_ns, real_time_factor=self.rtf))
             if n_cam and step % n_cam == 0:
                 for t in self.teams:
-                    if self.pub_cam[t].has_subscribers() and self.realism.camera(t) is not None:
+                    if not self.demands.wanted(t, stamp_ns):  # no consumer asked for this frame
+                        self.rt.node.counters.inc("camera_undemanded")
+                    elif self.pub_cam[t].has_subscribers() and self.realism.camera(t) is not None:
                         self._expose(t, stamp_ns)
                     elif self.pub_cam[t].has_subscribers():  # nobody watching: do not spend a render
                         if self.pacer is not None:
@@ -381,7 +391,8 @@ class SimBridge:
                                           **{k: round(v, 2) for k, v in self.timing.items()},
                                           wall=round(time.monotonic() - wall0, 3),
                                           **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",
-                                                                         "camera_unwatched", "camera_dropped")}))
+                                                                         "camera_unwatched", "camera_undemanded",
+                                                                         "camera_dropped")}))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -115,6 +115,9 @@ CAMERA_IMAGE = _row("camera_image", f"{_ROBOT}/camera/image", "pickbus.v1.Camera
                     (30.0, "bus", "the world's camera.rate_hz"), "sim | camera", "px",
                     "Eye-in-hand image 800x448 with intrinsics (and distortion; a real camera: pickbus camera)",
                     qos="bulk")
+CAMERA_DEMAND = _row("camera_demand", f"{_ROBOT}/camera/demand", "pickbus.v1.CameraDemand", "sub",
+                     (None, "", "on change"), "sim", "ns",
+                     "A consumer's demand for frames: with camera demand on (lockstep) the sim renders only then")
 MOTION_STATE = _row("motion_state", f"{_ROBOT}/motion_state", "pickbus.v1.MotionState", "pub", (50.0, "bus", ""),
                     _ROBOT_SIDE, "rad, s", "Progress and arrival of the executing motion", qos="control")
 COMMAND_RESULT = _row("command_result", f"{_ROBOT}/command_result", "pickbus.v1.CommandResult", "pub",
@@ -170,6 +173,9 @@ GRIPPER_EVENTS = _row("gripper_events", "pickbus/{cell}/gripper/{arm}/events", "
                       (None, "", "on change"), "gripper", "m", "Grasped, released, held object lost")
 DETECTIONS = _row("detections", f"{_PERCEPTION}/detections", "pickbus.v1.BlockDetections", "pub",
                   (None, "", "per image"), "perception", "m, quaternion", "Blocks seen by an arm's camera")
+DETECTION_DEMAND = _row("detection_demand", f"{_PERCEPTION}/demand", "pickbus.v1.DetectionDemand", "sub",
+                        (None, "", "per look"), "perception", "frames, ns",
+                        "A client's request for detections of the next frames (perception asks the camera)")
 TURNTABLE = _row("turntable", f"{_PERCEPTION}/turntable", "pickbus.v1.TurntableTrack", "pub", (10.0, "bus", ""),
                  "perception", "rad/s, rad, m", "Turntable angular velocity, phase, centre, tracked blocks")
 PREDICT = _row("predict", f"{_PERCEPTION}/predict", "pickbus.v1.PredictRequest", "query", (None, "", "on request"),
@@ -196,10 +202,10 @@ ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "t
              "every service", "-", "Present while the service runs; listed by `pickbus services`")
 
 KEYS: tuple[KeySpec, ...] = (
-    CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
+    CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, CAMERA_DEMAND, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
     JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
     SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
-    GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
+    GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, DETECTION_DEMAND, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
     LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, SERVICE_STATUS, ALIVE,
 )
 

@@ -253,6 +253,11 @@ class Subscriber(Generic[M]):
                 raise BusTimeout(f"no {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
             return self._queue.popleft()
 
+    @property
+    def pending(self) -> int:
+        """How many messages are queued (a wait's predicate; :meth:`recv` takes them)."""
+        return len(self._queue)
+
     def drain(self) -> list[M]:
         """Every queued message, oldest first, emptying the queue."""
         with self._cond:

@@ -205,6 +205,8 @@ def _run(args: argparse.Namespace) -> int:
     ns = argparse.Namespace(**{**vars(args), "clock": mode}, strategy="course", fast_finish=False)
     plan = environment(ns, [team], {team: "course"}, cell)   # PICKBUS_CLOCK for every service
     plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(args.start_timeout)]
+    # a course detector reads the newest frames whenever the script asks: the camera streams
+    plan.env["sim-match"]["PICKBUS_CAMERA_DEMAND"] = "off"
     py_path = [str(COMPAT_DIR), str(root)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
     plan.env[strat].update({"PYTHONPATH": os.pathsep.join(py_path), "PYTHONUNBUFFERED": "1",
                             "PICKBUS_COURSE_PARAMS": json.dumps(_params(team, args.param)),

@@ -68,6 +68,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "its seed, code and settings, as fast as the work allows; realtime: --speed/--pace")
     parser.add_argument("--lockstep-grace", type=float, default=5.0,
                         help="lockstep: wall s a silent participant holds the clock before it is dropped")
+    parser.add_argument("--camera-demand", default="auto", choices=("auto", "on", "off"),
+                        help="on: the sim renders an arm camera only for the frames perception's clients look at; "
+                             "off: whenever anyone subscribes (a full camera stream in a recording); auto "
+                             "(default): on under lockstep")
     parser.add_argument("--speed", default="max", help="realtime clock: sim pacing 1, 4, max")
     parser.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds")
     parser.add_argument("--pace", default="perception", choices=("none", "perception"),
@@ -114,6 +118,7 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
     env["sim-match"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_PACE": args.pace,
                              "PICKBUS_LOCKSTEP_GRACE": str(getattr(args, "lockstep_grace", 5.0)),
                              "PICKBUS_SIM_DURATION": str(args.duration + 3.0),
+                             "PICKBUS_CAMERA_DEMAND": getattr(args, "camera_demand", "auto"),
                              "PICKBUS_REALISM": getattr(args, "realism", "off")})
     for t in teams:
         env[f"strategy-{t}"]["PICKBUS_POLICY"] = policy[t]

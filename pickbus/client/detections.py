@@ -8,6 +8,10 @@ pose with a proper quaternion, a position inside the cell, a confidence in [0, 1
 is skipped and counted on the node (``det_rejected`` and ``det_rejected_<reason>``, reasons in
 :data:`REJECT_REASONS`), never raised. Kept: every block's newest sighting (:meth:`Detections.latest`)
 and the last ``history`` frames (:meth:`Detections.frames_since`, :meth:`Detections.collect`).
+
+:meth:`Detections.collect` and :meth:`Detections.next_frame` first say what they wait for on the
+``detection_demand`` key (frames, from when, until when): perception asks the camera for just those
+frames, so a sim with camera demand on (lockstep time) renders only the frames someone looks at.
 """
 
 from __future__ import annotations
@@ -103,6 +107,15 @@ class Detections:
         self._history: collections.deque[Frame] = collections.deque(maxlen=history)
         self._frames = node.subscribe(keys.DETECTIONS, P.BlockDetections, self._on, arm=arm)
         self._track = node.subscribe(keys.TURNTABLE, P.TurntableTrack, queue_size=1, arm=arm)
+        self._demand = node.publisher(keys.DETECTION_DEMAND, P.DetectionDemand, arm=arm)
+
+    def demand(self, frames: int, *, after_s: float, until_s: float) -> None:
+        """Ask perception for ``frames`` frames stamped in [``after_s``, ``until_s``] (bus s);
+        ``frames`` 0 withdraws this node's demand. :meth:`collect` and :meth:`next_frame` call it."""
+        msg = P.DetectionDemand(requester=self.node.service, frames=max(0, min(int(frames), 1000)),
+                                after_ns=int(after_s * 1e9), until_ns=int(until_s * 1e9))
+        msg.header.stamp_ns = max(1, self.node.clock.now_ns())
+        self._demand.put(msg)
 
     def _valid(self, msg: P.BlockDetections) -> list[Block]:
         good: list[Block] = []
@@ -132,6 +145,7 @@ class Detections:
     def next_frame(self, timeout_s: float = 2.0) -> list[Block]:
         """The (validated) blocks of the next processed image after now (bus time)."""
         t0 = self.node.clock.now_ns()
+        self.demand(1, after_s=t0 * 1e-9, until_s=t0 * 1e-9 + timeout_s)
         m = wait_for(self.node, self._frames, lambda f: f.header.stamp_ns > t0, timeout_s, "a new detection frame")
         return self._valid(m)
 
@@ -146,6 +160,7 @@ class Detections:
         is then, possibly fewer or none."""
         t_end = after_s + timeout_s
         clock = self.node.clock
+        self.demand(frames, after_s=after_s, until_s=t_end)
         clock.wait(lambda: len(self.frames_since(after_s)) >= frames, timeout_s=max(0.0, t_end - clock.now()),
                    wall_timeout_s=None if clock.lockstep else 10.0 + timeout_s * 20, on=(self._frames.key,))
         return self.frames_since(after_s)

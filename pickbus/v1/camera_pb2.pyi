@@ -128,3 +128,43 @@ class CameraImage(_message.Message):
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___CameraImage: _TypeAlias = CameraImage  # noqa: Y015
+
+@_typing.final
+class CameraDemand(_message.Message):
+    """A consumer's demand for an arm camera's frames, on pickbus/<cell>/robot/<arm>/camera/demand.
+    A sim started with camera demand on (the default under lockstep time) renders an arm camera only
+    while some requester's demand is active, from `from_ns` on: a frame nobody will consume is never
+    rendered (counted `camera_undemanded`). A real camera streams regardless and ignores it.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    REQUESTER_FIELD_NUMBER: _builtins.int
+    ACTIVE_FIELD_NUMBER: _builtins.int
+    FROM_NS_FIELD_NUMBER: _builtins.int
+    requester: _builtins.str
+    """who wants the frames, e.g. "perception-blue" """
+    active: _builtins.bool
+    """false: this requester needs no frames now"""
+    from_ns: _builtins.int
+    """frames stamped at or after this bus time (ns)"""
+    @_builtins.property
+    def header(self) -> _common_pb2.Header:
+        """stamp = when the demand changed (bus time)"""
+
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        requester: _builtins.str = ...,
+        active: _builtins.bool = ...,
+        from_ns: _builtins.int = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["active", b"active", "from_ns", b"from_ns", "header", b"header", "requester", b"requester"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___CameraDemand: _TypeAlias = CameraDemand  # noqa: Y015

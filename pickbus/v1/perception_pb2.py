@@ -25,15 +25,15 @@ _sym_db = _symbol_database.Default()
 from pickbus.v1 import common_pb2 as pickbus_dot_v1_dot_common__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1bpickbus/v1/perception.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\"\xc9\x01\n\x0e\x42lockDetection\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12\x0f\n\x07tag_ids\x18\x02 \x03(\r\x12\x1e\n\x04pose\x18\x03 \x01(\x0b\x32\x10.pickbus.v1.Pose\x12\x12\n\ncovariance\x18\x04 \x03(\x01\x12\x12\n\nconfidence\x18\x05 \x01(\x01\x12#\n\x04kind\x18\x06 \x01(\x0e\x32\x15.pickbus.v1.BlockKind\x12\x0f\n\x07up_face\x18\x07 \x01(\t\x12\x16\n\x0eimage_stamp_ns\x18\x08 \x01(\x03\"x\n\x0f\x42lockDetections\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12.\n\ndetections\x18\x02 \x03(\x0b\x32\x1a.pickbus.v1.BlockDetection\x12\x11\n\timage_seq\x18\x03 \x01(\x04\"\xcb\x01\n\x0eTurntableTrack\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x13\n\x0bomega_rad_s\x18\x02 \x01(\x01\x12\x17\n\x0fomega_std_rad_s\x18\x03 \x01(\x01\x12\x11\n\tphase_rad\x18\x04 \x01(\x01\x12(\n\x0b\x63\x65ntre_base\x18\x05 \x01(\x0b\x32\x13.pickbus.v1.Vector3\x12*\n\x06\x62locks\x18\x06 \x03(\x0b\x32\x1a.pickbus.v1.BlockDetection\"3\n\x0ePredictRequest\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12\x0f\n\x07time_ns\x18\x02 \x01(\x03\"Y\n\x0fPredictResponse\x12\n\n\x02ok\x18\x01 \x01(\x08\x12\x0f\n\x07message\x18\x02 \x01(\t\x12)\n\x05\x62lock\x18\x03 \x01(\x0b\x32\x1a.pickbus.v1.BlockDetection*@\n\tBlockKind\x12\x1a\n\x16\x42LOCK_KIND_UNSPECIFIED\x10\x00\x12\n\n\x06STATIC\x10\x01\x12\x0b\n\x07\x44YNAMIC\x10\x02\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1bpickbus/v1/perception.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\"\xc9\x01\n\x0e\x42lockDetection\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12\x0f\n\x07tag_ids\x18\x02 \x03(\r\x12\x1e\n\x04pose\x18\x03 \x01(\x0b\x32\x10.pickbus.v1.Pose\x12\x12\n\ncovariance\x18\x04 \x03(\x01\x12\x12\n\nconfidence\x18\x05 \x01(\x01\x12#\n\x04kind\x18\x06 \x01(\x0e\x32\x15.pickbus.v1.BlockKind\x12\x0f\n\x07up_face\x18\x07 \x01(\t\x12\x16\n\x0eimage_stamp_ns\x18\x08 \x01(\x03\"x\n\x0f\x42lockDetections\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12.\n\ndetections\x18\x02 \x03(\x0b\x32\x1a.pickbus.v1.BlockDetection\x12\x11\n\timage_seq\x18\x03 \x01(\x04\"\xcb\x01\n\x0eTurntableTrack\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x13\n\x0bomega_rad_s\x18\x02 \x01(\x01\x12\x17\n\x0fomega_std_rad_s\x18\x03 \x01(\x01\x12\x11\n\tphase_rad\x18\x04 \x01(\x01\x12(\n\x0b\x63\x65ntre_base\x18\x05 \x01(\x0b\x32\x13.pickbus.v1.Vector3\x12*\n\x06\x62locks\x18\x06 \x03(\x0b\x32\x1a.pickbus.v1.BlockDetection\"3\n\x0ePredictRequest\x12\x10\n\x08\x62lock_id\x18\x01 \x01(\t\x12\x0f\n\x07time_ns\x18\x02 \x01(\x03\"Y\n\x0fPredictResponse\x12\n\n\x02ok\x18\x01 \x01(\x08\x12\x0f\n\x07message\x18\x02 \x01(\t\x12)\n\x05\x62lock\x18\x03 \x01(\x0b\x32\x1a.pickbus.v1.BlockDetection\"|\n\x0f\x44\x65tectionDemand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x11\n\trequester\x18\x02 \x01(\t\x12\x0e\n\x06\x66rames\x18\x03 \x01(\r\x12\x10\n\x08\x61\x66ter_ns\x18\x04 \x01(\x03\x12\x10\n\x08until_ns\x18\x05 \x01(\x03*@\n\tBlockKind\x12\x1a\n\x16\x42LOCK_KIND_UNSPECIFIED\x10\x00\x12\n\n\x06STATIC\x10\x01\x12\x0b\n\x07\x44YNAMIC\x10\x02\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'pickbus.v1.perception_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_BLOCKKIND']._serialized_start=744
-  _globals['_BLOCKKIND']._serialized_end=808
+  _globals['_BLOCKKIND']._serialized_start=870
+  _globals['_BLOCKKIND']._serialized_end=934
   _globals['_BLOCKDETECTION']._serialized_start=69
   _globals['_BLOCKDETECTION']._serialized_end=270
   _globals['_BLOCKDETECTIONS']._serialized_start=272
@@ -44,4 +44,6 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_PREDICTREQUEST']._serialized_end=651
   _globals['_PREDICTRESPONSE']._serialized_start=653
   _globals['_PREDICTRESPONSE']._serialized_end=742
+  _globals['_DETECTIONDEMAND']._serialized_start=744
+  _globals['_DETECTIONDEMAND']._serialized_end=868
 # @@protoc_insertion_point(module_scope)

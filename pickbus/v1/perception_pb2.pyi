@@ -207,3 +207,44 @@ class PredictResponse(_message.Message):
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___PredictResponse: _TypeAlias = PredictResponse  # noqa: Y015
+
+@_typing.final
+class DetectionDemand(_message.Message):
+    """A client's request for detections, on pickbus/<cell>/perception/<arm>/demand: process at least
+    `frames` images stamped in [after_ns, until_ns] (bus time). A requester's newest demand replaces
+    its last; `frames` 0 withdraws it. Perception turns the live demands into one CameraDemand, so the
+    sim renders only the frames someone asked for (see camera.proto).
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    REQUESTER_FIELD_NUMBER: _builtins.int
+    FRAMES_FIELD_NUMBER: _builtins.int
+    AFTER_NS_FIELD_NUMBER: _builtins.int
+    UNTIL_NS_FIELD_NUMBER: _builtins.int
+    requester: _builtins.str
+    """the asking node, e.g. "strategy-blue" """
+    frames: _builtins.int
+    """at most 1000"""
+    after_ns: _builtins.int
+    until_ns: _builtins.int
+    """> after_ns; the demand lapses then, satisfied or not"""
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        requester: _builtins.str = ...,
+        frames: _builtins.int = ...,
+        after_ns: _builtins.int = ...,
+        until_ns: _builtins.int = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["after_ns", b"after_ns", "frames", b"frames", "header", b"header", "requester", b"requester", "until_ns", b"until_ns"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___DetectionDemand: _TypeAlias = DetectionDemand  # noqa: Y015

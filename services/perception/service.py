@@ -8,6 +8,12 @@ detect tags (:class:`.detector.TagDetector`), fuse them into blocks (:class:`.bl
 the :class:`.tracker.TurntableTracker`, publishes detections, tracks and a debug image, and answers
 prediction queries. It never subscribes to ``sim/truth``.
 
+Demand: clients say which frames they will look at (``detection_demand``: N frames in a time
+window, :meth:`pickbus.client.Detections.collect`); perception keeps every requester's open demand
+(a frame stamped inside a window counts towards it; a window lapses at its end) and tells the camera
+(``camera_demand``) whether any is open and from when, so a sim with camera demand on renders only
+frames someone will consume. The debug image is drawn only while someone subscribes to it.
+
 Camera calibration comes from configuration: ``T_ee_camera`` from the world config (the sim's
 nominal mounting) and the intrinsics from each image message, unless ``--calibration FILE``
 (YAML: ``intrinsics: {width, height, fx, fy, cx, cy, distortion}`` and/or ``T_ee_camera: 4x4``)
@@ -266,6 +272,12 @@ def debug_image(bgr: U8Array, res: FrameResult, *, edge: float, quality: int = 8
 # ----------------------------------------------------------------------------- bus service
 
 
+#: bounds on what one demand may ask (a larger one is refused, counted ``demand_refused``)
+MAX_DEMAND_FRAMES = 1000
+MAX_REQUESTERS = 32
+MAX_REQUESTER_CHARS = 128
+
+
 class PerceptionService:
     """The bus side: subscriptions, the processing loop, publications and the predict queryable."""
 
@@ -298,12 +310,62 @@ class PerceptionService:
         self.sub_image = n.subscribe(keys.CAMERA_IMAGE, camera_pb2.CameraImage, queue_size=2, arm=arm)
         self.q_predict = n.queryable(keys.PREDICT, perception_pb2.PredictRequest,
                                      perception_pb2.PredictResponse, self._on_predict, arm=arm)
+        #: open demands: requester -> [frames still wanted, after_ns, until_ns]
+        self._demands: dict[str, list[int]] = {}
+        self._demand_new = False
+        self._camera_said: tuple[bool, int] | None = None
+        self.pub_cam_demand = n.publisher(keys.CAMERA_DEMAND, camera_pb2.CameraDemand, arm=arm)
+        self.sub_demand = n.subscribe(keys.DETECTION_DEMAND, perception_pb2.DetectionDemand, self._on_demand,
+                                      arm=arm)
 
     # -- inputs
 
     def _on_state(self, msg: robot_pb2.JointState) -> None:
         if not self.states.add(msg.header.stamp_ns, msg.position):
             self.node.counters.inc("joint_state_dropped")
+
+    def _on_demand(self, msg: perception_pb2.DetectionDemand) -> None:
+        """Keep a requester's newest demand (refused and counted ``demand_refused`` when malformed)."""
+        who, after, until = msg.requester, int(msg.after_ns), int(msg.until_ns)
+        bad = ("no requester" if not who or len(who) > MAX_REQUESTER_CHARS else
+               f"frames {msg.frames} above {MAX_DEMAND_FRAMES}" if msg.frames > MAX_DEMAND_FRAMES else
+               "until_ns not after after_ns" if msg.frames and until <= after else
+               f"more than {MAX_REQUESTERS} requesters" if who not in self._demands and
+               len(self._demands) >= MAX_REQUESTERS else "")
+        if bad:
+            self.node.counters.inc("demand_refused")
+            self.node.ratelog.warning("demand", "demand refused", reason=bad, requester=who[:MAX_REQUESTER_CHARS])
+            return
+        with self.node.clock.cond:
+            if msg.frames:
+                self._demands[who] = [int(msg.frames), after, until]
+            else:
+                self._demands.pop(who, None)
+            self._demand_new = True
+        self.node.counters.inc("demands")
+
+    def _count_frame(self, stamp_ns: int) -> None:
+        """A processed frame counts towards every open demand whose window holds its stamp."""
+        with self.node.clock.cond:
+            for d in self._demands.values():
+                if d[1] <= stamp_ns <= d[2]:
+                    d[0] -= 1
+
+    def refresh_demand(self) -> None:
+        """Drop satisfied and lapsed demands; tell the camera when whether frames are wanted (or
+        from when) changed."""
+        now = self.node.clock.now_ns()
+        with self.node.clock.cond:
+            for who in [w for w, d in self._demands.items() if d[0] <= 0 or d[2] < now]:
+                del self._demands[who]
+            self._demand_new = False
+            want = (bool(self._demands), min((d[1] for d in self._demands.values()), default=0))
+        if want == self._camera_said:
+            return
+        self._camera_said = want
+        msg = camera_pb2.CameraDemand(requester=self.node.service, active=want[0], from_ns=want[1])
+        msg.header.stamp_ns = max(1, now)
+        self.pub_cam_demand.put(msg)
 
     def _reject(self, exc: ImageRejected, stamp_ns: int) -> None:
         c = self.node.counters
@@ -329,6 +391,7 @@ class PerceptionService:
             self._reject(exc, stamp)
             return None
         c.inc("processed")
+        self._count_frame(stamp)
         c.inc("state_interpolated" if res.interpolated else ("state_exact" if res.state_dt_s == 0 else "state_held"))
         c.inc("tags", len(res.tags))
         c.inc("blocks", len(res.blocks))
@@ -343,7 +406,8 @@ class PerceptionService:
                 self._last_track_ns = stamp
                 self.pub_track.put(track_msg(st, self.tracker.tracked(), self.arm))
                 c.inc("tracks")
-        if self.debug_period_ns and stamp - self._last_debug_ns >= self.debug_period_ns:
+        if (self.debug_period_ns and stamp - self._last_debug_ns >= self.debug_period_ns
+                and self.pub_debug.has_subscribers()):
             self._last_debug_ns = stamp
             bgr = image_bgr(msg)
             if bgr is not None:
@@ -400,9 +464,16 @@ class PerceptionService:
 
     def loop(self) -> None:
         """Process images until the runtime is asked to stop."""
+        clock, img = self.node.clock, self.sub_image
+        bus_s, wall_s = (0.2, None) if clock.lockstep else (None, 0.2)  # lockstep: bus time only
         while not self.rt.stop.is_set():
+            self.refresh_demand()
+            clock.wait(lambda: bool(img.pending) or self._demand_new or self.rt.stop.is_set(),
+                       on=(img.key, self.sub_demand.key), timeout_s=bus_s, wall_timeout_s=wall_s)
+            if not img.pending:
+                continue
             try:
-                msg = self.sub_image.recv(timeout_s=0.2)
+                msg = img.recv(timeout_s=0.0)
             except BusTimeout:
                 continue
             if LOSSY_CAMERA.fire():  # a lossy camera link (the fault suite): 1 frame in 5 lost, the rest 100 ms late
