@@ -36,13 +36,16 @@ from pickbus.kin.poses import top_down_pose
 from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import WorldConfig
 
-__all__ = ["Motion", "MotionFailed", "GuardResult", "F64", "lag_threshold", "LAG_MARGIN_M", "LAG_TIME_S"]
+__all__ = ["Motion", "MotionFailed", "GuardResult", "F64", "lag_threshold", "GUARD_POLL_S", "LAG_MARGIN_M", "LAG_TIME_S"]
 
 
 _log = logging.getLogger("pickbus.strategy.motion")
 
 #: A guarded move's lag threshold: LAG_MARGIN_M + LAG_TIME_S x speed (the sim's tracking lag of a
 #: free vertical move was 2.6-3.1 mm at 0.03 m/s, i.e. ~0.09 s x speed, plus a margin).
+#: bus seconds between the polls of a guarded move and of a force average (100 Hz; the joint state
+#: comes at 500 Hz): contact is seen within one poll, 0.3 mm at a 0.03 m/s descent
+GUARD_POLL_S = 0.01
 LAG_MARGIN_M = 0.0025
 LAG_TIME_S = 0.095
 
@@ -119,22 +122,24 @@ class Motion:
         t_end = self.node.clock.now() + dur_s
         wall_end = time.monotonic() + 2.0
         while self.node.clock.now() < t_end and (self.node.clock.lockstep or time.monotonic() < wall_end):
-            last = self._js.latest()
             f = self.tcp_force()
             if f is not None:
                 acc.append(f)
-            if not self._next_state(last, t_end):
+            if not self._next_poll(t_end):
                 break
         return np.mean(acc, axis=0) if acc else np.zeros(3)
 
-    def _next_state(self, last: object, t_end: float) -> bool:
-        """Wait (bus clock) for a joint state newer than ``last``, or a motion state, until bus time
-        ``t_end``; False once the clock is closed or ``t_end`` passed."""
-        js, ms = self._js, self._ms
+    def _next_poll(self, t_end: float) -> bool:
+        """Wait one guard poll (:data:`GUARD_POLL_S` bus seconds) or for a new motion state, at most
+        until bus time ``t_end``; False once the clock is closed, ``t_end`` passed or a stop is asked.
+        A fixed poll, not every joint state: under lockstep a wait woken by the 500 Hz joint state
+        would make every physics step a barrier."""
+        clock, ms = self.node.clock, self._ms
         ms0 = ms.latest()
-        return self.node.clock.wait(lambda: js.latest() is not last or ms.latest() is not ms0 or self.stop_event.is_set(),
-                                    timeout_s=max(0.0, t_end - self.node.clock.now()), on=(js.key, ms.key),
-                                    wall_timeout_s=None if self.node.clock.lockstep else 0.05)
+        clock.wait(lambda: ms.latest() is not ms0 or self.stop_event.is_set(),
+                   timeout_s=max(0.0, min(GUARD_POLL_S, t_end - clock.now())), on=(ms.key,),
+                   wall_timeout_s=None if clock.lockstep else 0.05)
+        return not (clock.closed or self.stop_event.is_set()) and clock.now() < t_end
 
     # -- IK ------------------------------------------------------------------------------------
 
@@ -327,7 +332,7 @@ class Motion:
             if (self.node.clock.now() > t_end or self.stop_event.is_set()
                     or (not self.node.clock.lockstep and time.monotonic() > wall_end)):
                 break
-            self._next_state(self._js.latest(), t_end)
+            self._next_poll(t_end)
         t_c = self.node.clock.now()
         if contact:
             self.halt()
