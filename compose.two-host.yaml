@@ -152,14 +152,14 @@ services:
   recorder:
     <<: *pickbus
     profiles: ["compute"]
+    user: ${PICKBUS_USER:-pickbus}        # compose.yaml's recorder: the same paths and user
     environment:
       <<: *env
       PICKBUS_SEED: ${PICKBUS_SEED:-0}
-    volumes: ["recordings:/runs"]
-    command: ["pickbus", "record", "--output", "/runs/"]
+      PICKBUS_RECORD_OUTPUT: /runs/
+    volumes: ["${PICKBUS_RUNS:-./runs}:/runs"]
+    command: ["pickbus", "record"]
     healthcheck:
       <<: *health
       test: ["CMD", "pickbus", "health", "recorder", "--timeout", "10"]
 
-volumes:
-  recordings: {}

@@ -18,7 +18,7 @@
 #           (pacing), plus perception, strategy and the referee, which exits after the final score
 #           (`docker compose --profile match up --exit-code-from referee`)
 #   red     the red team as well (with --profile match and PICKBUS_TEAMS=red,blue)
-#   record  the recorder: a new MCAP file per start in the `recordings` volume
+#   record  the recorder: a new MCAP file per start in ${PICKBUS_RUNS:-./runs} (below)
 #   view    the live Foxglove WebSocket view (`pickbus view`): ws://127.0.0.1:8765 for the Foxglove app
 #   secure  `certs`, a one-shot that makes the secrets (a CA, a certificate and password per service,
 #           the router's ACL generated from the key table) in the `secrets` volume:
@@ -26,7 +26,21 @@
 #           PICKBUS_SECRETS=/run/pickbus-secrets runs authenticated (user/password + mutual TLS) under
 #           the ACL (README: Security). Secrets live only in that volume, never in the repository.
 # The project is named by COMPOSE_PROJECT_NAME in `.env` (docker-compose 1.29 rejects a top-level
-# `name:`). Every container uses the host's network (loopback endpoints, no multicast scouting).
+# `name:`). Every container uses the host's network (loopback endpoints, no multicast scouting), so
+# a port here is the same port of the host in both worlds, and a service's identity is its name
+# here in both (the launcher sets PICKBUS_NAME to it; in a container each verb's default name is it).
+#
+# Paths in both worlds: commands and environments name container paths (/runs/, /run/pickbus-secrets,
+# /run/pickbus-config); each is the target of one of the service's volumes, and the local launcher
+# (pickbus/launch/mounts.py) puts that volume's host folder in its place:
+#   ${PICKBUS_RUNS:-./runs}:/runs                  recordings. docker: ./runs beside this file (create
+#                                                  it first: a folder docker creates is root's);
+#                                                  `pickbus up`: ./runs under its working directory
+#   ${PICKBUS_CONFIG_DIR:-./config}:/run/pickbus-config   the same rule (read-only)
+#   secrets:/run/pickbus-secrets                   a named volume in docker; locally the folder its
+#                                                  x-pickbus-local names (./secrets, `pickbus certs`')
+# From the checkout's root both worlds name the same folders. A value that is a path below no
+# mount target (an absolute PICKBUS_SECRETS of the host, say) is passed as it is.
 # compose.zenoh-router.yaml swaps `pickbus router` for the official eclipse/zenoh router image.
 
 x-pickbus-base: &base
@@ -213,12 +227,17 @@ services:
   recorder:
     <<: *pickbus
     profiles: ["record"]
+    # in docker the image's user (uid 10001) writes the files; PICKBUS_USER=$(id -u):$(id -g) makes
+    # them yours (locally they are the launching user's)
+    user: ${PICKBUS_USER:-pickbus}
     environment:
       <<: *env
       PICKBUS_SEED: ${PICKBUS_SEED:-0}
-    volumes: ["recordings:/runs", "secrets:/run/pickbus-secrets:ro"]
-    # a folder: each start writes a new <cell>-<UTC time>.mcap, so a restart never meets its own file
-    command: ["pickbus", "record", "--output", "/runs/"]
+      # a folder: each start writes a new <cell>-<UTC time>.mcap, so a restart never meets its own
+      # file (`pickbus match --record` points this elsewhere)
+      PICKBUS_RECORD_OUTPUT: /runs/
+    volumes: ["${PICKBUS_RUNS:-./runs}:/runs", "secrets:/run/pickbus-secrets:ro"]
+    command: ["pickbus", "record"]
     healthcheck:
       <<: *health
       test: ["CMD", "pickbus", "health", "recorder", "--timeout", "10"]
@@ -243,5 +262,5 @@ services:
       test: ["CMD", "pickbus", "health", "certs", "--timeout", "10"]
 
 volumes:
-  recordings: {}
-  secrets: {}
+  secrets:                       # docker keeps the secrets in this volume, never in the checkout;
+    x-pickbus-local: ./secrets   # the local launcher in this folder (`pickbus certs`' default --out)

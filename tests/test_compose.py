@@ -9,6 +9,7 @@ installed (`make test` installs it, so CI never skips).
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -119,8 +120,23 @@ def test_the_match_profile_carries_the_start_barrier_the_lease_and_the_pacing() 
     assert graph["sim"].environment["PICKBUS_PACE"] == "none" and "PICKBUS_WAIT_FOR" not in graph["sim"].environment
 
 
-def test_the_recorder_writes_a_new_file_per_start_on_the_recordings_volume() -> None:
+def test_the_recorder_writes_a_new_file_per_start_into_the_runs_folder() -> None:
     rec = _services()["recorder"]
-    assert rec["volumes"][0] == "recordings:/runs"   # (and the secure profile's secrets, read-only)
-    assert rec["command"][-2:] == ["--output", "/runs/"]   # a folder: a new <cell>-<time>.mcap per start
-    assert "recordings" in yaml.safe_load(COMPOSE.read_text())["volumes"]
+    assert rec["volumes"][0] == "${PICKBUS_RUNS:-./runs}:/runs"   # (and the secure profile's secrets, read-only)
+    assert rec["environment"]["PICKBUS_RECORD_OUTPUT"] == "/runs/"   # a folder: a new <cell>-<time>.mcap per start
+    assert "--output" not in rec["command"]   # one place says where: `pickbus match --record` replaces it
+
+
+@needs_compose
+def test_docker_compose_mounts_the_runs_folder_of_the_project_or_of_pickbus_runs(tmp_path: Path) -> None:
+    """docker-compose 1.29 resolves ``${PICKBUS_RUNS:-./runs}`` against the project folder; an
+    absolute PICKBUS_RUNS is taken as it is (tests/test_up_paths.py: the launcher's meaning)."""
+    for runs, want in ((None, f"{ROOT}/runs:/runs:rw"), (str(tmp_path), f"{tmp_path}:/runs:rw")):
+        env = {k: v for k, v in os.environ.items() if k != "PICKBUS_RUNS"}
+        if runs:
+            env["PICKBUS_RUNS"] = runs
+        assert COMPOSE_BIN is not None
+        r = subprocess.run([COMPOSE_BIN, "-f", "compose.yaml", "--profile", "record", "config"], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert want in yaml.safe_load(r.stdout)["services"]["recorder"]["volumes"], r.stdout

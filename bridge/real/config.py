@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from pickbus.bridge.interface import RobotSpec
-from pickbus.errors import PickbusError
+from pickbus.errors import ConfigError  # the one root's (re-exported: callers import it from here too)
 from pickbus.world.config import WorldConfig
 
 __all__ = ["GatewayConfig", "ConfigError", "load_config", "spec_for", "MODELS", "CONTROL_MODES"]
@@ -34,10 +34,6 @@ FR3_LIMITS: dict[str, tuple[float, ...]] = {
     "acceleration_limit": (10.0,) * 7,
     "jerk_limit": (5000.0,) * 7,
 }
-
-
-class ConfigError(PickbusError, ValueError):
-    """The gateway configuration is invalid (unknown key, bad value)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -121,14 +121,14 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
     if args.video:
         sim_args += ["--overview-rate", str(args.video_fps)]
     extra: dict[str, list[str]] = {"sim-match": sim_args}
-    if args.record:
+    if args.record:  # in place of compose's folder (PICKBUS_RECORD_OUTPUT: /runs/, i.e. ./runs/)
         rec = Path(args.record).resolve()
         if args.record.endswith("/") or rec.is_dir():  # a folder: a new file per recorder start (restarts)
             rec.mkdir(parents=True, exist_ok=True)
-            extra["recorder"] = ["--output", str(rec) + "/"]
+            env["recorder"]["PICKBUS_RECORD_OUTPUT"] = str(rec) + "/"
         else:
             rec.parent.mkdir(parents=True, exist_ok=True)
-            extra["recorder"] = ["--output", str(rec)]
+            env["recorder"]["PICKBUS_RECORD_OUTPUT"] = str(rec)
     return _Plan(names, env, extra)
 
 
@@ -213,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
     cell = match_cell(args.seed)
     logs = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="pickbus-match-"))
     plan = environment(args, teams, policy, cell)
-    graph = load_graph()  # a later --output on the command line wins over compose's default path
+    graph = load_graph()
     t_wall = time.monotonic()
     video = Video(args.video, args.video_fps) if args.video else None
     def on_event(text: str) -> None:

@@ -3,7 +3,10 @@
 Compose is the one source of truth for deployment: each service's ``command``, ``environment``
 (``${VAR}``, ``${VAR:-default}``, ``${VAR:?message}`` substituted from the caller's environment and
 the ``.env`` file), ``depends_on`` with its conditions, ``healthcheck``, ``restart`` policy,
-``profiles`` and ``stop_grace_period``. ``image``, ``build``, volumes and networks are ignored.
+``profiles`` and ``stop_grace_period``; its ``volumes`` give the container paths in commands,
+environments and healthchecks their host folders (:mod:`pickbus.launch.mounts`: ``/runs/`` is
+``./runs/`` under the working directory, or ``$PICKBUS_RUNS``). ``image``, ``build``, ``user`` and
+networks are ignored.
 """
 
 from __future__ import annotations
@@ -12,11 +15,12 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import yaml
 
 from pickbus.errors import ConfigError
+from pickbus.launch.mounts import Mount, service_mounts, to_host
 
 __all__ = ["ServiceDef", "HealthCheck", "load_graph", "default_compose_path", "read_env_file", "select",
            "start_order", "duration_s"]
@@ -98,7 +102,8 @@ class ServiceDef:
     depends_on: the services it needs, in file order; conditions: each one's compose condition
     (``service_started`` for the short list form, ``service_healthy``, ...); healthcheck: the probe's
     argv (compose's ``test`` without ``CMD``), empty if none; restart: the compose restart policy;
-    health: the whole healthcheck with its timings; stop_grace_s: SIGTERM to SIGKILL, wall s.
+    health: the whole healthcheck with its timings; stop_grace_s: SIGTERM to SIGKILL, wall s;
+    mounts: its volumes as host folders (already put in place of their container paths above).
     """
 
     name: str
@@ -111,6 +116,7 @@ class ServiceDef:
     restart: str = "no"
     health: HealthCheck = field(default_factory=HealthCheck)
     stop_grace_s: float = 10.0
+    mounts: tuple[Mount, ...] = ()
 
 
 def _depends(dep: Any) -> dict[str, str]:
@@ -120,19 +126,21 @@ def _depends(dep: Any) -> dict[str, str]:
     return {str(d): "service_started" for d in dep or ()}
 
 
-def _health(check: Any, env: Mapping[str, str]) -> HealthCheck:
+def _health(check: Any, env: Mapping[str, str], host: Callable[[str], str]) -> HealthCheck:
     test = check.get("test") if isinstance(check, dict) and not check.get("disable") else None
     if not (isinstance(test, list) and test and test[0] in ("CMD", "CMD-SHELL")):
         return HealthCheck()
     argv = test[1:] if test[0] == "CMD" else ["sh", "-c", " ".join(map(str, test[1:]))]
-    return HealthCheck(tuple(_subst(str(a), env) for a in argv), duration_s(check.get("interval"), 30.0),
+    return HealthCheck(tuple(host(_subst(str(a), env)) for a in argv), duration_s(check.get("interval"), 30.0),
                        duration_s(check.get("timeout"), 30.0), int(check.get("retries", 3)),
                        duration_s(check.get("start_period"), 0.0))
 
 
-def load_graph(path: Path | None = None, env: Mapping[str, str] | None = None) -> dict[str, ServiceDef]:
+def load_graph(path: Path | None = None, env: Mapping[str, str] | None = None,
+               workdir: Path | None = None) -> dict[str, ServiceDef]:
     """Parse compose.yaml into service definitions (YAML anchors and merge keys resolved); ``env``
-    (default: this process's environment) fills the ``${VAR}`` references."""
+    (default: this process's environment) fills the ``${VAR}`` references; relative volume
+    sources are relative to ``workdir`` (default: the working directory)."""
     p = path or default_compose_path()
     if not p.is_file():
         raise ConfigError(f"compose file not found: {p}")
@@ -141,17 +149,27 @@ def load_graph(path: Path | None = None, env: Mapping[str, str] | None = None) -
     services = doc.get("services") if isinstance(doc, dict) else None
     if not isinstance(services, dict):
         raise ConfigError(f"{p}: no 'services' mapping")
+    declared = doc.get("volumes") or {}
+    if not isinstance(declared, dict):
+        raise ConfigError(f"{p}: top-level 'volumes' must be a mapping")
+    cwd = Path.cwd() if workdir is None else workdir
     out: dict[str, ServiceDef] = {}
     for name, s in services.items():
         cmd = s.get("command")
         if not isinstance(cmd, list) or not cmd:
             raise ConfigError(f"{p}: service {name!r} needs a command list")
-        envs = {str(k): _subst(str(v), e) for k, v in (s.get("environment") or {}).items()}
+        mounts = service_mounts(s.get("volumes") or (), declared, lambda t: _subst(t, e), cwd,
+                                f"{p}: service {name!r}")
+
+        def host(text: str, mounts: tuple[Mount, ...] = mounts) -> str:
+            return to_host(text, mounts)
+
+        envs = {str(k): host(_subst(str(v), e)) for k, v in (s.get("environment") or {}).items()}
         dep = _depends(s.get("depends_on"))
-        health = _health(s.get("healthcheck"), e)
-        out[name] = ServiceDef(name, tuple(_subst(str(c), e) for c in cmd), envs, tuple(dep),
+        health = _health(s.get("healthcheck"), e, host)
+        out[name] = ServiceDef(name, tuple(host(_subst(str(c), e)) for c in cmd), envs, tuple(dep),
                                tuple(s.get("profiles") or ()), dep, health.argv, str(s.get("restart", "no")),
-                               health, duration_s(s.get("stop_grace_period"), 10.0))
+                               health, duration_s(s.get("stop_grace_period"), 10.0), mounts)
     for name, svc in out.items():
         unknown = [d for d in svc.depends_on if d not in out]
         if unknown:

@@ -331,9 +331,8 @@ class FuzzCell:
         for n in ("strategy-blue", "strategy-red", "referee"):
             env.setdefault(n, {}).update({"PICKBUS_DURATION": "1000000", "PICKBUS_POLICY": "static",
                                           "PICKBUS_EXIT_ON_FINAL": "0"})
-        extra = {"sim": ["--camera-rate", str(camera_rate_hz)],
-                 "recorder": ["--output", str(self.log_dir / "fuzz.mcap")],
-                 "view": ["--port", str(free_port())]}
+        env.setdefault("recorder", {})["PICKBUS_RECORD_OUTPUT"] = str(self.log_dir / "fuzz.mcap")
+        extra = {"sim": ["--camera-rate", str(camera_rate_hz)], "view": ["--port", str(free_port())]}
         self.node: Node | None = None
         try:
             self.stack.start(list(self.services), env, extra)

@@ -1,0 +1,159 @@
+"""compose.yaml's container paths have a host meaning for the local launcher.
+
+The recorder's ``/runs/`` is the ``${PICKBUS_RUNS:-./runs}`` bind mount: under docker the project's
+``./runs`` (tests/test_compose.py), under `pickbus up` ``./runs`` of its working directory (or
+``$PICKBUS_RUNS``); the secrets and config folders likewise. A real `pickbus up --only recorder`
+(router and recorder) in a temporary working directory records into that directory's ``runs/`` a
+file the mcap reader decodes, and writes nothing to the host's ``/runs``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node
+from pickbus.errors import ConfigError
+from pickbus.launch import load_graph, select
+from pickbus.v1 import match_pb2
+
+CLI = [sys.executable, "-m", "pickbus.cli.main"]
+ROOT = Path(__file__).resolve().parent.parent
+COMPOSE = ROOT / "compose.yaml"
+TWO_HOST = ROOT / "compose.two-host.yaml"
+TARGETS = ("/runs", "/run/pickbus-secrets", "/run/pickbus-config")
+
+
+def _values(graph: dict) -> list[tuple[str, str]]:  # type: ignore[type-arg]
+    """(service, value) for every argument, environment value and healthcheck argument."""
+    return [(n, v) for n, s in graph.items() for v in (*s.command, *s.environment.values(), *s.healthcheck)]
+
+
+# ---------------------------------------------------------------------------- the meaning, no process
+
+def test_container_paths_become_folders_of_the_working_directory(tmp_path: Path) -> None:
+    env = {"PICKBUS_SECRETS": "/run/pickbus-secrets"}   # the secure profile, as for docker
+    graph = load_graph(COMPOSE, env=env, workdir=tmp_path)
+    assert graph["recorder"].environment["PICKBUS_RECORD_OUTPUT"] == f"{tmp_path}/runs/"   # the trailing / kept
+    assert graph["camera-blue"].environment["PICKBUS_CAMERA_CALIBRATION"] == f"{tmp_path}/config/camera.yaml"
+    assert graph["certs"].command[-2:] == ("--out", f"{tmp_path}/secrets")   # `pickbus certs`' default folder
+    for name in ("router", "sim", "recorder", "strategy-blue"):
+        assert graph[name].environment["PICKBUS_SECRETS"] == f"{tmp_path}/secrets", name
+    left = [(n, v) for n, v in _values(graph) if v.startswith(TARGETS)]
+    assert not left, f"container paths the launcher would use on the host: {left}"
+    mounts = {m.target: m for m in graph["recorder"].mounts}
+    assert mounts["/runs"].host == tmp_path / "runs" and not mounts["/runs"].read_only
+    assert mounts["/run/pickbus-secrets"].volume == "secrets" and mounts["/run/pickbus-secrets"].read_only
+
+
+def test_pickbus_runs_moves_the_recordings(tmp_path: Path) -> None:
+    for runs, want in (("./rec/a", tmp_path / "rec" / "a"), (str(tmp_path / "abs"), tmp_path / "abs"),
+                       ("~/pickbus-runs", Path.home() / "pickbus-runs")):
+        graph = load_graph(COMPOSE, env={"PICKBUS_RUNS": runs}, workdir=tmp_path)
+        assert graph["recorder"].environment["PICKBUS_RECORD_OUTPUT"] == f"{want}/", runs
+    # a host path of one's own is passed as it is (it is below no mount target)
+    graph = load_graph(COMPOSE, env={"PICKBUS_SECRETS": "/etc/pickbus/secrets"}, workdir=tmp_path)
+    assert graph["sim"].environment["PICKBUS_SECRETS"] == "/etc/pickbus/secrets"
+    # the two-host file gives its recorder the same meaning
+    two = load_graph(TWO_HOST, env={"PICKBUS_HOST": "compute", "PICKBUS_PEER": "tcp/127.0.0.1:1"}, workdir=tmp_path)
+    assert two["recorder"].environment["PICKBUS_RECORD_OUTPUT"] == f"{tmp_path}/runs/"
+
+
+def test_a_volume_name_the_file_does_not_declare_is_refused_as_docker_does(tmp_path: Path) -> None:
+    # PICKBUS_RUNS without ./ or / is a volume name for docker too ("no declaration was found")
+    with pytest.raises(ConfigError, match="named volume 'runs' is not declared"):
+        load_graph(COMPOSE, env={"PICKBUS_RUNS": "runs"}, workdir=tmp_path)
+
+
+def test_the_record_profile_starts_the_recorder_behind_the_router() -> None:
+    graph = load_graph(COMPOSE, env={})
+    assert "recorder" in select(graph, ["record"]) and "recorder" not in select(graph, ["sim"])
+    assert select(graph, [], only=["recorder"]) == ["router", "recorder"]
+
+
+# ---------------------------------------------------------------------------- a real `pickbus up`
+
+def _decode(path: Path) -> dict[str, list[match_pb2.MatchScore]]:
+    """Topic -> its MatchScore messages, decoded from the file's own descriptors (other topics: counted)."""
+    out: dict[str, list[match_pb2.MatchScore]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None, f"{path}: not finished (no summary)"
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None and schema.encoding == "protobuf", channel.topic
+            pool = descriptor_pool.DescriptorPool()
+            for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                pool.Add(fd)
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+            msg = cls.FromString(message.data)
+            rows = out.setdefault(channel.topic, [])
+            if schema.name == "pickbus.v1.MatchScore":
+                rows.append(match_pb2.MatchScore.FromString(msg.SerializeToString()))
+    return out
+
+
+def _runs_files() -> set[str]:
+    try:
+        return set(os.listdir("/runs"))
+    except OSError:
+        return set()
+
+
+def test_up_records_under_its_working_directory_and_not_in_slash_runs(tmp_path: Path) -> None:
+    cell = f"paths{uuid.uuid4().hex[:8]}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    before = _runs_files()
+    env = {k: v for k, v in os.environ.items() if k not in ("PICKBUS_RUNS", "PICKBUS_SECRETS", "PICKBUS_IDENTITY",
+                                                           "PICKBUS_RECORD_OUTPUT", "COMPOSE_PROFILES")}
+    env.update({"PICKBUS_CELL": cell, "PICKBUS_RECORD_TIME": "wall",   # no sim here: no bus clock to wait for
+                "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])})
+    log = tmp_path / "up.log"
+    work = tmp_path / "work"
+    work.mkdir()
+    with open(log, "wb") as out:
+        up = subprocess.Popen([*CLI, "up", "--router", endpoint, "--only", "recorder", "--no-color"],
+                              cwd=work, env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        with Node("paths-test", BusConfig(cell=cell, connect=(endpoint,)), clock=False) as node:
+            end = time.monotonic() + 180.0
+            while "recorder" not in node.live_services():
+                assert up.poll() is None, log.read_text(errors="replace")[-3000:]
+                assert time.monotonic() < end, log.read_text(errors="replace")[-3000:]
+                time.sleep(0.5)
+            time.sleep(1.0)   # its subscriber declared through the router
+            score = node.publisher(keys.SCORE, match_pb2.MatchScore)
+            time.sleep(0.3)
+            for t in (1.0, 2.0, 3.0):
+                score.put(match_pb2.MatchScore(match_time_s=t, duration_s=3.0, final=t == 3.0))
+            time.sleep(1.5)
+    finally:
+        if up.poll() is None:
+            up.send_signal(signal.SIGTERM)
+        try:
+            code = up.wait(90)
+        except subprocess.TimeoutExpired:
+            up.kill()
+            code = up.wait()
+    text = log.read_text(errors="replace")
+    assert code == 0, text[-3000:]
+    assert "recorder stopped" not in text or "recorder stopped (exit code 0)" in text, text[-3000:]
+    files = sorted((work / "runs").glob(f"{cell}-*.mcap"))
+    assert len(files) == 1, (sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")), text[-3000:])
+    topics = _decode(files[0])
+    scores = topics.get(keys.SCORE.expr(cell), [])
+    assert [s.match_time_s for s in scores] == [1.0, 2.0, 3.0] and scores[-1].final, topics.keys()
+    assert keys.SERVICE_STATUS.expr(cell, service="recorder") in topics   # its own status, recorded too
+    assert not any(work.glob("secrets")), "nothing made a secrets folder: the plain profile has none"
+    assert _runs_files() == before, f"written to /runs: {_runs_files() - before}"
