@@ -203,8 +203,11 @@ def test_killed_simulator_is_a_fault_and_the_gateway_does_not_hang(client: ArmCl
 
 
 def test_config_refuses_unknown_keys_and_only_narrows_limits(tmp_path: Path) -> None:
+    from pickbus import errors
     from pickbus.bridge.real.config import ConfigError, load_config, spec_for
     from pickbus.world.config import load_world
+
+    assert ConfigError is errors.ConfigError   # the one error root's, not a gateway copy
 
     bad = Path(tmp_path) / "bad.yaml"
     bad.write_text("robot_ip: 127.0.0.1\nrobot_adress: 10.0.0.2\n")

@@ -16,6 +16,7 @@ import sys
 import time
 import uuid
 from pathlib import Path
+from typing import Mapping
 
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
@@ -25,7 +26,7 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.errors import ConfigError
-from pickbus.launch import load_graph, select
+from pickbus.launch import ServiceDef, load_graph, select
 from pickbus.v1 import match_pb2
 
 CLI = [sys.executable, "-m", "pickbus.cli.main"]
@@ -35,7 +36,7 @@ TWO_HOST = ROOT / "compose.two-host.yaml"
 TARGETS = ("/runs", "/run/pickbus-secrets", "/run/pickbus-config")
 
 
-def _values(graph: dict) -> list[tuple[str, str]]:  # type: ignore[type-arg]
+def _values(graph: Mapping[str, ServiceDef]) -> list[tuple[str, str]]:
     """(service, value) for every argument, environment value and healthcheck argument."""
     return [(n, v) for n, s in graph.items() for v in (*s.command, *s.environment.values(), *s.healthcheck)]
 
@@ -85,7 +86,7 @@ def test_the_record_profile_starts_the_recorder_behind_the_router() -> None:
 # ---------------------------------------------------------------------------- a real `pickbus up`
 
 def _decode(path: Path) -> dict[str, list[match_pb2.MatchScore]]:
-    """Topic -> its MatchScore messages, decoded from the file's own descriptors (other topics: counted)."""
+    """Topic -> its MatchScore messages; every message is decoded with the file's own descriptors."""
     out: dict[str, list[match_pb2.MatchScore]] = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -148,7 +149,7 @@ def test_up_records_under_its_working_directory_and_not_in_slash_runs(tmp_path: 
             code = up.wait()
     text = log.read_text(errors="replace")
     assert code == 0, text[-3000:]
-    assert "recorder stopped" not in text or "recorder stopped (exit code 0)" in text, text[-3000:]
+    assert "recorder stopped (exit code 0)" in text, text[-3000:]   # SIGTERM: a clean stop, the file finished
     files = sorted((work / "runs").glob(f"{cell}-*.mcap"))
     assert len(files) == 1, (sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")), text[-3000:])
     topics = _decode(files[0])
