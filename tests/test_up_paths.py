@@ -9,6 +9,7 @@ file the mcap reader decodes, and writes nothing to the host's ``/runs``.
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import subprocess
@@ -75,6 +76,17 @@ def test_a_volume_name_the_file_does_not_declare_is_refused_as_docker_does(tmp_p
     # PICKBUS_RUNS without ./ or / is a volume name for docker too ("no declaration was found")
     with pytest.raises(ConfigError, match="named volume 'runs' is not declared"):
         load_graph(COMPOSE, env={"PICKBUS_RUNS": "runs"}, workdir=tmp_path)
+
+
+def test_match_record_replaces_the_recorders_folder_instead_of_adding_an_output(tmp_path: Path) -> None:
+    from pickbus.cli import match
+
+    parser = argparse.ArgumentParser()
+    match.add_arguments(parser)
+    for record, want in ((str(tmp_path / "m.mcap"), str(tmp_path / "m.mcap")), (f"{tmp_path}/d/", f"{tmp_path}/d/")):
+        plan = match.environment(parser.parse_args(["--record", record]), ["blue"], {"blue": "static"}, "c")
+        assert plan.env["recorder"]["PICKBUS_RECORD_OUTPUT"] == want   # wins over compose's /runs/
+        assert "recorder" not in plan.extra   # no second --output on its command line
 
 
 def test_the_record_profile_starts_the_recorder_behind_the_router() -> None:
