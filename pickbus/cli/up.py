@@ -3,7 +3,9 @@
 The same services ``docker compose up`` would start (``image``/``build`` ignored), in dependency
 order, each after its ``service_healthy`` dependencies pass their healthcheck, restarted by their
 ``restart`` policy (``no``, ``on-failure``, ``always``; exponential backoff from 0.5 s to 30 s),
-every line of every service on stdout prefixed with its name, in its colour. Ctrl-C or SIGTERM
+every line of every service on stdout prefixed with its name, in its colour. Container paths
+mean host folders under the working directory (:mod:`pickbus.launch.mounts`): the recorder of the
+``record`` profile writes ``./runs/<cell>-<UTC time>.mcap``, or into ``$PICKBUS_RUNS``. Ctrl-C or SIGTERM
 stops them all in reverse order (SIGTERM to each process group, SIGKILL after its
 ``stop_grace_period``), a second Ctrl-C kills them at once; no process is left behind.
 

@@ -5,6 +5,8 @@
 - :mod:`pickbus.launch.graph`: compose parsing (commands, environments with ``${VAR}`` from the
   caller's environment and ``.env``, depends_on conditions, healthchecks, restart policies,
   profiles) and the selection of what to start.
+- :mod:`pickbus.launch.mounts`: the host folders of compose's container paths (each service's
+  volumes: ``/runs/`` is ``${PICKBUS_RUNS:-./runs}`` under the working directory).
 - :mod:`pickbus.launch.supervisor`: :class:`Stack`, which starts services in dependency order,
   waits for their health conditions, restarts them by policy with backoff and stops them all.
 - :mod:`pickbus.launch.procs`: process groups (no orphans), exit descriptions.
