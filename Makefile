@@ -42,7 +42,7 @@ $(STAMP_APT_TEST): $(STAMP_APT)
 $(STAMP_PIP): $(STAMP_APT) pyproject.toml constraints.txt
 	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade -c constraints.txt pip setuptools wheel
-	$(BIN)/pip install -q -c constraints.txt -e '.[dev,real]'
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev,real,course]'
 	@touch $@
 
 $(STAMP_ASSETS): $(STAMP_PIP)

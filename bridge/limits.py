@@ -10,11 +10,12 @@ from __future__ import annotations
 from typing import NamedTuple, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from pickbus.bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
-__all__ = ["Verdict", "check_positions", "check_target", "check_trajectory", "check_stream", "check_gripper", "OK",
+__all__ = ["Verdict", "check_positions", "clamp_positions", "POSITION_TOLERANCE_RAD", "CLAMP_MARGIN_RAD", "check_target", "check_trajectory", "check_stream", "check_gripper", "OK",
            "MAX_TRAJECTORY_POINTS", "MAX_COMMAND_BYTES", "command_id_of"]
 
 R = robot_pb2
@@ -37,7 +38,15 @@ MAX_TRAJECTORY_POINTS = 10_000
 #: The largest command payload the bridge decodes (bytes; refused TOO_LARGE before parsing beyond):
 #: a trajectory of MAX_TRAJECTORY_POINTS points with velocities is about 1.3 MB.
 MAX_COMMAND_BYTES = 8_000_000
-_POS_EPS = 1e-6
+#: how far outside a position limit a commanded position may be and still be accepted (rounding in
+#: trajectories planned right at the limits), rad
+POSITION_TOLERANCE_RAD = 1e-6
+#: how far inside the position limits a client keeps a goal it clamps, rad. A goal at the limit
+#: itself is accepted, but the arm that arrives there reads beyond it (the encoders' noise, the
+#: servo's overshoot: 1e-4 rad and more against the 1e-6 tolerance), so the next trajectory, which
+#: starts from that reading, would be refused POSITION_LIMIT. 5 mrad (0.3 deg) is far beyond both.
+CLAMP_MARGIN_RAD = 0.005
+_POS_EPS = POSITION_TOLERANCE_RAD
 
 
 def command_id_of(data: bytes, scan_fields: int = 8) -> int:
@@ -96,6 +105,21 @@ def check_positions(spec: RobotSpec, q: Sequence[float], what: str = "position")
         return Verdict(R.POSITION_LIMIT, f"{what}: joint {i + 1} = {arr[i]:.4f} rad outside "
                        f"[{spec.lower[i]:.4f}, {spec.upper[i]:.4f}]"), arr
     return OK, arr
+
+
+def clamp_positions(lower: Vec, upper: Vec, q: npt.ArrayLike, margin_rad: float = CLAMP_MARGIN_RAD) -> Vec:
+    """``q`` (rad) clamped into ``[lower + margin_rad, upper - margin_rad]`` (each joint's range
+    shrunk by the margin, at most to its middle): a position :func:`check_positions` accepts, and
+    one the arm can reach and leave again (see :data:`CLAMP_MARGIN_RAD`). ``margin_rad=0`` clamps to
+    the limits themselves. Raises ValueError when the sizes differ or a value is not finite."""
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    arr = np.asarray(q, dtype=float).reshape(-1)
+    if arr.shape != lo.shape or lo.shape != hi.shape:
+        raise ValueError(f"clamp_positions: {arr.size} values for {lo.size} joints")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"clamp_positions: values not finite: {arr.tolist()!r}")
+    m = np.minimum(max(0.0, float(margin_rad)), (hi - lo) / 2)
+    return np.asarray(np.clip(arr, lo + m, hi - m))
 
 
 def check_target(spec: RobotSpec, msg: robot_pb2.JointTarget) -> tuple[Verdict, Vec]:

@@ -148,6 +148,9 @@ MATCH_START = _row("match_start", "pickbus/{cell}/match/start", "pickbus.v1.Matc
 STRATEGY_STATE = _row("strategy_state", "pickbus/{cell}/strategy/{arm}/state", "pickbus.v1.StrategyState", "pub",
                       (1.0, "bus", "and on change, latched"), "strategy", "m, -",
                       "A strategy's phase, stack model, calibration and counters, for a successor")
+STRATEGY_TF = _row("strategy_tf", "pickbus/{cell}/strategy/{arm}/tf", "foxglove.FrameTransforms", "pub",
+                   (None, "", "as the script sends them"), "course script", "m, quaternion",
+                   "Frames a course script broadcasts (tf.TransformBroadcaster), shown in Foxglove")
 SIM_TRUTH = _row("sim_truth", "pickbus/{cell}/sim/truth", "pickbus.v1.SimTruth", "pub", (10.0, "sim", ""), "sim",
                  "m, quaternion", "Ground truth of every block: referee and tests only")
 OVERVIEW_IMAGE = _row("overview_image", "pickbus/{cell}/sim/overview/image", "pickbus.v1.CameraImage", "pub",
@@ -198,7 +201,7 @@ ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "t
 KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
     JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
-    SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
+    STRATEGY_TF, SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
     GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
     LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, SERVICE_STATUS, ALIVE,
 )

@@ -5,7 +5,9 @@ opening). Times are bus (sim) seconds. What each call does on pickbus:
 
 - ``safe_move_to_position(q, timeout, threshold, test)``: the course's table check
   (:mod:`pickbus.course.safety`; refused with a printed warning, nothing sent), out-of-range joints
-  clamped with a warning, then one ``joint_trajectory`` whose duration is the course's formula
+  clamped with the course's warning ("Constraining within range": :func:`clamp_to_limits`, to
+  :data:`pickbus.bridge.limits.CLAMP_MARGIN_RAD` inside the limits, so the robot accepts the move
+  and the moves after it), then one ``joint_trajectory`` whose duration is the course's formula
   (:mod:`pickbus.course.moves`); blocks until the bridge reports the motion arrived, every joint is
   within ``threshold``, ``test()`` returns True (the arm is stopped) or ``timeout`` passed (the
   motion goes on, as in the course).
@@ -33,6 +35,7 @@ from typing import Any, Callable, Sequence, Union
 import numpy as np
 
 
+from pickbus.bridge.limits import CLAMP_MARGIN_RAD, clamp_positions
 from pickbus.bus import keys
 from pickbus.client import MotionError
 from pickbus.course import UnsupportedCall
@@ -41,9 +44,10 @@ from pickbus.course.safety import Safety, lowest_point
 from pickbus.course.session import CourseSession, JointSample, note, session
 from pickbus.errors import PickbusError
 from pickbus.geometry import FloatArray
+from pickbus.kin.panda import PandaModel
 from pickbus.v1 import gripper_pb2, robot_pb2 as R
 
-__all__ = ["ArmController", "COURSE_NEUTRAL", "GRIPPER_TIMEOUT_S"]
+__all__ = ["ArmController", "COURSE_NEUTRAL", "GRIPPER_TIMEOUT_S", "clamp_to_limits", "move_trajectory"]
 
 #: joint values as a course script gives them: a list or an array (rad, rad/s)
 Joints = Union[Sequence[float], FloatArray]
@@ -68,6 +72,34 @@ STREAM_MAX_DV_RAD_S = 2.0
 #: a stream whose last target is older than this (bus s) is over: the next target starts a new one
 _STREAM_GAP_S = 0.08
 _stream_ids = itertools.count(int(time.time() * 1000) % 1_000_000_000 * 1000 + 500)
+
+
+def clamp_to_limits(q: Joints, lower: FloatArray, upper: FloatArray,
+                    warn: Callable[[str], None] = note) -> FloatArray:
+    """``q`` (7 values, rad; more are ignored) as the robot accepts it: each joint beyond its limit
+    gets the course's warning ("... Constraining within range.") through ``warn``, and every joint
+    is clamped to :data:`~pickbus.bridge.limits.CLAMP_MARGIN_RAD` inside the limits (the course
+    clamped to the limit itself, which the bridge accepts once but refuses the next move from).
+    Raises ValueError unless 7 finite values are given."""
+    arr = np.array(list(q)[:7], dtype=np.float64)
+    if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"a joint command needs 7 finite values, got {list(q)!r}")
+    for j in range(7):
+        if not lower[j] <= arr[j] <= upper[j]:
+            warn(f"Position {arr[j]:2.2f} for joint {j} violates joint limits "
+                 f"[{lower[j]:2.5f},{upper[j]:2.5f}]. Constraining within range.")
+    return clamp_positions(lower, upper, arr, CLAMP_MARGIN_RAD)
+
+
+def move_trajectory(q_now: FloatArray, goal: FloatArray, ratio: float,
+                    model: PandaModel) -> R.JointTrajectory:
+    """The course move from the reading ``q_now`` to ``goal`` (rad, (7,)) at speed ``ratio``: its
+    start is ``q_now`` clamped to the limits (a reading just beyond a limit, the encoders' noise at
+    a joint that sits there, must not put the first point outside), so with ``goal`` inside them
+    every point is (:func:`pickbus.course.moves.quintic_trajectory`)."""
+    q_from = clamp_positions(model.lower, model.upper, q_now, 0.0)
+    traj, _ = quintic_trajectory(q_from, goal, course_duration(q_from, goal, ratio, model.vmax), model)
+    return traj
 
 
 class ArmController:
@@ -165,16 +197,9 @@ class ArmController:
 
     # -- checks ----------------------------------------------------------------------------------
     def _clamped(self, q: Joints) -> FloatArray:
-        """``q`` (7 values; more are ignored) inside the joint limits, with the course's warning per joint."""
-        arr = np.array(list(q)[:7], dtype=np.float64)
-        if arr.shape != (7,) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"a joint command needs 7 finite values, got {list(q)!r}")
-        for j in range(7):
-            if not self._lower[j] <= arr[j] <= self._upper[j]:
-                note(f"Position {arr[j]:2.2f} for joint {j} violates joint limits "
-                     f"[{self._lower[j]:2.5f},{self._upper[j]:2.5f}]. Constraining within range.")
-                arr[j] = min(self._upper[j], max(self._lower[j], arr[j]))
-        return arr
+        """``q`` (7 values; more are ignored) inside the joint limits, with the course's warning per
+        joint (:func:`clamp_to_limits`)."""
+        return clamp_to_limits(q, self._lower, self._upper)
 
     def _table_safe(self, q: Joints) -> bool:
         if self._safe.test_new_configuration(q):
@@ -206,8 +231,7 @@ class ArmController:
         for attempt in (1, 2):
             with self._lock:
                 ratio = self._speed
-            q_now = self._s.joint_state().q
-            traj, _ = quintic_trajectory(q_now, goal, course_duration(q_now, goal, ratio, self._vmax), self._s.model)
+            traj = move_trajectory(self._s.joint_state().q, goal, ratio, self._s.model)
             try:
                 cid = self._s.arm.execute(traj, wait=False)
                 break

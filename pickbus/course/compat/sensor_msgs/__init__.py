@@ -1,0 +1,5 @@
+"""``sensor_msgs``: its message classes in ``sensor_msgs.msg`` (:mod:`pickbus.course.ros_msgs`)."""
+
+from . import msg
+
+__all__ = ["msg"]
