@@ -3,7 +3,7 @@
 What the course's ``roslaunch ... final.launch`` gave the script, given here:
 
 - ``sys.path``: the script's folder, then the drop-in modules (:mod:`pickbus.course.compat`:
-  ``core``, ``rospy``), then the solution's repository root (``PICKBUS_COURSE_ROOT``, else
+  ``core``, ``rospy``, ``roslib``, ``tf``, ``geometry_msgs``, ``std_msgs``, ``sensor_msgs``), then the solution's repository root (``PICKBUS_COURSE_ROOT``, else
   :func:`find_root`), so ``from lib.calculateFK import FK`` finds the solution's own code and
   ``core`` is never the solution's ROS copy. The working directory is the script's folder.
 - ``input()`` (the "Press ENTER to begin" prompt) starts the match: the session takes the lease
@@ -15,6 +15,12 @@ What the course's ``roslaunch ... final.launch`` gave the script, given here:
   registered with the lockstep barrier when the node is a participant) and the script's ``time``
   calls and thread waits are put on the bus clock (:mod:`pickbus.course.clock`); unset or ``wall``,
   the script has the real ones.
+
+- Python packages: the script has this interpreter's (pickbus's environment with the ``course``
+  extra: numpy, scipy, matplotlib, opencv, transformations). A module it imports that is missing
+  stops it with the exact install line (:func:`install_line`: the pinned version of
+  ``constraints.txt`` when it has one); a ROS package the layer does not provide is named as such.
+  matplotlib draws off screen (``MPLBACKEND=Agg`` unless set): ``plt.show()`` does not block.
 
 When the script ends, ``PICKBUS_COURSE_REPORT`` (if set) gets a JSON object: ``exit_code``,
 ``error`` (the exception's last line, e.g. which rospy call is not supported), ``started`` (ENTER
@@ -36,13 +42,22 @@ import types
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "find_root", "COMPAT_DIR", "ROS_MODULES", "TIME_ENV"]
+__all__ = ["main", "find_root", "install_line", "missing_module_text", "COMPAT_DIR", "ROS_MODULES", "TIME_ENV",
+           "CONSTRAINTS"]
 
 COMPAT_DIR = Path(__file__).resolve().parent / "compat"
 #: ROS packages course code may import that the layer does not provide (for a clearer message)
 ROS_MODULES = frozenset({"tf", "tf2_ros", "franka_interface", "franka_core_msgs", "geometry_msgs", "sensor_msgs",
                          "std_msgs", "cv_bridge", "rospkg", "roslib", "actionlib", "image_geometry",
                          "gazebo_msgs", "meam520_labs", "trajectory_msgs", "control_msgs", "visualization_msgs"})
+#: the ROS packages the layer provides (the drop-in folders of COMPAT_DIR)
+PROVIDED = frozenset(p.name for p in COMPAT_DIR.iterdir() if (p / "__init__.py").is_file())
+#: the pinned versions of the repository pickbus runs from (``pip install -c constraints.txt``)
+CONSTRAINTS = Path(__file__).resolve().parents[2] / "constraints.txt"
+#: import name -> the PyPI distribution that provides it, where they differ
+DISTRIBUTIONS = {"cv2": "opencv-python-headless", "sklearn": "scikit-learn", "skimage": "scikit-image",
+                 "yaml": "PyYAML", "PIL": "pillow", "dateutil": "python-dateutil", "mpl_toolkits": "matplotlib",
+                 "open3d": "open3d", "pyrealsense2": "pyrealsense2", "google": "protobuf"}
 _state: dict[str, Any] = {"input_calls": 0}
 #: ``bus`` (the script's time on the bus clock) or ``wall`` (the default: the real time functions)
 TIME_ENV = "PICKBUS_COURSE_TIME"
@@ -86,11 +101,50 @@ def _on_signal(signum: int, frame: types.FrameType | None) -> None:
     raise SystemExit(0)
 
 
+def _pins(path: Path = CONSTRAINTS) -> dict[str, str]:
+    """``constraints.txt``'s pins: lower-case distribution name (``_`` as ``-``) -> version."""
+    out: dict[str, str] = {}
+    try:
+        lines = path.read_text().splitlines()
+    except OSError:
+        return out
+    for line in lines:
+        name, sep, version = line.split("#")[0].strip().partition("==")
+        if sep and name and version:
+            out[name.strip().lower().replace("_", "-")] = version.strip()
+    return out
+
+
+def install_line(module: str, constraints: Path = CONSTRAINTS) -> str:
+    """The command that installs the distribution of top-level ``module`` into this interpreter:
+    its pinned version with ``-c constraints.txt`` when ``constraints`` pins it, else unpinned."""
+    dist = DISTRIBUTIONS.get(module, module)
+    version = _pins(constraints).get(dist.lower().replace("_", "-"))
+    if version is not None:
+        return f"{sys.executable} -m pip install -c {constraints} {dist}=={version}"
+    return f"{sys.executable} -m pip install {dist}"
+
+
+def missing_module_text(name: str, constraints: Path = CONSTRAINTS) -> str:
+    """What the report says of a module the script imports that is not there: the layer's ROS
+    packages, or the exact install line."""
+    top = name.split(".")[0]
+    provided = ", ".join(sorted(PROVIDED))
+    if top in PROVIDED:
+        return f"the pickbus course layer provides {top} but not {name} (its ROS modules: {provided})"
+    if top in ROS_MODULES:
+        return f"a ROS package the pickbus course layer does not provide (it provides {provided})"
+    line = install_line(top, constraints)
+    if " -c " in line:
+        return f"install it with: {line}"
+    return (f"install it with: {line}  (then pin it for every machine: add it to the `course` extra in "
+            f"pyproject.toml and run `make lock`)")
+
+
 def _error_text(exc: BaseException) -> str:
     text = f"{type(exc).__name__}: {exc}"
-    if isinstance(exc, ModuleNotFoundError) and (exc.name or "").split(".")[0] in ROS_MODULES:
-        text += (" (a ROS package: the pickbus course layer provides core.interfaces, core.utils, core.safety "
-                 "and a minimal rospy only)")
+    if isinstance(exc, ModuleNotFoundError) and exc.name:
+        text += f" ({missing_module_text(exc.name)})"
     return text
 
 
@@ -153,6 +207,7 @@ def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     os.chdir(script.parent)
     sys.argv = [str(script), *script_args]
     builtins.input = _input
+    os.environ.setdefault("MPLBACKEND", "Agg")   # plt.show() in a headless match: draws nothing, never blocks
     try:
         try:
             runpy.run_path(str(script), run_name="__main__")
@@ -167,7 +222,10 @@ def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
         return 0, ""
     except BaseException as exc:
         traceback.print_exc()
-        return 1, _error_text(exc)
+        error = _error_text(exc)
+        if isinstance(exc, ModuleNotFoundError):
+            print(f"[pickbus] the script needs a module that is not installed: {error}", file=sys.stderr, flush=True)
+        return 1, error
 
 
 def main(argv: list[str] | None = None) -> int:

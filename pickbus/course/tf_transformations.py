@@ -126,12 +126,22 @@ def superimposition_matrix(v0: ArrayLike, v1: ArrayLike, scaling: bool = False, 
     return np.asarray(_t.superimposition_matrix(v0, v1, scale=scaling, usesvd=usesvd))
 
 
+def _axis_out(axis: int | None, out: Any) -> dict[str, Any]:
+    """The package's compiled functions take no ``axis=None``: only the arguments given."""
+    kw: dict[str, Any] = {} if axis is None else {"axis": axis}
+    if out is not None:
+        kw["out"] = out
+    return kw
+
+
 def vector_norm(data: ArrayLike, axis: int | None = None, out: Any = None) -> Any:
-    return _t.vector_norm(data, axis, out=out)
+    """The length of ``data`` (along ``axis``; into ``out`` if given)."""
+    return _t.vector_norm(data, **_axis_out(axis, out))
 
 
 def unit_vector(data: ArrayLike, axis: int | None = None, out: Any = None) -> Any:
-    return _t.unit_vector(data, axis, out=out)
+    """``data`` divided by its length (along ``axis``; into ``out`` if given)."""
+    return _t.unit_vector(data, **_axis_out(axis, out))
 
 
 class Arcball(_t.transformations.Arcball):  # type: ignore[misc]  # the package is untyped
