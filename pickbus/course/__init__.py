@@ -6,8 +6,9 @@ names and behaviour on pickbus; ``pickbus course run`` (:mod:`pickbus.cli.course
 match graph with the script as the team's strategy process.
 
 - :mod:`.compat` holds the drop-in modules the runner puts on ``PYTHONPATH``: ``core`` (with
-  ``core.interfaces``, ``core.utils``, ``core.safety``) and ``rospy``. They are thin: everything
-  they do is here.
+  ``core.interfaces``, ``core.utils``, ``core.safety``), ``rospy``, ``roslib``, ``tf``,
+  ``geometry_msgs``, ``std_msgs`` and ``sensor_msgs``. They are thin: everything they do is here
+  (:mod:`.tf_api`, :mod:`.tf_transformations`, :mod:`.ros_msgs` for the ROS 1 ones).
 - :mod:`.session`: the script's one bus session (node ``strategy-<team>``), the start gate
   (ENTER), the arm lease token, the joint-state history.
 - :mod:`.arm`: ``ArmController``; :mod:`.detector`: ``ObjectDetector``; :mod:`.names`: the one
