@@ -77,7 +77,8 @@ def _perception(arm: str) -> Access:
 
 
 def _strategy(arm: str) -> Access:
-    return Access(pub=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.RECOVER, K.STRATEGY_STATE),
+    return Access(pub=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.RECOVER, K.STRATEGY_STATE,
+                       K.STRATEGY_TF),
                   sub=_WATCH, query=(*_QUERIES, *_LATCHED), arm=arm)
 
 
@@ -94,7 +95,7 @@ ACCESS: dict[str, Access] = {
     "referee": Access(pub=(K.SCORE, K.MATCH_EVENTS, K.MATCH_START), sub=(K.SIM_TRUTH, K.MATCH_START)),
     "recorder": Access(read_all=True, any_status=True),
     "view": Access(sub=(K.JOINT_STATE, K.CAMERA_IMAGE, K.COMMAND_RESULT, K.ROBOT_STATUS, K.DETECTIONS, K.DEBUG_IMAGE,
-                        K.SCORE, K.MATCH_EVENTS), any_status=True),
+                        K.STRATEGY_TF, K.SCORE, K.MATCH_EVENTS), any_status=True),
     "match": Access(sub=(K.SCORE, K.MATCH_EVENTS, K.OVERVIEW_IMAGE, K.LEASE_STATE, *_LATCHED), serve=_LATCHED,
                     any_status=True),
     "demo": Access(pub=_COMMANDS, query=_QUERIES, read_all=True, any_status=True),

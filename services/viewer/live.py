@@ -29,9 +29,10 @@ __all__ = ["LiveView", "PASSTHROUGH_TYPES"]
 
 _log = logging.getLogger("pickbus.view")
 
-#: Types forwarded unchanged on their bus key (as in a recording): the score (the layout plots it)
-#: and perception's annotated camera image (already a ``foxglove.CompressedImage``).
-PASSTHROUGH_TYPES = frozenset({"pickbus.v1.MatchScore", "foxglove.CompressedImage"})
+#: Types forwarded unchanged on their bus key (as in a recording): the score (the layout plots it),
+#: perception's annotated camera image (already a ``foxglove.CompressedImage``) and a course
+#: script's broadcast frames (``foxglove.FrameTransforms`` on ``strategy/<arm>/tf``).
+PASSTHROUGH_TYPES = frozenset({"pickbus.v1.MatchScore", "foxglove.CompressedImage", "foxglove.FrameTransforms"})
 _IMAGE_TOPIC = "foxglove/image/"
 
 

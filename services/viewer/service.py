@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def subscriptions(cell: str) -> list[str]:
     """The key expressions the view subscribes to (what the derivation uses; never ``sim/truth``)."""
     arm_rows = (keys.JOINT_STATE, keys.CAMERA_IMAGE, keys.COMMAND_RESULT, keys.ROBOT_STATUS,
-                keys.DETECTIONS, keys.DEBUG_IMAGE)
+                keys.DETECTIONS, keys.DEBUG_IMAGE, keys.STRATEGY_TF)
     return ([row.expr(cell, arm="*") for row in arm_rows]
             + [keys.SCORE.expr(cell), keys.MATCH_EVENTS.expr(cell), keys.SERVICE_STATUS.expr(cell, service="*")])
 
