@@ -164,6 +164,7 @@ services:
       PICKBUS_PACE: perception                 # pacing: each frame waits for the previous one's detections
       # auto: under lockstep the sim renders only the frames perception's clients look at
       PICKBUS_CAMERA_DEMAND: ${PICKBUS_CAMERA_DEMAND:-auto}
+      PICKBUS_STATE_DECIMATION: ${PICKBUS_STATE_DECIMATION:-1}   # joint state every N steps (match: 5 under lockstep)
       PICKBUS_LEASE: "strategy-{arm}"          # lease: an arm whose strategy dies stops smoothly
       # start barrier: sim time stays at 0 until these are alive ({arm}: each simulated arm)
       PICKBUS_WAIT_FOR: "kinematics,gripper,referee,perception-{arm},strategy-{arm}"

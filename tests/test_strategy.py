@@ -133,7 +133,10 @@ def _start(cell: str, with_referee: bool, faults: tuple[str, ...] = ()) -> tuple
     players = ["kinematics", "gripper", "perception-blue", "strategy-blue"] + (["referee"] if with_referee else [])
     names = ["router", "sim", *players]
     env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(DURATION),
-               "PICKBUS_CLOCK": "lockstep"} for n in names}  # lockstep: the match is a function of its seed
+               "PICKBUS_CLOCK": "lockstep",  # lockstep: the match is a function of its seed
+               # the barrier waits for the players started here (compose's list has the referee)
+               "PICKBUS_LOCKSTEP_PARTICIPANTS": ",".join(p.replace("-blue", "-{arm}") for p in players
+                                                         if p != "kinematics")} for n in names}
     env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SPEED": "max", "PICKBUS_WAIT_FOR": ",".join(players),
                        "PICKBUS_SIM_DURATION": str(DURATION + 5.0)})
     env["strategy-blue"].update({"PICKBUS_POLICY": "static", **(fault_env(*faults) if faults else {})})

@@ -111,7 +111,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "off: whenever anyone subscribes; auto: on under lockstep time "
                              "(env PICKBUS_CAMERA_DEMAND, default %(default)s)")
     parser.add_argument("--overview-rate", type=float, default=0.0, help="overview camera rate, Hz (0 = off)")
-    parser.add_argument("--state-decimation", type=int, default=1, help="publish joint state every N steps")
+    parser.add_argument("--state-decimation", type=int, default=int(env("PICKBUS_STATE_DECIMATION", "1") or 1),
+                        help="publish joint state every N physics steps (env PICKBUS_STATE_DECIMATION, default "
+                             "%(default)s: every step, 500 Hz; pickbus match under lockstep uses 5, 100 Hz)")
     parser.add_argument("--timestep", type=float, default=None, help="physics step, s (default: world config)")
     parser.add_argument("--duration", type=float, default=float(env("PICKBUS_SIM_DURATION", "0")),
                         help="stop after this many sim seconds (0 = run; env PICKBUS_SIM_DURATION)")

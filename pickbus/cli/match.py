@@ -55,6 +55,19 @@ def match_cell(seed: int) -> str:
     return f"match{seed}"
 
 
+#: lockstep: joint state every 5th physics step (100 Hz), what the services consume: each message
+#: is decoded by every participant, and a 500 Hz stream was a fifth of a match's CPU
+LOCKSTEP_STATE_DECIMATION = 5
+
+
+def state_decimation(args: argparse.Namespace) -> int:
+    """The sim's joint-state decimation: ``--state-decimation``, else 5 under lockstep, 1 in realtime."""
+    given = getattr(args, "state_decimation", None)
+    if given:
+        return int(given)
+    return LOCKSTEP_STATE_DECIMATION if getattr(args, "clock", "realtime") == "lockstep" else 1
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--team", default="blue", choices=keys.ARMS, help="the team whose result is reported")
@@ -72,6 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="on: the sim renders an arm camera only for the frames perception's clients look at; "
                              "off: whenever anyone subscribes (a full camera stream in a recording); auto "
                              "(default): on under lockstep")
+    parser.add_argument("--state-decimation", type=int, default=None,
+                        help="the sim publishes joint state every N physics steps (default: 5, 100 Hz, under "
+                             "lockstep; 1, 500 Hz, in realtime)")
     parser.add_argument("--speed", default="max", help="realtime clock: sim pacing 1, 4, max")
     parser.add_argument("--duration", type=float, default=240.0, help="match length, sim seconds")
     parser.add_argument("--pace", default="perception", choices=("none", "perception"),
@@ -119,6 +135,7 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
                              "PICKBUS_LOCKSTEP_GRACE": str(getattr(args, "lockstep_grace", 5.0)),
                              "PICKBUS_SIM_DURATION": str(args.duration + 3.0),
                              "PICKBUS_CAMERA_DEMAND": getattr(args, "camera_demand", "auto"),
+                             "PICKBUS_STATE_DECIMATION": str(state_decimation(args)),
                              "PICKBUS_REALISM": getattr(args, "realism", "off")})
     for t in teams:
         env[f"strategy-{t}"]["PICKBUS_POLICY"] = policy[t]

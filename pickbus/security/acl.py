@@ -64,22 +64,26 @@ class Access:
     arm: str = "*"
     read_all: bool = False
     any_status: bool = False   # read every service's status (health probes, status, view)
+    #: a lockstep participant: publishes its own ``lockstep/done/<name>``, reads the releases and the
+    #: others' done markers (a release names the markers to wait for)
+    lockstep: bool = False
 
 
-_SIM = Access(pub=(*_ROBOT_OUT, K.CLOCK, K.SIM_TRUTH, K.OVERVIEW_IMAGE),
-              sub=(*_COMMANDS, K.DETECTIONS, K.MATCH_START), serve=(K.LEASE,))
+_SIM = Access(pub=(*_ROBOT_OUT, K.CLOCK, K.SIM_TRUTH, K.OVERVIEW_IMAGE, K.LOCKSTEP_RELEASE, K.LOCKSTEP_STATE),
+              sub=(*_COMMANDS, K.DETECTIONS, K.MATCH_START, K.CAMERA_DEMAND, K.LOCKSTEP_DONE), serve=(K.LEASE,))
 _GATEWAY = Access(pub=_ROBOT_OUT, sub=(*_COMMANDS, K.MATCH_START), serve=(K.LEASE,))
 
 
 def _perception(arm: str) -> Access:
-    return Access(pub=(K.DETECTIONS, K.TURNTABLE, K.DEBUG_IMAGE), sub=(K.CAMERA_IMAGE, K.JOINT_STATE, K.MATCH_START),
-                  serve=(K.PREDICT,), arm=arm)
+    return Access(pub=(K.DETECTIONS, K.TURNTABLE, K.DEBUG_IMAGE, K.CAMERA_DEMAND),
+                  sub=(K.CAMERA_IMAGE, K.JOINT_STATE, K.MATCH_START, K.DETECTION_DEMAND),
+                  serve=(K.PREDICT,), arm=arm, lockstep=True)
 
 
 def _strategy(arm: str) -> Access:
     return Access(pub=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.RECOVER, K.STRATEGY_STATE,
-                       K.STRATEGY_TF),
-                  sub=_WATCH, query=(*_QUERIES, *_LATCHED), arm=arm)
+                       K.STRATEGY_TF, K.DETECTION_DEMAND),
+                  sub=_WATCH, query=(*_QUERIES, *_LATCHED), arm=arm, lockstep=True)
 
 
 ACCESS: dict[str, Access] = {
@@ -88,11 +92,11 @@ ACCESS: dict[str, Access] = {
     "gateway": _GATEWAY,
     "kinematics": Access(serve=_KIN),
     "gripper": Access(pub=(K.GRIPPER_COMMAND, K.GRIPPER_EVENTS), sub=(K.COMMAND_RESULT, K.GRIPPER_STATE),
-                      serve=(K.GRIPPER_ACTION,)),
+                      serve=(K.GRIPPER_ACTION,), lockstep=True),
     **{f"perception-{a}": _perception(a) for a in keys.ARMS},
     **{f"camera-{a}": Access(pub=(K.CAMERA_IMAGE,), arm=a) for a in keys.ARMS},
     **{f"strategy-{a}": _strategy(a) for a in keys.ARMS},
-    "referee": Access(pub=(K.SCORE, K.MATCH_EVENTS, K.MATCH_START), sub=(K.SIM_TRUTH, K.MATCH_START)),
+    "referee": Access(pub=(K.SCORE, K.MATCH_EVENTS, K.MATCH_START), sub=(K.SIM_TRUTH, K.MATCH_START), lockstep=True),
     "recorder": Access(read_all=True, any_status=True),
     "view": Access(sub=(K.JOINT_STATE, K.CAMERA_IMAGE, K.COMMAND_RESULT, K.ROBOT_STATUS, K.DETECTIONS, K.DEBUG_IMAGE,
                         K.STRATEGY_TF, K.SCORE, K.MATCH_EVENTS), any_status=True),
@@ -102,7 +106,8 @@ ACCESS: dict[str, Access] = {
     "health": Access(sub=(K.ROBOT_STATUS,), any_status=True),
     # the shell tools; pickbus match-start publishes the match start of a wall-clock cell (and reads
     # it first: a second start is refused)
-    "operator": Access(pub=(*_COMMANDS, K.MATCH_START), sub=(*_WATCH, K.CLOCK), query=_QUERIES, any_status=True),
+    "operator": Access(pub=(*_COMMANDS, K.MATCH_START), sub=(*_WATCH, K.CLOCK, K.LOCKSTEP_STATE), query=_QUERIES,
+                       any_status=True),
     # pickbus play: a replay publishes whichever recorded keys it is given (a replaced service's
     # inputs, an arm's commands), asks for the lease of the arms it commands (it plays them under its
     # own lease, services/recorder/play_lease.py) and watches their lease and answers; no truth
@@ -145,6 +150,11 @@ def rules_for(identity: str, access: Access, cell: str) -> list[dict[str, Any]]:
     status = [keys.SERVICE_STATUS.expr(cell, service="*")] if access.any_status else []
     reads = [cellx] if access.read_all else [*_exprs(access.sub, cell, a), keys.CLOCK.expr(cell), *status]
     pubs = [*_exprs(access.pub, cell, a), *own]
+    if access.lockstep:
+        pubs += [keys.LOCKSTEP_DONE.expr(cell, service=n) for n in (identity, *(n for n, i in ALIASES.items()
+                                                                                if i == identity))]
+        if not access.read_all:
+            reads += _exprs((K.LOCKSTEP_RELEASE, K.LOCKSTEP_DONE), cell, a)
     rules: list[tuple[str, str, list[str], list[str]]] = [
         ("token", "ingress", ["liveliness_token"], _tokens(identity, cell)),
         ("watch", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], [alive]),

@@ -10,7 +10,10 @@ type has a ``lease`` field: joint target, trajectory, stream, stop, gripper comm
 - before the first message, acquires that arm's lease under the player's own identity (its node
   name, ``player`` unless ``--name``; its own liveliness token renews the lease, its own credentials
   under ``secure``). Refused (another client holds the arm, a lease reserved with ``--lease``): the
-  replay does not start (:class:`ReplayLeaseError`, ``pickbus play`` exits 3).
+  replay does not start (:class:`ReplayLeaseError`, ``pickbus play`` exits 3). Unanswered (no bridge
+  serves that arm's lease: a replay onto a bus with no robot, for a replaced service's inputs): the
+  arm's commands play as recorded, nobody checks their lease (a warning, the arm listed in
+  ``replay_lease_no_bridge``).
 - rewrites the ``lease`` field of every command it plays to the lease it holds (decoded, set,
   encoded again; everything else, ids and headers included, as recorded; the file is not changed),
   counted ``relayed_lease``. A stop carries it too (a stop needs none: safety first).
@@ -78,9 +81,11 @@ class LeaseStats:
     answered: int = 0
     accepted: int = 0
     refused: collections.Counter[str] = field(default_factory=collections.Counter)
+    no_bridge: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {"replay_relayed_lease": self.relayed_lease, "replay_lease_reacquired": self.lease_reacquired,
+                "replay_lease_no_bridge": list(self.no_bridge),
                 "replay_lease_reacquire_refused": self.lease_reacquire_refused,
                 "replay_commands_answered": self.answered, "replay_commands_accepted": self.accepted,
                 "replay_commands_refused": dict(self.refused)}
@@ -122,9 +127,12 @@ class ReplayLease:
                 self.release()
                 raise ReplayLeaseError(exc.code, f"arm {arm}: {exc.message} (pickbus play --no-lease plays the "
                                                  "commands as recorded)") from None
-            except PickbusError as exc:   # no bridge answers the lease queryable
-                self.release()
-                raise ReplayLeaseError("NOT_READY", f"arm {arm}: no answer to the lease request ({exc})") from None
+            except PickbusError as exc:   # no bridge answers the lease queryable: nobody checks a lease
+                _log.warning("no bridge answers the lease: its commands play as recorded",
+                             extra=kv(arm=arm, reason=str(exc)))
+                self.stats.no_bridge.append(arm)
+                self._arm_of = {c: a for c, a in self._arm_of.items() if a != arm}
+                continue
             self.leases[arm] = lease
             _log.info("replay lease held", extra=kv(arm=arm, holder=self.node.service))
 
