@@ -118,6 +118,9 @@ class ArmChannel:
         self.tracker = TrajectoryTracker(self.spec, obs.q)
         self._last_obs: Observation = obs
         self._last_phase = -1
+        #: what the last motion and gripper states published said (their on-change publishing)
+        self._motion_sent: tuple[int, int] = (-1, -1)
+        self._gripper_sent: tuple[int, bool, bool] = (-1, False, False)
         self.frame_id = f"{arm}/panda_link0"
         self._lease_watch: object | None = None
         # the exclusive lease (bridge/lease.py): commands from anyone but its holder are refused
@@ -384,16 +387,27 @@ class ArmChannel:
         msg.header.stamp_ns = stamp_ns
         self.pub_joint.put(msg, frame_id=self.frame_id)
 
-    def publish_gripper_state(self, stamp_ns: int) -> None:
+    def publish_gripper_state(self, stamp_ns: int, *, on_change: bool = False) -> None:
+        """Publish the gripper state; ``on_change``: only if its command, motion or grasp changed
+        since the last one published (the sim under lockstep: a change at once, the rest slower)."""
         o = self._last_obs
+        now = (o.gripper_command_id, o.gripper_moving, o.is_grasped)
+        if on_change and now == self._gripper_sent:
+            return
+        self._gripper_sent = now
         msg = R.GripperState(width=o.gripper_width, max_width=self.spec.gripper_max_width, speed=o.gripper_speed,
                              force=o.gripper_force, is_grasped=o.is_grasped, is_moving=o.gripper_moving,
                              command_id=o.gripper_command_id)
         msg.header.stamp_ns = stamp_ns
         self.pub_gripper.put(msg, frame_id=f"{self.arm}/hand")
 
-    def publish_motion_state(self, stamp_ns: int) -> None:
+    def publish_motion_state(self, stamp_ns: int, *, on_change: bool = False) -> None:
+        """Publish the motion state; ``on_change``: only if its command or phase changed since the
+        last one published (the sim under lockstep: an arrival at once, the progress slower)."""
         st = self.tracker.state(self._last_obs.q)
+        if on_change and (st.command_id, st.phase) == self._motion_sent:
+            return
+        self._motion_sent = (st.command_id, st.phase)
         msg = R.MotionState(command_id=st.command_id, phase=st.phase, progress=st.progress,
                             time_remaining_s=st.time_remaining_s,
                             max_joint_error=float(np.max(np.abs(self._last_obs.q - st.goal))))

@@ -20,10 +20,11 @@ match graph in ``compose.yaml``) must all join before sim time starts.
 
 from __future__ import annotations
 
+import collections
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import zenoh
 
@@ -38,6 +39,9 @@ __all__ = ["LockstepCoordinator", "GRACE_S", "HEARTBEAT_S"]
 _log = logging.getLogger("pickbus.sim.lockstep")
 GRACE_S = 5.0
 HEARTBEAT_S = 0.1
+#: wall seconds a participant that keeps saying it is computing may hold one tick before it is
+#: dropped (a silent one goes after the grace; one that computes is waited for, up to this)
+BUSY_GRACE_S = 120.0
 
 
 @dataclass
@@ -50,6 +54,7 @@ class _Member:
     in_barrier: bool = False
     dropped: int = 0
     dropped_at: tuple[int, int] = (-1, -1)  # (run, n) of the marker it was dropped at
+    busy: list[str] = field(default_factory=list)  # its computing threads (keep-alives)
 
 
 class LockstepCoordinator:
@@ -71,6 +76,10 @@ class LockstepCoordinator:
         self._gone: set[str] = set()
         self._release_no = 0
         self._next_ns = 0
+        self._next_why = "start"
+        #: why each release was due: a participant's deadline, a key the sim or a participant sent
+        #: that wakes a waiting thread, the heartbeat, a join (``lockstep summary``: pickbus bench speed)
+        self.why: collections.Counter[str] = collections.Counter()
         self._wake_on: set[str] = set()
         self._any = False
         self._matches: dict[tuple[str, str], bool] = {}
@@ -101,8 +110,11 @@ class LockstepCoordinator:
                 m.latest, m.last_heard = d, time.monotonic()
             elif d.participant in self._gone:
                 return  # a late marker of a process whose token is gone (it is closing): no rejoin
+            elif d.busy and d.n == m.latest.n:  # a keep-alive: alive, its threads still compute
+                m.last_heard = time.monotonic()
+                m.busy = list(d.busy)
             elif d.n > m.latest.n:
-                m.latest, m.last_heard = d, time.monotonic()
+                m.latest, m.last_heard, m.busy = d, time.monotonic(), []
             self._gone.discard(d.participant)
             self._cond.notify_all()
 
@@ -119,7 +131,7 @@ class LockstepCoordinator:
     def _drop(self, m: _Member, why: str) -> None:
         """(holding the lock) Take ``m`` out of the barrier until its next marker."""
         m.in_barrier = False
-        if not self.until_ns or self.tick_ns <= self.until_ns:
+        if not self.until_ns or self.tick_ns < self.until_ns:
             m.dropped += 1
         m.dropped_at = (int(m.latest.run), int(m.latest.n))
         self.node.counters.inc("lockstep_dropped")
@@ -163,7 +175,11 @@ class LockstepCoordinator:
         with self._cond:
             joining = any(not m.in_barrier and m.name not in self._gone and
                           (int(m.latest.run), int(m.latest.n)) != m.dropped_at for m in self._members.values())
-            hit = t_ns >= self._next_ns or joining or any(self._wakes(k) for k in sent)
+            woke = next((k for k in sent if self._wakes(k)), None)
+            hit = t_ns >= self._next_ns or joining or woke is not None
+            if hit:
+                self.why["join" if joining else self._next_why if t_ns >= self._next_ns else
+                         f"sim sent {woke.rsplit('/', 1)[-1] if woke else ''}"] += 1
         sent.clear()
         self.steps += 1
         return hit
@@ -198,6 +214,8 @@ class LockstepCoordinator:
                     m = self._members[name]
                     if now - m.last_heard > self.grace_s:
                         self._drop(m, f"silent {now - m.last_heard:.1f} s while the clock waited for it ({why})")
+                    elif now - t_rel > BUSY_GRACE_S:
+                        self._drop(m, f"computing {now - t_rel:.0f} s on one tick ({', '.join(m.busy) or why})")
                 self._holding_for = waiting
                 self._publish_state()
                 self._cond.wait(0.05)
@@ -222,12 +240,16 @@ class LockstepCoordinator:
         barrier = [m.latest for m in self._members.values() if m.in_barrier]
         self._wake_on = {k for d in barrier for k in d.wake_on}
         self._any = "**" in self._wake_on
-        nxt = t_ns + self.heartbeat_ns
-        deadlines = [d.wake_at_ns for d in barrier if d.wake_at_ns > 0]
+        nxt, why = t_ns + self.heartbeat_ns, "heartbeat"
+        deadlines = [(d.wake_at_ns, d.participant) for d in barrier if d.wake_at_ns > 0]
         if deadlines:
-            nxt = min(nxt, max(min(deadlines), t_ns + 1))
-        if any(self._wakes(k) for d in barrier for k in d.sent):
-            nxt = t_ns + 1  # the next step
+            at, who = min(deadlines)
+            if max(at, t_ns + 1) < nxt:
+                nxt, why = max(at, t_ns + 1), f"deadline {who}"
+        sender = next((d for d in barrier for k in d.sent if self._wakes(k)), None)
+        if sender is not None:
+            nxt, why = t_ns + 1, f"sent by {sender.participant}"  # the next step
+        self._next_why = why
         self._next_ns = nxt
 
     # -- state -------------------------------------------------------------------------------------
@@ -248,5 +270,5 @@ class LockstepCoordinator:
 
     def summary(self) -> dict[str, object]:
         with self._cond:
-            return {"releases": self.releases, "steps": self.steps,
+            return {"releases": self.releases, "steps": self.steps, "why": dict(self.why.most_common()),
                     "dropped": {m.name: m.dropped for m in self._members.values() if m.dropped}}

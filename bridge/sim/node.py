@@ -128,6 +128,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_args(parser)
 
 
+#: lockstep: the periodic rate of gripper and motion state (Hz sim time), besides every change
+LOCKSTEP_STATE_HZ = 10.0
+
+
 class SimBridge:
     """The sim loop: step physics, run each arm's channel, publish at the configured rates."""
 
@@ -298,6 +302,9 @@ class SimBridge:
 
         n_state = every(keys.JOINT_STATE) * args.state_decimation
         n_gripper, n_motion = every(keys.GRIPPER_STATE), every(keys.MOTION_STATE)
+        if lock is not None:  # lockstep: gripper and motion state on change at once, else at 10 Hz (a
+            # wait on them is a barrier per message: 50 Hz was 40 % of a match's releases)
+            n_gripper = n_motion = steps_per(LOCKSTEP_STATE_HZ)
         n_clock, n_truth, n_status = every(keys.CLOCK), every(keys.SIM_TRUTH), every(keys.ROBOT_STATUS)
         n_cam = steps_per(self.cam_rate) if args.camera else 0
         n_over = steps_per(args.overview_rate)
@@ -320,12 +327,11 @@ class SimBridge:
             if step % n_state == 0:
                 for ch in self.channels.values():
                     ch.publish_joint_state(stamp_ns)
-            if step % n_gripper == 0:
-                for ch in self.channels.values():
-                    ch.publish_gripper_state(stamp_ns)
-            if step % n_motion == 0:
-                for ch in self.channels.values():
-                    ch.publish_motion_state(stamp_ns)
+            for ch in self.channels.values():
+                if step % n_gripper == 0 or lock is not None:
+                    ch.publish_gripper_state(stamp_ns, on_change=step % n_gripper != 0)
+                if step % n_motion == 0 or lock is not None:
+                    ch.publish_motion_state(stamp_ns, on_change=step % n_motion != 0)
             if step % n_clock == 0:
                 self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns),
                                                     sim_time_ns=stamp_ns, real_time_factor=self.rtf))

@@ -58,6 +58,9 @@ CLOCK_MODES = ("realtime", "lockstep")
 ANY = "**"
 #: wall seconds a release waits for the Done markers it names before delivering anyway
 MARK_WAIT_S = 5.0
+#: wall seconds between the keep-alives of a participant whose threads compute (a marker with
+#: ``busy`` set and its number unchanged): the coordinator drops the silent, not the busy
+KEEPALIVE_S = 1.0
 
 
 def clock_mode() -> str:
@@ -133,6 +136,7 @@ class LockstepAgent:
         self._release: lockstep_pb2.LockstepRelease | None = None
         self._tick_ns = -1
         self._n = 0
+        self._said_at = time.monotonic()  # wall time of the last marker or keep-alive sent
         self._dirty = True
         self._sent: set[str] = set()
         self._marks: dict[str, tuple[int, int]] = {}  # participant -> (run, latest Done marker number)
@@ -279,6 +283,8 @@ class LockstepAgent:
                         break
                     if self._tick_ns < 0 and time.monotonic() - last_join >= 0.5:
                         break
+                    if self._keepalive_due():
+                        break
                     self.cond.wait(0.5)
                 if self._closed:
                     return
@@ -290,6 +296,9 @@ class LockstepAgent:
                 if self._tick_ns < 0:
                     last_join = time.monotonic()
                     self._publish_done()
+                    continue
+                if self._keepalive_due():
+                    self._publish_busy()
                     continue
                 if self._startable() and self._settled_but_queries():
                     starts = [st for tick, st in self._pending_queries if tick <= self._tick_ns]
@@ -348,6 +357,7 @@ class LockstepAgent:
     def _publish_done(self) -> None:
         """(holding ``cond``) The marker of the present state."""
         self._n += 1
+        self._said_at = time.monotonic()
         deadlines = [t.deadline_ns for t in self._threads.values() if t.waiting and t.deadline_ns > 0]
         on: set[str] = set()
         for t in self._threads.values():
@@ -365,6 +375,20 @@ class LockstepAgent:
                               f"sent={list(msg.sent)} aw={list(msg.awaiting)} hold={list(msg.holding)}\n")
             self._trace.flush()
         msg.header.stamp_ns = max(1, self._tick_ns)
+        self._pub.put(msg)
+
+    def _keepalive_due(self) -> bool:
+        """(holding ``cond``) A thread computes on the present tick, and nothing was said for a while."""
+        return (self._tick_ns >= 0 and self._release is None and not self._settled_but_queries()
+                and time.monotonic() - self._said_at >= KEEPALIVE_S)
+
+    def _publish_busy(self) -> None:
+        """(holding ``cond``) A keep-alive: this participant is alive and its threads still compute
+        (its last marker's number, ``busy`` naming the threads that are not waiting)."""
+        msg = lockstep_pb2.LockstepDone(participant=self.name, tick_ns=self._tick_ns, n=self._n, run=self.run,
+                                        busy=self.busy_threads() or ["(queries)"])
+        msg.header.stamp_ns = max(1, self._tick_ns)
+        self._said_at = time.monotonic()
         self._pub.put(msg)
 
     def busy_threads(self) -> list[str]:

@@ -465,7 +465,9 @@ class PerceptionService:
     def loop(self) -> None:
         """Process images until the runtime is asked to stop."""
         clock, img = self.node.clock, self.sub_image
-        bus_s, wall_s = (0.2, None) if clock.lockstep else (None, 0.2)  # lockstep: bus time only
+        # lockstep: bus time only, and 1 s (a wake-up is a barrier; a demand or an image wakes it at once,
+        # the timeout only lets a window that lapsed without frames go)
+        bus_s, wall_s = (1.0, None) if clock.lockstep else (None, 0.2)
         while not self.rt.stop.is_set():
             self.refresh_demand()
             clock.wait(lambda: bool(img.pending) or self._demand_new or self.rt.stop.is_set(),

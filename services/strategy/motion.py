@@ -135,11 +135,13 @@ class Motion:
         A fixed poll, not every joint state: under lockstep a wait woken by the 500 Hz joint state
         would make every physics step a barrier."""
         clock, ms = self.node.clock, self._ms
+        left = t_end - clock.now()
+        if left < 1e-6:  # within a microsecond of the end (float seconds): the end, not a zero wait
+            return False
         ms0 = ms.latest()
         clock.wait(lambda: ms.latest() is not ms0 or self.stop_event.is_set(),
-                   timeout_s=max(0.0, min(GUARD_POLL_S, t_end - clock.now())), on=(ms.key,),
-                   wall_timeout_s=None if clock.lockstep else 0.05)
-        return not (clock.closed or self.stop_event.is_set()) and clock.now() < t_end
+                   timeout_s=min(GUARD_POLL_S, left), on=(ms.key,), wall_timeout_s=None if clock.lockstep else 0.05)
+        return not (clock.closed or self.stop_event.is_set()) and t_end - clock.now() >= 1e-6
 
     # -- IK ------------------------------------------------------------------------------------
 
