@@ -324,7 +324,8 @@ class SimBridge:
                 if ch.synchronous:
                     ch.take_commands()
                 ch.control_step()
-            if step % n_state == 0:
+            frame_step = bool(n_cam) and step % n_cam == 0
+            if step % n_state == 0 or frame_step:  # a frame's joint state too: perception's pose is exact
                 for ch in self.channels.values():
                     ch.publish_joint_state(stamp_ns)
             for ch in self.channels.values():
@@ -335,7 +336,7 @@ class SimBridge:
             if step % n_clock == 0:
                 self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns),
                                                     sim_time_ns=stamp_ns, real_time_factor=self.rtf))
-            if n_cam and step % n_cam == 0:
+            if frame_step:
                 for t in self.teams:
                     if not self.demands.wanted(t, stamp_ns):  # no consumer asked for this frame
                         self.rt.node.counters.inc("camera_undemanded")

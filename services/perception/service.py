@@ -382,7 +382,9 @@ class PerceptionService:
         c.inc("images")
         stamp = int(msg.header.stamp_ns)
         span = self.states.span_ns()
-        if span is not None and span[1] < stamp and self.state_wait_s > 0:
+        # under lockstep no later state can come while this holds the clock: the sim sends a frame's
+        # own joint state with it (at the same tick), so there is nothing to wait for
+        if span is not None and span[1] < stamp and self.state_wait_s > 0 and not self.node.clock.lockstep:
             self.states.wait_for(stamp, self.state_wait_s)
         t0 = time.perf_counter()
         try:
