@@ -7,7 +7,7 @@ several chunks (``blue/joint_state``). Liveliness tokens are ``pickbus/<cell>/al
 Endpoints are declared from a row (``node.publisher(keys.JOINT_STATE, JointState, arm="blue")``):
 the node builds the key with :meth:`KeySpec.expr` and refuses a message type the row does not carry
 (:class:`~pickbus.errors.KeyTypeError`), so no key string is written anywhere else. Rates are
-numbers (Hz on a time basis) that the sim loop publishes at. The README's key table is generated
+numbers (Hz on a time basis) that the sim loop publishes at. The key table in docs/reference.md is generated
 from :data:`KEYS` (``pickbus keys --markdown``), and a test checks the two agree.
 """
 
@@ -278,7 +278,7 @@ def _cell(text: str) -> str:
 
 
 def markdown_table() -> str:
-    """The key table as Markdown (the README embeds it)."""
+    """The key table as Markdown (docs/reference.md embeds it)."""
     rows = ["| key | type | dir | rate | qos | producer | units | what |", "|---|---|---|---|---|---|---|---|"]
     for k in KEYS:
         t = k.template.replace("{cell}", "<cell>").replace("{arm}", "<arm>").replace("{service}", "<service>")

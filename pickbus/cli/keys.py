@@ -1,4 +1,4 @@
-"""``pickbus keys``: the key table, the contract between services (also in the README)."""
+"""``pickbus keys``: the key table, the contract between services (also in docs/reference.md)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ HELP = "Print the key table: key, type, direction, rate, producer, units."
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--markdown", action="store_true", help="as the README's Markdown table")
+    parser.add_argument("--markdown", action="store_true", help="as the Markdown table of docs/reference.md")
 
 
 def run(args: argparse.Namespace) -> int:
