@@ -18,14 +18,13 @@ import threading
 from functools import partial
 
 from pickbus.bus import keys
+from pickbus.bus.demand import MAX_REQUESTER_CHARS, MAX_REQUESTERS
 from pickbus.bus.node import Node
 from pickbus.v1 import camera_pb2
 
-__all__ = ["CameraDemands", "DEMAND_MODES", "demand_on", "MAX_REQUESTERS"]
+__all__ = ["CameraDemands", "DEMAND_MODES", "demand_on"]
 
 DEMAND_MODES = ("auto", "on", "off")
-#: requesters kept per arm; a new one beyond this is refused (counted ``camera_demand_refused``)
-MAX_REQUESTERS = 32
 
 
 def demand_on(mode: str, clock: str) -> bool:
@@ -50,7 +49,8 @@ class CameraDemands:
         who = msg.requester
         with self._lock:
             live = self._by[team]
-            if not who or len(who) > 128 or (who not in live and msg.active and len(live) >= MAX_REQUESTERS):
+            full = who not in live and msg.active and len(live) >= MAX_REQUESTERS
+            if not who or len(who) > MAX_REQUESTER_CHARS or full:
                 self._node.counters.inc("camera_demand_refused")
                 return
             if msg.active:

@@ -41,6 +41,7 @@ from pickbus.bus.transforms import pose_from_matrix
 from pickbus.errors import BusTimeout, ConfigError
 from pickbus.geometry import FloatArray
 from pickbus.log import kv
+from pickbus.bus.demand import MAX_REQUESTER_CHARS, MAX_REQUESTERS
 from pickbus.bus.deps import ROBOT
 from pickbus.service import ServiceRuntime, add_bus_args
 from pickbus.kin.fk import fk_tcp
@@ -272,10 +273,8 @@ def debug_image(bgr: U8Array, res: FrameResult, *, edge: float, quality: int = 8
 # ----------------------------------------------------------------------------- bus service
 
 
-#: bounds on what one demand may ask (a larger one is refused, counted ``demand_refused``)
+#: the most frames one demand may ask for (a larger one is refused, counted ``demand_refused``)
 MAX_DEMAND_FRAMES = 1000
-MAX_REQUESTERS = 32
-MAX_REQUESTER_CHARS = 128
 
 
 class PerceptionService:
