@@ -1,7 +1,8 @@
 """Structured logs: one JSON object per line on stderr (``--log-format text`` for humans).
 
-Every record carries ``ts`` (wall, ISO 8601), ``level``, ``service``, ``msg`` and any keyword
-fields passed through ``extra={"fields": {...}}`` or :func:`kv`.
+Every record carries ``ts`` (wall, ISO 8601), ``level``, ``service``, ``pid`` (the process: a
+restarted or swapped service's lines are told apart from its predecessor's in one log file), ``msg``
+and any keyword fields passed through ``extra={"fields": {...}}`` or :func:`kv`.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ class _JsonFormatter(logging.Formatter):
             + f".{int(record.msecs):03d}Z",
             "level": record.levelname.lower(),
             "service": self.service,
+            "pid": record.process,
             "logger": record.name,
             "msg": record.getMessage(),
         }

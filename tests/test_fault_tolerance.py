@@ -120,8 +120,14 @@ def test_a_different_policy_takes_over_after_a_swap(faulted: dict[str, Any]) -> 
     assert faulted["swap_rc"] == 0 and faulted["swap"]["ok"], faulted["swap"]
     assert faulted["swap"]["stopped_first"]
     new_pid = faulted["swap"]["new_pid"]
-    after = {ph for t, ph, pid in faulted["phases"] if pid == new_pid}
+    # the swapped-in process's own transitions (its log lines carry its pid): a status sample can miss
+    # a phase that lasts less than a status period, the log does not
+    log = (faulted["dir"] / "logs" / "strategy-blue.log").read_text()
+    records = [json.loads(ln) for ln in log.splitlines() if ln.startswith("{")]
+    after = {r["dst"] for r in records if r.get("event") == "transition" and r.get("pid") == new_pid}
     assert "RESUME" in after and after & PREDICTIVE_PHASES, after
+    seen = {ph for t, ph, pid in faulted["phases"] if pid == new_pid}
+    assert seen & PREDICTIVE_PHASES, seen  # and its status on the bus says so
     sim = (faulted["dir"] / "logs" / "sim-match.log").read_text()
     assert "lease holder gone" in sim
 

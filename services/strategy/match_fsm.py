@@ -188,6 +188,7 @@ class MatchFsm:
         self._state_t0 = t
         if self.publisher is not None:
             self.publisher.changed()
+        self.node.publish_status_now()
 
     def run(self) -> MatchStats:
         """Play until DONE (match over) or stop; returns the stats."""
