@@ -15,7 +15,8 @@ Three places, so that neither bus latency nor the size of a command ever reaches
   prepares trajectories (:func:`~pickbus.bridge.tracker.prepare_trajectory`), puts the
   ``CommandResult`` on the bus and hands the loop a ready :class:`Goal`.
 - :meth:`ArmChannel.control_step`, once per control period, does only the control step: observe,
-  take ready goals (cheap), watchdog the stream, tick the ruckig tracker, send the reference.
+  take ready goals (cheap), watchdog the stream, check a guarded trajectory's contact
+  (:mod:`pickbus.bridge.guard`), tick the ruckig tracker, send the reference.
 
 Gripper commands of a blocking hand (``RobotInterface.gripper_blocks``, libfranka's Gripper) run
 on a gripper worker thread; a non-blocking hand (the sim's) is commanded from the control step.
@@ -40,6 +41,7 @@ import zenoh
 from google.protobuf.message import Message
 
 from pickbus.bridge import limits
+from pickbus.bridge.guard import GuardSpec
 from pickbus.bridge.interface import Action, Observation, RobotInterface, Vec
 from pickbus.bridge.lease import ArmLease
 from pickbus.bridge.tracker import TrajectoryTracker, prepare_trajectory
@@ -49,7 +51,7 @@ from pickbus.bus.node import Node
 from pickbus.log import kv
 from pickbus.v1 import common_pb2, robot_pb2
 
-__all__ = ["ArmChannel", "Goal", "GoalQueue", "STREAM_TIMEOUT_NS"]
+__all__ = ["ArmChannel", "Goal", "GoalQueue", "STREAM_TIMEOUT_NS", "GUARD_COUNTERS"]
 
 Command = Union[robot_pb2.JointTarget, robot_pb2.JointTrajectory, robot_pb2.StopCommand, robot_pb2.GripperCommand,
                 robot_pb2.JointStreamTarget, robot_pb2.RecoverCommand]
@@ -58,6 +60,8 @@ R = robot_pb2
 #: A stream brakes when its newest target is older than this on the robot's clock (ns).
 STREAM_TIMEOUT_NS = 100_000_000
 _MOTION = (R.JointTarget, R.JointTrajectory, R.JointStreamTarget)
+#: the counter of a guard's stop, by its cause
+GUARD_COUNTERS = {R.MotionState.CONTACT_FORCE: "guard_stop_force", R.MotionState.CONTACT_LAG: "guard_stop_lag"}
 
 
 class Goal(NamedTuple):
@@ -65,6 +69,7 @@ class Goal(NamedTuple):
 
     kind: ``target`` | ``trajectory`` | ``stop`` | ``stream_position`` | ``stream_velocity`` | ``gripper``.
     values: the goal configuration (rad) or stream velocity (rad/s), (7,). points: a prepared trajectory.
+    guard: a trajectory's checked contact guard (:mod:`pickbus.bridge.guard`), or None.
     """
 
     kind: str
@@ -73,6 +78,7 @@ class Goal(NamedTuple):
     points: list[tuple[Vec, Vec, float]] | None = None
     scale: float = 1.0
     gripper: robot_pb2.GripperCommand | None = None
+    guard: GuardSpec | None = None
 
 
 class GoalQueue(Protocol):
@@ -262,8 +268,12 @@ class ArmChannel:
         elif isinstance(cmd, R.JointTrajectory):
             q_now = self._last_obs.q
             v, pts = limits.check_trajectory(self.spec, cmd, q_now)
+            guard: GuardSpec | None = None
             if v.ok:
-                self._goals.append(Goal("trajectory", cmd.command_id, points=prepare_trajectory(self.spec, pts, q_now)))
+                v, guard = limits.check_guard(self.spec, cmd)
+            if v.ok:
+                self._goals.append(Goal("trajectory", cmd.command_id, points=prepare_trajectory(self.spec, pts, q_now),
+                                        guard=guard))
             self._result(cmd, cmd.command_id, v)
         elif isinstance(cmd, R.JointStreamTarget):
             v, vals, is_vel = limits.check_stream(self.spec, cmd)
@@ -329,6 +339,9 @@ class ArmChannel:
             self.tracker.stop(self._stream_id)
             self._stream_id = 0
             self.counters.inc("stream_watchdog")
+        trip = self.tracker.check_contact(obs.stamp_ns, obs.q, obs.tau_ext)
+        if trip is not None:
+            self.counters.inc(GUARD_COUNTERS[trip.cause])
         q_ref = self.tracker.tick()
         applied = self.robot.send_action(Action(q_ref=q_ref))
         if applied.clipped:
@@ -367,7 +380,7 @@ class ArmChannel:
         if g.kind == "target" and g.values is not None:
             self.tracker.set_target(g.values, g.command_id, g.scale)
         elif g.kind == "trajectory" and g.points is not None:
-            self.tracker.start_prepared(g.points, g.command_id)
+            self.tracker.start_prepared(g.points, g.command_id, g.guard)
         elif g.kind == "stop":
             self.tracker.stop(g.command_id)
         elif g.kind == "stream_position" and g.values is not None:
@@ -410,7 +423,9 @@ class ArmChannel:
         self._motion_sent = (st.command_id, st.phase)
         msg = R.MotionState(command_id=st.command_id, phase=st.phase, progress=st.progress,
                             time_remaining_s=st.time_remaining_s,
-                            max_joint_error=float(np.max(np.abs(self._last_obs.q - st.goal))))
+                            max_joint_error=float(np.max(np.abs(self._last_obs.q - st.goal))),
+                            stop_cause=st.stop_cause, contact_force_z_n=st.contact_force_z_n,
+                            contact_lag_m=st.contact_lag_m, contact_stamp_ns=st.contact_stamp_ns)
         msg.header.stamp_ns = stamp_ns
         self.pub_motion.put(msg)
         if st.phase != self._last_phase:

@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pickbus.geometry import FloatArray as Vec
+from pickbus.kin.panda import PandaModel
 from pickbus.v1 import robot_pb2
 
 __all__ = ["Vec", "RobotSpec", "Observation", "Action", "Applied", "RobotInterface", "InProcessRobot", "Frame",
@@ -34,6 +35,8 @@ class RobotSpec:
     gripper_max_width: float
     gripper_max_force: float
     control_period_s: float
+    #: the arm's kinematics (TCP force and height for contact guards); None: guarded moves refused
+    kinematics: PandaModel | None = None
 
 
 class Observation(NamedTuple):

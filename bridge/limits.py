@@ -12,10 +12,11 @@ from typing import NamedTuple, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from pickbus.bridge.guard import GuardSpec
 from pickbus.bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
-__all__ = ["Verdict", "check_positions", "clamp_positions", "POSITION_TOLERANCE_RAD", "CLAMP_MARGIN_RAD", "check_target", "check_trajectory", "check_stream", "check_gripper", "OK",
+__all__ = ["Verdict", "check_positions", "clamp_positions", "POSITION_TOLERANCE_RAD", "CLAMP_MARGIN_RAD", "check_target", "check_trajectory", "check_guard", "check_stream", "check_gripper", "OK",
            "MAX_TRAJECTORY_POINTS", "MAX_COMMAND_BYTES", "command_id_of"]
 
 R = robot_pb2
@@ -127,6 +128,20 @@ def check_target(spec: RobotSpec, msg: robot_pb2.JointTarget) -> tuple[Verdict, 
     if v.ok and (not np.isfinite(msg.velocity_scale) or not 0.0 <= msg.velocity_scale <= 1.0):
         return Verdict(R.VELOCITY_LIMIT, f"velocity_scale {msg.velocity_scale} not in [0, 1]"), q
     return v, q
+
+
+def check_guard(spec: RobotSpec, msg: robot_pb2.JointTrajectory) -> tuple[Verdict, GuardSpec | None]:
+    """A trajectory's ``ContactGuard``: (OK, None) without one, (OK, spec) for a valid one, else a
+    GUARD_RANGE refusal (a bridge with no kinematic model refuses every guard)."""
+    if not msg.HasField("guard"):
+        return OK, None
+    g = GuardSpec.from_msg(msg.guard)
+    why = g.problem()
+    if not why and spec.kinematics is None:
+        why = "this bridge has no kinematic model of the arm: it cannot guard a move"
+    if why:
+        return Verdict(R.GUARD_RANGE, f"guard: {why}"), None
+    return OK, g
 
 
 def check_trajectory(spec: RobotSpec, msg: robot_pb2.JointTrajectory, q_now: Vec,

@@ -6,7 +6,10 @@ position controller follows. Goals:
 - a target configuration: reach it time-optimally within velocity/acceleration/jerk limits;
 - a trajectory: pass through its points at their times (ruckig with ``minimum_duration`` per
   segment, so it is synchronised to the schedule where the limits allow and late otherwise);
-- stop: brake to zero velocity within limits (velocity interface), then hold.
+- stop: brake to zero velocity within limits (velocity interface), then hold;
+- a guarded trajectory (:mod:`pickbus.bridge.guard`): :meth:`TrajectoryTracker.check_contact`, each
+  control period before :meth:`~TrajectoryTracker.tick`, brakes it the period contact is seen, and
+  :meth:`~TrajectoryTracker.state` says why it stopped.
 
 A new goal preempts the running one smoothly: ruckig starts from the current reference state.
 """
@@ -18,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 import ruckig
 
+from pickbus.bridge.guard import ContactGuard, GuardSpec, Trip
 from pickbus.bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
@@ -32,6 +36,10 @@ class TrackerState(NamedTuple):
     progress: float          # 0..1
     time_remaining_s: float
     goal: Vec
+    stop_cause: robot_pb2.MotionState.StopCause.ValueType = MS.STOP_CAUSE_UNSPECIFIED  #: a guard's stop
+    contact_force_z_n: float = 0.0   #: N, F_z - baseline at a guard's stop
+    contact_lag_m: float = 0.0       #: m, lag beyond its baseline at a guard's stop
+    contact_stamp_ns: int = 0        #: robot clock, the period of a guard's stop
 
 
 class TrajectoryTracker:
@@ -62,6 +70,9 @@ class TrajectoryTracker:
         self._goal = self.pos.copy()
         self._stream_velocity = False
         self._timed = False
+        #: the contact guard (needs the arm's kinematics: ``spec.kinematics``; None: guards refused)
+        self.guard = ContactGuard(spec.kinematics) if spec.kinematics is not None else None
+        self._trip: Trip | None = None
 
     # -- goals ---------------------------------------------------------------------------------
     def set_target(self, q_goal: Vec, command_id: int, velocity_scale: float = 1.0) -> None:
@@ -72,10 +83,27 @@ class TrajectoryTracker:
         """Points as (q, dq or None, t from start); missing velocities are estimated, last is 0."""
         self.start_prepared(prepare_trajectory(self.spec, points, self.pos), command_id)
 
-    def start_prepared(self, pts: list[tuple[Vec, Vec, float]], command_id: int) -> None:
-        """Start a trajectory made by :func:`prepare_trajectory` (cheap: the per-point work is done)."""
+    def start_prepared(self, pts: list[tuple[Vec, Vec, float]], command_id: int,
+                       guard: GuardSpec | None = None) -> None:
+        """Start a trajectory made by :func:`prepare_trajectory` (cheap: the per-point work is done);
+        with ``guard``, :meth:`check_contact` stops it on contact (a tracker without kinematics has
+        no guard: the bridge refuses guarded trajectories before they get here)."""
         self._stream_velocity = False
         self._start(pts, command_id, 1.0, timed=True)
+        if self.guard is not None:
+            self.guard.arm(guard)
+
+    def check_contact(self, stamp_ns: int, q: Vec, tau_ext: Vec) -> Trip | None:
+        """The control period's contact check of a running guarded trajectory, before :meth:`tick`:
+        on contact it brakes (as :meth:`stop`) and returns the trip; None otherwise (no guard: free)."""
+        g = self.guard
+        if g is None or g.spec is None or not self._active or self._stopping:
+            return None
+        trip = g.check(stamp_ns, q, tau_ext, self.pos)
+        if trip is not None:
+            self.stop(self._command_id)
+            self._trip = trip
+        return trip
 
     def stream_position(self, q_goal: Vec, command_id: int) -> None:
         """A streamed position target: go there jerk-limited (the newest one replaces the goal)."""
@@ -97,6 +125,7 @@ class TrajectoryTracker:
 
     def _velocity_goal(self, dq: Vec, command_id: int, stopping: bool) -> None:
         """Reach joint velocity ``dq`` (rad/s) on ruckig's velocity interface: braking or streaming."""
+        self._new_goal()
         self._command_id = command_id
         self._active = True
         self._stopping = stopping
@@ -117,7 +146,14 @@ class TrajectoryTracker:
         self._phase = MS.IDLE
         self._goal = self.pos.copy()
 
+    def _new_goal(self) -> None:
+        """A new goal ends the running one's guard and its trip."""
+        self._trip = None
+        if self.guard is not None:
+            self.guard.arm(None)
+
     def _start(self, pts: list[tuple[Vec, Vec, float]], command_id: int, scale: float, timed: bool) -> None:
+        self._new_goal()
         self._points = pts
         self._seg = 0
         self._elapsed = 0.0
@@ -204,7 +240,11 @@ class TrajectoryTracker:
                 max(float(self._out.trajectory.duration) - float(self._out.time), 0.0)
         total = self._elapsed + remaining
         progress = 1.0 if not self._active else (self._elapsed / total if total > 0 else 0.0)
-        return TrackerState(self._command_id, phase, min(progress, 1.0), remaining, self._goal)
+        trip = self._trip
+        if trip is None:
+            return TrackerState(self._command_id, phase, min(progress, 1.0), remaining, self._goal)
+        return TrackerState(self._command_id, phase, min(progress, 1.0), remaining, self._goal, trip.cause,
+                            trip.force_z_n, trip.lag_m, trip.stamp_ns)
 
     @property
     def active(self) -> bool:

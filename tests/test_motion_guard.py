@@ -5,7 +5,9 @@ state with external torques and the tracked reference) is driven from this one. 
 the workspace the force estimated from joint torques can miss a contact (a tall stack was pressed
 with 77 N), so a guarded move also stops when the TCP lags its reference: this test switches the
 force check off and expects the lag check alone to stop a descent onto the goal platform, and no
-false stop in free air.
+false stop in free air. The stop is the bridge's (the trajectory's ``ContactGuard``, checked every
+control period), not one the client saw at its next poll: a guarded placement must not depend on
+how often the client reads the joint state.
 """
 
 from __future__ import annotations
@@ -17,17 +19,19 @@ from typing import Iterator
 import numpy as np
 import pytest
 
+from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.kin.poses import top_down_pose
 from pickbus.services.strategy.geometry import TeamGeometry
 from pickbus.services.strategy.motion import Motion, lag_threshold
+from pickbus.v1 import common_pb2
 from pickbus.world.config import load_world
 from pickbus.testing.procs import proc_env, start_proc
 
 WORLD = load_world()
 TEAM = "blue"
-NO_FORCE = 1e9  # N: a threshold no contact reaches, so only the lag check can stop the move
+NO_FORCE = 0.0  # N: the force check off, so only the lag check can stop the move
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +61,9 @@ def test_a_blocked_descent_stops_on_tracking_lag(motion: Motion) -> None:
     g = motion.guarded_line(top_down_pose(x, y, top - 0.03, 0.0), max_speed=0.03, threshold_n=NO_FORCE,
                             lag_m=lag_threshold(0.03))
     assert g.contact and g.by == "lag"
+    status = motion.node.subscribe(keys.ROBOT_STATUS, common_pb2.ServiceStatus, queue_size=1, arm=TEAM)
+    braked = status.wait_latest(10.0, lambda s: any(c.name == "guard_stop_lag" for c in s.counters))
+    assert {c.name: c.value for c in braked.counters}["guard_stop_lag"] == 1   # the bridge braked, once
     z = float(g.T_tcp[2, 3])
     assert top - 0.008 < z < top + 0.02, f"stopped at {z - top:+.4f} m from the platform top"
     assert np.all(np.isfinite(motion.q()))

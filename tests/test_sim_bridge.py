@@ -164,8 +164,14 @@ def test_bad_input_is_refused_and_counted(client: Client) -> None:
     far.points.add(position=list(np.clip(q + 0.5, LOWER, UPPER)), time_from_start_s=0.0)
     far.points.add(position=list(q), time_from_start_s=2.0)
     client.pub_traj.put(far)
+    for cid, guard in ((7, R.ContactGuard(force_threshold_n=float("nan"))),   # a guard the bridge cannot take
+                       (8, R.ContactGuard(lag_threshold_m=-0.01)), (9, R.ContactGuard())):
+        guarded = R.JointTrajectory(command_id=cid, guard=guard)
+        guarded.points.add(position=list(q), time_from_start_s=0.5)
+        client.pub_traj.put(guarded)
     for cid, code in [(1, R.NOT_FINITE), (2, R.POSITION_LIMIT), (3, R.WRONG_DOF), (4, R.GRIPPER_RANGE),
-                      (5, R.VELOCITY_LIMIT), (6, R.START_TOO_FAR)]:
+                      (5, R.VELOCITY_LIMIT), (6, R.START_TOO_FAR), (7, R.GUARD_RANGE), (8, R.GUARD_RANGE),
+                      (9, R.GUARD_RANGE)]:
         r = client.result(cid)
         assert not r.accepted and r.code == code, (cid, R.RefusalCode.Name(r.code), r.message)
         assert r.message
@@ -175,7 +181,7 @@ def test_bad_input_is_refused_and_counted(client: Client) -> None:
     assert after.get("decode_error", 0) > before.get("decode_error", 0)
     assert after.get("wrong_type", 0) > before.get("wrong_type", 0)
     assert after.get("bad_encoding", 0) > before.get("bad_encoding", 0)
-    assert after.get("refused", 0) - before.get("refused", 0) >= 6
+    assert after.get("refused", 0) - before.get("refused", 0) >= 9
     q_after = client.q()
     assert np.all(q_after >= LOWER - 1e-3) and np.all(q_after <= UPPER + 1e-3)
     assert np.max(np.abs(q_after - q)) < 0.01

@@ -19,6 +19,7 @@ import yaml
 from pickbus.bridge.interface import RobotSpec
 from pickbus.errors import ConfigError  # the one root's (re-exported: callers import it from here too)
 from pickbus.world.config import WorldConfig
+from pickbus.kin.panda import PandaModel
 
 __all__ = ["GatewayConfig", "ConfigError", "load_config", "spec_for", "MODELS", "CONTROL_MODES"]
 
@@ -126,4 +127,5 @@ def spec_for(cfg: GatewayConfig, world: WorldConfig, control_period_s: float = 1
         max_jerk=lim["jerk_limit"] * s,
         gripper_max_width=world.panda.gripper.width_max, gripper_max_force=world.panda.gripper.max_force,
         control_period_s=control_period_s,
+        kinematics=PandaModel.from_world(world),
     )

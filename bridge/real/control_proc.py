@@ -4,8 +4,9 @@ pylibfranka holds the GIL while ``readOnce`` waits for the robot's next state, a
 the gateway (Zenoh callbacks, checks, 500 Hz publishing) needs the GIL too: in one interpreter each
 delays the other. Here the loop runs in a child process (``spawn``) that owns the libfranka
 connection, the jerk-limited tracker and the goals it has been given; each cycle it does only the
-control step: read the state, take goals from its pipe (non-blocking), watchdog a stream, tick the
-tracker, write the reference, and put the state into shared memory.
+control step: read the state, take goals from its pipe (non-blocking), watchdog a stream, check a
+guarded trajectory's contact (:mod:`pickbus.bridge.guard`), tick the tracker, write the reference,
+and put the state into shared memory.
 
 Between the processes:
 
@@ -14,8 +15,8 @@ Between the processes:
   ``recovering``, ``idle``) and recovery results on the same pipe;
 - the state goes child -> parent through shared memory under a sequence lock: stamp (wall ns: the
   bus clock of a real cell), q, dq, tau_ext (7 each), the reference, the tracker's command id,
-  phase, progress, time left and goal, and the counters ``cycles``, ``missed_cycles``,
-  ``reference_clipped``, ``stream_watchdog``;
+  phase, progress, time left and goal, a guard's stop (cause, readings, stamp), and the counters
+  ``cycles``, ``missed_cycles``, ``reference_clipped``, ``stream_watchdog``, ``guard_stops``;
 - after every state it writes, the child puts one byte on a wake pipe (non-blocking: a full pipe
   drops it), so the parent's publisher blocks until a fresh state is there instead of polling: a
   joint state goes on the bus within microseconds of the robot's, not up to a publishing period late.
@@ -51,12 +52,12 @@ REFLEX = faults.point("gateway.reflex", "the next motion a command starts ends i
                                         "gateway goes to fault until a recover command (as after a robot's reflex)")
 
 # int64 slots
-_SEQ, _STAMP, _CID, _PHASE, _CYCLES, _MISSED, _CLIPPED, _WATCHDOG, _MODE = range(9)
-_N_INT = 9
+_SEQ, _STAMP, _CID, _PHASE, _CYCLES, _MISSED, _CLIPPED, _WATCHDOG, _MODE, _CAUSE, _CSTAMP, _GUARD_STOPS = range(12)
+_N_INT = 12
 # float64 slots
 _Q, _DQ, _TAU, _REF, _GOAL = 0, 7, 14, 21, 28
-_PROGRESS, _REMAINING, _ACTIVE = 35, 36, 37
-_N_DBL = 38
+_PROGRESS, _REMAINING, _ACTIVE, _CFORCE, _CLAG = 35, 36, 37, 38, 39
+_N_DBL = 40
 #: robot modes by code (libfranka's RobotMode names; index in the shared state)
 MODES = ("unknown", "kOther", "kIdle", "kMove", "kGuiding", "kReflex", "kUserStopped", "kAutomaticErrorRecovery")
 
@@ -84,8 +85,10 @@ class SharedState:
         d[_REF:_REF + 7] = ref.tolist()
         if st is not None:
             i[_CID], i[_PHASE] = st.command_id, st.phase
+            i[_CAUSE], i[_CSTAMP] = st.stop_cause, st.contact_stamp_ns
             d[_GOAL:_GOAL + 7] = st.goal.tolist()
             d[_PROGRESS], d[_REMAINING] = st.progress, st.time_remaining_s
+            d[_CFORCE], d[_CLAG] = st.contact_force_z_n, st.contact_lag_m
         d[_ACTIVE] = 1.0 if active else 0.0
         i[_MODE] = MODES.index(mode) if mode in MODES else 0
         i[_SEQ] += 1                   # even: consistent
@@ -115,7 +118,7 @@ def _apply(tracker: TrajectoryTracker, g: Goal) -> None:
     if g.kind == "target" and g.values is not None:
         tracker.set_target(g.values, g.command_id, g.scale)
     elif g.kind == "trajectory" and g.points is not None:
-        tracker.start_prepared(g.points, g.command_id)
+        tracker.start_prepared(g.points, g.command_id, g.guard)
     elif g.kind == "stop":
         tracker.stop(g.command_id)
     elif g.kind == "stream_position" and g.values is not None:
@@ -218,6 +221,9 @@ def control_main(cfg: GatewayConfig, spec: RobotSpec, conn: Connection, ints: An
                     tracker.stop(stream_id)
                     stream_id = 0
                     shm.count(_WATCHDOG)
+                trip = tracker.check_contact(o.stamp_ns, o.q, o.tau_ext)
+                if trip is not None:
+                    shm.count(_GUARD_STOPS)
                 q_ref = tracker.tick()
                 applied = robot.send_action(Action(q_ref=q_ref))
                 if applied.clipped:
@@ -227,7 +233,8 @@ def control_main(cfg: GatewayConfig, spec: RobotSpec, conn: Connection, ints: An
                 if late > 1.5 * period:
                     shm.count(_MISSED, int(round(late / period)) - 1)
                 n += 1
-                st = tracker.state(o.q) if n % 20 == 0 else None   # 50 Hz: the motion state's rate
+                # 50 Hz (the motion state's rate), and a guard's stop at once
+                st = tracker.state(o.q) if n % 20 == 0 or trip is not None else None
                 shm.write(o.stamp_ns, o.q, o.dq, o.tau_ext, applied.q_ref, st, tracker.active, o.robot_mode)
                 if tracker.active != moving:
                     moving = tracker.active
@@ -305,9 +312,10 @@ class ControlProcess:
         i, d = self.shm.read()
         a = np.asarray(d)
         st = TrackerState(int(i[_CID]), int(i[_PHASE]), float(a[_PROGRESS]), float(a[_REMAINING]),  # type: ignore[arg-type]
-                          a[_GOAL:_GOAL + 7].copy())
+                          a[_GOAL:_GOAL + 7].copy(), int(i[_CAUSE]), float(a[_CFORCE]),  # type: ignore[arg-type]
+                          float(a[_CLAG]), int(i[_CSTAMP]))
         counters = {"cycles": i[_CYCLES], "missed_cycles": i[_MISSED], "reference_clipped": i[_CLIPPED],
-                    "stream_watchdog": i[_WATCHDOG]}
+                    "stream_watchdog": i[_WATCHDOG], "guard_stops": i[_GUARD_STOPS]}
         return (int(i[_STAMP]), a[_Q:_Q + 7].copy(), a[_DQ:_DQ + 7].copy(), a[_TAU:_TAU + 7].copy(),
                 a[_REF:_REF + 7].copy(), st, bool(a[_ACTIVE] > 0.5), MODES[int(i[_MODE])], counters)
 

@@ -2,7 +2,7 @@
 
 Publishes at the key table's rates (:mod:`pickbus.bus.keys`, rounded to whole physics steps),
 per arm (``pickbus/<cell>/robot/<arm>/...``): ``joint_state`` (500 Hz sim time: every step at the
-default 2 ms step), ``gripper_state`` and ``motion_state`` (50 Hz), ``camera/image`` (800x448 RGB8
+default 2 ms step), ``gripper_state`` and ``motion_state`` (50 Hz; a motion phase change at once), ``camera/image`` (800x448 RGB8
 or JPEG, with intrinsics) at the world's camera rate (30 Hz sim time; a frame no subscriber matches
 is not rendered, counted ``camera_unwatched``, nor with camera demand on, the lockstep default, one
 no consumer asked for, counted ``camera_undemanded``: :mod:`.demand`), ``command_result`` per command, ``status`` (1 Hz).
@@ -331,8 +331,8 @@ class SimBridge:
             for ch in self.channels.values():
                 if step % n_gripper == 0 or lock is not None:
                     ch.publish_gripper_state(stamp_ns, on_change=step % n_gripper != 0)
-                if step % n_motion == 0 or lock is not None:
-                    ch.publish_motion_state(stamp_ns, on_change=step % n_motion != 0)
+                # a motion's phase change at once (an arrival, a guard's stop), the progress at the rate
+                ch.publish_motion_state(stamp_ns, on_change=step % n_motion != 0)
             if step % n_clock == 0:
                 self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns),
                                                     sim_time_ns=stamp_ns, real_time_factor=self.rtf))

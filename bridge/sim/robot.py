@@ -10,6 +10,7 @@ from pickbus.bridge.sim.physics import SimCell
 from pickbus.bridge.sim.realism.robot import RobotNoise
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import WorldConfig
+from pickbus.kin.panda import PandaModel
 
 __all__ = ["SimRobot", "spec_from_world"]
 
@@ -29,6 +30,7 @@ def spec_from_world(world: WorldConfig, control_period_s: float) -> RobotSpec:
         gripper_max_width=p.gripper.width_max,
         gripper_max_force=p.gripper.max_force,
         control_period_s=control_period_s,
+        kinematics=PandaModel.from_world(world),
     )
 
 

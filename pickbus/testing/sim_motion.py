@@ -24,10 +24,11 @@ import numpy.typing as npt
 from pickbus.bridge.sim.physics import SimCell
 from pickbus.bus.counters import Counters
 from pickbus.geometry import FloatArray as F64
-from pickbus.kin.fk import fk_tcp, jacobian
+from pickbus.kin.contact import tcp_force, tcp_lag_z
 from pickbus.kin.ik import make_solver
 from pickbus.kin.panda import PandaModel
 from pickbus.services.strategy.motion import GuardResult, Motion, MotionFailed
+from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import WorldConfig
 
 __all__ = ["SimMotion", "Contact", "build_stack", "hold_block", "block_pose_base"]
@@ -114,9 +115,7 @@ class SimMotion(Motion):
         return self.sim_arm.q()
 
     def tcp_force(self) -> F64 | None:
-        J = jacobian(self.q(), self.model)
-        w = np.linalg.lstsq(J.T, self.sim_arm.tau_ext(), rcond=1e-3)[0]
-        return np.asarray(w[:3], float)
+        return tcp_force(self.q(), self.sim_arm.tau_ext(), self.model)
 
     def mean_force(self, dur_s: float = 0.06) -> F64:
         acc = []
@@ -129,13 +128,14 @@ class SimMotion(Motion):
         return out
 
     def tcp_lag(self) -> float:
-        T = fk_tcp(np.array([self.q(), self.sim_arm.position_target()]), self.model)
-        return float(T[0, 2, 3] - T[1, 2, 3])
+        return tcp_lag_z(self.q(), self.sim_arm.position_target(), self.model)
 
     # -- motions -------------------------------------------------------------------------------
 
-    def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0, wait: bool = False) -> int:
-        """Follow the path to its end (always waits), then let the servos settle 0.1 s."""
+    def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0, wait: bool = False,
+               guard: R.ContactGuard | None = None) -> int:
+        """Follow the path to its end (always waits), then let the servos settle 0.1 s (``guard``
+        ignored: :meth:`guarded_line` checks contact itself every physics step)."""
         T_ = np.asarray(times, float) + t0_delay
         Q = np.asarray(qs, float)
         t0 = self.cell.time

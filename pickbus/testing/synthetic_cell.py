@@ -38,6 +38,7 @@ from pickbus.bus.node import Node
 from pickbus.testing.traffic import H, W, make_frames
 from pickbus.v1 import camera_pb2, robot_pb2
 from pickbus.world.config import WorldConfig, load_world
+from pickbus.kin.panda import PandaModel
 
 __all__ = ["KinematicRobot", "SyntheticCell", "CONTROL_PERIOD_S", "MAX_LAG_STEPS", "kinematic_spec"]
 
@@ -55,7 +56,8 @@ def kinematic_spec(world: WorldConfig, control_period_s: float = CONTROL_PERIOD_
                      upper=np.asarray(p.joint_upper, float), max_velocity=np.asarray(p.velocity_limit, float),
                      max_acceleration=np.asarray(p.acceleration_limit, float),
                      max_jerk=np.asarray(p.jerk_limit, float), gripper_max_width=p.gripper.width_max,
-                     gripper_max_force=p.gripper.max_force, control_period_s=control_period_s)
+                     gripper_max_force=p.gripper.max_force, control_period_s=control_period_s,
+                     kinematics=PandaModel.from_world(world))
 
 
 class KinematicRobot(InProcessRobot):

@@ -25,15 +25,15 @@ _sym_db = _symbol_database.Default()
 from pickbus.v1 import common_pb2 as pickbus_dot_v1_dot_common__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16pickbus/v1/robot.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\"\x8c\x01\n\nJointState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0c\n\x04name\x18\x02 \x03(\t\x12\x10\n\x08position\x18\x03 \x03(\x01\x12\x10\n\x08velocity\x18\x04 \x03(\x01\x12\x12\n\neffort_ext\x18\x05 \x03(\x01\x12\x14\n\x0cposition_cmd\x18\x06 \x03(\x01\"~\n\x0bJointTarget\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x10\n\x08position\x18\x03 \x03(\x01\x12\x16\n\x0evelocity_scale\x18\x04 \x01(\x01\x12\r\n\x05lease\x18\x0f \x01(\t\"U\n\x14JointTrajectoryPoint\x12\x10\n\x08position\x18\x01 \x03(\x01\x12\x10\n\x08velocity\x18\x02 \x03(\x01\x12\x19\n\x11time_from_start_s\x18\x03 \x01(\x01\"\x8a\x01\n\x0fJointTrajectory\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x30\n\x06points\x18\x03 \x03(\x0b\x32 .pickbus.v1.JointTrajectoryPoint\x12\r\n\x05lease\x18\x0f \x01(\t\"~\n\x11JointStreamTarget\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x10\n\x08position\x18\x03 \x03(\x01\x12\x10\n\x08velocity\x18\x04 \x03(\x01\x12\r\n\x05lease\x18\x0f \x01(\t\"T\n\x0bStopCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\r\n\x05lease\x18\x0f \x01(\t\"W\n\x0eRecoverCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\r\n\x05lease\x18\x0f \x01(\t\"\xaa\x02\n\x0eGripperCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12-\n\x04mode\x18\x03 \x01(\x0e\x32\x1f.pickbus.v1.GripperCommand.Mode\x12\r\n\x05width\x18\x04 \x01(\x01\x12\r\n\x05speed\x18\x05 \x01(\x01\x12\r\n\x05\x66orce\x18\x06 \x01(\x01\x12\x15\n\repsilon_inner\x18\x07 \x01(\x01\x12\x15\n\repsilon_outer\x18\x08 \x01(\x01\x12\r\n\x05lease\x18\x0f \x01(\t\"G\n\x04Mode\x12\x14\n\x10MODE_UNSPECIFIED\x10\x00\x12\x08\n\x04MOVE\x10\x01\x12\t\n\x05GRASP\x10\x02\x12\x08\n\x04STOP\x10\x03\x12\n\n\x06HOMING\x10\x04\"\xad\x01\n\x0cGripperState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\r\n\x05width\x18\x02 \x01(\x01\x12\x11\n\tmax_width\x18\x03 \x01(\x01\x12\r\n\x05speed\x18\x04 \x01(\x01\x12\r\n\x05\x66orce\x18\x05 \x01(\x01\x12\x12\n\nis_grasped\x18\x06 \x01(\x08\x12\x11\n\tis_moving\x18\x07 \x01(\x08\x12\x12\n\ncommand_id\x18\x08 \x01(\x04\"\xc8\x01\n\x0cLeaseRequest\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12/\n\x06\x61\x63tion\x18\x02 \x01(\x0e\x32\x1f.pickbus.v1.LeaseRequest.Action\x12\x0e\n\x06holder\x18\x03 \x01(\t\"S\n\x06\x41\x63tion\x12\x16\n\x12\x41\x43TION_UNSPECIFIED\x10\x00\x12\x0b\n\x07\x41\x43QUIRE\x10\x01\x12\x0b\n\x07RELEASE\x10\x02\x12\x0c\n\x08TAKEOVER\x10\x03\x12\t\n\x05QUERY\x10\x04\"\x9b\x01\n\nLeaseReply\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0f\n\x07granted\x18\x02 \x01(\x08\x12\x10\n\x08lease_id\x18\x03 \x01(\t\x12\x0e\n\x06holder\x18\x04 \x01(\t\x12%\n\x04\x63ode\x18\x05 \x01(\x0e\x32\x17.pickbus.v1.RefusalCode\x12\x0f\n\x07message\x18\x06 \x01(\t\"\x8e\x01\n\nLeaseState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0e\n\x06holder\x18\x02 \x01(\t\x12\x10\n\x08since_ns\x18\x03 \x01(\x03\x12\x17\n\x0fprevious_holder\x18\x04 \x01(\t\x12\x0e\n\x06reason\x18\x05 \x01(\t\x12\x11\n\ttakeovers\x18\x06 \x01(\x04\"\xa7\x01\n\rCommandResult\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x10\n\x08\x61\x63\x63\x65pted\x18\x03 \x01(\x08\x12%\n\x04\x63ode\x18\x04 \x01(\x0e\x32\x17.pickbus.v1.RefusalCode\x12\x0f\n\x07message\x18\x05 \x01(\t\x12\x14\n\x0c\x63ommand_type\x18\x06 \x01(\t\"\x96\x02\n\x0bMotionState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12,\n\x05phase\x18\x03 \x01(\x0e\x32\x1d.pickbus.v1.MotionState.Phase\x12\x10\n\x08progress\x18\x04 \x01(\x01\x12\x18\n\x10time_remaining_s\x18\x05 \x01(\x01\x12\x17\n\x0fmax_joint_error\x18\x06 \x01(\x01\"\\\n\x05Phase\x12\x15\n\x11PHASE_UNSPECIFIED\x10\x00\x12\x08\n\x04IDLE\x10\x01\x12\n\n\x06MOVING\x10\x02\x12\x0b\n\x07\x41RRIVED\x10\x03\x12\x0c\n\x08STOPPING\x10\x04\x12\x0b\n\x07STOPPED\x10\x05*\x9a\x02\n\x0bRefusalCode\x12\x10\n\x0cREFUSAL_NONE\x10\x00\x12\r\n\tMALFORMED\x10\x01\x12\r\n\tWRONG_DOF\x10\x02\x12\x0e\n\nNOT_FINITE\x10\x03\x12\x12\n\x0ePOSITION_LIMIT\x10\x04\x12\x12\n\x0eVELOCITY_LIMIT\x10\x05\x12\x16\n\x12\x41\x43\x43\x45LERATION_LIMIT\x10\x06\x12\x17\n\x13TIME_NOT_INCREASING\x10\x07\x12\x11\n\rSTART_TOO_FAR\x10\x08\x12\x11\n\rGRIPPER_RANGE\x10\t\x12\t\n\x05\x45MPTY\x10\n\x12\r\n\tNOT_READY\x10\x0b\x12\r\n\tPREEMPTED\x10\x0c\x12\r\n\tTOO_LARGE\x10\r\x12\x14\n\x10NOT_LEASE_HOLDER\x10\x0e\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16pickbus/v1/robot.proto\x12\npickbus.v1\x1a\x17pickbus/v1/common.proto\"\x8c\x01\n\nJointState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0c\n\x04name\x18\x02 \x03(\t\x12\x10\n\x08position\x18\x03 \x03(\x01\x12\x10\n\x08velocity\x18\x04 \x03(\x01\x12\x12\n\neffort_ext\x18\x05 \x03(\x01\x12\x14\n\x0cposition_cmd\x18\x06 \x03(\x01\"~\n\x0bJointTarget\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x10\n\x08position\x18\x03 \x03(\x01\x12\x16\n\x0evelocity_scale\x18\x04 \x01(\x01\x12\r\n\x05lease\x18\x0f \x01(\t\"U\n\x14JointTrajectoryPoint\x12\x10\n\x08position\x18\x01 \x03(\x01\x12\x10\n\x08velocity\x18\x02 \x03(\x01\x12\x19\n\x11time_from_start_s\x18\x03 \x01(\x01\"\xb3\x01\n\x0fJointTrajectory\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x30\n\x06points\x18\x03 \x03(\x0b\x32 .pickbus.v1.JointTrajectoryPoint\x12\'\n\x05guard\x18\x04 \x01(\x0b\x32\x18.pickbus.v1.ContactGuard\x12\r\n\x05lease\x18\x0f \x01(\t\"v\n\x0c\x43ontactGuard\x12\x19\n\x11\x66orce_threshold_n\x18\x01 \x01(\x01\x12\x1a\n\x12\x66orce_baseline_z_n\x18\x02 \x01(\x01\x12\x17\n\x0flag_threshold_m\x18\x03 \x01(\x01\x12\x16\n\x0elag_baseline_m\x18\x04 \x01(\x01\"~\n\x11JointStreamTarget\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x10\n\x08position\x18\x03 \x03(\x01\x12\x10\n\x08velocity\x18\x04 \x03(\x01\x12\r\n\x05lease\x18\x0f \x01(\t\"T\n\x0bStopCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\r\n\x05lease\x18\x0f \x01(\t\"W\n\x0eRecoverCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\r\n\x05lease\x18\x0f \x01(\t\"\xaa\x02\n\x0eGripperCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12-\n\x04mode\x18\x03 \x01(\x0e\x32\x1f.pickbus.v1.GripperCommand.Mode\x12\r\n\x05width\x18\x04 \x01(\x01\x12\r\n\x05speed\x18\x05 \x01(\x01\x12\r\n\x05\x66orce\x18\x06 \x01(\x01\x12\x15\n\repsilon_inner\x18\x07 \x01(\x01\x12\x15\n\repsilon_outer\x18\x08 \x01(\x01\x12\r\n\x05lease\x18\x0f \x01(\t\"G\n\x04Mode\x12\x14\n\x10MODE_UNSPECIFIED\x10\x00\x12\x08\n\x04MOVE\x10\x01\x12\t\n\x05GRASP\x10\x02\x12\x08\n\x04STOP\x10\x03\x12\n\n\x06HOMING\x10\x04\"\xad\x01\n\x0cGripperState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\r\n\x05width\x18\x02 \x01(\x01\x12\x11\n\tmax_width\x18\x03 \x01(\x01\x12\r\n\x05speed\x18\x04 \x01(\x01\x12\r\n\x05\x66orce\x18\x05 \x01(\x01\x12\x12\n\nis_grasped\x18\x06 \x01(\x08\x12\x11\n\tis_moving\x18\x07 \x01(\x08\x12\x12\n\ncommand_id\x18\x08 \x01(\x04\"\xc8\x01\n\x0cLeaseRequest\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12/\n\x06\x61\x63tion\x18\x02 \x01(\x0e\x32\x1f.pickbus.v1.LeaseRequest.Action\x12\x0e\n\x06holder\x18\x03 \x01(\t\"S\n\x06\x41\x63tion\x12\x16\n\x12\x41\x43TION_UNSPECIFIED\x10\x00\x12\x0b\n\x07\x41\x43QUIRE\x10\x01\x12\x0b\n\x07RELEASE\x10\x02\x12\x0c\n\x08TAKEOVER\x10\x03\x12\t\n\x05QUERY\x10\x04\"\x9b\x01\n\nLeaseReply\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0f\n\x07granted\x18\x02 \x01(\x08\x12\x10\n\x08lease_id\x18\x03 \x01(\t\x12\x0e\n\x06holder\x18\x04 \x01(\t\x12%\n\x04\x63ode\x18\x05 \x01(\x0e\x32\x17.pickbus.v1.RefusalCode\x12\x0f\n\x07message\x18\x06 \x01(\t\"\x8e\x01\n\nLeaseState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x0e\n\x06holder\x18\x02 \x01(\t\x12\x10\n\x08since_ns\x18\x03 \x01(\x03\x12\x17\n\x0fprevious_holder\x18\x04 \x01(\t\x12\x0e\n\x06reason\x18\x05 \x01(\t\x12\x11\n\ttakeovers\x18\x06 \x01(\x04\"\xa7\x01\n\rCommandResult\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12\x10\n\x08\x61\x63\x63\x65pted\x18\x03 \x01(\x08\x12%\n\x04\x63ode\x18\x04 \x01(\x0e\x32\x17.pickbus.v1.RefusalCode\x12\x0f\n\x07message\x18\x05 \x01(\t\x12\x14\n\x0c\x63ommand_type\x18\x06 \x01(\t\"\xe6\x03\n\x0bMotionState\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.pickbus.v1.Header\x12\x12\n\ncommand_id\x18\x02 \x01(\x04\x12,\n\x05phase\x18\x03 \x01(\x0e\x32\x1d.pickbus.v1.MotionState.Phase\x12\x10\n\x08progress\x18\x04 \x01(\x01\x12\x18\n\x10time_remaining_s\x18\x05 \x01(\x01\x12\x17\n\x0fmax_joint_error\x18\x06 \x01(\x01\x12\x35\n\nstop_cause\x18\x07 \x01(\x0e\x32!.pickbus.v1.MotionState.StopCause\x12\x19\n\x11\x63ontact_force_z_n\x18\x08 \x01(\x01\x12\x15\n\rcontact_lag_m\x18\t \x01(\x01\x12\x18\n\x10\x63ontact_stamp_ns\x18\n \x01(\x03\"\\\n\x05Phase\x12\x15\n\x11PHASE_UNSPECIFIED\x10\x00\x12\x08\n\x04IDLE\x10\x01\x12\n\n\x06MOVING\x10\x02\x12\x0b\n\x07\x41RRIVED\x10\x03\x12\x0c\n\x08STOPPING\x10\x04\x12\x0b\n\x07STOPPED\x10\x05\"K\n\tStopCause\x12\x1a\n\x16STOP_CAUSE_UNSPECIFIED\x10\x00\x12\x11\n\rCONTACT_FORCE\x10\x01\x12\x0f\n\x0b\x43ONTACT_LAG\x10\x02*\xab\x02\n\x0bRefusalCode\x12\x10\n\x0cREFUSAL_NONE\x10\x00\x12\r\n\tMALFORMED\x10\x01\x12\r\n\tWRONG_DOF\x10\x02\x12\x0e\n\nNOT_FINITE\x10\x03\x12\x12\n\x0ePOSITION_LIMIT\x10\x04\x12\x12\n\x0eVELOCITY_LIMIT\x10\x05\x12\x16\n\x12\x41\x43\x43\x45LERATION_LIMIT\x10\x06\x12\x17\n\x13TIME_NOT_INCREASING\x10\x07\x12\x11\n\rSTART_TOO_FAR\x10\x08\x12\x11\n\rGRIPPER_RANGE\x10\t\x12\t\n\x05\x45MPTY\x10\n\x12\r\n\tNOT_READY\x10\x0b\x12\r\n\tPREEMPTED\x10\x0c\x12\r\n\tTOO_LARGE\x10\r\x12\x14\n\x10NOT_LEASE_HOLDER\x10\x0e\x12\x0f\n\x0bGUARD_RANGE\x10\x0f\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'pickbus.v1.robot_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_REFUSALCODE']._serialized_start=2300
-  _globals['_REFUSALCODE']._serialized_end=2582
+  _globals['_REFUSALCODE']._serialized_start=2669
+  _globals['_REFUSALCODE']._serialized_end=2968
   _globals['_JOINTSTATE']._serialized_start=64
   _globals['_JOINTSTATE']._serialized_end=204
   _globals['_JOINTTARGET']._serialized_start=206
@@ -41,31 +41,35 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_JOINTTRAJECTORYPOINT']._serialized_start=334
   _globals['_JOINTTRAJECTORYPOINT']._serialized_end=419
   _globals['_JOINTTRAJECTORY']._serialized_start=422
-  _globals['_JOINTTRAJECTORY']._serialized_end=560
-  _globals['_JOINTSTREAMTARGET']._serialized_start=562
-  _globals['_JOINTSTREAMTARGET']._serialized_end=688
-  _globals['_STOPCOMMAND']._serialized_start=690
-  _globals['_STOPCOMMAND']._serialized_end=774
-  _globals['_RECOVERCOMMAND']._serialized_start=776
-  _globals['_RECOVERCOMMAND']._serialized_end=863
-  _globals['_GRIPPERCOMMAND']._serialized_start=866
-  _globals['_GRIPPERCOMMAND']._serialized_end=1164
-  _globals['_GRIPPERCOMMAND_MODE']._serialized_start=1093
-  _globals['_GRIPPERCOMMAND_MODE']._serialized_end=1164
-  _globals['_GRIPPERSTATE']._serialized_start=1167
-  _globals['_GRIPPERSTATE']._serialized_end=1340
-  _globals['_LEASEREQUEST']._serialized_start=1343
-  _globals['_LEASEREQUEST']._serialized_end=1543
-  _globals['_LEASEREQUEST_ACTION']._serialized_start=1460
-  _globals['_LEASEREQUEST_ACTION']._serialized_end=1543
-  _globals['_LEASEREPLY']._serialized_start=1546
-  _globals['_LEASEREPLY']._serialized_end=1701
-  _globals['_LEASESTATE']._serialized_start=1704
-  _globals['_LEASESTATE']._serialized_end=1846
-  _globals['_COMMANDRESULT']._serialized_start=1849
-  _globals['_COMMANDRESULT']._serialized_end=2016
-  _globals['_MOTIONSTATE']._serialized_start=2019
-  _globals['_MOTIONSTATE']._serialized_end=2297
-  _globals['_MOTIONSTATE_PHASE']._serialized_start=2205
-  _globals['_MOTIONSTATE_PHASE']._serialized_end=2297
+  _globals['_JOINTTRAJECTORY']._serialized_end=601
+  _globals['_CONTACTGUARD']._serialized_start=603
+  _globals['_CONTACTGUARD']._serialized_end=721
+  _globals['_JOINTSTREAMTARGET']._serialized_start=723
+  _globals['_JOINTSTREAMTARGET']._serialized_end=849
+  _globals['_STOPCOMMAND']._serialized_start=851
+  _globals['_STOPCOMMAND']._serialized_end=935
+  _globals['_RECOVERCOMMAND']._serialized_start=937
+  _globals['_RECOVERCOMMAND']._serialized_end=1024
+  _globals['_GRIPPERCOMMAND']._serialized_start=1027
+  _globals['_GRIPPERCOMMAND']._serialized_end=1325
+  _globals['_GRIPPERCOMMAND_MODE']._serialized_start=1254
+  _globals['_GRIPPERCOMMAND_MODE']._serialized_end=1325
+  _globals['_GRIPPERSTATE']._serialized_start=1328
+  _globals['_GRIPPERSTATE']._serialized_end=1501
+  _globals['_LEASEREQUEST']._serialized_start=1504
+  _globals['_LEASEREQUEST']._serialized_end=1704
+  _globals['_LEASEREQUEST_ACTION']._serialized_start=1621
+  _globals['_LEASEREQUEST_ACTION']._serialized_end=1704
+  _globals['_LEASEREPLY']._serialized_start=1707
+  _globals['_LEASEREPLY']._serialized_end=1862
+  _globals['_LEASESTATE']._serialized_start=1865
+  _globals['_LEASESTATE']._serialized_end=2007
+  _globals['_COMMANDRESULT']._serialized_start=2010
+  _globals['_COMMANDRESULT']._serialized_end=2177
+  _globals['_MOTIONSTATE']._serialized_start=2180
+  _globals['_MOTIONSTATE']._serialized_end=2666
+  _globals['_MOTIONSTATE_PHASE']._serialized_start=2497
+  _globals['_MOTIONSTATE_PHASE']._serialized_end=2589
+  _globals['_MOTIONSTATE_STOPCAUSE']._serialized_start=2591
+  _globals['_MOTIONSTATE_STOPCAUSE']._serialized_end=2666
 # @@protoc_insertion_point(module_scope)

@@ -57,6 +57,8 @@ class _RefusalCodeEnumTypeWrapper(_enum_type_wrapper._EnumTypeWrapper[_RefusalCo
     """more trajectory points than the bridge takes (bridge/limits.py MAX_TRAJECTORY_POINTS)"""
     NOT_LEASE_HOLDER: _RefusalCode.ValueType  # 14
     """another client holds the arm's lease (the text names the holder)"""
+    GUARD_RANGE: _RefusalCode.ValueType  # 15
+    """a ContactGuard threshold not finite, negative or beyond the bridge's range"""
 
 class RefusalCode(_RefusalCode, metaclass=_RefusalCodeEnumTypeWrapper):
     """Why a command was refused. Every refusal also carries human text."""
@@ -90,6 +92,8 @@ TOO_LARGE: RefusalCode.ValueType  # 13
 """more trajectory points than the bridge takes (bridge/limits.py MAX_TRAJECTORY_POINTS)"""
 NOT_LEASE_HOLDER: RefusalCode.ValueType  # 14
 """another client holds the arm's lease (the text names the holder)"""
+GUARD_RANGE: RefusalCode.ValueType  # 15
+"""a ContactGuard threshold not finite, negative or beyond the bridge's range"""
 Global___RefusalCode: _TypeAlias = RefusalCode  # noqa: Y015
 
 @_typing.final
@@ -222,6 +226,7 @@ class JointTrajectory(_message.Message):
     HEADER_FIELD_NUMBER: _builtins.int
     COMMAND_ID_FIELD_NUMBER: _builtins.int
     POINTS_FIELD_NUMBER: _builtins.int
+    GUARD_FIELD_NUMBER: _builtins.int
     LEASE_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
     lease: _builtins.str
@@ -230,21 +235,67 @@ class JointTrajectory(_message.Message):
     def header(self) -> _common_pb2.Header: ...
     @_builtins.property
     def points(self) -> _containers.RepeatedCompositeFieldContainer[Global___JointTrajectoryPoint]: ...
+    @_builtins.property
+    def guard(self) -> Global___ContactGuard:
+        """unset: no guard; set: the bridge stops this trajectory on contact"""
+
     def __init__(
         self,
         *,
         header: _common_pb2.Header | None = ...,
         command_id: _builtins.int = ...,
         points: _abc.Iterable[Global___JointTrajectoryPoint] | None = ...,
+        guard: Global___ContactGuard | None = ...,
         lease: _builtins.str = ...,
     ) -> None: ...
-    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    _HasFieldArgType: _TypeAlias = _typing.Literal["guard", b"guard", "header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "lease", b"lease", "points", b"points"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "guard", b"guard", "header", b"header", "lease", b"lease", "points", b"points"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___JointTrajectory: _TypeAlias = JointTrajectory  # noqa: Y015
+
+@_typing.final
+class ContactGuard(_message.Message):
+    """A guarded move: the bridge checks contact every control period (in its control loop, as the
+    robot's own contact reflex would) and brakes the trajectory the period it is seen, so how soon a
+    contact stops the arm does not depend on how often a client reads the joint state. The motion
+    state then says STOPPED with the cause and the readings at the stop. Base frame (panda_link0);
+    the TCP force is estimated from the external joint torques, F = pinv(J^T) tau_ext.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    FORCE_THRESHOLD_N_FIELD_NUMBER: _builtins.int
+    FORCE_BASELINE_Z_N_FIELD_NUMBER: _builtins.int
+    LAG_THRESHOLD_M_FIELD_NUMBER: _builtins.int
+    LAG_BASELINE_M_FIELD_NUMBER: _builtins.int
+    force_threshold_n: _builtins.float
+    """N > 0: stop when |F_z - force_baseline_z_n| exceeds it; 0: off"""
+    force_baseline_z_n: _builtins.float
+    """N: the TCP's vertical force before the move (the client's mean at rest)"""
+    lag_threshold_m: _builtins.float
+    """m > 0: stop when the TCP is this far above the reference's TCP"""
+    lag_baseline_m: _builtins.float
+    """beyond lag_baseline_m (a blocked descent); 0: off
+    m: that height difference before the move
+    """
+    def __init__(
+        self,
+        *,
+        force_threshold_n: _builtins.float = ...,
+        force_baseline_z_n: _builtins.float = ...,
+        lag_threshold_m: _builtins.float = ...,
+        lag_baseline_m: _builtins.float = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _Never  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["force_baseline_z_n", b"force_baseline_z_n", "force_threshold_n", b"force_threshold_n", "lag_baseline_m", b"lag_baseline_m", "lag_threshold_m", b"lag_threshold_m"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___ContactGuard: _TypeAlias = ContactGuard  # noqa: Y015
 
 @_typing.final
 class JointStreamTarget(_message.Message):
@@ -680,12 +731,41 @@ class MotionState(_message.Message):
     STOPPING: MotionState.Phase.ValueType  # 4
     STOPPED: MotionState.Phase.ValueType  # 5
 
+    class _StopCause:
+        ValueType = _typing.NewType("ValueType", _builtins.int)
+        V: _TypeAlias = ValueType  # noqa: Y015
+
+    class _StopCauseEnumTypeWrapper(_enum_type_wrapper._EnumTypeWrapper[MotionState._StopCause.ValueType], _builtins.type):
+        DESCRIPTOR: _descriptor.EnumDescriptor
+        STOP_CAUSE_UNSPECIFIED: MotionState._StopCause.ValueType  # 0
+        """not stopping, or stopped as asked"""
+        CONTACT_FORCE: MotionState._StopCause.ValueType  # 1
+        """|F_z - baseline| over the guard's force threshold"""
+        CONTACT_LAG: MotionState._StopCause.ValueType  # 2
+        """the TCP held above its reference by more than the lag threshold"""
+
+    class StopCause(_StopCause, metaclass=_StopCauseEnumTypeWrapper):
+        """Why a STOPPING/STOPPED motion stops: asked (a stop command, a watchdog, a lease loss), or its
+        ContactGuard saw contact (then the next two fields are the readings of that control period).
+        """
+
+    STOP_CAUSE_UNSPECIFIED: MotionState.StopCause.ValueType  # 0
+    """not stopping, or stopped as asked"""
+    CONTACT_FORCE: MotionState.StopCause.ValueType  # 1
+    """|F_z - baseline| over the guard's force threshold"""
+    CONTACT_LAG: MotionState.StopCause.ValueType  # 2
+    """the TCP held above its reference by more than the lag threshold"""
+
     HEADER_FIELD_NUMBER: _builtins.int
     COMMAND_ID_FIELD_NUMBER: _builtins.int
     PHASE_FIELD_NUMBER: _builtins.int
     PROGRESS_FIELD_NUMBER: _builtins.int
     TIME_REMAINING_S_FIELD_NUMBER: _builtins.int
     MAX_JOINT_ERROR_FIELD_NUMBER: _builtins.int
+    STOP_CAUSE_FIELD_NUMBER: _builtins.int
+    CONTACT_FORCE_Z_N_FIELD_NUMBER: _builtins.int
+    CONTACT_LAG_M_FIELD_NUMBER: _builtins.int
+    CONTACT_STAMP_NS_FIELD_NUMBER: _builtins.int
     command_id: _builtins.int
     phase: Global___MotionState.Phase.ValueType
     progress: _builtins.float
@@ -693,6 +773,13 @@ class MotionState(_message.Message):
     time_remaining_s: _builtins.float
     max_joint_error: _builtins.float
     """rad, |q - final goal|_inf"""
+    stop_cause: Global___MotionState.StopCause.ValueType
+    contact_force_z_n: _builtins.float
+    """N: F_z - baseline at the guard's stop"""
+    contact_lag_m: _builtins.float
+    """m: the lag beyond its baseline at the guard's stop"""
+    contact_stamp_ns: _builtins.int
+    """robot clock: the control period the contact was seen"""
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     def __init__(
@@ -704,10 +791,14 @@ class MotionState(_message.Message):
         progress: _builtins.float = ...,
         time_remaining_s: _builtins.float = ...,
         max_joint_error: _builtins.float = ...,
+        stop_cause: Global___MotionState.StopCause.ValueType = ...,
+        contact_force_z_n: _builtins.float = ...,
+        contact_lag_m: _builtins.float = ...,
+        contact_stamp_ns: _builtins.int = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "header", b"header", "max_joint_error", b"max_joint_error", "phase", b"phase", "progress", b"progress", "time_remaining_s", b"time_remaining_s"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["command_id", b"command_id", "contact_force_z_n", b"contact_force_z_n", "contact_lag_m", b"contact_lag_m", "contact_stamp_ns", b"contact_stamp_ns", "header", b"header", "max_joint_error", b"max_joint_error", "phase", b"phase", "progress", b"progress", "stop_cause", b"stop_cause", "time_remaining_s", b"time_remaining_s"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 

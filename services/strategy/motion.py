@@ -7,8 +7,12 @@ the robot bridge through :class:`pickbus.client.Arm` and the hand through
 :class:`pickbus.client.Gripper`.
 
 Contact sensing: ``JointState.effort_ext`` (external joint torques, N m) is mapped to a TCP wrench
-``F = pinv(J^T) tau`` (base frame); a guarded move stops when the vertical force departs from its
-value before the move by more than a threshold (e.g. a held block touching the stack top).
+``F = pinv(J^T) tau`` (base frame, :mod:`pickbus.kin.contact`); a guarded move stops when the
+vertical force departs from its value before the move by more than a threshold (e.g. a held block
+touching the stack top), or when the TCP is held above its reference (a blocked descent). The
+bridge checks both every control period (the trajectory's ``ContactGuard``) and brakes the period
+contact is seen; the strategy watches the motion state for that stop, and checks the same readings
+itself at each poll as a second line.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ from pickbus.client import Arm, Gripper, KinematicsError, MotionError
 from pickbus.errors import BusTimeout, CodedError, PickbusError
 from pickbus.geometry import FloatArray as F64, matrix_from_rotvec, rotvec_from_matrix
 from pickbus.log import kv
-from pickbus.kin.fk import fk_and_jacobian, fk_tcp, jacobian
+from pickbus.kin.contact import tcp_force, tcp_lag_z
+from pickbus.kin.fk import fk_and_jacobian, fk_tcp
 from pickbus.kin.ik import IKSolver, make_solver
 from pickbus.kin.panda import PandaModel
 from pickbus.kin.poses import top_down_pose
@@ -46,6 +51,8 @@ _log = logging.getLogger("pickbus.strategy.motion")
 #: bus seconds between the polls of a guarded move and of a force average (100 Hz; the joint state
 #: comes at 500 Hz): contact is seen within one poll, 0.3 mm at a 0.03 m/s descent
 GUARD_POLL_S = 0.01
+#: a bridge guard's stop cause -> GuardResult.by
+GUARD_CAUSES = {R.MotionState.CONTACT_FORCE: "force", R.MotionState.CONTACT_LAG: "lag"}
 LAG_MARGIN_M = 0.0025
 LAG_TIME_S = 0.095
 
@@ -112,9 +119,7 @@ class Motion:
         tau = np.asarray(m.effort_ext, float)
         if not np.all(np.isfinite(tau)):
             return None
-        J = jacobian(np.asarray(m.position, float), self.model)
-        w = np.linalg.lstsq(J.T, tau, rcond=1e-3)[0]
-        return np.asarray(w[:3], float)
+        return tcp_force(np.asarray(m.position, float), tau, self.model)
 
     def mean_force(self, dur_s: float = 0.06) -> F64:
         """TCP force averaged over ``dur_s`` bus seconds."""
@@ -302,9 +307,7 @@ class Motion:
         m = self._js.latest()
         if m is None or len(m.position) != 7 or len(m.position_cmd) != 7:
             return 0.0
-        T = fk_tcp(np.array([m.position, m.position_cmd], float), self.model)  # (2, 4, 4): measured, reference
-        lag = float(T[0, 2, 3] - T[1, 2, 3])
-        return lag if math.isfinite(lag) else 0.0
+        return tcp_lag_z(m.position, m.position_cmd, self.model)
 
     def guarded_line(self, T_goal: npt.ArrayLike, *, max_speed: float = 0.03, threshold_n: float = 3.0,
                      lag_m: float = 0.0, timeout_s: float = 15.0) -> GuardResult:
@@ -312,31 +315,46 @@ class Motion:
         TCP force changes by more than ``threshold_n`` N from its value before the move, or the measured
         TCP stays more than ``lag_m`` m above the tracked reference (blocked; this still works near
         the edge of the workspace, where the force estimate from joint torques loses the vertical).
-        ``lag_m`` 0 turns the lag check off; :func:`lag_threshold` gives one for a speed."""
+        ``threshold_n`` 0 turns the force check off, ``lag_m`` 0 the lag check (not both);
+        :func:`lag_threshold` gives one for a speed.
+        The bridge checks the same two conditions every control period (the trajectory's
+        ``ContactGuard``) and brakes at once; this loop sees that stop on the motion state."""
         self._check_stop()
         f0 = self.mean_force(0.05)
         lag0 = self.tcp_lag() if lag_m > 0 else 0.0
         times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
-        cid = self.follow(times, qs, wait=False)
+        guard = R.ContactGuard(force_threshold_n=threshold_n, force_baseline_z_n=float(f0[2]),
+                               lag_threshold_m=max(lag_m, 0.0), lag_baseline_m=lag0)
+        cid = self.follow(times, qs, wait=False, guard=guard)
         t_end = self.node.clock.now() + min(timeout_s, float(times[-1]) + 3.0)
         wall_end = time.monotonic() + timeout_s * 20 + 10
         contact, dfz, lag, by = False, 0.0, 0.0, ""
         lag_max = 0.0
+        braked = False  # the bridge's guard stopped the line (no stop command needed)
         while True:
+            ms = self._ms.latest()  # motion state of the line: stopped on contact by the bridge? arrived?
+            if ms is not None and ms.command_id == cid and ms.stop_cause in GUARD_CAUSES:
+                contact, braked, by = True, True, GUARD_CAUSES[ms.stop_cause]
+                dfz, lag = ms.contact_force_z_n, ms.contact_lag_m
+                lag_max = max(lag_max, lag)
+                self.node.counters.inc(f"guard_stop_{by}")
+                break
+            if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
+                break
             by, dfz, lag = self.guard_check(f0, threshold_n, lag0, lag_m)
             lag_max = max(lag_max, lag)
-            if by:
+            if by:  # seen here before the bridge said so (a bridge without the guard, or a race)
                 contact = True
-                break
-            ms = self._ms.latest()  # motion state of the line: arrived?
-            if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
+                self.node.counters.inc(f"guard_local_{by}")
                 break
             if (self.node.clock.now() > t_end or self.stop_event.is_set()
                     or (not self.node.clock.lockstep and time.monotonic() > wall_end)):
                 break
             self._next_poll(t_end)
         t_c = self.node.clock.now()
-        if contact:
+        if braked and ms is not None and ms.contact_stamp_ns:
+            t_c = ms.contact_stamp_ns * 1e-9
+        elif contact:
             self.halt()
         T = self.tcp()
         _log.debug("guarded line", extra=kv(contact=contact, by=by, dF_z=round(dfz, 2), lag_mm=round(lag * 1e3, 2),
@@ -347,7 +365,7 @@ class Motion:
         """One poll of a guarded move: (what stopped it: "force" | "lag" | "", vertical force change
         from ``f0`` (N), lag beyond ``lag0`` (m; 0 when ``lag_m`` is 0, which turns the check off))."""
         dfz, lag = 0.0, 0.0
-        f = self.tcp_force()
+        f = self.tcp_force() if threshold_n > 0 else None   # 0: the force check off
         if f is not None:
             dfz = float(f[2] - f0[2])
             if abs(dfz) > threshold_n:
@@ -355,13 +373,13 @@ class Motion:
         if lag_m > 0:  # two FKs per poll: only when the lag check is on
             lag = self.tcp_lag() - lag0
             if lag > lag_m:
-                self.node.counters.inc("guard_stop_lag")
                 return "lag", dfz, lag
         return "", dfz, lag
 
     def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0,
-               wait: bool = False) -> int:
-        """Send a time-parameterised joint path (``times`` from now, s; first point may be later than 0)."""
+               wait: bool = False, guard: R.ContactGuard | None = None) -> int:
+        """Send a time-parameterised joint path (``times`` from now, s; first point may be later than
+        0); with ``guard``, the bridge stops it on contact."""
         T_ = np.asarray(times, float)
         Q = np.asarray(qs, float)
         V = np.zeros_like(Q)
@@ -370,6 +388,8 @@ class Motion:
         # never hand the bridge a pass-through velocity at (or over) the limit
         V = np.clip(V, -0.95 * self.vel_limit, 0.95 * self.vel_limit)
         traj = R.JointTrajectory()
+        if guard is not None:
+            traj.guard.CopyFrom(guard)
         for t, q, v in zip(T_, Q, V):
             traj.points.append(R.JointTrajectoryPoint(position=q.tolist(), velocity=v.tolist(),
                                                       time_from_start_s=float(t + t0_delay)))
