@@ -18,18 +18,20 @@ from pickbus.bridge.sim.robot import spec_from_world
 from pickbus.bridge.tracker import TrajectoryTracker, prepare_trajectory
 from pickbus.kin.contact import tcp_force
 from pickbus.kin.fk import jacobian
-from pickbus.kin.panda import NEUTRAL_Q
+from pickbus.kin.panda import NEUTRAL_Q, PandaModel
 from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import load_world
 
 SPEC = spec_from_world(load_world(), 0.002)
+MODEL = PandaModel.from_world(load_world())
 MS = R.MotionState
 Q0 = np.asarray(NEUTRAL_Q, float)
 
 
 def _tau_for(q: np.ndarray, fz: float) -> np.ndarray:
     """External joint torques of a vertical TCP force ``fz`` (N) at ``q``: tau = J^T F."""
-    return jacobian(q, SPEC.kinematics).T @ np.array([0.0, 0.0, fz, 0.0, 0.0, 0.0])
+    J = jacobian(q, MODEL)
+    return np.asarray(J.T @ np.array([0.0, 0.0, fz, 0.0, 0.0, 0.0]), float)
 
 
 def _guarded(tracker: TrajectoryTracker, force_n: float = 3.0, baseline: float = 0.0) -> None:
@@ -39,8 +41,8 @@ def _guarded(tracker: TrajectoryTracker, force_n: float = 3.0, baseline: float =
 
 
 def test_a_contact_brakes_the_trajectory_in_that_control_period() -> None:
-    assert SPEC.kinematics is not None
-    assert abs(tcp_force(Q0, _tau_for(Q0, -5.0), SPEC.kinematics)[2] + 5.0) < 1e-6   # the estimate inverts J^T
+    assert SPEC.kinematics == MODEL
+    assert abs(tcp_force(Q0, _tau_for(Q0, -5.0), MODEL)[2] + 5.0) < 1e-6   # the estimate inverts J^T
     tr = TrajectoryTracker(SPEC, Q0)
     _guarded(tr, force_n=3.0, baseline=-1.0)
     for i in range(50):   # 2.9 N from the baseline: under the threshold, it runs on
