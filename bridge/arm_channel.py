@@ -271,6 +271,8 @@ class ArmChannel:
             guard: GuardSpec | None = None
             if v.ok:
                 v, guard = limits.check_guard(self.spec, cmd)
+                if v.message.startswith(limits.GUARD_FORCE_UNAVAILABLE):
+                    self.counters.inc(limits.GUARD_FORCE_UNAVAILABLE)
             if v.ok:
                 self._goals.append(Goal("trajectory", cmd.command_id, points=prepare_trajectory(self.spec, pts, q_now),
                                         guard=guard))
@@ -396,7 +398,8 @@ class ArmChannel:
     def publish_joint_state(self, stamp_ns: int) -> None:
         o = self._last_obs
         msg = R.JointState(name=self.spec.joint_names, position=o.q.tolist(), velocity=o.dq.tolist(),
-                           effort_ext=o.tau_ext.tolist(), position_cmd=self.tracker.pos.tolist())
+                           effort_ext=o.tau_ext.tolist() if self.spec.external_torque else [],
+                           position_cmd=self.tracker.pos.tolist())
         msg.header.stamp_ns = stamp_ns
         self.pub_joint.put(msg, frame_id=self.frame_id)
 

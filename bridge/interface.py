@@ -37,6 +37,9 @@ class RobotSpec:
     control_period_s: float
     #: the arm's kinematics (TCP force and height for contact guards); None: guarded moves refused
     kinematics: PandaModel | None = None
+    #: whether ``Observation.tau_ext`` estimates the external torques (False: unknown, not published,
+    #: and a contact guard's force check is dropped)
+    external_torque: bool = True
 
 
 class Observation(NamedTuple):

@@ -17,7 +17,7 @@ from pickbus.bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
 __all__ = ["Verdict", "check_positions", "clamp_positions", "POSITION_TOLERANCE_RAD", "CLAMP_MARGIN_RAD", "check_target", "check_trajectory", "check_guard", "check_stream", "check_gripper", "OK",
-           "MAX_TRAJECTORY_POINTS", "MAX_COMMAND_BYTES", "command_id_of"]
+           "MAX_TRAJECTORY_POINTS", "MAX_COMMAND_BYTES", "GUARD_FORCE_UNAVAILABLE", "command_id_of"]
 
 R = robot_pb2
 
@@ -39,6 +39,8 @@ MAX_TRAJECTORY_POINTS = 10_000
 #: The largest command payload the bridge decodes (bytes; refused TOO_LARGE before parsing beyond):
 #: a trajectory of MAX_TRAJECTORY_POINTS points with velocities is about 1.3 MB.
 MAX_COMMAND_BYTES = 8_000_000
+#: the accepted verdict's first word (and the bridge's counter) for a guard whose force check was dropped
+GUARD_FORCE_UNAVAILABLE = "guard_force_unavailable"
 #: how far outside a position limit a commanded position may be and still be accepted (rounding in
 #: trajectories planned right at the limits), rad
 POSITION_TOLERANCE_RAD = 1e-6
@@ -132,7 +134,9 @@ def check_target(spec: RobotSpec, msg: robot_pb2.JointTarget) -> tuple[Verdict, 
 
 def check_guard(spec: RobotSpec, msg: robot_pb2.JointTrajectory) -> tuple[Verdict, GuardSpec | None]:
     """A trajectory's ``ContactGuard``: (OK, None) without one, (OK, spec) for a valid one, else a
-    GUARD_RANGE refusal (a bridge with no kinematic model refuses every guard)."""
+    GUARD_RANGE refusal (a bridge with no kinematic model refuses every guard). On a robot with no
+    external torque estimate (``spec.external_torque`` False) the force check is dropped and the
+    verdict's text says so (a force-only guard then guards nothing: (OK ..., None))."""
     if not msg.HasField("guard"):
         return OK, None
     g = GuardSpec.from_msg(msg.guard)
@@ -141,6 +145,11 @@ def check_guard(spec: RobotSpec, msg: robot_pb2.JointTrajectory) -> tuple[Verdic
         why = "this bridge has no kinematic model of the arm: it cannot guard a move"
     if why:
         return Verdict(R.GUARD_RANGE, f"guard: {why}"), None
+    if not spec.external_torque and g.force_threshold_n > 0:
+        note = Verdict(R.REFUSAL_NONE, f"{GUARD_FORCE_UNAVAILABLE}: this robot reports no external torque estimate, "
+                                       "so the guard's force check is off" +
+                       ("; its lag check runs" if g.lag_threshold_m > 0 else " and nothing guards this move"))
+        return note, g._replace(force_threshold_n=0.0) if g.lag_threshold_m > 0 else None
     return OK, g
 
 

@@ -89,15 +89,18 @@ def test_a_joint_target_of_any_shape_is_answered_as_the_limits_say(cell: FuzzCel
                   suppress_health_check=list(HealthCheck))
         @given(q=joint_values(cell.model), scale=joint_values(cell.model).map(lambda v: v[0] if v else 0.5))
         def check(q: list[float], scale: float) -> None:
-            cid = next(ids)
-            msg = robot_pb2.JointTarget(command_id=cid, position=q, velocity_scale=scale, lease=lease)
-            want, _ = limits.check_target(SPEC, msg)
-            pub.put(msg)
-            end = time.monotonic() + 20.0
-            while not results.get(cid):
-                assert time.monotonic() < end, f"no answer to {msg}"
-                time.sleep(0.01)
-            got = results.get(cid)[0]
+            for _ in range(3):  # the cell's own strategy may brake the arm (a stop is taken from anyone)
+                cid = next(ids)
+                msg = robot_pb2.JointTarget(command_id=cid, position=q, velocity_scale=scale, lease=lease)
+                want, _ = limits.check_target(SPEC, msg)
+                pub.put(msg)
+                end = time.monotonic() + 20.0
+                while not results.get(cid):
+                    assert time.monotonic() < end, f"no answer to {msg}"
+                    time.sleep(0.01)
+                got = results.get(cid)[0]
+                if not (got.code == robot_pb2.PREEMPTED and "stop received after" in got.message):
+                    break   # a target the stop overtook is sent again, with a new id
             assert got.code == want.code, (q, scale, robot_pb2.RefusalCode.Name(got.code), want)
             assert got.accepted == want.ok and (got.accepted or got.message), got
 

@@ -30,12 +30,15 @@ def _rec(kinds: list[str]) -> Recording:
 
 
 def test_split_points_are_the_motions_after_a_stop() -> None:
-    """A motion after a recorded stop (gripper commands in between do not count) starts where the
-    world left the sim's arm: the replay realigns there and only there."""
+    """A motion after a recorded stop or a guard's stop (gripper commands in between do not count)
+    starts where the world left the sim's arm: the replay realigns there and only there."""
     rec = _rec(["joint_target", "joint_trajectory", "stop", "gripper_command", "joint_trajectory",
                 "joint_target", "stop", "joint_target", "gripper_command"])
     assert [c[1] for _, _, c in split_points(rec)] == [5, 8]
     assert split_points(_rec(["joint_target", "gripper_command", "joint_trajectory"])) == []
+    guarded = _rec(["joint_target", "joint_trajectory", "gripper_command", "joint_target", "joint_trajectory"])
+    guarded.sim_guard_stopped = {2}   # the sim's bridge braked motion 2 on contact (no stop command recorded)
+    assert [c[1] for _, _, c in split_points(guarded)] == [4]
 
 
 def test_would_says_why_a_trajectory_from_elsewhere_is_refused() -> None:

@@ -2,11 +2,12 @@
 
 One short static match is recorded (module fixture). Its blue arm's commands are replayed with
 ``pickbus play`` (through the gateway bench's replay: moved to the first configuration, played in
-segments, realigned after the recorded stops of guarded moves) onto a fresh sim bridge under
+segments, realigned after the guarded moves the sim's bridge braked on contact) onto a fresh sim bridge under
 ``secure`` (a new bridge run, so a new lease epoch; the player with its own identity and
 credentials) and onto the gateway against franky-sim. Counted, not sampled: every recorded command
-is relayed with the player's lease and accepted, every recorded motion arrives or is ended by its
-recorded stop (a guarded move, as in the recording), but for the one the recorded match ended in
+is relayed with the player's lease and accepted, every recorded motion arrives or is braked by the
+bridge's contact guard (a guarded move meeting its block, as in the recording; the guard travels
+with the recorded trajectory), but for the one the recorded match ended in
 (``recording_ended``: the sim's did not arrive either); while the player holds the lease a command
 carrying the recorded (old) lease from another client is refused, and so is one after the replay,
 and ``--no-lease`` still plays the recorded lease, refused as not from this bridge run.
@@ -47,7 +48,8 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Recording
     run_match(["--seed", "0", "--strategy", "static", "--duration", "35", "--speed", "max", "--record", str(path),
                "--logs", str(out / "logs")])
     rec = read_recording(path, ARM)
-    assert any(k in MOTIONS for _, k, _ in rec.commands) and any(k == "stop" for _, k, _ in rec.commands)
+    assert any(k in MOTIONS for _, k, _ in rec.commands)
+    assert rec.sim_guard_stopped, "the recorded guarded moves were braked by the sim's contact guard"
     assert all(getattr(m, "lease", "") for m in rec.messages.values()), "the recorded commands carry a lease"
     return path, rec
 
@@ -99,8 +101,8 @@ def _check_counts(fig: dict[str, Any], rec: Recording) -> None:
     for e in fig["replay_motions_not_completed"]:   # only the motion the recorded match ended in, explained
         assert e["outcome"] == "recording_ended" and e["command_id"] == last[1], e
     assert fig["replay_motions_accepted_completed"] + len(fig["replay_motions_not_completed"]) == fig["replay_motions"]
-    for e in fig["replay_motions_stopped_by_recorded_stop"]:   # explained: a guarded move, as recorded
-        assert "guarded move" in e["reason"], e
+    for e in fig["replay_motions_stopped_by_recorded_stop"] + fig["replay_motions_stopped_by_guard"]:
+        assert "guarded move" in e["reason"], e   # explained: a guarded move, as recorded
 
 
 def _check_intruder(intruder: _Intruder) -> None:

@@ -50,6 +50,11 @@ class GatewayConfig:
     ``--control thread``); the bus side (intake, Zenoh, publishing) asks for half of it; 0: the
     default scheduling. Where the system does not permit it (no root / CAP_SYS_NICE) the gateway
     falls back to a lower nice value, or to the default, and logs what it got.
+    external_torque: whether the robot's ``tau_ext_hat_filtered`` is an estimate of the external
+    joint torques (a real Panda or FR3: yes). franky-sim fills it with the measured joint torques
+    tau_J, gravity included, so a TCP force from it is not a contact force: with ``false`` the
+    joint state carries no ``effort_ext`` and a contact guard runs its lag check only (its force
+    threshold is dropped, counted ``guard_force_unavailable``).
     """
 
     robot_ip: str = "127.0.0.1"
@@ -60,6 +65,7 @@ class GatewayConfig:
     limit_scale: float = 1.0
     limits: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
     rt_priority: int = 80
+    external_torque: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -128,4 +134,5 @@ def spec_for(cfg: GatewayConfig, world: WorldConfig, control_period_s: float = 1
         gripper_max_width=world.panda.gripper.width_max, gripper_max_force=world.panda.gripper.max_force,
         control_period_s=control_period_s,
         kinematics=PandaModel.from_world(world),
+        external_torque=cfg.external_torque,
     )

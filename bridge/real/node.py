@@ -74,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     env = os.environ.get
     parser.add_argument("--config", default=env("PICKBUS_GATEWAY_CONFIG"),
                         help="gateway YAML (robot_ip, model, control_mode, realtime_ignore, gripper, limit_scale, "
-                             "limits); the options below override it (env PICKBUS_GATEWAY_CONFIG)")
+                             "limits, rt_priority, external_torque); the options below override it (env PICKBUS_GATEWAY_CONFIG)")
     parser.add_argument("--robot-ip", default=env("PICKBUS_ROBOT_IP"), help="the robot's address (env PICKBUS_ROBOT_IP)")
     parser.add_argument("--model", choices=MODELS, default=env("PICKBUS_ROBOT_MODEL"),
                         help="robot model: joint names and limits (env PICKBUS_ROBOT_MODEL, default panda)")
@@ -82,6 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime-ignore", action="store_true", default=None,
                         help="libfranka RealtimeConfig.kIgnore: for kernels without real-time scheduling")
     parser.add_argument("--no-gripper", dest="gripper", action="store_false", default=None)
+    parser.add_argument("--no-external-torque", dest="external_torque", action="store_false", default=None,
+                        help="the robot's tau_ext_hat_filtered is no external torque estimate (franky-sim reports "
+                             "the measured joint torques there): no effort_ext, contact guards by lag only")
     parser.add_argument("--arm", default=(env("PICKBUS_TEAMS") or "blue").split(",")[0].strip(),
                         choices=keys.ARMS, help="which arm of the cell this robot is (env PICKBUS_TEAMS' first)")
     parser.add_argument("--lease", default=env("PICKBUS_LEASE", ""),
@@ -369,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
         rt_env = os.environ.get("PICKBUS_GATEWAY_RT_PRIORITY")
         cfg = load_config(args.config, robot_ip=args.robot_ip, model=args.model, control_mode=args.control_mode,
                           realtime_ignore=args.realtime_ignore, gripper=args.gripper,
-                          rt_priority=args.rt_priority if args.rt_priority is not None
+                          external_torque=args.external_torque, rt_priority=args.rt_priority if args.rt_priority is not None
                           else (int(rt_env) if rt_env else None))
     except (ConfigError, OSError) as e:
         raise SystemExit(f"pickbus gateway: {e}")

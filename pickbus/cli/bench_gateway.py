@@ -137,10 +137,11 @@ def _tracking(cl: ArmClient) -> np.ndarray:
 
 
 def start_gateway(bus: BusConfig, model: str, control: str) -> Proc:
-    """``pickbus gateway`` to franky-sim on 127.0.0.1 (``--model``, ``--control``), no lease reservation."""
+    """``pickbus gateway`` to franky-sim on 127.0.0.1 (``--model``, ``--control``), no lease reservation;
+    ``--no-external-torque``: franky-sim reports the measured joint torques as ``tau_ext_hat_filtered``."""
     return start_proc(f"gateway-{model}-{control}", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
                                                      "127.0.0.1", "--model", model, "--realtime-ignore", "--arm", ARM,
-                                                     "--control", control], env=proc_env(bus))
+                                                     "--control", control, "--no-external-torque"], env=proc_env(bus))
 
 
 def _counters(svc: Subscriber[common_pb2.ServiceStatus], pid: int) -> dict[str, int]:

@@ -14,13 +14,16 @@ peer's own report) and how far the gateway's arrivals are from the sim's (differ
 FR3 of franky-sim against the sim's Panda).
 
 **Realignment: only what the robot cannot reproduce.** The recorded match touched blocks that are
-not in franky-sim's world: a guarded move ended with a ``stop`` because the finger met a block, and
-where the sim's arm then stood was decided by the block (the contact held it back, and the stop came
-when the sim's arm had gone as far as the block let it). The next recorded motion starts from there
+not in franky-sim's world: a guarded move ended because the finger met a block (the sim's bridge
+braked it on its ``ContactGuard``: the recorded motion state says ``STOPPED`` with a contact
+``stop_cause``; a recording from before guards ran in the bridge has the client's ``stop`` after
+it), and where the sim's arm then stood was decided by the block (the contact held it back, and the
+stop came when the sim's arm had gone as far as the block let it). The next recorded motion starts from there
 (a trajectory's first segment runs from the measured state), so replayed as recorded the gateway
 refuses it for the world's sake, not its own (ACCELERATION_LIMIT / VELOCITY_LIMIT / START_TOO_FAR from
 an arm that went on through the missing block). The replay therefore plays the recording in segments
-(``pickbus play --start/--end``), split before each motion that follows a recorded ``stop``; at each
+(``pickbus play --start/--end``), split before each motion that follows a recorded ``stop`` or a
+motion the sim's guard stopped; at each
 split, once the arm has braked, it measures how far the gateway's arm is from the sim's recorded
 joint state at that command's time, says what the gateway would have answered from where it is
 (the same checks), and, when they differ by more than :data:`REALIGN_TOL_RAD`, moves the arm there
@@ -93,6 +96,7 @@ class Recording:
     duration_s: float
     t_first: int = 0                                # the recording's first message (log time, ns)
     q_at: dict[CmdKey, np.ndarray] = dataclasses.field(default_factory=dict)   # command -> sim's q then
+    sim_guard_stopped: set[int] = dataclasses.field(default_factory=set)   # command ids the sim's guard braked
 
 
 #: a gateway arm farther than this from the sim's (max over joints, rad) is realigned before a motion
@@ -107,6 +111,7 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
     results: dict[CmdKey, R.CommandResult] = {}
     phases: dict[int, set[int]] = {}
     arrival: dict[int, np.ndarray] = {}
+    guarded: set[int] = set()
     q_at: dict[CmdKey, np.ndarray] = {}
     q_last: np.ndarray | None = None
     q_start: np.ndarray | None = None
@@ -128,6 +133,8 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
                 results.setdefault((msg.command_type, msg.command_id), msg)
             elif kind == "motion_state":
                 phases.setdefault(msg.command_id, set()).add(msg.phase)
+                if msg.stop_cause != MS.STOP_CAUSE_UNSPECIFIED:
+                    guarded.add(msg.command_id)
                 if msg.phase == MS.ARRIVED and msg.command_id not in arrival and q_last is not None:
                     arrival[msg.command_id] = q_last
             else:
@@ -141,20 +148,32 @@ def read_recording(path: Path, arm: str = "blue") -> Recording:
     if q_start is None:
         raise ValueError(f"{path}: no commands of robot/{arm} after a joint state")
     return Recording(commands, messages, results, phases, arrival, q_start,
-                     ((t_last or 0) - (t_first or 0)) * 1e-9, t_first or 0, q_at)
+                     ((t_last or 0) - (t_first or 0)) * 1e-9, t_first or 0, q_at, guarded)
 
 
 def split_points(rec: Recording) -> list[tuple[int, str, CmdKey]]:
-    """The recorded motions that follow a recorded ``stop`` (gripper commands in between do not
-    count): where the world, not the commands, decided the arm's state (see the module docstring)."""
+    """The recorded motions that follow a recorded ``stop`` or a motion the sim's guard stopped
+    (gripper commands in between do not count): where the world, not the commands, decided the
+    arm's state (see the module docstring)."""
     out = []
-    prev = ""
+    prev: CmdKey | None = None
     for t, k, c in rec.commands:
-        if k in ("joint_target", "joint_trajectory") and prev == "stop":
+        if k in ("joint_target", "joint_trajectory") and prev is not None and _world_ended(rec, prev):
             out.append((t, k, c))
         if k != "gripper_command":
-            prev = k
+            prev = c
     return out
+
+
+def _world_ended(rec: Recording, c: CmdKey) -> bool:
+    """Whether recorded arm command ``c`` is a stop or a motion the sim's guard braked on contact."""
+    return isinstance(rec.messages.get(c), R.StopCommand) or c[1] in rec.sim_guard_stopped and \
+        c[0] != R.StopCommand.DESCRIPTOR.full_name
+
+
+def _previous_arm_command(rec: Recording, t_ns: int) -> CmdKey | None:
+    before = [c for t, k, c in rec.commands if k != "gripper_command" and t < t_ns]
+    return before[-1] if before else None
 
 
 class _Watch:
@@ -164,6 +183,7 @@ class _Watch:
         self.lock = threading.Lock()
         self.results: dict[CmdKey, R.CommandResult] = {}
         self.phases: dict[int, set[int]] = {}
+        self.guard_stopped: set[int] = set()   # command ids this bridge's guard braked
         self.arrival_q: dict[int, np.ndarray] = {}
         self.err: list[float] = []
         self.q = np.zeros(7)
@@ -183,6 +203,8 @@ class _Watch:
     def _on_motion(self, m: R.MotionState) -> None:
         with self.lock:
             self.phases.setdefault(m.command_id, set()).add(m.phase)
+            if m.stop_cause != MS.STOP_CAUSE_UNSPECIFIED:
+                self.guard_stopped.add(m.command_id)
             if m.phase == MS.ARRIVED and m.command_id not in self.arrival_q:
                 self.arrival_q[m.command_id] = self.q.copy()
 
@@ -228,17 +250,19 @@ def _would(spec: RobotSpec, msg: Any, q: np.ndarray) -> str:
 
 
 def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, split: tuple[int, str, CmdKey]) -> None:
-    """Before recorded motion ``split`` (after a recorded stop): wait for the arm to brake, then move
-    it to the sim's joint state at that command's time if it is farther than REALIGN_TOL_RAD; noted."""
+    """Before recorded motion ``split`` (after a recorded stop or a guard's stop): wait for the arm
+    to brake (or, where nothing stopped it, to arrive), then move it to the sim's joint state at that
+    command's time if it is farther than REALIGN_TOL_RAD; noted."""
     _, key, c = split
     q_sim = rec.q_at.get(c)
     if q_sim is None:
         return
-    prev_stop = max((x[1] for t, k, x in rec.commands if k == "stop" and t < split[0]), default=0)
+    prev = _previous_arm_command(rec, split[0])
+    prev_id = prev[1] if prev is not None else 0
     deadline = time.monotonic() + 10.0
-    while time.monotonic() < deadline:   # the stop's braking done (STOPPED), the arm at rest
+    while time.monotonic() < deadline:   # the braking done (STOPPED) or the move done (ARRIVED), the arm at rest
         with watch.lock:
-            braked = MS.STOPPED in watch.phases.get(prev_stop, set()) or MS.ARRIVED in watch.phases.get(prev_stop, set())
+            braked = bool(watch.phases.get(prev_id, set()) & {MS.STOPPED, MS.ARRIVED})
         if braked:
             break
         time.sleep(0.05)
@@ -246,7 +270,8 @@ def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, spli
     with watch.lock:
         q_gw = watch.q.copy()
     d = np.abs(q_gw - q_sim)
-    note: dict[str, Any] = {"before_command_id": c[1], "key": key, "after": "stop",
+    after = "stop" if prev is not None and isinstance(rec.messages.get(prev), R.StopCommand) else "guard stop"
+    note: dict[str, Any] = {"before_command_id": c[1], "key": key, "after": after,
                             "distance_mrad": round(1e3 * float(d.max()), 2), "joint": int(np.argmax(d)) + 1,
                             "would_refuse": _would(spec, rec.messages.get(c), q_gw), "moved": False}
     if d.max() > REALIGN_TOL_RAD:
@@ -306,7 +331,7 @@ def _after(rec: Recording, watch: _Watch, c: CmdKey) -> str:
     if i == 0:
         return "first"
     prev = order[i - 1]
-    if isinstance(rec.messages.get(prev), R.StopCommand):
+    if _world_ended(rec, prev):
         return "stop"
     r = watch.results.get(prev)
     if r is not None and not r.accepted:
@@ -333,7 +358,7 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         diff = [float(np.max(np.abs(watch.arrival_q[c] - rec.sim_arrival_q[c]))) for c in both]
         err = np.asarray(watch.err) if watch.err else np.zeros(1)
         realigned = list(watch.realigned)
-        ends = outcomes(rec, watch.results, watch.phases)
+        ends = outcomes(rec, watch.results, watch.phases, watch.guard_stopped)
     n_motions = sum(1 for _, k, _ in rec.commands if k in ("joint_target", "joint_trajectory"))
     return {
         "replay_segments": watch.segments,
@@ -360,6 +385,8 @@ def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
         "replay_motion_outcomes": dict(collections.Counter(e["outcome"] for e in ends)),
         "replay_motions_not_completed": [e for e in ends if e["outcome"] not in COMPLETED],
         "replay_motions_stopped_by_recorded_stop": [e for e in ends if e["outcome"] == "stopped_by_recorded_stop"],
+        "replay_motions_stopped_by_guard": [e for e in ends if e["outcome"] == "stopped_by_guard"],
+        "replay_guarded_motions_recorded": len(rec.sim_guard_stopped),
         "replay_tracking_err_rms_mrad": round(1e3 * float(np.sqrt(np.mean(err ** 2))), 2),
         "replay_tracking_err_max_mrad": round(1e3 * float(err.max()), 2),
         "replay_arrival_vs_sim_max_mrad": round(1e3 * max(diff), 2) if diff else None,
