@@ -39,16 +39,17 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.cli.match import environment, result as match_result, sim_summary
+from pickbus.cli.match import Plan, environment, result as match_result, sim_summary
 from pickbus.bus.lockstep import CLOCK_MODES
 from pickbus.cli.watch import Video, WatchHooks, progress, watch_match
 from pickbus.course.host import COMPAT_DIR, TIME_ENV, find_root
 from pickbus.launch import Stack, interrupt_on_term, load_graph
+from pickbus.launch.graph import ServiceDef
 
 HELP = "Run a course solution (labs/final/final.py) unchanged against the sim: drop-in core and rospy, JSON result."
 
@@ -187,6 +188,32 @@ def _real_time(timing: _Timing, wall_calls: bool) -> dict[str, Any]:
     return out
 
 
+def course_sim(plan: Plan, start_timeout: float) -> None:
+    """The sim of a match with a course script in it (``plan`` in place): its start barrier waits
+    ``start_timeout`` wall s for the script's ENTER, and the cameras stream (a course detector reads
+    the newest frames whenever the script asks)."""
+    plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(start_timeout)]
+    plan.env["sim-match"]["PICKBUS_CAMERA_DEMAND"] = "off"
+
+
+def course_side(plan: Plan, graph: dict[str, ServiceDef], team: str, script: Path, root: Path, *,
+                params: dict[str, Any], report: Path, time_calls: str = "bus",
+                script_args: Sequence[str] = ()) -> None:
+    """Put the course script ``script`` (repository root ``root``) in place of ``strategy-<team>``:
+    its command in ``graph`` (``python -m pickbus.course.host SCRIPT -- ARGS``) and its environment in
+    ``plan`` (the drop-in modules and the root on ``PYTHONPATH``, ``params`` as the rospy parameters,
+    ``report`` for the script's exit, ``time_calls`` bus | wall), both in place. The one way a match
+    gets a course side (``pickbus course run``, ``pickbus tournament``)."""
+    strat = f"strategy-{team}"
+    py_path = [str(COMPAT_DIR), str(root)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
+    plan.env[strat].update({"PYTHONPATH": os.pathsep.join(py_path), "PYTHONUNBUFFERED": "1",
+                            "PICKBUS_COURSE_PARAMS": json.dumps(params),
+                            "PICKBUS_COURSE_ROOT": str(root), "PICKBUS_COURSE_REPORT": str(report),
+                            TIME_ENV: time_calls})
+    graph[strat] = dataclasses.replace(
+        graph[strat], command=(sys.executable, "-m", "pickbus.course.host", str(script), "--", *script_args))
+
+
 def _run(args: argparse.Namespace) -> int:
     script = Path(args.script).expanduser().resolve()
     if not script.is_file():
@@ -204,17 +231,10 @@ def _run(args: argparse.Namespace) -> int:
     time_calls = "wall" if args.wall_time_calls else "bus"
     ns = argparse.Namespace(**{**vars(args), "clock": mode}, strategy="course", fast_finish=False)
     plan = environment(ns, [team], {team: "course"}, cell)   # PICKBUS_CLOCK for every service
-    plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(args.start_timeout)]
-    # a course detector reads the newest frames whenever the script asks: the camera streams
-    plan.env["sim-match"]["PICKBUS_CAMERA_DEMAND"] = "off"
-    py_path = [str(COMPAT_DIR), str(root)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
-    plan.env[strat].update({"PYTHONPATH": os.pathsep.join(py_path), "PYTHONUNBUFFERED": "1",
-                            "PICKBUS_COURSE_PARAMS": json.dumps(_params(team, args.param)),
-                            "PICKBUS_COURSE_ROOT": str(root), "PICKBUS_COURSE_REPORT": str(report),
-                            TIME_ENV: time_calls})
     graph = load_graph()
-    graph[strat] = dataclasses.replace(
-        graph[strat], command=(sys.executable, "-m", "pickbus.course.host", str(script), "--", *args.script_args))
+    course_sim(plan, args.start_timeout)
+    course_side(plan, graph, team, script, root, params=_params(team, args.param), report=report,
+                time_calls=time_calls, script_args=args.script_args)
     pacing = "lockstep" if mode == "lockstep" else f"realtime, speed {args.speed}"
     progress(f"course run: {script} (root {root}) as {strat}, seed {args.seed}, {args.duration:.0f} s, clock "
               f"{pacing}, the script's time calls on the {time_calls} clock; logs in {logs} (the script's output: "

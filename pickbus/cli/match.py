@@ -112,7 +112,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 @dataclass
-class _Plan:
+class Plan:
     """What the stack runs: service names in start order, each one's environment and extra arguments."""
 
     names: list[str]
@@ -120,7 +120,7 @@ class _Plan:
     extra: dict[str, list[str]]
 
 
-def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, str], cell: str) -> _Plan:
+def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, str], cell: str) -> Plan:
     """The services of one match and what they are told (cell, teams, seed, pacing, policies, outputs).
 
     The start barrier (PICKBUS_WAIT_FOR) and the lease (PICKBUS_LEASE) are compose's, on sim-match;
@@ -151,7 +151,7 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
         else:
             rec.parent.mkdir(parents=True, exist_ok=True)
             env["recorder"]["PICKBUS_RECORD_OUTPUT"] = str(rec)
-    return _Plan(names, env, extra)
+    return Plan(names, env, extra)
 
 
 class _FastFinish(WatchHooks):
