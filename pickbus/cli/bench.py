@@ -23,6 +23,7 @@ BENCHES: dict[str, str] = {
     "fuzz": "pickbus.cli.bench_fuzz",
     "determinism": "pickbus.cli.bench_determinism",
     "speed": "pickbus.cli.bench_speed",
+    "tournament": "pickbus.cli.bench_tournament",
 }
 
 

@@ -44,6 +44,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "strategy": ("pickbus.services.strategy.service", "run a strategy (static | periodic | predictive) for one team"),
     "match": ("pickbus.cli.match", "play one match: every service as its own process, JSON result"),
     "course": ("pickbus.cli.course", "run a course solution (labs/final/final.py) unchanged in a match, JSON result"),
+    "tournament": ("pickbus.cli.tournament", "play course scripts and built-in strategies against each other: standings, HTML report"),
     "match-start": ("pickbus.cli.match_start", "start a match on a wall-clock cell: MatchStart, latched (operator)"),
     "swap": ("pickbus.cli.swap", "replace a service of a running pickbus up / match with new settings"),
     "referee": ("pickbus.services.referee.service", "run the referee (sim only): live and final score"),
