@@ -4,8 +4,9 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 ffmpeg
-# what only the tests need: docker-compose 1.29 validates compose.yaml (tests/test_compose.py)
-TEST_APT_PKGS := docker-compose
+# what only the tests need: docker-compose 1.29 validates compose.yaml (tests/test_compose.py); chromium
+# renders the tournament report headless (tests/test_tournament.py)
+TEST_APT_PKGS := docker-compose chromium
 STAMP_APT := $(VENV)/.apt-done
 STAMP_APT_TEST := $(VENV)/.apt-test-done
 STAMP_PIP := $(VENV)/.pip-done

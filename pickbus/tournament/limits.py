@@ -33,7 +33,7 @@ class Limits:
     """Per-entry limits; 0 is no limit."""
 
     cpu_s: int = 1800
-    memory_mb: int = 8192
+    memory_mb: int = 6144
     nproc: int = 256
 
 
