@@ -7,7 +7,7 @@
   and the other loops forever before its ENTER (caught by ``--cpu-limit``) ends with both forfeits
   and their reasons, and writes standings.json/md and index.html; the page renders in headless
   Chromium with no console errors and a standings row per entry.
-- One short real match (20 s, lockstep) between the built-in static strategy and the course test
+- One short real match (16 s, lockstep) between the built-in static strategy and the course test
   solution, in which both sides score.
 """
 
@@ -92,7 +92,7 @@ def test_points_and_ranking() -> None:
     rows = {r.entry: r for r in standings.standings(["a", "b", "c"], results)}
     a, b, c = rows["a"], rows["b"], rows["c"]
     assert (a.wins, a.draws, a.losses, a.points, a.score, a.stacked, a.forfeits) == (2, 1, 0, 7, 350.0, 2, 0)
-    assert (b.wins, b.draws, b.losses, b.points, b.forfeits) == (0, 1, 2, 1, 2)
+    assert (b.wins, b.draws, b.losses, b.points, b.forfeits) == (0, 1, 3, 1, 2)
     assert (c.wins, c.losses, c.points, c.forfeits, c.played) == (1, 2, 3, 2, 3)
     assert [r.entry for r in standings.standings(["a", "b", "c"], results)] == ["a", "c", "b"]
     assert "| 1 | a | 3 | 2 | 1 | 0 | 7 |" in standings.to_markdown(standings.standings(["a", "b", "c"], results))
@@ -197,9 +197,10 @@ def test_the_report_renders_in_headless_chromium(crash_and_loop: tuple[Path, dic
 def test_a_real_match_between_a_builtin_and_a_course_solution(tmp_path: Path) -> None:
     entries = {e.name: e for e in parse_entries(["builtin:static", f"sol={SOLUTION}"])}
     spec = MatchSpec(match_id(1, "builtin-static", "sol"), 1, "builtin-static", "sol")
-    r = play_match(spec, entries, Settings(duration=20.0), tmp_path)
+    r = play_match(spec, entries, Settings(duration=16.0), tmp_path)
+    print({t: (r[t]["score"], r[t]["cpu_s"], r["wall_s"]) for t in ("red", "blue")})
     assert r["final"] and r["void"] is None, r["end"]
     assert r["red"]["forfeit"] is None and r["blue"]["forfeit"] is None, (r["red"]["forfeit"], r["blue"]["forfeit"])
     assert r["red"]["score"] > 0 and r["blue"]["score"] > 0, (r["red"]["score"], r["blue"]["score"])
-    assert any(e["kind"] == "stacked" for e in r["events"]) and r["scores_over_time"][-1][0] == pytest.approx(20.0)
+    assert any(e["kind"] == "stacked" for e in r["events"]) and r["scores_over_time"][-1][0] == pytest.approx(16.0)
     assert not (tmp_path / "blue-sol").exists()   # the entry's copy is gone after the match

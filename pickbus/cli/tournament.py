@@ -7,7 +7,8 @@ colours on every seed: red against blue on one bus, one sim, one turntable, lock
 entry runs in its own process, a course entry from its own copy of its repository root, under
 resource limits (:mod:`pickbus.tournament.limits`: ``--cpu-limit`` CPU s, ``--memory-limit`` MiB of
 address space, ``--nproc-limit`` more processes/threads; 0 = none). An entry that crashes, never
-answers ENTER (``--start-timeout``), exceeds a limit, or holds a match past ``--match-timeout``
+answers ENTER (``--start-timeout``), exceeds a limit, holds the lockstep clock on one tick for
+``--hang-timeout`` wall s, or holds a match past ``--match-timeout``
 forfeits that match (a loss), the reason in the report; nothing it does stops the tournament.
 
 Output in ``--out``: ``standings.json``, ``standings.md``, ``index.html`` (self-contained),
@@ -48,6 +49,9 @@ def add_limit_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wall s an entry has to get ready (a course script: to its ENTER) (default %(default)s)")
     parser.add_argument("--match-timeout", type=float, default=0.0,
                         help="wall s a match may take (0: start timeout + 120 + 10 x duration)")
+    parser.add_argument("--hang-timeout", type=float, default=60.0,
+                        help="wall s an entry may hold the lockstep clock on one tick before it forfeits as hung "
+                             "(default %(default)s)")
     parser.add_argument("--lockstep-grace", type=float, default=5.0,
                         help="wall s a silent participant holds the lockstep clock before it is dropped")
 
@@ -57,7 +61,7 @@ def settings_from(args: argparse.Namespace) -> Settings:
         raise SystemExit(f"--duration {args.duration}: must be > 0")
     return Settings(duration=args.duration, limits=Limits(args.cpu_limit, args.memory_limit, args.nproc_limit),
                     start_timeout=args.start_timeout, lockstep_grace=args.lockstep_grace,
-                    match_timeout=args.match_timeout)
+                    match_timeout=args.match_timeout, hang_timeout=args.hang_timeout)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -16,6 +16,15 @@ its repository root (``<work>/<team>-<entry>/``, removed after the match). Watch
 :func:`pickbus.cli.watch.watch_match`, bounded by the match's wall timeout; before sim time starts
 the match ends as soon as a side has exited and the other has exited or is ready (a forfeit needs
 no play), and the sim gives up on a side that never answers ENTER after ``start_timeout`` wall s.
+Once it runs, a side that holds the lockstep clock on one tick for ``hang_timeout`` wall s (the
+coordinator's ``lockstep/state``: a busy loop, a thread stuck outside the bus clock) has hung: it
+forfeits and the match ends there.
+
+A side forfeits (first reason that applies): it exceeded a limit; it hung; it exited before sim
+time started (crashed, or ended without playing); it crashed (exit code not 0) during the match;
+it was never ready (no ENTER) within ``start_timeout``; the match hit its wall timeout without a
+final score (then both sides still running forfeit). A side whose script simply ends (exit 0)
+during the match does not forfeit; it plays no more.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.cli.course import course_side, course_sim
@@ -41,7 +51,7 @@ from pickbus.launch.health import LaunchError
 from pickbus.tournament.entries import Entry
 from pickbus.tournament.limits import DEFAULTS, Limits, limit_reason, wrap
 from pickbus.tournament.pairing import MatchSpec
-from pickbus.v1 import match_pb2
+from pickbus.v1 import lockstep_pb2, match_pb2
 
 __all__ = ["Settings", "play_match", "TEAMS", "LOG_TAIL_LINES"]
 
@@ -59,6 +69,7 @@ class Settings:
     start_timeout: float = 60.0
     lockstep_grace: float = 5.0
     match_timeout: float = 0.0   # wall s; 0: start_timeout + 120 + 10 x duration
+    hang_timeout: float = 60.0   # wall s a side may hold the lockstep clock on one tick
     realism: str = "off"
 
     def wall_limit(self) -> float:
@@ -84,17 +95,41 @@ class _Referee(WatchHooks):
     """What the tournament watches besides the score: each side's exit and CPU, the score over time,
     and whether the match can still start."""
 
-    def __init__(self, node: Node, stack: Stack) -> None:
-        self.node, self.stack = node, stack
+    def __init__(self, node: Node, stack: Stack, hang_timeout: float) -> None:
+        self.node, self.stack, self.hang_timeout = node, stack, hang_timeout
+        self.holding: dict[str, tuple[int, float, str]] = {}   # team -> (tick ns, since wall s, why)
+        self.hangs: dict[str, str] = {}
+        self.dropped: dict[str, int] = {}
+        node.subscribe(keys.LOCKSTEP_STATE, lockstep_pb2.LockstepState, self._on_lockstep)
         self.exits: dict[str, _Exit] = {}
         self.cpu: dict[str, float] = {}
         self.ready: set[str] = set()
         self.started = False
         self.samples: list[list[float]] = []
 
+    def _on_lockstep(self, m: lockstep_pb2.LockstepState) -> None:
+        """The coordinator's state (about 1 Hz): how long each side has held the clock on one tick."""
+        for p in m.participants:
+            team = p.participant.removeprefix("strategy-")
+            if team not in TEAMS or not p.participant.startswith("strategy-"):
+                continue
+            self.dropped[team] = int(p.dropped)
+            held = self.holding.get(team)
+            if p.holding_for != "busy at this tick":   # (a reply on its way: the answerer holds it)
+                self.holding.pop(team, None)
+            elif held is None or held[0] != m.tick_ns:
+                self.holding[team] = (m.tick_ns, time.monotonic(), p.holding_for)
+
     def tick(self) -> str | None:
         now = self.node.clock.now() if self.node.clock.source == "sim" else 0.0
         self.started = self.started or now > 0
+        for t, (tick_ns, since, why) in list(self.holding.items()):
+            held = time.monotonic() - since
+            if held > self.hang_timeout and t not in self.hangs:   # (held at tick 0 too: time never started)
+                self.hangs[t] = (f"hung: held the lockstep clock {held:.0f} wall s at t={tick_ns * 1e-9:.1f} s "
+                                 f"({why}; --hang-timeout {self.hang_timeout:.0f})")
+        if self.hangs:
+            return f"{' and '.join(sorted(self.hangs))} hung (held the lockstep clock)"
         for t in TEAMS:
             r = self.stack.find(f"strategy-{t}")
             if r is None or t in self.exits:
@@ -156,10 +191,12 @@ def _namespace(spec: MatchSpec, settings: Settings) -> argparse.Namespace:
 
 def _forfeit(entry: Entry, code: int | None, ex: _Exit | None, report: dict[str, Any], log: str,
              cpu: float | None, settings: Settings, started: bool, ready: bool, final: bool,
-             timed_out: bool) -> str | None:
+             timed_out: bool, hang: str | None) -> str | None:
     limit = limit_reason(code, log, settings.limits, cpu) if code is not None else None
     if limit:
         return limit
+    if hang:
+        return hang
     error = str(report.get("error") or "") or (describe_exit(code) if code is not None else "")
     what = "ENTER" if entry.kind == "course" else "the match started"
     if ex is not None:
@@ -213,7 +250,7 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
             stack.start(["router"], plan.env, plan.extra)
             stack.start(plan.names, plan.env, plan.extra)
             with Node("tournament", BusConfig(cell=match_cell(spec.seed), connect=(endpoint,))) as node:
-                hooks = _Referee(node, stack)
+                hooks = _Referee(node, stack, settings.hang_timeout)
                 seen, why = watch_match(stack, node, limit_s=settings.wall_limit(), t_wall=t_wall, logs=logs,
                                         hooks=hooks)
                 hooks.tick()
@@ -242,7 +279,7 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
         cpu = h.cpu.get(t) if h is not None else None
         forfeit = None if void else _forfeit(
             e, code, ex, report, log[-20000:], cpu, settings, bool(h and h.started), bool(h and t in h.ready),
-            seen.final is not None, timed_out)
+            seen.final is not None, timed_out, h.hangs.get(t) if h is not None else None)
         mine = per_team.get(t, {})
         errors = [x for x in (str(report.get("error") or ""),
                               describe_exit(code) if code not in (None, 0) else "") if x]
@@ -252,9 +289,10 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
             "dynamic_stacked": int(mine.get("dynamic_stacked", 0)), "toppled": int(mine.get("toppled", 0)),
             "forfeit": forfeit,
             "exit": {"code": code, "describe": describe_exit(code) if code is not None else None,
-                     "during_match": ex is not None, "at_s": ex.at_s if ex is not None else None,
-                     "entered": report.get("started") if e.kind == "course" else None},
+                     "before_the_end": ex is not None, "at_s": ex.at_s if ex is not None else None,
+                     "entered": bool(report.get("started")) if e.kind == "course" else None},
             "errors": errors, "cpu_s": None if cpu is None else round(cpu, 1),
+            "lockstep_dropped": h.dropped.get(t, 0) if h is not None else 0,
             "log_tail": [ln[:400] for ln in log.splitlines()[-LOG_TAIL_LINES:]],
         }
     samples = list(h.samples) if h is not None else []
