@@ -2,7 +2,7 @@
 
 - Pure parts, no processes: entries (labels, unknown built-ins and missing scripts as clear errors),
   seeds, round-robin and bracket pairing, the points and the ranking, and ``--resume`` skipping
-  every match whose result exists (nothing is played).
+  every match whose result exists (nothing is played; a resumed bracket plays its rounds from them).
 - Real processes, real Zenoh, real sim: a two-entry tournament where one entry crashes at import
   and the other loops forever before its ENTER (caught by ``--cpu-limit``) ends with both forfeits
   and their reasons, and writes standings.json/md and index.html; the page renders in headless
@@ -115,6 +115,21 @@ def test_resume_skips_matches_with_results(tmp_path: Path) -> None:
     assert [r["entry"] for r in out["standings"]] == names and out["standings"][0]["points"] == 4
     assert all((tmp_path / f).is_file() for f in ("standings.json", "standings.md", "index.html"))
     assert any("resumed" in s and "[tournament 2/2]" in s for s in said)
+
+
+def test_a_bracket_resumed_plays_its_rounds_from_the_results(tmp_path: Path) -> None:
+    entries = parse_entries(["a=builtin:static", "b=builtin:periodic", "c=builtin:predictive"])
+    (tmp_path / "matches").mkdir()
+    wins = {"a": 10.0, "b": 5.0, "c": 7.0}   # the higher wins every match it plays
+    for x in "abc":
+        for y in "abc":
+            if x != y:
+                r = _result(_side(x, wins[x]), _side(y, wins[y]))
+                (tmp_path / "matches" / f"{r['id']}.json").write_text(json.dumps(r))
+    out = run_tournament(entries, [1], "bracket", Settings(duration=20.0), tmp_path, resume=True, say=lambda s: None)
+    assert out["played"] == 0 and out["resumed"] == 4 and out["winner"] == "a"
+    assert out["bracket"][0] == {"round": 1, "pairs": [["b", "c"]], "byes": ["a"], "through": ["a", "c"]}
+    assert out["bracket"][1]["pairs"] == [["a", "c"]]
 
 
 # -- real ------------------------------------------------------------------------------------------

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from pickbus.cli.watch import progress
+from pickbus.launch import interrupt_on_term
 from pickbus.tournament.entries import BUILTINS, EntryError, parse_entries
 from pickbus.tournament.limits import DEFAULTS, Limits
 from pickbus.tournament.pairing import parse_seeds
@@ -88,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
         progress(f"[tournament] --resume: nothing to resume in {out}, starting afresh")
     progress(f"[tournament] {len(entries)} entries, seeds {','.join(map(str, seeds))}, {args.format}, "
              f"{settings.duration:g} s matches; output in {out}")
-    summary = run_tournament(entries, seeds, args.format, settings, out, resume=args.resume, say=progress)
+    with interrupt_on_term():   # SIGTERM stops the running match's services like Ctrl-C
+        summary = run_tournament(entries, seeds, args.format, settings, out, resume=args.resume, say=progress)
     progress(f"[tournament] done in {summary['wall_s']:.0f} s: {out / 'index.html'}")
     print(json.dumps(summary))
     return 0

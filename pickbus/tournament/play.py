@@ -53,7 +53,7 @@ from pickbus.tournament.limits import DEFAULTS, Limits, limit_reason, wrap
 from pickbus.tournament.pairing import MatchSpec
 from pickbus.v1 import lockstep_pb2, match_pb2
 
-__all__ = ["Settings", "play_match", "TEAMS", "LOG_TAIL_LINES"]
+__all__ = ["Settings", "play_match", "void_result", "TEAMS", "LOG_TAIL_LINES"]
 
 TEAMS = ("red", "blue")
 LOG_TAIL_LINES = 40
@@ -307,3 +307,16 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
             "wall_s": round(wall, 1), "end": why or "final score", "void": void or None,
             "events": events, "scores_over_time": samples, "logs": str(logs),
             "exit_codes": {k: int(v) for k, v in codes.items()}}
+
+
+def void_result(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, why: str) -> dict[str, Any]:
+    """The result of a match pickbus could not play (``why``): void, no side at fault."""
+    def side(e: Entry) -> dict[str, Any]:
+        return {"entry": e.name, "kind": e.kind, "describe": e.describe(), "score": 0.0, "static_stacked": 0,
+                "dynamic_stacked": 0, "toppled": 0, "forfeit": None, "exit": {}, "errors": [why], "cpu_s": None,
+                "lockstep_dropped": 0, "log_tail": []}
+
+    return {"id": spec.id, "seed": spec.seed, "round": spec.round, "duration_s": settings.duration,
+            "red": side(entries[spec.red]), "blue": side(entries[spec.blue]), "final": False, "sim_time_s": None,
+            "wall_s": 0.0, "end": why, "void": f"pickbus failed: {why}", "events": [], "scores_over_time": [],
+            "logs": "", "exit_codes": {}}

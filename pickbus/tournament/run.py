@@ -1,7 +1,8 @@
 """A whole tournament: the matches played one at a time, resumable, with progress and outputs.
 
 Input: the entries, the seeds, the format (``round-robin`` | ``bracket``), :class:`~.play.Settings`,
-the output folder and ``resume``. Output in the folder: ``matches/<id>.json`` per match (written
+the output folder and ``resume`` (a match whose JSON exists, for the same duration, is not played
+again). Output in the folder: ``matches/<id>.json`` per match (written
 as each ends), ``standings.json``, ``standings.md`` and ``index.html`` (rewritten after each
 match, so a stopped tournament leaves its partial standings), logs under ``work/<id>/logs``; and
 the summary dict :func:`run_tournament` returns (the CLI's last stdout line). Progress (matches
@@ -19,7 +20,7 @@ from typing import Any, Callable, Sequence
 from pickbus.tournament import report, standings
 from pickbus.tournament.entries import Entry
 from pickbus.tournament.pairing import MatchSpec, bracket_round, pairing_winner, round_robin
-from pickbus.tournament.play import Settings, play_match
+from pickbus.tournament.play import Settings, play_match, void_result
 
 __all__ = ["run_tournament", "FORMATS", "reason_kind"]
 
@@ -94,15 +95,23 @@ def run_tournament(entries: Sequence[Entry], seeds: Sequence[int], fmt: str, set
             if resume and path.is_file():
                 try:
                     r = json.loads(path.read_text())
+                except ValueError:
+                    r = None
+                    say(f"[tournament] {path}: unreadable, playing the match again")
+                if r is not None and float(r.get("duration_s", -1)) != settings.duration:
+                    say(f"[tournament] {path}: played for {r.get('duration_s')} s, not {settings.duration:g} s: "
+                        "playing the match again")
+                elif r is not None:
                     results.append(r)
                     counts["resumed"] += 1
                     prog.end(m, r, None)
                     continue
-                except ValueError:
-                    say(f"[tournament] {path}: unreadable, playing the match again")
             prog.start(m)
             t = time.monotonic()
-            r = play_match(m, by_name, settings, out / "work" / m.id)
+            try:
+                r = play_match(m, by_name, settings, out / "work" / m.id)
+            except Exception as exc:   # a pickbus bug must not end the tournament: the match is void
+                r = void_result(m, by_name, settings, f"{type(exc).__name__}: {exc}")
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(json.dumps(r, indent=1) + "\n")
             tmp.replace(path)
