@@ -50,9 +50,11 @@ def score_plot(samples: Sequence[Sequence[float]], duration: float, events: Sequ
     parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
              f'viewBox="0 0 {width} {height}" role="img" aria-label="score over time">',
              f'<rect x="{pad_l}" y="{pad_t}" width="{w}" height="{h}" fill="#fafafa" stroke="#bbb"/>']
+    top = y_max / 1.1
     for frac in (0.0, 0.5, 1.0):
-        v = y_max / 1.1 * frac
-        parts.append(f'<text x="{pad_l - 4}" y="{y(v) + 4:.1f}" font-size="10" text-anchor="end">{v:.0f}</text>')
+        v = top * frac
+        label = f"{v:.0f}" if top >= 10 else f"{v:.1f}"
+        parts.append(f'<text x="{pad_l - 4}" y="{y(v) + 4:.1f}" font-size="10" text-anchor="end">{label}</text>')
     for frac in (0.0, 0.25, 0.5, 0.75, 1.0):
         t = t_max * frac
         parts.append(f'<text x="{x(t):.1f}" y="{height - 8}" font-size="10" text-anchor="middle">{t:.0f} s</text>')
@@ -113,7 +115,8 @@ def _match(r: Mapping[str, Any]) -> str:
             f'<span class=blue>{_e(blue["entry"])}</span></h3>'
             f'<p>seed {r["seed"]}' + (f', round {r["round"]}' if r.get("round") else "")
             + f'; red {verdict["red"]}, blue {verdict["blue"]}; ended: {_e(r.get("end", ""))}; '
-            f'sim {r.get("sim_time_s")} s in {r.get("wall_s")} wall s</p>')
+            + (f'sim {r["sim_time_s"]} s' if r.get("sim_time_s") is not None else "no final score")
+            + f' in {r.get("wall_s")} wall s</p>')
     if r.get("void"):
         head += f'<p class="void">void (does not count): {_e(r["void"])}</p>'
     plot = score_plot(r.get("scores_over_time") or [], float(r.get("duration_s") or 0), r.get("events") or [])
