@@ -2,7 +2,8 @@
 
 - Pure parts, no processes: entries (labels, unknown built-ins and missing scripts as clear errors),
   seeds, round-robin and bracket pairing, the points and the ranking, and ``--resume`` skipping
-  every match whose result exists (nothing is played; a resumed bracket plays its rounds from them).
+  every match whose result exists (nothing is played; a resumed bracket plays its rounds from them);
+  the limits wrapper ending a busy loop (SIGXCPU) and an allocation past the memory limit.
 - Real processes, real Zenoh, real sim: a two-entry tournament where one entry crashes at import
   and the other loops forever before its ENTER (caught by ``--cpu-limit``) ends with both forfeits
   and their reasons, and writes standings.json/md and index.html; the page renders in headless
@@ -16,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from html.parser import HTMLParser
@@ -26,6 +28,7 @@ import pytest
 
 from pickbus.tournament import standings
 from pickbus.tournament.entries import EntryError, parse_entries, parse_entry
+from pickbus.tournament.limits import Limits, limit_reason, wrap
 from pickbus.tournament.pairing import (MatchSpec, bracket_round, match_id, pairing_winner, parse_seeds, pending,
                                         round_robin)
 from pickbus.tournament.play import Settings, play_match
@@ -130,6 +133,21 @@ def test_a_bracket_resumed_plays_its_rounds_from_the_results(tmp_path: Path) -> 
     assert out["played"] == 0 and out["resumed"] == 4 and out["winner"] == "a"
     assert out["bracket"][0] == {"round": 1, "pairs": [["b", "c"]], "byes": ["a"], "through": ["a", "c"]}
     assert out["bracket"][1]["pairs"] == [["a", "c"]]
+
+
+def test_the_limits_wrapper_enforces_cpu_and_memory() -> None:
+    """``python -m pickbus.tournament.limits``: the exec wrapper every entry runs under."""
+    lim = Limits(cpu_s=1, memory_mb=300, nproc=0)
+    spin = subprocess.run(wrap([sys.executable, "-c", "while True: pass"], lim), capture_output=True, text=True,
+                          timeout=60)
+    assert spin.returncode == -signal.SIGXCPU
+    assert "CPU limit (1 CPU s" in str(limit_reason(spin.returncode, spin.stderr, lim))
+    hog = subprocess.run(wrap([sys.executable, "-c", "x = bytearray(600 * 2**20)"], lim), capture_output=True,
+                         text=True, timeout=60)
+    assert hog.returncode == 1 and "MemoryError" in hog.stderr
+    assert "memory limit (300 MiB" in str(limit_reason(hog.returncode, hog.stderr, lim))
+    ok = subprocess.run(wrap([sys.executable, "-c", "print('fine')"], lim), capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and ok.stdout == "fine\n" and limit_reason(0, ok.stdout, lim) is None
 
 
 # -- real ------------------------------------------------------------------------------------------
