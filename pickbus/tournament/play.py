@@ -201,9 +201,11 @@ def _forfeit(entry: Entry, code: int | None, ex: _Exit | None, report: dict[str,
     what = "ENTER" if entry.kind == "course" else "the match started"
     if ex is not None:
         if ex.at_s is None:
+            when = "before ENTER" if entry.kind == "course" and not report.get("started") else \
+                "before sim time started"
             if code == 0:
-                return f"exited before {what} (never played)"
-            return f"crashed before {what}: {error}"
+                return f"exited {when} (never played)"
+            return f"crashed {when}: {error}"
         if code != 0:
             return f"crashed at t={ex.at_s:.1f} s: {error}"
         return None
