@@ -101,6 +101,7 @@ def test_points_and_ranking() -> None:
     assert "| 1 | a | 3 | 2 | 1 | 0 | 7 |" in standings.to_markdown(standings.standings(["a", "b", "c"], results))
     assert pairing_winner("a", "b", results, ["a", "b", "c"]) == "a"
     tie = [_result(_side("x", 10.0), _side("y", 10.0))]
+    assert [(r.rank, r.entry) for r in standings.standings(["x", "y", "z"], tie)] == [(1, "x"), (1, "y"), (3, "z")]
     assert pairing_winner("y", "x", tie, ["x", "y"]) == "x"    # equal points and score: the better seed
 
 

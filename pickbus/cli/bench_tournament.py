@@ -19,7 +19,8 @@ from pickbus.cli.watch import progress
 from pickbus.tournament.entries import BUILTINS, EntryError, parse_entries
 from pickbus.tournament.run import run_tournament
 
-HELP = "A round robin of the given (or default) entries, 1 seed, both colours, played twice: standings, forfeits, rerun identity."
+HELP = ("A round robin of the given (or default) entries, 1 seed, both colours, played twice: standings, forfeits, "
+        "rerun identity.")
 
 _SOLUTION = Path(__file__).resolve().parents[2] / "tests" / "course_solution" / "labs" / "final" / "final.py"
 

@@ -71,7 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              + "|".join(BUILTINS))
     parser.add_argument("--seeds", default="1-3", help="world seeds: N, A-B or a comma list (default %(default)s)")
     parser.add_argument("--format", default="round-robin", choices=FORMATS,
-                        help="round-robin: every pair; bracket: single elimination in entry order (default %(default)s)")
+                        help="round-robin: every pair; bracket: single elimination in entry order "
+                             "(default %(default)s)")
     parser.add_argument("--out", default=None, help="output folder (default: runs/tournament-<time>)")
     parser.add_argument("--resume", action="store_true", help="skip the matches whose result JSON exists in --out")
     add_limit_arguments(parser)

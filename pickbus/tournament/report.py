@@ -135,7 +135,8 @@ def render(rows: Sequence[Row], results: Sequence[Mapping[str, Any]], meta: Mapp
     ff = "".join(f'<li><a href="#{_e(i)}">{_e(i)}</a>: {_e(name)} ({side}): {_e(why)}</li>'
                  for i, side, name, why in forfeits) or "<li>none</li>"
     matches = "".join(_match(r) for r in results)
-    return ("<!DOCTYPE html><html lang=en><head><meta charset=utf-8><link rel=icon href='data:,'><title>pickbus tournament</title>"
+    return ("<!DOCTYPE html><html lang=en><head><meta charset=utf-8><link rel=icon href='data:,'>"
+            "<title>pickbus tournament</title>"
             f"<style>{_CSS}</style></head><body><h1>pickbus tournament</h1><p><small>{info}</small></p>"
             f"<h2>Standings</h2>{_standings_table(rows)}<h2>Forfeits</h2><ul>{ff}</ul>"
             f"<h2>Matches</h2>{matches}</body></html>\n")

@@ -3,9 +3,10 @@
 Input: match result dicts (:mod:`.play`'s JSON: ``red`` / ``blue`` each with ``entry``, ``score``,
 ``static_stacked``, ``dynamic_stacked``, ``forfeit``) and the entry names. Output: the outcome of a
 match (:func:`decide`: a side that forfeits loses; both forfeiting, both lose; else the higher
-score wins, equal scores draw; a ``void`` match, where pickbus itself failed, does not count), the points (3 win, 1 draw, 0 loss), and :func:`standings`: one
-:class:`Row` per entry, ranked by points, then total score, then wins, then entry order; as JSON
-(:func:`to_json`) and Markdown (:func:`to_markdown`).
+score wins, equal scores draw; a ``void`` match, where pickbus itself failed, does not count), the
+points (3 win, 1 draw, 0 loss), and :func:`standings`: one :class:`Row` per entry, ranked by
+points, then total score, then wins (entries equal in all three share a rank, listed in entry
+order); as JSON (:func:`to_json`) and Markdown (:func:`to_markdown`).
 """
 
 from __future__ import annotations
@@ -77,9 +78,13 @@ def standings(names: Sequence[str], results: Sequence[Mapping[str, Any]]) -> lis
             row.stacked += int(s.get("static_stacked") or 0) + int(s.get("dynamic_stacked") or 0)
             row.forfeits += bool(s.get("forfeit"))
     order = list(names)
-    ranked = sorted(rows.values(), key=lambda r: (-r.points, -r.score, -r.wins, order.index(r.entry)))
-    for i, r in enumerate(ranked, 1):
-        r.rank = i
+
+    def merit(r: Row) -> tuple[int, float, int]:
+        return (-r.points, -r.score, -r.wins)
+
+    ranked = sorted(rows.values(), key=lambda r: (*merit(r), order.index(r.entry)))
+    for i, r in enumerate(ranked):
+        r.rank = ranked[i - 1].rank if i and merit(ranked[i - 1]) == merit(r) else i + 1   # a tie shares its rank
     return ranked
 
 
