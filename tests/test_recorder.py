@@ -434,6 +434,11 @@ def test_header_scan_and_sequence_stats() -> None:
     p2 = walled.now_ns()
     assert walled.decide_wall("test") and walled.resolve(p2) == -p2 and walled.now_ns() >= -p2
     assert not RecvClock("sim").decide_wall("never")          # sim: only a clock decides
+    for rtf in (float("inf"), float("nan"), -1.0, 1e300):    # a hostile tick's factor: extrapolated at 1
+        hostile = RecvClock("sim")
+        hostile.on_clock(2_000_000_000, rtf=rtf)
+        time.sleep(0.002)
+        assert 2_000_000_000 <= hostile.now_ns() <= 2_050_000_000, rtf
 
 
 def test_foxglove_converters() -> None:

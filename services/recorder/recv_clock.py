@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
-__all__ = ["RecvClock"]
+__all__ = ["RecvClock", "MAX_RTF"]
+
+#: the largest real-time factor taken from a clock tick; a tick's factor that is not finite or not
+#: in (0, MAX_RTF] (a malformed or hostile ``Clock``) extrapolates at 1 (found by the fuzz bench:
+#: an infinite factor made every receive time fail)
+MAX_RTF = 1000.0
 
 
 class RecvClock:
@@ -48,7 +54,7 @@ class RecvClock:
                 self._last = 0  # the sim restarted: time may go back once
             self._sim = int(sim_ns)
             self._mono = time.monotonic_ns()
-            self._rtf = rtf if rtf > 0 else 1.0
+            self._rtf = float(rtf) if math.isfinite(rtf) and 0.0 < rtf <= MAX_RTF else 1.0
             self._paused = paused
             if self.mode == "pending":
                 self.mode = "sim"
