@@ -173,7 +173,9 @@ def test_replay_onto_the_gateway_accepts_every_recorded_command(recording: tuple
         svc = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service="gateway")
         svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
         cl = ArmClient(node, ARM, truth=False)
-        rate = round(min(1.0, 0.6 * peer_rtf(svc, pid)), 3)   # open loop: the peer runs slower than real time
+        # open loop: the peer runs slower than real time, and slower still when the machine gets busier
+        # during the replay (at 0.6 of the peer's start-up factor a CI run at load 10 sent one motion early)
+        rate = round(min(1.0, 0.4 * peer_rtf(svc, pid)), 3)
         intruder = _Intruder(node, _recorded_lease(rec))
         spec = spec_for(load_config(None, model="fr3"), load_world())
         fig = compare(rec, replay(path, rec, bus, node, cl, ARM, rate, spec), spec)
