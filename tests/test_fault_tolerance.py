@@ -25,8 +25,8 @@ from typing import Any, Iterator
 import pytest
 
 from pickbus.bus import keys
-from pickbus.cli.bench_faults import (CLI, FaultResult, MatchProcess, Observer, gap_in, gap_visible, inject,
-                                      recording_gaps)
+from pickbus.cli.bench_faults import (CLI, FaultResult, MatchProcess, Observer, fault_visible, inject,
+                                      recorded_statuses)
 from pickbus.v1 import common_pb2, match_pb2
 
 pytestmark = pytest.mark.slow
@@ -134,9 +134,9 @@ def test_a_different_policy_takes_over_after_a_swap(faulted: dict[str, Any]) -> 
 
 def test_the_recording_is_readable_and_shows_the_gaps(faulted: dict[str, Any]) -> None:
     rec = faulted["dir"] / "rec"
-    ok, nfiles, stamps = recording_gaps(rec, faulted["cell"], ["strategy-blue", "perception-blue", "router"])
+    ok, nfiles, samples = recorded_statuses(rec, faulted["cell"], ["strategy-blue", "perception-blue", "router"])
     assert ok and nfiles >= 1
     by = _by_name(faulted)
     for name, svc in (("kill-strategy", "strategy-blue"), ("kill-perception", "perception-blue")):
-        gap = gap_in(stamps[svc], by[name].wall_from, by[name].wall_to)
-        assert gap_visible(stamps[svc], gap), f"{name}: no gap in {svc}'s status ({gap} s)"
+        seen, gap = fault_visible("kill", samples[svc], by[name].wall_from, by[name].wall_to)
+        assert seen, f"{name}: neither a gap ({gap} s) nor a new pid in {svc}'s status"

@@ -21,7 +21,8 @@ arm is braked and held (joint speeds below 0.05 rad/s from 1 s after the kill); 
 needs the missing one reports DEGRADED meanwhile (``degraded``: who did); the service rejoins (a
 new liveliness token and a RUNNING status from a new pid; ``recovery_s``: wall s from the fault to
 that); the match ends with a final score; the recording (a folder, a new file per recorder start)
-is readable and the missing service's status has a gap there (``gap_s``).
+is readable and shows the fault in the service's status: a gap there (``gap_s``), or for a kill
+a status from a new pid (a restart faster than the status period leaves no gap).
 
 ``--mode serial`` (default) injects the faults one after another into one match (each after the
 previous one has recovered, ``--gap`` sim s apart): the score is then the match's, shared by the
@@ -59,7 +60,7 @@ from pickbus.launch.control import launchers, request
 from pickbus.v1 import common_pb2, match_pb2, robot_pb2
 
 __all__ = ["HELP", "add_arguments", "run", "FAULTS", "Observer", "MatchProcess", "inject", "FaultResult",
-           "recording_gaps"]
+           "recording_gaps", "recorded_statuses", "fault_visible"]
 
 HELP = "Faults a match survives (SIGKILL each service, the router, SIGSTOP, a lossy camera) and a strategy swap."
 
@@ -370,12 +371,19 @@ def recording_gaps(rec_dir: Path, cell: str, services: list[str]) -> tuple[bool,
     ``header.wall_ns``) of its ServiceStatus messages across the files). A file cut by a
     SIGKILL is read as far as its last complete record (:func:`pickbus.services.recorder.recover.scan`,
     what ``pickbus mcap recover`` keeps)."""
+    ok, nfiles, samples = recorded_statuses(rec_dir, cell, services)
+    return ok, nfiles, {s: [t for t, _ in v] for s, v in samples.items()}
+
+
+def recorded_statuses(rec_dir: Path, cell: str, services: list[str]) -> tuple[
+        bool, int, dict[str, list[tuple[int, int]]]]:
+    """As :func:`recording_gaps`, with each status's ``pid``: per service sorted ``(wall_ns, pid)``."""
     from mcap.records import Channel, Message
 
     from pickbus.services.recorder.recover import ScanReport, scan
 
     topics = {f"pickbus/{cell}/{s}/status": s for s in services}
-    times: dict[str, list[int]] = {s: [] for s in services}
+    times: dict[str, list[tuple[int, int]]] = {s: [] for s in services}
     ok = True
     files = sorted(rec_dir.glob("*.mcap"))
     for p in files:
@@ -389,7 +397,7 @@ def recording_gaps(rec_dir: Path, cell: str, services: list[str]) -> tuple[bool,
                     elif isinstance(rec, Message) and chans.get(rec.channel_id) in topics:
                         m = common_pb2.ServiceStatus()
                         m.ParseFromString(rec.data)
-                        times[topics[chans[rec.channel_id]]].append(m.header.wall_ns)
+                        times[topics[chans[rec.channel_id]]].append((m.header.wall_ns, m.pid))
         except (OSError, ValueError):
             ok = False
             continue
@@ -408,6 +416,27 @@ def gap_visible(ts: list[int], gap_s: float | None) -> bool:
         return False
     median = statistics.median(b - a for a, b in zip(ts, ts[1:])) * 1e-9
     return gap_s > 1.3 * median
+
+
+def restarted_in(samples: list[tuple[int, int]], t0: float, t1: float, margin_s: float = 3.0) -> bool:
+    """Whether a service's recorded statuses ``(wall_ns, pid)`` show a new process after the epoch
+    s ``t0`` of a kill: a status from another pid than the last one before ``t0``, by ``t1`` +
+    ``margin_s`` (its first status may follow its token). A restart faster than the status period
+    leaves no gap in the times (:func:`gap_visible`) but always a new pid."""
+    a, b = int(t0 * 1e9), int((t1 + margin_s) * 1e9)
+    before = [pid for t, pid in samples if t < a]
+    if not before:
+        return False
+    return any(pid != before[-1] for t, pid in samples if a <= t <= b)
+
+
+def fault_visible(kind: str, samples: list[tuple[int, int]], t0: float, t1: float) -> tuple[bool, float | None]:
+    """(whether the recording shows the fault of ``kind`` in a service's statuses, the gap s there):
+    a kill shows as a gap (:func:`gap_visible`) or a new pid (:func:`restarted_in`); a stop as a gap."""
+    ts = [t for t, _ in samples]
+    gap = gap_in(ts, t0, t1)
+    seen = gap_visible(ts, gap) or (kind == "kill" and restarted_in(samples, t0, t1))
+    return seen, gap
 
 
 def gap_in(ts: list[int], t0: float, t1: float) -> float | None:
@@ -462,15 +491,16 @@ def _play_with_faults(workdir: Path, tag: str, args: argparse.Namespace, names: 
         if m.proc.poll() is None:
             m.kill()
     cell = str(m.info.get("cell", f"match{args.seed}"))
-    ok, nfiles, stamps = recording_gaps(m.record_dir, cell, sorted({_BUS_NAME.get(FAULTS[n].service, FAULTS[n].service)
-                                                                   for n in names}))
+    ok, nfiles, samples = recorded_statuses(m.record_dir, cell, sorted({_BUS_NAME.get(FAULTS[n].service,
+                                                                                   FAULTS[n].service)
+                                                                      for n in names}))
     res["recording"] = {"readable": ok, "files": nfiles}
     res["limit_violations"] = total_violations
     for r in results:
         r.score = _score(res)
         svc = _BUS_NAME.get(FAULTS[r.name].service, FAULTS[r.name].service)
-        r.gap_s = gap_in(stamps.get(svc, []), r.wall_from, r.wall_to)
-        gap_ok = (nfiles >= 2) if r.name == "kill-recorder" else gap_visible(stamps.get(svc, []), r.gap_s)
+        seen, r.gap_s = fault_visible(FAULTS[r.name].kind, samples.get(svc, []), r.wall_from, r.wall_to)
+        gap_ok = (nfiles >= 2) if r.name == "kill-recorder" else seen
         if FAULTS[r.name].kind == "lossy":
             gap_ok = True  # perception is swapped without a gap (the new one is healthy first)
         r.survived = bool(r.rejoined and r.score is not None and ok and gap_ok and r.limit_violations == 0
