@@ -109,3 +109,33 @@ def test_a_real_gateway_refuses_lockstep() -> None:
                        env=env, capture_output=True, text=True, timeout=120)
     assert p.returncode != 0
     assert "refuses PICKBUS_CLOCK=lockstep" in (p.stderr + p.stdout)
+
+
+def _decisions(lines: list[str]) -> list[int]:
+    """Sim ns of the commands in a PICKBUS_COMMAND_LOG that are decisions (stops are not charged)."""
+    out = []
+    for ln in lines:
+        t, _arm, kind, *_ = ln.split(" ", 4)
+        if kind == "StopCommand" or (kind == "GripperCommand" and "mode: STOP" in ln):
+            continue
+        out.append(int(t))
+    return out
+
+
+def test_a_fixed_compute_cost_delays_every_decision_and_keeps_the_match_deterministic(
+        quiet_run: dict[str, Any], tmp_path: Path) -> None:
+    cost = 0.25
+    runs = []
+    for i in range(2):
+        log = tmp_path / f"commands-{i}.log"
+        r = run_match(STATIC_12S + ["--compute-cost", f"fixed:{cost}"],
+                      env={**os.environ, "PICKBUS_COMMAND_LOG": str(log)})
+        assert r["_rc"] == 0, r["_stderr"]
+        runs.append((r, _decisions(log.read_text().splitlines())))
+    (a, ta), (b, tb) = runs
+    assert a["compute_cost"] == f"fixed:{cost}"
+    assert a["command_hash"] == b["command_hash"] and ta == tb, "a fixed cost is deterministic"
+    assert a["command_hash"] != quiet_run["command_hash"], "the charged decisions went out later"
+    assert len(ta) >= 3
+    gaps = [(y - x) * 1e-9 for x, y in zip(ta, ta[1:])]
+    assert min(gaps) >= cost - 0.002, f"a decision {min(gaps):.3f} s after the previous one, under {cost} s"

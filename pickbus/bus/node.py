@@ -32,6 +32,7 @@ from google.protobuf.message import Message
 from pickbus import __version__
 from pickbus.bus import keys
 from pickbus.bus.clock import BusClock
+from pickbus.bus.compute_cost import ComputeCost
 from pickbus.bus.codec import DecodeFailure, decode, encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.counters import Counters
@@ -385,6 +386,8 @@ class Node:
         self.counters = Counters()
         self.ratelog = RateLimitedLog(logging.getLogger(f"pickbus.{service}"))
         self.clock = BusClock()
+        #: sim time charged per decision under lockstep (PICKBUS_COMPUTE_COST; pickbus.bus.compute_cost)
+        self.compute_cost = ComputeCost.from_env()
         self._closed = False
         self._started_wall = time.monotonic()
         try:

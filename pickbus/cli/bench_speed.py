@@ -6,6 +6,8 @@ lockstep match, ``realtime_wall_s`` and ``realtime_real_time_factor``, ``ratio_v
 (realtime wall / lockstep wall), ``cpu_s`` per service (each service's ``stopped`` log line:
 ``time.process_time()``), and ``sim``: inside the sim loop, wall seconds in physics, arm-camera
 rendering (and frames rendered), the lockstep barrier, and the rest (publishing, the arms' control).
+``--profile DIR`` runs the lockstep match's services under cProfile (``profile``: the top functions
+by own time per service; profiling slows them, so its wall figures are not the match's).
 """
 
 from __future__ import annotations
@@ -29,7 +31,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strategy", default="predictive")
     parser.add_argument("--duration", type=float, default=240.0, help="match length, sim s")
     parser.add_argument("--no-realtime", dest="realtime", action="store_false", help="skip the realtime match")
+    parser.add_argument("--profile", default=None, metavar="DIR",
+                        help="run every service of the lockstep match under cProfile (PICKBUS_PROFILE_DIR): "
+                             "<verb>-<pid>.prof files in DIR, and the top functions by own time per service in "
+                             "the JSON (key profile)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def top_functions(prof_dir: Path, n: int = 12) -> dict[str, list[str]]:
+    """Per profile file (``<verb>-<pid>``), the ``n`` functions with the most own time:
+    ``"own_s cum_s calls file:line(name)"``."""
+    import pstats
+
+    out: dict[str, list[str]] = {}
+    for f in sorted(prof_dir.glob("*.prof")):
+        st = pstats.Stats(str(f))
+        rows = sorted(st.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:n]  # type: ignore[attr-defined]
+        out[f.stem] = [f"{tt:.2f} {ct:.2f} {nc} {Path(fn).name}:{ln}({name})"
+                       for (fn, ln, name), (_cc, nc, tt, ct, _callers) in rows]
+    return out
 
 
 def service_cpu(logs: Path) -> tuple[dict[str, float], dict[str, float]]:
@@ -54,10 +74,13 @@ def service_cpu(logs: Path) -> tuple[dict[str, float], dict[str, float]]:
     return cpu, sim
 
 
-def _one(args: argparse.Namespace, clock: str) -> dict[str, Any]:
+def _one(args: argparse.Namespace, clock: str, profile: str | None = None) -> dict[str, Any]:
     logs = Path(tempfile.mkdtemp(prefix=f"pickbus-speed-{clock}-"))
+    env = dict(os.environ)
+    if profile:
+        env["PICKBUS_PROFILE_DIR"] = str(Path(profile).resolve())
     r = run_match(["--seed", str(args.seed), "--strategy", args.strategy, "--duration", str(args.duration),
-                   "--clock", clock, "--logs", str(logs)], env=dict(os.environ))
+                   "--clock", clock, "--logs", str(logs)], env=env)
     cpu, sim = service_cpu(logs)
     wall = float(r.get("wall_time_s") or 0.0)
     return {"wall_s": wall, "real_time_factor": round(args.duration / wall, 3) if wall else None,
@@ -67,7 +90,9 @@ def _one(args: argparse.Namespace, clock: str) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     out: dict[str, Any] = {"seed": args.seed, "strategy": args.strategy, "duration_s": args.duration,
                            "load_before": os.getloadavg()[0]}
-    lock = _one(args, "lockstep")
+    lock = _one(args, "lockstep", args.profile)
+    if args.profile:
+        out["profile"] = top_functions(Path(args.profile))
     print(f"lockstep: {lock['wall_s']} s wall, RTF {lock['real_time_factor']}, score {lock['score']}", flush=True)
     out.update({k: lock[k] for k in ("wall_s", "real_time_factor", "cpu_s", "sim", "score")})
     if args.realtime:

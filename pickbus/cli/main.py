@@ -10,6 +10,7 @@ import logging
 import os
 import sys
 from typing import NoReturn, Protocol, Sequence, cast
+from pathlib import Path
 
 from pickbus.errors import PickbusError
 
@@ -72,6 +73,23 @@ def _load(verb: str) -> VerbModule:
     return cast(VerbModule, importlib.import_module(module_name))
 
 
+#: a folder: every verb's main thread runs under cProfile and writes ``<verb>-<pid>.prof`` there
+#: (where the wall time of a lockstep match goes: ``pickbus bench speed --profile``)
+PROFILE_ENV = "PICKBUS_PROFILE_DIR"
+
+
+def _run_profiled(verb: str, mod: VerbModule, args: argparse.Namespace) -> int:
+    import cProfile
+
+    out = Path(os.environ[PROFILE_ENV])
+    out.mkdir(parents=True, exist_ok=True)
+    prof = cProfile.Profile()
+    try:
+        return int(prof.runcall(mod.run, args) or 0)
+    finally:
+        prof.dump_stats(str(out / f"{verb}-{os.getpid()}.prof"))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     top = OneLineParser(
@@ -93,7 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # verbs with free positional lists (e.g. `send joints 0 -0.7 ...`) allow options anywhere
     args = parser.parse_intermixed_args(argv[1:]) if getattr(mod, "INTERMIXED", False) else parser.parse_args(argv[1:])
     try:
-        return int(mod.run(args) or 0)
+        return _run_profiled(verb, mod, args) if os.environ.get(PROFILE_ENV) else int(mod.run(args) or 0)
     except (PickbusError, OSError) as exc:  # a bad file, config or bus: one line, no traceback
         if os.environ.get("PICKBUS_TRACEBACK"):
             raise

@@ -38,6 +38,8 @@ from typing import Any
 
 from pickbus.bus import keys
 from pickbus.bus.lockstep import CLOCK_MODES
+from pickbus.bus.compute_cost import ComputeCost
+from pickbus.errors import ConfigError
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.launch import Stack, interrupt_on_term, load_graph
@@ -81,6 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "its seed, code and settings, as fast as the work allows; realtime: --speed/--pace")
     parser.add_argument("--lockstep-grace", type=float, default=5.0,
                         help="lockstep: wall s a silent participant holds the clock before it is dropped")
+    add_compute_cost_argument(parser)
     parser.add_argument("--camera-demand", default="auto", choices=("auto", "on", "off"),
                         help="on: the sim renders an arm camera only for the frames perception's clients look at; "
                              "off: whenever anyone subscribes (a full camera stream in a recording); auto "
@@ -111,6 +114,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 
+def _compute_cost(text: str) -> str:
+    try:
+        return str(ComputeCost.parse(text))
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_compute_cost_argument(parser: argparse.ArgumentParser) -> None:
+    """``--compute-cost MODEL`` (pickbus.bus.compute_cost), for every verb that plays a match."""
+    parser.add_argument("--compute-cost", type=_compute_cost, default="zero", metavar="MODEL",
+                        help="lockstep: sim time charged per motion or hand command, i.e. per decision: zero "
+                             "(default), fixed:S (S sim s; deterministic) or measured[:K] (K x the thread's CPU s "
+                             "since its last decision; not deterministic)")
+
+
 @dataclass
 class Plan:
     """What the stack runs: service names in start order, each one's environment and extra arguments."""
@@ -129,7 +147,8 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
     names = ["router", "sim-match", *players]
     common = {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": ",".join(teams), "PICKBUS_DURATION": str(args.duration),
               "PICKBUS_SEED": str(args.seed), "PICKBUS_STRATEGY": args.strategy,
-              "PICKBUS_CLOCK": getattr(args, "clock", "realtime")}
+              "PICKBUS_CLOCK": getattr(args, "clock", "realtime"),
+              "PICKBUS_COMPUTE_COST": getattr(args, "compute_cost", "zero")}
     env: dict[str, dict[str, str]] = {n: dict(common) for n in names + ["recorder"]}
     env["sim-match"].update({"PICKBUS_SPEED": args.speed, "PICKBUS_PACE": args.pace,
                              "PICKBUS_LOCKSTEP_GRACE": str(getattr(args, "lockstep_grace", 5.0)),
@@ -192,7 +211,7 @@ def result(args: argparse.Namespace, policy: dict[str, str], seen: Watched, fina
     result = {"score": me["score"], "static_stacked": me["static_stacked"], "dynamic_stacked": me["dynamic_stacked"],
               "toppled": me["toppled"], "excluded": me["excluded"], "sim_time_s": round(final.match_time_s, 3), "wall_time_s": round(wall, 1),
               "seed": args.seed, "strategy": args.strategy, "team": args.team, "perturbed": args.perturb,
-              "realism": getattr(args, "realism", "off"),
+              "realism": getattr(args, "realism", "off"), "compute_cost": getattr(args, "compute_cost", "zero"),
               "teams": per_team, "services": seen.live, "strategies_done_at_s": seen.finished_at,
               "exit_codes": codes, "restarts": restarts, "logs": str(logs),
               "events": [{"team": e.team, "kind": e.kind, "block": e.block_id, "t": round(e.header.stamp_ns * 1e-9, 2)}

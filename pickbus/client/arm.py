@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pickbus.bus import keys
+from pickbus.bus.compute_cost import charge
 from pickbus.bus.node import Node
 from pickbus.bus.transforms import matrix_from_pose, pose_from_matrix
 from pickbus.client._wait import result_for, wait_for
@@ -120,6 +121,7 @@ class Arm:
     def move_to_joints(self, q: npt.ArrayLike, *, velocity_scale: float = 1.0, timeout_s: float = 30.0,
                        wait: bool = True) -> int:
         """Go to ``q`` (rad) time-optimally; blocks until arrived (unless ``wait=False``). Returns the command id."""
+        charge(self.node)  # a decision: its compute cost under lockstep (pickbus.bus.compute_cost)
         cid = next(_ids)
         self._pub_target.put(R.JointTarget(command_id=cid, position=np.asarray(q, float).tolist(), velocity_scale=velocity_scale,
                                         lease=self.lease.ensure()))
@@ -137,6 +139,7 @@ class Arm:
 
     def execute(self, trajectory: R.JointTrajectory, *, timeout_s: float = 60.0, wait: bool = True) -> int:
         """Send a time-parameterised trajectory (preempts the running motion)."""
+        charge(self.node)  # a decision: its compute cost under lockstep (pickbus.bus.compute_cost)
         cid = next(_ids)
         traj = R.JointTrajectory()
         traj.CopyFrom(trajectory)

@@ -6,6 +6,7 @@ Widths in m, speeds in m/s, forces in N. Blocking calls return when the fingers 
 from __future__ import annotations
 
 from pickbus.bus import keys
+from pickbus.bus.compute_cost import charge
 from pickbus.bus.node import Node
 from pickbus.client._wait import wait_for
 from pickbus.client.lease import lease_for
@@ -36,6 +37,8 @@ class Gripper:
         return wait_for(self.node, self._gs, lambda _: True, timeout_s, f"gripper state of {self.arm}")
 
     def _call(self, cmd: R.GripperCommand) -> gripper_pb2.GripperResult:
+        if cmd.mode != G.STOP:
+            charge(self.node)  # a decision: its compute cost under lockstep (pickbus.bus.compute_cost)
         cmd.lease = self.lease.ensure()
         r = self.node.query(keys.GRIPPER_ACTION, cmd, gripper_pb2.GripperResult, arm=self.arm, timeout_s=self.timeout_s)
         if r.code != R.REFUSAL_NONE:

@@ -134,18 +134,19 @@ class Motion:
                 break
         return np.mean(acc, axis=0) if acc else np.zeros(3)
 
-    def _next_poll(self, t_end: float) -> bool:
-        """Wait one guard poll (:data:`GUARD_POLL_S` bus seconds) or for a new motion state, at most
-        until bus time ``t_end``; False once the clock is closed, ``t_end`` passed or a stop is asked.
-        A fixed poll, not every joint state: under lockstep a wait woken by the 500 Hz joint state
-        would make every physics step a barrier."""
+    def _next_poll(self, t_end: float, poll_s: float | None = GUARD_POLL_S) -> bool:
+        """Wait one guard poll (``poll_s`` bus seconds; None: no poll) or for a new motion state, at
+        most until bus time ``t_end``; False once the clock is closed, ``t_end`` passed or a stop is
+        asked. A fixed poll, not every joint state: under lockstep a wait woken by the 500 Hz joint
+        state would make every physics step a barrier."""
         clock, ms = self.node.clock, self._ms
         left = t_end - clock.now()
         if left < 1e-6:  # within a microsecond of the end (float seconds): the end, not a zero wait
             return False
         ms0 = ms.latest()
         clock.wait(lambda: ms.latest() is not ms0 or self.stop_event.is_set(),
-                   timeout_s=min(GUARD_POLL_S, left), on=(ms.key,), wall_timeout_s=None if clock.lockstep else 0.05)
+                   timeout_s=left if poll_s is None else min(poll_s, left), on=(ms.key,),
+                   wall_timeout_s=None if clock.lockstep else 0.05)
         return not (clock.closed or self.stop_event.is_set()) and t_end - clock.now() >= 1e-6
 
     # -- IK ------------------------------------------------------------------------------------
@@ -318,7 +319,11 @@ class Motion:
         ``threshold_n`` 0 turns the force check off, ``lag_m`` 0 the lag check (not both);
         :func:`lag_threshold` gives one for a speed.
         The bridge checks the same two conditions every control period (the trajectory's
-        ``ContactGuard``) and brakes at once; this loop sees that stop on the motion state."""
+        ``ContactGuard``) and brakes at once; this loop sees that stop on the motion state. In
+        realtime it also polls the two conditions itself every :data:`GUARD_POLL_S` (a second line,
+        for a bridge whose answer comes late); under lockstep the only bridge is the sim, which
+        checks every physics step and publishes the stop in that step, so the loop just waits for
+        the motion state (a poll would be a barrier of the whole match every 10 ms)."""
         self._check_stop()
         f0 = self.mean_force(0.05)
         lag0 = self.tcp_lag() if lag_m > 0 else 0.0
@@ -330,6 +335,7 @@ class Motion:
         wall_end = time.monotonic() + timeout_s * 20 + 10
         contact, dfz, lag, by = False, 0.0, 0.0, ""
         lag_max = 0.0
+        local = not self.node.clock.lockstep  # poll the guard here too (see above)
         braked = False  # the bridge's guard stopped the line (no stop command needed)
         while True:
             ms = self._ms.latest()  # motion state of the line: stopped on contact by the bridge? arrived?
@@ -341,16 +347,17 @@ class Motion:
                 break
             if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
                 break
-            by, dfz, lag = self.guard_check(f0, threshold_n, lag0, lag_m)
-            lag_max = max(lag_max, lag)
-            if by:  # seen here before the bridge said so (a bridge without the guard, or a race)
-                contact = True
-                self.node.counters.inc(f"guard_local_{by}")
-                break
+            if local:
+                by, dfz, lag = self.guard_check(f0, threshold_n, lag0, lag_m)
+                lag_max = max(lag_max, lag)
+                if by:  # seen here before the bridge said so (a bridge without the guard, or a race)
+                    contact = True
+                    self.node.counters.inc(f"guard_local_{by}")
+                    break
             if (self.node.clock.now() > t_end or self.stop_event.is_set()
-                    or (not self.node.clock.lockstep and time.monotonic() > wall_end)):
+                    or (local and time.monotonic() > wall_end)):
                 break
-            self._next_poll(t_end)
+            self._next_poll(t_end, GUARD_POLL_S if local else None)
         t_c = self.node.clock.now()
         if braked and ms is not None and ms.contact_stamp_ns:
             t_c = ms.contact_stamp_ns * 1e-9
