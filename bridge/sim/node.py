@@ -8,8 +8,13 @@ is not rendered, counted ``camera_unwatched``, nor with camera demand on, the lo
 no consumer asked for, counted ``camera_undemanded``: :mod:`.demand`), ``command_result`` per command, ``status`` (1 Hz).
 Commands also on ``joint_stream`` (streamed targets, braking 100 ms of sim time after the last).
 Per cell: ``clock`` (250 Hz: every 2nd step) and ground truth on ``sim/truth`` (10 Hz) for the
-referee and tests only. Accepts ``joint_target``,
-``joint_trajectory``, ``stop``, ``gripper_command`` (see :mod:`pickbus.bridge.arm_channel`).
+referee and tests only. With ``--mid-camera``, the fixed middle camera (``world.mid_camera``: the
+course's depth camera at world (0.8, 0, 0.5)) on ``sim/mid/image`` (640x480 RGB8) and
+``sim/mid/depth`` (DEPTH_32FC1, m along the optical axis) at ``mid_camera.rate_hz`` (10 Hz sim
+time; ``--mid-rate``), each rendered only while a subscriber matches it (else counted
+``mid_camera_unwatched``); a sensor like the arm cameras (no realism effects), not truth.
+Accepts ``joint_target``, ``joint_trajectory``, ``stop``, ``gripper_command`` (see
+:mod:`pickbus.bridge.arm_channel`).
 
 Realism (``--realism typical|harsh``, :mod:`.realism`): the camera frames as a webcam driver gives
 them (noise, motion blur, light level, lens distortion in the published intrinsics, JPEG, arrival
@@ -65,6 +70,14 @@ def _speed(text: str) -> float:
     return v
 
 
+def _rate(text: str) -> float:
+    """A frame rate: Hz > 0, finite (a usage error otherwise)."""
+    v = float(text)
+    if not 0 < v < float("inf"):
+        raise argparse.ArgumentTypeError(f"rate must be a positive number of Hz, got {text!r}")
+    return v
+
+
 def _teams(text: str) -> str:
     """``blue``, ``red`` or ``red,blue``: refused before anything starts (a usage error), not on the bus."""
     teams = [t.strip() for t in text.split(",") if t.strip()]
@@ -111,6 +124,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "off: whenever anyone subscribes; auto: on under lockstep time "
                              "(env PICKBUS_CAMERA_DEMAND, default %(default)s)")
     parser.add_argument("--overview-rate", type=float, default=0.0, help="overview camera rate, Hz (0 = off)")
+    parser.add_argument("--mid-camera", action="store_true", default=env("PICKBUS_MID_CAMERA", "0") == "1",
+                        help="publish the fixed middle camera (RGB on sim/mid/image, depth on sim/mid/depth), each "
+                             "rendered only while someone subscribes (env PICKBUS_MID_CAMERA=1)")
+    parser.add_argument("--mid-rate", type=_rate, default=None,
+                        help="middle camera rate, Hz sim time (implies --mid-camera; default: the world's "
+                             "mid_camera.rate_hz)")
     parser.add_argument("--state-decimation", type=int, default=int(env("PICKBUS_STATE_DECIMATION", "1") or 1),
                         help="publish joint state every N physics steps (env PICKBUS_STATE_DECIMATION, default "
                              "%(default)s: every step, 500 Hz; pickbus match under lockstep uses 5, 100 Hz)")
@@ -166,6 +185,11 @@ class SimBridge:
         self.pub_clock = node.publisher(keys.CLOCK, common_pb2.Clock)
         self.pub_truth = node.publisher(keys.SIM_TRUTH, sim_pb2.SimTruth)
         self.pub_overview = node.publisher(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage)
+        mid_rate = getattr(args, "mid_rate", None)   # Hz sim time; 0: no middle camera
+        mid_on = bool(getattr(args, "mid_camera", False) or mid_rate)
+        self.mid_rate: float = (mid_rate or world.mid_camera.rate_hz) if mid_on else 0.0
+        self.pub_mid = (node.publisher(keys.MID_IMAGE, camera_pb2.CameraImage),
+                        node.publisher(keys.MID_DEPTH, camera_pb2.CameraImage)) if self.mid_rate > 0 else None
         self.pub_cam = {t: node.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm=t)
                         for t in self.teams}
         self.cam_rate = args.camera_rate or world.camera.rate_hz
@@ -183,6 +207,8 @@ class SimBridge:
         #: wall seconds of the loop by part (``sim stopped`` logs them: pickbus bench speed): physics,
         #: arm-camera rendering, the lockstep barrier, and the whole loop (the rest is publishing)
         self.timing = {"physics_s": 0.0, "render_s": 0.0, "barrier_s": 0.0, "loop_s": 0.0, "frames": 0.0}
+        if self.pub_mid is not None:  # the middle camera's renders apart (``render_s`` is the arm cameras')
+            self.timing["mid_render_s"] = 0.0
 
     def _camera_msg(self, team: str, rgb: np.ndarray, stamp_ns: int) -> camera_pb2.CameraImage:
         fx, fy, cx, cy, w, h = self.cell.camera_intrinsics(team)
@@ -242,6 +268,40 @@ class SimBridge:
                 self.pub_cam[t].put(msg)
                 if self.pacer is not None:
                     self.pacer.frame_sent(t, msg.header.stamp_ns)
+
+    def _mid_msg(self, stamp_ns: int, data: bytes, depth: bool) -> camera_pb2.CameraImage:
+        """One middle-camera frame (RGB8 or DEPTH_32FC1) with its intrinsics and T_world_camera."""
+        fx, fy, cx, cy, w, h = self.cell.mid_camera_intrinsics()
+        E = camera_pb2.CameraImage
+        msg = E(width=w, height=h, step=w * (4 if depth else 3), encoding=E.DEPTH_32FC1 if depth else E.RGB8,
+                data=data)
+        msg.header.stamp_ns = stamp_ns
+        msg.header.frame_id = "mid_camera"
+        msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy))
+        msg.extrinsics.parent_frame_id = "world"
+        msg.extrinsics.child_frame_id = "mid_camera"
+        msg.extrinsics.pose.CopyFrom(pose_from_matrix(self.world.T_world_mid_camera))
+        return msg
+
+    def _publish_mid(self, stamp_ns: int) -> None:
+        """The middle camera at ``stamp_ns``: RGB and depth, each rendered only if someone subscribes."""
+        if self.pub_mid is None:
+            return
+        pub_rgb, pub_depth = self.pub_mid
+        want_rgb, want_depth = pub_rgb.has_subscribers(), pub_depth.has_subscribers()
+        counters = self.rt.node.counters
+        if not (want_rgb or want_depth):
+            counters.inc("mid_camera_unwatched")
+            return
+        t0 = time.perf_counter()
+        rgb, depth = self.cell.render_mid(rgb=want_rgb, depth=want_depth)
+        self.timing["mid_render_s"] += time.perf_counter() - t0
+        if rgb is not None:
+            counters.inc("mid_camera_rgb")
+            pub_rgb.put(self._mid_msg(stamp_ns, np.ascontiguousarray(rgb).tobytes(), depth=False))
+        if depth is not None:
+            counters.inc("mid_camera_depth")
+            pub_depth.put(self._mid_msg(stamp_ns, np.ascontiguousarray(depth, dtype="<f4").tobytes(), depth=True))
 
     def _truth_msg(self, stamp_ns: int) -> sim_pb2.SimTruth:
         msg = sim_pb2.SimTruth(turntable_angle_rad=self.cell.turntable_angle(),
@@ -308,6 +368,7 @@ class SimBridge:
         n_clock, n_truth, n_status = every(keys.CLOCK), every(keys.SIM_TRUTH), every(keys.ROBOT_STATUS)
         n_cam = steps_per(self.cam_rate) if args.camera else 0
         n_over = steps_per(args.overview_rate)
+        n_mid = steps_per(self.mid_rate)
         wall0 = time.monotonic()
         sim0 = cell.time
         rtf_wall, rtf_sim = wall0, sim0
@@ -360,6 +421,8 @@ class SimBridge:
                 m.header.stamp_ns = stamp_ns
                 m.header.frame_id = "overview"
                 self.pub_overview.put(m)
+            if n_mid and step % n_mid == 0:
+                self._publish_mid(stamp_ns)
             if step % n_truth == 0:
                 self.pub_truth.put(self._truth_msg(stamp_ns))
             if step % n_status == 0:
@@ -392,6 +455,10 @@ class SimBridge:
         for ch in self.channels.values():
             ch.close()
         snap = self.rt.node.counters.snapshot()
+        counted: tuple[str, ...] = ("pace_waits", "pace_timeouts", "camera_unwatched", "camera_undemanded",
+                                    "camera_dropped")
+        if self.pub_mid is not None:
+            counted += ("mid_camera_rgb", "mid_camera_depth", "mid_camera_unwatched")
         if lock is not None:
             log.info("lockstep summary", extra=kv(**lock.summary()))
         log.info("sim stopped", extra=kv(sim_time=round(cell.time, 3), steps=step, clock=args.clock,
@@ -399,9 +466,7 @@ class SimBridge:
                                           cpu_s=round(time.process_time(), 2),
                                           **{k: round(v, 2) for k, v in self.timing.items()},
                                           wall=round(time.monotonic() - wall0, 3),
-                                          **{k: snap.get(k, 0) for k in ("pace_waits", "pace_timeouts",
-                                                                         "camera_unwatched", "camera_undemanded",
-                                                                         "camera_dropped")}))
+                                          **{k: snap.get(k, 0) for k in counted}))
 
 
 def run(args: argparse.Namespace) -> int:

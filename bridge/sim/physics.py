@@ -46,9 +46,11 @@ from pickbus.world.mjcf import (  # noqa: E402
     build_model,
 )
 
-__all__ = ["BlockTruth", "CameraIntrinsics", "SimArm", "SimCell"]
+__all__ = ["BlockTruth", "CameraIntrinsics", "DepthArray", "SimArm", "SimCell"]
 
 ImageArray = npt.NDArray[np.uint8]
+#: (height, width) float32 depth image, m along the optical axis (NaN: no reading)
+DepthArray = npt.NDArray[np.float32]
 #: (fx, fy, cx, cy, width, height): px, OpenCV convention (pixel centres at integer coordinates).
 CameraIntrinsics = tuple[float, float, float, float, int, int]
 
@@ -450,6 +452,52 @@ class SimCell:
         """(height, width, 3) uint8 RGB image of the fixed overview camera (default size from the world)."""
         ov = self.world.overview_camera
         return self._render(self.index.overview_camera, width or ov.width, height or ov.height)
+
+    def mid_camera_intrinsics(self) -> CameraIntrinsics:
+        """(fx, fy, cx, cy, width, height) of the fixed middle camera (``world.mid_camera``), matching
+        :meth:`render_mid`."""
+        m = self.world.mid_camera
+        f = m.height / 2 / math.tan(math.radians(float(self.model.cam_fovy[self.index.mid_camera])) / 2)
+        return (f, f, (m.width - 1) / 2, (m.height - 1) / 2, m.width, m.height)
+
+    def T_world_mid_camera(self) -> FloatArray:
+        """4x4 pose of the middle camera's optical frame (OpenCV: x right, y down, z forward) in the
+        world, as built (``world.T_world_mid_camera``)."""
+        cam = self.index.mid_camera
+        self._fresh_kinematics()
+        T = np.eye(4)
+        T[:3, :3] = self.data.cam_xmat[cam].reshape(3, 3)
+        T[:3, 3] = self.data.cam_xpos[cam]
+        return T @ CV_FROM_MJ_CAMERA
+
+    def render_mid(self, rgb: bool = True, depth: bool = True) -> tuple[ImageArray | None, DepthArray | None]:
+        """The fixed middle camera's frame: ``(rgb, depth)``, each None unless asked for.
+
+        rgb: (height, width, 3) uint8 RGB (480 x 640 by default). depth: (height, width) float32, m
+        along the optical axis (the z of the point in the camera's optical frame, as a depth sensor
+        gives it), NaN outside ``world.mid_camera.depth_range`` (nearer than the sensor's minimum,
+        beyond its far clip, or nothing there). One scene update serves both renders; the arms are
+        drawn as the eye cameras draw them (``world.sim.eye_low_poly_arms``).
+        """
+        m = self.world.mid_camera
+        if not (rgb or depth):
+            return None, None
+        self._fresh_kinematics()
+        r = self._renderer(m.width, m.height)
+        r.update_scene(self.data, camera=self.index.mid_camera, scene_option=self._eye_option)
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
+            r.scene.flags[flag] = 0
+        image = np.asarray(r.render()) if rgb else None
+        z: DepthArray | None = None
+        if depth:
+            r.enable_depth_rendering()
+            try:
+                raw = np.asarray(r.render(), dtype=np.float32)
+            finally:
+                r.disable_depth_rendering()
+            lo, hi = m.depth_range
+            z = np.where((raw >= lo) & (raw <= hi), raw, np.float32(np.nan)).astype(np.float32)
+        return image, z
 
     def close(self) -> None:
         """Free the renderers (the cell stays usable; renderers are re-created on demand)."""

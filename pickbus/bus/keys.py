@@ -159,6 +159,15 @@ SIM_TRUTH = _row("sim_truth", "pickbus/{cell}/sim/truth", "pickbus.v1.SimTruth",
 OVERVIEW_IMAGE = _row("overview_image", "pickbus/{cell}/sim/overview/image", "pickbus.v1.CameraImage", "pub",
                       (None, "", "at `pickbus sim --overview-rate` (off by default)"), "sim", "px",
                       "Fixed overview camera (sim only)", qos="bulk")
+MID_IMAGE = _row("mid_image", "pickbus/{cell}/sim/mid/image", "pickbus.v1.CameraImage", "pub",
+                 (10.0, "sim", "the world's mid_camera.rate_hz, with `pickbus sim --mid-camera`, only while "
+                               "subscribed"), "sim", "px",
+                 "Fixed middle camera 640x480 RGB8 (the course's get_mid_rgb) with intrinsics and T_world_camera",
+                 qos="bulk")
+MID_DEPTH = _row("mid_depth", "pickbus/{cell}/sim/mid/depth", "pickbus.v1.CameraImage", "pub",
+                 (10.0, "sim", "as mid_image, the same stamps"), "sim", "m",
+                 "Fixed middle camera depth, DEPTH_32FC1: m along the optical axis, NaN out of range (get_mid_depth)",
+                 qos="bulk")
 FK = _row("fk", "pickbus/{cell}/kinematics/fk", "pickbus.v1.FKRequest", "query", (None, "", "on request"),
           "kinematics", "m, rad", "Forward kinematics of all links and TCP", "pickbus.v1.FKResponse")
 JACOBIAN = _row("jacobian", "pickbus/{cell}/kinematics/jacobian", "pickbus.v1.JacobianRequest", "query",
@@ -207,7 +216,7 @@ ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "t
 KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, CAMERA_DEMAND, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
     JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
-    STRATEGY_TF, SIM_TRUTH, OVERVIEW_IMAGE, FK, JACOBIAN, IK, PLAN,
+    STRATEGY_TF, SIM_TRUTH, OVERVIEW_IMAGE, MID_IMAGE, MID_DEPTH, FK, JACOBIAN, IK, PLAN,
     GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, DETECTION_DEMAND, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
     LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, SERVICE_STATUS, ALIVE,
 )

@@ -23,13 +23,16 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any, Callable, NamedTuple
+import typing
+from typing import Any, Callable, NamedTuple, TypeVar
 
 import numpy as np
+from google.protobuf.message import Message
 
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
-from pickbus.bus.node import Node
+from pickbus.bus.keys import KeySpec
+from pickbus.bus.node import Node, Subscriber
 from pickbus.client import Arm, Detections, LeaseError
 from pickbus.course import CourseError
 from pickbus.course.params import params
@@ -40,6 +43,8 @@ from pickbus.v1 import common_pb2, robot_pb2 as R
 from pickbus.world.config import WorldConfig, load_world
 
 __all__ = ["CourseSession", "JointSample", "JointHistory", "session", "install", "current", "note"]
+
+M = TypeVar("M", bound=Message)
 
 #: how much joint-state history is kept, samples (3 s at 500 Hz)
 HISTORY = 1500
@@ -124,6 +129,7 @@ class CourseSession:
         self._next_callback_ns = 0
         self._pending_state: JointSample | None = None
         self._dispatcher: threading.Thread | None = None
+        self._lazy: dict[str, Subscriber[Any]] = {}
         self.phase = "waiting_for_enter"
         self.started_wall: float | None = None
         if started:
@@ -220,6 +226,16 @@ class CourseSession:
 
     def motion_state(self) -> R.MotionState | None:
         return self._ms.latest()
+
+    def lazy_subscriber(self, row: KeySpec, cls: type[M]) -> Subscriber[M]:
+        """A latest-wins subscriber (queue of one) on ``row`` (no arm), made on the first call and
+        kept: what a course call subscribes to only once the script uses it (the middle camera,
+        rendered by the sim only while subscribed)."""
+        with self._lock:
+            sub = self._lazy.get(row.name)
+            if sub is None:
+                sub = self._lazy[row.name] = self.node.subscribe(row, cls, queue_size=1)
+            return typing.cast(Subscriber[M], sub)
 
     @property
     def motion_key(self) -> str:

@@ -47,9 +47,10 @@ _KIN = (K.FK, K.JACOBIAN, K.IK, K.PLAN)
 _ANY_PUB = tuple(k for k in keys.KEYS if k.kind in ("pub", "sub"))
 #: Keys the match launcher latches (pickbus/launch/latch.py: it answers gets on them for a successor).
 _LATCHED = (K.STRATEGY_STATE, K.MATCH_START)
-#: Everything a strategy (or an operator) watches of its arm and the match.
+#: Everything a strategy (or an operator) watches of its arm and the match (the middle camera is a
+#: sensor, like the arm cameras: a course script's ObjectDetector reads it).
 _WATCH = (*_ROBOT_OUT, K.DETECTIONS, K.TURNTABLE, K.DEBUG_IMAGE, K.GRIPPER_EVENTS, K.MATCH_START, K.STRATEGY_STATE,
-          K.SCORE, K.MATCH_EVENTS)
+          K.SCORE, K.MATCH_EVENTS, K.MID_IMAGE, K.MID_DEPTH)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +70,8 @@ class Access:
     lockstep: bool = False
 
 
-_SIM = Access(pub=(*_ROBOT_OUT, K.CLOCK, K.SIM_TRUTH, K.OVERVIEW_IMAGE, K.LOCKSTEP_RELEASE, K.LOCKSTEP_STATE),
+_SIM = Access(pub=(*_ROBOT_OUT, K.CLOCK, K.SIM_TRUTH, K.OVERVIEW_IMAGE, K.MID_IMAGE, K.MID_DEPTH, K.LOCKSTEP_RELEASE,
+                   K.LOCKSTEP_STATE),
               sub=(*_COMMANDS, K.DETECTIONS, K.MATCH_START, K.CAMERA_DEMAND, K.LOCKSTEP_DONE), serve=(K.LEASE,))
 _GATEWAY = Access(pub=_ROBOT_OUT, sub=(*_COMMANDS, K.MATCH_START), serve=(K.LEASE,))
 

@@ -107,6 +107,23 @@ overview_camera:                  # fixed camera looking at the whole arena (a p
   width: 1280
   height: 720
 
+mid_camera:                       # fixed depth camera between the teams (challenge facts: "a fixed overhead depth
+                                  # camera at world (0.8, 0, 0.5)"): the course's final.world "kinect", which its
+                                  # ObjectDetector.get_mid_rgb / get_mid_depth read; values as that world gives them
+  pos: [0.8, 0.0, 0.5]            # world, m: beside the turntable on +x, midway between the teams
+  rpy: [0.0, 0.5, 3.1415]         # the SDF pose of the sensor link (x forward, z up), R = Rz(yaw) Ry(pitch) Rx(roll):
+                                  # facing -x (yaw 3.1415, the course's pi) and 0.5 rad (28.6 deg) down: the image
+                                  # centre is the turntable top at x = 0.25, the whole disk is in view (image 5-52 deg
+                                  # below the horizon, the disk 15-31 deg; +-30 deg across, the disk +-22 deg); the
+                                  # platforms are not (their nearest corners 62 deg off axis)
+  width: 640                      # px (the course's depth sensor image)
+  height: 480                     # px
+  hfov_deg: 60.0                  # horizontal_fov 1.047198 rad: fx = fy = 554.26 px, vertical FOV 46.8 deg
+  rate_hz: 10.0                   # Hz of sim time: half the course sensor's update_rate (20), half the rendering
+                                  # cost; `pickbus sim --mid-rate 20` gives the course's rate
+  depth_range: [0.5, 3.0]         # m along the optical axis: the course's openni plugin gives NaN nearer than its
+                                  # pointCloudCutoff (0.5), the sensor's far clip is 3.0; outside it depth is NaN
+
 panda:                            # Franka Emika Panda, published control parameters
   joint_lower: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
   joint_upper: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
@@ -190,7 +207,7 @@ sim:                              # simulation choices (not challenge facts)
   contact_solimp: [0.95, 0.99, 0.001]   # impedance: little penetration, little creep in the grasp
   impratio: 10.0                  # friction-to-normal impedance ratio (firm, non-slipping grasp)
   cone: elliptic                  # friction cone: pyramidal | elliptic
-  eye_low_poly_arms: true         # eye cameras draw the arms' collision meshes (5x faster in software GL;
-                                  # an eye camera never sees its own arm, only the far robot)
+  eye_low_poly_arms: true         # eye cameras (and the middle camera) draw the arms' collision meshes (5x
+                                  # faster in software GL; an eye camera never sees its own arm, only the far robot)
   render_samples: 0               # offscreen multisampling (MSAA); 0 is ~2x faster in software GL
   block_clearance: 0.0005         # blocks start this far above their support

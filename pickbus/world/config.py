@@ -47,6 +47,10 @@ FACES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: Number of tags in the tag36h11 family (valid ids are 0..586).
 TAG36H11_COUNT = 587
 
+#: Rotation of a camera's OpenCV optical frame (x right, y down, z forward) in its ROS / Gazebo
+#: camera link (x forward, y left, z up): optical z = link x, optical x = -link y, optical y = -link z.
+_R_LINK_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
 BlockKind = Literal["static", "dynamic"]
 T = TypeVar("T")
 
@@ -164,6 +168,24 @@ class OverviewCameraConfig:
     fovy_deg: float  #: vertical field of view (deg)
     width: int  #: default render size (px)
     height: int
+
+
+@dataclass(frozen=True)
+class MidCameraConfig:
+    """The fixed middle depth camera between the teams (the course world's ``kinect``: RGB and depth).
+
+    ``pos`` and ``rpy`` are the pose of the sensor link as the course's SDF gives it (x forward, z up
+    in the image; R = Rz(yaw) Ry(pitch) Rx(roll)); the published frame is its OpenCV optical frame
+    (:attr:`WorldConfig.T_world_mid_camera`).
+    """
+
+    pos: tuple[float, float, float]  #: world (m)
+    rpy: tuple[float, float, float]  #: roll, pitch, yaw of the sensor link in the world (rad)
+    width: int  #: px
+    height: int  #: px
+    hfov_deg: float  #: horizontal field of view (deg); fx = fy (square pixels)
+    rate_hz: float  #: frames per second of sim time
+    depth_range: tuple[float, float]  #: m along the optical axis; depth outside it is NaN
 
 
 @dataclass(frozen=True)
@@ -364,6 +386,7 @@ class WorldConfig:
     tags: TagsConfig
     camera: CameraConfig
     overview_camera: OverviewCameraConfig
+    mid_camera: MidCameraConfig
     panda: PandaConfig
     match: MatchConfig
     perturb: PerturbConfig
@@ -462,6 +485,38 @@ class WorldConfig:
         """Vertical field of view of the eye-in-hand camera (deg)."""
         return math.degrees(2 * math.atan(self.camera.height / 2 / self.camera_fx))
 
+    @property
+    def mid_camera_fx(self) -> float:
+        """Focal length of the middle camera in px (fx = fy, square pixels)."""
+        m = self.mid_camera
+        return m.width / 2 / math.tan(math.radians(m.hfov_deg) / 2)
+
+    @property
+    def mid_camera_fovy_deg(self) -> float:
+        """Vertical field of view of the middle camera (deg)."""
+        return math.degrees(2 * math.atan(self.mid_camera.height / 2 / self.mid_camera_fx))
+
+    @property
+    def mid_camera_intrinsics(self) -> tuple[float, float, float, float, int, int]:
+        """(fx, fy, cx, cy, width, height) of the middle camera: px, OpenCV convention (pixel centres
+        at integer coordinates, so the principal point is the image centre ((w - 1) / 2, (h - 1) / 2))."""
+        m, f = self.mid_camera, self.mid_camera_fx
+        return (f, f, (m.width - 1) / 2, (m.height - 1) / 2, m.width, m.height)
+
+    @property
+    def T_world_mid_camera(self) -> FloatArray:
+        """4x4 pose of the middle camera's optical frame (OpenCV: x right, y down, z forward) in the world."""
+        roll, pitch, yaw = self.mid_camera.rpy
+        cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                                  math.cos(yaw), math.sin(yaw))
+        R_world_link = (np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+                        @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+                        @ np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]))
+        T = np.eye(4)
+        T[:3, :3] = R_world_link @ _R_LINK_OPTICAL
+        T[:3, 3] = self.mid_camera.pos
+        return T
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data view (as loaded), e.g. for printing or hashing."""
         return typing.cast(dict[str, Any], _plain(self))
@@ -547,6 +602,13 @@ def _validate(w: WorldConfig) -> None:
                           "1..100, exposure_s >= 0, blur_depth_m > 0, harsh_factor >= 1")
     if not 0 < w.camera.hfov_deg < 180:
         raise ConfigError("world.camera.hfov_deg: must be in (0, 180)")
+    mc = w.mid_camera
+    if not (mc.width > 0 and mc.height > 0 and 0 < mc.hfov_deg < 180 and mc.rate_hz > 0
+            and 0 <= mc.depth_range[0] < mc.depth_range[1]):
+        raise ConfigError("world.mid_camera: need width, height > 0, hfov_deg in (0, 180), rate_hz > 0 and "
+                          "0 <= depth_range lo < hi")
+    if not all(math.isfinite(v) for v in (*mc.pos, *mc.rpy)):
+        raise ConfigError("world.mid_camera: pos and rpy must be finite")
 
 
 def _deep_merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:

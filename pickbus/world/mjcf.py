@@ -3,8 +3,10 @@
 :func:`build_model` assembles, with ``mujoco.MjSpec``: the floor, lights (no shadows), each team's
 table with its static and goal platforms, the turntable (hinge + velocity actuator) on a pedestal,
 the 16 free-joint cubes with per-face AprilTag cube textures, one Menagerie Panda per requested
-team (prefix ``"<team>/"``) at its base pose with a TCP site and an eye-in-hand camera, and a fixed
-overview camera. Everything the simulator needs to address is returned in a :class:`ModelIndex`.
+team (prefix ``"<team>/"``) at its base pose with a TCP site and an eye-in-hand camera, a fixed
+overview camera, and the fixed middle camera ``"mid"`` (``world.mid_camera``; a camera only: the
+course's post it stands on is not modelled, so no other camera's image changes). Everything the
+simulator needs to address is returned in a :class:`ModelIndex`.
 
 Panda adaptations (Menagerie ``panda.xml`` is otherwise unchanged): gravity compensation on every
 arm body (as the Franka controller compensates gravity internally); joint actuator ctrl and force
@@ -96,6 +98,7 @@ class ModelIndex:
     turntable_actuator: int  #: velocity actuator, ctrl in rad/s
     platform_geoms: Mapping[str, int]  #: platform name -> geom of its top box
     overview_camera: int
+    mid_camera: int  #: the fixed middle camera ("mid", world.mid_camera)
 
 
 def _quat_from_matrix(R: FloatArray) -> list[float]:
@@ -140,8 +143,8 @@ def build_spec(
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if sim.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
     opt.impratio = sim.impratio
     vis = spec.visual
-    vis.global_.offwidth = max(world.camera.width, world.overview_camera.width, 1920)
-    vis.global_.offheight = max(world.camera.height, world.overview_camera.height, 1080)
+    vis.global_.offwidth = max(world.camera.width, world.overview_camera.width, world.mid_camera.width, 1920)
+    vis.global_.offheight = max(world.camera.height, world.overview_camera.height, world.mid_camera.height, 1080)
     vis.quality.shadowsize = 0
     vis.quality.offsamples = world.sim.render_samples
     vis.headlight.ambient = [0.35, 0.35, 0.35]
@@ -156,6 +159,9 @@ def build_spec(
     ov = world.overview_camera
     spec.worldbody.add_camera(name="overview", pos=list(ov.pos), quat=_look_at_quat(ov.pos, ov.lookat),
                               fovy=ov.fovy_deg)
+    T_mid = world.T_world_mid_camera @ CV_FROM_MJ_CAMERA  # MuJoCo looks along -z, +y up in the image
+    spec.worldbody.add_camera(name="mid", pos=[float(v) for v in T_mid[:3, 3]], quat=_quat_from_matrix(T_mid[:3, :3]),
+                              fovy=world.mid_camera_fovy_deg)
     return spec
 
 
@@ -357,4 +363,5 @@ def _index(model: mujoco.MjModel, world: WorldConfig, teams: Sequence[str], came
             {name: _id(model, O.mjOBJ_GEOM, f"{name}_platform") for t in TEAMS for name in (f"{t}/static", f"{t}/goal")}
         ),
         overview_camera=_id(model, O.mjOBJ_CAMERA, "overview"),
+        mid_camera=_id(model, O.mjOBJ_CAMERA, "mid"),
     )
