@@ -171,9 +171,9 @@ def test_mid_camera_matches_the_sims_geometry_and_renders_only_when_watched(sim:
     assert behind.size > 20 and np.median(behind) > np.median(ideal[inner]) + 0.01
     # its faces: the tag's black and white cells, the block's yellow border, nothing of the turntable grey
     patch = rgb[v0:v1 + 1, u0:u1 + 1][inner].astype(int)
-    assert (patch.max(axis=1) < 70).sum() > 10, "no black tag cells on the block"
+    assert (patch.max(axis=1) < 70).sum() > 100, "no black tag cells on the block"
     r_, g_, b_ = patch[:, 0], patch[:, 1], patch[:, 2]
-    assert ((r_ > 100) & (g_ > 80) & (b_ < 0.6 * r_)).sum() > 5, "no yellow block border"
+    assert ((r_ > 100) & (g_ > 80) & (b_ < 0.6 * r_)).sum() > 50, "no yellow block border"
 
 
 def test_course_detector_gives_the_mid_frames_as_the_course(router: str, cell: str) -> None:
