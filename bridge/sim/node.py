@@ -149,6 +149,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 #: lockstep: the periodic rate of gripper and motion state (Hz sim time), besides every change
 LOCKSTEP_STATE_HZ = 10.0
+#: lockstep: the rate of the clock key (Hz sim time; the key table's 250 Hz in realtime). The
+#: participants' clocks are set by the releases; the clock key is for those who only listen (the
+#: recorder's receive times, ``pickbus status``, the match's watcher), and at 250 Hz its puts were
+#: 60 % of the sim's and 12 s of a 240 s match's wall time
+LOCKSTEP_CLOCK_HZ = 50.0
 
 
 class SimBridge:
@@ -165,6 +170,9 @@ class SimBridge:
         self.cell = SimCell(world, seed=args.seed, teams=self.teams, camera=args.camera, perturb=args.perturb,
                             timestep=args.timestep or world.sim.timestep)
         node = rt.node
+        # the loop's puts go out from a thread of their own, in order (pickbus.bus.sender): through
+        # the router each costs 0.07-0.2 ms, which the physics would otherwise wait for
+        node.defer_puts()
         self.realism = SimRealism(self.cell, world, args.seed, getattr(args, "realism", "off"), self.teams)
         #: realism: frames exposed, waiting for their arrival time (ns sim time), per arm, in order
         self._pending: dict[str, collections.deque[tuple[int, camera_pb2.CameraImage]]] = {
@@ -366,6 +374,8 @@ class SimBridge:
             # wait on them is a barrier per message: 50 Hz was 40 % of a match's releases)
             n_gripper = n_motion = steps_per(LOCKSTEP_STATE_HZ)
         n_clock, n_truth, n_status = every(keys.CLOCK), every(keys.SIM_TRUTH), every(keys.ROBOT_STATUS)
+        if lock is not None:
+            n_clock = steps_per(LOCKSTEP_CLOCK_HZ)
         n_cam = steps_per(self.cam_rate) if args.camera else 0
         n_over = steps_per(args.overview_rate)
         n_mid = steps_per(self.mid_rate)

@@ -104,7 +104,7 @@ _ROBOT = "pickbus/{cell}/robot/{arm}"
 _PERCEPTION = "pickbus/{cell}/perception/{arm}"
 _ROBOT_SIDE = "sim | gateway"
 
-CLOCK = _row("clock", "pickbus/{cell}/clock", "pickbus.v1.Clock", "pub", (250.0, "sim", "every 2nd step"), "sim",
+CLOCK = _row("clock", "pickbus/{cell}/clock", "pickbus.v1.Clock", "pub", (250.0, "sim", "every 2nd step; 50 Hz under lockstep"), "sim",
              "ns", "Sim time; every service's bus clock follows it when present", qos="sensor")
 JOINT_STATE = _row("joint_state", f"{_ROBOT}/joint_state", "pickbus.v1.JointState", "pub",
                    (500.0, "bus", "every physics step in the sim"), _ROBOT_SIDE, "rad, rad/s, N m",

@@ -33,6 +33,7 @@ from pickbus import __version__
 from pickbus.bus import keys
 from pickbus.bus.clock import BusClock
 from pickbus.bus.compute_cost import ComputeCost
+from pickbus.bus.sender import OrderedSender
 from pickbus.bus.codec import DecodeFailure, decode, encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.counters import Counters
@@ -121,7 +122,11 @@ class Publisher(Generic[M]):
                 h.wall_ns = time.time_ns()
                 if frame_id is not None:
                     h.frame_id = frame_id
-            self._pub.put(msg.SerializeToString())
+            sender = self._node.sender
+            if sender is not None:
+                sender.put(self._pub, msg.SerializeToString())
+            else:
+                self._pub.put(msg.SerializeToString())
         if self._tracked:
             self._node.note_sent(self.key)
         self._node.counters.inc("published")
@@ -388,6 +393,8 @@ class Node:
         self.clock = BusClock()
         #: sim time charged per decision under lockstep (PICKBUS_COMPUTE_COST; pickbus.bus.compute_cost)
         self.compute_cost = ComputeCost.from_env()
+        #: the ordered sender when :meth:`defer_puts` was called (None: puts go out from the caller)
+        self.sender: OrderedSender | None = None
         self._closed = False
         self._started_wall = time.monotonic()
         try:
@@ -412,6 +419,14 @@ class Node:
         self._status_stop = threading.Event()
         self._status_kick = threading.Event()
         self._status_thread: threading.Thread | None = None
+
+    def defer_puts(self) -> OrderedSender:
+        """From now on every publisher of this node puts through one ordered sender thread
+        (:mod:`pickbus.bus.sender`: the same order, off the caller's thread). For a loop whose puts
+        would otherwise hold it (the sim). Idempotent."""
+        if self.sender is None:
+            self.sender = OrderedSender(f"{self.service}-sender")
+        return self.sender
 
     # -- typed endpoints, declared from key-table rows ----------------------------------------
     def publisher(self, spec: KeySpec, cls: type[M], *, arm: str | None = None, service: str | None = None,
@@ -634,6 +649,8 @@ class Node:
         if self._closed:
             return
         self._closed = True
+        if self.sender is not None:
+            self.sender.close()  # what the service put goes out before its publishers are undeclared
         self._status_stop.set()
         self._status_kick.set()
         if self.lockstep is not None:
