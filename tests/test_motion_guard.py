@@ -42,7 +42,7 @@ def motion(router: str) -> Iterator[Motion]:
     node = Node("guard-test", bus)
     try:
         m = Motion(node, TEAM, WORLD, stop=threading.Event())
-        m.q()  # joint state is live
+        m.arm.state(timeout_s=60.0)  # joint state is live (a sim starts slowly on a loaded machine)
         yield m
     finally:
         node.close()
