@@ -2,7 +2,8 @@
 
 Every key is ``pickbus/<cell>/<service>/<topic>``. ``<service>`` is the role that owns the key
 (``robot`` is whatever bridge speaks for the arms: the sim or a real gateway), ``<topic>`` may have
-several chunks (``blue/joint_state``). Liveliness tokens are ``pickbus/<cell>/alive/<instance>``.
+several chunks (``blue/joint_state``). A row whose template ends in ``{topic}`` stands for a family of
+keys named by their user (a course script's own ROS topics: :data:`STRATEGY_ROS`). Liveliness tokens are ``pickbus/<cell>/alive/<instance>``.
 
 Endpoints are declared from a row (``node.publisher(keys.JOINT_STATE, JointState, arm="blue")``):
 the node builds the key with :meth:`KeySpec.expr` and refuses a message type the row does not carry
@@ -29,7 +30,8 @@ QOS = ("control", "sensor", "data", "bulk")
 
 
 class KeySpec(NamedTuple):
-    """One row of the key table. ``template`` uses ``{cell}``, ``{arm}`` and ``{service}``.
+    """One row of the key table. ``template`` uses ``{cell}``, ``{arm}``, ``{service}`` and ``{topic}``
+    (one or more chunks: ``vis/trace``; ``**`` for a subscriber of them all).
 
     msg_type: full protobuf type name (of the request, for a query).
     kind: ``pub`` (the producer publishes), ``sub`` (the producer subscribes: commands), ``query``
@@ -56,7 +58,7 @@ class KeySpec(NamedTuple):
     reply_type: str = ""
     qos: str = "data"
 
-    def expr(self, cell: str, arm: str | None = None, service: str | None = None) -> str:
+    def expr(self, cell: str, arm: str | None = None, service: str | None = None, topic: str | None = None) -> str:
         """The concrete key expression in ``cell`` (``arm="*"`` for every arm, subscribers only)."""
         if "{arm}" in self.template:
             if arm not in ARMS and arm != "*":
@@ -68,7 +70,12 @@ class KeySpec(NamedTuple):
                 raise KeyError(f"key {self.name!r} needs a service name")
         elif service is not None:
             raise KeyError(f"key {self.name!r} ({self.template}) has no service; got service={service!r}")
-        return self.template.format(cell=cell, arm=arm or "", service=service or "")
+        if "{topic}" in self.template:
+            if not topic or any(not c for c in topic.split("/")):
+                raise KeyError(f"key {self.name!r} needs a topic of non-empty chunks; got {topic!r}")
+        elif topic is not None:
+            raise KeyError(f"key {self.name!r} ({self.template}) has no topic; got topic={topic!r}")
+        return self.template.format(cell=cell, arm=arm or "", service=service or "", topic=topic or "")
 
     @property
     def period_s(self) -> float:
@@ -154,6 +161,10 @@ STRATEGY_STATE = _row("strategy_state", "pickbus/{cell}/strategy/{arm}/state", "
 STRATEGY_TF = _row("strategy_tf", "pickbus/{cell}/strategy/{arm}/tf", "foxglove.FrameTransforms", "pub",
                    (None, "", "as the script sends them"), "course script", "m, quaternion",
                    "Frames a course script broadcasts (tf.TransformBroadcaster), shown in Foxglove")
+STRATEGY_ROS = _row("strategy_ros", "pickbus/{cell}/strategy/{arm}/ros/{topic}", "pickbus.v1.RosMessage", "pub",
+                    (None, "", "as the script publishes"), "course script", "-",
+                    "A course script's own ROS topic (rospy.Publisher / Subscriber): /vis/trace is ros/vis/trace, "
+                    "the message as JSON")
 SIM_TRUTH = _row("sim_truth", "pickbus/{cell}/sim/truth", "pickbus.v1.SimTruth", "pub", (10.0, "sim", ""), "sim",
                  "m, quaternion", "Ground truth of every block: referee and tests only")
 OVERVIEW_IMAGE = _row("overview_image", "pickbus/{cell}/sim/overview/image", "pickbus.v1.CameraImage", "pub",
@@ -216,7 +227,7 @@ ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "t
 KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, CAMERA_DEMAND, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
     JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
-    STRATEGY_TF, SIM_TRUTH, OVERVIEW_IMAGE, MID_IMAGE, MID_DEPTH, FK, JACOBIAN, IK, PLAN,
+    STRATEGY_TF, STRATEGY_ROS, SIM_TRUTH, OVERVIEW_IMAGE, MID_IMAGE, MID_DEPTH, FK, JACOBIAN, IK, PLAN,
     GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, DETECTION_DEMAND, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
     LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, SERVICE_STATUS, ALIVE,
 )
@@ -290,7 +301,8 @@ def markdown_table() -> str:
     """The key table as Markdown (docs/reference.md embeds it)."""
     rows = ["| key | type | dir | rate | qos | producer | units | what |", "|---|---|---|---|---|---|---|---|"]
     for k in KEYS:
-        t = k.template.replace("{cell}", "<cell>").replace("{arm}", "<arm>").replace("{service}", "<service>")
+        t = (k.template.replace("{cell}", "<cell>").replace("{arm}", "<arm>").replace("{service}", "<service>")
+             .replace("{topic}", "<topic>"))
         cells = (f"`{t}`", f"`{k.type_text}`", k.kind, k.rate_text, k.qos, k.producer, k.units, k.description)
         rows.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     return "\n".join(rows)

@@ -430,10 +430,10 @@ class Node:
 
     # -- typed endpoints, declared from key-table rows ----------------------------------------
     def publisher(self, spec: KeySpec, cls: type[M], *, arm: str | None = None, service: str | None = None,
-                  drop_when_congested: bool = False) -> Publisher[M]:
-        """Publish ``cls`` on row ``spec`` (with its ``arm`` / ``service``); KeyTypeError if the row
-        carries another type."""
-        key_expr = spec.expr(self.cell, arm, service)
+                  drop_when_congested: bool = False, topic: str | None = None) -> Publisher[M]:
+        """Publish ``cls`` on row ``spec`` (with its ``arm`` / ``service`` / ``topic``); KeyTypeError if
+        the row carries another type."""
+        key_expr = spec.expr(self.cell, arm, service, topic)
         if "*" in key_expr:
             raise KeyError(f"a publisher needs one concrete key, not {key_expr!r}")
         _check(spec, key_expr, ("pub", "sub"), (spec.msg_type, cls))
@@ -441,13 +441,15 @@ class Node:
 
     def subscribe(self, spec: KeySpec, cls: type[M], callback: Callable[[M], None] | None = None, *,
                   arm: str | None = None, service: str | None = None, queue_size: int = 64, max_bytes: int = 0,
-                  on_too_large: Callable[[zenoh.ZBytes], None] | None = None) -> Subscriber[M]:
-        """Subscribe to row ``spec`` (``arm="*"``: every arm); KeyTypeError if it carries another type.
+                  on_too_large: Callable[[zenoh.ZBytes], None] | None = None,
+                  topic: str | None = None) -> Subscriber[M]:
+        """Subscribe to row ``spec`` (``arm="*"``: every arm; ``topic="**"``: every topic of a
+        ``{topic}`` row); KeyTypeError if it carries another type.
 
         max_bytes > 0: a larger payload is dropped before it is decoded (counted ``too_large``) and
         handed to ``on_too_large`` (e.g. to answer it), so its size never turns into parsed memory.
         """
-        key_expr = spec.expr(self.cell, arm, service)
+        key_expr = spec.expr(self.cell, arm, service, topic)
         _check(spec, key_expr, ("pub", "sub"), (spec.msg_type, cls))
         return Subscriber(self, key_expr, cls, callback, queue_size, max_bytes=max_bytes, on_too_large=on_too_large,
                           coordinator_origin=keys.from_bridge(spec))

@@ -15,7 +15,8 @@ match graph with the script as the team's strategy process.
   name table (world ``static_<team>_<i>`` / ``dynamic_<i>`` <-> course ``cube{N}_static`` /
   ``cube{N}_dynamic``); :mod:`.moves`: the course's move timing and its trajectory; :mod:`.safety`:
   the course's table check; :mod:`.utils`: ``trans`` ... ``transform``; :mod:`.rospy_api`: the
-  ``rospy`` stand-in; :mod:`.params`: the parameters given to the runner; :mod:`.lifecycle`:
+  ``rospy`` stand-in, with :mod:`.topics` (``rospy.Publisher`` / ``Subscriber``: the cell's joint
+  states and cameras under the course's ROS names, the script's own topics); :mod:`.params`: the parameters given to the runner; :mod:`.lifecycle`:
   shutdown; :mod:`.host`: the process that runs the script.
 
 Frames: the course's ``H_camera_block`` is the block in the camera's optical frame; perception

@@ -47,7 +47,7 @@ from typing import Any, Callable
 from pickbus.course.session import CourseSession, current, note
 
 __all__ = ["EPOCH_S", "WALL_MODULES", "install", "installed", "now_ns", "now_s", "sleep", "register_main",
-           "unregister_main", "adopt_thread", "script_thread"]
+           "unregister_main", "adopt_thread", "disown_thread", "script_thread"]
 
 #: ``time.time()`` of sim time 0: 2024-01-01 00:00:00 UTC
 EPOCH_S = 1_704_067_200
@@ -186,6 +186,13 @@ def adopt_thread() -> None:
     script thread: its ``threading`` waits go on the bus clock."""
     with _lock:
         _script_threads.add(threading.get_ident())
+
+
+def disown_thread() -> None:
+    """The calling thread (made a script thread by :func:`adopt_thread`) ends: no longer one (its
+    ident may be reused by a thread that is not the script's)."""
+    with _lock:
+        _script_threads.discard(threading.get_ident())
 
 
 def unregister_main() -> None:

@@ -4,7 +4,9 @@ Provided: ``get_param`` / ``has_param`` (the runner's parameters, ``KeyError`` w
 no default is given), ``init_node``, ``sleep``, ``Time`` (``now``, ``to_sec``), ``Duration``,
 ``get_time``, ``get_rostime``, ``is_shutdown``, ``Rate``, ``spin``, ``loginfo`` / ``logwarn`` /
 ``logerr`` / ``logdebug`` / ``logfatal``, ``on_shutdown``, ``signal_shutdown``,
-``ROSException``, ``ROSInterruptException``. Time is the bus clock (sim time in a match, 0 until it
+``ROSException``, ``ROSInterruptException``, and ``Publisher`` / ``Subscriber`` (in
+:mod:`pickbus.course.topics`: the cell's joint states and cameras under the course's names, and
+the script's own topics). Time is the bus clock (sim time in a match, 0 until it
 starts: :mod:`pickbus.course.clock`), as ROS time is under ``use_sim_time``, with or without
 ``--wall-time-calls`` (that flag is about the ``time`` module); every sleep is one bus-clock wait. Anything else raises :class:`~pickbus.course.UnsupportedCall`
 (a ``NotImplementedError``) naming the call: :func:`unsupported`.
@@ -21,9 +23,11 @@ from pickbus.course.params import normalise, params
 
 __all__ = ["get_param", "has_param", "init_node", "sleep", "Time", "Duration", "get_time", "get_rostime",
            "is_shutdown", "Rate", "spin", "loginfo", "logwarn", "logerr", "logdebug", "logfatal", "on_shutdown",
-           "signal_shutdown", "ROSException", "ROSInterruptException", "unsupported", "SUPPORTED"]
+           "signal_shutdown", "ROSException", "ROSInterruptException", "unsupported", "SUPPORTED", "node_name"]
 
 _MISSING = object()
+#: the node's name as ``init_node`` gave it (``~name`` topics resolve under it), ``/unnamed`` before
+_node = {"name": "/unnamed"}
 
 
 class ROSException(Exception):
@@ -60,7 +64,16 @@ def has_param(name: str) -> bool:
 
 
 def init_node(name: str, *args: Any, **kwargs: Any) -> None:
-    """Nothing to do: the script's bus session starts with its first ``ArmController``."""
+    """Keeps the node's name (private topics ``~x`` are ``/<name>/x``); nothing else to do: the
+    script's bus session starts with its first ``ArmController`` (or ``Publisher`` / ``Subscriber``)."""
+    n = str(name).strip().strip("/")
+    if n:
+        _node["name"] = "/" + n
+
+
+def node_name() -> str:
+    """The node's resolved name, ``/team_script`` after ``init_node("team_script")``."""
+    return _node["name"]
 
 
 class Duration:
@@ -216,7 +229,8 @@ def signal_shutdown(reason: str) -> None:
     lifecycle.shutdown(reason)
 
 
-SUPPORTED = tuple(n for n in __all__ if n not in ("unsupported", "SUPPORTED"))
+#: what the stand-in provides (``Publisher`` / ``Subscriber``: :mod:`pickbus.course.topics`)
+SUPPORTED = (*(n for n in __all__ if n not in ("unsupported", "SUPPORTED", "node_name")), "Publisher", "Subscriber")
 
 
 def unsupported(name: str) -> Any:

@@ -140,6 +140,8 @@ class CourseSession:
         # under lockstep a participant's subscribers deliver only at the barrier's releases, and none
         # comes before the start: until then the held world's state (stamped 0) is read directly
         self._preview: list[Any] = []
+        self._preview_listeners: list[tuple[str, Callable[[Message], None]]] = []
+        self._preview_lock = threading.Lock()   # not _lock: start() holds that while Zenoh's thread delivers
         self._pre_gripper: R.GripperState | None = None
         if self.node.lockstep is not None and not started:
             self._preview = [
@@ -189,15 +191,35 @@ class CourseSession:
 
     def _preview_joints(self, data: bytes) -> None:
         """(lockstep, before the start) A joint state of the held world, read past the barrier."""
-        self._on_joint_state(R.JointState.FromString(data))
+        m = R.JointState.FromString(data)
+        self._on_joint_state(m)
+        self._tell_preview(keys.JOINT_STATE.name, m)
         with self.node.clock.cond:
             self.node.clock.cond.notify_all()
 
     def _preview_gripper(self, data: bytes) -> None:
-        self._pre_gripper = R.GripperState.FromString(data)
+        self._pre_gripper = g = R.GripperState.FromString(data)
+        self._tell_preview(keys.GRIPPER_STATE.name, g)
+
+    def _tell_preview(self, row: str, m: Message) -> None:
+        with self._preview_lock:
+            listeners = [fn for r, fn in self._preview_listeners if r == row]
+        for fn in listeners:
+            fn(m)
+
+    def add_preview_listener(self, row: KeySpec, fn: Callable[[Message], None]) -> None:
+        """(lockstep, before the start) Also hand ``fn`` the held world's joint or gripper states
+        (``row`` :data:`~pickbus.bus.keys.JOINT_STATE` or ``GRIPPER_STATE``; stamped 0) until time
+        runs: a ``rospy.Subscriber`` of the joint states sees the arm before ENTER, as in the course.
+        Nothing when there is no preview (no lockstep, or started)."""
+        with self._preview_lock:
+            if self._preview:
+                self._preview_listeners.append((row.name, fn))
 
     def _end_preview(self) -> None:
         """Time runs: the state comes from the barrier's releases only."""
+        with self._preview_lock:
+            self._preview_listeners = []
         for sub in self._preview:
             try:
                 sub.undeclare()

@@ -48,9 +48,10 @@ _ANY_PUB = tuple(k for k in keys.KEYS if k.kind in ("pub", "sub"))
 #: Keys the match launcher latches (pickbus/launch/latch.py: it answers gets on them for a successor).
 _LATCHED = (K.STRATEGY_STATE, K.MATCH_START)
 #: Everything a strategy (or an operator) watches of its arm and the match (the middle camera is a
-#: sensor, like the arm cameras: a course script's ObjectDetector reads it).
+#: sensor, like the arm cameras: a course script's ObjectDetector reads it; a course script's own
+#: ROS topics: rospy.Subscriber on a name the script publishes).
 _WATCH = (*_ROBOT_OUT, K.DETECTIONS, K.TURNTABLE, K.DEBUG_IMAGE, K.GRIPPER_EVENTS, K.MATCH_START, K.STRATEGY_STATE,
-          K.SCORE, K.MATCH_EVENTS, K.MID_IMAGE, K.MID_DEPTH)
+          K.SCORE, K.MATCH_EVENTS, K.MID_IMAGE, K.MID_DEPTH, K.STRATEGY_ROS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +85,7 @@ def _perception(arm: str) -> Access:
 
 def _strategy(arm: str) -> Access:
     return Access(pub=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.RECOVER, K.STRATEGY_STATE,
-                       K.STRATEGY_TF, K.DETECTION_DEMAND),
+                       K.STRATEGY_TF, K.STRATEGY_ROS, K.DETECTION_DEMAND),
                   sub=_WATCH, query=(*_QUERIES, *_LATCHED), arm=arm, lockstep=True)
 
 
@@ -129,7 +130,8 @@ def _exprs(rows: tuple[KeySpec, ...], cell: str, arm: str) -> list[str]:
         if r.kind == "token":
             continue
         e = r.expr(cell, arm=arm if "{arm}" in r.template else None,
-                   service="*" if "{service}" in r.template else None)
+                   service="*" if "{service}" in r.template else None,
+                   topic="**" if "{topic}" in r.template else None)
         if e not in out:
             out.append(e)
     return out

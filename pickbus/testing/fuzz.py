@@ -135,6 +135,7 @@ def targets(cell: str, arms: str | Sequence[str] = ("blue",), running: Sequence[
             continue
         reply = wire.message_class(row.reply_type) if row.reply_type else None
         svc = _GHOST if "{service}" in row.template else None
+        topic = "fuzz" if "{topic}" in row.template else None   # a topic nobody uses
         for a in (arm_list if "{arm}" in row.template else [None]):
             who: list[str] = []
             for c in CONSUMERS.get(row.name, ()):
@@ -142,7 +143,7 @@ def targets(cell: str, arms: str | Sequence[str] = ("blue",), running: Sequence[
                     name = c.format(arm=x)
                     if name in running and name not in who:
                         who.append(name)
-            out.append(Target(row.name, row.expr(cell, a, svc), row.kind, cls, reply, tuple(who), a))
+            out.append(Target(row.name, row.expr(cell, a, svc, topic), row.kind, cls, reply, tuple(who), a))
     return out
 
 
