@@ -449,9 +449,12 @@ class SimCell:
                             self._eye_option)
 
     def render_overview(self, width: int | None = None, height: int | None = None) -> ImageArray:
-        """(height, width, 3) uint8 RGB image of the fixed overview camera (default size from the world)."""
+        """(height, width, 3) uint8 RGB image of the fixed overview camera (default size from the world);
+        with ``world.sim.overview_low_poly_arms`` the arms drawn with their collision meshes (about
+        half the render time)."""
         ov = self.world.overview_camera
-        return self._render(self.index.overview_camera, width or ov.width, height or ov.height)
+        return self._render(self.index.overview_camera, width or ov.width, height or ov.height,
+                            self._eye_option if self.world.sim.overview_low_poly_arms else None)
 
     def mid_camera_intrinsics(self) -> CameraIntrinsics:
         """(fx, fy, cx, cy, width, height) of the fixed middle camera (``world.mid_camera``), matching

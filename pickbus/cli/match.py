@@ -102,7 +102,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "services (default %(default)s)")
     parser.add_argument("--record", default=None, metavar="FILE.mcap",
                         help="record the session (a folder, or a path ending in /: a new file per recorder start)")
-    parser.add_argument("--video", default=None, metavar="FILE.mp4", help="MP4 from the fixed overview camera")
+    parser.add_argument("--video", default=None, metavar="FILE.mp4",
+                        help="MP4 from the fixed overview camera (with --record its frames go to the video only)")
     parser.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second")
     parser.add_argument("--logs", default=None, help="folder for the service logs (default: a temp folder)")
     parser.add_argument("--wall-timeout", type=float, default=0.0, help="give up after this many wall s (0 = auto)")
@@ -163,6 +164,9 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
         sim_args += ["--overview-rate", str(args.video_fps)]
     extra: dict[str, list[str]] = {"sim-match": sim_args}
     if args.record:  # in place of compose's folder (PICKBUS_RECORD_OUTPUT: /runs/, i.e. ./runs/)
+        if args.video:  # the overview frames are the video's: 2.8 MB each, 70 % of a demo's bytes,
+            # compressed by the recorder on the machine's other core (pickbus demo: 20 s of its wall time)
+            extra["recorder"] = ["--exclude", "pickbus/*/sim/overview/**"]
         rec = Path(args.record).resolve()
         if args.record.endswith("/") or rec.is_dir():  # a folder: a new file per recorder start (restarts)
             rec.mkdir(parents=True, exist_ok=True)

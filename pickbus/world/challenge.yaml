@@ -209,5 +209,7 @@ sim:                              # simulation choices (not challenge facts)
   cone: elliptic                  # friction cone: pyramidal | elliptic
   eye_low_poly_arms: true         # eye cameras (and the middle camera) draw the arms' collision meshes (5x
                                   # faster in software GL; an eye camera never sees its own arm, only the far robot)
+  overview_low_poly_arms: true    # the overview camera (the video, pickbus demo) draws them so too: 35 -> 18 ms a
+                                  # 1280 x 720 frame on the CPU, 20 s of a demo's 240 s match
   render_samples: 0               # offscreen multisampling (MSAA); 0 is ~2x faster in software GL
   block_clearance: 0.0005         # blocks start this far above their support

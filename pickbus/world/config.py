@@ -329,6 +329,7 @@ class SimConfig:
     impratio: float
     cone: str  #: "pyramidal" | "elliptic"
     eye_low_poly_arms: bool  #: eye-in-hand renders draw the arms' collision meshes instead of the visual ones
+    overview_low_poly_arms: bool  #: the overview camera's renders (the video) do so too
     render_samples: int  #: offscreen multisampling samples (0 = off)
     block_clearance: float  #: m above the support at spawn
 
