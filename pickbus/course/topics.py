@@ -62,14 +62,10 @@ counted (``errors``, ``rospy_callback_error``); the next message is delivered al
 
 from __future__ import annotations
 
-import base64
 import collections
-import dataclasses
-import json
 import re
 import threading
 import traceback
-import typing
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -81,7 +77,8 @@ from pickbus.bus.keys import KeySpec
 from pickbus.bus.node import Subscriber as BusSubscriber
 from pickbus.course import CourseError, UnsupportedCall, lifecycle
 from pickbus.course import ros_msgs as msgs
-from pickbus.course.rospy_api import Duration, ROSException, Time, logerr, node_name
+from pickbus.course.ros_json import class_name, from_json, to_json
+from pickbus.course.rospy_api import ROSException, Time, logerr, node_name
 from pickbus.course.session import CourseSession, session
 from pickbus.v1 import camera_pb2, common_pb2, course_pb2, robot_pb2
 
@@ -129,11 +126,6 @@ def own_topic(name: str) -> str:
     """The ``{topic}`` of a script's own resolved topic name on :data:`~pickbus.bus.keys.STRATEGY_ROS`
     (``/vis/trace`` -> ``vis/trace``)."""
     return name.lstrip("/")
-
-
-def _class_name(data_class: Any) -> str:
-    t = getattr(data_class, "_type", None)
-    return t if isinstance(t, str) else getattr(data_class, "__qualname__", repr(data_class))
 
 
 # -- the cell's topics -------------------------------------------------------------------------------
@@ -301,76 +293,9 @@ def _cell_list() -> str:
     return ", ".join(CELL_TOPICS)
 
 
-# -- the script's own topics: ROS messages as JSON -----------------------------------------------------
-def _plain(v: Any) -> Any:
-    """A ROS message's value as JSON data (times ``{"secs", "nsecs"}``, bytes base64)."""
-    if isinstance(v, Duration):   # rospy Time too
-        return {"secs": int(v.secs), "nsecs": int(v.nsecs)}
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    if isinstance(v, (bytes, bytearray, memoryview)):
-        return base64.b64encode(bytes(v)).decode("ascii")
-    if isinstance(v, np.ndarray):
-        return [_plain(x) for x in v.tolist()]
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    raise ROSException(f"cannot serialise a {type(v).__name__} ({v!r}) in a ROS message")
-
-
-def to_json(msg: Any) -> str:
-    """A message of :mod:`pickbus.course.ros_msgs` as one JSON object (ROS field names; numpy values
-    as numbers and lists); ROSException for a value JSON cannot hold."""
-    return json.dumps(_plain(msg), separators=(",", ":"))
-
-
-_hints_cache: dict[type, dict[str, Any]] = {}
-
-
-def _hints(cls: type) -> dict[str, Any]:
-    h = _hints_cache.get(cls)
-    if h is None:
-        h = _hints_cache[cls] = typing.get_type_hints(cls)
-    return h
-
-
-def _value(tp: Any, v: Any) -> Any:
-    if typing.get_origin(tp) is list:
-        args = typing.get_args(tp)
-        if not isinstance(v, list):
-            raise ValueError(f"expected a list, got {type(v).__name__}")
-        return [_value(args[0] if args else Any, x) for x in v]
-    if tp is bytes:
-        return base64.b64decode(v, validate=True) if isinstance(v, str) else bytes(v)
-    if isinstance(tp, type):
-        if issubclass(tp, Duration):
-            return tp(int(v["secs"]), int(v["nsecs"]))
-        if dataclasses.is_dataclass(tp):
-            return _from_plain(tp, v)
-        if tp in (float, int, str, bool):
-            return tp(v)
-    return v
-
-
-def _from_plain(cls: type, obj: Any) -> Any:
-    if not isinstance(obj, dict):
-        raise ValueError(f"a {_class_name(cls)} is a JSON object, got {type(obj).__name__}")
-    hints = _hints(cls)
-    return cls(**{f.name: _value(hints[f.name], obj[f.name]) for f in dataclasses.fields(cls) if f.name in obj})
-
-
-def from_json(data_class: type, text: str) -> Any:
-    """The ``data_class`` message of :func:`to_json`'s text (fields it lacks keep their defaults);
-    ValueError / KeyError / TypeError for text that is not one."""
-    return _from_plain(data_class, json.loads(text))
-
-
 def _check_class(call: str, name: str, data_class: Any) -> None:
     if data_class not in _CLASSES:
-        raise UnsupportedCall(f"{call}({name!r}, {_class_name(data_class)}): {_class_name(data_class)} is not a "
+        raise UnsupportedCall(f"{call}({name!r}, {class_name(data_class)}): {class_name(data_class)} is not a "
                               "message class of the pickbus course layer (std_msgs.msg, geometry_msgs.msg, "
                               "sensor_msgs.msg of pickbus.course.ros_msgs)")
 
@@ -399,7 +324,7 @@ class Publisher:
                                   f"ROS graph the pickbus cell does not take from a script (use {hint})")
         _check_class("rospy.Publisher", self.name, data_class)
         self.data_class = data_class
-        self.type = _class_name(data_class)
+        self.type = class_name(data_class)
         self.latch = bool(latch)
         self._s: CourseSession = session()
         self._pub = self._s.node.publisher(keys.STRATEGY_ROS, course_pb2.RosMessage, arm=self._s.team,
@@ -414,7 +339,7 @@ class Publisher:
         if len(args) == 1 and not kwargs and isinstance(args[0], self.data_class):
             return args[0]
         if len(args) == 1 and not kwargs and getattr(type(args[0]), "_type", None) is not None:
-            raise ROSException(f"{self.name} carries {self.type}, not {_class_name(type(args[0]))}")
+            raise ROSException(f"{self.name} carries {self.type}, not {class_name(type(args[0]))}")
         try:
             return self.data_class(*args, **kwargs)
         except TypeError as exc:
@@ -475,13 +400,13 @@ class Subscriber:
                                       f"carries {_cell_list()})")
             _check_class("rospy.Subscriber", self.name, data_class)
         elif data_class is not cell.data_class:
-            raise UnsupportedCall(f"rospy.Subscriber({self.name!r}, {_class_name(data_class)}): the cell's "
-                                  f"{self.name} carries {_class_name(cell.data_class)} ({cell.what}), not "
-                                  f"{_class_name(data_class)}")
+            raise UnsupportedCall(f"rospy.Subscriber({self.name!r}, {class_name(data_class)}): the cell's "
+                                  f"{self.name} carries {class_name(cell.data_class)} ({cell.what}), not "
+                                  f"{class_name(data_class)}")
         if callback is not None and not callable(callback):
             raise TypeError(f"rospy.Subscriber({self.name!r}): callback {callback!r} is not callable")
         self.data_class = data_class
-        self.type = _class_name(data_class)
+        self.type = class_name(data_class)
         self.callback = callback
         self.callback_args = callback_args
         self._cell = cell
