@@ -37,6 +37,7 @@ import numpy as np
 
 from pickbus.bridge.limits import CLAMP_MARGIN_RAD, clamp_positions
 from pickbus.bus import keys
+from pickbus.bus.compute_cost import charge
 from pickbus.client import MotionError
 from pickbus.course import UnsupportedCall
 from pickbus.course.moves import DEFAULT_SPEED, course_duration, quintic_trajectory
@@ -383,6 +384,7 @@ class ArmController:
 
     def _gripper(self, cmd: R.GripperCommand) -> bool:
         try:
+            charge(self._s.node)   # a decision: its compute cost under lockstep (pickbus.bus.compute_cost)
             cmd.lease = self._s.arm.lease.ensure()   # the arm's lease: the gripper service forwards it
             lockstep = self._s.node.clock.lockstep   # bus s under lockstep, wall s otherwise
             r = self._s.node.query(keys.GRIPPER_ACTION, cmd, gripper_pb2.GripperResult, arm=self._s.team,
