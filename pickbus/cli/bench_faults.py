@@ -60,7 +60,7 @@ from pickbus.launch.control import launchers, request
 from pickbus.v1 import common_pb2, match_pb2, robot_pb2
 
 __all__ = ["HELP", "add_arguments", "run", "FAULTS", "Observer", "MatchProcess", "inject", "FaultResult",
-           "recording_gaps", "recorded_statuses", "fault_visible"]
+           "recorded_statuses", "fault_visible"]
 
 HELP = "Faults a match survives (SIGKILL each service, the router, SIGSTOP, a lossy camera) and a strategy swap."
 
@@ -366,18 +366,12 @@ def inject(name: str, match: MatchProcess, obs: Observer, timeout_s: float = 240
 
 # -- recordings -----------------------------------------------------------------------------------
 
-def recording_gaps(rec_dir: Path, cell: str, services: list[str]) -> tuple[bool, int, dict[str, list[int]]]:
-    """(every file readable, file count, per service the sorted wall times (ns, the statuses'
-    ``header.wall_ns``) of its ServiceStatus messages across the files). A file cut by a
-    SIGKILL is read as far as its last complete record (:func:`pickbus.services.recorder.recover.scan`,
-    what ``pickbus mcap recover`` keeps)."""
-    ok, nfiles, samples = recorded_statuses(rec_dir, cell, services)
-    return ok, nfiles, {s: [t for t, _ in v] for s, v in samples.items()}
-
-
 def recorded_statuses(rec_dir: Path, cell: str, services: list[str]) -> tuple[
         bool, int, dict[str, list[tuple[int, int]]]]:
-    """As :func:`recording_gaps`, with each status's ``pid``: per service sorted ``(wall_ns, pid)``."""
+    """(every file readable, file count, per service the sorted ``(wall_ns, pid)`` of its
+    ServiceStatus messages across the files: the statuses' ``header.wall_ns`` and ``pid``). A file
+    cut by a SIGKILL is read as far as its last complete record
+    (:func:`pickbus.services.recorder.recover.scan`, what ``pickbus mcap recover`` keeps)."""
     from mcap.records import Channel, Message
 
     from pickbus.services.recorder.recover import ScanReport, scan
