@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from pickbus.bus import keys
 from pickbus.bus.keys import KeySpec
+from pickbus.course.frames import raw_frame_size
 from pickbus.course.names import course_name
 from pickbus.course.session import CourseSession, note, session
 from pickbus.geometry import FloatArray
@@ -42,22 +43,13 @@ F32Image = npt.NDArray[np.float32]
 _E = camera_pb2.CameraImage
 
 
-def _frame_size(msg: camera_pb2.CameraImage, encoding: int, px_bytes: int) -> tuple[int, int, int] | None:
-    """(width, height, step) of a raw ``encoding`` frame whose data fits them, else None."""
-    w, h = int(msg.width), int(msg.height)
-    step = int(msg.step) or w * px_bytes
-    if msg.encoding != encoding or w <= 0 or h <= 0 or step < w * px_bytes or len(msg.data) != step * h:
-        return None
-    return w, h, step
-
-
 def mid_bgr(msg: camera_pb2.CameraImage) -> U8Image | None:
     """A middle-camera colour frame as the course gives it: a fresh (H, W, 3) uint8 BGR array (RGB8,
     JPEG or PNG on the bus); None for a frame that does not decode."""
     if msg.encoding in (_E.JPEG, _E.PNG):
         img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
         return None if img is None else np.ascontiguousarray(img, dtype=np.uint8)
-    size = _frame_size(msg, _E.RGB8, 3)
+    size = raw_frame_size(msg, _E.RGB8, 3)
     if size is None:
         return None
     w, h, step = size
@@ -68,7 +60,7 @@ def mid_bgr(msg: camera_pb2.CameraImage) -> U8Image | None:
 def mid_depth(msg: camera_pb2.CameraImage) -> F32Image | None:
     """A middle-camera depth frame as the course gives it: a fresh (H, W) float32 array, m along the
     optical axis, NaN where there is no reading; None for a frame that is not DEPTH_32FC1 of its size."""
-    size = _frame_size(msg, _E.DEPTH_32FC1, 4)
+    size = raw_frame_size(msg, _E.DEPTH_32FC1, 4)
     if size is None or size[2] % 4:
         return None
     w, h, step = size

@@ -77,6 +77,7 @@ from pickbus.bus.keys import KeySpec
 from pickbus.bus.node import Subscriber as BusSubscriber
 from pickbus.course import CourseError, UnsupportedCall, lifecycle
 from pickbus.course import ros_msgs as msgs
+from pickbus.course.frames import raw_frame_size
 from pickbus.course.ros_json import class_name, from_json, to_json
 from pickbus.course.rospy_api import ROSException, Time, logerr, node_name
 from pickbus.course.session import CourseSession, session
@@ -178,9 +179,10 @@ def image_message(img: camera_pb2.CameraImage, frame_id: str) -> msgs.Image | No
     if img.encoding not in kinds:
         return None
     enc, px = kinds[img.encoding]
-    step = int(img.step) or w * px
-    if step < w * px or len(img.data) != step * h:
+    size = raw_frame_size(img, img.encoding, px)
+    if size is None:
         return None
+    step = size[2]
     return msgs.Image(header=header, height=h, width=w, encoding=enc, is_bigendian=0, step=step, data=img.data)
 
 
