@@ -38,6 +38,7 @@ from pickbus.kin.fk import fk_tcp
 from pickbus.kin.panda import PandaModel
 from pickbus.launch import Stack, load_graph
 from pickbus.world.config import load_world
+from pickbus.testing.procs import run_course
 
 ROOT = Path(__file__).resolve().parent.parent
 SOLUTION = ROOT / "tests" / "course_solution" / "labs" / "final" / "final.py"
@@ -57,10 +58,7 @@ def last_json(stdout: str) -> dict[str, object]:
 def test_course_solution_runs_unchanged_and_scores(tmp_path: Path) -> None:
     """The test solution, not one line changed for pickbus, stacks at least one static block."""
     logs = tmp_path / "logs"
-    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "course", "run", str(SOLUTION), "--team", TEAM,
-                        "--seed", "1", "--duration", "30", "--logs", str(logs), "--json"],
-                       capture_output=True, text=True, timeout=1500, cwd=tmp_path)
-    script_log = (logs / f"strategy-{TEAM}.log").read_text() if (logs / f"strategy-{TEAM}.log").exists() else ""
+    p, script_log = run_course(SOLUTION, ["--seed", "1", "--duration", "30"], logs, tmp_path, TEAM, timeout_s=1500)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
     r = last_json(p.stdout)
     assert r["score"] > 0 and r["static_stacked"] >= 1, f"{r}\n--- script:\n{script_log[-3000:]}"  # type: ignore[operator]

@@ -29,6 +29,7 @@ import pytest
 from pickbus.cli import course as course_cli
 from pickbus.course.clock import EPOCH_S
 from pickbus.course.host import TIME_ENV
+from pickbus.testing.procs import run_course
 from tests.test_course import last_json
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,11 +41,8 @@ STEP = 0.005
 
 def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
     logs, out = tmp_path / "logs", tmp_path / "clock.json"
-    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "course", "run", str(SCRIPT), "--team", "blue",
-                        "--seed", "1", "--duration", "6", "--param", f"out={out}", "--param", "arm=true",
-                        "--param", f"sleep={SLEEP_S}", "--logs", str(logs), "--json"],
-                       capture_output=True, text=True, timeout=1200, cwd=tmp_path)
-    script_log = (logs / "strategy-blue.log").read_text() if (logs / "strategy-blue.log").exists() else ""
+    p, script_log = run_course(SCRIPT, ["--seed", "1", "--duration", "6", "--param", f"out={out}", "--param", "arm=true",
+                                        "--param", f"sleep={SLEEP_S}"], logs, tmp_path)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
     r = last_json(p.stdout)
     assert r["clock"] == "lockstep" and r["time_calls"] == "bus", r

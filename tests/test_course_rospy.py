@@ -20,8 +20,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -39,6 +37,7 @@ from pickbus.course import ros_msgs as M
 from pickbus.course.rospy_api import Duration, ROSException, Time
 from pickbus.course.session import CourseSession, install
 from pickbus.security.acl import acl
+from pickbus.testing.procs import run_course
 from pickbus.testing.security import TestBus
 from pickbus.v1 import camera_pb2, course_pb2, robot_pb2 as R
 from pickbus.world.config import load_world
@@ -334,10 +333,7 @@ def test_a_course_script_subscribes_and_publishes_under_course_run(tmp_path: Pat
     script.parent.mkdir(parents=True)
     script.write_text(SCRIPT)
     logs = tmp_path / "logs"
-    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "course", "run", str(script), "--team", TEAM,
-                        "--seed", "1", "--duration", "3", "--logs", str(logs), "--json"],
-                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    log = (logs / f"strategy-{TEAM}.log").read_text() if (logs / f"strategy-{TEAM}.log").exists() else ""
+    p, log = run_course(script, ["--seed", "1", "--duration", "3"], logs, tmp_path, TEAM, timeout_s=300)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{log[-3000:]}"
     lines = [ln for ln in log.splitlines() if ln.startswith("{")]
     assert lines, log[-3000:]

@@ -16,7 +16,8 @@ from typing import Any, NamedTuple
 from pickbus.bus.config import BusConfig
 from pickbus.launch import terminate
 
-__all__ = ["Proc", "start_proc", "proc_env", "MATCH_TIMEOUT_S", "MatchRun", "plain_env", "run_match"]
+__all__ = ["Proc", "start_proc", "proc_env", "MATCH_TIMEOUT_S", "MatchRun", "plain_env", "run_match", "CourseRun",
+           "run_course"]
 
 
 class Proc:
@@ -70,6 +71,24 @@ class MatchRun(NamedTuple):
 
     args: list[str]
     result: dict[str, Any]
+
+
+class CourseRun(NamedTuple):
+    """A finished ``pickbus course run``: the process (its output) and the script's own log
+    (``strategy-<team>.log`` of the run's logs folder; "" when there is none)."""
+
+    proc: subprocess.CompletedProcess[str]
+    script_log: str
+
+
+def run_course(script: Path, args: list[str], logs: Path, cwd: Path, team: str = "blue",
+               timeout_s: float = 1200.0) -> CourseRun:
+    """``pickbus course run SCRIPT --team TEAM ARGS --logs LOGS --json`` as a child process in ``cwd``."""
+    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "course", "run", str(script), "--team", team,
+                        *args, "--logs", str(logs), "--json"],
+                       capture_output=True, text=True, timeout=timeout_s, cwd=cwd)
+    log = logs / f"strategy-{team}.log"
+    return CourseRun(p, log.read_text() if log.exists() else "")
 
 
 def run_match(args: list[str], env: dict[str, str] | None = None,
