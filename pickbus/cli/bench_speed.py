@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from pickbus.cli.main import PROFILE_ENV
 from pickbus.testing.procs import run_match
 
 __all__ = ["HELP", "add_arguments", "run", "service_cpu"]
@@ -78,7 +79,7 @@ def _one(args: argparse.Namespace, clock: str, profile: str | None = None) -> di
     logs = Path(tempfile.mkdtemp(prefix=f"pickbus-speed-{clock}-"))
     env = dict(os.environ)
     if profile:
-        env["PICKBUS_PROFILE_DIR"] = str(Path(profile).resolve())
+        env[PROFILE_ENV] = str(Path(profile).resolve())
     r = run_match(["--seed", str(args.seed), "--strategy", args.strategy, "--duration", str(args.duration),
                    "--clock", clock, "--logs", str(logs)], env=env)
     cpu, sim = service_cpu(logs)

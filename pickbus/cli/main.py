@@ -9,8 +9,8 @@ import importlib
 import logging
 import os
 import sys
-from typing import NoReturn, Protocol, Sequence, cast
 from pathlib import Path
+from typing import NoReturn, Protocol, Sequence, cast
 
 from pickbus.errors import PickbusError
 
