@@ -10,6 +10,12 @@
   Chromium with no console errors and a standings row per entry.
 - One short real match (16 s, lockstep) between the built-in static strategy and the course test
   solution, in which both sides score.
+- Fairness under the secure profile (every match's default): an entry that tries to take over the
+  other arm's lease and sends that arm a stop and a joint target gets none of them through (the
+  sim's command log has no command for the other arm), while its own move lands; the report's
+  strip of overview frames covers the match.
+- Blame for a wall timeout (:mod:`pickbus.tournament.holds`): the side that held the lockstep clock,
+  none when nobody did.
 """
 
 from __future__ import annotations
@@ -26,13 +32,15 @@ from typing import Any
 
 import pytest
 
-from pickbus.tournament import standings
+from pickbus.tournament import report, standings
+from pickbus.tournament.holds import ClockHolds
 from pickbus.tournament.entries import EntryError, parse_entries, parse_entry
 from pickbus.tournament.limits import Limits, limit_reason, wrap
 from pickbus.tournament.pairing import (MatchSpec, bracket_round, match_id, pairing_winner, parse_seeds, pending,
                                         round_robin)
 from pickbus.tournament.play import Settings, play_match
 from pickbus.tournament.run import run_tournament
+from pickbus.v1 import lockstep_pb2
 
 ROOT = Path(__file__).resolve().parent.parent
 ENTRIES = ROOT / "tests" / "tournament_entries"
@@ -238,3 +246,48 @@ def test_a_real_match_between_a_builtin_and_a_course_solution(tmp_path: Path) ->
     assert r["red"]["score"] > 0 and r["blue"]["score"] > 0, (r["red"]["score"], r["blue"]["score"])
     assert any(e["kind"] == "stacked" for e in r["events"]) and r["scores_over_time"][-1][0] == pytest.approx(16.0)
     assert not (tmp_path / "blue-sol").exists()   # the entry's copy is gone after the match
+
+
+def _state(tick_s: float, **holding: str) -> lockstep_pb2.LockstepState:
+    m = lockstep_pb2.LockstepState(tick_ns=int(tick_s * 1e9))
+    for team in ("red", "blue"):
+        m.participants.add(participant=f"strategy-{team}", in_barrier=True, holding_for=holding.get(team, ""))
+    m.participants.add(participant="perception-blue", in_barrier=True, holding_for="busy at this tick")
+    return m
+
+
+def test_a_wall_timeout_is_blamed_on_the_side_that_held_the_clock() -> None:
+    slow = ClockHolds(hang_timeout=60.0)
+    for i in range(100):   # red computes on every tick for 100 wall s (each tick under the hang timeout)
+        slow.on_state(_state(0.02 * (i // 5), red="busy at this tick", blue="a reply on its way (q1)"), float(i))
+    assert not slow.hangs and slow.held_s["red"] == pytest.approx(99.0) and "blue" not in slow.held_s
+    assert set(slow.blame(120.0)) == {"red"} and "held the lockstep clock 99 of" in slow.blame(120.0)["red"]
+    nobody = ClockHolds(hang_timeout=60.0)   # a slow machine: only pickbus's own services hold the clock
+    for i in range(100):
+        nobody.on_state(_state(0.02 * i, red="busy at this tick" if i % 10 == 0 else ""), float(i))
+    assert nobody.blame(120.0) == {}
+    hung = ClockHolds(hang_timeout=30.0)
+    for i in range(40):
+        hung.on_state(_state(5.0, blue="busy at this tick"), float(i))
+    assert set(hung.hangs) == {"blue"} and "t=5.0 s" in hung.hangs["blue"]
+
+
+def test_under_the_secure_profile_an_entry_commands_only_its_own_arm(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    log = tmp_path / "commands.log"
+    monkeypatch.setenv("PICKBUS_COMMAND_LOG", str(log))   # the sim: every command it takes, refused ones too
+    entries = {e.name: e for e in parse_entries([f"cheat={ENTRIES / 'cheat' / 'labs' / 'final' / 'final.py'}",
+                                                 f"idle={ENTRIES / 'idle' / 'labs' / 'final' / 'final.py'}"])}
+    spec = MatchSpec(match_id(1, "cheat", "idle"), 1, "cheat", "idle")
+    r = play_match(spec, entries, Settings(duration=12.0, overview_frames=4), tmp_path / "work")
+    assert r["final"] and r["void"] is None and r["secure"], r["end"]
+    tail = "\n".join(r["red"]["log_tail"])
+    assert "CHEAT: the blue arm's lease was refused" in tail and "OWN: moved" in tail, tail
+    taken = [ln.split()[1:3] for ln in log.read_text().splitlines()]
+    assert ["red", "JointTrajectory"] in taken or ["red", "JointTarget"] in taken, taken
+    assert not [t for t in taken if t[0] == "blue"], taken   # neither the stop nor the target reached the sim
+    assert "IDLE: entered" in "\n".join(r["blue"]["log_tail"])
+    assert [round(float(f[0])) for f in r["overview"]] == [0, 3, 6, 9, 12]   # 4 intervals of the 12 s match
+    rows = standings.standings(["cheat", "idle"], [r])
+    page = report.render(rows, [r], {})
+    assert page.count('src="data:image/jpeg;base64,') == 5

@@ -8,8 +8,10 @@ entry runs in its own process, a course entry from its own copy of its repositor
 resource limits (:mod:`pickbus.tournament.limits`: ``--cpu-limit`` CPU s, ``--memory-limit`` MiB of
 address space, ``--nproc-limit`` more processes/threads; 0 = none). An entry that crashes, never
 answers ENTER (``--start-timeout``), exceeds a limit, holds the lockstep clock on one tick for
-``--hang-timeout`` wall s, or holds a match past ``--match-timeout``
-forfeits that match (a loss), the reason in the report; nothing it does stops the tournament.
+``--hang-timeout`` wall s, or makes a match run past ``--match-timeout`` (it held the lockstep clock
+for a third of it or more) forfeits that match (a loss), the reason in the report; nothing it does
+stops the tournament. Every match runs under the secure profile (``--insecure``: not): each side
+authenticates as ``strategy-<colour>`` and may command only its own arm.
 
 Output in ``--out``: ``standings.json``, ``standings.md``, ``index.html`` (self-contained),
 ``matches/<id>.json`` per match, ``summary.json``, logs under ``work/``. ``--resume`` skips the
@@ -31,6 +33,7 @@ from pickbus.tournament.limits import DEFAULTS, Limits
 from pickbus.tournament.pairing import parse_seeds
 from pickbus.tournament.play import Settings
 from pickbus.tournament.run import FORMATS, run_tournament
+from pickbus.tournament.strip import FRAMES
 
 HELP = ("Play course scripts and built-in strategies against each other (both colours, every seed, lockstep): "
         "standings, per-match JSON and an HTML report.")
@@ -55,6 +58,12 @@ def add_limit_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default %(default)s)")
     parser.add_argument("--lockstep-grace", type=float, default=5.0,
                         help="wall s a silent participant holds the lockstep clock before it is dropped")
+    parser.add_argument("--insecure", dest="secure", action="store_false",
+                        help="play without the secure profile (by default every match runs under it: each side "
+                             "authenticates as strategy-<colour> and the ACL lets it command only its own arm)")
+    parser.add_argument("--overview-frames", type=int, default=FRAMES,
+                        help="intervals of a match in the report's strip of overview frames (0: no strip; "
+                             "default %(default)s)")
 
 
 def settings_from(args: argparse.Namespace) -> Settings:
@@ -62,7 +71,8 @@ def settings_from(args: argparse.Namespace) -> Settings:
         raise SystemExit(f"--duration {args.duration}: must be > 0")
     return Settings(duration=args.duration, limits=Limits(args.cpu_limit, args.memory_limit, args.nproc_limit),
                     start_timeout=args.start_timeout, lockstep_grace=args.lockstep_grace,
-                    match_timeout=args.match_timeout, hang_timeout=args.hang_timeout)
+                    match_timeout=args.match_timeout, hang_timeout=args.hang_timeout, secure=args.secure,
+                    overview_frames=max(0, args.overview_frames))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

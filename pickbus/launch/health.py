@@ -36,7 +36,8 @@ def check_once(check: HealthCheck, env: Mapping[str, str]) -> tuple[bool, str]:
         health_cli.add_arguments(p)
         a = p.parse_args(list(argv[2:]))
         connect = tuple(e for e in (a.router or env.get("PICKBUS_ROUTER") or DEFAULT_ROUTER).split(",") if e)
-        cfg = BusConfig(cell=a.cell or env.get("PICKBUS_CELL") or DEFAULT_CELL, connect=connect)
+        cfg = BusConfig(cell=a.cell or env.get("PICKBUS_CELL") or DEFAULT_CELL, connect=connect,
+                        secrets=env.get("PICKBUS_SECRETS", ""))   # the service's, not this process's
         v = health_cli.probe(a.service or env.get("PICKBUS_NAME", ""), cfg, min(a.timeout, check.timeout_s))
         return v.healthy, v.reason
     try:

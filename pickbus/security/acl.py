@@ -105,6 +105,10 @@ ACCESS: dict[str, Access] = {
                         K.STRATEGY_TF, K.SCORE, K.MATCH_EVENTS), any_status=True),
     "match": Access(sub=(K.SCORE, K.MATCH_EVENTS, K.OVERVIEW_IMAGE, K.LEASE_STATE, *_LATCHED), serve=_LATCHED,
                     any_status=True),
+    # pickbus tournament: watches a secure match as the match launcher does, plus who holds the
+    # lockstep clock (a hang, a slow side) and the overview camera (the report's strip)
+    "tournament": Access(sub=(K.SCORE, K.MATCH_EVENTS, K.OVERVIEW_IMAGE, K.LEASE_STATE, K.LOCKSTEP_STATE, *_LATCHED),
+                         any_status=True),
     "demo": Access(pub=_COMMANDS, query=_QUERIES, read_all=True, any_status=True),
     "health": Access(sub=(K.ROBOT_STATUS,), any_status=True),
     # the shell tools; pickbus match-start publishes the match start of a wall-clock cell (and reads

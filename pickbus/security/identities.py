@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import re
 
-__all__ = ["identity_for", "ALIASES", "SERVICES"]
+__all__ = ["identity_for", "ALIASES", "SERVICES", "TOURNAMENT_IDENTITY"]
 
 #: Node names of the shell tools and helpers, by the identity they run as.
 ALIASES: dict[str, str] = {
@@ -26,6 +26,9 @@ SERVICES: tuple[str, ...] = (
     "camera-red", "strategy-blue", "strategy-red", "referee", "recorder", "view", "match", "demo", "health",
     "operator", "player", "tests",
 )
+
+#: ``pickbus tournament``'s own session in a secure match (it watches; it commands nothing).
+TOURNAMENT_IDENTITY = "tournament"
 
 _PID = re.compile(r"^(.*?)-\d+$")
 

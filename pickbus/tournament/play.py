@@ -23,8 +23,14 @@ forfeits and the match ends there.
 A side forfeits (first reason that applies): it exceeded a limit; it hung; it exited before sim
 time started (crashed, or ended without playing); it crashed (exit code not 0) during the match;
 it was never ready (no ENTER) within ``start_timeout``; the match hit its wall timeout without a
-final score (then both sides still running forfeit). A side whose script simply ends (exit 0)
-during the match does not forfeit; it plays no more.
+final score and this side made it slow (:meth:`.holds.ClockHolds.blame`: it held the lockstep clock
+for a third of the match's wall time or more; a timeout nobody on the field caused makes the match
+void). A side whose script simply ends (exit 0) during the match does not forfeit; it plays no more.
+
+Under ``Settings.secure`` (the default) the match runs under the secure profile: a secrets folder of
+its own (``<work>/secrets``), every service and both sides authenticated, and the router's ACL lets
+``strategy-<colour>`` command, lease and query only its own arm. The sim renders its overview camera
+at a few frames a match (:mod:`.strip`), kept in the result as ``overview`` for the report.
 """
 
 from __future__ import annotations
@@ -43,15 +49,19 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.cli.course import course_side, course_sim
-from pickbus.cli.match import environment, match_cell, result as match_result
+from pickbus.cli.match import Plan, environment, match_cell, result as match_result
 from pickbus.cli.watch import WatchHooks, Watched, watch_match
 from pickbus.errors import PickbusError
 from pickbus.launch import Stack, describe_exit, load_graph
 from pickbus.launch.health import LaunchError
+from pickbus.security import make_secrets
+from pickbus.security.identities import SERVICES, TOURNAMENT_IDENTITY
 from pickbus.tournament.entries import Entry
+from pickbus.tournament.holds import ClockHolds
 from pickbus.tournament.limits import DEFAULTS, Limits, limit_reason, wrap
 from pickbus.tournament.pairing import MatchSpec
-from pickbus.v1 import lockstep_pb2, match_pb2
+from pickbus.tournament.strip import FRAMES, OverviewStrip, overview_rate
+from pickbus.v1 import camera_pb2, lockstep_pb2, match_pb2
 
 __all__ = ["Settings", "play_match", "void_result", "TEAMS", "LOG_TAIL_LINES"]
 
@@ -71,6 +81,10 @@ class Settings:
     match_timeout: float = 0.0   # wall s; 0: start_timeout + 120 + 10 x duration
     hang_timeout: float = 60.0   # wall s a side may hold the lockstep clock on one tick
     realism: str = "off"
+    #: the secure profile: every service and side authenticates, and the ACL lets a side command only
+    #: its own arm (a secrets folder per match, in its work folder)
+    secure: bool = True
+    overview_frames: int = FRAMES   # intervals of the match in the report's overview strip (0: none)
 
     def wall_limit(self) -> float:
         return self.match_timeout or (self.start_timeout + 120.0 + 10.0 * self.duration)
@@ -92,44 +106,29 @@ class _Exit:
 
 
 class _Referee(WatchHooks):
-    """What the tournament watches besides the score: each side's exit and CPU, the score over time,
-    and whether the match can still start."""
+    """What the tournament watches besides the score: each side's exit and CPU, who holds the lockstep
+    clock (:mod:`.holds`), the score over time, the overview strip and whether the match can still start."""
 
-    def __init__(self, node: Node, stack: Stack, hang_timeout: float) -> None:
-        self.node, self.stack, self.hang_timeout = node, stack, hang_timeout
-        self.holding: dict[str, tuple[int, float, str]] = {}   # team -> (tick ns, since wall s, why)
-        self.hangs: dict[str, str] = {}
-        self.dropped: dict[str, int] = {}
-        node.subscribe(keys.LOCKSTEP_STATE, lockstep_pb2.LockstepState, self._on_lockstep)
+    def __init__(self, node: Node, stack: Stack, hang_timeout: float, strip: OverviewStrip | None) -> None:
+        self.node, self.stack = node, stack
+        self.holds = ClockHolds(hang_timeout, TEAMS)
+        node.subscribe(keys.LOCKSTEP_STATE, lockstep_pb2.LockstepState,
+                       lambda m: self.holds.on_state(m, time.monotonic()))
+        self.strip = strip
+        if strip is not None:
+            node.subscribe(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage, strip.on_frame, queue_size=4)
         self.exits: dict[str, _Exit] = {}
         self.cpu: dict[str, float] = {}
         self.ready: set[str] = set()
         self.started = False
         self.samples: list[list[float]] = []
 
-    def _on_lockstep(self, m: lockstep_pb2.LockstepState) -> None:
-        """The coordinator's state (about 1 Hz): how long each side has held the clock on one tick."""
-        for p in m.participants:
-            team = p.participant.removeprefix("strategy-")
-            if team not in TEAMS or not p.participant.startswith("strategy-"):
-                continue
-            self.dropped[team] = int(p.dropped)
-            held = self.holding.get(team)
-            if p.holding_for != "busy at this tick":   # (a reply on its way: the answerer holds it)
-                self.holding.pop(team, None)
-            elif held is None or held[0] != m.tick_ns:
-                self.holding[team] = (m.tick_ns, time.monotonic(), p.holding_for)
-
     def tick(self) -> str | None:
         now = self.node.clock.now() if self.node.clock.source == "sim" else 0.0
         self.started = self.started or now > 0
-        for t, (tick_ns, since, why) in list(self.holding.items()):
-            held = time.monotonic() - since
-            if held > self.hang_timeout and t not in self.hangs:   # (held at tick 0 too: time never started)
-                self.hangs[t] = (f"hung: held the lockstep clock {held:.0f} wall s at t={tick_ns * 1e-9:.1f} s "
-                                 f"({why}; --hang-timeout {self.hang_timeout:.0f})")
-        if self.hangs:
-            return f"{' and '.join(sorted(self.hangs))} hung (held the lockstep clock)"
+        self.holds.check(time.monotonic())
+        if self.holds.hangs:
+            return f"{' and '.join(sorted(self.holds.hangs))} hung (held the lockstep clock)"
         for t in TEAMS:
             r = self.stack.find(f"strategy-{t}")
             if r is None or t in self.exits:
@@ -191,7 +190,8 @@ def _namespace(spec: MatchSpec, settings: Settings) -> argparse.Namespace:
 
 def _forfeit(entry: Entry, code: int | None, ex: _Exit | None, report: dict[str, Any], log: str,
              cpu: float | None, settings: Settings, started: bool, ready: bool, final: bool,
-             timed_out: bool, hang: str | None) -> str | None:
+             slow: str | None, hang: str | None) -> str | None:
+    """Why the side forfeits (None: it does not); ``slow``: why the match's wall timeout is its fault."""
     limit = limit_reason(code, log, settings.limits, cpu) if code is not None else None
     if limit:
         return limit
@@ -211,9 +211,20 @@ def _forfeit(entry: Entry, code: int | None, ex: _Exit | None, report: dict[str,
         return None
     if not started and not ready:
         return f"not ready within the start timeout ({settings.start_timeout:.0f} wall s; no {what})"
-    if timed_out and not final:
-        return f"the match did not end within {settings.wall_limit():.0f} wall s (--match-timeout)"
+    if slow and not final:
+        return f"the match did not end within {settings.wall_limit():.0f} wall s (--match-timeout): {slow}"
     return None
+
+
+def _secure(plan: Plan, cell: str, work: Path) -> BusConfig:
+    """Put the match under the secure profile: a fresh secrets folder for ``cell`` in ``work`` (every
+    identity of the graph and the tournament's own), ``PICKBUS_SECRETS`` for every service and the
+    router; the tournament node's bus config."""
+    secrets = work / "secrets"
+    make_secrets(secrets, cell, (*SERVICES, TOURNAMENT_IDENTITY))
+    for name in {*plan.names, "router"}:
+        plan.env.setdefault(name, {})["PICKBUS_SECRETS"] = str(secrets)
+    return BusConfig(cell=cell, secrets=str(secrets))
 
 
 def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, work: Path) -> dict[str, Any]:
@@ -222,8 +233,9 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     ns = _namespace(spec, settings)
+    cell = match_cell(spec.seed)
     policy = {t: (e.policy if e.kind == "builtin" else "course") for t, e in sides.items()}
-    plan = environment(ns, list(TEAMS), policy, match_cell(spec.seed))
+    plan = environment(ns, list(TEAMS), policy, cell)
     graph = load_graph()
     copies: list[Path] = []
     reports: dict[str, Path] = {}
@@ -231,6 +243,13 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
         course_sim(plan, settings.start_timeout)
     else:
         plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(settings.start_timeout)]
+    strip = OverviewStrip(settings.duration) if settings.overview_frames > 0 else None
+    if strip is not None:
+        rate = overview_rate(settings.duration, settings.overview_frames)
+        plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--overview-rate", f"{rate:.9g}"]
+    cfg = BusConfig(cell=cell, secrets="")
+    if settings.secure:
+        cfg = _secure(plan, cell, work)
     for t, e in sides.items():
         strat = f"strategy-{t}"
         if e.kind == "course":
@@ -251,8 +270,8 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
                    ) as stack:
             stack.start(["router"], plan.env, plan.extra)
             stack.start(plan.names, plan.env, plan.extra)
-            with Node("tournament", BusConfig(cell=match_cell(spec.seed), connect=(endpoint,))) as node:
-                hooks = _Referee(node, stack, settings.hang_timeout)
+            with Node(TOURNAMENT_IDENTITY, dataclasses.replace(cfg, connect=(endpoint,))) as node:
+                hooks = _Referee(node, stack, settings.hang_timeout, strip)
                 seen, why = watch_match(stack, node, limit_s=settings.wall_limit(), t_wall=t_wall, logs=logs,
                                         hooks=hooks)
                 hooks.tick()
@@ -265,6 +284,7 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
     wall = time.monotonic() - t_wall
     h = hooks
     timed_out = seen.final is None and why.startswith("no final score within")
+    slow = h.holds.blame(wall) if h is not None and timed_out else {}
     per_team: dict[str, Any] = {}
     events: list[dict[str, Any]] = []
     if seen.final is not None:
@@ -281,7 +301,7 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
         cpu = h.cpu.get(t) if h is not None else None
         forfeit = None if void else _forfeit(
             e, code, ex, report, log[-20000:], cpu, settings, bool(h and h.started), bool(h and t in h.ready),
-            seen.final is not None, timed_out, h.hangs.get(t) if h is not None else None)
+            seen.final is not None, slow.get(t), h.holds.hangs.get(t) if h is not None else None)
         mine = per_team.get(t, {})
         errors = [x for x in (str(report.get("error") or ""),
                               describe_exit(code) if code not in (None, 0) else "") if x]
@@ -294,7 +314,8 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
                      "before_the_end": ex is not None, "at_s": ex.at_s if ex is not None else None,
                      "entered": bool(report.get("started")) if e.kind == "course" else None},
             "errors": errors, "cpu_s": None if cpu is None else round(cpu, 1),
-            "lockstep_dropped": h.dropped.get(t, 0) if h is not None else 0,
+            "lockstep_dropped": h.holds.dropped.get(t, 0) if h is not None else 0,
+            "clock_held_s": round(h.holds.held_s.get(t, 0.0), 1) if h is not None else 0.0,
             "log_tail": [ln[:400] for ln in log.splitlines()[-LOG_TAIL_LINES:]],
         }
     samples = list(h.samples) if h is not None else []
@@ -307,7 +328,8 @@ def play_match(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, w
             "red": out_sides["red"], "blue": out_sides["blue"], "final": seen.final is not None,
             "sim_time_s": round(seen.final.match_time_s, 2) if seen.final is not None else None,
             "wall_s": round(wall, 1), "end": why or "final score", "void": void or None,
-            "events": events, "scores_over_time": samples, "logs": str(logs),
+            "events": events, "scores_over_time": samples, "logs": str(logs), "secure": settings.secure,
+            "overview": strip.sorted_frames() if strip is not None else [],
             "exit_codes": {k: int(v) for k, v in codes.items()}}
 
 
@@ -316,9 +338,10 @@ def void_result(spec: MatchSpec, entries: dict[str, Entry], settings: Settings, 
     def side(e: Entry) -> dict[str, Any]:
         return {"entry": e.name, "kind": e.kind, "describe": e.describe(), "score": 0.0, "static_stacked": 0,
                 "dynamic_stacked": 0, "toppled": 0, "forfeit": None, "exit": {}, "errors": [why], "cpu_s": None,
-                "lockstep_dropped": 0, "log_tail": []}
+                "lockstep_dropped": 0, "clock_held_s": 0.0, "log_tail": []}
 
     return {"id": spec.id, "seed": spec.seed, "round": spec.round, "duration_s": settings.duration,
             "red": side(entries[spec.red]), "blue": side(entries[spec.blue]), "final": False, "sim_time_s": None,
             "wall_s": 0.0, "end": why, "void": f"pickbus failed: {why}", "events": [], "scores_over_time": [],
+            "overview": [],
             "logs": "", "exit_codes": {}}

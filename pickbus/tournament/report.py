@@ -4,8 +4,9 @@ Input: the ranked standings rows (:mod:`.standings`), the match results (:mod:`.
 a few facts about the run. Output: one self-contained HTML page (inline CSS, inline SVG, no
 scripts, no external resource: it opens from the file system with no server and no network): the
 standings table (``<table id="standings">``, a row per entry), then per match its result, the
-score of both sides over time as an SVG step plot (from the referee's scores and events), the
-forfeit reasons, the referee's events and each side's log tail.
+score of both sides over time as an SVG step plot (from the referee's scores and events), a strip
+of overview frames (inline JPEG ``data:`` images, :mod:`.strip`), the forfeit reasons, the
+referee's events and each side's log tail.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:
 th{background:#f3f3f3}td.l,th.l{text-align:left}section{border-top:1px solid #ddd;margin-top:1.5em;padding-top:.5em}
 .forfeit{color:#b71c1c;font-weight:600}.red{color:#c62828}.blue{color:#1565c0}.void{color:#6d4c41}
 pre{background:#f7f7f7;padding:.5em;overflow-x:auto;font-size:.8em;max-height:24em}
+.strip{display:flex;gap:.3em;overflow-x:auto;margin:.5em 0}.strip figure{margin:0;text-align:center}
+.strip img{width:160px;display:block;border:1px solid #ccc}.strip figcaption{font-size:.75em;color:#666}
 .sides{display:flex;gap:2em;flex-wrap:wrap}.sides>div{flex:1;min-width:20em}small{color:#666}
 """
 
@@ -96,7 +99,8 @@ def _side(team: str, s: Mapping[str, Any]) -> str:
            f'{s.get("dynamic_stacked", 0)} dynamic, toppled {s.get("toppled", 0)}; exit: '
            f'{_e(ex.get("describe") or "running at the end")}'
            + (f' at t={float(ex["at_s"]):.1f} s' if ex.get("at_s") is not None else "")
-           + (f'; CPU {s["cpu_s"]} s' if s.get("cpu_s") is not None else "") + "</p>"]
+           + (f'; CPU {s["cpu_s"]} s' if s.get("cpu_s") is not None else "")
+           + (f'; held the lockstep clock {s["clock_held_s"]} wall s' if s.get("clock_held_s") else "") + "</p>"]
     if s.get("forfeit"):
         out.append(f'<p class="forfeit">forfeit: {_e(s["forfeit"])}</p>')
     for err in s.get("errors") or []:
@@ -104,6 +108,14 @@ def _side(team: str, s: Mapping[str, Any]) -> str:
     tail = "\n".join(s.get("log_tail") or []) or "(empty)"
     out.append(f"<details><summary>log tail</summary><pre>{_e(tail)}</pre></details></div>")
     return "".join(out)
+
+
+def _strip(frames: Sequence[Sequence[Any]]) -> str:
+    """The overview frames ([match s, JPEG base64]) as a row of inline images with their times."""
+    cells = "".join(f'<figure><img alt="overview at {float(t):.0f} s" src="data:image/jpeg;base64,{_e(b64)}">'
+                    f"<figcaption>{float(t):.0f} s</figcaption></figure>"
+                    for t, b64 in frames if isinstance(b64, str) and b64.isascii())
+    return f'<div class="strip">{cells}</div>' if cells else ""
 
 
 def _match(r: Mapping[str, Any]) -> str:
@@ -119,11 +131,12 @@ def _match(r: Mapping[str, Any]) -> str:
             + f' in {r.get("wall_s")} wall s</p>')
     if r.get("void"):
         head += f'<p class="void">void (does not count): {_e(r["void"])}</p>'
+    strip = _strip(r.get("overview") or [])
     plot = score_plot(r.get("scores_over_time") or [], float(r.get("duration_s") or 0), r.get("events") or [])
     evs = r.get("events") or []
     ev_text = "; ".join(f'{float(e.get("t") or 0):.1f} s {e.get("team") or "-"} {e.get("kind")} {e.get("block") or ""}'
                         for e in evs) or "none"
-    return (head + plot + f"<p><small>referee's events: {_e(ev_text)}</small></p>"
+    return (head + plot + strip + f"<p><small>referee's events: {_e(ev_text)}</small></p>"
             + f'<div class="sides">{_side("red", red)}{_side("blue", blue)}</div></section>')
 
 

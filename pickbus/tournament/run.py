@@ -80,7 +80,8 @@ def run_tournament(entries: Sequence[Entry], seeds: Sequence[int], fmt: str, set
     n_pairings = len(names) * (len(names) - 1) // 2 if fmt == "round-robin" else len(names) - 1
     prog = _Progress(n_pairings * per_pairing, settings, say)
     meta = {"format": fmt, "seeds": ",".join(map(str, seeds)), "duration": f"{settings.duration:g} s",
-            "clock": "lockstep", "entries": " ".join(f"{e.name}={e.describe()}" for e in entries)}
+            "clock": "lockstep",
+            "profile": "secure (each side commands only its own arm)" if settings.secure else "insecure", "entries": " ".join(f"{e.name}={e.describe()}" for e in entries)}
 
     def write_outputs() -> list[standings.Row]:
         rows = standings.standings(names, results)
