@@ -248,23 +248,29 @@ def test_a_real_match_between_a_builtin_and_a_course_solution(tmp_path: Path) ->
     assert not (tmp_path / "blue-sol").exists()   # the entry's copy is gone after the match
 
 
-def _state(tick_s: float, **holding: str) -> lockstep_pb2.LockstepState:
+def _state(tick_s: float, perception: str = "", **holding: str) -> lockstep_pb2.LockstepState:
     m = lockstep_pb2.LockstepState(tick_ns=int(tick_s * 1e9))
     for team in ("red", "blue"):
         m.participants.add(participant=f"strategy-{team}", in_barrier=True, holding_for=holding.get(team, ""))
-    m.participants.add(participant="perception-blue", in_barrier=True, holding_for="busy at this tick")
+    m.participants.add(participant="perception-blue", in_barrier=True, holding_for=perception)
     return m
 
 
 def test_a_wall_timeout_is_blamed_on_the_side_that_held_the_clock() -> None:
     slow = ClockHolds(hang_timeout=60.0)
     for i in range(100):   # red computes on every tick for 100 wall s (each tick under the hang timeout)
-        slow.on_state(_state(0.02 * (i // 5), red="busy at this tick", blue="a reply on its way (q1)"), float(i))
+        slow.on_state(_state(0.02 * (i // 5), "busy at this tick" if i % 10 < 2 else "", red="busy at this tick",
+                             blue="a reply on its way (q1)"), float(i))
     assert not slow.hangs and slow.held_s["red"] == pytest.approx(99.0) and "blue" not in slow.held_s
-    assert set(slow.blame(120.0)) == {"red"} and "held the lockstep clock 99 of" in slow.blame(120.0)["red"]
+    assert slow.held_s["perception-blue"] == pytest.approx(10.0)
+    assert set(slow.blame(120.0)) == {"red"} and "waited for it 99 of the match's 120" in slow.blame(120.0)["red"]
+    loaded = ClockHolds(hang_timeout=60.0)   # a loaded machine: pickbus's own services are as slow as red
+    for i in range(100):
+        loaded.on_state(_state(0.02 * (i // 5), "busy at this tick", red="busy at this tick"), float(i))
+    assert loaded.blame(120.0) == {}
     nobody = ClockHolds(hang_timeout=60.0)   # a slow machine: only pickbus's own services hold the clock
     for i in range(100):
-        nobody.on_state(_state(0.02 * i, red="busy at this tick" if i % 10 == 0 else ""), float(i))
+        nobody.on_state(_state(0.02 * i, "busy at this tick", red="busy at this tick" if i % 10 == 0 else ""), float(i))
     assert nobody.blame(120.0) == {}
     hung = ClockHolds(hang_timeout=30.0)
     for i in range(40):

@@ -8,8 +8,8 @@ entry runs in its own process, a course entry from its own copy of its repositor
 resource limits (:mod:`pickbus.tournament.limits`: ``--cpu-limit`` CPU s, ``--memory-limit`` MiB of
 address space, ``--nproc-limit`` more processes/threads; 0 = none). An entry that crashes, never
 answers ENTER (``--start-timeout``), exceeds a limit, holds the lockstep clock on one tick for
-``--hang-timeout`` wall s, or makes a match run past ``--match-timeout`` (it held the lockstep clock
-for a third of it or more) forfeits that match (a loss), the reason in the report; nothing it does
+``--hang-timeout`` wall s, or makes a match run past ``--match-timeout`` (the lockstep clock waited
+for it a third of that time or more) forfeits that match (a loss), the reason in the report; nothing it does
 stops the tournament. Every match runs under the secure profile (``--insecure``: not): each side
 authenticates as ``strategy-<colour>`` and may command only its own arm.
 

@@ -3,12 +3,15 @@
 Input: the coordinator's ``lockstep/state`` messages (:class:`pickbus.v1.lockstep_pb2.LockstepState`,
 about one a wall second) with the wall time (monotonic s) each arrived at. A side holds the clock
 while its participant (``strategy-<team>``) is ``busy at this tick``: computing, not waiting on the
-bus clock or a message. Output: per side the wall seconds it held the clock in all
-(:attr:`ClockHolds.held_s`), how often the coordinator dropped it from the barrier, a hang (one
-tick held past ``hang_timeout`` wall s: :attr:`ClockHolds.hangs`), and :meth:`ClockHolds.blame`: the
-sides at fault for a match that hit its wall timeout (a side that held the clock for at least a third
-of the match's wall time and at least half as long as the other side; none: nobody on the field
-made the match slow, pickbus did, and the match is void).
+bus clock or a message, or not yet scheduled to say so. Output: per participant the wall seconds
+the clock waited for it (:attr:`ClockHolds.held_s`: the intervals between two states that both
+found it busy, so a sampled estimate), how often the coordinator dropped a side from the barrier, a
+hang (one tick held past ``hang_timeout`` wall s: :attr:`ClockHolds.hangs`), and
+:meth:`ClockHolds.blame`: the sides at fault for a match that hit its wall timeout. A side is blamed
+when the clock waited for it at least a third of the match's wall time, at least half as long as
+for the other side and at least twice as long as for any of pickbus's own participants (on a
+loaded machine every participant is slow to answer: then nobody on the field made the match slow,
+pickbus or the machine did, and the match is void).
 """
 
 from __future__ import annotations
@@ -33,10 +36,12 @@ class ClockHolds:
     teams: tuple[str, ...] = ("red", "blue")
     #: team -> (tick ns, since wall s, why): the tick it holds the clock on now
     holding: dict[str, tuple[int, float, str]] = field(default_factory=dict)
-    held_s: dict[str, float] = field(default_factory=dict)   # team -> wall s it held the clock in all
+    #: participant -> wall s the clock waited for it in all (a side by its team, the others by name)
+    held_s: dict[str, float] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
     hangs: dict[str, str] = field(default_factory=dict)
     _last: float | None = None
+    _busy: set[str] = field(default_factory=set)   # pickbus's participants busy at the previous state
 
     def on_state(self, m: lockstep_pb2.LockstepState, now: float) -> None:
         """One ``lockstep/state`` message, received at wall ``now`` (monotonic s)."""
@@ -45,6 +50,11 @@ class ClockHolds:
         for p in m.participants:
             team = p.participant.removeprefix("strategy-")
             if team not in self.teams or not p.participant.startswith("strategy-"):
+                if p.holding_for == BUSY and p.participant in self._busy:
+                    self.held_s[p.participant] = self.held_s.get(p.participant, 0.0) + since_last
+                self._busy.discard(p.participant)
+                if p.holding_for == BUSY:
+                    self._busy.add(p.participant)
                 continue
             self.dropped[team] = int(p.dropped)
             held = self.holding.get(team)
@@ -68,10 +78,12 @@ class ClockHolds:
 
     def blame(self, wall_s: float) -> dict[str, str]:
         """The sides at fault for a match that did not end within ``wall_s`` wall s, each with why."""
-        most = max(self.held_s.values(), default=0.0)
+        sides = max((self.held_s.get(t, 0.0) for t in self.teams), default=0.0)
+        ours = max((v for k, v in self.held_s.items() if k not in self.teams), default=0.0)
         out: dict[str, str] = {}
         for t in self.teams:
             held = self.held_s.get(t, 0.0)
-            if held >= BLAME_SHARE * wall_s and held >= 0.5 * most:
-                out[t] = f"held the lockstep clock {held:.0f} of the match's {wall_s:.0f} wall s"
+            if held >= BLAME_SHARE * wall_s and held >= 0.5 * sides and held >= 2.0 * ours:
+                out[t] = (f"the clock waited for it {held:.0f} of the match's {wall_s:.0f} wall s "
+                          f"(for pickbus's slowest service {ours:.0f} s)")
         return out
