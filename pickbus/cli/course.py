@@ -191,11 +191,10 @@ def _real_time(timing: _Timing, wall_calls: bool) -> dict[str, Any]:
 
 def course_sim(plan: Plan, start_timeout: float) -> None:
     """The sim of a match with a course script in it (``plan`` in place): its start barrier waits
-    ``start_timeout`` wall s for the script's ENTER, the cameras stream (a course detector reads
-    the newest frames whenever the script asks), and the middle camera is there for
-    ``get_mid_rgb`` / ``get_mid_depth`` (rendered only once the script reads it)."""
+    ``start_timeout`` wall s for the script's ENTER, the arm cameras render what the script reads
+    (camera demand, on under lockstep: :mod:`pickbus.course.camera_demand`), and the middle camera
+    is there for ``get_mid_rgb`` / ``get_mid_depth`` (rendered only once the script reads it)."""
     plan.extra["sim-match"] = plan.extra.get("sim-match", []) + ["--wait-timeout", str(start_timeout), "--mid-camera"]
-    plan.env["sim-match"]["PICKBUS_CAMERA_DEMAND"] = "off"
 
 
 def course_side(plan: Plan, graph: dict[str, ServiceDef], team: str, script: Path, root: Path, *,

@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from pickbus.bus import keys
 from pickbus.bus.keys import KeySpec
+from pickbus.course.camera_demand import fresh_detections
 from pickbus.course.frames import raw_frame_size
 from pickbus.course.names import course_name
 from pickbus.course.session import CourseSession, note, session
@@ -79,7 +80,10 @@ class ObjectDetector:
 
     def get_detections(self) -> list[tuple[str, FloatArray]]:
         """A fresh list of ``(name, H_camera_block)`` (4x4 arrays the caller may change) of the
-        blocks in the newest processed image (none if it is older than :data:`MAX_AGE_S`)."""
+        blocks in the newest processed image (none if it is older than :data:`MAX_AGE_S`). Under
+        lockstep the image is one taken at the call (the camera renders on demand:
+        :mod:`pickbus.course.camera_demand`)."""
+        fresh_detections(self._s)
         frames = self._s.detections.frames_since(self._s.node.clock.now() - MAX_AGE_S)
         if not frames:
             return []

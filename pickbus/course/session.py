@@ -283,6 +283,15 @@ class CourseSession:
         action()
         return True
 
+    def on_start(self, action: Callable[[], object]) -> None:
+        """Run ``action`` now if the match has started (bus time is sim time), else quietly once it
+        starts, after the deferred actions (:meth:`defer` says so to the script; this does not)."""
+        with self._lock:
+            if not self.started:
+                self._deferred.append(("", action))
+                return
+        action()
+
     def start(self, timeout_s: float = 120.0) -> None:
         """ENTER: take the lease (the ``strategy-<team>`` token), wait for sim time to run (at most
         ``timeout_s`` wall s), then run the deferred actions. A second call does nothing."""
@@ -313,7 +322,8 @@ class CourseSession:
             self.node.publish_status_now()
             deferred, self._deferred = self._deferred, []
         for what, action in deferred:
-            note(f"match started: {what}")
+            if what:
+                note(f"match started: {what}")
             action()
 
     def _take_lease(self, timeout_s: float = 30.0) -> None:

@@ -77,6 +77,7 @@ from pickbus.bus.keys import KeySpec
 from pickbus.bus.node import Subscriber as BusSubscriber
 from pickbus.course import CourseError, UnsupportedCall, lifecycle
 from pickbus.course import ros_msgs as msgs
+from pickbus.course.camera_demand import CameraStream
 from pickbus.course.frames import raw_frame_size
 from pickbus.course.ros_json import class_name, from_json, to_json
 from pickbus.course.rospy_api import ROSException, Time, logerr, node_name
@@ -422,11 +423,14 @@ class Subscriber:
         node = self._s.node
         self._cond = node.clock.cond
         self._bus: BusSubscriber[Any]
+        self._stream: CameraStream | None = None
         if cell is None:
             self._bus = node.subscribe(keys.STRATEGY_ROS, course_pb2.RosMessage, self._on_bus, arm=self._s.team,
                                             topic=own_topic(self.name))
         else:
             self._bus = node.subscribe(cell.row, cell.bus_cls, self._on_bus, arm=self._s.team if cell.arm else None)
+            if cell.row is keys.CAMERA_IMAGE:   # the arm camera renders on demand: every frame, while subscribed
+                self._stream = CameraStream(self._s)
             if cell.row in (keys.JOINT_STATE, keys.GRIPPER_STATE):   # lockstep: the held world before ENTER too
                 self._s.add_preview_listener(cell.row, self._on_preview)
         #: the bus key the messages come from
@@ -545,6 +549,8 @@ class Subscriber:
             self._closed = True
             self._queue.clear()
             self._cond.notify_all()
+        if self._stream is not None:
+            self._stream.close()
         try:
             self._bus.undeclare()
         except Exception:  # a closing session
