@@ -1,4 +1,4 @@
-"""One source of truth: generated code, the key table of docs/reference/bus.md, the CLI and the package layout."""
+"""One source of truth: generated code, the key table of docs/reference/keys.md, the CLI and the package layout."""
 
 from __future__ import annotations
 
@@ -19,14 +19,14 @@ def test_generated_code_is_fresh() -> None:
 
 
 def test_readme_key_table_matches_code() -> None:
-    text = (REPO / "docs" / "reference" / "bus.md").read_text()
+    text = (REPO / "docs" / "reference" / "keys.md").read_text()
     inner = text.split("<!-- keys:begin -->")[1].split("<!-- keys:end -->")[0].strip()
-    assert inner == markdown_table(), "docs/reference/bus.md key table is stale: paste `pickbus keys --markdown`"
+    assert inner == markdown_table(), "docs/reference/keys.md key table is stale: run `pickbus docs`"
     assert len({k.name for k in KEYS}) == len(KEYS)
 
 
 def test_readme_key_table_renders_every_row_with_the_header_cells() -> None:
-    text = (REPO / "docs" / "reference" / "bus.md").read_text()
+    text = (REPO / "docs" / "reference" / "keys.md").read_text()
     inner = text.split("<!-- keys:begin -->")[1].split("<!-- keys:end -->")[0].strip().splitlines()
     cells = [len(re.split(r"(?<!\\)\|", line.strip().strip("|"))) for line in inner]
     assert len(inner) == len(KEYS) + 2 and cells[0] == 8

@@ -1,4 +1,4 @@
-"""``pickbus keys``: the key table, the contract between services (also in docs/reference.md)."""
+"""``pickbus keys``: the key table, the contract between services (also in docs/reference/keys.md)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ HELP = "Print the key table: key, type, direction, rate, producer, units."
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--markdown", action="store_true", help="as the Markdown table of docs/reference.md")
+    parser.add_argument("--markdown", action="store_true", help="as the Markdown table of docs/reference/keys.md")
 
 
 def run(args: argparse.Namespace) -> int:

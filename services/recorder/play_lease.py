@@ -186,7 +186,7 @@ class ReplayLease:
 
     def drain(self) -> int:
         """Wait up to ``drain_s`` for the answers to the commands played; how many are still unanswered
-        (a stream's targets after its first are never answered: docs/reference.md, Commands and refusals)."""
+        (a stream's targets after its first are never answered: docs/reference/bus.md, Commands and refusals)."""
         deadline = time.monotonic() + self.drain_s
         with self._cond:
             while self._pending and time.monotonic() < deadline:

@@ -7,7 +7,7 @@ per frame: rotation about the optical axis is not blurred), the exposure / light
 (two slow seeded waves), shot noise (variance proportional to the signal) and read noise, 8-bit
 quantisation, then JPEG at the configured quality. Delivery: each frame arrives ``latency`` after its
 exposure (uniform in ``latency_s``; frames stay in order, as a driver's queue keeps them), some
-never (``drop_probability``). The image stamp is the exposure time. Magnitudes: docs/reference.md, "Realism".
+never (``drop_probability``). The image stamp is the exposure time. Magnitudes: docs/reference/sim.md, "Realism levels".
 """
 
 from __future__ import annotations

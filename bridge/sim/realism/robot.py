@@ -3,7 +3,7 @@
 Joint positions and velocities get white noise; the external torques white noise plus a constant
 per-joint bias (the model-based estimate's offset, drawn once per match); the gripper width white
 noise. The sim's physics and the hand's own control still use the true values (the robot's
-firmware has its own sensors); only what the bridge reports is affected. Magnitudes: docs/reference.md.
+firmware has its own sensors); only what the bridge reports is affected. Magnitudes: docs/reference/sim.md, "Realism levels".
 """
 
 from __future__ import annotations

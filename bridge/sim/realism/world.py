@@ -3,7 +3,7 @@
 :func:`vary_blocks` scales each block's sliding friction and mass (inertia with it: same density)
 by ``1 + u``, u uniform in +- the configured fraction, once at the start. :class:`TurntableDrift`
 sets the turntable's velocity actuator to the layout speed x ``1 + d(t)``, d the sum of two slow
-seeded waves bounded by the configured fraction. Magnitudes: docs/reference.md, "Realism".
+seeded waves bounded by the configured fraction. Magnitudes: docs/reference/sim.md, "Realism levels".
 """
 
 from __future__ import annotations
