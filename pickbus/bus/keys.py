@@ -8,8 +8,8 @@ keys named by their user (a course script's own ROS topics: :data:`STRATEGY_ROS`
 Endpoints are declared from a row (``node.publisher(keys.JOINT_STATE, JointState, arm="blue")``):
 the node builds the key with :meth:`KeySpec.expr` and refuses a message type the row does not carry
 (:class:`~pickbus.errors.KeyTypeError`), so no key string is written anywhere else. Rates are
-numbers (Hz on a time basis) that the sim loop publishes at. The key table in docs/reference.md is generated
-from :data:`KEYS` (``pickbus keys --markdown``), and a test checks the two agree.
+numbers (Hz on a time basis) that the sim loop publishes at. The key table in docs/reference/keys.md is generated
+from :data:`KEYS` by ``pickbus docs`` (``pickbus keys --markdown`` prints it), and a test checks the two agree.
 """
 
 from __future__ import annotations
@@ -298,7 +298,7 @@ def _cell(text: str) -> str:
 
 
 def markdown_table() -> str:
-    """The key table as Markdown (docs/reference.md embeds it)."""
+    """The key table as Markdown (docs/reference/keys.md embeds it, written by ``pickbus docs``)."""
     rows = ["| key | type | dir | rate | qos | producer | units | what |", "|---|---|---|---|---|---|---|---|"]
     for k in KEYS:
         t = (k.template.replace("{cell}", "<cell>").replace("{arm}", "<arm>").replace("{service}", "<service>")
