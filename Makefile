@@ -14,7 +14,7 @@ STAMP_ASSETS := $(VENV)/.assets-done
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test bench proto proto-check lint typecheck lock clean franky-sim
+.PHONY: setup demo test bench proto proto-check lint typecheck lock clean franky-sim docs
 
 # franky-sim (the libfranka protocol peer the gateway tests talk to) pulls in pinocchio (~700 MB):
 # it gets its own venv in the project's cache, never .venv (tests/test_gateway.py finds it there)
@@ -43,7 +43,7 @@ $(STAMP_APT_TEST): $(STAMP_APT)
 $(STAMP_PIP): $(STAMP_APT) pyproject.toml constraints.txt
 	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade -c constraints.txt pip setuptools wheel
-	$(BIN)/pip install -q -c constraints.txt -e '.[dev,real,course]'
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev,real,course,docs]'
 	@touch $@
 
 $(STAMP_ASSETS): $(STAMP_PIP)
@@ -77,8 +77,15 @@ proto-check: $(STAMP_PIP)
 typecheck: $(STAMP_PIP)
 	$(BIN)/mypy
 
+# the docs site into site/: the generated pages first (pickbus docs: the CLI reference, the key table),
+# then a strict build (a broken link, anchor or a page outside the nav fails it); tests/test_docs.py
+# checks the same in `make test`
+docs: $(STAMP_PIP)
+	$(BIN)/pickbus docs
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d site
+
 lock: $(STAMP_PIP)
 	$(BIN)/pip freeze --exclude-editable | sed '/^pickbus/d' > constraints.txt.new && mv constraints.txt.new constraints.txt
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache site

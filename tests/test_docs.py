@@ -1,7 +1,11 @@
-"""The docs site: the generated pages match the code. Pure: in process, no services."""
+"""The docs site: the generated pages match the code, and `mkdocs build --strict` passes (every page in
+the nav, every link and anchor resolved). Pure: in process, no services."""
 
 from __future__ import annotations
 
+import importlib.util
+import logging
+import os
 from pathlib import Path
 
 import pytest
@@ -36,3 +40,28 @@ def test_cli_page_ignores_the_environment(monkeypatch: pytest.MonkeyPatch) -> No
     page = docs.cli_page()
     assert page == baseline and "not-the-default-cell" not in page
 
+
+def test_mkdocs_build_strict(tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`mkdocs build --strict` into a temp dir: any warning (a broken link or anchor, a page outside the
+    nav, a missing page) aborts it."""
+    for module, package in (("mkdocs", "mkdocs"), ("material", "mkdocs-material")):
+        if importlib.util.find_spec(module) is None:
+            why = f"{package} is not installed: `pip install -c constraints.txt -e '.[docs]'` (make setup installs it)"
+            if os.environ.get("CI"):  # CI installs the docs extra: a missing package is a broken set-up, not a skip
+                pytest.fail(why)
+            pytest.skip(why)
+    from mkdocs.commands.build import build
+    from mkdocs.config import load_config
+    from mkdocs.exceptions import Abort
+
+    monkeypatch.setenv("NO_MKDOCS_2_WARNING", "1")  # Material's banner about MkDocs 2.0 (not a build warning)
+    site = tmp_path / "site"
+    caplog.set_level(logging.WARNING, logger="mkdocs")
+    try:
+        cfg = load_config(str(REPO / "mkdocs.yml"), strict=True, site_dir=str(site))
+        build(cfg)
+    except Abort as exc:
+        warnings = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+        pytest.fail(f"mkdocs build --strict: {exc}\n" + "\n".join(warnings))
+    assert (site / "index.html").is_file() and (site / "reference" / "cli" / "index.html").is_file()
+    assert "pickbus/&lt;cell&gt;/robot/&lt;arm&gt;/joint_state" in (site / "reference" / "keys" / "index.html").read_text()
