@@ -16,7 +16,7 @@ from typing import Callable, NamedTuple
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 #: repository folder -> installed package name
 PACKAGES = {"pickbus": "pickbus", "services": "pickbus.services", "bridge": "pickbus.bridge"}
 
