@@ -32,7 +32,7 @@ from pickbus.errors import ConfigError
 from pickbus.launch import Stack, load_graph
 from pickbus.v1 import common_pb2, match_pb2
 
-TWO_HOST = Path(__file__).resolve().parent.parent / "compose.two-host.yaml"
+TWO_HOST = Path(__file__).resolve().parents[2] / "compose.two-host.yaml"
 CELL = "twohosts"
 SEED = 3
 DURATION = 50.0  # sim s: the first static block is on the stack at about 20 s

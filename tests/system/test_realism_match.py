@@ -1,7 +1,7 @@
 """A short match under ``--realism typical`` (webcam-like camera, noisy robot readings, varied blocks,
 drifting turntable): the strategy still stacks the four static blocks and the referee counts them all
 (none still touching the robot at the end). The match is the session's ``typical_static_match``
-(tests/conftest.py), which tests/test_security.py compares its secure run with."""
+(tests/conftest.py), which tests/system/test_security.py compares its secure run with."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ instance of that service.
 
 The issue asks for "--replace perception with a live perception service yields detections matching
 the recorded ones". The test is parametrised on the live instance that replaces perception:
-``tinyperc`` (a tiny, deterministic stand-in this file implements, ``python tests/test_player.py
+``tinyperc`` (a tiny, deterministic stand-in this file implements, ``python tests/bus/test_player.py
 --tiny-service``: CameraImage in, BlockDetections out on perception's keys) and ``perception`` (the
 real sim bridge recorded with the real perception service, then replayed with a fresh perception
 instance; ~20 s) both run.

@@ -191,7 +191,7 @@ def test_the_view_is_a_service_on_loopback_only_and_never_reads_truth(cell_view:
 
 
 def test_the_shipped_layout_shows_what_the_view_serves(received: dict[str, Any]) -> None:
-    shipped = Path(__file__).resolve().parent.parent / "foxglove" / "pickbus-layout.json"
+    shipped = Path(__file__).resolve().parents[2] / "foxglove" / "pickbus-layout.json"
     assert shipped.read_text() == layout_json(), "regenerate: python -m pickbus.viz.layout > " + str(shipped)
     shown = topics(cell="viewtest", arm=ARM)
     shown.pop("truth")  # ground truth: in recordings only, never served live
