@@ -8,7 +8,7 @@
   ENTER (past the barrier: nothing is released before the start) is the held world's;
   ``on_state_callback`` is called through the match.
 - ``--wall-time-calls`` (the host with ``PICKBUS_COURSE_TIME=wall``) leaves the real functions; it
-  implies ``--clock realtime`` and is refused with ``--clock lockstep``.
+  implies ``--clock realtime`` and is refused with ``--clock lockstep`` (tests/unit/test_course_clock.py).
 
 Every check is on the script's own readings (sim time is a function of the match), never on how
 long the machine took.
@@ -16,7 +16,6 @@ long the machine took.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -26,13 +25,12 @@ from pathlib import Path
 
 import pytest
 
-from pickbus.cli import course as course_cli
 from pickbus.course.clock import EPOCH_S
 from pickbus.course.host import TIME_ENV
 from pickbus.testing.procs import run_course
-from tests.test_course import last_json
+from tests.system.test_course import last_json
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tests" / "course_clock" / "labs" / "final" / "final.py"
 SLEEP_S = 3.0
 #: a bus-time wait ends at the first sim step at or after its deadline (2 ms steps)
@@ -82,17 +80,3 @@ def test_wall_time_calls_leave_the_real_clock(tmp_path: Path) -> None:
     assert got["sleep_is_builtin"] is True, got
     assert got["pre"] >= before and got["t0"] >= got["pre"], got   # the machine's clock, not the epoch
     assert got["slept_time"] >= 0.2 and got["main_compute"] > 0.0, got   # wall time passes while it computes
-
-
-def _run_args(*extra: str) -> argparse.Namespace:
-    parser = argparse.ArgumentParser()
-    course_cli.add_arguments(parser)
-    return parser.parse_args(["run", "final.py", *extra])
-
-
-def test_clock_defaults_and_wall_time_calls() -> None:
-    assert course_cli.clock_mode(_run_args()) == "lockstep"
-    assert course_cli.clock_mode(_run_args("--clock", "realtime")) == "realtime"
-    assert course_cli.clock_mode(_run_args("--wall-time-calls")) == "realtime"
-    with pytest.raises(SystemExit, match="--wall-time-calls needs --clock realtime"):
-        course_cli.clock_mode(_run_args("--clock", "lockstep", "--wall-time-calls"))

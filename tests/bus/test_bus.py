@@ -158,16 +158,6 @@ def test_endpoints_are_declared_from_the_key_table(bus: BusConfig) -> None:
         assert every_arm.key == f"pickbus/{bus.cell}/robot/*/joint_state"
 
 
-def test_keys_read_back_into_their_parts() -> None:
-    k = keys.JOINT_STATE.expr("c1", arm="blue")
-    p = keys.split_key(k)
-    assert p == keys.KeyParts("c1", "robot", "blue/joint_state") and p.rel == "robot/blue/joint_state"
-    assert p.arm == "blue" and keys.split_key(keys.CLOCK.expr("c1")) == keys.KeyParts("c1", "clock", "")
-    assert keys.in_cell(k, "c2") == keys.JOINT_STATE.expr("c2", arm="blue")
-    assert keys.split_key("foxglove/tf/x") is None and keys.in_cell("foxglove/tf/x", "c2") == "foxglove/tf/x"
-    assert keys.split_key(keys.SCORE.expr("c1")).arm == ""  # type: ignore[union-attr]
-
-
 def test_traffic_classes_reach_the_wire_as_zenoh_priorities(bus: BusConfig) -> None:
     """A command crosses the router at interactive priority and express, an image at the lowest data
     priority: a router's queue never holds a joint target behind camera frames."""

@@ -1,17 +1,15 @@
-"""One source of truth: generated code, the key table of docs/reference.md, the CLI and the package layout."""
+"""One source of truth: generated code, the key table of docs/reference.md, the CLI and the package layout.
+(Every verb's --help, each its own process: tests/bus/test_contract.py.)"""
 
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 from pickbus.bus.keys import KEYS, markdown_table
-from pickbus.cli.main import VERBS
 from pickbus.protogen import check
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_generated_code_is_fresh() -> None:
@@ -58,13 +56,6 @@ def test_installed_names_are_namespaced() -> None:
     # (imported through the links pickbus/bridge and pickbus/services, or the editable mapping)
     assert Path(pickbus.bridge.sim.__file__).resolve().parent == REPO / "bridge" / "sim"
     assert Path(pickbus.services.__file__).resolve().parent == REPO / "services"
-
-
-def test_every_verb_has_help() -> None:
-    for verb in VERBS:
-        r = subprocess.run([sys.executable, "-m", "pickbus.cli.main", verb, "--help"], capture_output=True,
-                           text=True, timeout=60)
-        assert r.returncode == 0 and "usage: pickbus" in r.stdout, (verb, r.stderr[-500:])
 
 
 def test_every_bench_exists() -> None:
