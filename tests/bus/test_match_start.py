@@ -2,7 +2,7 @@
 
 MatchStart on the bus clock (wall time here, as on a real cell), latched: republished once a
 second so a late subscriber has it at once; a second start while one is on the bus is refused;
-the process ends by itself at the match's end.
+the process ends by itself at the match's end. (The phase at a time: tests/unit/test_match_start.py.)
 """
 
 from __future__ import annotations
@@ -14,14 +14,8 @@ import time
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
-from pickbus.cli.match_start import phase_at
 from pickbus.testing.procs import proc_env, start_proc
 from pickbus.v1 import match_pb2
-
-
-def test_phase_at() -> None:
-    assert phase_at(5, 10, 1.0) == "waiting" and phase_at(10, 10, 1e-9) == "running"
-    assert phase_at(10 + 10**9, 10, 1.0) == "ended"
 
 
 def test_match_start_is_latched_on_the_bus_clock_and_refuses_a_second(bus: BusConfig) -> None:

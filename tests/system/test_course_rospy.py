@@ -15,6 +15,7 @@
 - A course script with ``rospy.Subscriber`` / ``Publisher`` under ``pickbus course run`` (lockstep):
   the arm's state before ENTER, every joint state of its 1.5 s at 100 Hz, camera frames, its own
   message back one step later.
+(Messages round-tripping as JSON, no bus: tests/unit/test_course_rospy.py.)
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.course import CourseError, UnsupportedCall, topics
 from pickbus.course import ros_msgs as M
-from pickbus.course.rospy_api import Duration, ROSException, Time
+from pickbus.course.rospy_api import ROSException
 from pickbus.course.session import CourseSession, install
 from pickbus.security.acl import acl
 from pickbus.testing.procs import run_course
@@ -257,17 +258,6 @@ def test_refusals_name_the_call(course: CourseSession) -> None:
 
     rospy_api.init_node("team_script")
     assert topics.resolve_name("~debug") == "/team_script/debug"
-
-
-def test_messages_round_trip_as_json() -> None:
-    pa = M.PoseArray(M.Header(7, Time(3, 5), "world"), [M.Pose(M.Point(1, 2, 3), M.Quaternion(0, 0, 0, 1))] * 2)
-    img = M.Image(M.Header(), 2, 2, "mono8", 0, 2, bytes([0, 255, 7, 9]))
-    ma = M.Float64MultiArray(M.MultiArrayLayout([M.MultiArrayDimension("q", 7, 7)]), list(np.arange(3.0)))
-    for msg in (pa, img, ma, M.Duration(Duration(-1.5)), M.Empty()):
-        assert topics.from_json(type(msg), topics.to_json(msg)) == msg
-    assert topics.from_json(M.Point, '{"x": 1}') == M.Point(1.0, 0.0, 0.0)
-    with pytest.raises(ValueError):
-        topics.from_json(M.PoseArray, '{"poses": 3}')
 
 
 def test_the_scripts_identity_publishes_and_reads_its_own_topics_under_secure(tmp_path: Path) -> None:

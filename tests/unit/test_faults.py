@@ -1,11 +1,8 @@
 """Fault points (pickbus.faults) and arming them (pickbus.testing.faults): a point fires only as
-often as it is armed, from the environment of a real child process or in process, and a
-misspelt point is refused with the valid names."""
+often as it is armed, in process, and a misspelt point is refused with the valid names. Armed
+from the environment of a real child process: tests/bus/test_faults.py."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
 
 import pytest
 
@@ -46,14 +43,3 @@ def test_bad_specs_and_names_are_refused() -> None:
         with pytest.raises(ConfigError, match=r"unknown fault point\(s\) testsuite.flakey; valid: testsuite.flaky"):
             faults.check("testsuite.")
         faults.check("strategy.")  # other owners' names are theirs to check
-
-
-def test_a_child_process_is_armed_from_its_environment() -> None:
-    code = ("from pickbus import faults\n"
-            "p = faults.point('child.fail', 'x')\n"
-            "print([p.fire() for _ in range(4)])\n")
-    env = {**fault_env("child.fail:3"), "PATH": ""}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == "[True, True, True, False]", out.stderr
-    out = subprocess.run([sys.executable, "-c", code], env={"PATH": ""}, capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == "[False, False, False, False]", out.stderr

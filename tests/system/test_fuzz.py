@@ -17,6 +17,8 @@ sends 10,000 inputs:
   default max message size is 1 GiB, so 100 MB reaches the bridge), 10,000 targets in a second
   are all answered (accepted, or PREEMPTED when dropped from the full inbox), the bridge stays up
   with a bounded peak RSS (printed) and the arm inside its limits.
+
+(The id of a command read from its raw bytes, fuzzed in process: tests/unit/test_fuzz.py.)
 """
 
 from __future__ import annotations
@@ -26,15 +28,13 @@ import time
 from typing import Iterator
 
 import pytest
-from google.protobuf.message import Message
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from pickbus.bridge import limits
 from pickbus.bridge.sim.robot import spec_from_world
 from pickbus.bus import keys
 from pickbus.testing.fuzz import FuzzCell, SafetyMonitor, _Results, run_fuzz, targets
-from pickbus.testing.fuzz_payloads import joint_values, message_strategy
+from pickbus.testing.fuzz_payloads import joint_values
 from pickbus.testing.fuzz_stress import flood, huge_trajectory, take_lease
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world
@@ -150,12 +150,3 @@ def _answer(cell: FuzzCell, msg: robot_pb2.JointTarget) -> robot_pb2.CommandResu
     finally:
         pub.undeclare()
         results.close()
-
-
-@settings(max_examples=200, derandomize=True, database=None, deadline=None, suppress_health_check=list(HealthCheck))
-@given(st.sampled_from([robot_pb2.JointTarget, robot_pb2.JointTrajectory, robot_pb2.JointStreamTarget,
-                        robot_pb2.StopCommand, robot_pb2.GripperCommand, robot_pb2.RecoverCommand]).flatmap(
-    lambda cls: message_strategy(cls, depth=2)))
-def test_an_oversized_command_is_answered_under_its_own_id(msg: Message) -> None:
-    """The bridge answers a payload it will not decode with the id read from the raw bytes."""
-    assert limits.command_id_of(msg.SerializeToString()) == getattr(msg, "command_id")

@@ -1,43 +1,28 @@
-"""The course's environment under ``pickbus course run``: the ROS 1 modules, the Python packages,
-the clamp the robot accepts.
+"""The course's environment in process (no bus): the ROS 1 modules and the clamp the robot accepts.
 
-- A course script (run by :mod:`pickbus.course.host`, with the drop-in folder on ``sys.path`` as
-  ``pickbus course run`` puts it) imports ``roslib``, ``tf``, ``tf.transformations``,
-  ``geometry_msgs.msg``, ``std_msgs.msg``, ``sensor_msgs.msg``, scipy and matplotlib, and uses them;
-  a module that is missing ends it with the exact install line.
 - ``tf.transformations`` keeps ROS's conventions (quaternions ``[x, y, z, w]``) on the
-  ``transformations`` package; the listener's frames are the cell's (FK of the joint state, the
-  world config) and the script's own; the broadcaster publishes onto the bus (a real router on
-  127.0.0.1).
+  ``transformations`` package; ROS messages have ROS's fields and defaults; the listener's frames
+  are the cell's (FK of the joint state, the world config) and the script's own.
 - The course clamp: a configuration beyond each joint's limit, on either side, clamped by the
   course layer, passes the bridge's own limit check, and so does the next move from a reading
   just beyond the limit.
+
+A course script under ``pickbus course run`` (its modules, a missing one) and the tf broadcaster on
+the bus: tests/bus/test_course_compat.py.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
 from pickbus.bridge.limits import CLAMP_MARGIN_RAD, check_positions, check_trajectory
 from pickbus.bridge.sim.robot import spec_from_world
-from pickbus.bus import keys
-from pickbus.bus.config import BusConfig
-from pickbus.bus.node import Node
-from pickbus.course import CourseError, UnsupportedCall, ros_msgs, tf_api
+from pickbus.course import UnsupportedCall, ros_msgs, tf_api
 from pickbus.course import tf_transformations as tft
 from pickbus.course.arm import COURSE_NEUTRAL, clamp_to_limits, move_trajectory
-from pickbus.course.host import COMPAT_DIR, missing_module_text
-from pickbus.course.session import CourseSession, install
 from pickbus.errors import PickbusError
 from pickbus.kin.fk import fk_frames, fk_tcp
 from pickbus.kin.panda import PandaModel
@@ -46,90 +31,6 @@ from pickbus.world.config import load_world
 TEAM = "blue"
 WORLD = load_world()
 MODEL = PandaModel.from_world(WORLD)
-
-SCRIPT = '''\
-import sys
-import roslib
-roslib.load_manifest("meam520_labs")
-import numpy as np
-import rospy
-import tf
-import tf.transformations
-from tf.transformations import euler_from_quaternion, quaternion_from_euler, quaternion_matrix, euler_matrix
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Vector3
-from std_msgs.msg import Bool, Float64, Header, Int32, String
-from sensor_msgs.msg import Image, JointState
-import scipy
-from scipy.spatial.transform import Rotation
-from scipy.optimize import minimize
-import matplotlib.pyplot as plt
-
-rpy = (0.3, -0.4, 1.2)
-q = quaternion_from_euler(*rpy)
-assert np.allclose(euler_from_quaternion(q), rpy), euler_from_quaternion(q)
-assert np.allclose(quaternion_matrix(q), euler_matrix(*rpy))
-assert np.allclose(Rotation.from_quat(q).as_matrix(), quaternion_matrix(q)[:3, :3])  # both [x, y, z, w]
-assert np.allclose(tf.transformations.quaternion_about_axis(np.pi, (0, 0, 1)), (0, 0, 1, 0))
-assert abs(minimize(lambda x: (x[0] - 2.0) ** 2, [0.0]).x[0] - 2.0) < 1e-4
-pose = PoseStamped(Header(frame_id="base"), Pose(Point(0.5, 0.0, 0.2), Quaternion(*q)))
-assert pose.pose.position.x == 0.5 and pose.header.stamp.to_sec() == 0.0 and Quaternion().w == 0.0
-ts = TransformStamped()
-ts.child_frame_id = "block"
-ts.transform.translation = Vector3(1, 2, 3)
-js = JointState(name=["panda_joint1"], position=[0.1])
-assert JointState().position == [] and Float64(2.5).data == 2.5 and String().data == "" and Bool(True).data
-assert Int32().data == 0 and Image().encoding == "" and Transform().rotation.w == 0.0
-try:
-    from geometry_msgs.msg import AccelWithCovarianceStamped
-except NotImplementedError as exc:
-    assert "geometry_msgs.msg.AccelWithCovarianceStamped" in str(exc), exc
-else:
-    raise SystemExit("AccelWithCovarianceStamped should not be provided")
-plt.plot([0, 1], [0, 1])
-plt.show()   # off screen (Agg): returns at once
-print("COMPAT-PATH", sys.path[1])
-print("COMPAT-TF", tf.__file__)
-print("COMPAT-OK", scipy.__version__)
-'''
-
-
-def _run_script(tmp_path: Path, text: str) -> tuple[subprocess.CompletedProcess[str], dict[str, object]]:
-    labs = tmp_path / "labs" / "final"
-    labs.mkdir(parents=True)
-    script = labs / "final.py"
-    script.write_text(text)
-    report = tmp_path / "report.json"
-    env = dict(os.environ, PICKBUS_COURSE_PARAMS=json.dumps({"team": TEAM}), PICKBUS_COURSE_REPORT=str(report))
-    env.pop("MPLBACKEND", None)
-    env.pop("PICKBUS_COURSE_TIME", None)
-    p = subprocess.run([sys.executable, "-m", "pickbus.course.host", str(script)], capture_output=True, text=True,
-                       timeout=120, env=env, cwd=tmp_path)
-    return p, json.loads(report.read_text())
-
-
-def test_course_script_imports_ros_modules_and_scipy(tmp_path: Path) -> None:
-    p, report = _run_script(tmp_path, SCRIPT)
-    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-4000:]
-    assert report["exit_code"] == 0 and report["error"] == ""
-    lines = dict(ln.split(" ", 1) for ln in p.stdout.splitlines() if ln.startswith("COMPAT-"))
-    assert lines["COMPAT-PATH"] == str(COMPAT_DIR)          # where `pickbus course run` puts the drop-ins
-    assert lines["COMPAT-TF"].startswith(str(COMPAT_DIR))   # the script's tf is the layer's
-    assert "COMPAT-OK" in lines
-
-
-def test_missing_module_reports_the_install_line(tmp_path: Path) -> None:
-    p, report = _run_script(tmp_path, "import numpy\nimport pickbus_no_such_package_xyz\n")
-    assert p.returncode == 1
-    error = str(report["error"])
-    assert "ModuleNotFoundError" in error and f"{sys.executable} -m pip install pickbus_no_such_package_xyz" in error
-    assert "pip install pickbus_no_such_package_xyz" in p.stderr
-    # a package constraints.txt pins: its exact version, installed with the constraints
-    pins = tmp_path / "constraints.txt"
-    pins.write_text("# pins\nscipy==1.17.1\nopencv-python-headless==5.1.0.95\n")
-    assert missing_module_text("scipy.spatial", pins).endswith(f"pip install -c {pins} scipy==1.17.1")
-    assert missing_module_text("cv2", pins).endswith(f"pip install -c {pins} opencv-python-headless==5.1.0.95")
-    assert "does not provide" in missing_module_text("tf2_ros", pins)
-    assert "not geometry_msgs.srv" in missing_module_text("geometry_msgs.srv", pins)
 
 
 # -- tf.transformations: ROS's API and conventions ------------------------------------------------
@@ -188,7 +89,7 @@ def test_ros_messages_have_ros_fields_and_defaults() -> None:
         ros_msgs.unsupported_message("sensor_msgs", "PointCloud2")
 
 
-# -- tf: the listener's frames and the broadcaster on the bus --------------------------------------
+# -- tf: the listener's frames -------------------------------------------------------------------
 def _cell(q: np.ndarray | None) -> tf_api.CellFrames:
     return tf_api.CellFrames(TEAM, MODEL, WORLD.T_world_base(TEAM), WORLD.T_ee_camera, lambda t_s: q)
 
@@ -229,37 +130,6 @@ def test_listener_gives_the_cells_frames_and_the_scripts_own() -> None:
     with pytest.raises(NotImplementedError, match="tf.MessageFilter"):
         tf_api.unsupported("MessageFilter")
     tf_api.reset()
-
-
-def test_broadcaster_publishes_frames_onto_the_bus(router: str, cell: str) -> None:
-    tf_api.reset()
-    bus = BusConfig(cell=cell, connect=(router,))
-    s = CourseSession(TEAM, bus, world=WORLD)
-    install(s)
-    got: list[FrameTransforms] = []
-    try:
-        with Node("tf-watch", bus) as watcher:
-            watcher.subscribe(keys.STRATEGY_TF, FrameTransforms, got.append, arm=TEAM)
-            br = tf_api.TransformBroadcaster()
-            deadline = time.monotonic() + 20
-            while not got and time.monotonic() < deadline:
-                br.sendTransform((0.1, 0.2, 0.3), tft.quaternion_from_euler(0, 0, 0.5), None, "block", "world")
-                time.sleep(0.1)
-            assert got, "no FrameTransforms on the strategy's tf key"
-            ft = got[0].transforms[0]
-            assert (ft.parent_frame_id, ft.child_frame_id) == ("world", f"{TEAM}/block")
-            assert np.allclose((ft.translation.x, ft.translation.y, ft.translation.z), (0.1, 0.2, 0.3))
-            assert np.allclose((ft.rotation.x, ft.rotation.y, ft.rotation.z, ft.rotation.w),
-                               tft.quaternion_from_euler(0, 0, 0.5))
-            # this process's listeners see the frame at once
-            t, _ = tf_api.Transformer(team=TEAM).lookupTransform("world", "block", None)
-            assert np.allclose(t, (0.1, 0.2, 0.3))
-            with pytest.raises(CourseError):
-                br.sendTransform((0, 0, 0), (0, 0, 0, 0), None, "bad", "world")   # not a quaternion
-    finally:
-        install(None)
-        s.close()
-        tf_api.reset()
 
 
 # -- the course clamp: a configuration the robot accepts --------------------------------------------

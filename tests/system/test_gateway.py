@@ -5,7 +5,8 @@ runs from its own venv (``make franky-sim``, under ``$PICKBUS_CACHE``) on 127.0.
 gateway --model fr3` connects to it with pylibfranka, and this test drives the arm over the bus
 with the same client as the sim-bridge tests. franky-sim's clock is its own simulation (slower than
 wall time on a loaded machine), so waits are generous; positions are compared with what the peer
-itself reports. Skipped only when the venv is missing (``make test`` installs it).
+itself reports. Skipped only when the venv is missing (``make test`` installs it). The gateway's
+configuration, no robot: tests/unit/test_gateway.py.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Iterator
 
 import numpy as np
@@ -200,30 +200,6 @@ def test_killed_simulator_is_a_fault_and_the_gateway_does_not_hang(client: ArmCl
     # still answering on the bus (status keeps coming), and it stops on SIGTERM (the fixture checks rc 0)
     client.status.drain()
     assert client.status.recv(timeout_s=5.0).state == common_pb2.ServiceStatus.FAULT
-
-
-def test_config_refuses_unknown_keys_and_only_narrows_limits(tmp_path: Path) -> None:
-    from pickbus import errors
-    from pickbus.bridge.real.config import ConfigError, load_config, spec_for
-    from pickbus.world.config import load_world
-
-    assert ConfigError is errors.ConfigError   # the one error root's, not a gateway copy
-
-    bad = Path(tmp_path) / "bad.yaml"
-    bad.write_text("robot_ip: 127.0.0.1\nrobot_adress: 10.0.0.2\n")
-    with pytest.raises(ConfigError, match="robot_adress"):
-        load_config(bad)
-    with pytest.raises(ConfigError, match="limits.velocity"):
-        load_config(None, limits={"velocity": [1.0] * 7})
-    with pytest.raises(ConfigError, match="model"):
-        load_config(None, model="ur5")
-    good = Path(tmp_path) / "good.yaml"
-    good.write_text("model: fr3\nlimits:\n  velocity_limit: [1, 1, 1, 1, 9, 9, 9]\n")
-    spec = spec_for(load_config(good, robot_ip="192.0.2.1"), load_world())
-    assert spec.joint_names[0] == "fr3_joint1"
-    assert np.allclose(spec.max_velocity, [1, 1, 1, 1, 5.26, 4.18, 5.26]), "overrides narrow, never widen"
-    panda = spec_for(load_config(None), load_world())
-    assert np.allclose(panda.upper, load_world().panda.joint_upper), "the Panda's limits are the world's"
 
 
 def test_reflex_then_recover_over_the_bus(router: str, franky: Proc, gateway: tuple[BusConfig, Proc]) -> None:
