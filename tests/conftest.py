@@ -42,8 +42,8 @@ def bus(router: str, cell: str) -> BusConfig:
 def typical_static_match() -> MatchRun:
     """One 90 s static match on seed 2 under ``--realism typical --perturb``, plain (no secure profile).
 
-    Read by tests/test_realism_match.py (the static blocks are stacked under realism) and by
-    tests/test_security.py (the same match under ``secure`` scores as this one): one match, not two.
+    Read by tests/system/test_realism_match.py (the static blocks are stacked under realism) and by
+    tests/system/test_security.py (the same match under ``secure`` scores as this one): one match, not two.
     90 s: the fourth static block was on the stack at 61-63 s of sim time in every run of session 6's
     typical-realism bench, so the score does not hang on where the end falls in a placement."""
     args = ["--seed", "2", "--strategy", "static", "--duration", "90", "--realism", "typical", "--perturb"]

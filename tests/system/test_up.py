@@ -6,7 +6,7 @@ counts the restart, and the gripper, which needs the robot, reports DEGRADED wit
 while it is gone and RUNNING once it is back, without exiting; SIGINT (Ctrl-C) and SIGTERM to the
 launcher leave no process behind, and the services of a SIGKILLed launcher stop themselves. A
 player that crashes mid-match (`pickbus match`) is restarted and reported, not a reason to abort. The
-selection, restart policies and env file are checked on the real compose.yaml too.
+selection, restart policies and env file on the real compose.yaml: tests/unit/test_up.py.
 """
 
 from __future__ import annotations
@@ -26,13 +26,10 @@ import pytest
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.errors import ConfigError
-from pickbus.launch import RestartPolicy, load_graph, read_env_file, select
 from pickbus.launch.procs import group_members
 from pickbus.v1 import common_pb2
 
 CLI = [sys.executable, "-m", "pickbus.cli.main"]
-ROOT = Path(__file__).resolve().parent.parent
 SIM_CELL = ("router", "sim", "kinematics", "gripper")
 
 
@@ -216,42 +213,3 @@ def test_a_match_restarts_a_crashed_player_and_reports_it(tmp_path: Path) -> Non
     assert result["restarts"] == {"perception-blue": 1}, result
     assert result["sim_time_s"] >= 30.0 and result["events"][-1]["kind"] == "final", result
     assert "perception-blue exited (killed by SIGKILL); restart 1 in " in err, err[-3000:]
-
-
-# ----------------------------------------------------------------------------- the selection
-
-def test_selection_follows_profiles_only_and_except() -> None:
-    graph = load_graph()
-    assert select(graph, ["sim"]) == ["router", "sim", "kinematics", "gripper"]
-    assert select(graph, []) == ["router", "kinematics", "gripper"]
-    match = select(graph, ["match,record"])
-    assert match[0] == "router" and {"sim-match", "perception-blue", "strategy-blue", "referee", "recorder"} <= set(match)
-    assert "sim" not in match and "strategy-red" not in match
-    assert select(graph, [], only=["gripper"]) == ["router", "gripper"]  # with what it depends on
-    assert select(graph, ["sim"], exclude=["router"]) == ["sim", "kinematics", "gripper"]
-    with pytest.raises(ConfigError, match="unknown service"):
-        select(graph, [], only=["grippr"])
-
-
-def test_restart_policies() -> None:
-    assert not RestartPolicy.parse("no").wants(1, 0)
-    assert RestartPolicy.parse("on-failure").wants(-9, 5) and not RestartPolicy.parse("on-failure").wants(0, 0)
-    assert RestartPolicy.parse("always").wants(0, 100) and RestartPolicy.parse("unless-stopped").wants(0, 0)
-    assert RestartPolicy.parse("on-failure:2").wants(1, 1) and not RestartPolicy.parse("on-failure:2").wants(1, 2)
-    with pytest.raises(ConfigError, match="restart policy"):
-        RestartPolicy.parse("sometimes")
-    graph = load_graph()
-    assert graph["kinematics"].restart == "on-failure" and graph["referee"].restart == "no"
-
-
-def test_the_env_file_feeds_the_compose_variables(tmp_path: Path) -> None:
-    assert read_env_file(ROOT / ".env")["COMPOSE_PROFILES"] == "sim"
-    f = tmp_path / "cell.env"
-    f.write_text("# a comment\nPICKBUS_CELL='lab'\nPICKBUS_TEAMS=red,blue\n")
-    values = read_env_file(f)
-    graph = load_graph(env=values)
-    assert graph["gripper"].environment["PICKBUS_CELL"] == "lab"
-    assert graph["gripper"].environment["PICKBUS_TEAMS"] == "red,blue"
-    f.write_text("NOT A PAIR\n")
-    with pytest.raises(ConfigError, match="KEY=VALUE"):
-        read_env_file(f)

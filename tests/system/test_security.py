@@ -6,10 +6,11 @@ the key table, on a real router with real sessions and a real sim.
   sample (its ``received`` counter does not move) and the arm does not move;
 - the strategy's identity cannot read ``sim/truth`` (the referee's can);
 - ``pickbus match-start`` (the operator) and the referee start a match, the strategy cannot;
-- the ACL is generated from the key table: only the truth readers have a rule on ``sim/truth``;
+- the ACL is generated from the key table: only the truth readers have a rule on ``sim/truth``
+  (tests/unit/test_security.py);
 - a short match under ``secure`` scores as without it on the same seed (the plain one is the
-  session's ``typical_static_match``, which tests/test_realism_match.py reads too).
-(A second authorised client without the lease is refused NOT_LEASE_HOLDER: tests/test_lease.py,
+  session's ``typical_static_match``, which tests/system/test_realism_match.py reads too).
+(A second authorised client without the lease is refused NOT_LEASE_HOLDER: tests/bus/test_lease.py,
 which runs plain and secure.)
 """
 
@@ -30,7 +31,6 @@ from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.errors import BusError
 from pickbus.security import make_secrets
-from pickbus.security.acl import ACCESS, TRUTH_READERS, acl
 from pickbus.testing.procs import MatchRun, Proc, plain_env, run_match, start_proc
 from pickbus.testing.security import TestBus
 from pickbus.cli.match import match_cell
@@ -160,24 +160,6 @@ def test_the_operator_and_the_referee_start_a_match_but_the_strategy_cannot(secu
     by = {m.started_by for m in got}
     assert by == {"operator", "referee"}, by
     assert all(m.duration_s in (2.0, 240.0) for m in got)
-
-
-def test_the_acl_comes_from_the_key_table() -> None:
-    block = acl("c")
-    assert block["default_permission"] == "deny" and block["enabled"]
-    truth = keys.SIM_TRUTH.expr("c")
-    readers = set()
-    for r in block["rules"]:
-        ident = r["id"].split(":")[0]
-        if r["flows"] == ["egress"] and "put" in r["messages"] and (truth in r["key_exprs"]
-                                                                   or keys.cell_keys("c") in r["key_exprs"]):
-            readers.add(ident)
-    assert readers == set(TRUTH_READERS)
-    # every key an identity publishes is a row of the key table, arm-bound identities only on their arm
-    strat = [r for r in block["rules"] if r["id"] == "strategy-blue:pub"][0]
-    assert keys.JOINT_TARGET.expr("c", arm="blue") in strat["key_exprs"]
-    assert not any("/red/" in e for e in strat["key_exprs"])
-    assert set(ACCESS) >= {"sim", "strategy-blue", "referee", "recorder", "gripper", "kinematics"}
 
 
 @pytest.mark.slow

@@ -1,4 +1,6 @@
-"""Referee scoring rules: value x altitude for blocks on the goal platform or on blocks on it."""
+"""Referee scoring rules: value x altitude for blocks on the goal platform or on blocks on it, as
+`pickbus referee` processes on the bus apply them and on real physics (a block held on the stack).
+The rules on given poses: tests/unit/test_referee.py (whose poses and platform are used here)."""
 
 from __future__ import annotations
 
@@ -8,42 +10,7 @@ import numpy as np
 import pytest
 
 from pickbus.services.referee.scoring import BlockPose, score_stack
-
-EDGE = 0.0508
-TOP = 0.2
-GOAL = np.array([0.562, 0.821, TOP])
-
-
-def _T(x: float, y: float, z: float, yaw: float = 0.0, tilt: float = 0.0) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    ct, st = np.cos(tilt), np.sin(tilt)
-    Rx = np.array([[1, 0, 0], [0, ct, -st], [0, st, ct]])
-    T = np.eye(4)
-    T[:3, :3] = Rz @ Rx
-    T[:3, 3] = [x, y, z]
-    return T
-
-
-def test_stack_of_three_scores_value_times_altitude() -> None:
-    blocks = [BlockPose(f"b{i}", 10 if i < 2 else 20, _T(GOAL[0] + 0.003 * i, GOAL[1], TOP + EDGE / 2 + i * EDGE, yaw=0.3 * i))
-              for i in range(3)]
-    stack = score_stack(blocks, GOAL, (0.25, 0.25), EDGE)
-    assert [s.block_id for s in stack] == ["b0", "b1", "b2"]
-    want = 10 * 25.4 + 10 * 76.2 + 20 * 127.0
-    assert sum(s.points for s in stack) == pytest.approx(want, rel=1e-6)
-
-
-def test_blocks_not_resting_on_the_stack_do_not_count() -> None:
-    blocks = [
-        BlockPose("base", 10, _T(GOAL[0], GOAL[1], TOP + EDGE / 2)),
-        BlockPose("floating", 20, _T(GOAL[0], GOAL[1], TOP + EDGE / 2 + EDGE + 0.05)),   # held above the stack
-        BlockPose("beside", 10, _T(GOAL[0] + 0.3, GOAL[1], TOP + EDGE / 2)),              # off the platform
-        BlockPose("floor", 10, _T(GOAL[0], GOAL[1] + 0.2, EDGE / 2)),                     # fell to the floor
-        BlockPose("tilted_on_base", 20, _T(GOAL[0], GOAL[1], TOP + EDGE + EDGE * np.sqrt(2) / 2, tilt=np.pi / 4)),
-    ]
-    names = {s.block_id for s in score_stack(blocks, GOAL, (0.25, 0.25), EDGE)}
-    assert names == {"base", "tilted_on_base"}
+from tests.unit.test_referee import EDGE, GOAL, TOP, _T
 
 
 def test_referee_process_reports_a_toppled_stack_and_the_final_score(router: str) -> None:
@@ -111,17 +78,6 @@ def test_referee_process_reports_a_toppled_stack_and_the_final_score(router: str
 
 
 # -- only released blocks count --------------------------------------------------------------------
-
-
-def test_released_only_excludes_a_block_touching_a_robot() -> None:
-    from pickbus.services.referee.scoring import released_only
-
-    blocks = [BlockPose(f"b{i}", 10, _T(GOAL[0], GOAL[1], TOP + EDGE / 2 + i * EDGE)) for i in range(3)]
-    stack = score_stack(blocks, GOAL, (0.25, 0.25), EDGE)
-    counted, excluded = released_only(stack, {"b2": ["blue/left_finger", "blue/right_finger"], "b0": []})
-    assert [s.block_id for s in counted] == ["b0", "b1"]
-    assert [x.block_id for x in excluded] == ["b2"]
-    assert "blue/left_finger" in excluded[0].reason and excluded[0].altitude_mm == pytest.approx(127.0, abs=0.1)
 
 
 def test_a_block_held_on_the_stack_at_the_end_is_excluded_and_counts_once_released() -> None:

@@ -10,7 +10,8 @@ bridge's contact guard (a guarded move meeting its block, as in the recording; t
 with the recorded trajectory), but for the one the recorded match ended in
 (``recording_ended``: the sim's did not arrive either); while the player holds the lease a command
 carrying the recorded (old) lease from another client is refused, and so is one after the replay,
-and ``--no-lease`` still plays the recorded lease, refused as not from this bridge run.
+and ``--no-lease`` still plays the recorded lease, refused as not from this bridge run. (Which
+recorded keys get the player's lease: tests/unit/test_replay_lease.py.)
 """
 
 from __future__ import annotations
@@ -182,15 +183,3 @@ def test_replay_onto_the_gateway_accepts_every_recorded_command(recording: tuple
         print({k: v for k, v in fig.items() if k != "replay_realigned"})
         _check_intruder(intruder)
         _check_counts(fig, rec)
-
-
-def test_the_player_relays_its_lease_on_every_arm_command_key_and_nothing_else() -> None:
-    """Which recorded keys get the player's lease: the arm's command keys (their types carry ``lease``)."""
-    from pickbus.services.recorder.play_lease import command_arm
-
-    for row, cls in ((keys.JOINT_TARGET, R.JointTarget), (keys.JOINT_TRAJECTORY, R.JointTrajectory),
-                     (keys.JOINT_STREAM, R.JointStreamTarget), (keys.STOP, R.StopCommand),
-                     (keys.GRIPPER_COMMAND, R.GripperCommand), (keys.RECOVER, R.RecoverCommand)):
-        assert command_arm(row.expr("c1", arm="red"), cls.DESCRIPTOR.full_name) == "red", row
-    assert command_arm(keys.JOINT_STATE.expr("c1", arm="blue"), R.JointState.DESCRIPTOR.full_name) == ""
-    assert command_arm("pickbus/c1/strategy/blue/state", "pickbus.v1.StrategyState") == ""

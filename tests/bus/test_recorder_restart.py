@@ -1,31 +1,20 @@
 """A recorder given a folder writes a new file per start, so a restart policy (compose's
 ``restart: on-failure``) never meets its own earlier output: a real `pickbus record` started twice
-behind a real router leaves two complete MCAP files."""
+behind a real router leaves two complete MCAP files. (The names a folder gets, no process:
+tests/unit/test_recorder_restart.py.)"""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 from mcap.reader import make_reader
 
 from pickbus.bus.config import BusConfig
-from pickbus.services.recorder.service import output_path
 from pickbus.testing.procs import proc_env
 
 CLI = [sys.executable, "-m", "pickbus.cli.main"]
-
-
-def test_a_folder_gets_a_new_name_per_start_and_a_file_name_is_kept(tmp_path: Path) -> None:
-    now = datetime(2026, 1, 2, 3, 4, 5, tzinfo=timezone.utc)
-    first = output_path(str(tmp_path), "cellA", now)
-    assert first == tmp_path / "cellA-20260102T030405Z.mcap"
-    first.write_bytes(b"x")
-    assert output_path(str(tmp_path), "cellA", now) == tmp_path / "cellA-20260102T030405Z-1.mcap"
-    assert output_path(str(tmp_path / "new") + "/", "cellA", now) == tmp_path / "new" / "cellA-20260102T030405Z.mcap"
-    assert output_path(str(tmp_path / "run.mcap"), "cellA", now) == tmp_path / "run.mcap"
 
 
 def test_two_starts_into_one_folder_leave_two_recordings(router: str, cell: str, tmp_path: Path) -> None:
