@@ -4,8 +4,8 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 ffmpeg
-# what only the tests need: docker-compose 1.29 validates compose.yaml (tests/test_compose.py); chromium
-# renders the tournament report headless (tests/test_tournament.py)
+# what only the system tests need: docker-compose 1.29 validates compose.yaml (tests/system/test_compose.py);
+# chromium renders the tournament report headless (tests/system/test_tournament.py)
 TEST_APT_PKGS := docker-compose chromium
 STAMP_APT := $(VENV)/.apt-done
 STAMP_APT_TEST := $(VENV)/.apt-test-done
@@ -14,10 +14,10 @@ STAMP_ASSETS := $(VENV)/.assets-done
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test bench proto proto-check lint typecheck lock clean franky-sim
+.PHONY: setup demo test check bench proto proto-check lint typecheck lock clean franky-sim
 
 # franky-sim (the libfranka protocol peer the gateway tests talk to) pulls in pinocchio (~700 MB):
-# it gets its own venv in the project's cache, never .venv (tests/test_gateway.py finds it there)
+# it gets its own venv in the project's cache, never .venv (tests/system/test_gateway.py finds it there)
 PICKBUS_CACHE ?= $(HOME)/.cache/pickbus
 FRANKY_SIM_VERSION := 1.0.4
 FRANKY_SIM_VENV := $(PICKBUS_CACHE)/franky-sim-venv
@@ -61,9 +61,15 @@ $(STAMP_FRANKY):
 
 franky-sim: $(STAMP_FRANKY)
 
+# every tier: tests/unit, tests/bus and tests/system
 test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY)
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q --durations=20 tests
+
+# the fast tier alone (under a minute): tests/unit starts no process, router or sim process, so it needs
+# neither the test-only apt packages nor franky-sim; mypy is `make typecheck`
+check: setup
+	$(BIN)/python -m pytest -q --durations=20 tests/unit
 
 bench: setup
 	$(BIN)/pickbus bench bus --json
