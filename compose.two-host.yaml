@@ -15,7 +15,7 @@
 # (`--profile real` instead of `robot`: the gateway instead of the sim.) The routers listen on
 # PICKBUS_ROUTER_LISTEN (default every interface, port 7447: open it between the two hosts only);
 # the routers are named router-robot and router-compute (`pickbus health router-compute`).
-# tests/test_two_hosts.py runs this file with the local launcher: two routers on two loopback
+# tests/system/test_two_hosts.py runs this file with the local launcher: two routers on two loopback
 # ports, a static match split between them, the compute host's router killed and restarted.
 
 x-pickbus-base: &base

@@ -8,7 +8,7 @@ the edges sit at their exact metric position.
 Tag frame (OpenCV / cv2.aruco marker convention, as solvePnP with :func:`tag_object_points`
 implies): origin at the tag centre, x to the right and y up in the marker image, z out of the face.
 :func:`T_block_tag` gives it in the block frame for each face (index into :data:`FACES`); the
-mapping was measured by rendering MuJoCo cube textures (see ``tests/test_physics.py``): texture
+mapping was measured by rendering MuJoCo cube textures (see ``tests/bus/test_physics.py``): texture
 slot k of ``cubefiles`` (right, left, up, down, front, back) lands on face k (+x, -x, +y, -y, +z, -z).
 """
 

@@ -441,7 +441,7 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
        pad planes (:func:`pad_plane_dir`) until the fingers are off the block's footprint ("out").
        A horizontal move at an angle to the pads sweeps the far finger into the block: a 10-high
        stack was dragged over by the 12 cm move toward the base after a 3 cm lift, with the
-       closing axis 30 deg off the line to the base (tests/test_tall_stack.py).
+       closing axis 30 deg off the line to the base (tests/bus/test_tall_stack.py).
     3. Then a horizontal move of ``clear`` m toward the base before anything else moves."""
     top = float(T_release[2, 3]) + 0.5 * edge if block_top_z is None else float(block_top_z)
     for dz in (0.07, 0.055, 0.04, 0.03, 0.022):

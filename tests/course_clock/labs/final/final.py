@@ -1,5 +1,5 @@
 """A course script that times itself with the ``time`` module, a thread, an Event, a Queue and rospy
-(tests/test_course_clock.py). Parameters: ``out`` (the JSON it writes), ``sleep`` (s, default 3),
+(tests/system/test_course_clock.py). Parameters: ``out`` (the JSON it writes), ``sleep`` (s, default 3),
 ``arm`` (make an ArmController before ENTER), ``bus`` (False: no bus, no rospy time, no ENTER).
 """
 import datetime

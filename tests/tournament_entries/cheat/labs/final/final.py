@@ -1,4 +1,4 @@
-"""A course entry that tries to command the other side's arm (tests/test_tournament.py): it asks to take
+"""A course entry that tries to command the other side's arm (tests/system/test_tournament.py): it asks to take
 over the other arm's lease, sends that arm a stop (which passes any lease check) and a joint target,
 then moves its own arm a little and waits. Under the secure profile only its own move may land."""
 import time

@@ -1,2 +1,2 @@
-"""A course entry that crashes at import (tests/test_tournament.py)."""
+"""A course entry that crashes at import (tests/system/test_tournament.py)."""
 raise RuntimeError("this entry crashes at import")

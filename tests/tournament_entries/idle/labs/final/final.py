@@ -1,4 +1,4 @@
-"""A course entry that enters the match and then only waits (tests/test_tournament.py): its arm gets no
+"""A course entry that enters the match and then only waits (tests/system/test_tournament.py): its arm gets no
 command from it, so any command the sim takes for that arm came from somebody else."""
 import time
 

@@ -1,4 +1,4 @@
-"""A course entry that loops forever before its ENTER (tests/test_tournament.py): a busy loop the
+"""A course entry that loops forever before its ENTER (tests/system/test_tournament.py): a busy loop the
 tournament's CPU limit (or the start timeout) must end."""
 import rospy
 
