@@ -44,7 +44,8 @@ from typing import Any, Sequence
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
-from pickbus.cli.match import Plan, add_compute_cost_argument, environment, result as match_result, sim_summary
+from pickbus.cli.match import (Plan, add_camera_demand_argument, add_compute_cost_argument, environment,
+                               result as match_result, sim_summary)
 from pickbus.bus.lockstep import CLOCK_MODES
 from pickbus.cli.watch import Video, WatchHooks, progress, watch_match
 from pickbus.course.host import COMPAT_DIR, TIME_ENV, find_root
@@ -74,6 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="lockstep: wall s a silent participant (e.g. a script thread blocked outside the bus "
                           "clock) holds the clock before it is dropped from the barrier")
     add_compute_cost_argument(run)
+    add_camera_demand_argument(run)
     run.add_argument("--wall-time-calls", action="store_true",
                      help="give the script the real time.time/monotonic/perf_counter/sleep (default: the bus "
                           "clock's); implies --clock realtime")

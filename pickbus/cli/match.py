@@ -84,10 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep-grace", type=float, default=5.0,
                         help="lockstep: wall s a silent participant holds the clock before it is dropped")
     add_compute_cost_argument(parser)
-    parser.add_argument("--camera-demand", default="auto", choices=("auto", "on", "off"),
-                        help="on: the sim renders an arm camera only for the frames perception's clients look at; "
-                             "off: whenever anyone subscribes (a full camera stream in a recording); auto "
-                             "(default): on under lockstep")
+    add_camera_demand_argument(parser)
     parser.add_argument("--state-decimation", type=int, default=None,
                         help="the sim publishes joint state every N physics steps (default: 5, 100 Hz, under "
                              "lockstep; 1, 500 Hz, in realtime)")
@@ -120,6 +117,14 @@ def _compute_cost(text: str) -> str:
         return str(ComputeCost.parse(text))
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_camera_demand_argument(parser: argparse.ArgumentParser) -> None:
+    """``--camera-demand auto|on|off`` (``pickbus match``, ``pickbus course run``)."""
+    parser.add_argument("--camera-demand", default="auto", choices=("auto", "on", "off"),
+                        help="on: the sim renders an arm camera only for the frames perception's clients look at; "
+                             "off: whenever anyone subscribes (a full camera stream in a recording); auto "
+                             "(default): on under lockstep")
 
 
 def add_compute_cost_argument(parser: argparse.ArgumentParser) -> None:
