@@ -16,11 +16,15 @@ import os
 from pathlib import Path
 
 from pickbus.bus.config import DEFAULT_CELL
+from pickbus.bus.wiring import Wiring
 from pickbus.errors import ConfigError
 from pickbus.security import SUBJECTS, make_secrets
 from pickbus.security.identities import SERVICES
 
 HELP = "Make the secure profile's CA, per-service certificates and passwords, and the router's ACL."
+
+#: a one-shot that writes files: no key read or written (``pickbus graph``)
+WIRING = Wiring()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

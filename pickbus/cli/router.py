@@ -10,10 +10,14 @@ import threading
 
 from pickbus.bus.config import DEFAULT_CELL, DEFAULT_ROUTER
 from pickbus.bus.router import Router
+from pickbus.bus.wiring import Wiring
 from pickbus.log import kv, setup_logging
 from pickbus.service import watch_launcher
 
 HELP = "Run the embedded Zenoh router that every pickbus process connects to."
+
+#: the router carries every key and reads or writes none itself (``pickbus graph``)
+WIRING = Wiring()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
