@@ -43,6 +43,22 @@
 # mount target (an absolute PICKBUS_SECRETS of the host, say) is passed as it is.
 # compose.zenoh-router.yaml swaps `pickbus router` for the official eclipse/zenoh router image.
 
+# The deployments `pickbus graph --check` checks (tests/unit/test_graph.py: each passes, every profile
+# is in one): the profiles started together, as COMPOSE_PROFILES spells them, with the variables the
+# deployment needs; `only`: a one-shot run (`docker compose run`). A started service's every required
+# input (the WIRING declared beside its entry point: pickbus/launch/wiring.py) must be some started
+# service's output. Compose ignores `x-` keys.
+x-pickbus-deployments:
+  - profiles: [sim]
+  - profiles: [sim, record]
+  - profiles: [sim, view]
+  - profiles: [real]
+  - profiles: [match]
+  - profiles: [match, red]
+    environment: {PICKBUS_TEAMS: "red,blue"}
+  - profiles: [match, record, view]
+  - only: [certs]
+
 x-pickbus-base: &base
   image: pickbus:latest
   build:

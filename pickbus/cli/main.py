@@ -56,6 +56,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "mcap": ("pickbus.services.recorder.mcap_cli", "MCAP file tools (recover)"),
     "keys": ("pickbus.cli.keys", "print the key table (the bus contract)"),
     "docs": ("pickbus.cli.docs", "write the generated pages of the docs site (CLI reference, key table)"),
+    "graph": ("pickbus.cli.graph", "check each compose profile's wiring (every input produced) and print the graph"),
     "certs": ("pickbus.cli.certs", "make the secure profile's CA, certificates, passwords and ACL"),
     "bench": ("pickbus.cli.bench", "benchmarks: pickbus bench <what> --json"),
     "world": ("pickbus.cli.world", "show the world config or the world for a seed"),
