@@ -1,12 +1,16 @@
 """``pickbus docs``: write the generated pages of the docs site from the code, or check them.
 
-Two pages of ``docs/`` are generated, never edited by hand:
+Two pages of ``docs/`` are generated, never edited by hand, and one block of a third:
 
 - ``docs/reference/cli.md``: ``pickbus <verb> --help`` of every verb in :data:`pickbus.cli.main.VERBS`
   (and of each sub-command: ``pickbus course run``, ``pickbus mcap recover``, every ``pickbus bench
   <what>`` of :data:`pickbus.cli.bench.BENCHES`), built in process from the same parsers the CLI runs;
 - ``docs/reference/keys.md``: the key table, :func:`pickbus.bus.keys.markdown_table` of
-  :data:`pickbus.bus.keys.KEYS` (what ``pickbus keys --markdown`` prints).
+  :data:`pickbus.bus.keys.KEYS` (what ``pickbus keys --markdown`` prints);
+- the Mermaid graph of ``docs/design/architecture.md`` (between its ``graph:begin`` / ``graph:end``
+  markers; the rest of the page is written by hand): :func:`pickbus.cli.graph.mermaid` of the
+  ``match`` deployment of the checkout's ``compose.yaml``, from the wiring each service declares
+  (:mod:`pickbus.launch.wiring`), with compose's own defaults for every ``${VAR}``.
 
 The help is rendered at a fixed width with every ``PICKBUS_*`` variable unset (several defaults come
 from the environment), so the pages are the same on every machine. ``tests/unit/test_docs.py`` fails
@@ -24,12 +28,18 @@ import sys
 from pathlib import Path
 from typing import Iterator
 
-HELP = "Write the generated pages of the docs site (the CLI reference, the key table); --check compares."
+HELP = ("Write the generated pages of the docs site (the CLI reference, the key table, the architecture graph); "
+        "--check compares.")
 
 #: repository root: pickbus/cli/docs.py -> the checkout (an editable install; the docs are not installed)
 REPO = Path(__file__).resolve().parents[2]
 CLI_PAGE = "docs/reference/cli.md"
 KEYS_PAGE = "docs/reference/keys.md"
+ARCH_PAGE = "docs/design/architecture.md"
+#: the deployment of compose.yaml the architecture page draws
+ARCH_PROFILES = ("match",)
+GRAPH_BEGIN = "<!-- graph:begin"
+GRAPH_END = "<!-- graph:end -->"
 #: characters per line of the rendered help (argparse would otherwise follow the terminal's width)
 HELP_WIDTH = 100
 
@@ -53,15 +63,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def pages() -> dict[str, str]:
-    """Every generated page: repository-relative path -> its text."""
-    return {CLI_PAGE: cli_page(), KEYS_PAGE: keys_page()}
+def pages(root: Path = REPO) -> dict[str, str]:
+    """Every generated page under ``root``: repository-relative path -> its text."""
+    return {CLI_PAGE: cli_page(), KEYS_PAGE: keys_page(), ARCH_PAGE: architecture_page(root)}
 
 
 def write(root: Path = REPO) -> list[str]:
     """Write the pages that differ under ``root``; the paths written."""
     written = []
-    for rel, text in pages().items():
+    for rel, text in pages(root).items():
         path = root / rel
         if not path.exists() or path.read_text() != text:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -72,7 +82,7 @@ def write(root: Path = REPO) -> list[str]:
 
 def stale(root: Path = REPO) -> list[str]:
     """The generated pages under ``root`` that are missing or differ from the code."""
-    return [rel for rel, text in pages().items()
+    return [rel for rel, text in pages(root).items()
             if not (root / rel).exists() or (root / rel).read_text() != text]
 
 
@@ -94,6 +104,23 @@ def keys_page() -> str:
         "<!-- keys:end -->",
         "",
     ])
+
+
+def architecture_page(root: Path = REPO) -> str:
+    """``docs/design/architecture.md`` under ``root`` with its graph block generated (ConfigError when
+    the page lacks the markers)."""
+    from pickbus.cli.graph import mermaid
+    from pickbus.errors import ConfigError
+    from pickbus.launch.wiring import Deployment, deployments, wire
+
+    text = (root / ARCH_PAGE).read_text()
+    begin, end = text.find(GRAPH_BEGIN), text.find(GRAPH_END)
+    if begin < 0 or end < begin:
+        raise ConfigError(f"{ARCH_PAGE}: no {GRAPH_BEGIN} ... {GRAPH_END} block for the graph")
+    begin = text.index("\n", begin) + 1
+    compose = root / "compose.yaml"
+    dep = next((d for d in deployments(compose) if d.profiles == ARCH_PROFILES), Deployment(ARCH_PROFILES))
+    return text[:begin] + "```mermaid\n" + mermaid(wire(compose, dep, {})) + "```\n" + text[end:]
 
 
 def cli_page() -> str:
