@@ -371,10 +371,10 @@ def recorded_statuses(rec_dir: Path, cell: str, services: list[str]) -> tuple[
     """(every file readable, file count, per service the sorted ``(wall_ns, pid)`` of its
     ServiceStatus messages across the files: the statuses' ``header.wall_ns`` and ``pid``). A file
     cut by a SIGKILL is read as far as its last complete record
-    (:func:`pickbus.services.recorder.recover.scan`, what ``pickbus mcap recover`` keeps)."""
+    (:func:`pickbus.mcap.recover.scan`, what ``pickbus mcap recover`` keeps)."""
     from mcap.records import Channel, Message
 
-    from pickbus.services.recorder.recover import ScanReport, scan
+    from pickbus.mcap.recover import ScanReport, scan
 
     topics = {f"pickbus/{cell}/{s}/status": s for s in services}
     times: dict[str, list[tuple[int, int]]] = {s: [] for s in services}

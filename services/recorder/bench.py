@@ -218,7 +218,7 @@ def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, s
     time.sleep(1.0)
     rc = procs.stop(rec, 120.0)
     counts, meta = _file_counts(out)
-    from .inspect import summarize
+    from pickbus.mcap.inspect import summarize
 
     info = summarize(out)
     bus_ch = [c for c in info["channels"] if not c["derived"] and c["first_ns"] is not None]

@@ -12,7 +12,7 @@ import argparse
 import json
 import sys
 
-from .writer import OutputError
+from pickbus.mcap.writer import OutputError
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    from .recover import recover
+    from pickbus.mcap.recover import recover
 
     try:
         rep, counts = recover(args.input, args.output)
@@ -64,7 +64,7 @@ def _recover(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from mcap.reader import make_reader
 
-    from .recover import ScanReport, scan
+    from pickbus.mcap.recover import ScanReport, scan
 
     problems: list[str] = []
     rep = ScanReport()

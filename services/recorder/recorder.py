@@ -55,8 +55,8 @@ from .byte_queue import ByteQueue
 from .options import RecorderOptions, matches_any, split_path
 from .provenance import git_revision
 from .recv_clock import RecvClock
-from .seq_stats import SeqStats
-from .writer import PROTOBUF, McapWriter, OutputError, WriteFailed, mcap_library_version
+from pickbus.mcap.seq_stats import SeqStats
+from pickbus.mcap.writer import PROTOBUF, McapWriter, OutputError, WriteFailed, mcap_library_version
 
 __all__ = ["Recorder"]
 

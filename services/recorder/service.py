@@ -24,7 +24,7 @@ from pickbus.v1 import common_pb2
 from .options import DEFAULT_LATCHED, RecorderOptions
 from .recorder import Recorder
 from .recv_clock import RecvClock
-from .writer import OutputError
+from pickbus.mcap.writer import OutputError
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "output_path", "run"]
 

@@ -78,7 +78,7 @@ from pickbus.bus.codec import decode  # noqa: E402
 from pickbus.bus.config import BusConfig  # noqa: E402
 from pickbus.bus.node import Node  # noqa: E402
 from pickbus.bus.wire import encoding_string, read_header  # noqa: E402
-from pickbus.services.recorder.writer import McapWriter  # noqa: E402
+from pickbus.mcap.writer import McapWriter  # noqa: E402
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2  # noqa: E402
 from pickbus.testing.procs import Proc, proc_env, start_proc  # noqa: E402
 

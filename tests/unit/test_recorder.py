@@ -18,7 +18,7 @@ from pickbus.bus.wire import read_header
 from pickbus.errors import PickbusError
 from pickbus.geometry import quat_from_matrix
 from pickbus.services.recorder.recv_clock import RecvClock
-from pickbus.services.recorder.seq_stats import SeqStats
+from pickbus.mcap.seq_stats import SeqStats
 from pickbus.testing.traffic import make_frames
 from pickbus.v1 import camera_pb2, common_pb2, match_pb2, perception_pb2, robot_pb2, sim_pb2
 from pickbus.viz import foxglove as fg
@@ -31,7 +31,7 @@ def test_writer_errors_are_pickbus_errors_and_os_errors(tmp_path: Path) -> None:
     """Callers may catch either root: ``except PickbusError`` or ``except OSError`` (with errno)."""
     import errno
 
-    from pickbus.services.recorder.writer import McapWriter, OutputError, OutputExists
+    from pickbus.mcap.writer import McapWriter, OutputError, OutputExists
 
     existing = tmp_path / "exists.mcap"
     existing.write_bytes(b"precious")

@@ -24,7 +24,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 
-from .writer import MAGIC, McapWriter
+from pickbus.mcap.writer import MAGIC, McapWriter
 
 __all__ = ["scan", "recover", "ScanReport", "Record"]
 
@@ -154,7 +154,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[ScanReport, dict[str, int
 
     Returns the scan report and the number of recovered messages per topic.
     """
-    from .seq_stats import SeqStats
+    from pickbus.mcap.seq_stats import SeqStats
 
     src, dst = Path(src), Path(dst)
     rep = ScanReport()

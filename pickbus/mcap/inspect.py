@@ -20,7 +20,7 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from .recover import ScanReport, scan
+from pickbus.mcap.recover import ScanReport, scan
 
 __all__ = ["HELP", "add_arguments", "run", "summarize", "format_text"]
 
@@ -54,7 +54,7 @@ def _scan_channels(path: Path, seq_only: bool) -> tuple[dict[int, dict[str, Any]
     """Channels (with counts, times, sequence stats) and metadata from a full scan."""
     from mcap.records import Channel, Message, Metadata, Schema
 
-    from .seq_stats import SeqStats
+    from pickbus.mcap.seq_stats import SeqStats
 
     chans: dict[int, dict[str, Any]] = {}
     schemas: dict[int, str] = {}
