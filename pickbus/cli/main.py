@@ -52,7 +52,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "record": ("pickbus.services.recorder.service", "record the bus to an MCAP file"),
     "play": ("pickbus.services.recorder.play", "replay an MCAP recording onto the bus"),
     "view": ("pickbus.services.viewer.service", "serve the live bus to the Foxglove app (WebSocket, port 8765)"),
-    "inspect": ("pickbus.mcap.inspect", "summarise an MCAP recording"),
+    "inspect": ("pickbus.services.recorder.inspect", "summarise an MCAP recording"),
     "mcap": ("pickbus.services.recorder.mcap_cli", "MCAP file tools (recover)"),
     "keys": ("pickbus.cli.keys", "print the key table (the bus contract)"),
     "docs": ("pickbus.cli.docs", "write the generated pages of the docs site (CLI reference, key table)"),

@@ -1,4 +1,8 @@
-"""``pickbus inspect FILE.mcap [--json]``: what a recording holds.
+"""What a recording holds: :func:`summarize` reads an MCAP file into a JSON-ready dict,
+:func:`format_text` renders it for ``pickbus inspect`` (the verb: :mod:`pickbus.services.recorder.inspect`).
+
+Input: a path to an MCAP file (indexed or not). Output: the summary dict (duration, size,
+compression, channels, sequence gaps, metadata) or its text.
 
 Duration, size, compression; per channel: topic, schema, message count, first/last log time and
 rate; sequence gaps per channel (from the ``sequence_gaps`` metadata the recorder writes at close,
@@ -10,21 +14,20 @@ recording) is scanned record by record and reported as ``indexed: false``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import struct
-import sys
 from pathlib import Path
 from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata, Schema
 
+from pickbus.mcap.channels import is_derived
 from pickbus.mcap.recover import ScanReport, scan
+from pickbus.mcap.seq_stats import SeqStats
 
-__all__ = ["HELP", "add_arguments", "run", "summarize", "format_text"]
-
-HELP = "Summarise an MCAP recording: duration, channels (counts, rates, schemas), sequence gaps, metadata."
+__all__ = ["summarize", "format_text"]
 
 
 def _index_times(f: Any, summary: Any) -> dict[int, tuple[int, int]]:
@@ -52,10 +55,6 @@ def _index_times(f: Any, summary: Any) -> dict[int, tuple[int, int]]:
 
 def _scan_channels(path: Path, seq_only: bool) -> tuple[dict[int, dict[str, Any]], dict[str, dict[str, str]], ScanReport]:
     """Channels (with counts, times, sequence stats) and metadata from a full scan."""
-    from mcap.records import Channel, Message, Metadata, Schema
-
-    from pickbus.mcap.seq_stats import SeqStats
-
     chans: dict[int, dict[str, Any]] = {}
     schemas: dict[int, str] = {}
     meta: dict[str, dict[str, str]] = {}
@@ -76,7 +75,7 @@ def _scan_channels(path: Path, seq_only: bool) -> tuple[dict[int, dict[str, Any]
                 c["count"] += 1
                 c["first_ns"] = r.log_time if c["first_ns"] is None else min(c["first_ns"], r.log_time)
                 c["last_ns"] = r.log_time if c["last_ns"] is None else max(c["last_ns"], r.log_time)
-                if c["metadata"].get("derived") != "true":
+                if not is_derived(c["metadata"]):
                     st = seq.get(r.channel_id)
                     if st is None:
                         st = seq[r.channel_id] = SeqStats()
@@ -90,7 +89,7 @@ def _scan_channels(path: Path, seq_only: bool) -> tuple[dict[int, dict[str, Any]
 
 
 def summarize(path: str | Path, scan_messages: bool = False) -> dict[str, Any]:
-    """Everything :mod:`inspect` reports, as a JSON-ready dict."""
+    """Everything ``pickbus inspect`` reports, as a JSON-ready dict."""
     path = Path(path)
     out: dict[str, Any] = {"path": str(path), "size_bytes": path.stat().st_size}
     chans: dict[int, dict[str, Any]] = {}
@@ -155,7 +154,7 @@ def summarize(path: str | Path, scan_messages: bool = False) -> dict[str, Any]:
     for c in chans.values():
         span = ((c["last_ns"] or 0) - (c["first_ns"] or 0)) / 1e9
         c["rate_hz"] = (c["count"] - 1) / span if c["count"] > 1 and span > 0 else 0.0
-        c["derived"] = c["metadata"].get("derived") == "true"
+        c["derived"] = is_derived(c["metadata"])
         s = c.get("seq")
         if s:
             total_gaps += int(s.get("gaps", 0))
@@ -201,29 +200,3 @@ def format_text(d: dict[str, Any], full_metadata: bool = False) -> str:
                 v = v[:97].replace("\n", " ") + "..."
             lines.append(f"  {k}: {v}")
     return "\n".join(lines)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="the MCAP file")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--scan", action="store_true",
-                        help="recompute sequence gaps from the messages (decompresses the whole file)")
-    parser.add_argument("--full", action="store_true", help="print metadata values in full")
-
-
-def run(args: argparse.Namespace) -> int:
-    try:
-        d = summarize(args.file, scan_messages=args.scan)
-    except (OSError, ValueError) as exc:
-        text = str(exc) if args.file in str(exc) else f"{args.file}: {exc}"
-        print(f"pickbus inspect: error: {text}", file=sys.stderr)
-        return 2
-    if args.json:
-        print(json.dumps(d))
-    else:
-        print(format_text(d, args.full))
-    if not d.get("indexed"):  # summarised from a scan: say so, and exit non-zero (as `pickbus mcap check`)
-        print(f"pickbus inspect: error: {args.file} is truncated (no index, {d.get('truncated_bytes', 0)} bytes of "
-              f"incomplete tail); run `pickbus mcap recover {args.file} FIXED.mcap`", file=sys.stderr)
-        return 1
-    return 0

@@ -4,9 +4,13 @@
 truncated record (the tail a SIGKILL or power cut leaves), decompresses each chunk and checks its
 CRC (a bad chunk is counted and skipped, the scan goes on), and yields schemas, channels, messages
 and metadata in file order. :func:`recover` writes them to a new file with
-:class:`~.writer.McapWriter` (same compression, new summary and indexes), adds the
+:class:`~pickbus.mcap.writer.McapWriter` (same compression, new summary and indexes), adds the
 ``sequence_gaps`` record computed from the messages' sequence numbers if the source has none (the
 recorder writes it at close, which a killed recorder never reached) and a ``recovery`` record.
+
+Inputs: an open binary file (:func:`scan`) or a source path and a new destination path
+(:func:`recover`). Outputs: the records and a :class:`ScanReport`; the new file and the number of
+messages recovered per topic.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 
+from pickbus.mcap.channels import is_derived
+from pickbus.mcap.seq_stats import SeqStats, gaps_record
 from pickbus.mcap.writer import MAGIC, McapWriter
 
 __all__ = ["scan", "recover", "ScanReport", "Record"]
@@ -154,8 +160,6 @@ def recover(src: str | Path, dst: str | Path) -> tuple[ScanReport, dict[str, int
 
     Returns the scan report and the number of recovered messages per topic.
     """
-    from pickbus.mcap.seq_stats import SeqStats
-
     src, dst = Path(src), Path(dst)
     rep = ScanReport()
     counts: dict[str, int] = {}
@@ -183,7 +187,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[ScanReport, dict[str, int
                         channel_map[r.id] = w.register_channel(r.topic, r.message_encoding,
                                                                schema_map.get(r.schema_id, 0), r.metadata)
                         topics[r.id] = r.topic
-                        if r.metadata.get("derived") == "true":
+                        if is_derived(r.metadata):
                             derived.add(r.id)
                 elif isinstance(r, Message):
                     cid = channel_map.get(r.channel_id)
@@ -202,9 +206,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[ScanReport, dict[str, int
                     had_gaps = had_gaps or r.name == "sequence_gaps"
                     w.add_metadata(r.name, r.metadata)
             if not had_gaps:
-                gaps = {topics[c]: json.dumps(s.as_dict(), sort_keys=True) for c, s in seq.items() if s.first_seq}
-                gaps["_total_gaps"] = str(sum(s.gaps for s in seq.values()))
-                gaps["_total_missing"] = str(sum(s.missing for s in seq.values()))
+                gaps = gaps_record((topics[c], s) for c, s in seq.items() if s.first_seq)
                 gaps["_computed_by"] = "pickbus mcap recover"
                 w.add_metadata("sequence_gaps", gaps)
             w.add_metadata("recovery", {

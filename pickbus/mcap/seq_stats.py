@@ -1,10 +1,19 @@
-"""Sequence-number bookkeeping per channel (from ``header.seq``): gaps, duplicates, restarts."""
+"""Sequence-number bookkeeping per channel (from ``header.seq``): gaps, duplicates, restarts, and
+the ``sequence_gaps`` metadata record that carries them in a file.
+
+Input: the sequence numbers of one channel's messages, in order (:meth:`SeqStats.update`).
+Output: the counters (:meth:`SeqStats.as_dict`) and, over channels, the ``sequence_gaps`` record
+(:func:`gaps_record`: one JSON object per topic plus ``_total_gaps`` and ``_total_missing``),
+written by the recorder at close and by ``pickbus mcap recover``, read by ``pickbus inspect``.
+"""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from typing import Iterable
 
-__all__ = ["SeqStats"]
+__all__ = ["SeqStats", "gaps_record"]
 
 
 @dataclass
@@ -44,3 +53,17 @@ class SeqStats:
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
+
+
+def gaps_record(entries: Iterable[tuple[str, SeqStats]]) -> dict[str, str]:
+    """The ``sequence_gaps`` metadata of ``(topic, stats)`` pairs, in their order: each topic's
+    stats as JSON, then ``_total_gaps`` and ``_total_missing`` over all of them."""
+    out: dict[str, str] = {}
+    total_gaps = total_missing = 0
+    for topic, st in entries:
+        out[topic] = json.dumps(st.as_dict(), sort_keys=True)
+        total_gaps += st.gaps
+        total_missing += st.missing
+    out["_total_gaps"] = str(total_gaps)
+    out["_total_missing"] = str(total_missing)
+    return out

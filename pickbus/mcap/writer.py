@@ -23,6 +23,10 @@ from the type registry in :mod:`pickbus.bus.wire`).
 Schemas are ``protobuf`` FileDescriptorSets of the message's file and all its dependencies
 (dependencies first), so any reader can build the message classes from the file alone.
 
+Inputs: schemas (or a protobuf type name, :meth:`McapWriter.schema_for`), channels, messages
+(channel id, log time, publish time, sequence, bytes) and metadata records. Output: one MCAP file,
+and :class:`WriterStats` of what is committed to it.
+
 >>> with McapWriter("/tmp/x.mcap") as w:                                  # doctest: +SKIP
 ...     sid = w.schema_for(JointState.DESCRIPTOR.full_name)
 ...     cid = w.register_channel("pickbus/c/robot/red/joint_state", "protobuf", sid)

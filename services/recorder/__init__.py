@@ -26,12 +26,17 @@ Outputs
     by a crash with a summary; ``pickbus bench recorder`` measures throughput, losses and playback
     timing.
 
-Modules: recording: :mod:`.service` (``pickbus record``), :mod:`.recorder` (queue -> writer thread
--> files), :mod:`.recv_clock` (receive times), :mod:`.byte_queue`, :mod:`.seq_stats`,
-:mod:`.options`, :mod:`.provenance` (git revision), :mod:`.writer` (crash-tolerant MCAP writer);
-derived channels: :mod:`pickbus.viz.foxglove`; playback: :mod:`.play` (``pickbus play``),
-:mod:`.player`, :mod:`.play_reader` (read-ahead child process), :mod:`.play_timing`,
-:mod:`.progress`; files:
-:mod:`.inspect`, :mod:`.recover`, :mod:`.mcap_cli`; :mod:`.bench`. Types, encodings and headers
-come from :mod:`pickbus.bus.wire`; the bench's traffic from :mod:`pickbus.testing.traffic`.
+Modules (the services on the MCAP library :mod:`pickbus.mcap`: writer, reader, recover, inspect,
+check, channel metadata, sequence gaps): recording: :mod:`pickbus.services.recorder.service`
+(``pickbus record``), :mod:`pickbus.services.recorder.recorder` (queue -> writer thread -> files),
+:mod:`pickbus.services.recorder.recv_clock` (receive times), :mod:`pickbus.services.recorder.byte_queue`,
+:mod:`pickbus.services.recorder.options`, :mod:`pickbus.services.recorder.provenance` (git revision);
+derived channels: :mod:`pickbus.viz.foxglove`; playback: :mod:`pickbus.services.recorder.play`
+(``pickbus play``), :mod:`pickbus.services.recorder.player`, :mod:`pickbus.services.recorder.play_reader`
+(read-ahead child process), :mod:`pickbus.services.recorder.play_timing`,
+:mod:`pickbus.services.recorder.play_lease`, :mod:`pickbus.services.recorder.play_follow`,
+:mod:`pickbus.services.recorder.progress`; file verbs: :mod:`pickbus.services.recorder.inspect`
+(``pickbus inspect``), :mod:`pickbus.services.recorder.mcap_cli` (``pickbus mcap``);
+:mod:`pickbus.services.recorder.bench`. Types, encodings and headers come from
+:mod:`pickbus.bus.wire`; the bench's traffic from :mod:`pickbus.testing.traffic`.
 """

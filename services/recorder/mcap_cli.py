@@ -3,7 +3,8 @@
 ``recover`` rewrites a recording cut off by a crash (SIGKILL, power loss, full disk) as a valid,
 indexed file: every complete chunk is kept, a truncated tail or a chunk failing its CRC is
 dropped and reported. ``check`` reads a file end to end (CRCs, summary, indexes) and exits 1 if
-anything is wrong.
+anything is wrong. The CLI verb: flags in, a report on stdout (text or ``--json``) and the exit
+code out; the work is :func:`pickbus.mcap.recover.recover` and :func:`pickbus.mcap.check.check`.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import argparse
 import json
 import sys
 
+from pickbus.mcap.check import check
+from pickbus.mcap.recover import recover
 from pickbus.mcap.writer import OutputError
 
 __all__ = ["HELP", "add_arguments", "run"]
@@ -33,8 +36,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    from pickbus.mcap.recover import recover
-
     try:
         rep, counts = recover(args.input, args.output)
     except OutputError as exc:
@@ -62,46 +63,16 @@ def _recover(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from mcap.reader import make_reader
-
-    from pickbus.mcap.recover import ScanReport, scan
-
-    problems: list[str] = []
-    rep = ScanReport()
-    try:
-        with open(args.file, "rb") as f:
-            n = sum(1 for _ in scan(f, rep))
-            f.seek(0)
-            try:
-                reader = make_reader(f, validate_crcs=True)
-                summary = reader.get_summary()
-                if summary is None or summary.statistics is None:
-                    problems.append("no summary")
-                else:
-                    counted = sum(1 for _ in reader.iter_messages(log_time_order=False))
-                    if counted != summary.statistics.message_count:
-                        problems.append(f"summary says {summary.statistics.message_count} messages, read {counted}")
-                    for cid, ch in summary.channels.items():
-                        if ch.schema_id == 0:
-                            problems.append(f"channel {ch.topic} has no schema")
-            except Exception as exc:
-                problems.append(f"summary/index: {exc}")
-    except (OSError, ValueError) as exc:
-        problems.append(str(exc))
-        n = 0
-    if rep.truncated:
-        problems.append(f"truncated: {rep.truncated_bytes} bytes of incomplete tail")
-    if rep.chunks_bad:
-        problems.append(f"{rep.chunks_bad} corrupt chunks")
-    problems += rep.errors
+    rep = check(args.file)
+    scanned, problems = rep.scan, rep.problems
     if args.json:
-        print(json.dumps({"file": args.file, "ok": not problems, "records": n, "messages": rep.messages,
-                          "chunks": rep.chunks_ok, "problems": problems}))
+        print(json.dumps({"file": args.file, "ok": rep.ok, "records": rep.records, "messages": scanned.messages,
+                          "chunks": scanned.chunks_ok, "problems": problems}))
     else:
-        print(f"{args.file}: {'ok' if not problems else 'PROBLEMS'} ({rep.messages} messages, {rep.chunks_ok} chunks)")
+        print(f"{args.file}: {'ok' if rep.ok else 'PROBLEMS'} ({scanned.messages} messages, {scanned.chunks_ok} chunks)")
         for p in problems:
             print(f"  {p}")
-    return 0 if not problems else 1
+    return 0 if rep.ok else 1
 
 
 def run(args: argparse.Namespace) -> int:

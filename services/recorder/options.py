@@ -1,20 +1,16 @@
-"""What a recording is asked to be: :class:`RecorderOptions`, the latched-key globs, file names."""
+"""What a recording is asked to be: :class:`RecorderOptions` (built from the flags by
+:func:`pickbus.services.recorder.service.options_from_args`) and the names of rotated files
+(:func:`split_path`). Input: the settings; output: the options the recorder runs on.
+"""
 
 from __future__ import annotations
 
-import fnmatch
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RecorderOptions", "DEFAULT_LATCHED", "split_path", "matches_any"]
+from pickbus.mcap.channels import DEFAULT_LATCHED
 
-#: Keys whose last value is state, not a stream (the player re-serves them to late subscribers).
-DEFAULT_LATCHED: tuple[str, ...] = (
-    "pickbus/*/world/**",
-    "pickbus/*/**/camera_info",
-    "pickbus/*/**/intrinsics",
-    "pickbus/*/**/config",
-)
+__all__ = ["RecorderOptions", "split_path"]
 
 
 def split_path(base: Path, index: int, rotating: bool) -> Path:
@@ -24,14 +20,9 @@ def split_path(base: Path, index: int, rotating: bool) -> Path:
     return base.with_name(f"{base.stem}_{index:03d}{base.suffix or '.mcap'}")
 
 
-def matches_any(key: str, globs: tuple[str, ...]) -> bool:
-    """True if ``key`` matches one of the shell-style ``globs`` (``*`` and ``**`` match any text)."""
-    return any(fnmatch.fnmatchcase(key, g.replace("**", "*")) for g in globs)
-
-
 @dataclass
 class RecorderOptions:
-    """Everything the recorder needs (built from flags by :func:`.service.options_from_args`)."""
+    """Everything the recorder needs (built from flags by :func:`pickbus.services.recorder.service.options_from_args`)."""
 
     output: Path
     cell: str = "default"

@@ -21,15 +21,14 @@ import time
 from pathlib import Path
 
 from pickbus.log import kv
+from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.services.recorder.play_follow import NoClockError
+from pickbus.services.recorder.play_lease import ReplayLeaseError
+from pickbus.services.recorder.player import Player, PlayOptions, PlayStats
+from pickbus.services.recorder.play_timing import set_timer_slack
+from pickbus.services.recorder.progress import Progress
 from pickbus.v1 import common_pb2
-
-from .options import DEFAULT_LATCHED
-from .play_timing import set_timer_slack
-from .play_follow import NoClockError
-from .play_lease import ReplayLeaseError
-from .player import Player, PlayOptions, PlayStats
-from .progress import Progress
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "run", "parse_rate", "summary"]
 

@@ -1,6 +1,10 @@
 """The player's read-ahead: a child process decompresses and parses the MCAP file (which holds the
 GIL for milliseconds at a time) and streams framed messages to the player, which queues them.
 
+Input: the file, the window of log time and the channel ids. Output: ``(channel id, log time,
+data)`` in log-time order in the player's queue (the messages themselves:
+:func:`pickbus.mcap.reader.window`).
+
 Frames on the child's stdout: ``<channel id u16><log time u64><length u32>`` then the payload.
 """
 
@@ -17,6 +21,7 @@ from typing import Any
 from mcap.reader import make_reader
 
 from pickbus.log import kv
+from pickbus.mcap.reader import window
 
 __all__ = ["reader_child", "read_ahead", "QUEUE_BYTES", "QUEUE_ITEMS"]
 
@@ -37,12 +42,9 @@ def reader_child(argv: list[str]) -> int:
             summary = reader.get_summary()
             if summary is None:
                 return 2
-            topics = sorted({summary.channels[c].topic for c in cids if c in summary.channels})
-            for _schema, ch, m in reader.iter_messages(topics=topics, starting_at=lo, ending_at=hi,
-                                                       log_time_order=True):
-                if ch.id in cids:
-                    out.write(_FRAME.pack(ch.id, m.log_time, len(m.data)))
-                    out.write(m.data)
+            for cid, t, data in window(reader, summary, lo, hi, cids):
+                out.write(_FRAME.pack(cid, t, len(data)))
+                out.write(data)
         out.flush()
     except (BrokenPipeError, KeyboardInterrupt):
         return 0

@@ -45,23 +45,21 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Iterator
+from typing import Any
 
 import zenoh
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
 from mcap.records import Channel
 
 from pickbus.bus import keys
-from pickbus.bus.wire import encoding_string, parse_encoding
+from pickbus.bus.wire import parse_encoding
+from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, matches_any
+from pickbus.mcap.reader import Recording
+from pickbus.services.recorder.play_follow import ClockFollower
+from pickbus.services.recorder.play_lease import LeaseStats, ReplayLease
+from pickbus.services.recorder.play_reader import read_ahead
+from pickbus.services.recorder.play_timing import SPIN_NS, realtime_thread
+from pickbus.services.recorder.progress import Progress
 from pickbus.v1 import common_pb2
-
-from .options import DEFAULT_LATCHED, matches_any
-from .play_follow import ClockFollower
-from .play_lease import LeaseStats, ReplayLease
-from .play_reader import read_ahead
-from .play_timing import SPIN_NS, realtime_thread
-from .progress import Progress
 
 __all__ = ["Player", "PlayOptions", "PlayStats", "glob_match"]
 
@@ -136,22 +134,12 @@ class Player:
         self.opts = opts
         self.log = log
         self.stats = PlayStats()
-        self._f: IO[bytes] = open(opts.file, "rb")
-        try:
-            self.reader = make_reader(self._f)
-            summary = self.reader.get_summary()
-        except (McapError, Exception) as exc:
-            self._f.close()
-            raise ValueError(f"{opts.file}: not a readable, indexed MCAP file ({exc or type(exc).__name__}); if the recording was cut off, "
-                             f"run `pickbus mcap recover {opts.file} FIXED.mcap`") from None
-        if summary is None or summary.statistics is None:
-            self._f.close()
-            raise ValueError(f"{opts.file} has no summary; run `pickbus mcap recover {opts.file} FIXED.mcap`")
-        self.summary = summary
-        self.metadata = {m.name: dict(m.metadata) for m in self.reader.iter_metadata()}
-        self.recorded_cell = self.metadata.get("pickbus", {}).get("cell") or self._cell_from_topics()
+        self.recording = Recording(opts.file)
+        self.summary = summary = self.recording.summary
+        self.metadata = self.recording.metadata
+        self.recorded_cell = self.recording.recorded_cell()
         self.cell = opts.cell or self.recorded_cell or "default"
-        st = summary.statistics
+        st = self.recording.statistics
         self.t_first = st.message_start_time
         self.t_last = st.message_end_time
         self.lo = self.t_first + int(opts.start_s * 1e9)
@@ -176,13 +164,6 @@ class Player:
         self.follow: ClockFollower | None = None
 
     # -- planning ----------------------------------------------------------------------------------
-    def _cell_from_topics(self) -> str:
-        for ch in self.summary.channels.values():
-            p = keys.split_key(ch.topic)
-            if p is not None:
-                return p.cell
-        return ""
-
     def _is_clock(self, topic: str) -> bool:
         p = keys.split_key(topic)
         return p is not None and topic == keys.CLOCK.expr(p.cell)
@@ -192,7 +173,7 @@ class Player:
         return keys.in_cell(topic, self.cell)
 
     def _skip_reason(self, ch: Channel) -> str:
-        if ch.metadata.get("derived") == "true" or ch.topic.startswith("foxglove/"):
+        if is_derived(ch.metadata) or ch.topic.startswith("foxglove/"):
             return "derived"
         p = keys.split_key(ch.topic)
         if p is None:
@@ -208,29 +189,19 @@ class Player:
             return "not in --topics"
         return ""
 
-    def _encoding(self, ch: Channel) -> str:
-        enc = ch.metadata.get("zenoh_encoding")
-        if enc:
-            return enc
-        if ch.message_encoding == "protobuf" and ch.schema_id in self.summary.schemas:
-            return encoding_string(self.summary.schemas[ch.schema_id].name)
-        return ch.message_encoding or "zenoh/bytes"
-
     def _is_latched(self, ch: Channel) -> bool:
-        return ch.metadata.get("latched") == "true" or matches_any(ch.topic, self.opts.latched) or \
+        return is_latched(ch.metadata) or matches_any(ch.topic, self.opts.latched) or \
             matches_any(self.remap(ch.topic), self.opts.latched)
 
     def counts(self) -> dict[str, int]:
         """Messages to replay per recorded key."""
-        st = self.summary.statistics
-        counts = st.channel_message_counts if st is not None else {}
-        return {ch.topic: counts.get(cid, 0) for cid, ch in self.selected.items()}
+        return {ch.topic: self.recording.count(cid) for cid, ch in self.selected.items()}
 
     # -- bus endpoints -----------------------------------------------------------------------------
     def declare(self, session: zenoh.Session) -> None:
         for cid, ch in self.selected.items():
             topic = self.remap(ch.topic)
-            enc = self._encoding(ch)
+            enc = self.recording.encoding(ch)
             pub = session.declare_publisher(topic, encoding=zenoh.Encoding(enc),
                                             congestion_control=zenoh.CongestionControl.BLOCK,
                                             express=True)  # no batching delay: timing first
@@ -260,24 +231,15 @@ class Player:
                 pass
 
     def close(self) -> None:
-        self._f.close()
+        self.recording.close()
 
     # -- running -----------------------------------------------------------------------------------
-    def _messages(self, lo: int, hi: int, channels: set[int]) -> Iterator[tuple[int, int, bytes]]:
-        topics = sorted({self.summary.channels[c].topic for c in channels})
-        if not topics:
-            return
-        for _schema, ch, m in self.reader.iter_messages(topics=topics, starting_at=lo, ending_at=hi,
-                                                        log_time_order=True):
-            if ch.id in channels:
-                yield ch.id, m.log_time, m.data
-
     def _prime_latched(self) -> None:
         """The last recorded value before the window of every latched key, published at start."""
         latched = {cid for cid, o in self.outs.items() if o.latched}
         if not latched or self.lo <= self.t_first:
             return
-        for cid, _t, data in self._messages(self.t_first, self.lo - 1, latched):
+        for cid, _t, data in self.recording.messages(self.t_first, self.lo - 1, latched):
             self.latest[cid] = data
         for cid, data in self.latest.items():
             self.outs[cid].pub.put(data)

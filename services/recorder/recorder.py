@@ -48,15 +48,15 @@ import pickbus
 from pickbus.bus import keys
 from pickbus.bus.wire import PROTOBUF_MIME, encoding_string, has_header, load_types, parse_encoding, read_header
 from pickbus.log import kv
+from pickbus.mcap.channels import channel_metadata, matches_any, message_encoding
+from pickbus.mcap.seq_stats import SeqStats, gaps_record
+from pickbus.mcap.writer import McapWriter, OutputError, WriteFailed, mcap_library_version
+from pickbus.services.recorder.byte_queue import ByteQueue
+from pickbus.services.recorder.options import RecorderOptions, split_path
+from pickbus.services.recorder.provenance import git_revision
+from pickbus.services.recorder.recv_clock import RecvClock
 from pickbus.v1 import common_pb2
 from pickbus.viz.foxglove import FoxgloveDeriver, default_world_path, load_world
-
-from .byte_queue import ByteQueue
-from .options import RecorderOptions, matches_any, split_path
-from .provenance import git_revision
-from .recv_clock import RecvClock
-from pickbus.mcap.seq_stats import SeqStats
-from pickbus.mcap.writer import PROTOBUF, McapWriter, OutputError, WriteFailed, mcap_library_version
 
 __all__ = ["Recorder"]
 
@@ -180,14 +180,7 @@ class Recorder:
             })
 
     def _end_metadata(self) -> list[tuple[str, dict[str, str]]]:
-        gaps = {}
-        total_gaps = total_missing = 0
-        for (key, _enc), st in sorted(self._file_seq.items()):
-            gaps[key] = json.dumps(st.as_dict(), sort_keys=True)
-            total_gaps += st.gaps
-            total_missing += st.missing
-        gaps["_total_gaps"] = str(total_gaps)
-        gaps["_total_missing"] = str(total_missing)
+        gaps = gaps_record((key, st) for (key, _enc), st in sorted(self._file_seq.items()))
         stats = {k: str(v) for k, v in self.stats().items()}
         stats["dropped_by_key"] = json.dumps(dict(self._dropped), sort_keys=True)
         stats["ended_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -283,12 +276,8 @@ class Recorder:
         mime, type_name = parse_encoding(enc)
         w = self.writer
         schema_id = w.schema_for(type_name) if mime == PROTOBUF_MIME and type_name else 0
-        msg_enc = PROTOBUF if schema_id else (mime or "")
-        meta = {"zenoh_encoding": enc, "derived": "true" if derived else "false"}
-        if not derived:
-            p = keys.split_key(key)
-            meta["service"] = p.service if p is not None else ""
-            meta["latched"] = "true" if matches_any(key, self.opts.latched) else "false"
+        msg_enc = message_encoding(mime, schema_id)
+        meta = channel_metadata(key, enc, derived, self.opts.latched)
         if schema_id == 0:
             self._inc("unknown_type")
             _log.warning("no schema for channel", extra=kv(key=key, encoding=enc))

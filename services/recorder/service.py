@@ -18,13 +18,13 @@ import zenoh
 
 from pickbus.bus import keys
 from pickbus.log import kv
-from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.v1 import common_pb2
-
-from .options import DEFAULT_LATCHED, RecorderOptions
-from .recorder import Recorder
-from .recv_clock import RecvClock
+from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.mcap.writer import OutputError
+from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.services.recorder.options import RecorderOptions
+from pickbus.services.recorder.recorder import Recorder
+from pickbus.services.recorder.recv_clock import RecvClock
+from pickbus.v1 import common_pb2
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "output_path", "run"]
 

@@ -1,8 +1,8 @@
 """Layering of the code base, read from the import statements (``ast``) of every module.
 
 Layers: the library (``pickbus/`` without ``cli/``, ``launch.py`` and ``testing/``: bus, client,
-world, ``kin``, ``geometry`` ...) never imports a service; services use the library and never each
-other; the bridge imports no service; the test-rig package ``pickbus.testing`` is used only by
+world, ``kin``, ``geometry``, ``mcap`` ...) never imports a service; services use the library and
+never each other; the bridge imports no service; the test-rig package ``pickbus.testing`` is used only by
 tests, benches and the CLI's bench commands, never by production code. The repository folders
 ``services/`` and ``bridge/`` are installed as ``pickbus.services`` / ``pickbus.bridge``
 (setup.py); imports inside function bodies count too.
@@ -89,8 +89,10 @@ def _violations(rule: Callable[[Import], bool]) -> list[Import]:
 def test_the_scan_sees_the_code_base() -> None:
     """Guard against a vacuous pass: the scan finds the known layers and their imports."""
     modules = {i.module for i in IMPORTS}
-    assert {"pickbus.kin.ik.production", "pickbus.services.kinematics.service", "pickbus.bridge.sim.node"} <= modules
+    assert {"pickbus.kin.ik.production", "pickbus.services.kinematics.service", "pickbus.bridge.sim.node",
+            "pickbus.mcap.writer", "pickbus.services.recorder.recorder"} <= modules
     assert any(i.module == "pickbus.services.kinematics.service" and i.target == "pickbus.kin" for i in IMPORTS)
+    assert any(i.module == "pickbus.services.recorder.recorder" and i.target == "pickbus.mcap.writer" for i in IMPORTS)
     relative = [i for i in IMPORTS if i.module == "pickbus.kin.ik.production" and i.target == "pickbus.kin.ik.base"]
     assert relative, "relative imports are resolved to absolute module names"
 
