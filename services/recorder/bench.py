@@ -151,9 +151,9 @@ def phase_writer(tmp: Path, seconds: float, frames: list[bytes]) -> dict[str, fl
     """The recorder's writer path in-process, fed as fast as it drains."""
     from pickbus.v1 import camera_pb2, robot_pb2
 
-    from .options import RecorderOptions
-    from .recorder import Recorder
-    from .recv_clock import RecvClock
+    from pickbus.services.recorder.options import RecorderOptions
+    from pickbus.services.recorder.recorder import Recorder
+    from pickbus.services.recorder.recv_clock import RecvClock
 
     rec = Recorder(RecorderOptions(output=tmp / "writer.mcap", cell="bench", block_s=3600.0,
                                    queue_bytes=256 * 1024 * 1024), RecvClock("wall"))
@@ -218,7 +218,7 @@ def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, s
     time.sleep(1.0)
     rc = procs.stop(rec, 120.0)
     counts, meta = _file_counts(out)
-    from .inspect import summarize
+    from pickbus.mcap.inspect import summarize
 
     info = summarize(out)
     bus_ch = [c for c in info["channels"] if not c["derived"] and c["first_ns"] is not None]
