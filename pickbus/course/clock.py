@@ -26,12 +26,21 @@ time), ``datetime.datetime.now()`` and ``time.localtime()`` / ``strftime`` witho
 reads the system clock). Threads that ``concurrent.futures`` pools start are not registered (their
 idle workers block in C, in ``queue.SimpleQueue.get``): work on them runs while sim time may pass.
 
+A script thread that busy-waits on the clock (``while time.time() < t: pass``, or
+``time_in_seconds()``, ``rospy.get_time()``: a common course idiom, since on the course's Gazebo sim
+time ran while a script spun) would see no time pass under lockstep, where computing costs none.
+So a script thread's read that returns the same bus time as its previous :data:`SPIN_READS` reads
+is a spin: it first waits :data:`SPIN_STEP_S` of bus time (the next sim step), counted
+``clock_spin_waits``. A spin thus steps through sim time, as it did in the course, and as a function
+of the script's reads only (the same on any machine); a computation that reads the clock fewer
+times in a row is not slowed.
+
 A script thread blocked in something not patched (a bare ``Lock.acquire`` held by a thread waiting
-on the bus clock, ``select``, a socket, ``subprocess``), or busy-waiting on the clock
-(``while time.time() < t: pass``: no time passes while it computes), holds the barrier: after the coordinator's
-grace (``--lockstep-grace``, wall s) the script is dropped from the barrier (logged, counted
-``lockstep_dropped``, shown in ``pickbus status``), the match goes on without waiting for it, and it
-rejoins when it waits on the bus clock again (its next marker).
+on the bus clock, ``select``, a socket, ``subprocess``) holds the barrier: it counts as computing,
+and after the coordinator's ``BUSY_GRACE_S`` (``bridge/sim/lockstep.py``, 120 wall s) the script is
+dropped from the barrier (logged, counted ``lockstep_dropped``, shown in ``pickbus status``), the
+match goes on without waiting for it, and it rejoins when it waits on the bus clock again (its next
+marker).
 """
 
 from __future__ import annotations
@@ -46,8 +55,9 @@ from typing import Any, Callable
 
 from pickbus.course.session import CourseSession, current, note
 
-__all__ = ["EPOCH_S", "WALL_MODULES", "install", "installed", "now_ns", "now_s", "sleep", "register_main",
-           "unregister_main", "adopt_thread", "disown_thread", "script_thread"]
+__all__ = ["EPOCH_S", "WALL_MODULES", "SPIN_READS", "SPIN_STEP_S", "install", "installed", "now_ns", "now_s",
+           "script_now_ns", "script_now_s", "sleep", "register_main", "unregister_main", "adopt_thread",
+           "disown_thread", "script_thread"]
 
 #: ``time.time()`` of sim time 0: 2024-01-01 00:00:00 UTC
 EPOCH_S = 1_704_067_200
@@ -58,6 +68,10 @@ WALL_MODULES = ("pickbus", "zenoh", "logging", "threading", "concurrent", "queue
 FOREVER_S = 1e8
 #: the shortest timed wait on the bus clock, s (the next sim step ends it)
 MIN_WAIT_S = 1e-6
+#: reads of one unchanged bus time in a row by a script thread that make a spin (see the module doc)
+SPIN_READS = 100
+#: what a spinning read waits first, bus s (the next sim step ends it)
+SPIN_STEP_S = 0.001
 
 _real = types.SimpleNamespace(
     time=_time.time, time_ns=_time.time_ns, monotonic=_time.monotonic, monotonic_ns=_time.monotonic_ns,
@@ -92,6 +106,31 @@ def now_ns() -> int:
 
 def now_s() -> float:
     return now_ns() * 1e-9
+
+
+def script_now_ns() -> int:
+    """:func:`now_ns` as the script reads it: under lockstep, in a script thread once the match runs,
+    the read after :data:`SPIN_READS` reads of the same time first waits :data:`SPIN_STEP_S` of bus
+    time (a spin on the clock; see the module doc)."""
+    ns = now_ns()
+    s = _session()
+    if s is None or s.node.lockstep is None or not script_thread() or not _bus_running(s):
+        return ns
+    if ns != getattr(_local, "spin_ns", -1):
+        _local.spin_ns, _local.spin_reads = ns, 1
+        return ns
+    _local.spin_reads += 1
+    if _local.spin_reads <= SPIN_READS:
+        return ns
+    s.node.counters.inc("clock_spin_waits")
+    sleep(SPIN_STEP_S)
+    ns = now_ns()
+    _local.spin_ns, _local.spin_reads = ns, 1
+    return ns
+
+
+def script_now_s() -> float:
+    return script_now_ns() * 1e-9
 
 
 def _bus_running(s: CourseSession | None) -> bool:
@@ -132,27 +171,27 @@ def script_thread() -> bool:
 
 
 def _p_time() -> float:
-    return _real.time() if _wall_caller() else EPOCH_S + now_s()
+    return _real.time() if _wall_caller() else EPOCH_S + script_now_s()
 
 
 def _p_time_ns() -> int:
-    return _real.time_ns() if _wall_caller() else EPOCH_S * 1_000_000_000 + now_ns()
+    return _real.time_ns() if _wall_caller() else EPOCH_S * 1_000_000_000 + script_now_ns()
 
 
 def _p_monotonic() -> float:
-    return _real.monotonic() if _wall_caller() else now_s()
+    return _real.monotonic() if _wall_caller() else script_now_s()
 
 
 def _p_monotonic_ns() -> int:
-    return _real.monotonic_ns() if _wall_caller() else now_ns()
+    return _real.monotonic_ns() if _wall_caller() else script_now_ns()
 
 
 def _p_perf_counter() -> float:
-    return _real.perf_counter() if _wall_caller() else now_s()
+    return _real.perf_counter() if _wall_caller() else script_now_s()
 
 
 def _p_perf_counter_ns() -> int:
-    return _real.perf_counter_ns() if _wall_caller() else now_ns()
+    return _real.perf_counter_ns() if _wall_caller() else script_now_ns()
 
 
 def _p_sleep(secs: float) -> None:

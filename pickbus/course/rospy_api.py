@@ -44,7 +44,7 @@ def _clock_now() -> float:
     from pickbus.course.session import session
 
     session()
-    return clock.now_s()
+    return clock.script_now_s()
 
 
 def get_param(name: str, default: Any = _MISSING) -> Any:

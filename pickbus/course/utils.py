@@ -25,7 +25,7 @@ def time_in_seconds() -> float:
     from pickbus.course.session import session
 
     session()
-    return clock.now_s()
+    return clock.script_now_s()
 
 
 def trans(d: Sequence[float]) -> FloatArray:

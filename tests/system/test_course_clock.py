@@ -4,7 +4,8 @@
   ``time.monotonic``, ``time.perf_counter``, ``monotonic_ns`` and ``rospy.get_time`` all advance by
   exactly the sleep, ``time.time`` is the fixed epoch plus sim time (held at it before ENTER), its
   computing costs no sim time (main thread and a thread it started: both hold the barrier), and an
-  ``Event`` / ``Queue`` timeout and ``rospy.sleep`` are bus seconds too. The state read before
+  ``Event`` / ``Queue`` timeout and ``rospy.sleep`` are bus seconds too; a busy wait on
+  ``time.time()`` or ``time_in_seconds()`` steps through sim time. The state read before
   ENTER (past the barrier: nothing is released before the start) is the held world's;
   ``on_state_callback`` is called through the match.
 - ``--wall-time-calls`` (the host with ``PICKBUS_COURSE_TIME=wall``) leaves the real functions; it
@@ -39,7 +40,7 @@ STEP = 0.005
 
 def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
     logs, out = tmp_path / "logs", tmp_path / "clock.json"
-    p, script_log = run_course(SCRIPT, ["--seed", "1", "--duration", "6", "--param", f"out={out}", "--param", "arm=true",
+    p, script_log = run_course(SCRIPT, ["--seed", "1", "--duration", "8", "--param", f"out={out}", "--param", "arm=true",
                                         "--param", f"sleep={SLEEP_S}"], logs, tmp_path)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
     r = last_json(p.stdout)
@@ -62,6 +63,8 @@ def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
     assert got["event_timed_out"] is True and got["event_timeout"] == pytest.approx(0.25, abs=STEP), msg
     assert got["queue_timeout"] == pytest.approx(0.2, abs=STEP), msg
     assert got["rospy_slept"] == pytest.approx(0.25, abs=STEP), msg
+    # a busy wait on the clock steps through sim time (a spin's reads wait a step), not for ever
+    assert got["spun_time"] == pytest.approx(0.3, abs=STEP) and got["spun_utils"] == pytest.approx(0.2, abs=STEP), msg
     # on_state_callback (100 Hz of bus time) runs on a registered thread, through the sleeps
     assert got["state_callbacks"] > 100 and got["last_callback_s"] >= SLEEP_S, msg
 

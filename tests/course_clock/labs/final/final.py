@@ -71,6 +71,16 @@ if BUS:
     a = rospy_time()
     rospy.sleep(0.25)
     out["rospy_slept"] = rospy_time() - a
+if BUS:   # a busy wait on the clock, as course scripts wrote them: sim time steps through it
+    from core.utils import time_in_seconds
+    a = time.time()
+    while time.time() < a + 0.3:
+        pass
+    out["spun_time"] = time.time() - a
+    a = time_in_seconds()
+    while time_in_seconds() < a + 0.2:
+        pass
+    out["spun_utils"] = time_in_seconds() - a
 out["end"] = time.time()
 if rospy.has_param("arm"):
     out["state_callbacks"], out["last_callback_s"] = len(calls), calls[-1] if calls else None
