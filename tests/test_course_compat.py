@@ -16,6 +16,7 @@ the clamp the robot accepts.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -33,7 +34,7 @@ from pickbus.bridge.sim.robot import spec_from_world
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
-from pickbus.course import CourseError, UnsupportedCall, ros_msgs, tf_api
+from pickbus.course import CourseError, UnsupportedCall, numpy1, ros_msgs, tf_api
 from pickbus.course import tf_transformations as tft
 from pickbus.course.arm import COURSE_NEUTRAL, clamp_to_limits, move_trajectory
 from pickbus.course.host import COMPAT_DIR, missing_module_text
@@ -130,6 +131,35 @@ def test_missing_module_reports_the_install_line(tmp_path: Path) -> None:
     assert missing_module_text("cv2", pins).endswith(f"pip install -c {pins} opencv-python-headless==5.1.0.95")
     assert "does not provide" in missing_module_text("tf2_ros", pins)
     assert "not geometry_msgs.srv" in missing_module_text("geometry_msgs.srv", pins)
+    # a submodule an installed package lacks: its version, no install line (reinstalling would not help)
+    text = missing_module_text("numpy.lib.no_such_module", pins)
+    assert text == (f"numpy {np.__version__} is installed but has no module numpy.lib.no_such_module: the script "
+                    "was written for another version of numpy"), text
+
+
+NUMPY1_SCRIPT = """
+import numpy as np
+from numpy.lib.polynomial import polyder, polyval
+import numpy.lib.function_base as function_base
+from numpy.lib.index_tricks import r_
+assert (polyder([1.0, 2.0, 3.0]) == [2.0, 2.0]).all() and polyval([1.0, 0.0], 3.0) == 3.0
+assert function_base.interp is np.interp and (r_[1, 2] == [1, 2]).all()
+print("NUMPY1-OK")
+"""
+
+
+def test_numpy1_module_names_import_on_numpy2(tmp_path: Path) -> None:
+    """The course machines' numpy 1.x names (``from numpy.lib.polynomial import polyder``, as a
+    public solution's ``lib/rrt.py`` has it) import in a course script, numpy's own modules untouched."""
+    p, report = _run_script(tmp_path, NUMPY1_SCRIPT)
+    assert p.returncode == 0 and report["exit_code"] == 0, p.stdout[-2000:] + p.stderr[-4000:]
+    assert "NUMPY1-OK" in p.stdout
+    if int(np.__version__.split(".")[0]) >= 2:
+        # every old name has its numpy 2 module in the installed numpy
+        assert [m for m in numpy1.NUMPY1_MODULES.values() if importlib.util.find_spec(m) is None] == []
+        spec = numpy1.Numpy1Finder().find_spec("numpy.lib.polynomial", None)
+        assert spec is not None and np.lib._polynomial_impl.__spec__.name == "numpy.lib._polynomial_impl"
+    assert numpy1.Numpy1Finder().find_spec("numpy.lib.no_such_module", None) is None
 
 
 # -- tf.transformations: ROS's API and conventions ------------------------------------------------

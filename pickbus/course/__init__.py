@@ -17,7 +17,8 @@ match graph with the script as the team's strategy process.
   the course's table check; :mod:`.utils`: ``trans`` ... ``transform``; :mod:`.rospy_api`: the
   ``rospy`` stand-in, with :mod:`.topics` (``rospy.Publisher`` / ``Subscriber``: the cell's joint
   states and cameras under the course's ROS names, the script's own topics); :mod:`.params`: the parameters given to the runner; :mod:`.lifecycle`:
-  shutdown; :mod:`.host`: the process that runs the script.
+  shutdown; :mod:`.host`: the process that runs the script; :mod:`.numpy1`: the numpy 1.x module
+  names (``numpy.lib.polynomial``, ...) the course's machines had.
 
 Frames: the course's ``H_camera_block`` is the block in the camera's optical frame; perception
 publishes ``T_base_block`` (arm base frame); the layer converts with the joint state at the

@@ -20,7 +20,10 @@ What the course's ``roslaunch ... final.launch`` gave the script, given here:
   extra: numpy, scipy, matplotlib, opencv, transformations). A module it imports that is missing
   stops it with the exact install line (:func:`install_line`: the pinned version of
   ``constraints.txt`` when it has one); a ROS package the layer does not provide is named as such.
-  matplotlib draws off screen (``MPLBACKEND=Agg`` unless set): ``plt.show()`` does not block.
+  matplotlib draws off screen (``MPLBACKEND=Agg`` unless set): ``plt.show()`` does not block. The
+  course machines' numpy 1.x module names numpy 2 made private (``from numpy.lib.polynomial import
+  polyder``) import (:mod:`pickbus.course.numpy1`); a missing submodule of an installed package is
+  reported as such (its installed version), not with an install line.
 
 When the script ends, ``PICKBUS_COURSE_REPORT`` (if set) gets a JSON object: ``exit_code``,
 ``error`` (the exception's last line, e.g. which rospy call is not supported), ``started`` (ENTER
@@ -125,15 +128,38 @@ def install_line(module: str, constraints: Path = CONSTRAINTS) -> str:
     return f"{sys.executable} -m pip install {dist}"
 
 
+def _installed_version(name: str) -> str | None:
+    """For a dotted ``name`` that is not there although its top-level package is: that package's
+    installed version (``?`` when it declares none); None when ``name`` is there or its package is not."""
+    import importlib.metadata
+    import importlib.util
+
+    top = name.split(".")[0]
+    try:
+        if name == top or importlib.util.find_spec(top) is None or importlib.util.find_spec(name) is not None:
+            return None
+    except (ImportError, ValueError):
+        return None
+    try:
+        return importlib.metadata.version(DISTRIBUTIONS.get(top, top))
+    except importlib.metadata.PackageNotFoundError:
+        return str(getattr(sys.modules.get(top), "__version__", "?"))
+
+
 def missing_module_text(name: str, constraints: Path = CONSTRAINTS) -> str:
     """What the report says of a module the script imports that is not there: the layer's ROS
-    packages, or the exact install line."""
+    packages; a submodule an installed package lacks (its version: reinstalling would not help);
+    or the exact install line."""
     top = name.split(".")[0]
     provided = ", ".join(sorted(PROVIDED))
     if top in PROVIDED:
         return f"the pickbus course layer provides {top} but not {name} (its ROS modules: {provided})"
     if top in ROS_MODULES:
         return f"a ROS package the pickbus course layer does not provide (it provides {provided})"
+    version = _installed_version(name)
+    if version is not None:
+        return (f"{top} {version} is installed but has no module {name}: the script was written "
+                f"for another version of {top}")
     line = install_line(top, constraints)
     if " -c " in line:
         return f"install it with: {line}"
@@ -207,6 +233,9 @@ def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     os.chdir(script.parent)
     sys.argv = [str(script), *script_args]
     builtins.input = _input
+    from pickbus.course import numpy1
+
+    numpy1.install()   # the course machines' numpy 1.x module names (numpy.lib.polynomial, ...)
     os.environ.setdefault("MPLBACKEND", "Agg")   # plt.show() in a headless match: draws nothing, never blocks
     try:
         try:
