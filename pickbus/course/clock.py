@@ -27,11 +27,13 @@ reads the system clock). Threads that ``concurrent.futures`` pools start are not
 idle workers block in C, in ``queue.SimpleQueue.get``): work on them runs while sim time may pass.
 
 A script thread blocked in something not patched (a bare ``Lock.acquire`` held by a thread waiting
-on the bus clock, ``select``, a socket, ``subprocess``), or busy-waiting on the clock
-(``while time.time() < t: pass``: no time passes while it computes), holds the barrier: after the coordinator's
+on the bus clock, ``select``, a socket, ``subprocess``) holds the barrier: after the coordinator's
 grace (``--lockstep-grace``, wall s) the script is dropped from the barrier (logged, counted
 ``lockstep_dropped``, shown in ``pickbus status``), the match goes on without waiting for it, and it
-rejoins when it waits on the bus clock again (its next marker).
+rejoins when it waits on the bus clock again (its next marker). A thread busy-waiting on the clock
+(``while time.time() < t: pass``: no time passes while it computes) is computing, not silent: the
+coordinator waits for it up to ``BUSY_GRACE_S`` (120 wall s, :mod:`pickbus.bridge.sim.lockstep`)
+before it drops the script the same way.
 """
 
 from __future__ import annotations
