@@ -16,7 +16,6 @@ import dataclasses
 import sys
 import threading
 import time
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -30,6 +29,7 @@ from pickbus.bus.node import Node
 from pickbus.testing.procs import proc_env, start_proc
 from pickbus.v1 import camera_pb2, common_pb2, robot_pb2
 from pickbus.world.config import load_world
+from tests.unit.test_realism import cell  # noqa: F401  (the fixture: one SimCell of seed 4)
 
 WORLD = load_world()
 ARM = "blue"
@@ -142,13 +142,6 @@ def test_joint_readings_are_noisy_only_with_realism(typical: Received, off: Rece
     assert float(np.max(np.abs(do))) < 1e-6
 
 
-@pytest.fixture
-def cell() -> Iterator[SimCell]:
-    c = SimCell(WORLD, seed=4, teams=(ARM,), camera=False)
-    try:
-        yield c
-    finally:
-        c.close()
 
 
 def test_world_varies_block_friction_mass_and_the_turntable_speed(cell: SimCell) -> None:
