@@ -356,10 +356,11 @@ def _replace_with_real_perception(bus: BusConfig, tmp_path: Path) -> None:
             dets: list[perception_pb2.BlockDetections] = []
             node.subscribe(keys.DETECTIONS, perception_pb2.BlockDetections, lambda m: dets.append(m), arm="red")
             time.sleep(0.3)
-            # half rate: the live instance keeps every frame even on a loaded 2-core machine (perception
-            # keeps only the latest image when it falls behind, by design)
-            play(bus, out, "--rate", "0.5", "--clock", "--replace", "perception")
-            deadline = time.monotonic() + 5
+            # a quarter of the rate: the live instance keeps every frame even on a 2-core machine busy
+            # with other jobs (perception keeps only the latest image when it falls behind, by design;
+            # at half the rate it kept 114 of 148 at load 14)
+            play(bus, out, "--rate", "0.25", "--clock", "--replace", "perception")
+            deadline = time.monotonic() + 10
             while len(dets) < len(recorded) and time.monotonic() < deadline:
                 time.sleep(0.1)
     finally:
