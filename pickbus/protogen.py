@@ -22,16 +22,19 @@ OUT_ROOT = REPO  # proto path pickbus/v1/x.proto -> pickbus/v1/x_pb2.py
 
 
 def _protos() -> list[Path]:
-    return sorted((PROTO_ROOT / "pickbus" / "v1").glob("*.proto"))
+    found = sorted((PROTO_ROOT / "pickbus" / "v1").glob("*.proto"))
+    if not found:  # an installed wheel: the .proto sources are the checkout's, never installed
+        raise SystemExit(f"no {PROTO_ROOT}/pickbus/v1/*.proto: pickbus.protogen runs in a source checkout")
+    return found
 
 
 def generate(out_root: Path) -> list[Path]:
     """Run protoc (from grpc_tools) for every .proto; returns the files written."""
+    files = [str(p.relative_to(PROTO_ROOT)) for p in _protos()]
     import grpc_tools
     from grpc_tools import protoc
 
     include = Path(grpc_tools.__file__).parent / "_proto"
-    files = [str(p.relative_to(PROTO_ROOT)) for p in _protos()]
     out = out_root / "pickbus" / "v1"
     out.mkdir(parents=True, exist_ok=True)
     plugin = Path(sys.executable).parent / "protoc-gen-mypy"  # from the pinned mypy-protobuf

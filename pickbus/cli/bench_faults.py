@@ -677,7 +677,8 @@ class LinkProxy:
         self._srv.close()
 
 
-TWO_HOST = Path(__file__).resolve().parent.parent.parent / "compose.two-host.yaml"
+#: the two-host deployment: ./compose.two-host.yaml, else the installed package's copy (find_compose)
+TWO_HOST = "compose.two-host.yaml"
 _ROBOT_SIDE = ["router", "sim", "gripper"]
 _COMPUTE_SIDE = ["router", "kinematics", f"perception-{TEAM}", f"strategy-{TEAM}", "referee"]
 
@@ -687,8 +688,9 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
     gripper, compute host B with the rest), each router's link to the other through a
     :class:`LinkProxy`; at ``--first-at`` both links are cut for ``cut_s`` s. Recovery: from the cut
     to every compute service seen alive again from A."""
-    from pickbus.launch import Stack, load_graph
+    from pickbus.launch import Stack, find_compose, load_graph
 
+    two_host = find_compose(TWO_HOST)
     res = FaultResult("mesh-cut")
     port_a, port_b = free_port(), free_port()
     a, b = f"tcp/127.0.0.1:{port_a}", f"tcp/127.0.0.1:{port_b}"
@@ -701,7 +703,7 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
     try:
         for role, own, peer, names in (("robot", a, to_b.endpoint, _ROBOT_SIDE),
                                        ("compute", b, to_a.endpoint, _COMPUTE_SIDE)):
-            graph = load_graph(TWO_HOST, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
+            graph = load_graph(two_host, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
             st = Stack(own, logs / role, graph, supervise=True, restart={"sim": "no"})
             env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": TEAM, "PICKBUS_DURATION": str(args.duration),
                        "PICKBUS_SEED": str(args.seed), "PICKBUS_POLICY": args.strategy,

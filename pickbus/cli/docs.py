@@ -31,7 +31,8 @@ from typing import Iterator
 HELP = ("Write the generated pages of the docs site (the CLI reference, the key table, the architecture graph); "
         "--check compares.")
 
-#: repository root: pickbus/cli/docs.py -> the checkout (an editable install; the docs are not installed)
+#: repository root: pickbus/cli/docs.py -> the checkout (an editable install; a wheel carries no docs:
+#: ``run`` then says so)
 REPO = Path(__file__).resolve().parents[2]
 CLI_PAGE = "docs/reference/cli.md"
 KEYS_PAGE = "docs/reference/keys.md"
@@ -53,6 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     root: Path = args.root
+    if not (root / ARCH_PAGE).is_file() or not (root / "compose.yaml").is_file():
+        from pickbus.errors import ConfigError
+
+        raise ConfigError(f"pickbus docs works on a source checkout: it needs {ARCH_PAGE} and compose.yaml under "
+                          f"{root} (an installed wheel carries no docs); pass --root CHECKOUT")
     if args.check:
         bad = stale(root)
         for rel in bad:

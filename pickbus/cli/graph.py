@@ -4,14 +4,14 @@
   pickbus graph --check                 # exit 1 naming each service, input row and profile unfed
   pickbus graph --profile match,red --mermaid
 
-Inputs: the compose file (``--file``, default ``$PICKBUS_COMPOSE`` or the checkout's; its ``${VAR}``
-filled from the ``.env`` beside it and this environment, as ``pickbus up`` does) and the declarations
-(:data:`pickbus.launch.wiring.REGISTRY`). Outputs: per deployment, the started services and for each
-pair the rows one outputs and the other reads, as text or as a Mermaid flowchart (services are nodes,
-rows label the edges: solid for published rows, dotted for queries, in parentheses the optional
-inputs); with ``--check`` each required input no started service outputs, one line on stderr, and
-exit 1. The architecture page's graph
-(docs/design/architecture.md) is :func:`mermaid` of the ``match`` deployment, written by ``pickbus docs``.
+Inputs: the compose file (``--file``, default ``$PICKBUS_COMPOSE``, ``./compose.yaml`` or the installed
+package's copy; its ``${VAR}`` filled from the ``.env`` beside it and this environment, as
+``pickbus up`` does) and the declarations (:data:`pickbus.launch.wiring.REGISTRY`). Outputs: per deployment,
+the started services and for each pair the rows one outputs and the other reads, as text or as a Mermaid
+flowchart (services are nodes, rows label the edges: solid for published rows, dotted for queries, in
+parentheses the optional inputs); with ``--check`` each required input no started service outputs, one
+line on stderr, and exit 1. The architecture page's graph (docs/design/architecture.md) is
+:func:`mermaid` of the ``match`` deployment, written by ``pickbus docs``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="one deployment: profiles started together, comma-separated (repeat for several; "
                              "default: every deployment of the file's x-pickbus-deployments)")
     parser.add_argument("--mermaid", action="store_true", help="print Mermaid flowcharts instead of text")
-    parser.add_argument("--file", default=None, help="compose file (default $PICKBUS_COMPOSE or the checkout's)")
+    parser.add_argument("--file", default=None,
+                        help="compose file (default $PICKBUS_COMPOSE, ./compose.yaml or the installed package's)")
 
 
 def run(args: argparse.Namespace) -> int:

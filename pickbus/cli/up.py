@@ -9,6 +9,9 @@ mean host folders under the working directory (:mod:`pickbus.launch.mounts`): th
 stops them all in reverse order (SIGTERM to each process group, SIGKILL after its
 ``stop_grace_period``), a second Ctrl-C kills them at once; no process is left behind.
 
+The compose file: ``--file``, else ``$PICKBUS_COMPOSE``, else ``./compose.yaml``, else the copy
+an installed wheel carries (:func:`pickbus.launch.graph.find_compose`).
+
 Profiles: ``--profile`` (repeatable), else ``COMPOSE_PROFILES`` from the environment or the env
 file (``.env`` beside the compose file sets ``sim``). ``--only`` starts just those services and
 what they depend on; ``--except`` leaves services out (a dependency left out is expected to run
@@ -43,7 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env-file", default=None, metavar="F",
                         help="variables for ${VAR} in the compose file (default: .env beside it); the "
                              "environment wins over the file")
-    parser.add_argument("-f", "--file", default=None, help="compose file (default: the repository's compose.yaml)")
+    parser.add_argument("-f", "--file", default=None,
+                        help="compose file (default: $PICKBUS_COMPOSE, else ./compose.yaml, else the installed "
+                             "package's copy)")
     parser.add_argument("--router", default=None, metavar="ENDPOINT",
                         help="run the cell's router on this endpoint instead of compose's (e.g. tcp/127.0.0.1:7448)")
     parser.add_argument("--logs", default=None, metavar="DIR", help="also write each service's output to DIR/<name>.log")

@@ -2,7 +2,8 @@
 
 ``pickbus up`` (the embedded default), ``pickbus match``, ``pickbus demo`` and the tests run on it.
 
-- :mod:`pickbus.launch.graph`: compose parsing (commands, environments with ``${VAR}`` from the
+- :mod:`pickbus.launch.graph`: which compose file (``$PICKBUS_COMPOSE``, ``./compose.yaml``, the
+  installed package's copy), compose parsing (commands, environments with ``${VAR}`` from the
   caller's environment and ``.env``, depends_on conditions, healthchecks, restart policies,
   profiles) and the selection of what to start.
 - :mod:`pickbus.launch.mounts`: the host folders of compose's container paths (each service's
@@ -14,13 +15,13 @@
 - :mod:`pickbus.launch.logs`: the prefixed, coloured log stream.
 """
 
-from pickbus.launch.graph import (HealthCheck, ServiceDef, default_compose_path, load_graph, read_env_file, select,
-                                  start_order)
+from pickbus.launch.graph import (HealthCheck, ServiceDef, default_compose_path, find_compose, load_graph,
+                                  read_env_file, select, start_order)
 from pickbus.launch.health import Interrupted, LaunchError
 from pickbus.launch.logs import LogStream
 from pickbus.launch.procs import describe_exit, interrupt_on_term, terminate, terminate_group
 from pickbus.launch.supervisor import RestartPolicy, Running, Stack
 
-__all__ = ["ServiceDef", "HealthCheck", "load_graph", "default_compose_path", "read_env_file", "select",
+__all__ = ["ServiceDef", "HealthCheck", "load_graph", "default_compose_path", "find_compose", "read_env_file", "select",
            "start_order", "Stack", "Running", "RestartPolicy", "LaunchError", "Interrupted", "LogStream",
            "terminate", "terminate_group", "describe_exit", "interrupt_on_term"]

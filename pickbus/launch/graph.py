@@ -7,6 +7,10 @@ the ``.env`` file), ``depends_on`` with its conditions, ``healthcheck``, ``resta
 environments and healthchecks their host folders (:mod:`pickbus.launch.mounts`: ``/runs/`` is
 ``./runs/`` under the working directory, or ``$PICKBUS_RUNS``). ``image``, ``build``, ``user`` and
 networks are ignored.
+
+Which file (:func:`find_compose`): ``$PICKBUS_COMPOSE``, else ``./compose.yaml`` in the working
+directory, else the copy an installed wheel carries in this package (setup.py copies the
+checkout's file in at build time, with its ``.env``); else a ConfigError naming the places looked.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ import yaml
 from pickbus.errors import ConfigError
 from pickbus.launch.mounts import Mount, service_mounts, to_host
 
-__all__ = ["ServiceDef", "HealthCheck", "load_graph", "default_compose_path", "read_env_file", "select",
+__all__ = ["ServiceDef", "HealthCheck", "load_graph", "default_compose_path", "find_compose", "compose_places",
+           "COMPOSE_FILE", "COMPOSE_ENV", "PACKAGED_DIR", "read_env_file", "select",
            "start_order", "duration_s"]
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::([-?])([^}]*))?\}")
@@ -30,12 +35,53 @@ _DURATION = re.compile(r"(\d+(?:\.\d+)?)(us|ms|s|m|h)")
 _UNIT_S = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "m": 60.0, "h": 3600.0}
 
 
+#: the compose file the launcher reads (``pickbus up``, ``pickbus match``, ``pickbus demo``, ...)
+COMPOSE_FILE = "compose.yaml"
+#: the environment variable naming it (a path; wins over every other place)
+COMPOSE_ENV = "PICKBUS_COMPOSE"
+#: where an installed pickbus carries its copies of the checkout's compose files and ``.env``: this
+#: package's folder (setup.py's build step copies them in; a source checkout has none here)
+PACKAGED_DIR = Path(__file__).resolve().parent
+
+
+def compose_places(name: str = COMPOSE_FILE, env: Mapping[str, str] | None = None, cwd: Path | None = None,
+                   packaged: Path | None = None) -> list[tuple[str, Path]]:
+    """Where :func:`find_compose` looks for ``name``, in order, each with what it is:
+    ``$PICKBUS_COMPOSE`` (``compose.yaml`` only, when set), ``./NAME`` in the working directory,
+    the copy shipped inside the package."""
+    e = os.environ if env is None else env
+    places: list[tuple[str, Path]] = []
+    if name == COMPOSE_FILE and e.get(COMPOSE_ENV):
+        places.append((f"${COMPOSE_ENV}", Path(e[COMPOSE_ENV])))
+    places.append(("the working directory", (Path.cwd() if cwd is None else cwd) / name))
+    places.append(("the package's copy", (PACKAGED_DIR if packaged is None else packaged) / name))
+    return places
+
+
+def find_compose(name: str = COMPOSE_FILE, env: Mapping[str, str] | None = None, cwd: Path | None = None,
+                 packaged: Path | None = None) -> Path:
+    """The compose file to read: ``$PICKBUS_COMPOSE`` (for ``compose.yaml``; when set it must name a
+    file), else ``./NAME`` in the working directory, else the package's copy (an installed wheel);
+    else ConfigError listing the places looked. Relative host paths in the file (``./runs``,
+    ``./config``, ``./secrets``) mean the working directory wherever the file was found
+    (:mod:`pickbus.launch.mounts`)."""
+    places = compose_places(name, env, cwd, packaged)
+    if places[0][0] == f"${COMPOSE_ENV}":
+        what, path = places[0]
+        if not path.is_file():
+            raise ConfigError(f"{what} names {path}: no such file")
+        return path
+    for _what, path in places:
+        if path.is_file():
+            return path
+    looked = "; ".join(f"{p} ({what})" for what, p in places)
+    raise ConfigError(f"{name} not found; looked in: {looked}. Run from the folder that holds it (a source "
+                      f"checkout's root), set {COMPOSE_ENV}, or install pickbus from its wheel (which carries a copy)")
+
+
 def default_compose_path() -> Path:
-    """``$PICKBUS_COMPOSE``, else the repository's ``compose.yaml``."""
-    env = os.environ.get("PICKBUS_COMPOSE")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parent.parent.parent / "compose.yaml"
+    """The launcher's ``compose.yaml``: :func:`find_compose` with this process's environment."""
+    return find_compose()
 
 
 def _subst(text: str, env: Mapping[str, str]) -> str:

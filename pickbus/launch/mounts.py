@@ -7,7 +7,8 @@ service's ``volumes``. The local launcher runs the service on the host, so it re
 
 - a bind mount (``${PICKBUS_RUNS:-./runs}:/runs``): its source. A relative source is relative to
   the launcher's working directory (where ``pickbus up`` runs; docker resolves it against the
-  compose file's folder, so from the checkout's root, where both are run, it is one folder);
+  compose file's folder, so from the checkout's root, where both are run, it is one folder; an
+  installed wheel's copy of the file, in the package, likewise means the working directory);
   ``~`` is the home folder.
 - a named volume (``secrets:/run/pickbus-secrets``): docker keeps it; the launcher uses the folder
   that the volume's ``x-pickbus-local`` names in the file's top-level ``volumes`` (relative: to the

@@ -12,11 +12,15 @@ __all__ = ["git_revision"]
 
 
 def git_revision() -> tuple[str, str]:
-    """(revision, dirty) of the source tree pickbus runs from; env PICKBUS_GIT_REVISION wins."""
+    """(revision, dirty) of the source tree pickbus runs from; env PICKBUS_GIT_REVISION wins.
+    ``unknown`` unless pickbus runs from a git checkout of its own (an installed wheel: its
+    site-packages may lie inside some other repository, whose revision is not pickbus's)."""
     env = os.environ.get("PICKBUS_GIT_REVISION")
     if env:
         return env, "unknown"
     root = Path(pickbus.__file__).resolve().parent.parent
+    if not (root / "pyproject.toml").is_file() or not (root / ".git").exists():
+        return "unknown", "unknown"
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                              timeout=3).stdout.strip()

@@ -65,6 +65,7 @@ def test_up_records_under_its_working_directory_and_not_in_slash_runs(tmp_path: 
     env = {k: v for k, v in os.environ.items() if k not in ("PICKBUS_RUNS", "PICKBUS_SECRETS", "PICKBUS_IDENTITY",
                                                            "PICKBUS_RECORD_OUTPUT", "COMPOSE_PROFILES")}
     env.update({"PICKBUS_CELL": cell, "PICKBUS_RECORD_TIME": "wall",   # no sim here: no bus clock to wait for
+                "PICKBUS_COMPOSE": str(ROOT / "compose.yaml"),   # the checkout's (the work folder has none)
                 "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])})
     log = tmp_path / "up.log"
     work = tmp_path / "work"
