@@ -12,7 +12,7 @@ barrier round trip. A course script reads the camera two ways, and each asks for
   stream there) and returns at once.
 - A ``rospy.Subscriber`` on the arm camera's image or calibration (:class:`CameraStream`): a standing
   demand of every frame for as long as it is subscribed (from the match's start), renewed every
-  :data:`STREAM_RENEW_S` bus s by a thread on the bus clock.
+  :data:`STREAM_RENEW_S` bus s of frames, as they arrive.
 """
 
 from __future__ import annotations
@@ -46,32 +46,43 @@ def fresh_detections(s: CourseSession) -> None:
 
 class CameraStream:
     """A standing demand of every frame of ``s``'s arm camera until :meth:`close` (requester
-    ``<service>:stream``, apart from the detector's own demands)."""
+    ``<service>:stream``, apart from the detector's own demands): sent when the match starts (before
+    it bus time is not sim time yet, and under lockstep nothing renders), renewed from the frames
+    themselves (:meth:`seen`) every :data:`STREAM_RENEW_S` bus s of them, so no thread of its own."""
 
     def __init__(self, s: CourseSession) -> None:
         self._s = s
         self._pub = s.node.publisher(keys.DETECTION_DEMAND, perception_pb2.DetectionDemand, arm=s.team)
         self.requester = f"{s.node.service}:stream"
-        self._closed = threading.Event()
-        # from the start: before it bus time is not sim time yet, and under lockstep nothing renders
-        s.on_start(lambda: None if self._closed.is_set() else s.node.spawn("course:camera-stream", self._run))
+        self._lock = threading.Lock()
+        self._closed = False
+        self._renew_ns: int | None = None   # the frame stamp at which the demand is renewed
+        s.on_start(self._renew)
 
-    def _put(self, frames: int, window_s: float) -> None:
+    def _put(self, frames: int, window_s: float) -> int:
         now_ns = self._s.node.clock.now_ns()
         msg = perception_pb2.DetectionDemand(requester=self.requester, frames=frames, after_ns=now_ns,
                                              until_ns=now_ns + int(window_s * 1e9))
         msg.header.stamp_ns = max(1, now_ns)
         self._pub.put(msg)
+        return now_ns
 
-    def _run(self) -> None:
-        clock = self._s.node.clock
-        while not self._closed.is_set():
-            self._put(1000, STREAM_WINDOW_S)
-            if not clock.sleep(STREAM_RENEW_S, wall_timeout_s=STREAM_RENEW_S) and clock.closed:
-                return
+    def _renew(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self._renew_ns = self._put(1000, STREAM_WINDOW_S) + int(STREAM_RENEW_S * 1e9)
+
+    def seen(self, stamp_ns: int) -> None:
+        """A frame stamped ``stamp_ns`` came: renew the demand once its window is partly used."""
+        due = self._renew_ns
+        if due is not None and stamp_ns >= due:
+            self._renew()
 
     def close(self) -> None:
-        """Withdraw the demand (the thread ends at its next renewal)."""
-        if not self._closed.is_set():
-            self._closed.set()
-            self._put(0, 0.0)
+        """Withdraw the demand."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if self._renew_ns is not None:
+                self._put(0, 0.0)

@@ -447,6 +447,8 @@ class Subscriber:
 
     # -- the delivering thread (Zenoh's, or the lockstep release): decimate and queue ----------------
     def _on_bus(self, m: Message) -> None:
+        if self._stream is not None:
+            self._stream.seen(int(getattr(m, "header").stamp_ns))
         if self.callback is None:
             self.received += 1
             return
