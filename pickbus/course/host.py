@@ -25,9 +25,15 @@ What the course's ``roslaunch ... final.launch`` gave the script, given here:
   polyder``) import (:mod:`pickbus.course.numpy1`); a missing submodule of an installed package is
   reported as such (its installed version), not with an install line.
 
+- Randomness: ``random`` and numpy's global generator are seeded from the cell and the team
+  before the script runs (:func:`_seed_randomness`), so a solution drawing unseeded random numbers
+  plays the same match every time (its own seed call overrides this).
+
 When the script ends, ``PICKBUS_COURSE_REPORT`` (if set) gets a JSON object: ``exit_code``,
 ``error`` (the exception's last line, e.g. which rospy call is not supported), ``started`` (ENTER
-came), ``phase``.
+came), ``phase``. A script that ended well during the match leaves its session (and so the arm's
+lease) in place until the launcher stops the match: the arm holds where the script left it, as on
+the course's robot, and nothing happens at a moment that depends on the machine.
 """
 
 from __future__ import annotations
@@ -226,6 +232,23 @@ def _script_main_over() -> None:
         clock.unregister_main()
 
 
+def _seed_randomness() -> None:
+    """Seed ``random`` and numpy's global generator from the cell and team (``PICKBUS_CELL``, the
+    ``team`` parameter): a solution that draws unseeded random numbers (a random choice of block)
+    plays the same match every time; one that seeds them itself overrides this."""
+    import hashlib
+    import random
+
+    import numpy as np
+
+    from pickbus.course.params import params
+
+    key = f"{os.environ.get('PICKBUS_CELL', '')}/{params().get('team', '')}"
+    seed = int(hashlib.sha256(key.encode()).hexdigest()[:8], 16)
+    random.seed(seed)
+    np.random.seed(seed)
+
+
 def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     here = os.getcwd()
     rest = [p for p in sys.path if p not in ("", ".", here)]
@@ -236,6 +259,7 @@ def _run(script: Path, script_args: list[str], root: Path) -> tuple[int, str]:
     from pickbus.course import numpy1
 
     numpy1.install()   # the course machines' numpy 1.x module names (numpy.lib.polynomial, ...)
+    _seed_randomness()
     os.environ.setdefault("MPLBACKEND", "Agg")   # plt.show() in a headless match: draws nothing, never blocks
     try:
         try:
@@ -297,6 +321,12 @@ def main(argv: list[str] | None = None) -> int:
         s.phase = "finished" if code == 0 else "failed"
     note(f"the script ended ({'exit code ' + str(code)}{': ' + error if error else ''})")
     _report(code, error)
+    if code == 0 and s is not None and s.started and not s.node.clock.closed:
+        # the match goes on: keep the session (its token holds the arm's lease) until the launcher
+        # stops it, as the course's robot stays put when a script ends; a process gone at a
+        # wall-clock moment would brake the arm at a tick that depends on the machine
+        note("the arm holds where the script left it until the match ends")
+        lifecycle.wait()
     lifecycle.shutdown("the script ended")
     if s is not None:
         s.close()
