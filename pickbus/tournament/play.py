@@ -25,7 +25,8 @@ time started (crashed, or ended without playing); it crashed (exit code not 0) d
 it was never ready (no ENTER) within ``start_timeout``; the match hit its wall timeout without a
 final score and this side made it slow (:meth:`.holds.ClockHolds.blame`: the lockstep clock waited
 for it a third of the match's wall time or more, and far longer than for pickbus's own services; a
-timeout nobody on the field caused makes the match void). A side whose script simply ends (exit 0) during the match does not forfeit; it plays no more.
+timeout nobody on the field caused makes the match void). A side whose script simply ends (exit 0)
+during the match does not forfeit; it plays no more.
 
 Under ``Settings.secure`` (the default) the match runs under the secure profile: a secrets folder of
 its own (``<work>/secrets``), every service and both sides authenticated, and the router's ACL lets
