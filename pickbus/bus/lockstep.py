@@ -340,13 +340,16 @@ class LockstepAgent:
             if due:
                 self._held = [h for h in self._held if not (h.stamp_ns < t or (h.coordinator and h.stamp_ns <= t))]
                 due.sort()
+            # the clock first: what a handler publishes while the tick's samples are delivered is
+            # stamped t (sent at t: the others take it at their next release, after this one's
+            # marker for t), not the previous tick (which a release of t may or may not find held)
+            self._tick_ns = t
+            self.node.clock.update(t)
             for h in due:
                 h.sub.deliver(h.msg, h.key)
             if self._trace is not None:
                 self._trace.write(f"R {t} " + " ".join(f"{h.stamp_ns}:{h.key.rsplit('/', 2)[-2:]}:{h.seq}" for h in due
                                                       if "joint_state" not in h.key) + "\n")
-            self._tick_ns = t
-            self.node.clock.update(t)
             self.releases += 1
             if self._release is rel:
                 self._release = None
@@ -372,7 +375,9 @@ class LockstepAgent:
         self._sent.clear()
         if self._trace is not None:
             self._trace.write(f"D {self._tick_ns} n={self._n} at={msg.wake_at_ns} on={list(msg.wake_on)} "
-                              f"sent={list(msg.sent)} aw={list(msg.awaiting)} hold={list(msg.holding)}\n")
+                              f"sent={list(msg.sent)} aw={list(msg.awaiting)} hold={list(msg.holding)} threads="
+                              + ",".join(f"{t.name}:{t.deadline_ns if t.waiting else 'run'}:{'|'.join(t.on)}"
+                                         for t in self._threads.values()) + "\n")
             self._trace.flush()
         msg.header.stamp_ns = max(1, self._tick_ns)
         self._pub.put(msg)

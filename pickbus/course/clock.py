@@ -21,9 +21,10 @@ script runs. From then on, in the script's process:
 
 What stays wall time: every call from the course layer, pickbus, Zenoh, logging (log records keep
 their wall-clock stamps), ``threading``/``queue`` internals on threads that are not the script's
-(the caller's module decides: :data:`WALL_MODULES`), ``time.process_time`` / ``thread_time`` (CPU
-time), ``datetime.datetime.now()`` and ``time.localtime()`` / ``strftime`` without an argument (C
-reads the system clock). Threads that ``concurrent.futures`` pools start are not registered (their
+(the caller's module decides: :data:`WALL_MODULES`), a ``Condition.wait`` that pickbus or Zenoh
+makes on a script thread (:data:`WALL_WAITERS`: the thread holds the barrier while it waits),
+``time.process_time`` / ``thread_time`` (CPU time), ``datetime.datetime.now()`` and
+``time.localtime()`` / ``strftime`` without an argument (C reads the system clock). Threads that ``concurrent.futures`` pools start are not registered (their
 idle workers block in C, in ``queue.SimpleQueue.get``): work on them runs while sim time may pass.
 
 A script thread that busy-waits on the clock (``while time.time() < t: pass``, or
@@ -55,7 +56,7 @@ from typing import Any, Callable
 
 from pickbus.course.session import CourseSession, current, note
 
-__all__ = ["EPOCH_S", "WALL_MODULES", "SPIN_READS", "SPIN_STEP_S", "install", "installed", "now_ns", "now_s",
+__all__ = ["EPOCH_S", "WALL_MODULES", "WALL_WAITERS", "SPIN_READS", "SPIN_STEP_S", "install", "installed", "now_ns", "now_s",
            "script_now_ns", "script_now_s", "sleep", "register_main", "unregister_main", "adopt_thread",
            "disown_thread", "script_thread"]
 
@@ -163,6 +164,28 @@ def _wall_caller(depth: int = 2) -> bool:
     except ValueError:
         return True
     return isinstance(name, str) and name.startswith(WALL_MODULES)
+
+
+#: a ``Condition.wait`` whose first caller outside ``threading``/``queue`` (and this module's own
+#: wrappers) is in one of these modules is pickbus's or Zenoh's own, on the script's thread: it waits
+#: in wall time, and the thread holds the barrier meanwhile (zenoh-python's ``Thread.start`` of a
+#: query's callback thread waits for it to start: as a bus wait, the script looked settled for that
+#: instant, and a barrier completed before its query was sent, at a machine-dependent tick)
+WALL_WAITERS = ("pickbus", "zenoh", "logging", "google")
+_WAIT_INTERNALS = ("threading", "queue", __name__)
+
+
+def _wall_waiter() -> bool:
+    """The calling ``Condition.wait`` was made on behalf of :data:`WALL_WAITERS` code."""
+    f = sys._getframe(2)
+    while f is not None:
+        name = f.f_globals.get("__name__", "")
+        if not isinstance(name, str):
+            return False
+        if name not in _WAIT_INTERNALS:
+            return name.startswith(WALL_WAITERS)
+        f = f.f_back
+    return True
 
 
 def script_thread() -> bool:
@@ -304,7 +327,7 @@ def _p_wait(self: Any, timeout: float | None = None) -> bool:
     bus clock (woken by :func:`_p_notify`), the timeout in bus seconds."""
     s = _session()
     if (s is None or not script_thread() or not _bus_running(s) or self is s.node.clock.cond
-            or getattr(_local, "wall", False)):
+            or getattr(_local, "wall", False) or _wall_waiter()):
         return bool(_real.wait(self, timeout))
     if not self._is_owned():
         raise RuntimeError("cannot wait on un-acquired lock")
