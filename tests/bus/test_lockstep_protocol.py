@@ -1,0 +1,65 @@
+"""The lockstep protocol between real nodes on a real router, without a sim process.
+
+A coordinator (:class:`bridge.sim.lockstep.LockstepCoordinator` on a node of its own, as the sim
+runs it) releases ticks; participant ``echo`` answers every gripper state it is delivered with a
+gripper event from its subscriber callback, and participant ``listener`` records at which release
+it is delivered each event. A message published while a release's samples are delivered is sent at
+that tick: it must carry the tick's stamp and reach the others at the next release, every time.
+(Stamped with the previous tick, it was taken at the next release or at this one, depending on the
+wall time of the hop: a tournament's reruns differed by that.)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from pickbus.bridge.sim.lockstep import LockstepCoordinator
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.v1 import gripper_pb2, robot_pb2
+
+ARM = "blue"
+TICKS_NS = [n * 2_000_000 for n in range(1, 31)]   # 2 ms steps, 60 ms of sim time
+
+
+def test_what_a_handler_publishes_during_delivery_is_stamped_with_the_released_tick(
+        bus: BusConfig, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PICKBUS_CLOCK", "lockstep")
+    monkeypatch.setenv("PICKBUS_LOCKSTEP_PARTICIPANTS", "echo,listener")
+    with Node("sim", bus, clock=False) as sim, Node("echo", bus) as echo, Node("listener", bus) as listener:
+        if echo.lockstep is None or listener.lockstep is None:
+            pytest.fail("PICKBUS_CLOCK=lockstep with both names listed must make both nodes participants")
+        coord = LockstepCoordinator(sim, ("echo", "listener"))
+        stop = threading.Event()
+        if not coord.wait_joined(stop, 10.0):
+            pytest.fail("the participants never sent their first Done marker")
+        events = echo.publisher(keys.GRIPPER_EVENTS, gripper_pb2.GripperEvent, arm=ARM)
+        answered: list[int] = []   # the tick echo's clock read when it answered
+
+        def answer(s: robot_pb2.GripperState) -> None:
+            answered.append(echo.clock.now_ns())
+            events.put(gripper_pb2.GripperEvent(kind=gripper_pb2.GripperEvent.GRASPED, width=s.width))
+
+        echo.subscribe(keys.GRIPPER_STATE, robot_pb2.GripperState, answer, arm=ARM)
+        got: list[tuple[int, int]] = []   # (event stamp, listener's tick when delivered)
+        listener.subscribe(keys.GRIPPER_EVENTS, gripper_pb2.GripperEvent,
+                           lambda e: got.append((e.header.stamp_ns, listener.clock.now_ns())), arm=ARM)
+        state = sim.publisher(keys.GRIPPER_STATE, robot_pb2.GripperState, arm=ARM)
+        time.sleep(0.5)   # the subscriptions reach the router
+        for t in TICKS_NS:
+            sim.clock.update(t)
+            state.put(robot_pb2.GripperState(width=0.04))   # stamped t: the sim's own, delivered at t
+            coord.release(t, stop)
+        coord.release(TICKS_NS[-1] + 2_000_000, stop)   # delivers what was sent at the last tick
+        stop.set()
+
+    assert answered == TICKS_NS, "echo must be delivered each tick's state at that tick"
+    stamps = [s for s, _ in got]
+    assert stamps == TICKS_NS, ("an event published while tick t is delivered must be stamped t "
+                                f"(first stamps {stamps[:4]}, ticks {TICKS_NS[:4]})")
+    taken = [at for _, at in got]
+    assert taken == [t + 2_000_000 for t in TICKS_NS], "each event must reach the listener at the next release"
