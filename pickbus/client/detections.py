@@ -112,8 +112,14 @@ class Detections:
     def demand(self, frames: int, *, after_s: float, until_s: float) -> None:
         """Ask perception for ``frames`` frames stamped in [``after_s``, ``until_s``] (bus s);
         ``frames`` 0 withdraws this node's demand. :meth:`collect` and :meth:`next_frame` call it."""
-        msg = P.DetectionDemand(requester=self.node.service, frames=max(0, min(int(frames), 1000)),
-                                after_ns=int(after_s * 1e9), until_ns=int(until_s * 1e9))
+        self.demand_ns(frames, after_ns=int(after_s * 1e9), until_ns=int(until_s * 1e9))
+
+    def demand_ns(self, frames: int, *, after_ns: int, until_ns: int, requester: str = "") -> None:
+        """:meth:`demand` in bus ns; ``requester``: a demand of its own beside the node's
+        (``<service>:<requester>``: perception keeps one demand per requester)."""
+        who = f"{self.node.service}:{requester}" if requester else self.node.service
+        msg = P.DetectionDemand(requester=who, frames=max(0, min(int(frames), 1000)), after_ns=int(after_ns),
+                                until_ns=int(until_ns))
         msg.header.stamp_ns = max(1, self.node.clock.now_ns())
         self._demand.put(msg)
 

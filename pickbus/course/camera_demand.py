@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import threading
 
-from pickbus.bus import keys
 from pickbus.course.session import CourseSession
-from pickbus.v1 import perception_pb2
 
 __all__ = ["fresh_detections", "CameraStream", "DEMAND_WAIT_S", "STREAM_WINDOW_S", "STREAM_RENEW_S"]
 
@@ -52,7 +50,6 @@ class CameraStream:
 
     def __init__(self, s: CourseSession) -> None:
         self._s = s
-        self._pub = s.node.publisher(keys.DETECTION_DEMAND, perception_pb2.DetectionDemand, arm=s.team)
         self.requester = f"{s.node.service}:stream"
         self._lock = threading.Lock()
         self._closed = False
@@ -61,10 +58,8 @@ class CameraStream:
 
     def _put(self, frames: int, window_s: float) -> int:
         now_ns = self._s.node.clock.now_ns()
-        msg = perception_pb2.DetectionDemand(requester=self.requester, frames=frames, after_ns=now_ns,
-                                             until_ns=now_ns + int(window_s * 1e9))
-        msg.header.stamp_ns = max(1, now_ns)
-        self._pub.put(msg)
+        self._s.detections.demand_ns(frames, after_ns=now_ns, until_ns=now_ns + int(window_s * 1e9),
+                                     requester="stream")
         return now_ns
 
     def _renew(self) -> None:

@@ -1,12 +1,15 @@
 """The arm camera's standing demand for a course script's ``rospy.Subscriber`` (``pickbus.course.camera_demand``):
 sent when the match starts (not before: bus time is not sim time then), renewed by the frames
 themselves once :data:`STREAM_RENEW_S` of them have come, withdrawn on close. The session is a
-stand-in with the three things the stream uses (a publisher, the clock, the start hook)."""
+stand-in with what the stream uses (the node's publisher and clock, the detections client, the
+start hook)."""
 
 from __future__ import annotations
 
 from typing import Any, Callable, cast
 
+from pickbus.bus.node import Node
+from pickbus.client.detections import Detections
 from pickbus.course.camera_demand import STREAM_RENEW_S, STREAM_WINDOW_S, CameraStream
 from pickbus.course.session import CourseSession
 from pickbus.v1 import perception_pb2
@@ -36,12 +39,16 @@ class _Node:
     def publisher(self, *args: Any, **kwargs: Any) -> _Pub:
         return self.pub
 
+    def subscribe(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
 
 class _Session:
     team = "blue"
 
     def __init__(self) -> None:
         self.node = _Node()
+        self.detections = Detections(cast(Node, self.node), "blue", names=())
         self.later: list[Callable[[], object]] = []
 
     def on_start(self, action: Callable[[], object]) -> None:
