@@ -35,6 +35,9 @@ predictions over :class:`pickbus.client.Detections`, which validates every detec
 calibration procedure with the first block), :mod:`.stacking` (stack model, guarded placing,
 re-measuring, recentring), :mod:`.static` (static picks), :mod:`.turntable` (disk model),
 :mod:`.periodic` and :mod:`.predictive` (the turntable policies' moves), :mod:`.policies` (the
-policy registry), :mod:`.states` and :mod:`.match_fsm` (the state machine), :mod:`.service`
+policy registry), :mod:`.model` (the match model: what the team believes, one dataclass every
+handler shares), :mod:`.states` and :mod:`.match_fsm` (the state machine over the model),
+:mod:`.escalate` (a failed placement's ladder), :mod:`.resume` (the RESUME state), :mod:`.state_msg`
+(the published StrategyState and the match window), :mod:`.service`
 (entry), :mod:`.bench` (``pickbus bench match``).
 """

@@ -17,18 +17,17 @@ Every policy places through it (the PLACE state is theirs in common).
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+from typing import Callable
 
 import numpy as np
 
+from pickbus.bus.node import Node
 from pickbus.log import kv
 
 from .failures import Option
+from .model import MatchModel, MatchPorts
 from .stacking import HeldBlock, set_down
 from .states import State
-
-if TYPE_CHECKING:
-    from .match_fsm import MatchFsm
 
 __all__ = ["PLACE_LADDER", "place_plan", "set_aside", "ASIDE_OFFSET_M"]
 
@@ -40,34 +39,36 @@ PLACE_LADDER = (Option("direct"), Option("guarded"), Option("regrasp", limit=1),
 ASIDE_OFFSET_M = 0.10
 
 
-def place_plan(fsm: "MatchFsm", held: HeldBlock) -> tuple[tuple[int, str], Option | None]:
+def place_plan(m: MatchModel, node: Node, held: HeldBlock) -> tuple[tuple[int, str], Option | None]:
     """The placement's base signature (level, block) and the rung to take (None: ladder spent);
     a rung past the first is logged (``escalate``) with the ones used up."""
-    base = (fsm.stack.count, held.name)
-    opt = fsm.failures.choose(State.PLACE.value, base, PLACE_LADDER)
+    base = (m.stack.count, held.name)
+    opt = m.failures.choose(State.PLACE.value, base, PLACE_LADDER)
     if opt is not PLACE_LADDER[0]:
-        spent = fsm.failures.spent(State.PLACE.value, base, PLACE_LADDER)
-        fsm.node.counters.inc("place_escalated")
+        spent = m.failures.spent(State.PLACE.value, base, PLACE_LADDER)
+        node.counters.inc("place_escalated")
         _log.warning("placement escalates", extra=kv(event="escalate", step="PLACE", level=base[0], block=base[1],
                                                      spent=spent, now=None if opt is None else opt.name))
     return base, opt
 
 
-def set_aside(fsm: "MatchFsm", held: HeldBlock, base: tuple[int, str]) -> tuple[State, str]:
-    """The ladder is spent: put ``held`` down beside the spare site (hand free) and go on."""
-    geo = fsm.geo
+def set_aside(m: MatchModel, io: MatchPorts, held: HeldBlock, base: tuple[int, str],
+              after_stack: Callable[[], tuple[State, str]]) -> tuple[State, str]:
+    """The ladder is spent: put ``held`` down beside the spare site (hand free) and go on
+    (``after_stack``: the state machine's next step with the hand free)."""
+    geo = m.geo
     spot = geo.spare_site() + np.array([0.0, ASIDE_OFFSET_M * geo.side, 0.0])
-    surf = set_down(fsm.motion, geo, held, spot)
-    fsm.held = None
-    fsm.node.counters.inc("set_aside")
+    surf = set_down(io.motion, geo, held, spot)
+    m.held = None
+    io.node.counters.inc("set_aside")
     level = base[0]
-    fsm.aside.setdefault(level, set()).add(held.name)
+    m.aside.setdefault(level, set()).add(held.name)
     how = "set aside" if surf is not None else "no contact setting it aside (released above the table)"
     if surf is None:
-        fsm.motion.open()
-    if len(fsm.aside[level]) >= 2:
-        fsm.stack.full = True
+        io.motion.open()
+    if len(m.aside[level]) >= 2:
+        m.stack.full = True
         return State.PARK, (f"{held.name} {how}: every placement plan failed at level {level + 1}, "
-                            f"for {len(fsm.aside[level])} blocks: the stack takes no more")
-    nxt, why = fsm._after_stack()
+                            f"for {len(m.aside[level])} blocks: the stack takes no more")
+    nxt, why = after_stack()
     return nxt, f"{held.name} {how}: every placement plan failed at level {level + 1}; {why}"

@@ -60,7 +60,7 @@ class StackCheck:
     fallen: list[StaticTarget] = field(default_factory=list)
 
 
-def _corrected(views_T: tuple[dict[str, BlockView], F64] | None, corr: CameraCorrection) -> dict[str, tuple[F64, F64]]:
+def corrected(views_T: tuple[dict[str, BlockView], F64] | None, corr: CameraCorrection) -> dict[str, tuple[F64, F64]]:
     """Corrected (centre (3,), R (3x3)) of each block of one look (``look_at``'s result)."""
     if views_T is None:
         return {}
@@ -173,13 +173,13 @@ def check_stack(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stack
     if d is not None and top > TALL_STACK_Z:  # beside a low stack the joint move passes above it
         rise_beside(motion, stack, float(geo.tcp_for_camera_over(xy, top + d)[2, 3]))
     first = look_at(motion, det, geo, xy, top, d) if d is not None else _tilted_look(motion, det, geo, stack)
-    views.update(_corrected(first, corr))
+    views.update(corrected(first, corr))
     sight = _read(views, stack, geo)
     names = {b.name for b in stack.blocks}
     if sight.standing < believed and not names & set(sight.off_stack):
         # no block of the stack seen lying elsewhere: look again from the base side before deciding
         # (a wrong "toppled" would bring the next block in below the real top)
-        views.update(_corrected(_side_look(motion, det, geo, stack), corr))
+        views.update(corrected(_side_look(motion, det, geo, stack), corr))
         sight = _read(views, stack, geo)
     moved = sorted(names & set(sight.off_stack))  # blocks believed on the stack, seen lying off it
     t = motion.now()
@@ -230,7 +230,7 @@ def find_fallen(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stack
     views: dict[str, tuple[F64, F64]] = {}
     g = geo.goal_xyz
     for dx, dy, z, dist in ((0.0, 0.0, float(g[2]), 0.38), (-0.12, 0.0, geo.table_z, 0.5)):
-        views.update(_corrected(look_at(motion, det, geo, g[:2], z, dist, dx=dx, dy=dy), corr))
+        views.update(corrected(look_at(motion, det, geo, g[:2], z, dist, dx=dx, dy=dy), corr))
     sight = _read(views, stack, geo)
     t = motion.now()
     out = []

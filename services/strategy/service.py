@@ -34,7 +34,8 @@ from pickbus.world.config import load_world
 
 from .match_fsm import MatchFsm
 from .policies import POLICIES
-from .resume import RESUME_AFTER_S, MatchWindow, StatePublisher, read_state
+from .resume import RESUME_AFTER_S
+from .state_msg import MatchWindow, read_state
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         node: Node = holder["rt"].node
         if fsm is None:
             return node.status_message(state=common_pb2.ServiceStatus.STARTING, phase="starting")
-        return node.status_message(phase=fsm.state.value, extra=[("stack", fsm.stack.count)])
+        return node.status_message(phase=fsm.m.state.value, extra=[("stack", fsm.m.stack.count)])
 
     needs = [f"perception-{args.team}", "kinematics", "gripper", ROBOT]
     with ServiceRuntime(name, args, status_fn=status, needs=needs) as rt:
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                                              prior_state=None if prior is None else prior.phase))
         fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop, window=window,
                        resuming=late, prior=prior)
-        fsm.publisher = StatePublisher(rt.node, fsm).start()
+        fsm.publisher.start()
         holder["fsm"] = fsm
         worker = rt.node.spawn("match", fsm.run)  # a lockstep participant's logic thread
         rt.detach()
@@ -104,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         if rt.stop.is_set():
             worker.join(timeout=5.0)
         else:
-            rt.log.info("match over, idling until stopped", extra=kv(state=fsm.state.value, stack=fsm.stack.count))
+            rt.log.info("match over, idling until stopped", extra=kv(state=fsm.m.state.value, stack=fsm.m.stack.count))
             rt.wait()
         fsm.publisher.close()
     return 0
