@@ -3,7 +3,7 @@
 The services use it; it never imports a service. Modules: robot constants (:mod:`.panda`), FK and
 Jacobian (:mod:`.fk`), IK solvers with a registry (:mod:`.ik`), pose helpers (:mod:`.poses`),
 joint trajectories (:mod:`.trajectory`, :mod:`.plan`), straight Cartesian lines
-(:mod:`.cartesian`), contact readings (:mod:`.contact`) and trajectory safety checks (:mod:`.safety`). Generic rotation, quaternion
+(:mod:`.cartesian`; the strategy's damped least-squares lines and paths: :mod:`.dls_line`), contact readings (:mod:`.contact`) and trajectory safety checks (:mod:`.safety`). Generic rotation, quaternion
 and yaw helpers are in :mod:`pickbus.geometry`. Everything is in the robot base frame
 (``panda_link0``), SI units (m, rad, s).
 """

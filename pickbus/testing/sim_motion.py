@@ -25,6 +25,7 @@ from pickbus.bridge.sim.physics import SimCell
 from pickbus.bus.counters import Counters
 from pickbus.geometry import FloatArray as F64
 from pickbus.kin.contact import tcp_force, tcp_lag_z
+from pickbus.kin.dls_line import JointBounds
 from pickbus.kin.ik import make_solver
 from pickbus.kin.panda import PandaModel
 from pickbus.services.strategy.motion import GuardResult, Motion, MotionFailed
@@ -71,6 +72,7 @@ class SimMotion(Motion):
         self.acc_limit = np.asarray(world.panda.acceleration_limit, float)
         self.lower = np.asarray(world.panda.joint_lower, float)
         self.upper = np.asarray(world.panda.joint_upper, float)
+        self.bounds = JointBounds(self.lower, self.upper, self.vel_limit, self.acc_limit)
         self.stop_event = threading.Event()
         self.held_band = world.panda.gripper.held_width
         self.contacts: list[Contact] = []

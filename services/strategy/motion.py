@@ -1,8 +1,9 @@
-"""Motions for the strategy, all executed over the bus: joint moves, Cartesian lines (planned by the
-kinematics service), guarded moves that stop on contact, and time-parameterised tracking paths.
+"""Motions for the strategy, all executed over the bus: joint moves, straight Cartesian lines,
+guarded moves that stop on contact, and time-parameterised tracking paths.
 
-Local kinematics (:mod:`pickbus.kin`) is used only to choose joint goals quickly (IK
-with a seed) and to turn the measured external joint torques into a TCP force; every motion goes to
+Local kinematics (:mod:`pickbus.kin`) chooses joint goals (IK with a seed), plans the straight
+lines and tracking paths (:mod:`pickbus.kin.dls_line`: damped least squares, minimum-jerk timing)
+and turns the measured external joint torques into a TCP force; every motion goes to
 the robot bridge through :class:`pickbus.client.Arm` and the hand through
 :class:`pickbus.client.Gripper`.
 
@@ -31,10 +32,11 @@ from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.client import Arm, Gripper, KinematicsError, MotionError
 from pickbus.errors import BusTimeout, CodedError, PickbusError
-from pickbus.geometry import FloatArray as F64, matrix_from_rotvec, rotvec_from_matrix
+from pickbus.geometry import FloatArray as F64
 from pickbus.log import kv
 from pickbus.kin.contact import tcp_force, tcp_lag_z
-from pickbus.kin.fk import fk_and_jacobian, fk_tcp
+from pickbus.kin.dls_line import DlsLineError, JointBounds, dls_path, plan_dls_line
+from pickbus.kin.fk import fk_tcp
 from pickbus.kin.ik import IKSolver, make_solver
 from pickbus.kin.panda import PandaModel
 from pickbus.kin.poses import top_down_pose
@@ -97,6 +99,7 @@ class Motion:
         self.acc_limit = np.asarray(world.panda.acceleration_limit, float)
         self.lower = np.asarray(world.panda.joint_lower, float)
         self.upper = np.asarray(world.panda.joint_upper, float)
+        self.bounds = JointBounds(self.lower, self.upper, self.vel_limit, self.acc_limit)
         self.stop_event = stop or threading.Event()
         self._js = node.subscribe(keys.JOINT_STATE, R.JointState, queue_size=1, arm=team)
         self._ms = node.subscribe(keys.MOTION_STATE, R.MotionState, queue_size=1, arm=team)
@@ -209,63 +212,24 @@ class Motion:
 
     def plan_line(self, T: npt.ArrayLike, *, max_speed: float = 0.25, velocity_scale: float = 0.6,
                   start: npt.ArrayLike | None = None, step_m: float = 0.004) -> tuple[F64, F64]:
-        """A straight TCP line from ``start`` (default: measured q) to ``T``: positions linear,
-        rotation along the geodesic, every ``step_m`` an IK solution seeded by the previous one
-        (continuity checked), timed by a minimum-jerk profile within ``max_speed`` (m/s) and the
-        scaled joint velocity / acceleration limits. Returns (times (N,), q (N, 7))."""
+        """A straight TCP line from ``start`` (default: measured q) to ``T``
+        (:func:`pickbus.kin.dls_line.plan_dls_line`: damped least squares every ``step_m``, a
+        minimum-jerk profile within ``max_speed`` m/s and the scaled joint limits). Returns
+        (times (N,), q (N, 7)); MotionFailed("line") when no continuous path exists."""
         q0 = self.q() if start is None else np.asarray(start, float)
-        T0 = self.tcp(q0)
-        T1 = np.asarray(T, float)
-        dp = T1[:3, 3] - T0[:3, 3]
-        Rrel = T0[:3, :3].T @ T1[:3, :3]
-        ang = math.acos(max(-1.0, min(1.0, (float(np.trace(Rrel)) - 1.0) / 2.0)))
-        axis = np.array([Rrel[2, 1] - Rrel[1, 2], Rrel[0, 2] - Rrel[2, 0], Rrel[1, 0] - Rrel[0, 1]])
-        na = float(np.linalg.norm(axis))
-        axis = axis / na if na > 1e-9 else np.array([0.0, 0.0, 1.0])
-        length = float(np.linalg.norm(dp))
-        n = max(2, int(math.ceil(max(length, ang * 0.1) / step_m)) + 1)
-        poses = []
-        for i in range(1, n):
-            s = i / (n - 1)
-            Ti = np.eye(4)
-            Ti[:3, :3] = T0[:3, :3] @ matrix_from_rotvec(axis * (s * ang))
-            Ti[:3, 3] = T0[:3, 3] + s * dp
-            poses.append(Ti)
-        qs = self._dls_path(q0, poses)
-        Q = np.array(qs)
-        dq_ds = np.max(np.abs(np.diff(Q, axis=0)), axis=0) * (n - 1)  # (7,) rad per unit s
-        vmax = self.vel_limit * velocity_scale
-        amax = self.acc_limit * velocity_scale * 0.5
-        dur = max(0.15, 1.875 * length / max(1e-3, max_speed), float(np.max(1.875 * dq_ds / vmax)),
-                  float(np.max(np.sqrt(5.78 * dq_ds / amax))))
-        m = max(2, int(math.ceil(dur / 0.02)) + 1)
-        tau = np.linspace(0.0, 1.0, m)
-        s_t = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
-        grid = np.linspace(0.0, 1.0, n)
-        out = np.stack([np.interp(s_t, grid, Q[:, j]) for j in range(7)], axis=1)
-        return tau * dur, out
+        try:
+            return plan_dls_line(q0, T, self.model, self.bounds, max_speed=max_speed,
+                                 velocity_scale=velocity_scale, step_m=step_m)
+        except DlsLineError as exc:
+            raise MotionFailed(exc.code, exc.message) from None
 
-    def _dls_path(self, q0: F64, poses: list[F64], lam: float = 0.01) -> list[F64]:
-        """Joint path through ``poses`` by damped least-squares steps from ``q0`` (continuous by
-        construction: no IK branch choice; the minimum-norm step shares the q1/q3 motion near the
-        shoulder singularity)."""
-        qs = [q0]
-        q = q0.copy()
-        for Ti in poses:
-            for _ in range(6):
-                T, J = fk_and_jacobian(q, self.model)
-                e = np.concatenate([Ti[:3, 3] - T[:3, 3], rotvec_from_matrix(Ti[:3, :3] @ T[:3, :3].T)])
-                if float(np.linalg.norm(e[:3])) < 2e-5 and float(np.linalg.norm(e[3:])) < 2e-4:
-                    break
-                dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(6), e)
-                q = np.clip(q + dq, self.lower + 1e-4, self.upper - 1e-4)
-            T = fk_tcp(q, self.model)
-            if float(np.linalg.norm(Ti[:3, 3] - T[:3, 3])) > 1e-3 or float(np.linalg.norm(rotvec_from_matrix(Ti[:3, :3] @ T[:3, :3].T))) > 0.01:
-                raise MotionFailed("line", "the straight line leaves the reachable workspace or the joint limits")
-            if float(np.max(np.abs(q - qs[-1]))) > 0.15:
-                raise MotionFailed("line", f"joint step {float(np.max(np.abs(q - qs[-1]))):.2f} rad (singular path)")
-            qs.append(q.copy())
-        return qs
+    def path_through(self, q0: F64, poses: list[F64]) -> list[F64]:
+        """The joint path ``[q0, ...]`` through TCP ``poses`` (:func:`pickbus.kin.dls_line.dls_path`);
+        MotionFailed("line") when it leaves the workspace or a step is singular."""
+        try:
+            return dls_path(q0, poses, self.model, self.bounds.lower, self.bounds.upper)
+        except DlsLineError as exc:
+            raise MotionFailed(exc.code, exc.message) from None
 
     def line(self, T: npt.ArrayLike, *, velocity_scale: float = 0.6, max_speed: float = 0.25,
              timeout_s: float = 20.0, fallback_joint: bool = True, max_joint_jump: float = 0.6) -> None:

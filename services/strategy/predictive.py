@@ -349,7 +349,7 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
     times, poses = path
     q_now = motion.q()
     try:
-        qs = motion._dls_path(q_now, poses)[1:]
+        qs = motion.path_through(q_now, poses)[1:]
     except MotionFailed as exc:
         return None, f"tracking path: {exc}"
     t_send = motion.now()
