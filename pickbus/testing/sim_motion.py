@@ -1,12 +1,14 @@
 """The strategy's :class:`~pickbus.services.strategy.motion.Motion` run in-process on a :class:`SimCell`.
 
-:class:`SimMotion` keeps every planning part of ``Motion`` (local IK, straight TCP lines by
-damped least squares, their minimum-jerk timing, the force estimate from external joint torques,
-the lag check) and replaces only the bus: a joint path is followed by setting the joint servo
-references step by step (linear between the path points, as the bridge's tracker does at its
-2 ms step), the gripper moves the sim fingers like the sim hand (70 N while positioning).
-With it a stacking routine (``place_block``, ``retreat_from_top``) can be replayed on physics
-that starts from any arrangement of blocks, e.g. a tall stack built directly by :func:`build_stack`.
+:class:`SimArmPort` is the motion layer's arm port (:class:`~pickbus.services.strategy.arm_port.ArmPort`)
+on an arm of the sim cell, and :class:`SimMotion` the ``Motion`` built on it: every planning part
+of ``Motion`` (local IK, straight TCP lines by damped least squares, their minimum-jerk timing, the
+force estimate from external joint torques, the lag check) runs as on the cell, and only the port
+differs from the bus's: a joint path is followed by setting the joint servo references step by
+step (linear between the path points, as the bridge's tracker does at its 2 ms step), the gripper
+moves the sim fingers like the sim hand (70 N while positioning). With it a stacking routine
+(``place_block``, ``retreat_from_top``) can be replayed on physics that starts from any arrangement
+of blocks, e.g. a tall stack built directly by :func:`build_stack`.
 
 Reads and writes the sim state directly: tests and benches only.
 """
@@ -15,7 +17,8 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Callable, TypeVar
 
 import mujoco
 import numpy as np
@@ -24,16 +27,16 @@ import numpy.typing as npt
 from pickbus.bridge.sim.physics import SimCell
 from pickbus.bus.counters import Counters
 from pickbus.geometry import FloatArray as F64
-from pickbus.kin.contact import tcp_force, tcp_lag_z
-from pickbus.kin.dls_line import JointBounds
 from pickbus.kin.ik import make_solver
 from pickbus.kin.panda import PandaModel
-from pickbus.services.strategy.motion import GuardResult, Motion, MotionFailed
+from pickbus.services.strategy.arm_port import ArmPort, GuardCheck, GuardStop, JointReadings, MotionFailed
+from pickbus.services.strategy.motion import Motion
 from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import WorldConfig
 
-__all__ = ["SimMotion", "Contact", "build_stack", "hold_block", "block_pose_base"]
+__all__ = ["SimMotion", "SimArmPort", "Contact", "build_stack", "hold_block", "block_pose_base"]
 
+T = TypeVar("T")
 _MOVE_FORCE = 70.0  # N per finger while the hand positions (as bridge/sim/hand.py)
 
 
@@ -50,38 +53,27 @@ class Contact:
     during: str
 
 
-@dataclass
-class _Node:
-    """What stacking code reads from ``motion.node``: counters and a clock."""
+class SimArmPort(ArmPort):
+    """An arm of an in-process sim cell as the strategy's :class:`.motion.Motion` port (see the
+    module doc). ``contacts`` collects every contact between the hand (hand, fingers) and a block
+    while it moves, tagged with ``label``."""
 
-    counters: Counters = field(default_factory=Counters)
-
-
-class SimMotion(Motion):
-    """``Motion`` on an in-process sim cell (see the module doc). ``contacts`` collects every
-    contact between the hand (hand, fingers) and a block while it moves, tagged with ``label``."""
-
-    def __init__(self, cell: SimCell, world: WorldConfig, team: str) -> None:  # no bus: no super().__init__
+    def __init__(self, cell: SimCell, world: WorldConfig, team: str) -> None:
         self.cell = cell
         self.team = team
         self.sim_arm = cell.arm(team)
-        self.node = _Node()  # type: ignore[assignment]  # counters only: the rig has no bus
-        self.model = PandaModel.from_world(world)
-        self.ik = make_solver("production", self.model)
-        self.vel_limit = np.asarray(world.panda.velocity_limit, float)
-        self.acc_limit = np.asarray(world.panda.acceleration_limit, float)
-        self.lower = np.asarray(world.panda.joint_lower, float)
-        self.upper = np.asarray(world.panda.joint_upper, float)
-        self.bounds = JointBounds(self.lower, self.upper, self.vel_limit, self.acc_limit)
+        self.counters = Counters()  # the rig has no bus: its counters only
         self.stop_event = threading.Event()
+        self.model = PandaModel.from_world(world)
+        self._ik = make_solver("production", self.model)
+        self.vel_limit = np.asarray(world.panda.velocity_limit, float)
         self.held_band = world.panda.gripper.held_width
         self.contacts: list[Contact] = []
         self.label = ""
         m = cell.model
-        hand_bodies = {b for b in cell.index.arms[team].body_ids.tolist()
-                       if any(k in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "")
-                              for k in ("hand", "finger"))}
-        self._hand_bodies = hand_bodies
+        self._hand_bodies = {b for b in cell.index.arms[team].body_ids.tolist()
+                             if any(k in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "")
+                                    for k in ("hand", "finger"))}
         self._block_bodies = {int(m.body(f"block_{s.block_id}").id): s.name for s in world.block_specs}
 
     # -- sim stepping --------------------------------------------------------------------------
@@ -105,40 +97,39 @@ class SimMotion(Motion):
                     self.contacts.append(Contact(self.cell.time, name, self._block_bodies[bb], float(abs(f6[0])),
                                                  self.sim_arm.gripper_width(), self.label))
 
+    # -- time ----------------------------------------------------------------------------------
+
     def now(self) -> float:
         return self.cell.time
 
-    def sleep(self, dt_s: float) -> None:
-        self.step(max(1, int(round(dt_s / self.cell.timestep))))
+    def sleep_until(self, t_s: float, wall_timeout_s: float | None = None) -> None:
+        self.step(max(1, int(round((t_s - self.cell.time) / self.cell.timestep))))
 
-    # -- state ---------------------------------------------------------------------------------
+    def poll(self, dur_s: float, read: Callable[[], T | None]) -> list[T]:
+        """``read()`` after every physics step for ``dur_s``."""
+        acc: list[T] = []
+        for _ in range(max(1, int(round(dur_s / self.cell.timestep)))):
+            self.step(1)
+            v = read()
+            if v is not None:
+                acc.append(v)
+        return acc
+
+    # -- readings ------------------------------------------------------------------------------
 
     def q(self) -> F64:
         return self.sim_arm.q()
 
-    def tcp_force(self) -> F64 | None:
-        return tcp_force(self.q(), self.sim_arm.tau_ext(), self.model)
+    def readings(self) -> JointReadings:
+        return JointReadings(self.sim_arm.q(), self.sim_arm.tau_ext(), self.sim_arm.position_target())
 
-    def mean_force(self, dur_s: float = 0.06) -> F64:
-        acc = []
-        for _ in range(max(1, int(round(dur_s / self.cell.timestep)))):
-            self.step(1)
-            f = self.tcp_force()
-            if f is not None:
-                acc.append(f)
-        out: F64 = np.mean(acc, axis=0)
-        return out
+    # -- commands ------------------------------------------------------------------------------
 
-    def tcp_lag(self) -> float:
-        return tcp_lag_z(self.q(), self.sim_arm.position_target(), self.model)
-
-    # -- motions -------------------------------------------------------------------------------
-
-    def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0, wait: bool = False,
+    def follow(self, times: F64, qs: F64, *, wait: bool, timeout_s: float,
                guard: R.ContactGuard | None = None) -> int:
         """Follow the path to its end (always waits), then let the servos settle 0.1 s (``guard``
-        ignored: :meth:`guarded_line` checks contact itself every physics step)."""
-        T_ = np.asarray(times, float) + t0_delay
+        ignored: :meth:`follow_guarded` checks contact itself every physics step)."""
+        T_ = np.asarray(times, float)
         Q = np.asarray(qs, float)
         t0 = self.cell.time
         dt = self.cell.timestep
@@ -151,32 +142,25 @@ class SimMotion(Motion):
         self.step(int(0.1 / dt))
         return int((self.cell.time - t0) * 1e3)
 
-    def joints(self, q: npt.ArrayLike, *, velocity_scale: float = 1.0, timeout_s: float = 20.0, wait: bool = True) -> int:
-        q1 = np.clip(np.asarray(q, float), self.lower + 1e-4, self.upper - 1e-4)
+    def move_joints(self, q: F64, *, velocity_scale: float, timeout_s: float, wait: bool) -> int:
+        """A minimum-jerk joint path at half the scaled velocity limit (the bridge's is time-optimal)."""
         q0 = self.q()
-        dq = np.abs(q1 - q0)
+        dq = np.abs(q - q0)
         dur = max(0.2, float(np.max(1.875 * dq / (self.vel_limit * velocity_scale * 0.5))))
         tau = np.linspace(0.0, 1.0, max(2, int(dur / 0.02)))
         s = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
-        return self.follow(tau * dur, q0 + s[:, None] * (q1 - q0))
+        return self.follow(tau * dur, q0 + s[:, None] * (q - q0), wait=True, timeout_s=timeout_s)
 
-    def halt(self) -> None:
-        self.sim_arm.set_position_target(self.q())
-        self.step(int(0.05 / self.cell.timestep))
-
-    def guarded_line(self, T_goal: npt.ArrayLike, *, max_speed: float = 0.03, threshold_n: float = 3.0,
-                     lag_m: float = 0.0, timeout_s: float = 15.0) -> GuardResult:
-        """As ``Motion.guarded_line``: follow the line, stop on a force change or on lag."""
-        f0 = self.mean_force(0.05)
-        lag0 = self.tcp_lag() if lag_m > 0 else 0.0
-        times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
+    def follow_guarded(self, times: F64, qs: F64, guard: R.ContactGuard, check: GuardCheck,
+                       timeout_s: float) -> GuardStop:
+        """Follow the path (and 0.3 s past its end), running ``check`` after every physics step."""
         dt = self.cell.timestep
         t, contact, by, dfz, lag_max = 0.0, False, "", 0.0, 0.0
         while t < float(times[-1]) + 0.3:
             t += dt
             self.sim_arm.set_position_target(np.array([np.interp(t, times, qs[:, j]) for j in range(7)]))
             self.step(1)
-            by, dfz, lag = self.guard_check(f0, threshold_n, lag0, lag_m)
+            by, dfz, lag = check()
             lag_max = max(lag_max, lag)
             if by:
                 contact = True
@@ -184,11 +168,28 @@ class SimMotion(Motion):
         t_c = self.cell.time
         if contact:
             self.halt()
-        return GuardResult(contact, self.tcp(), dfz, t_c, lag_max, by)
+        return GuardStop(contact, by, dfz, lag_max, t_c, False)
 
-    # -- gripper -------------------------------------------------------------------------------
+    def wait_motion(self, cid: int, timeout_s: float) -> bool:
+        return True   # every path here is followed to its end before its id is returned
 
-    def open(self, width: float = 0.08, speed: float = 0.1) -> float:
+    def halt(self) -> None:
+        self.sim_arm.set_position_target(self.q())
+        self.step(int(0.05 / self.cell.timestep))
+
+    def solve_remote(self, T_base_tcp: F64, seed: F64) -> F64:
+        """No kinematics service in the rig: the same solver, locally."""
+        r = self._ik.solve(T_base_tcp, seed)
+        if not r.ok:
+            raise MotionFailed("ik", f"{r.code.name}: {r.message}")
+        return np.asarray(r.q, float)
+
+    def acquire_lease(self) -> None:
+        return None   # no bridge, no lease
+
+    # -- hand ----------------------------------------------------------------------------------
+
+    def open(self, width: float, speed: float) -> float:
         self.sim_arm.set_gripper(width, _MOVE_FORCE, speed)
         for _ in range(int(3.0 / self.cell.timestep)):
             self.step(1)
@@ -196,7 +197,7 @@ class SimMotion(Motion):
                 break
         return self.sim_arm.gripper_width()
 
-    def grasp(self, width: float, force: float = 40.0, speed: float = 0.1, eps: float = 0.01) -> bool:
+    def grasp(self, width: float, force: float, speed: float, eps: float) -> bool:
         self.sim_arm.set_gripper(0.0, force, speed)
         self.step(int(1.0 / self.cell.timestep))
         return abs(self.sim_arm.gripper_width() - width) <= eps
@@ -207,6 +208,32 @@ class SimMotion(Motion):
     def holding(self) -> bool:
         lo, hi = self.held_band
         return bool(lo <= self.sim_arm.gripper_width() <= hi)
+
+
+class SimMotion(Motion):
+    """The strategy's ``Motion`` on an arm of an in-process sim cell: its port is a
+    :class:`SimArmPort` (``sim``), whose cell, arm, stepping and contact log it shows."""
+
+    def __init__(self, cell: SimCell, world: WorldConfig, team: str) -> None:
+        self.sim = SimArmPort(cell, world, team)
+        super().__init__(self.sim, world)
+        self.cell = cell
+        self.team = team
+        self.sim_arm = self.sim.sim_arm
+        self.contacts = self.sim.contacts
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps, recording hand-block contacts."""
+        self.sim.step(n)
+
+    @property
+    def label(self) -> str:
+        """What the contacts recorded from now on are tagged with."""
+        return self.sim.label
+
+    @label.setter
+    def label(self, value: str) -> None:
+        self.sim.label = value
 
 
 # -- arranging blocks --------------------------------------------------------------------------------

@@ -106,14 +106,14 @@ def calibrate_with_first_block(motion: Motion, perceiver: Detections, geo: TeamG
         corr.add(v.p, T_bc, truth, (1.0, 1.0, 1.0))
         seen += 1
     if seen < 2:
-        motion.node.counters.inc("calibration_too_few_views")
+        motion.counters.inc("calibration_too_few_views")
         stack.blocks.append(PlacedBlock(held.name, held.kind, truth[:2].copy(), top, wrap_grasp_yaw(yaw1)))
         return False, f"block seen in only {seen} calibration views"
     raw = [float(np.linalg.norm(o_.p_hat - o_.p_true)) for o_ in corr.observations]
     rms = corr.fit()
     stack.blocks.append(PlacedBlock(held.name, held.kind, truth[:2].copy(), top, wrap_grasp_yaw(yaw1)))
     stack.site = np.array([x, y, stack.goal_top_z])
-    motion.node.counters.inc("calibrated")
+    motion.counters.inc("calibrated")
     _log.info("camera calibrated", extra=kv(views=seen, raw_err_mm=round(1000 * float(np.mean(raw)), 1),
                                              rms_after_mm=round(rms * 1000, 2), goal_top=round(stack.goal_top_z, 4),
                                              **corr.summary()))

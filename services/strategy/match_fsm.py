@@ -48,6 +48,7 @@ from pickbus.world.config import WorldConfig
 
 from . import periodic as periodic_policy
 from . import predictive as predictive_policy
+from .arm_port import BusArmPort
 from .escalate import place_plan, set_aside
 from .geometry import F64
 from .handeye import calibrate_with_first_block
@@ -101,7 +102,7 @@ class MatchFsm:
         self.node = node
         #: what this team believes about its match (:mod:`.model`): every handler's state
         self.m = MatchModel.for_team(world, team, policy, max_attempts)  # ConfigError naming the policies
-        self.motion = Motion(node, team, world, stop=stop)
+        self.motion = Motion(BusArmPort(node, team, world, stop=stop), world)
         self.perceiver = Detections(node, team, names=[s.name for s in world.block_specs])
         self.ports = MatchPorts(node, self.motion, self.perceiver)
         self.window = window
@@ -188,7 +189,7 @@ class MatchFsm:
         """The bridge freed the arm's lease while this strategy still ran (its token vanished for a
         moment: a router restart, a cut link): take it again (a live other holder keeps it)."""
         try:
-            self.motion.arm.lease.acquire()
+            self.motion.reacquire_lease()
             self.node.counters.inc("lease_reacquired")
             _log.warning("arm lease acquired again", extra=kv(why=why))
         except PickbusError as exc:

@@ -4,8 +4,9 @@ guarded moves that stop on contact, and time-parameterised tracking paths.
 Local kinematics (:mod:`pickbus.kin`) chooses joint goals (IK with a seed), plans the straight
 lines and tracking paths (:mod:`pickbus.kin.dls_line`: damped least squares, minimum-jerk timing)
 and turns the measured external joint torques into a TCP force; every motion goes to
-the robot bridge through :class:`pickbus.client.Arm` and the hand through
-:class:`pickbus.client.Gripper`.
+the arm port (:mod:`.arm_port`): on the cell :class:`.arm_port.BusArmPort`, over the bus to the
+robot bridge through :class:`pickbus.client.Arm` and the hand through :class:`pickbus.client.Gripper`;
+in the in-process rig a port that steps the sim (:mod:`pickbus.testing.sim_motion`).
 
 Contact sensing: ``JointState.effort_ext`` (external joint torques, N m) is mapped to a TCP wrench
 ``F = pinv(J^T) tau`` (base frame, :mod:`pickbus.kin.contact`); a guarded move stops when the
@@ -21,17 +22,13 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
 
-from pickbus.bus import keys
-from pickbus.bus.node import Node
-from pickbus.client import Arm, Gripper, KinematicsError, MotionError
-from pickbus.errors import BusTimeout, CodedError, PickbusError
+from pickbus.bus.counters import Counters
 from pickbus.geometry import FloatArray as F64
 from pickbus.log import kv
 from pickbus.kin.contact import tcp_force, tcp_lag_z
@@ -43,6 +40,8 @@ from pickbus.kin.poses import top_down_pose
 from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import WorldConfig
 
+from .arm_port import GUARD_POLL_S, ArmPort, MotionFailed
+
 __all__ = ["Motion", "MotionFailed", "GuardResult", "F64", "lag_threshold", "GUARD_POLL_S", "LAG_MARGIN_M", "LAG_TIME_S"]
 
 
@@ -50,11 +49,6 @@ _log = logging.getLogger("pickbus.strategy.motion")
 
 #: A guarded move's lag threshold: LAG_MARGIN_M + LAG_TIME_S x speed (the sim's tracking lag of a
 #: free vertical move was 2.6-3.1 mm at 0.03 m/s, i.e. ~0.09 s x speed, plus a margin).
-#: bus seconds between the polls of a guarded move and of a force average (100 Hz; the joint state
-#: comes at 500 Hz): contact is seen within one poll, 0.3 mm at a 0.03 m/s descent
-GUARD_POLL_S = 0.01
-#: a bridge guard's stop cause -> GuardResult.by
-GUARD_CAUSES = {R.MotionState.CONTACT_FORCE: "force", R.MotionState.CONTACT_LAG: "lag"}
 LAG_MARGIN_M = 0.0025
 LAG_TIME_S = 0.095
 
@@ -62,10 +56,6 @@ LAG_TIME_S = 0.095
 def lag_threshold(max_speed: float) -> float:
     """Lag (m) past which a guarded move at ``max_speed`` m/s is taken as blocked."""
     return LAG_MARGIN_M + LAG_TIME_S * float(max_speed)
-
-
-class MotionFailed(CodedError):
-    """A motion could not be planned, was refused, or did not arrive (``code`` says which)."""
 
 
 @dataclass(frozen=True)
@@ -82,17 +72,10 @@ class GuardResult:
 
 
 class Motion:
-    """Bus motions of one arm plus local IK. Every timeout is bus (sim) seconds."""
+    """Motions of one arm through its port, planned by local kinematics. Every time is bus s."""
 
-    def __init__(self, node: Node, team: str, world: WorldConfig, *, stop: threading.Event | None = None) -> None:
-        self.node = node
-        self.team = team
-        self.arm = Arm(node, team, kin_timeout_s=5.0)
-        self.hand = Gripper(node, team, timeout_s=6.0)
-        try:   # hold the arm's exclusive lease (renewed by our liveliness token); commands carry its id
-            self.arm.lease.acquire()
-        except PickbusError as exc:   # the first motion asks again
-            _log.warning("arm lease not acquired", extra=kv(error=str(exc)))
+    def __init__(self, port: ArmPort, world: WorldConfig) -> None:
+        self.port = port
         self.model = PandaModel.from_world(world)
         self.ik: IKSolver = make_solver("production", self.model)
         self.vel_limit = np.asarray(world.panda.velocity_limit, float)
@@ -100,15 +83,21 @@ class Motion:
         self.lower = np.asarray(world.panda.joint_lower, float)
         self.upper = np.asarray(world.panda.joint_upper, float)
         self.bounds = JointBounds(self.lower, self.upper, self.vel_limit, self.acc_limit)
-        self.stop_event = stop or threading.Event()
-        self._js = node.subscribe(keys.JOINT_STATE, R.JointState, queue_size=1, arm=team)
-        self._ms = node.subscribe(keys.MOTION_STATE, R.MotionState, queue_size=1, arm=team)
+
+    @property
+    def counters(self) -> Counters:
+        """The counters of the service (or rig) the arm belongs to."""
+        return self.port.counters
+
+    @property
+    def stop_event(self) -> threading.Event:
+        return self.port.stop_event
 
     # -- state ---------------------------------------------------------------------------------
 
     def q(self) -> F64:
         """Measured joint angles (7,) rad."""
-        return np.asarray(self.arm.state(timeout_s=5.0).q, float)
+        return self.port.q()
 
     def tcp(self, q: npt.ArrayLike | None = None) -> F64:
         """``T_base_tcp`` by local FK at ``q`` (default: measured)."""
@@ -116,41 +105,23 @@ class Motion:
 
     def tcp_force(self) -> F64 | None:
         """External force on the TCP (3,) N, base frame, from the latest joint state; None if unknown."""
-        m = self._js.latest()
-        if m is None or len(m.effort_ext) != 7 or len(m.position) != 7:
+        r = self.port.readings()
+        if r is None or r.tau_ext is None or not np.all(np.isfinite(r.tau_ext)):
             return None
-        tau = np.asarray(m.effort_ext, float)
-        if not np.all(np.isfinite(tau)):
-            return None
-        return tcp_force(np.asarray(m.position, float), tau, self.model)
+        return tcp_force(r.q, r.tau_ext, self.model)
 
     def mean_force(self, dur_s: float = 0.06) -> F64:
         """TCP force averaged over ``dur_s`` bus seconds."""
-        acc: list[F64] = []
-        t_end = self.node.clock.now() + dur_s
-        wall_end = time.monotonic() + 2.0
-        while self.node.clock.now() < t_end and (self.node.clock.lockstep or time.monotonic() < wall_end):
-            f = self.tcp_force()
-            if f is not None:
-                acc.append(f)
-            if not self._next_poll(t_end):
-                break
+        acc = self.port.poll(dur_s, self.tcp_force)
         return np.mean(acc, axis=0) if acc else np.zeros(3)
 
-    def _next_poll(self, t_end: float, poll_s: float | None = GUARD_POLL_S) -> bool:
-        """Wait one guard poll (``poll_s`` bus seconds; None: no poll) or for a new motion state, at
-        most until bus time ``t_end``; False once the clock is closed, ``t_end`` passed or a stop is
-        asked. A fixed poll, not every joint state: under lockstep a wait woken by the 500 Hz joint
-        state would make every physics step a barrier."""
-        clock, ms = self.node.clock, self._ms
-        left = t_end - clock.now()
-        if left < 1e-6:  # within a microsecond of the end (float seconds): the end, not a zero wait
-            return False
-        ms0 = ms.latest()
-        clock.wait(lambda: ms.latest() is not ms0 or self.stop_event.is_set(),
-                   timeout_s=left if poll_s is None else min(poll_s, left), on=(ms.key,),
-                   wall_timeout_s=None if clock.lockstep else 0.05)
-        return not (clock.closed or self.stop_event.is_set()) and t_end - clock.now() >= 1e-6
+    def tcp_lag(self) -> float:
+        """How far (m, base z) the measured TCP is above the TCP of the reference the controller
+        tracks; grows when a descent is blocked. 0 if unknown."""
+        r = self.port.readings()
+        if r is None or r.q_cmd is None:
+            return 0.0
+        return tcp_lag_z(r.q, r.q_cmd, self.model)
 
     # -- IK ------------------------------------------------------------------------------------
 
@@ -195,13 +166,10 @@ class Motion:
             raise MotionFailed("stopped", "service is stopping")
 
     def joints(self, q: npt.ArrayLike, *, velocity_scale: float = 1.0, timeout_s: float = 20.0, wait: bool = True) -> int:
-        """Joint move (time-optimal on the bridge)."""
+        """Joint move (time-optimal on the bridge), inside the joint limits."""
         self._check_stop()
         qq = np.clip(np.asarray(q, float), self.lower + 1e-4, self.upper - 1e-4)
-        try:
-            return self.arm.move_to_joints(qq, velocity_scale=velocity_scale, timeout_s=timeout_s, wait=wait)
-        except (MotionError, BusTimeout) as exc:
-            raise MotionFailed("move", str(exc)) from None
+        return self.port.move_joints(qq, velocity_scale=velocity_scale, timeout_s=timeout_s, wait=wait)
 
     def pose(self, T: npt.ArrayLike, *, velocity_scale: float = 1.0, seed: npt.ArrayLike | None = None,
              timeout_s: float = 20.0) -> F64:
@@ -246,33 +214,11 @@ class Motion:
             jump = float(np.max(np.abs(q - q0)))
             if jump > max_joint_jump:
                 raise MotionFailed("line", f"{exc}; joint fallback would move {jump:.2f} rad") from None
-            self.node.counters.inc("line_fallback_joint")
+            self.counters.inc("line_fallback_joint")
             _log.info("no straight line, short joint move instead", extra=kv(error=str(exc), jump_rad=round(jump, 3)))
             self.joints(q, velocity_scale=min(1.0, velocity_scale))
             return
         self.follow(times, qs, wait=True)
-
-    def execute(self, traj: R.JointTrajectory, *, timeout_s: float = 30.0, wait: bool = True) -> int:
-        self._check_stop()
-        try:
-            return self.arm.execute(traj, timeout_s=timeout_s, wait=wait)
-        except (MotionError, BusTimeout) as exc:
-            raise MotionFailed("execute", str(exc)) from None
-
-    def halt(self) -> None:
-        """Brake and hold (errors ignored: used on the way out)."""
-        try:
-            self.arm.stop(timeout_s=3.0)
-        except PickbusError as exc:
-            _log.info("stop failed", extra=kv(error=str(exc)))
-
-    def tcp_lag(self) -> float:
-        """How far (m, base z) the measured TCP is above the TCP of the reference the controller
-        tracks; grows when a descent is blocked. 0 if unknown."""
-        m = self._js.latest()
-        if m is None or len(m.position) != 7 or len(m.position_cmd) != 7:
-            return 0.0
-        return tcp_lag_z(m.position, m.position_cmd, self.model)
 
     def guarded_line(self, T_goal: npt.ArrayLike, *, max_speed: float = 0.03, threshold_n: float = 3.0,
                      lag_m: float = 0.0, timeout_s: float = 15.0) -> GuardResult:
@@ -281,56 +227,21 @@ class Motion:
         TCP stays more than ``lag_m`` m above the tracked reference (blocked; this still works near
         the edge of the workspace, where the force estimate from joint torques loses the vertical).
         ``threshold_n`` 0 turns the force check off, ``lag_m`` 0 the lag check (not both);
-        :func:`lag_threshold` gives one for a speed.
-        The bridge checks the same two conditions every control period (the trajectory's
-        ``ContactGuard``) and brakes at once; this loop sees that stop on the motion state. In
-        realtime it also polls the two conditions itself every :data:`GUARD_POLL_S` (a second line,
-        for a bridge whose answer comes late); under lockstep the only bridge is the sim, which
-        checks every physics step and publishes the stop in that step, so the loop just waits for
-        the motion state (a poll would be a barrier of the whole match every 10 ms)."""
+        :func:`lag_threshold` gives one for a speed. The robot checks the same two conditions every
+        control period (the trajectory's ``ContactGuard``) and brakes at once
+        (:meth:`.arm_port.ArmPort.follow_guarded`)."""
         self._check_stop()
         f0 = self.mean_force(0.05)
         lag0 = self.tcp_lag() if lag_m > 0 else 0.0
         times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
         guard = R.ContactGuard(force_threshold_n=threshold_n, force_baseline_z_n=float(f0[2]),
                                lag_threshold_m=max(lag_m, 0.0), lag_baseline_m=lag0)
-        cid = self.follow(times, qs, wait=False, guard=guard)
-        t_end = self.node.clock.now() + min(timeout_s, float(times[-1]) + 3.0)
-        wall_end = time.monotonic() + timeout_s * 20 + 10
-        contact, dfz, lag, by = False, 0.0, 0.0, ""
-        lag_max = 0.0
-        local = not self.node.clock.lockstep  # poll the guard here too (see above)
-        braked = False  # the bridge's guard stopped the line (no stop command needed)
-        while True:
-            ms = self._ms.latest()  # motion state of the line: stopped on contact by the bridge? arrived?
-            if ms is not None and ms.command_id == cid and ms.stop_cause in GUARD_CAUSES:
-                contact, braked, by = True, True, GUARD_CAUSES[ms.stop_cause]
-                dfz, lag = ms.contact_force_z_n, ms.contact_lag_m
-                lag_max = max(lag_max, lag)
-                self.node.counters.inc(f"guard_stop_{by}")
-                break
-            if ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED):
-                break
-            if local:
-                by, dfz, lag = self.guard_check(f0, threshold_n, lag0, lag_m)
-                lag_max = max(lag_max, lag)
-                if by:  # seen here before the bridge said so (a bridge without the guard, or a race)
-                    contact = True
-                    self.node.counters.inc(f"guard_local_{by}")
-                    break
-            if (self.node.clock.now() > t_end or self.stop_event.is_set()
-                    or (local and time.monotonic() > wall_end)):
-                break
-            self._next_poll(t_end, GUARD_POLL_S if local else None)
-        t_c = self.node.clock.now()
-        if braked and ms is not None and ms.contact_stamp_ns:
-            t_c = ms.contact_stamp_ns * 1e-9
-        elif contact:
-            self.halt()
+        stop = self.port.follow_guarded(times, qs, guard, lambda: self.guard_check(f0, threshold_n, lag0, lag_m),
+                                        timeout_s)
         T = self.tcp()
-        _log.debug("guarded line", extra=kv(contact=contact, by=by, dF_z=round(dfz, 2), lag_mm=round(lag * 1e3, 2),
-                                            lag_max_mm=round(lag_max * 1e3, 2), max_speed=max_speed))
-        return GuardResult(contact, T, dfz, t_c, lag_max, by)
+        _log.debug("guarded line", extra=kv(contact=stop.contact, by=stop.by, dF_z=round(stop.dfz, 2),
+                                            lag_max_mm=round(stop.lag_max * 1e3, 2), max_speed=max_speed))
+        return GuardResult(stop.contact, T, stop.dfz, stop.t_contact, stop.lag_max, stop.by)
 
     def guard_check(self, f0: F64, threshold_n: float, lag0: float, lag_m: float) -> tuple[str, float, float]:
         """One poll of a guarded move: (what stopped it: "force" | "lag" | "", vertical force change
@@ -350,64 +261,47 @@ class Motion:
     def follow(self, times: npt.ArrayLike, qs: npt.ArrayLike, *, t0_delay: float = 0.0,
                wait: bool = False, guard: R.ContactGuard | None = None) -> int:
         """Send a time-parameterised joint path (``times`` from now, s; first point may be later than
-        0); with ``guard``, the bridge stops it on contact."""
-        T_ = np.asarray(times, float)
-        Q = np.asarray(qs, float)
-        V = np.zeros_like(Q)
-        if len(T_) > 2:
-            V[1:-1] = (Q[2:] - Q[:-2]) / (T_[2:] - T_[:-2])[:, None]
-        # never hand the bridge a pass-through velocity at (or over) the limit
-        V = np.clip(V, -0.95 * self.vel_limit, 0.95 * self.vel_limit)
-        traj = R.JointTrajectory()
-        if guard is not None:
-            traj.guard.CopyFrom(guard)
-        for t, q, v in zip(T_, Q, V):
-            traj.points.append(R.JointTrajectoryPoint(position=q.tolist(), velocity=v.tolist(),
-                                                      time_from_start_s=float(t + t0_delay)))
-        if traj.points[0].time_from_start_s <= 1e-9:
-            del traj.points[0]  # the current state: start toward the next point
-        # a path that does not arrive soon after its end is blocked (contact): fail fast
-        return self.execute(traj, wait=wait, timeout_s=float(T_[-1]) + 4.0)
+        0); with ``guard``, the robot stops it on contact. A path that does not arrive soon after its
+        end is blocked (contact): it fails 4 s after its end."""
+        self._check_stop()
+        T_ = np.asarray(times, float) + t0_delay
+        return self.port.follow(T_, np.asarray(qs, float), wait=wait, timeout_s=float(T_[-1]) + 4.0, guard=guard)
 
     def wait_motion(self, cid: int, timeout_s: float) -> bool:
         """Wait for motion ``cid`` to arrive (True) or the timeout (False)."""
-        def arrived() -> bool:
-            ms = self._ms.latest()
-            return ms is not None and ms.command_id == cid and ms.phase in (R.MotionState.ARRIVED, R.MotionState.STOPPED)
+        return self.port.wait_motion(cid, timeout_s)
 
-        lockstep = self.node.clock.lockstep
-        self.node.clock.wait(lambda: arrived() or self.stop_event.is_set(), timeout_s=timeout_s, on=(self._ms.key,),
-                             wall_timeout_s=None if lockstep else timeout_s * 20 + 10)
-        return arrived()
+    def halt(self) -> None:
+        """Brake and hold (errors ignored: used on the way out)."""
+        self.port.halt()
+
+    def solve_remote(self, T: npt.ArrayLike, seed: npt.ArrayLike) -> F64:
+        """IK by the kinematics service, seeded (raises what the service's client raises)."""
+        return self.port.solve_remote(np.asarray(T, float), np.asarray(seed, float))
+
+    def reacquire_lease(self) -> None:
+        """Take the arm's lease again (PickbusError when another live holder keeps it)."""
+        self.port.acquire_lease()
 
     # -- gripper -------------------------------------------------------------------------------
 
     def open(self, width: float = 0.08, speed: float = 0.1) -> float:
-        try:
-            return self.hand.move(width, speed)
-        except PickbusError as exc:
-            raise MotionFailed("gripper", str(exc)) from None
+        return self.port.open(width, speed)
 
     def grasp(self, width: float, force: float = 40.0, speed: float = 0.1, eps: float = 0.01) -> bool:
-        try:
-            return self.hand.grasp(width, speed=speed, force=force, epsilon_inner=eps, epsilon_outer=eps)
-        except PickbusError as exc:
-            raise MotionFailed("gripper", str(exc)) from None
+        return self.port.grasp(width, force, speed, eps)
 
     def width(self) -> float:
-        try:
-            return float(self.hand.state(timeout_s=3.0).width)
-        except PickbusError:
-            return math.nan
+        return self.port.width()
 
     def holding(self) -> bool:
-        try:
-            return self.hand.is_grasped()
-        except PickbusError:
-            return False
+        return self.port.holding()
 
     def sleep(self, dt_s: float) -> None:
-        self.node.clock.sleep(dt_s, wall_timeout_s=max(5.0, dt_s * 30))
+        self.sleep_until(self.now() + max(0.0, dt_s), wall_timeout_s=max(5.0, dt_s * 30))
+
+    def sleep_until(self, t_s: float, wall_timeout_s: float | None = None) -> None:
+        self.port.sleep_until(t_s, wall_timeout_s)
 
     def now(self) -> float:
-        return self.node.clock.now()
+        return self.port.now()

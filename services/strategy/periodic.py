@@ -56,9 +56,9 @@ def approach_capture(motion: Motion, geo: TeamGeometry) -> F64:
     for w in wps:
         motion.joints(w)
     try:
-        q_hover = np.asarray(motion.arm.ik(T_hover, seed=list(map(float, wps[-1]))), float)
+        q_hover = motion.solve_remote(T_hover, wps[-1])
     except PickbusError as exc:  # the service refused: local IK from the same seed
-        motion.node.counters.inc("periodic_ik_local")
+        motion.counters.inc("periodic_ik_local")
         _log.info("kinematics service IK failed, local IK", extra=kv(error=str(exc)))
         q_hover = motion.solve(T_hover, wps[-1])
     motion.joints(q_hover)
@@ -67,7 +67,7 @@ def approach_capture(motion: Motion, geo: TeamGeometry) -> F64:
         g = motion.guarded_line(T_pick, max_speed=0.15, threshold_n=4.0)
         if not g.contact:
             return q_hover
-        motion.node.counters.inc("periodic_descent_blocked")
+        motion.counters.inc("periodic_descent_blocked")
         motion.line(T_hover, velocity_scale=0.6)
         motion.sleep(1.5)
     raise MotionFailed("blocked", "the capture descent kept landing on blocks")
@@ -83,9 +83,9 @@ def capture_cycles(motion: Motion, geo: TeamGeometry, stop: threading.Event, dea
         motion.grasp(geo.edge, speed=0.2, force=40.0, eps=0.01)
         motion.sleep(CLOSE_HOLD_S)
         w = motion.width()
-        motion.node.counters.inc("periodic_cycles")
+        motion.counters.inc("periodic_cycles")
         if lo <= w <= hi:
-            motion.node.counters.inc("periodic_captures")
+            motion.counters.inc("periodic_captures")
             _log.info("periodic capture", extra=kv(cycle=k + 1, width=round(w, 4)))
             return True
         motion.open(0.08, speed=0.2)

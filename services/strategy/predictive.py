@@ -88,12 +88,12 @@ def observe_turntable(motion: Motion, perceiver: Detections, geo: TeamGeometry, 
     rejected = model.rejected_tracks
     model.update_track(perceiver, corr, T_bc, motion.now())
     if model.rejected_tracks > rejected:
-        motion.node.counters.inc("omega_track_rejected")
+        motion.counters.inc("omega_track_rejected")
         _log.warning("tracker omega disagrees with the own looks: own looks' omega taken",
                      extra=kv(omega=model.omega, omega_std=model.omega_std, track_omega=_track_omega(perceiver)))
     n = model.add_views(fuse(frames), corr, T_bc, surface_z, geo.edge)
     model.t_look = motion.now()
-    motion.node.counters.inc("turntable_looks")
+    motion.counters.inc("turntable_looks")
     return n
 
 
@@ -273,7 +273,7 @@ def choose_target(motion: Motion, geo: TeamGeometry, model: TurntableModel, t_re
                 if best is None or key[:2] < best[:2]:
                     best = key
         if best is not None and best[2] is not first:
-            motion.node.counters.inc("choose_lookahead")
+            motion.counters.inc("choose_lookahead")
             _log.info("interception order from the look ahead",
                       extra=kv(first=best[2].name, greedy=first.name, cycle_s=round(cycle_s, 2),
                                windows={w.name: [round(w.t_start, 2), round(w.t_exit, 2)] for w in wins}))
@@ -312,11 +312,11 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
     motion.joints(q_h)
     now = motion.now()
     if now > plan.t_descend - 0.15:
-        motion.node.counters.inc("intercept_late")
+        motion.counters.inc("intercept_late")
         return None, f"arrived {now - plan.t_descend + 0.15:.2f} s late at the hover pose"
     # wait at the hover pose, looking; keep the freshest sighting of the target
     T_bc = motion.tcp(q_h) @ geo.T_ee_camera
-    motion.node.clock.sleep_until(plan.t_descend - lead_s, wall_timeout_s=60.0)
+    motion.sleep_until(plan.t_descend - lead_s, wall_timeout_s=60.0)
     n_frames, views = look_frames(perceiver, settle_s=0.05, frames=6,
                                   timeout_s=max(0.05, min(lead_s - 0.35, plan.t_descend - 0.25 - motion.now())))
     age_s = motion.now() - model.blocks[name].t_s  # of the sighting the plan was made on
@@ -327,11 +327,11 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
         # no frame in the window (frame latency, a dropped frame): that says nothing about the
         # block; the model's sighting is fresh enough to descend on (realism typical, seed 6: the
         # interception was abandoned for this and the next 40 s of the match had no target)
-        motion.node.counters.inc("intercept_blind")
+        motion.counters.inc("intercept_blind")
         _log.info("no frame at the hover pose: descending on the model",
                   extra=kv(block=name, sighting_age_s=round(age_s, 2)))
     elif verdict != "seen":
-        motion.node.counters.inc("intercept_not_seen")
+        motion.counters.inc("intercept_not_seen")
         if verdict == "gone":
             model.missed(name)  # taken by the other team, knocked over, or not where predicted
             return None, "target not seen from the hover pose"
@@ -340,9 +340,9 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
         mine = model.predict(name, plan.t_descend)
         if mine is not None:
             d = float(np.linalg.norm(corr.correct(cross.T_base_block[:3, 3], T_bc)[:2] - mine[0][:2]))
-            motion.node.counters.inc("predict_checked")
+            motion.counters.inc("predict_checked")
             if d > 0.02:
-                motion.node.counters.inc("predict_disagrees")
+                motion.counters.inc("predict_disagrees")
     path = _path_poses(model, name, plan.t_descend, plan.yaw_branch, motion.tcp(q_h), tilt=plan.tilt)
     if path is None:
         return None, "target lost from the model"
@@ -354,16 +354,16 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
         return None, f"tracking path: {exc}"
     t_send = motion.now()
     if times[0] - t_send < 0.05:
-        motion.node.counters.inc("intercept_late")
+        motion.counters.inc("intercept_late")
         return None, "no time left to send the tracking path"
     cid = motion.follow([t - t_send for t in times], qs, wait=False)
-    motion.node.clock.sleep_until(plan.t_descend + T_CLOSE, wall_timeout_s=30.0)
+    motion.sleep_until(plan.t_descend + T_CLOSE, wall_timeout_s=30.0)
     T_close = motion.tcp()
     pr = model.predict(name, motion.now())
     ok = motion.grasp(e, force=40.0)
     motion.wait_motion(cid, T_END + 2.0)
     if not ok or not motion.holding():
-        motion.node.counters.inc("dynamic_grasp_failed")
+        motion.counters.inc("dynamic_grasp_failed")
         w = motion.width()
         motion.open()
         return None, f"grasp missed (width {w:.4f} m)"
@@ -375,7 +375,7 @@ def intercept(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: Ca
         off[1] = 0.0  # the fingers centred it along the closing axis
         if float(np.linalg.norm(off - nominal)) > 0.02:
             off = nominal
-    motion.node.counters.inc("dynamic_grasp_ok")
+    motion.counters.inc("dynamic_grasp_ok")
     _log.info("dynamic block grasped", extra=kv(block=name, in_hand_x_mm=round(float(off[0]) * 1000, 1),
                                                  yaw_deg=round(math.degrees(tcp_yaw(T_close)), 1)))
     model.forget(name)

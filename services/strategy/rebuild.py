@@ -134,7 +134,7 @@ def _tilted_look(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stac
                 except MotionFailed:
                     pass
             motion.joints(q)
-            motion.node.counters.inc("stack_look_tilted")
+            motion.counters.inc("stack_look_tilted")
             return look(det, frames=4), motion.tcp(q) @ geo.T_ee_camera
     return None
 
@@ -154,7 +154,7 @@ def rise_beside(motion: Motion, stack: StackModel, z: float, radius: float = 0.2
         up[2, 3] = zz
         try:
             motion.line(up, velocity_scale=0.8, max_speed=0.5, fallback_joint=False)
-            motion.node.counters.inc("stack_look_rise")
+            motion.counters.inc("stack_look_rise")
             return True
         except MotionFailed:
             continue
@@ -187,7 +187,7 @@ def check_stack(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stack
                 if _near_goal(geo, p) and _graspable_place(geo, p)]
     if sight.standing == believed and sight.top is not None and sight.top_p is not None:
         stack.on_measured_top(sight.top_p[:2], sight.top_yaw)
-        motion.node.counters.inc("stack_confirmed")
+        motion.counters.inc("stack_confirmed")
         return StackCheck("confirmed", believed, believed, sight.top, f"{sight.top} on top at level {sight.standing}", t,
                           fallen_t)
     if sight.standing > believed and sight.top is not None and sight.top_p is not None:
@@ -196,11 +196,11 @@ def check_stack(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stack
             name = sight.top if k == sight.standing - 1 else f"level{k + 1}?"
             stack.blocks.append(PlacedBlock(name, kind_of(name), sight.top_p[:2].copy(),
                                             stack.goal_top_z + (k + 1) * geo.edge, sight.top_yaw or 0.0))
-        motion.node.counters.inc("stack_grown")
+        motion.counters.inc("stack_grown")
         return StackCheck("grown", believed, sight.standing, sight.top,
                           f"{sight.standing} standing, {believed} believed: model follows the camera", t, fallen_t)
     if sight.standing < believed and (sight.standing > 0 or moved):
-        motion.node.counters.inc("stack_toppled")
+        motion.counters.inc("stack_toppled")
         why = (f"stack toppled: {believed} believed, {sight.standing} standing "
                f"(top {sight.top or 'none'} on the axis; {', '.join(moved) or 'no stack block'} seen lying off it)")
         _log.warning("stack toppled", extra=kv(believed=believed, standing=sight.standing, top=sight.top,
@@ -211,7 +211,7 @@ def check_stack(motion: Motion, det: Detections, geo: TeamGeometry, stack: Stack
         else:
             stack.site = free_site(geo, stack.site, [f.p for f in fallen_t])
         return StackCheck("toppled", believed, sight.standing, sight.top, why, t, fallen_t)
-    motion.node.counters.inc("stack_unseen")
+    motion.counters.inc("stack_unseen")
     return StackCheck("unseen", believed, believed, None, f"stack top not seen ({sight.seen} block(s) in view)", t,
                       fallen_t)
 

@@ -256,7 +256,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         except MotionFailed:
             continue
     if q_pre is None:
-        motion.node.counters.inc("place_unreachable")
+        motion.counters.inc("place_unreachable")
         return PlaceResult(False, "unreachable", False, surface)
     z_pre = z_contact + clearance
 
@@ -272,7 +272,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         try:
             motion.line(T_rise, velocity_scale=0.8, max_speed=0.5, fallback_joint=False)
         except MotionFailed:
-            motion.node.counters.inc("place_rise_unreachable")
+            motion.counters.inc("place_rise_unreachable")
     T_pre = at(z_pre)
     T_hover = at(z_pre + hover)
     try:
@@ -284,7 +284,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         if not guarded_approach:
             motion.line(T_pre, velocity_scale=0.6)
             return None
-        motion.node.counters.inc("place_guarded_approach")
+        motion.counters.inc("place_guarded_approach")
         v = GUARDED_APPROACH_SPEED
         g0 = motion.guarded_line(T_pre, max_speed=v, lag_m=lag_threshold(v))
         return g0 if g0.contact else None
@@ -294,9 +294,9 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         # a tall stack: come in from a waypoint nearer the base, already above the stack top
         z_t = z_pre + (hover if q_hover is not None else 0.0)
         motion.pose(at(z_t, -SIDE_OFFSET), seed=q_pre)
-        motion.node.counters.inc("place_via_waypoint")
+        motion.counters.inc("place_via_waypoint")
         if q_hover is None:
-            motion.node.counters.inc("place_side_approach")
+            motion.counters.inc("place_side_approach")
             motion.line(T_pre, velocity_scale=0.4, max_speed=0.25, fallback_joint=False)
         else:
             motion.line(T_hover, velocity_scale=0.5, max_speed=0.3)
@@ -305,14 +305,14 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         motion.joints(q_hover)
         g_pre = down_to_pre()
     else:
-        motion.node.counters.inc("place_unreachable")
+        motion.counters.inc("place_unreachable")
         return PlaceResult(False, "unreachable", False, surface)
     # on a tall stack the arm is near the edge of its workspace, where the force estimate loses the
     # vertical: stop on tracking lag too (a 10th block was pressed down with 77 N before the force showed)
     g = g_pre or motion.guarded_line(at(z_contact - 0.015), max_speed=guard_speed, lag_m=lag_threshold(guard_speed))
     if not g.contact:
         # lower than expected: the stack is shorter (a fall?) - keep going down to the platform
-        motion.node.counters.inc("place_no_contact")
+        motion.counters.inc("place_no_contact")
         floor = z_contact - (surface - stack.goal_top_z) - 0.015
         # as slowly as the first: pressing a block into a stack that is there after all topples it
         v = guard_speed if tall else 0.08
@@ -323,7 +323,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     surface_meas = surface + (z_tcp - z_contact)
     if guarded_approach and stack.goal_measured and 0.0 < z_tcp - z_contact < 0.5 * e:
         # the stack was confirmed by the camera and the in-hand height was the doubt: the block hung lower
-        motion.node.counters.inc("place_inhand_low")
+        motion.counters.inc("place_inhand_low")
         _log.warning("the held block hung lower than believed", extra=kv(block=held.name,
                                                                        low_mm=round((z_tcp - z_contact) * 1e3, 1)))
         surface_meas = surface
@@ -339,7 +339,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
     else:
         n_real = n_expected
     if n_real < n_expected:
-        motion.node.counters.inc("stack_shorter_than_expected")
+        motion.counters.inc("stack_shorter_than_expected")
         _log.warning("stack is shorter than believed", extra=kv(believed=n_expected, measured=n_real,
                                                                 surface=round(surface_meas, 4)))
         stack.reset_to(max(0, n_real))
@@ -348,7 +348,7 @@ def place_block(motion: Motion, geo: TeamGeometry, stack: StackModel, held: Held
         stack.goal_measured = True
     block_xy = g.T_tcp[:2, 3] + (g.T_tcp[:3, :3] @ o)[:2]
     stack.blocks.append(PlacedBlock(held.name, held.kind, block_xy, surface_meas + e, wrap_grasp_yaw(yaw)))
-    motion.node.counters.inc("placed")
+    motion.counters.inc("placed")
     _log.info("block placed", extra=kv(block=held.name, n=stack.count, surface=round(surface_meas, 4),
                                         contact_dFz=round(g.dF_z, 2), contact_by=g.by,
                                         lag_mm=round(g.lag_m * 1e3, 2), x=round(float(block_xy[0]), 4),
@@ -396,11 +396,11 @@ def leave_stack(motion: Motion, stack: StackModel, radius: float = 0.13, above: 
         T_out[:2, 3] = p + to_base * step
         try:
             motion.line(T_out, velocity_scale=0.6, max_speed=0.3, fallback_joint=False)
-            motion.node.counters.inc("left_stack")
+            motion.counters.inc("left_stack")
             return True
         except MotionFailed:
             continue
-    motion.node.counters.inc("leave_stack_failed")
+    motion.counters.inc("leave_stack_failed")
     return False
 
 
@@ -458,7 +458,7 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
     how = "up"
     if fingertip_low_z(T) < top + TIP_CLEARANCE:
         how = "out"
-        motion.node.counters.inc("retreat_sideways")
+        motion.counters.inc("retreat_sideways")
         d = pad_plane_dir(T, to_base)
         moved = False
         # off the footprint: the block's half diagonal + the pad + margin (both ways, toward the base first)
@@ -472,7 +472,7 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
             except MotionFailed:
                 continue
         if not moved:
-            motion.node.counters.inc("retreat_blocked")
+            motion.counters.inc("retreat_blocked")
             _log.warning("cannot slide the fingers off the released block: the hand stays above it")
             return how
     T_clear = T.copy()
@@ -480,7 +480,7 @@ def retreat_from_top(motion: Motion, T_release: F64, edge: float, clear: float =
     try:
         motion.line(T_clear, velocity_scale=0.5, max_speed=0.3, fallback_joint=False)
     except MotionFailed:
-        motion.node.counters.inc("retreat_not_clear")
+        motion.counters.inc("retreat_not_clear")
     return how
 
 

@@ -68,13 +68,13 @@ def spot_static(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: 
             continue
         p = corr.correct(v.p, T_bc)
         if float(np.max(np.abs(p[:2] - c[:2]))) > geo.platform_half + 0.03 or abs(p[2] - (c[2] + 0.5 * geo.edge)) > 0.04:
-            motion.node.counters.inc("static_off_platform")
+            motion.counters.inc("static_off_platform")
             continue
         out.append(StaticTarget(name, p, v.yaw, v.t_s))
     # pick order: nearest to the goal side first (keeps the hand away from the other blocks)
     goal = geo.goal_xyz[:2]
     out.sort(key=lambda s: float(np.linalg.norm(s.p[:2] - goal)))
-    motion.node.counters.inc("static_spotted", len(out))
+    motion.counters.inc("static_spotted", len(out))
     return out
 
 
@@ -109,14 +109,14 @@ def pick_static(motion: Motion, perceiver: Detections, geo: TeamGeometry, corr: 
     views = look(perceiver, frames=4, kind="static")
     v = views.get(target.name)
     if v is None:
-        motion.node.counters.inc("static_refine_missing")
+        motion.counters.inc("static_refine_missing")
         return None, f"not seen from the hover pose (saw {sorted(views)})"
     T_hat = np.eye(4)
     T_hat[:3, :3], T_hat[:3, 3] = v.R, v.p
     T_true = corr.correct_pose(T_hat, T_bc)
     p = T_true[:3, 3]
     if float(np.linalg.norm(p[:2] - target.p[:2])) > 0.04:
-        motion.node.counters.inc("static_refine_jump")
+        motion.counters.inc("static_refine_jump")
         return None, "refined pose far from the coarse one (block moved?)"
     yaw_r = grasp_yaw(T_true[:3, :3])
     z_g = float(p[2]) + GRASP_ABOVE_CENTRE
@@ -145,7 +145,7 @@ def _descend_and_grasp(motion: Motion, geo: TeamGeometry, corr: CameraCorrection
         g = motion.guarded_line(top_down_pose(float(p[0]), float(p[1]), z_g, y), max_speed=0.08, threshold_n=4.0)
         if g.contact:
             # a finger landed on the block: the offset is along this closing axis; turn the wrist
-            motion.node.counters.inc("grasp_blocked")
+            motion.counters.inc("grasp_blocked")
             _log.info("finger touched the block on the way down", extra=kv(block=name, dFz=round(g.dF_z, 2),
                                                                              attempt=attempt))
             T_up = g.T_tcp.copy()
@@ -155,16 +155,16 @@ def _descend_and_grasp(motion: Motion, geo: TeamGeometry, corr: CameraCorrection
         ok = motion.grasp(e, force=40.0)
         T_lift = top_down_pose(float(p[0]), float(p[1]), z_g + 0.10, y)
         if not ok:
-            motion.node.counters.inc("grasp_failed")
+            motion.counters.inc("grasp_failed")
             motion.open()
             motion.line(T_lift, velocity_scale=0.8)
             return None, f"grasp closed outside the band (width {motion.width():.4f} m)"
         motion.line(T_lift, velocity_scale=0.8, max_speed=0.6)
         if not motion.holding():
-            motion.node.counters.inc("grasp_lost_on_lift")
+            motion.counters.inc("grasp_lost_on_lift")
             motion.open()
             return None, "block lost while lifting"
-        motion.node.counters.inc("grasp_ok")
+        motion.counters.inc("grasp_ok")
         return HeldBlock(name, "static", np.array([0.0, 0.0, GRASP_ABOVE_CENTRE]),
                          centred=corr.calibrated, z_known=corr.calibrated), ""
     return None, "no grasp yaw could descend"

@@ -23,6 +23,7 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.kin.poses import top_down_pose
+from pickbus.services.strategy.arm_port import BusArmPort
 from pickbus.services.strategy.geometry import TeamGeometry
 from pickbus.services.strategy.motion import Motion, lag_threshold
 from pickbus.v1 import common_pb2
@@ -41,9 +42,9 @@ def motion(router: str) -> Iterator[Motion]:
                                    "--teams", TEAM], env=proc_env(bus))
     node = Node("guard-test", bus)
     try:
-        m = Motion(node, TEAM, WORLD, stop=threading.Event())
-        m.arm.state(timeout_s=60.0)  # joint state is live (a sim starts slowly on a loaded machine)
-        yield m
+        port = BusArmPort(node, TEAM, WORLD, stop=threading.Event())
+        port.arm.state(timeout_s=60.0)  # joint state is live (a sim starts slowly on a loaded machine)
+        yield Motion(port, WORLD)
     finally:
         node.close()
         assert sim.stop() == 0
@@ -61,7 +62,9 @@ def test_a_blocked_descent_stops_on_tracking_lag(motion: Motion) -> None:
     g = motion.guarded_line(top_down_pose(x, y, top - 0.03, 0.0), max_speed=0.03, threshold_n=NO_FORCE,
                             lag_m=lag_threshold(0.03))
     assert g.contact and g.by == "lag"
-    status = motion.node.subscribe(keys.ROBOT_STATUS, common_pb2.ServiceStatus, queue_size=1, arm=TEAM)
+    node = motion.port.node if isinstance(motion.port, BusArmPort) else None
+    assert node is not None
+    status = node.subscribe(keys.ROBOT_STATUS, common_pb2.ServiceStatus, queue_size=1, arm=TEAM)
     braked = status.wait_latest(10.0, lambda s: any(c.name == "guard_stop_lag" for c in s.counters))
     assert {c.name: c.value for c in braked.counters}["guard_stop_lag"] == 1   # the bridge braked, once
     z = float(g.T_tcp[2, 3])

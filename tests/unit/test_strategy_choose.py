@@ -62,7 +62,7 @@ def test_the_block_that_leaves_first_goes_first(motion: SimMotion) -> None:
     assert greedy is not None and greedy.name == "behind"
     ahead = predictive.choose_target(motion, geo, model, 0.5, cycle_s=cycle, t_last=200.0)
     assert ahead is not None and ahead.name == "ahead"
-    assert motion.node.counters.get("choose_lookahead") == 1
+    assert motion.counters.get("choose_lookahead") == 1
     # the second interception must also start before the last allowed start, else order is free
     late = predictive.choose_target(motion, geo, model, 0.5, cycle_s=cycle, t_last=a.t_start + 0.5 * cycle)
     assert late is not None and late.name == "behind"
@@ -74,7 +74,7 @@ def test_far_apart_blocks_keep_the_soonest_start(motion: SimMotion) -> None:
     model = _model(geo, OMEGA, {"later": -80.0, "now": 0.0})
     plan = predictive.choose_target(motion, geo, model, 0.5, cycle_s=12.0, t_last=200.0)
     assert plan is not None and plan.name == "now"
-    assert motion.node.counters.get("choose_lookahead") == 0
+    assert motion.counters.get("choose_lookahead") == 0
 
 
 @pytest.mark.parametrize("seen, n_frames, in_views, age_s, verdict", [
