@@ -24,7 +24,7 @@ ARMS = ("red", "blue")
 #: Time bases of a rate: ``sim`` (sim time only), ``bus`` (the bus clock: sim time under the sim,
 #: wall time on a real robot), ``wall`` (wall time always).
 BASES = ("sim", "bus", "wall")
-#: Traffic classes of a key (:attr:`KeySpec.qos`), highest priority first; :mod:`pickbus.bus.node`
+#: Traffic classes of a key (:attr:`KeySpec.qos`), highest priority first; :mod:`pickbus.bus.endpoints`
 #: maps them to Zenoh priorities.
 QOS = ("control", "sensor", "data", "bulk")
 

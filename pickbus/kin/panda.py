@@ -21,7 +21,8 @@ import numpy as np
 from pickbus.geometry import FloatArray, invert_pose, make_pose, rot_z
 
 if TYPE_CHECKING:
-    from pickbus.world.config import PandaConfig, WorldConfig
+    from pickbus.world.config import WorldConfig
+    from pickbus.world.sections import PandaConfig
 
 __all__ = ["PandaModel", "NEUTRAL_Q", "DOF"]
 

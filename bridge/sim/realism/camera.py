@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from pickbus.world.config import CameraRealismConfig
+from pickbus.world.sections import CameraRealismConfig
 
 __all__ = ["CameraEffects", "camera_image_motion"]
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from pickbus.bridge.interface import Observation
-from pickbus.world.config import RobotRealismConfig
+from pickbus.world.sections import RobotRealismConfig
 
 __all__ = ["RobotNoise"]
 

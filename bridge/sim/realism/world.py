@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from pickbus.bridge.sim.physics import SimCell
-from pickbus.world.config import WorldRealismConfig
+from pickbus.world.sections import WorldRealismConfig
 
 __all__ = ["TurntableDrift", "vary_blocks", "harsh_light"]
 
