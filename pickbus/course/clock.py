@@ -54,6 +54,7 @@ import time as _time
 import types
 from typing import Any, Callable
 
+from pickbus.course.script_threads import adopt_thread, disown_thread, script_thread
 from pickbus.course.session import CourseSession, current, note
 
 __all__ = ["EPOCH_S", "WALL_MODULES", "WALL_WAITERS", "SPIN_READS", "SPIN_STEP_S", "install", "installed", "now_ns", "now_s",
@@ -82,7 +83,6 @@ _real = types.SimpleNamespace(
     queue_time=getattr(queue, "time", _time.monotonic))
 _lock = _thread.allocate_lock()
 _last_ns = 0
-_script_threads: set[int] = set()  # idents of the registered script threads
 _installed = False
 _local = threading.local()
 
@@ -188,11 +188,6 @@ def _wall_waiter() -> bool:
     return True
 
 
-def script_thread() -> bool:
-    """The calling thread is one of the script's registered threads."""
-    return threading.get_ident() in _script_threads
-
-
 def _p_time() -> float:
     return _real.time() if _wall_caller() else EPOCH_S + script_now_s()
 
@@ -239,29 +234,13 @@ def register_main() -> None:
     s = _session()
     if s is not None and s.node.lockstep is not None:
         s.node.lockstep.register("script-main")
-        with _lock:
-            _script_threads.add(threading.get_ident())
-
-
-def adopt_thread() -> None:
-    """Count the calling thread (already registered with the barrier, e.g. by ``Node.spawn``) as a
-    script thread: its ``threading`` waits go on the bus clock."""
-    with _lock:
-        _script_threads.add(threading.get_ident())
-
-
-def disown_thread() -> None:
-    """The calling thread (made a script thread by :func:`adopt_thread`) ends: no longer one (its
-    ident may be reused by a thread that is not the script's)."""
-    with _lock:
-        _script_threads.discard(threading.get_ident())
+        adopt_thread()
 
 
 def unregister_main() -> None:
     """The script's main code is over: the barrier no longer waits for the main thread."""
     s = _session()
-    with _lock:
-        _script_threads.discard(threading.get_ident())
+    disown_thread()
     if s is not None and s.node.lockstep is not None:
         s.node.lockstep.unregister()
 
@@ -280,8 +259,7 @@ def _p_start(self: threading.Thread) -> None:
 
     def bootstrap() -> None:
         agent.register(self.name)
-        with _lock:
-            _script_threads.add(threading.get_ident())
+        adopt_thread()
         with agent.cond:
             ready.append(True)
             agent.cond.notify_all()
@@ -289,8 +267,7 @@ def _p_start(self: threading.Thread) -> None:
             run()
         finally:
             box._pickbus_finished = True
-            with _lock:
-                _script_threads.discard(threading.get_ident())
+            disown_thread()
             agent.wake()        # a joiner runs again before any tick passes
             agent.unregister()
 

@@ -174,9 +174,9 @@ class CourseSession:
 
     def _dispatch_states(self) -> None:
         """(lockstep) Hand each due joint state to the listeners, waiting on the bus clock between."""
-        from pickbus.course import clock as script_clock   # its waits are the script's: on the bus clock
+        from pickbus.course import script_threads   # its waits are the script's: on the bus clock
 
-        script_clock.adopt_thread()
+        script_threads.adopt_thread()
         clock = self.node.clock
         while not clock.closed:
             with clock.cond:

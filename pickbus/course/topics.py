@@ -481,9 +481,9 @@ class Subscriber:
     def _dispatch(self) -> None:
         """(a registered thread under lockstep) Wait on the bus clock for queued messages, then hand
         each to the callback, oldest first."""
-        from pickbus.course import clock as script_clock   # its waits are the script's: on the bus clock
+        from pickbus.course import script_threads   # its waits are the script's: on the bus clock
 
-        script_clock.adopt_thread()
+        script_threads.adopt_thread()
         clock = self._s.node.clock
         try:
             while True:
@@ -498,7 +498,7 @@ class Subscriber:
                         return
                     self._handle(m, aux)
         finally:
-            script_clock.disown_thread()
+            script_threads.disown_thread()
 
     def _convert(self, m: Message, aux: Any) -> Any:
         """The ROS message of a bus message, or None (counted) if it is not one of this topic."""

@@ -11,17 +11,28 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any
+from collections.abc import Mapping
+from typing import Any, Protocol
 
 import numpy as np
 
 from pickbus.bus.transforms import matrix_from_pose
-from pickbus.kin import PlanCode, PlanResult, SafetySpec, plan_cartesian_line, plan_joint, plan_to_pose, safety_from_world
+from pickbus.kin import (IKSolver, PandaModel, PlanCode, PlanResult, SafetySpec, plan_cartesian_line, plan_joint,
+                         plan_to_pose, safety_from_world)
 from pickbus.v1 import kinematics_pb2 as K
 from pickbus.v1 import robot_pb2
 
-if TYPE_CHECKING:
-    from .service import KinematicsHandlers
+
+
+class PlanContext(Protocol):
+    """What planning needs of the service (its :class:`.service.KinematicsHandlers`): the robot
+    model and the IK solvers by name."""
+
+    @property
+    def model(self) -> PandaModel: ...
+
+    @property
+    def solvers(self) -> Mapping[str, IKSolver]: ...
 
 __all__ = ["plan_request"]
 
@@ -49,7 +60,7 @@ def _scale(x: float) -> float:
     return x if 0.0 < x <= 1.0 else 1.0
 
 
-def plan_request(req: K.PlanRequest, handlers: "KinematicsHandlers") -> K.PlanResponse:
+def plan_request(req: K.PlanRequest, handlers: PlanContext) -> K.PlanResponse:
     if req.arm and req.arm not in ("red", "blue"):
         return K.PlanResponse(code=K.KIN_MALFORMED_REQUEST, message=f"arm {req.arm!r} is not red or blue")
     if len(req.start) != 7:

@@ -29,6 +29,8 @@ from pickbus.kin import FRAME_NAMES, SOLVERS, IKCode, IKSolver, PandaModel, fk_f
 from pickbus.service import ServiceRuntime, add_bus_args
 from pickbus.v1 import kinematics_pb2 as K
 
+from .plan_service import plan_request
+
 HELP = "Run the kinematics service: FK, Jacobian, IK (baseline and production solvers) and planning."
 
 __all__ = ["KinematicsHandlers", "add_arguments", "run", "HELP"]
@@ -129,8 +131,6 @@ class KinematicsHandlers:
         return out
 
     def plan(self, req: K.PlanRequest) -> K.PlanResponse:
-        from pickbus.services.kinematics.plan_service import plan_request
-
         return plan_request(req, self)
 
 

@@ -5,7 +5,8 @@ world, ``kin``, ``geometry``, ``mcap`` ...) never imports a service; services us
 never each other; the bridge imports no service; the test-rig package ``pickbus.testing`` is used only by
 tests, benches and the CLI's bench commands, never by production code. The repository folders
 ``services/`` and ``bridge/`` are installed as ``pickbus.services`` / ``pickbus.bridge``
-(setup.py); imports inside function bodies count too.
+(setup.py); imports inside function bodies count too. No module imports itself back through others
+(no circle of imports between files; imports under ``if TYPE_CHECKING:`` never run and are not counted).
 """
 
 from __future__ import annotations
@@ -25,6 +26,17 @@ class Import(NamedTuple):
     module: str  # importing module (dotted, installed name)
     target: str  # imported module (dotted, absolute)
     line: int
+    typing_only: bool = False  # inside ``if TYPE_CHECKING:`` (never runs)
+
+
+def _typing_lines(tree: ast.AST) -> set[int]:
+    """Line numbers of the statements inside ``if TYPE_CHECKING:`` blocks."""
+    lines: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            for stmt in node.body:
+                lines.update(range(stmt.lineno, (stmt.end_lineno or stmt.lineno) + 1))
+    return lines
 
 
 def _module_name(path: Path) -> tuple[str, bool]:
@@ -42,9 +54,12 @@ def _imports(path: Path) -> list[Import]:
     package = module if is_pkg else module.rpartition(".")[0]
     rel = str(path.relative_to(ROOT))
     out: list[Import] = []
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    tree = ast.parse(path.read_text(), str(path))
+    typing_only = _typing_lines(tree)
+    for node in ast.walk(tree):
+        t = node.lineno in typing_only if isinstance(node, (ast.Import, ast.ImportFrom)) else False
         if isinstance(node, ast.Import):
-            out += [Import(rel, module, a.name, node.lineno) for a in node.names]
+            out += [Import(rel, module, a.name, node.lineno, t) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
@@ -52,9 +67,9 @@ def _imports(path: Path) -> list[Import]:
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
-            out.append(Import(rel, module, target, node.lineno))
+            out.append(Import(rel, module, target, node.lineno, t))
             # "from pickbus.services import perception" imports the subpackage
-            out += [Import(rel, module, f"{target}.{a.name}", node.lineno) for a in node.names if a.name != "*"]
+            out += [Import(rel, module, f"{target}.{a.name}", node.lineno, t) for a in node.names if a.name != "*"]
     return out
 
 
@@ -136,3 +151,74 @@ def _may_use_rigs(imp: Import) -> bool:
 def test_production_code_never_imports_the_test_rigs() -> None:
     bad = _violations(lambda i: _under(i.target, "pickbus.testing") and not _may_use_rigs(i))
     assert not bad, "production code imports pickbus.testing:\n" + _report(bad)
+
+
+def _runtime_graph() -> dict[str, set[str]]:
+    """module -> the modules of the tree it imports when it runs (function bodies included, type-only
+    imports not; ``from pkg import submodule`` is an edge to the submodule only: the package's
+    ``__init__`` runs first whatever imports it)."""
+    modules = {i.module for i in IMPORTS}
+    by_stmt: dict[tuple[str, int], list[Import]] = {}
+    for i in IMPORTS:
+        by_stmt.setdefault((i.path, i.line), []).append(i)
+    graph: dict[str, set[str]] = {}
+    for i in IMPORTS:
+        if i.typing_only or i.target not in modules or i.target == i.module:
+            continue
+        names = [j.target for j in by_stmt[(i.path, i.line)] if j.target.startswith(i.target + ".")]
+        if names and all(n in modules for n in names):
+            continue  # only submodules of that package: their edges count, not the package's
+        graph.setdefault(i.module, set()).add(i.target)
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph.get(root, ()))))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(graph.get(w, ())))))
+                elif w in on:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    x = stack.pop()
+                    on.discard(x)
+                    comp.append(x)
+                    if x == v:
+                        break
+                if len(comp) > 1:
+                    out.append(sorted(comp))
+    return out
+
+
+def test_no_circle_of_imports_between_modules() -> None:
+    cycles = _cycles(_runtime_graph())
+    assert not cycles, "modules that import each other (in a circle):\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_cycle_finder_sees_a_circle() -> None:
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
