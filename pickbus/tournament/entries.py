@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from pickbus.course.host import find_root
+from pickbus.errors import ConfigError
 
 __all__ = ["Entry", "EntryError", "BUILTINS", "parse_entry", "parse_entries"]
 
@@ -22,8 +23,9 @@ BUILTINS = ("predictive", "periodic", "static")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
 
 
-class EntryError(ValueError):
-    """A bad entry: the message says what is wrong and what is valid."""
+class EntryError(ConfigError, ValueError):
+    """A bad tournament setting (an entry, ``--seeds``, ``--format``): the message says what is wrong
+    and what is valid. A :class:`~pickbus.errors.ConfigError` (the one error root) and a ValueError."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,8 @@ import re
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from pickbus.tournament.entries import EntryError
+
 __all__ = ["MatchSpec", "parse_seeds", "round_robin", "bracket_round", "pairing_winner", "match_id", "pending"]
 
 
@@ -37,10 +39,10 @@ def parse_seeds(text: str) -> list[int]:
         part = part.strip()
         m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
         if not m:
-            raise ValueError(f"--seeds {text!r}: use N, A-B or a comma list (e.g. 1-3, 1,4,7)")
+            raise EntryError(f"--seeds {text!r}: use N, A-B or a comma list (e.g. 1-3, 1,4,7)")
         a, b = int(m.group(1)), int(m.group(2) or m.group(1))
         if b < a:
-            raise ValueError(f"--seeds {text!r}: {a}-{b} is empty")
+            raise EntryError(f"--seeds {text!r}: {a}-{b} is empty")
         out += [s for s in range(a, b + 1) if s not in out]
     return out
 

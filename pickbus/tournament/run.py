@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from pickbus.tournament import report, standings
-from pickbus.tournament.entries import Entry
+from pickbus.tournament.entries import Entry, EntryError
 from pickbus.tournament.pairing import MatchSpec, bracket_round, pairing_winner, round_robin
 from pickbus.tournament.play import Settings, play_match, void_result
 
@@ -68,7 +68,7 @@ def run_tournament(entries: Sequence[Entry], seeds: Sequence[int], fmt: str, set
                    resume: bool = False, say: Callable[[str], None] = print) -> dict[str, Any]:
     """Play the tournament (see the module doc); its summary."""
     if fmt not in FORMATS:
-        raise ValueError(f"--format {fmt!r}: valid: {', '.join(FORMATS)}")
+        raise EntryError(f"--format {fmt!r}: valid: {', '.join(FORMATS)}")
     t0 = time.monotonic()
     by_name = {e.name: e for e in entries}
     names = [e.name for e in entries]
