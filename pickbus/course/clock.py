@@ -177,7 +177,7 @@ _WAIT_INTERNALS = ("threading", "queue", __name__)
 
 def _wall_waiter() -> bool:
     """The calling ``Condition.wait`` was made on behalf of :data:`WALL_WAITERS` code."""
-    f = sys._getframe(2)
+    f: types.FrameType | None = sys._getframe(2)
     while f is not None:
         name = f.f_globals.get("__name__", "")
         if not isinstance(name, str):
