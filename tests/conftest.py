@@ -14,7 +14,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from pickbus.bus.config import BusConfig, free_port  # noqa: E402
-from pickbus.testing.procs import MatchRun, plain_env, run_match, start_proc  # noqa: E402
+from pickbus.testing.match_runner import MatchRun, run_match  # noqa: E402
+from pickbus.testing.procs import plain_env, start_proc  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import time
 from typing import Any
 
-from pickbus.testing.procs import run_match
+from pickbus.testing.burners import burners
+from pickbus.testing.match_runner import run_match
 
-__all__ = ["HELP", "add_arguments", "run", "measure", "burners"]
+__all__ = ["HELP", "add_arguments", "run", "measure"]
 
 HELP = "Play one seed several times in lockstep (some beside CPU burners) and in realtime: are they the same match?"
 
@@ -37,35 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-realtime", dest="realtime", action="store_false",
                         help="skip the realtime comparison")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-
-
-def _spin(stop: Any) -> None:
-    x = 0
-    while not stop.is_set():
-        for _ in range(100_000):
-            x += 1
-
-
-class burners:
-    """Two busy-looping processes for the duration of a ``with`` block (a loaded machine)."""
-
-    def __init__(self, n: int = 2) -> None:
-        self.n = n
-        self._stop = multiprocessing.Event()
-        self._procs: list[multiprocessing.Process] = []
-
-    def __enter__(self) -> "burners":
-        self._procs = [multiprocessing.Process(target=_spin, args=(self._stop,), daemon=True) for _ in range(self.n)]
-        for p in self._procs:
-            p.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        for p in self._procs:
-            p.join(timeout=5.0)
-            if p.is_alive():
-                p.kill()
 
 
 def _events(r: dict[str, Any]) -> list[tuple[str, str, str, float]]:

@@ -6,7 +6,7 @@ then over the bus: ``connect_s`` (the gateway's connect to the robot, its ``conn
 differs from the one before it, wall ms), ``tracking_err_rms_mrad`` / ``_max_mrad`` (measured minus
 commanded joint position along a 2 s trajectory), ``missed_cycles_per_10k`` (the robot's late
 periods over all control cycles), and a recorded sim match replayed onto the gateway
-(:mod:`pickbus.cli.bench_gateway_replay`: ``replay_commands_accepted`` of ``replay_commands``, what the
+(:mod:`pickbus.testing.replay`: ``replay_commands_accepted`` of ``replay_commands``, what the
 sim accepted and the gateway refused with its reasons, motions completed and what became of every
 accepted motion that did not arrive, ``replay_relayed_lease`` (commands the player sent under its
 own lease instead of the recorded one), the replay's tracking error; ``--replay FILE.mcap``, else
@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,18 +34,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pickbus.bridge.interface import RobotSpec
-from pickbus.bridge.real.config import load_config, spec_for
 from pickbus.bus import keys
-from pickbus.cli.bench_gateway_replay import compare, read_recording
-from pickbus.cli.bench_gateway_replay import replay as run_replay
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node, Subscriber
 from pickbus.testing.arm_client import ArmClient
-from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
+from pickbus.testing.franky import FRANKY_SIM, fresh_status, gateway_spec, peer_rtf, start_franky_sim, start_gateway
+from pickbus.testing.match_runner import MatchRunner
 from pickbus.testing.procs import Proc, proc_env, start_proc
+from pickbus.testing.replay import compare, read_recording
+from pickbus.testing.replay import replay as run_replay
 from pickbus.v1 import common_pb2, robot_pb2
-from pickbus.world.config import load_world
 
 HELP = "libfranka gateway against franky-sim: connect time, command-to-motion latency, tracking, missed cycles."
 R = robot_pb2
@@ -62,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-replay", action="store_true", help="skip the replay")
     parser.add_argument("--no-realign", dest="realign", action="store_false",
                         help="replay the recording in one piece, as recorded: no realignment after the recorded "
-                             "stops of guarded moves (whose end the sim's blocks decided; see bench_gateway_replay)")
+                             "stops of guarded moves (whose end the sim's blocks decided; see pickbus.testing.replay)")
     parser.add_argument("--no-lease", dest="lease", action="store_false",
                         help="replay the recorded leases (pickbus play --no-lease): the gateway refuses them as not "
                              "from its run; by default the player takes the arm's lease and relays it")
@@ -88,9 +85,8 @@ def traffic_main() -> None:
 def _record_match(out: Path) -> Path:
     """A 60 s static match of seed 0, recorded (the replay's input)."""
     path = out / "match.mcap"
-    cmd = [sys.executable, "-m", "pickbus.cli.main", "match", "--seed", "0", "--strategy", "static", "--duration",
-           "60", "--speed", "max", "--record", str(path), "--logs", str(out / "logs")]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    r = MatchRunner(timeout_s=1800.0).run(["match", "--seed", "0", "--strategy", "static", "--duration", "60",
+                                           "--speed", "max", "--record", str(path), "--logs", str(out / "logs")])
     if r.returncode != 0 or not path.exists():
         raise RuntimeError(f"recording the match failed:\n{r.stderr[-3000:]}")
     return path
@@ -136,43 +132,9 @@ def _tracking(cl: ArmClient) -> np.ndarray:
             return np.asarray(errs)
 
 
-def start_gateway(bus: BusConfig, model: str, control: str) -> Proc:
-    """``pickbus gateway`` to franky-sim on 127.0.0.1 (``--model``, ``--control``), no lease reservation;
-    ``--no-external-torque``: franky-sim reports the measured joint torques as ``tau_ext_hat_filtered``."""
-    return start_proc(f"gateway-{model}-{control}", [sys.executable, "-m", "pickbus.cli.main", "gateway", "--robot-ip",
-                                                     "127.0.0.1", "--model", model, "--realtime-ignore", "--arm", ARM,
-                                                     "--control", control, "--no-external-torque"], env=proc_env(bus))
-
-
 def _counters(svc: Subscriber[common_pb2.ServiceStatus], pid: int) -> dict[str, int]:
     """The gateway's counters from a status published after now."""
-    return {x.name: x.value for x in _fresh_status(svc, pid).counters}
-
-
-def _fresh_status(svc: Subscriber[common_pb2.ServiceStatus], pid: int, timeout_s: float = 10.0) -> common_pb2.ServiceStatus:
-    """The next status of the gateway process ``pid`` published after this call."""
-    svc.drain()
-    deadline = time.monotonic() + timeout_s
-    while True:
-        m = svc.recv(timeout_s=max(0.01, deadline - time.monotonic()))
-        if m.pid == pid:
-            return m
-
-
-def peer_rtf(svc: Subscriber[common_pb2.ServiceStatus], pid: int, window_s: float = 4.0) -> float:
-    """The peer's real-time factor: the gateway's control cycles per wall second / 1 kHz."""
-    def cycles() -> tuple[float, int]:
-        m = _fresh_status(svc, pid)
-        return time.monotonic(), next((c.value for c in m.counters if c.name == "cycles"), 0)
-
-    t0, c0 = cycles()
-    time.sleep(window_s)
-    t1, c1 = cycles()
-    return max((c1 - c0) / max(t1 - t0, 1e-3) / 1000.0, 0.05)
-
-
-def gateway_spec(model: str) -> RobotSpec:
-    return spec_for(load_config(None, model=model), load_world())
+    return {x.name: x.value for x in fresh_status(svc, pid).counters}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -189,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         procs.append(start_franky_sim())
         bus = BusConfig(cell="benchgw", connect=(endpoint,))
         if not args.no_traffic:
-            procs.append(start_proc("traffic", [sys.executable, "-c", "from pickbus.cli.bench_gateway import "
+            procs.append(start_proc("traffic", [sys.executable, "-c", "from pickbus.bench.gateway import "
                                                 "traffic_main; traffic_main()"],
                                     env=proc_env(BusConfig(cell="benchgw-traffic", connect=(endpoint,)))))
         modes = [m.strip() for m in args.control.split(",") if m.strip()]

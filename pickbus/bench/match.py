@@ -30,37 +30,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-from .policies import POLICIES
+from pickbus.services.strategy.policies import POLICIES
+from pickbus.testing.match_runner import MatchRunner, NoJsonResult
+from pickbus.testing.match_stats import aggregate, median, parse_seeds, read_summary, t_fourth_static
 
-__all__ = ["HELP", "add_arguments", "run", "parse_seeds", "aggregate", "read_summary"]
+__all__ = ["HELP", "add_arguments", "run"]
 
 HELP = "Benchmark the match strategies over seeds (full pickbus match runs); --json: one JSON object last."
-
-def parse_seeds(text: str) -> list[int]:
-    """``"1-10,12"`` -> [1, ..., 10, 12]; raises ValueError on nonsense."""
-    out: list[int] = []
-    for part in (p.strip() for p in text.split(",")):
-        if not part:
-            continue
-        if "-" in part:
-            a, b = part.split("-", 1)
-            lo, hi = int(a), int(b)
-            if hi < lo:
-                raise ValueError(f"seed range {part!r} is empty")
-            out.extend(range(lo, hi + 1))
-        else:
-            out.append(int(part))
-    if any(s < 0 for s in out):
-        raise ValueError("seeds must be >= 0")
-    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,25 +71,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
 
 
-def read_summary(log_path: Path) -> dict[str, Any]:
-    """The last ``strategy summary`` record of a strategy log (JSON lines), or {}."""
-    out: dict[str, Any] = {}
-    try:
-        with open(log_path, encoding="utf-8", errors="replace") as f:
-            for line in f:
-                if '"summary"' not in line:
-                    continue
-                try:
-                    d = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                if d.get("event") == "summary":
-                    out = d
-    except OSError:
-        pass
-    return out
-
-
 def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, two_team: bool,
            logs_root: Path, realism: str = "off") -> dict[str, Any]:
     red = getattr(args, "two_team_red", "periodic")
@@ -125,9 +87,8 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
                 return kept
         except (OSError, json.JSONDecodeError):
             pass
-    cmd = [sys.executable, "-m", "pickbus.cli.main", "match", "--seed", str(seed), "--team", "blue",
-           "--strategy", strategy, "--duration", str(args.duration), "--speed", args.speed,
-           "--logs", str(logs), "--json", "--wall-timeout", str(args.match_timeout - 30)]
+    cmd = ["--seed", str(seed), "--team", "blue", "--strategy", strategy, "--duration", str(args.duration),
+           "--speed", args.speed, "--logs", str(logs)]
     if perturb:
         cmd.append("--perturb")
     if realism != "off":
@@ -136,17 +97,11 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
         cmd += ["--teams", "red,blue", "--opponent-strategy", red]
     t0 = time.monotonic()
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.match_timeout)
-        stdout = p.stdout
-    except subprocess.TimeoutExpired as exc:
-        stdout = exc.stdout if isinstance(exc.stdout, str) else ""
-    res: dict[str, Any] = {}
-    for line in reversed(stdout.strip().splitlines()):
-        try:
-            res = json.loads(line)
-            break
-        except json.JSONDecodeError:
-            continue
+        res = MatchRunner(timeout_s=args.match_timeout).match(cmd, margin_s=30.0)
+    except NoJsonResult as exc:   # a failed run is a row of the report, not the bench's end
+        res = {"error": str(exc)[-500:]}
+    res.pop("_stderr", None)
+    res.pop("_rc", None)
     res.setdefault("seed", seed)
     res.setdefault("strategy", strategy)
     res["bench_wall_s"] = round(time.monotonic() - t0, 1)
@@ -164,54 +119,11 @@ def _match(seed: int, strategy: str, args: argparse.Namespace, perturb: bool, tw
     return res
 
 
-def _t4(r: dict[str, Any], team: str = "blue") -> float:
-    """Sim time (s) at which the referee first saw 4 static blocks on the stack (inf if never);
-    from the match's "stacked" events, else the strategy's own summary."""
-    seen: set[str] = set()
-    for e in sorted((e for e in r.get("events", []) if e.get("team") == team), key=lambda e: e.get("t", 0.0)):
-        if e.get("kind") == "stacked" and str(e.get("block", "")).startswith("static"):
-            seen.add(e["block"])
-            if len(seen) >= 4:
-                return float(e["t"])
-    if r.get("events"):
-        return float("inf")
-    t = (r.get("strategy_summary") or {}).get(team, {}).get("t_fourth_static_s")
-    return float(t) if t is not None else float("inf")
-
-
-def _median(xs: list[float]) -> float | None:
-    return float(statistics.median(xs)) if xs else None
-
-
-def aggregate(runs: list[dict[str, Any]], duration_s: float) -> dict[str, Any]:
-    """Figures over the runs of one strategy (blue's result in each)."""
-    ok = [r for r in runs if "score" in r]
-    scores = [float(r["score"]) for r in ok]
-    t4v = [t for t in (_t4(r) for r in ok) if t != float("inf")]
-    fails = [int(r["strategy_summary"]["blue"].get("grasp_failures") or 0) for r in ok if r.get("strategy_summary")]
-    return {
-        "runs_ok": len(ok), "runs": len(runs),
-        "score_median": _median(scores), "score_min": min(scores) if scores else None,
-        "score_max": max(scores) if scores else None,
-        "static_stacked_median": _median([float(r["static_stacked"]) for r in ok]),
-        "dynamic_stacked_median": _median([float(r["dynamic_stacked"]) for r in ok]),
-        "static_stacked": [r.get("static_stacked") for r in ok],
-        "dynamic_stacked": [r.get("dynamic_stacked") for r in ok],
-        "failed_grasps": sum(fails), "failed_grasps_per_run": fails,
-        "toppled_runs": sum(1 for r in ok if r.get("toppled")),
-        "t_fourth_static_median_s": _median(t4v),
-        "static4_within_90s": sum(1 for r in ok if _t4(r) <= 90.0),
-        "duration_s": duration_s,
-        "scores": scores,
-        "excluded": [r.get("excluded", []) for r in ok],
-    }
-
-
 def _line(kind: str, r: dict[str, Any]) -> str:
     if "score" not in r:
         return f"  {kind:<22} seed {r.get('seed')}: FAILED ({r.get('error', 'no result')}) wall {r['bench_wall_s']} s"
     s = r.get("strategy_summary", {}).get("blue", {})
-    t4 = _t4(r)
+    t4 = t_fourth_static(r)
     extra = ""
     if "teams" in r and "red" in r["teams"]:
         extra = f"  red={r['teams']['red']['score']:.0f}"
@@ -298,10 +210,10 @@ def run(args: argparse.Namespace) -> int:
         ok = [r for r in runs if "teams" in r]
         out["two_team"] = {
             "runs": [_compact(r) for r in runs],
-            "blue_score_median": _median([float(r["teams"]["blue"]["score"]) for r in ok if "blue" in r["teams"]]),
-            "red_score_median": _median([float(r["teams"]["red"]["score"]) for r in ok if "red" in r["teams"]]),
+            "blue_score_median": median([float(r["teams"]["blue"]["score"]) for r in ok if "blue" in r["teams"]]),
+            "red_score_median": median([float(r["teams"]["red"]["score"]) for r in ok if "red" in r["teams"]]),
             "blue_policy": "predictive", "red_policy": args.two_team_red,
-            "sum_median": _median([float(r["teams"]["blue"]["score"]) + float(r["teams"]["red"]["score"])
+            "sum_median": median([float(r["teams"]["blue"]["score"]) + float(r["teams"]["red"]["score"])
                                    for r in ok if "blue" in r["teams"] and "red" in r["teams"]])}
     st = out["strategies"]
     pred, peri = st.get("predictive", {}), st.get("periodic", {})
@@ -335,5 +247,5 @@ def _compact(r: dict[str, Any]) -> dict[str, Any]:
     keep = ("seed", "strategy", "score", "static_stacked", "dynamic_stacked", "toppled", "sim_time_s", "wall_time_s",
             "bench_wall_s", "perturbed", "realism", "excluded", "teams", "strategy_summary", "error", "logs")
     out = {k: r[k] for k in keep if k in r}
-    out["t_fourth_static_s"] = None if _t4(r) == float("inf") else _t4(r)
+    out["t_fourth_static_s"] = None if t_fourth_static(r) == float("inf") else t_fourth_static(r)
     return out

@@ -32,7 +32,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -43,6 +42,7 @@ import numpy as np
 
 from pickbus.bus import keys
 from pickbus.launch import terminate
+from pickbus.testing.match_runner import CLI, MatchRunner
 from pickbus.testing.traffic import H, W, SimTraffic, make_frames
 
 HELP = "Recorder benchmark: write throughput, losses in a full-rate session, playback timing, file size."
@@ -75,7 +75,7 @@ def _pct(values: list[float], p: float) -> float:
 
 
 def _cli(*argv: str) -> list[str]:
-    return [sys.executable, "-m", "pickbus.cli.main", *argv]
+    return [*CLI, *argv]
 
 
 def _wait_for(path: Path, needle: str, timeout_s: float, proc: subprocess.Popen[bytes] | None = None) -> bool:
@@ -106,12 +106,6 @@ class _Procs:
         p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=self.env)
         self.procs.append(p)
         return p, log
-
-    def start_piped(self, argv: list[str], name: str) -> subprocess.Popen[bytes]:
-        err = open(self.tmp / f"{name}.log", "ab")
-        p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, env=self.env)
-        self.procs.append(p)
-        return p
 
     @staticmethod
     def stop(p: subprocess.Popen[bytes], timeout_s: float = 60.0) -> int:
@@ -205,16 +199,12 @@ def phase_session(procs: _Procs, tmp: Path, name: str, cell: str, router: str, s
     """Record a session of the generator; compare published and recorded counts."""
     out = tmp / f"{name}.mcap"
     rec, rec_log = _record(procs, out, cell, f"record-{name}", record_extra)
-    pub = procs.start_piped(_cli("bench", "recorder", "--role", "publisher", "--cell", cell, "--router", router,
-                                 "--session-s", str(session_s), "--speed", speed, "--noise", str(noise),
-                                 "--settle", "0.3"), f"publisher-{name}")
-    t0 = time.monotonic()
-    out_bytes, _ = pub.communicate(timeout=session_s * 20 + 120)
-    wall = time.monotonic() - t0
-    lines = [ln for ln in out_bytes.decode().splitlines() if ln.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"publisher failed: {(tmp / f'publisher-{name}.log').read_text()[-2000:]}")
-    pub_res = json.loads(lines[-1])
+    pub = MatchRunner(procs.env, timeout_s=session_s * 20 + 120).run(
+        ["bench", "recorder", "--role", "publisher", "--cell", cell, "--router", router, "--session-s",
+         str(session_s), "--speed", speed, "--noise", str(noise), "--settle", "0.3"])
+    (tmp / f"publisher-{name}.log").write_text(pub.stderr)
+    wall = pub.wall_s
+    pub_res = pub.json()
     time.sleep(1.0)
     rc = procs.stop(rec, 120.0)
     counts, meta = _file_counts(out)

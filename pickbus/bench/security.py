@@ -35,7 +35,6 @@ import concurrent.futures
 import dataclasses
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import threading
@@ -50,7 +49,8 @@ from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.errors import BusError, PickbusError
 from pickbus.security import make_secrets
-from pickbus.testing.procs import start_proc
+from pickbus.testing.match_runner import MatchRunner, NoJsonResult
+from pickbus.testing.procs import plain_env, start_proc
 from pickbus.testing.security import TestBus
 from pickbus.v1 import robot_pb2 as R, sim_pb2
 
@@ -199,7 +199,7 @@ class _Pinger:
     QoS and ACL rules), the echo's JointState back; :meth:`one` times one trip (wall s)."""
 
     def __init__(self, tb: TestBus) -> None:
-        self.echo = start_proc("bench-security-echo", [sys.executable, "-m", "pickbus.cli.bench_security", "--echo"],
+        self.echo = start_proc("bench-security-echo", [sys.executable, "-m", "pickbus.bench.security", "--echo"],
                                env=tb.env())
         self.node = Node("strategy-blue", tb.config("strategy-blue"), clock=False, liveliness=False)
         self._want = 0
@@ -295,19 +295,18 @@ MATCH_CONFIGS = ("plain", "secure")
 
 def _match(args: argparse.Namespace, seed: int, secrets: Path | None) -> dict[str, Any]:
     """``pickbus match`` on ``seed`` (with ``secrets``: under ``secure``); its result, trimmed."""
-    env = {k: v for k, v in os.environ.items() if k not in ("PICKBUS_SECRETS", "PICKBUS_IDENTITY")}
+    env = plain_env()
     if secrets is not None:
         make_secrets(secrets, f"match{seed}")
         env["PICKBUS_SECRETS"] = str(secrets)
     load0 = os.getloadavg()[0]
-    p = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "match", "--seed", str(seed), "--strategy",
-                        args.strategy, "--duration", str(args.match_duration), "--speed", args.speed, "--pace",
-                        args.pace], env=env, capture_output=True, text=True)
+    try:
+        r = MatchRunner(env, timeout_s=300.0 + args.match_duration * 30.0).match(
+            ["--seed", str(seed), "--strategy", args.strategy, "--duration", str(args.match_duration),
+             "--speed", args.speed, "--pace", args.pace])
+    except NoJsonResult as exc:
+        return {"error": str(exc)[-500:]}
     load1 = os.getloadavg()[0]
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-    if not lines:
-        return {"error": (p.stderr or p.stdout)[-500:]}
-    r: dict[str, Any] = json.loads(lines[-1])
     if "error" in r:
         return {"error": r["error"], "logs": r.get("logs")}
     return {"score": r.get("score"), "stacked": [r.get("static_stacked"), r.get("dynamic_stacked"), r.get("toppled")],

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from pickbus.cli.main import PROFILE_ENV
-from pickbus.testing.procs import run_match
+from pickbus.testing.match_runner import run_match
 
 __all__ = ["HELP", "add_arguments", "run", "service_cpu"]
 

@@ -1,29 +1,32 @@
 """``pickbus bench <what> [--json]``: every benchmark prints human-readable lines, then (with
-``--json``) one JSON object as the last line of stdout, so anyone can rerun and compare."""
+``--json``) one JSON object as the last line of stdout, so anyone can rerun and compare.
+
+A thin registry: the benchmarks are the modules of :mod:`pickbus.bench` (one per ``what``)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+from typing import Any
 
 HELP = "Run a benchmark; --json prints a JSON object as the last line of stdout."
 
 #: what -> module with add_arguments(parser) and run(args) -> int. The one registry of benchmarks.
 BENCHES: dict[str, str] = {
-    "bus": "pickbus.cli.bench_bus",
-    "scale": "pickbus.cli.bench_scale",
-    "sim": "pickbus.cli.bench_sim",
-    "gateway": "pickbus.cli.bench_gateway",
-    "ik": "pickbus.cli.bench_ik",
-    "recorder": "pickbus.services.recorder.bench",
-    "perception": "pickbus.services.perception.bench",
-    "match": "pickbus.services.strategy.bench",
-    "faults": "pickbus.cli.bench_faults",
-    "security": "pickbus.cli.bench_security",
-    "fuzz": "pickbus.cli.bench_fuzz",
-    "determinism": "pickbus.cli.bench_determinism",
-    "speed": "pickbus.cli.bench_speed",
-    "tournament": "pickbus.cli.bench_tournament",
+    "bus": "pickbus.bench.bus",
+    "scale": "pickbus.bench.scale",
+    "sim": "pickbus.bench.sim",
+    "gateway": "pickbus.bench.gateway",
+    "ik": "pickbus.bench.ik",
+    "recorder": "pickbus.bench.recorder",
+    "perception": "pickbus.bench.perception",
+    "match": "pickbus.bench.match",
+    "faults": "pickbus.bench.faults",
+    "security": "pickbus.bench.security",
+    "fuzz": "pickbus.bench.fuzz",
+    "determinism": "pickbus.bench.determinism",
+    "speed": "pickbus.bench.speed",
+    "tournament": "pickbus.bench.tournament",
 }
 
 
@@ -32,12 +35,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own flags (see `pickbus bench X --help`)")
 
 
-def run(args: argparse.Namespace) -> int:
+def bench_parser(what: str, **kwargs: Any) -> tuple[Any, argparse.ArgumentParser]:
+    """(the module of benchmark ``what``, the parser ``pickbus bench <what>`` builds); ``kwargs`` go
+    to the parser (e.g. ``formatter_class``)."""
     from pickbus.cli.main import OneLineParser
 
-    mod = importlib.import_module(BENCHES[args.what])
-    p = OneLineParser(prog=f"pickbus bench {args.what}", description=getattr(mod, "HELP", ""))
+    mod = importlib.import_module(BENCHES[what])
+    p = OneLineParser(prog=f"pickbus bench {what}", description=getattr(mod, "HELP", ""), **kwargs)
     mod.add_arguments(p)
+    return mod, p
+
+
+def run(args: argparse.Namespace) -> int:
+    mod, p = bench_parser(args.what)
     sub = p.parse_args(args.rest)
     return int(mod.run(sub) or 0)
-

@@ -179,12 +179,13 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
 
 def _verb_parser(name: str, bench: bool = False) -> argparse.ArgumentParser:
     """The parser ``pickbus <name>`` (or ``pickbus bench <name>``) builds, as main() and bench.run() do."""
-    from pickbus.cli.bench import BENCHES
+    from pickbus.cli.bench import bench_parser
     from pickbus.cli.main import VERBS, OneLineParser
 
-    module = importlib.import_module(BENCHES[name] if bench else VERBS[name][0])
-    prog = f"pickbus bench {name}" if bench else f"pickbus {name}"
-    parser = OneLineParser(prog=prog, description=getattr(module, "HELP", ""), formatter_class=_formatter)
+    if bench:
+        return bench_parser(name, formatter_class=_formatter)[1]
+    module = importlib.import_module(VERBS[name][0])
+    parser = OneLineParser(prog=f"pickbus {name}", description=getattr(module, "HELP", ""), formatter_class=_formatter)
     module.add_arguments(parser)
     return parser
 

@@ -1,4 +1,5 @@
-"""A recorded sim match replayed onto the gateway: hardware in the loop through playback.
+"""A recorded sim match replayed onto the gateway: hardware in the loop through playback (the rig
+of ``pickbus bench gateway`` and of the replay tests).
 
 :func:`read_recording` takes from an MCAP of a sim match (``pickbus match --record``) what one arm
 was told and what the sim made of it: the arm's commands on ``joint_target``, ``joint_trajectory``,
@@ -38,16 +39,13 @@ arm free), and says on its ``--json`` line how many commands it relayed the leas
 (``replay_relayed_lease``, summed over the segments). ``lease=False`` (``--no-lease``) plays the
 recorded leases, and a live bridge refuses them: ``NOT_LEASE_HOLDER ... not from this bridge run``.
 What became of every accepted motion (arrived, ended by its recorded stop, or why not):
-:mod:`pickbus.cli.replay_outcomes`.
+:mod:`pickbus.testing.replay_outcomes`.
 """
 
 from __future__ import annotations
 
 import collections
 import dataclasses
-import json
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -61,12 +59,14 @@ from pickbus.bridge.interface import RobotSpec
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
-from pickbus.cli.replay_outcomes import COMPLETED, outcomes
+from pickbus.testing.replay_outcomes import COMPLETED, outcomes
 from pickbus.testing.arm_client import ArmClient
+from pickbus.testing.match_runner import MatchRunner
 from pickbus.testing.procs import proc_env
 from pickbus.v1 import robot_pb2
 
-__all__ = ["Recording", "read_recording", "replay", "compare", "COMMAND_KEYS"]
+__all__ = ["Recording", "read_recording", "split_points", "would", "Watch", "play", "replay", "compare", "COMMAND_KEYS",
+           "REALIGN_TOL_RAD"]
 
 R = robot_pb2
 MS = R.MotionState
@@ -176,7 +176,7 @@ def _previous_arm_command(rec: Recording, t_ns: int) -> CmdKey | None:
     return before[-1] if before else None
 
 
-class _Watch:
+class Watch:
     """The gateway's answers, motion states and tracking error while the replay runs (callbacks)."""
 
     def __init__(self, node: Node, arm: str) -> None:
@@ -216,29 +216,28 @@ class _Watch:
                 self.err.append(float(np.max(np.abs(q - np.asarray(js.position_cmd)))))
 
 
-def _play(rec_path: Path, rec: Recording, bus: BusConfig, arm: str, rate: float, lo_ns: int | None,
+def play(rec_path: Path, rec: Recording, bus: BusConfig, arm: str, rate: float, lo_ns: int | None,
           hi_ns: int | None, env: dict[str, str] | None = None, lease: bool = True,
           follow_clock: bool = False) -> dict[str, Any]:
     """``pickbus play`` of the arm's command keys from log time ``lo_ns`` to ``hi_ns`` (None: the ends);
     its ``--json`` summary. ``env``: the player's environment (default: ``bus``'s router and cell);
     ``follow_clock``: timed on the target's bus clock (a sim's, ``--follow-clock``)."""
     topics = [f"pickbus/*/robot/{arm}/{k}" for k in COMMAND_KEYS]
-    cmd = [sys.executable, "-m", "pickbus.cli.main", "play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
+    cmd = ["play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
            "--rate", str(rate), "--no-progress", "--json", "--latched", *([] if lease else ["--no-lease"]),
            *(["--follow-clock"] if follow_clock else [])]
     if lo_ns is not None:
         cmd += ["--start", f"{(lo_ns - rec.t_first) * 1e-9:.9f}"]
     if hi_ns is not None:
         cmd += ["--end", f"{(hi_ns - rec.t_first) * 1e-9:.9f}"]
-    out = subprocess.run(cmd, env=env or proc_env(bus), capture_output=True, text=True,
-                         timeout=rec.duration_s / max(rate, 1e-3) + 120)
+    out = MatchRunner(env or proc_env(bus), timeout_s=rec.duration_s / max(rate, 1e-3) + 120).run(cmd)
     if out.returncode != 0:
-        raise RuntimeError(f"pickbus play failed ({out.returncode}):\n{out.stderr[-3000:]}")
-    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
-    return json.loads(lines[-1]) if lines else {}
+        raise RuntimeError(f"pickbus play failed ({'timed out' if out.timed_out else out.returncode}):\n"
+                           f"{out.stderr[-3000:]}")
+    return out.result or {}
 
 
-def _would(spec: RobotSpec, msg: Any, q: np.ndarray) -> str:
+def would(spec: RobotSpec, msg: Any, q: np.ndarray) -> str:
     """What the gateway's checks say to recorded motion ``msg`` from ``q``: '' (accepted) or CODE: why."""
     if isinstance(msg, R.JointTrajectory):
         v, _ = limits.check_trajectory(spec, msg, q)
@@ -249,7 +248,7 @@ def _would(spec: RobotSpec, msg: Any, q: np.ndarray) -> str:
     return "" if v.ok else f"{R.RefusalCode.Name(v.code)}: {v.message}"
 
 
-def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, split: tuple[int, str, CmdKey]) -> None:
+def _realign(rec: Recording, watch: Watch, cl: ArmClient, spec: RobotSpec, split: tuple[int, str, CmdKey]) -> None:
     """Before recorded motion ``split`` (after a recorded stop or a guard's stop): wait for the arm
     to brake (or, where nothing stopped it, to arrive), then move it to the sim's joint state at that
     command's time if it is farther than REALIGN_TOL_RAD; noted."""
@@ -273,7 +272,7 @@ def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, spli
     after = "stop" if prev is not None and isinstance(rec.messages.get(prev), R.StopCommand) else "guard stop"
     note: dict[str, Any] = {"before_command_id": c[1], "key": key, "after": after,
                             "distance_mrad": round(1e3 * float(d.max()), 2), "joint": int(np.argmax(d)) + 1,
-                            "would_refuse": _would(spec, rec.messages.get(c), q_gw), "moved": False}
+                            "would_refuse": would(spec, rec.messages.get(c), q_gw), "moved": False}
     if d.max() > REALIGN_TOL_RAD:
         try:
             cl.move(q_sim, timeout_s=60.0)
@@ -285,20 +284,20 @@ def _realign(rec: Recording, watch: _Watch, cl: ArmClient, spec: RobotSpec, spli
 
 def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
            rate: float = 1.0, spec: RobotSpec | None = None, realign: bool = True, *,
-           env: dict[str, str] | None = None, lease: bool = True, follow_clock: bool = False) -> _Watch:
+           env: dict[str, str] | None = None, lease: bool = True, follow_clock: bool = False) -> Watch:
     """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto
     ``bus``: in segments, realigned after recorded stops (``spec``: the gateway's limits, for what it
     would have answered; see the module docstring), or in one piece (``realign=False``). ``env``:
     the player's environment (a ``secure`` bus's secrets); ``lease=False``: ``--no-lease``;
     ``follow_clock``: ``--follow-clock`` (a sim target: timed on its clock, not the wall)."""
     cl.move(rec.q_start, timeout_s=120.0)
-    watch = _Watch(node, arm)
+    watch = Watch(node, arm)
     splits = split_points(rec) if realign and spec is not None else []
     bounds: list[int | None] = [None, *[t - 500 for t, _, _ in splits], None]   # 0.5 us before each split
     for i, (lo, hi) in enumerate(zip(bounds, bounds[1:])):
         if i > 0 and spec is not None:
             _realign(rec, watch, cl, spec, splits[i - 1])
-        watch.played.append(_play(rec_path, rec, bus, arm, rate, lo, hi, env, lease, follow_clock))
+        watch.played.append(play(rec_path, rec, bus, arm, rate, lo, hi, env, lease, follow_clock))
         watch.segments += 1
     deadline = time.monotonic() + 30.0   # the last motion's end
     while time.monotonic() < deadline:
@@ -321,7 +320,7 @@ def _own_limits(spec: RobotSpec, msg: Any) -> str:
     return "" if v.ok else f"{R.RefusalCode.Name(v.code)}: {v.message}"
 
 
-def _after(rec: Recording, watch: _Watch, c: CmdKey) -> str:
+def _after(rec: Recording, watch: Watch, c: CmdKey) -> str:
     """What came before refused command ``c``: ``stop`` (a guarded move stopped: the gateway's arm
     braked elsewhere than the sim's), ``refused`` (the previous motion was refused here: a cascade)
     or ``unfinished`` (the previous motion had not arrived here when it came: the peer lags the
@@ -339,7 +338,7 @@ def _after(rec: Recording, watch: _Watch, c: CmdKey) -> str:
     return "unfinished"
 
 
-def compare(rec: Recording, watch: _Watch, spec: RobotSpec) -> dict[str, Any]:
+def compare(rec: Recording, watch: Watch, spec: RobotSpec) -> dict[str, Any]:
     """The replay's figures (see the module docstring). ``spec``: the gateway's limits; a refusal is
     ``own_limits`` when the recorded trajectory breaks them wherever the arm is, else ``start_state``
     (the arm was not where the sim's was when it came; ``after`` says what came before, see :func:`_after`)."""

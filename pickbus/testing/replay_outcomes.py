@@ -1,4 +1,4 @@
-"""What became of each recorded motion on a replay (:mod:`pickbus.cli.bench_gateway_replay`).
+"""What became of each recorded motion on a replay (:mod:`pickbus.testing.replay`).
 
 A recorded motion (``joint_target`` / ``joint_trajectory``) accepted on the replay ended one way:
 

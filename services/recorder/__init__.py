@@ -37,6 +37,6 @@ derived channels: :mod:`pickbus.viz.foxglove`; playback: :mod:`pickbus.services.
 :mod:`pickbus.services.recorder.play_lease`, :mod:`pickbus.services.recorder.play_follow`,
 :mod:`pickbus.services.recorder.progress`; file verbs: :mod:`pickbus.services.recorder.inspect`
 (``pickbus inspect``), :mod:`pickbus.services.recorder.mcap_cli` (``pickbus mcap``);
-:mod:`pickbus.services.recorder.bench`. Types, encodings and headers come from
+its benchmark is :mod:`pickbus.bench.recorder`. Types, encodings and headers come from
 :mod:`pickbus.bus.wire`; the bench's traffic from :mod:`pickbus.testing.traffic`.
 """

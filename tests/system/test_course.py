@@ -32,7 +32,7 @@ from pickbus.course.arm import ArmController
 from pickbus.course.safety import lowest_point
 from pickbus.course.session import CourseSession, install
 from pickbus.launch import Stack, load_graph
-from pickbus.testing.procs import run_course
+from pickbus.testing.match_runner import run_course
 
 ROOT = Path(__file__).resolve().parents[2]
 SOLUTION = ROOT / "tests" / "course_solution" / "labs" / "final" / "final.py"

@@ -28,7 +28,7 @@ import pytest
 
 from pickbus.course.clock import EPOCH_S
 from pickbus.course.host import TIME_ENV
-from pickbus.testing.procs import run_course
+from pickbus.testing.match_runner import run_course
 from tests.system.test_course import last_json
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -38,7 +38,7 @@ from pickbus.course import ros_msgs as M
 from pickbus.course.rospy_api import ROSException
 from pickbus.course.session import CourseSession, install
 from pickbus.security.acl import acl
-from pickbus.testing.procs import run_course
+from pickbus.testing.match_runner import run_course
 from pickbus.testing.security import TestBus
 from pickbus.v1 import camera_pb2, course_pb2, robot_pb2 as R
 from pickbus.world.config import load_world

@@ -1,7 +1,7 @@
 """Faults injected one after another into one real match, and a strategy swapped for another policy.
 
 One ``pickbus match`` (every service its own process, the launcher's restart policies, a recording
-folder) on a fixed seed, periodic policy. An observer on the bus (:class:`pickbus.cli.bench_faults.
+folder) on a fixed seed, periodic policy. An observer on the bus (:class:`pickbus.testing.observer.
 Observer`) watches the arm's joints, the services' tokens and statuses. Injected in turn, each once the
 previous one has recovered: SIGKILL the strategy (the bridge brakes and holds until the restarted one
 takes the lease; it resumes the match from the bus), SIGKILL perception (the strategy reports DEGRADED
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -25,8 +24,9 @@ from typing import Any, Iterator
 import pytest
 
 from pickbus.bus import keys
-from pickbus.cli.bench_faults import (CLI, FaultResult, MatchProcess, Observer, fault_visible, inject,
-                                      recorded_statuses)
+from pickbus.testing.fault_injection import FaultResult, fault_visible, inject, recorded_statuses
+from pickbus.testing.match_runner import MatchProcess, MatchRunner
+from pickbus.testing.observer import Observer
 from pickbus.v1 import common_pb2, match_pb2
 
 pytestmark = pytest.mark.slow
@@ -58,13 +58,13 @@ def faulted() -> Iterator[dict[str, Any]]:
         results: list[FaultResult] = []
         t_next = 20.0
         for name in FAULTS:
-            assert obs.wait_time(t_next, lambda: m.proc.poll() is None), f"the match ended early; see {m.dir}"
+            assert obs.wait_time(t_next, m.alive), f"the match ended early; see {m.dir}"
             results.append(inject(name, m, obs))
             t_next = obs.match_time() + 6.0
-        assert obs.wait_time(max(t_next, 70.0), lambda: m.proc.poll() is None), f"the match ended early; see {m.dir}"
-        p = subprocess.run([*CLI, "swap", "strategy-blue", "--set", "policy=predictive", "--launcher", str(m.proc.pid)],
-                           capture_output=True, text=True, timeout=300)
-        out["swap"] = json.loads(p.stdout.strip().splitlines()[-1]) if p.stdout.strip() else {"stderr": p.stderr}
+        assert obs.wait_time(max(t_next, 70.0), m.alive), f"the match ended early; see {m.dir}"
+        p = MatchRunner(timeout_s=300.0).run(["swap", "strategy-blue", "--set", "policy=predictive",
+                                              "--launcher", str(m.proc.pid)])
+        out["swap"] = p.result or {"stderr": p.stderr}
         out["swap_rc"] = p.returncode
         out["swapped_at"] = time.monotonic()
         out["result"] = m.result(timeout_s=300.0 + DURATION * 30.0)

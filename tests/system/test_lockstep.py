@@ -16,8 +16,8 @@ from typing import Any
 
 import pytest
 
-from pickbus.cli.bench_determinism import burners
-from pickbus.testing.procs import run_match
+from pickbus.testing.burners import burners
+from pickbus.testing.match_runner import run_match
 
 STATIC_12S = ["--seed", "1", "--strategy", "static", "--duration", "12", "--clock", "lockstep"]
 

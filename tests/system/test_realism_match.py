@@ -5,7 +5,7 @@ drifting turntable): the strategy still stacks the four static blocks and the re
 
 from __future__ import annotations
 
-from pickbus.testing.procs import MatchRun
+from pickbus.testing.match_runner import MatchRun
 
 
 def test_short_match_under_typical_realism_stacks_the_static_blocks(typical_static_match: MatchRun) -> None:

@@ -27,12 +27,12 @@ import pytest
 from pickbus.bridge.real.config import load_config, spec_for
 from pickbus.bus import keys
 from pickbus.bus.node import Node
-from pickbus.cli.bench_gateway import peer_rtf, start_gateway
-from pickbus.cli.bench_gateway_replay import Recording, _play, compare, read_recording, replay
-from pickbus.cli.replay_outcomes import COMPLETED
 from pickbus.testing.arm_client import ArmClient
-from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
-from pickbus.testing.procs import run_match, start_proc
+from pickbus.testing.franky import FRANKY_SIM, peer_rtf, start_franky_sim, start_gateway
+from pickbus.testing.match_runner import run_match
+from pickbus.testing.procs import start_proc
+from pickbus.testing.replay import Recording, compare, play, read_recording, replay
+from pickbus.testing.replay_outcomes import COMPLETED
 from pickbus.testing.security import TestBus
 from pickbus.v1 import common_pb2, robot_pb2 as R
 from pickbus.world.config import load_world
@@ -129,7 +129,7 @@ def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple
                 # --no-lease: today's behaviour, the recorded lease refused as not from this bridge run
                 cl.move(rec.q_start, timeout_s=120.0)
                 cl.res.drain()
-                summary = _play(path, rec, bus, ARM, 1.0, None, rec.t_first + 3_000_000_000, tb.env(), lease=False,
+                summary = play(path, rec, bus, ARM, 1.0, None, rec.t_first + 3_000_000_000, tb.env(), lease=False,
                                 follow_clock=True)
                 assert summary["replay_relayed_lease"] == 0
                 answers = cl.res.drain()

@@ -31,7 +31,8 @@ from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.errors import BusError
 from pickbus.security import make_secrets
-from pickbus.testing.procs import MatchRun, Proc, plain_env, run_match, start_proc
+from pickbus.testing.match_runner import MatchRun, run_match
+from pickbus.testing.procs import Proc, plain_env, start_proc
 from pickbus.testing.security import TestBus
 from pickbus.cli.match import match_cell
 from pickbus.cli.match_start import start_message

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from pickbus.testing.faults import fault_env
-from pickbus.testing.procs import run_match
+from pickbus.testing.match_runner import run_match
 
 DURATION = 140.0  # room for the rebuild to retry: one fallen pick may fail (a block lying against the platform)
 

@@ -1,9 +1,12 @@
 """Layering of the code base, read from the import statements (``ast``) of every module.
 
-Layers: the library (``pickbus/`` without ``cli/``, ``launch.py`` and ``testing/``: bus, client,
-world, ``kin``, ``geometry``, ``mcap`` ...) never imports a service; services use the library and
-never each other; the bridge imports no service; the test-rig package ``pickbus.testing`` is used only by
-tests, benches and the CLI's bench commands, never by production code. The repository folders
+Layers: the library (``pickbus/`` without ``cli/``, ``launch/``, ``testing/`` and ``bench/``: bus,
+client, world, ``kin``, ``geometry``, ``mcap`` ...) never imports a service; services use the
+library and never each other; the bridge imports no service. The test rigs (``pickbus.testing``)
+are imported only by the rigs themselves and the benchmarks (``pickbus.bench``), never by production
+code; the benchmarks are not production code (they stand on the rigs and may measure a service's
+internals) and nothing in the package imports them (``pickbus bench`` finds them by name). The
+tests use the rigs, never a bench, and no service folder holds a bench. The repository folders
 ``services/`` and ``bridge/`` are installed as ``pickbus.services`` / ``pickbus.bridge``
 (setup.py); imports inside function bodies count too.
 """
@@ -104,9 +107,10 @@ def test_services_never_import_each_other() -> None:
 
 
 def _library(module: str) -> bool:
-    """Library code: pickbus/ without the CLI, the launcher, the test rigs and the bridge/services."""
+    """Library code: pickbus/ without the CLI, the launcher, the test rigs, the benchmarks and the
+    bridge/services."""
     return (_under(module, "pickbus") and not any(_under(module, p) for p in (
-        "pickbus.services", "pickbus.bridge", "pickbus.cli", "pickbus.launch", "pickbus.testing")))
+        "pickbus.services", "pickbus.bridge", "pickbus.cli", "pickbus.launch", "pickbus.testing", "pickbus.bench")))
 
 
 def test_the_library_never_imports_a_service() -> None:
@@ -126,13 +130,43 @@ def test_the_maths_has_no_bus_code(lib: str) -> None:
     assert not bad, f"{lib} imports bus code:\n" + _report(bad)
 
 
-def _may_use_rigs(imp: Import) -> bool:
-    """Test rigs are for the rigs themselves, benches (pickbus/cli/bench*, services/*/bench.py)."""
-    m = imp.module
-    return (_under(m, "pickbus.testing") or m.startswith("pickbus.cli.bench")
-            or (_service_of(m) is not None and m.endswith(".bench")))
-
-
 def test_production_code_never_imports_the_test_rigs() -> None:
-    bad = _violations(lambda i: _under(i.target, "pickbus.testing") and not _may_use_rigs(i))
+    """pickbus.testing is imported by pickbus.testing and the benchmarks (pickbus.bench, not
+    production code), by nothing else in the package."""
+    bad = _violations(lambda i: _under(i.target, "pickbus.testing")
+                      and not (_under(i.module, "pickbus.testing") or _under(i.module, "pickbus.bench")))
     assert not bad, "production code imports pickbus.testing:\n" + _report(bad)
+
+
+def test_nothing_in_the_package_imports_a_benchmark() -> None:
+    """The benchmarks are leaves: ``pickbus bench`` finds them by name (pickbus.cli.bench.BENCHES)."""
+    bad = _violations(lambda i: _under(i.target, "pickbus.bench") and not _under(i.module, "pickbus.bench"))
+    assert not bad, "a module outside pickbus.bench imports a benchmark:\n" + _report(bad)
+
+
+def _test_imports() -> list[Import]:
+    out: list[Import] = []
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        rel = str(path.relative_to(ROOT))
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                out += [Import(rel, rel, a.name, node.lineno) for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                out.append(Import(rel, rel, node.module or "", node.lineno))
+                out += [Import(rel, rel, f"{node.module}.{a.name}", node.lineno) for a in node.names]
+    return out
+
+
+def test_no_test_imports_a_benchmark() -> None:
+    """Tests use the rigs (pickbus.testing), never a bench (``from pickbus import bench`` counts)."""
+    imports = _test_imports()
+    assert any(i.target == "pickbus.testing.match_runner" for i in imports), "the scan sees the tests' imports"
+    bad = [i for i in imports if _under(i.target, "pickbus.bench")]
+    assert not bad, "a test imports a benchmark (move what it needs to pickbus.testing):\n" + _report(bad)
+
+
+def test_no_service_folder_holds_a_bench() -> None:
+    services = [p for p in sorted((ROOT / "services").iterdir()) if (p / "__init__.py").exists()]
+    assert len(services) >= 5, "the scan sees the service folders"
+    bad = [str(p.relative_to(ROOT)) for s in services for p in [*s.rglob("bench.py"), *s.rglob("bench_*.py")]]
+    assert not bad, "benchmarks live in pickbus/bench/, not in a service folder: " + ", ".join(bad)

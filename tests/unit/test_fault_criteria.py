@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pickbus.cli.bench_faults import fault_visible, restarted_in
+from pickbus.testing.fault_injection import fault_visible, restarted_in
 
 S = 1_000_000_000
 

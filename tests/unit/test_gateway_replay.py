@@ -10,7 +10,7 @@ import pytest
 
 from pickbus.bridge.real.config import ConfigError, load_config, spec_for
 from pickbus.sched import raise_priority
-from pickbus.cli.bench_gateway_replay import Recording, _would, split_points
+from pickbus.testing.replay import Recording, split_points, would
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world
 
@@ -48,8 +48,8 @@ def test_would_says_why_a_trajectory_from_elsewhere_is_refused() -> None:
     traj = R.JointTrajectory(command_id=1)
     for i in range(1, 11):
         traj.points.add(position=list(q + np.array([0, 0, 0, 0, 0, 0.001 * i, 0])), time_from_start_s=0.02 * i)
-    assert _would(spec, traj, q) == ""
-    why = _would(spec, traj, q + np.array([0, 0, 0, 0, 0, -0.03, 0]))
+    assert would(spec, traj, q) == ""
+    why = would(spec, traj, q + np.array([0, 0, 0, 0, 0, -0.03, 0]))
     assert why.startswith("ACCELERATION_LIMIT") and "joint 6" in why
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from pickbus.client.detections import Block, Frame
 from pickbus.kin.poses import top_down_pose
-from pickbus.services.strategy.bench import aggregate, parse_seeds
+from pickbus.testing.match_stats import aggregate, parse_seeds
 from pickbus.services.strategy.calibration import CameraCorrection, delta_transform
 from pickbus.services.strategy.geometry import TeamGeometry, hand_pose
 from pickbus.services.strategy.observe import fuse

@@ -10,8 +10,9 @@ from typing import Callable
 import pytest
 
 from pickbus.cli import match as match_cli
+from pickbus.cli.bench import bench_parser
 from pickbus.errors import ConfigError
-from pickbus.services.strategy import bench, service
+from pickbus.services.strategy import service
 from pickbus.services.strategy.policies import POLICIES, make_policy
 from pickbus.services.strategy.states import State
 
@@ -27,9 +28,8 @@ def test_one_list_of_policies_everywhere() -> None:
     assert _choices(service.add_arguments, "policy") == list(POLICIES)
     assert _choices(match_cli.add_arguments, "strategy") == list(POLICIES)
     assert _choices(match_cli.add_arguments, "opponent_strategy") == list(POLICIES)
-    p = argparse.ArgumentParser()
-    bench.add_arguments(p)
-    assert p.parse_args([]).strategies == "static,periodic,predictive"
+    _, bench = bench_parser("match")   # through the CLI's registry: no test imports a bench
+    assert bench.parse_args([]).strategies == "static,periodic,predictive"
 
 
 def test_unknown_policy_is_refused_with_the_valid_names() -> None:
