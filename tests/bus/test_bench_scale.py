@@ -9,9 +9,6 @@ Behaviour only: no timing is asserted.
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 import threading
 from typing import Iterator
 
@@ -21,6 +18,7 @@ import pytest
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
+from pickbus.testing.match_runner import MatchRunner
 from pickbus.testing.synthetic_cell import SyntheticCell
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world
@@ -59,12 +57,10 @@ def test_synthetic_cell_answers_through_the_arm_channel(bus: BusConfig, syntheti
 
 
 def test_bench_scale_rows() -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "pickbus.cli.main", "bench", "scale", "--json", "--counts", "1,2",
-         "--measure-s", "2", "--warmup-s", "1", "--rate", "20"],
-        capture_output=True, text=True, timeout=400)
+    out = MatchRunner(timeout_s=400.0).run(["bench", "scale", "--json", "--counts", "1,2", "--measure-s", "2",
+                                            "--warmup-s", "1", "--rate", "20"])
     assert out.returncode == 0, out.stderr[-2000:]
-    res = json.loads(out.stdout.strip().splitlines()[-1])
+    res = out.json()
     assert res["cell_kind"] == "synthetic"
     assert {"cells", "rtt_p99_ratio_4_vs_1", "rtt_p99_ratio_4_vs_1_two_routers", "goal_met"} <= set(res)
     rows = {(r["topology"], r["cells"]): r for r in res["cells"]}

@@ -26,8 +26,9 @@ from pickbus.bus.codec import encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.services.recorder.recv_clock import RecvClock
-from pickbus.testing.traffic import SimTraffic
+from pickbus.testing.match_runner import last_json
 from pickbus.testing.procs import Proc, proc_env, start_proc
+from pickbus.testing.traffic import SimTraffic
 from pickbus.v1 import common_pb2, match_pb2, perception_pb2, robot_pb2
 from pickbus.world.config import default_world_path
 
@@ -110,7 +111,8 @@ def decode_alone(path: Path) -> dict[str, Any]:
     r = subprocess.run([sys.executable, "-c", DECODE_ALONE, str(path)], capture_output=True, text=True, timeout=120,
                        cwd="/")
     assert r.returncode == 0, r.stderr
-    out: dict[str, Any] = json.loads(r.stdout.strip().splitlines()[-1])
+    out = last_json(r.stdout)
+    assert out is not None, r.stdout[-2000:]
     return out
 
 

@@ -9,7 +9,6 @@ follows real liveliness tokens coming and going, alternatives included.
 
 from __future__ import annotations
 
-import json
 import socket
 import subprocess
 import sys
@@ -22,6 +21,7 @@ from pickbus import __version__
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.deps import Dependencies
 from pickbus.bus.node import Node
+from pickbus.testing.match_runner import CliRun, MatchRunner
 from pickbus.testing.procs import Proc, proc_env, start_proc
 
 CLI = [sys.executable, "-m", "pickbus.cli.main"]
@@ -45,8 +45,8 @@ def stack() -> Iterator[tuple[BusConfig, dict[str, Proc]]]:
             p.stop()
 
 
-def _status(bus: BusConfig, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*CLI, "status", *args], env=proc_env(bus), capture_output=True, text=True, timeout=120)
+def _status(bus: BusConfig, *args: str) -> CliRun:
+    return MatchRunner(proc_env(bus), timeout_s=120.0).run(["status", *args])
 
 
 def _rows_when(bus: BusConfig, ready: Any, wall_s: float = 120.0) -> dict[str, dict[str, Any]]:
@@ -55,7 +55,7 @@ def _rows_when(bus: BusConfig, ready: Any, wall_s: float = 120.0) -> dict[str, d
     while True:
         r = _status(bus, "--json")
         assert r.returncode == 0, r.stderr
-        doc = json.loads(r.stdout.strip().splitlines()[-1])
+        doc = r.json()
         assert doc["cell"] == bus.cell
         rows = {row["name"]: row for row in doc["services"]}
         if ready(rows) or time.monotonic() > end:

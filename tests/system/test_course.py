@@ -39,22 +39,14 @@ SOLUTION = ROOT / "tests" / "course_solution" / "labs" / "final" / "final.py"
 TEAM = "blue"
 
 
-def last_json(stdout: str) -> dict[str, object]:
-    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
-    assert lines, f"no JSON line in the output:\n{stdout[-2000:]}"
-    out = json.loads(lines[-1])
-    assert isinstance(out, dict)
-    return out
-
-
 # -- the whole thing: a course solution through `pickbus course run` ------------------------------
 def test_course_solution_runs_unchanged_and_scores(tmp_path: Path) -> None:
     """The test solution, not one line changed for pickbus, stacks at least one static block."""
     logs = tmp_path / "logs"
     p, script_log = run_course(SOLUTION, ["--seed", "1", "--duration", "30"], logs, tmp_path, TEAM, timeout_s=1500)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
-    r = last_json(p.stdout)
-    assert r["score"] > 0 and r["static_stacked"] >= 1, f"{r}\n--- script:\n{script_log[-3000:]}"  # type: ignore[operator]
+    r = p.json()
+    assert r["score"] > 0 and r["static_stacked"] >= 1, f"{r}\n--- script:\n{script_log[-3000:]}"
     exit_ = r["script_exit"]
     assert isinstance(exit_, dict) and exit_["started"] is True, r
     # the script saw the course's prompt, and its start move ran once the match started

@@ -29,7 +29,6 @@ import pytest
 from pickbus.course.clock import EPOCH_S
 from pickbus.course.host import TIME_ENV
 from pickbus.testing.match_runner import run_course
-from tests.system.test_course import last_json
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tests" / "course_clock" / "labs" / "final" / "final.py"
@@ -43,7 +42,7 @@ def test_course_script_sleeps_on_the_bus_clock(tmp_path: Path) -> None:
     p, script_log = run_course(SCRIPT, ["--seed", "1", "--duration", "8", "--param", f"out={out}", "--param", "arm=true",
                                         "--param", f"sleep={SLEEP_S}"], logs, tmp_path)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{script_log[-3000:]}"
-    r = last_json(p.stdout)
+    r = p.json()
     assert r["clock"] == "lockstep" and r["time_calls"] == "bus", r
     assert isinstance(r["script_exit"], dict) and r["script_exit"]["exit_code"] == 0, r
     assert "warning" not in r   # the script saw the course's world whatever the machine's speed

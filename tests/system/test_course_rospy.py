@@ -38,7 +38,7 @@ from pickbus.course import ros_msgs as M
 from pickbus.course.rospy_api import ROSException
 from pickbus.course.session import CourseSession, install
 from pickbus.security.acl import acl
-from pickbus.testing.match_runner import run_course
+from pickbus.testing.match_runner import last_json, run_course
 from pickbus.testing.security import TestBus
 from pickbus.v1 import camera_pb2, course_pb2, robot_pb2 as R
 from pickbus.world.config import load_world
@@ -325,9 +325,8 @@ def test_a_course_script_subscribes_and_publishes_under_course_run(tmp_path: Pat
     logs = tmp_path / "logs"
     p, log = run_course(script, ["--seed", "1", "--duration", "3"], logs, tmp_path, TEAM, timeout_s=300)
     assert p.returncode == 0, f"{p.stderr[-3000:]}\n--- script:\n{log[-3000:]}"
-    lines = [ln for ln in log.splitlines() if ln.startswith("{")]
-    assert lines, log[-3000:]
-    r = json.loads(lines[-1])
+    r = last_json(log)
+    assert r is not None, log[-3000:]
     assert r["before"] >= 1 and r["stamps"] == [i * 10_000_000 for i in range(150)]
     assert r["names"] == list(topics.SIM_JOINTS)
     assert r["image"] == [800, 448, "rgb8", 800 * 448 * 3] and r["n_images"] >= 40

@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 
+from pickbus.testing.match_runner import MatchRunner
+
 
 def test_scripted_demo_picks_a_block_and_writes_pngs(tmp_path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "demo", "--scripted", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=600)
+    r = MatchRunner(timeout_s=600.0).run(["demo", "--scripted", "--out", str(tmp_path)])
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
-    result = json.loads(r.stdout.strip().splitlines()[-1])
+    result = r.json()
     assert result["ok"] and result["held"] and result["block"] in result["on_goal_platform"]
     for name in ("camera.png", "overview.png"):
         img = cv2.imread(str(tmp_path / name))

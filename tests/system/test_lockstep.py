@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 
 from pickbus.testing.burners import burners
-from pickbus.testing.match_runner import run_match
+from pickbus.testing.match_runner import last_json, run_match
 
 STATIC_12S = ["--seed", "1", "--strategy", "static", "--duration", "12", "--clock", "lockstep"]
 
@@ -94,9 +94,8 @@ def test_a_silent_participant_is_dropped_after_the_grace_and_the_match_ends() ->
     out, err = match.communicate(timeout=1300)
     t.join(timeout=30)
     assert stopped, "perception was found and frozen"
-    import json
-    result = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
-    assert "score" in result, err[-2000:]
+    result = last_json(out)
+    assert result is not None and "score" in result, err[-2000:]
     sim_log = (logs / "sim-match.log").read_text(errors="replace")
     assert "participant dropped from the barrier" in sim_log and '"participant": "perception-blue"' in sim_log
     assert "silent" in sim_log, "dropped for its silence, not its token"

@@ -32,6 +32,7 @@ from typing import Any
 
 import pytest
 
+from pickbus.testing.match_runner import MatchRunner
 from pickbus.tournament import report, standings
 from pickbus.tournament.entries import EntryError, parse_entries, parse_entry
 from pickbus.tournament.limits import Limits, limit_reason, wrap
@@ -82,14 +83,13 @@ def test_the_limits_wrapper_enforces_cpu_and_memory() -> None:
 def crash_and_loop(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """A tournament of an entry crashing at import and one looping before ENTER (both colours, seed 1)."""
     out = tmp_path_factory.mktemp("tournament")
-    r = subprocess.run([sys.executable, "-m", "pickbus.cli.main", "tournament",
-                        f"crash={ENTRIES / 'crash' / 'labs' / 'final' / 'final.py'}",
-                        f"loop={ENTRIES / 'loop' / 'labs' / 'final' / 'final.py'}",
-                        "--seeds", "1", "--duration", "20", "--cpu-limit", "5", "--start-timeout", "40",
-                        "--out", str(out)], capture_output=True, text=True, timeout=240)
+    r = MatchRunner(timeout_s=240.0).run(["tournament", f"crash={ENTRIES / 'crash' / 'labs' / 'final' / 'final.py'}",
+                                          f"loop={ENTRIES / 'loop' / 'labs' / 'final' / 'final.py'}",
+                                          "--seeds", "1", "--duration", "20", "--cpu-limit", "5", "--start-timeout",
+                                          "40", "--out", str(out)])
     assert r.returncode == 0, r.stderr[-3000:]
     assert "[tournament 1/2]" in r.stderr and "left" in r.stderr   # the progress display
-    return out, json.loads(r.stdout.strip().splitlines()[-1])
+    return out, r.json()
 
 
 def test_crashing_and_looping_entries_forfeit_and_the_tournament_ends(

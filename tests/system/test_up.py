@@ -11,7 +11,6 @@ selection, restart policies and env file on the real compose.yaml: tests/unit/te
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -27,6 +26,7 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.launch.procs import group_members
+from pickbus.testing.match_runner import MatchRunner, last_json
 from pickbus.v1 import common_pb2
 
 CLI = [sys.executable, "-m", "pickbus.cli.main"]
@@ -52,9 +52,9 @@ class Up:
         return self.log_path.read_text(errors="replace")
 
     def status(self) -> dict[str, dict[str, Any]]:
-        r = subprocess.run([*CLI, "status", "--json"], env=self.env, capture_output=True, text=True, timeout=120)
+        r = MatchRunner(self.env, timeout_s=120.0).run(["status", "--json"])
         assert r.returncode == 0, r.stderr
-        return {row["name"]: row for row in json.loads(r.stdout.strip().splitlines()[-1])["services"]}
+        return {row["name"]: row for row in r.json()["services"]}
 
     def status_until(self, ready: Callable[[dict[str, dict[str, Any]]], bool],
                      wall_s: float = 240.0) -> dict[str, dict[str, Any]]:
@@ -209,7 +209,8 @@ def test_a_match_restarts_a_crashed_player_and_reports_it(tmp_path: Path) -> Non
             p.send_signal(signal.SIGTERM)
             p.wait(60)
     assert p.returncode == 0, err[-3000:]
-    result = json.loads(out.strip().splitlines()[-1])
+    result = last_json(out)
+    assert result is not None, out[-2000:]
     assert result["restarts"] == {"perception-blue": 1}, result
     assert result["sim_time_s"] >= 30.0 and result["events"][-1]["kind"] == "final", result
     assert "perception-blue exited (killed by SIGKILL); restart 1 in " in err, err[-3000:]
