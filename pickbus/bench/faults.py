@@ -77,7 +77,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workdir", default=None, help="folder for logs and recordings (default: a temp folder)")
 
 
-
 # -- the bench ------------------------------------------------------------------------------------
 
 def _score(res: dict[str, Any]) -> float | None:
@@ -237,6 +236,7 @@ def _swap(workdir: Path, args: argparse.Namespace) -> dict[str, Any]:
             "wall_time_s": res.get("wall_time_s"), "periodic_only_wall_time_s": pres.get("wall_time_s")}
 
 
+# -- the mesh cut: two meshed routers, the link between them cut -------------------------------------
 
 #: the two-host deployment: ./compose.two-host.yaml, else the installed package's copy (find_compose)
 TWO_HOST = "compose.two-host.yaml"

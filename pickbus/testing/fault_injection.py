@@ -56,7 +56,6 @@ FAULTS: dict[str, Fault] = {
 BUS_NAME = {"sim-match": "sim"}
 
 
-
 @dataclass
 class FaultResult:
     """What one fault did: when (match s; epoch s from the injection to the end of the recovery),
@@ -142,7 +141,6 @@ def inject(name: str, match: MatchProcess, obs: Observer, timeout_s: float = 240
     return res
 
 
-
 # -- recordings -----------------------------------------------------------------------------------
 
 def recorded_statuses(rec_dir: Path, cell: str, services: list[str]) -> tuple[
@@ -217,4 +215,3 @@ def gap_in(ts: list[int], t0: float, t1: float) -> float | None:
     a, b = int(t0 * 1e9), int(t1 * 1e9)
     gaps = [(y - x) * 1e-9 for x, y in zip(ts, ts[1:]) if y >= a and x <= b]
     return max(gaps) if gaps else None
-

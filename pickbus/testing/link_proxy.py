@@ -85,4 +85,3 @@ class LinkProxy:
         self._stop.set()
         self.cut(0.0)
         self._srv.close()
-

@@ -141,4 +141,3 @@ class Observer:
 
     def close(self) -> None:
         self.node.close()
-
