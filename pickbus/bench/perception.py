@@ -42,14 +42,13 @@ import numpy as np  # noqa: E402
 
 from pickbus.bridge.sim.realism.sim import SimRealism  # noqa: E402
 from pickbus.geometry import FloatArray, grasp_yaw, up_face, yaw_error_mod90  # noqa: E402
-from pickbus.testing.sim_rig import SimRig, View, grey as to_grey  # noqa: E402
-from pickbus.v1 import camera_pb2  # noqa: E402
-from pickbus.world.config import WorldConfig, load_world  # noqa: E402
-
 from pickbus.services.perception.detector import Intrinsics  # noqa: E402
 from pickbus.services.perception.service import PerceptionPipeline  # noqa: E402
 from pickbus.services.perception.state_buffer import JointStateBuffer  # noqa: E402
 from pickbus.services.perception.tracker import TurntableTracker  # noqa: E402
+from pickbus.testing.sim_rig import SimRig, View, grey as to_grey  # noqa: E402
+from pickbus.v1 import camera_pb2  # noqa: E402
+from pickbus.world.config import WorldConfig, load_world  # noqa: E402
 
 HELP = "Perception vs sim truth: recall, position/yaw error, top face, fps, turntable omega and prediction."
 
