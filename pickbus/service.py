@@ -28,6 +28,7 @@ import time
 import types
 from typing import Callable, Sequence
 
+from pickbus import environment
 from pickbus.bus.config import BusConfig
 from pickbus.bus.deps import Dependencies, needs_from_env
 from pickbus.bus.node import Node
@@ -85,6 +86,7 @@ class ServiceRuntime:
         self.name = getattr(args, "name", None) or os.environ.get("PICKBUS_NAME") or default_name
         setup_logging(self.name, getattr(args, "log_level", None), getattr(args, "log_format", None))
         self.log = logging.getLogger(f"pickbus.{self.name}")
+        environment.check()   # a PICKBUS_* name pickbus does not read (a typo) stops the service here
         self.stop = threading.Event()
         self.config = BusConfig.from_env(cell=getattr(args, "cell", None), connect=getattr(args, "router", None))
         self.node = Node(self.name, self.config, clock=clock)

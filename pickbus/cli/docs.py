@@ -1,12 +1,14 @@
 """``pickbus docs``: write the generated pages of the docs site from the code, or check them.
 
-Two pages of ``docs/`` are generated, never edited by hand, and one block of a third:
+Three pages of ``docs/`` are generated, never edited by hand, and one block of a fourth:
 
 - ``docs/reference/cli.md``: ``pickbus <verb> --help`` of every verb in :data:`pickbus.cli.main.VERBS`
   (and of each sub-command: ``pickbus course run``, ``pickbus mcap recover``, every ``pickbus bench
   <what>`` of :data:`pickbus.cli.bench.BENCHES`), built in process from the same parsers the CLI runs;
 - ``docs/reference/keys.md``: the key table, :func:`pickbus.bus.keys.markdown_table` of
   :data:`pickbus.bus.keys.KEYS` (what ``pickbus keys --markdown`` prints);
+- ``docs/reference/environment.md``: every ``PICKBUS_*`` variable, :data:`pickbus.environment.VARIABLES`
+  (what ``pickbus config --variables`` prints);
 - the Mermaid graph of ``docs/design/architecture.md`` (between its ``graph:begin`` / ``graph:end``
   markers; the rest of the page is written by hand): :func:`pickbus.cli.graph.mermaid` of the
   ``match`` deployment of the checkout's ``compose.yaml``, from the wiring each service declares
@@ -36,6 +38,7 @@ HELP = ("Write the generated pages of the docs site (the CLI reference, the key 
 REPO = Path(__file__).resolve().parents[2]
 CLI_PAGE = "docs/reference/cli.md"
 KEYS_PAGE = "docs/reference/keys.md"
+ENV_PAGE = "docs/reference/environment.md"
 ARCH_PAGE = "docs/design/architecture.md"
 #: the deployment of compose.yaml the architecture page draws
 ARCH_PROFILES = ("match",)
@@ -71,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
 
 def pages(root: Path = REPO) -> dict[str, str]:
     """Every generated page under ``root``: repository-relative path -> its text."""
-    return {CLI_PAGE: cli_page(), KEYS_PAGE: keys_page(), ARCH_PAGE: architecture_page(root)}
+    return {CLI_PAGE: cli_page(), KEYS_PAGE: keys_page(), ENV_PAGE: environment_page(), ARCH_PAGE: architecture_page(root)}
 
 
 def write(root: Path = REPO) -> list[str]:
@@ -108,6 +111,27 @@ def keys_page() -> str:
         "<!-- keys:begin -->",
         markdown_table(),
         "<!-- keys:end -->",
+        "",
+    ])
+
+
+def environment_page() -> str:
+    from pickbus.environment import VARIABLES
+
+    return "\n".join([
+        "# Environment variables",
+        "",
+        _GENERATED.format(source="`VARIABLES` in `pickbus/environment.py`"),
+        "",
+        "Every `PICKBUS_*` variable pickbus reads. A service reads its environment once, at its start (most",
+        "variables are the defaults of its flags: `pickbus VERB --help` names them), and refuses a",
+        "`PICKBUS_*` name that is not in this table, with the closest valid names (a typo would otherwise",
+        "be ignored). `pickbus config VERB [FLAGS]` prints a verb's effective settings and where each came",
+        "from (a flag, a variable, the default); `pickbus config --variables` prints this table.",
+        "",
+        "| variable | what it sets |",
+        "|---|---|",
+        *(f"| `{name}` | {_cell(what)} |" for name, what in VARIABLES.items()),
         "",
     ])
 

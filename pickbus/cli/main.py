@@ -60,6 +60,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "certs": ("pickbus.cli.certs", "make the secure profile's CA, certificates, passwords and ACL"),
     "bench": ("pickbus.cli.bench", "benchmarks: pickbus bench <what> --json"),
     "world": ("pickbus.cli.world", "show the world config or the world for a seed"),
+    "config": ("pickbus.cli.config", "a verb's effective settings and where each came from (flag, environment, default)"),
 }
 
 

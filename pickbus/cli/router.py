@@ -9,6 +9,7 @@ import signal
 import threading
 
 from pickbus.bus.config import DEFAULT_CELL, DEFAULT_ROUTER
+from pickbus import environment
 from pickbus.bus.router import Router
 from pickbus.bus.wiring import Wiring
 from pickbus.log import kv, setup_logging
@@ -37,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.name, args.log_level, args.log_format)
     log = logging.getLogger("pickbus.router")
+    environment.check()   # a PICKBUS_* name pickbus does not read (a typo): refused at once
     endpoints = tuple(e for e in args.listen.split(",") if e)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):

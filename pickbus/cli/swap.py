@@ -26,7 +26,7 @@ HELP = "Replace a service of a running pickbus up / match with new settings (hea
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("service", help="service name in the stack, e.g. strategy-blue, perception-blue, kinematics")
     parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
-                        help="a setting of the replacement (env PICKBUS_KEY), e.g. --set policy=predictive")
+                        help="a setting of the replacement (env PICKBUS_<KEY>), e.g. --set policy=predictive")
     parser.add_argument("--cell", default=None, help="the cell of the launcher to talk to (when several run)")
     parser.add_argument("--launcher", type=int, default=None, metavar="PID", help="the launcher's process id")
     parser.add_argument("--timeout", type=float, default=120.0, help="wall s for the replacement to be healthy")

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
+from pickbus import environment
 from pickbus.bus import keys
 from pickbus.bus.config import DEFAULT_CELL, DEFAULT_ROUTER, BusConfig
 from pickbus.bus.node import Node
@@ -52,11 +53,25 @@ def run_dir() -> Path:
 
 
 def env_key(key: str) -> str:
-    """``--set`` key -> environment variable: ``policy`` -> ``PICKBUS_POLICY``; ``PICKBUS_X`` as is."""
+    """``--set`` key -> environment variable: ``policy`` -> ``PICKBUS_POLICY``; a ``PICKBUS_<NAME>`` as is."""
     k = key.strip()
     if not k or not all(c.isalnum() or c == "_" for c in k):
         raise ConfigError(f"--set {key!r}: a key is letters, digits and _ (e.g. policy or PICKBUS_POLICY)")
     return k if k.isupper() else "PICKBUS_" + k.upper()
+
+
+def _last_line(path: Path | None, limit: int = 300) -> str:
+    """The last non-empty line of a service's log (why it exited), at most ``limit`` characters."""
+    if path is None:
+        return ""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            lines = [ln.strip() for ln in f.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1][:limit] if lines else ""
 
 
 def _wait_running(node: Node, name: str, pid: int, alive: Any, timeout_s: float) -> str:
@@ -83,6 +98,7 @@ def swap(stack: Stack, name: str, settings: Mapping[str, str], timeout_s: float 
     """Replace ``name`` in ``stack`` (see the module doc); the answer's fields."""
     t0 = time.monotonic()
     env = {env_key(k): str(v) for k, v in settings.items()}
+    environment.check(env)   # a misspelt setting: refused before anything is started
     cur = stack.find(name)
     if cur is None:
         raise LaunchError(f"{name} does not run in this stack (services: {', '.join(stack.active())})")
@@ -94,10 +110,11 @@ def swap(stack: Stack, name: str, settings: Mapping[str, str], timeout_s: float 
         try:
             why = _wait_running(node, name, new.popen.pid, lambda: not new.done and new.popen.poll() is None,
                                 timeout_s)
-        except LaunchError:
+        except LaunchError as exc:
             if not stop_first:
                 stack.retire(new)
-            raise
+            last = _last_line(new.log_path)
+            raise LaunchError(f"{exc}: {last}" if last else str(exc)) from None
     if not stop_first:
         stack.retire(old)
     return {"ok": True, "message": f"{name} swapped: {why}", "old_pid": old.popen.pid, "new_pid": new.popen.pid,

@@ -65,14 +65,14 @@ def test_swap_starts_the_replacement_healthy_then_stops_the_old_one(
     assert old is not None
     _wait_running(cell, endpoint, "kinematics", old.popen.pid)
     assert [i["cell"] for i in launchers(cell)] == [cell]
-    p = subprocess.run([*CLI, "swap", "kinematics", "--set", "swap_mark=two", "--cell", cell, "--timeout", "120"],
+    p = subprocess.run([*CLI, "swap", "kinematics", "--set", "log_level=debug", "--cell", cell, "--timeout", "120"],
                        capture_output=True, text=True, timeout=300, env=os.environ)
     assert p.returncode == 0, p.stderr
     events = list(st.events)
     new = st.find("kinematics")
     assert new is not None and new.popen.pid != old.popen.pid and new.popen.poll() is None
     assert old.popen.poll() is not None, "the old process still runs after the swap"
-    assert _environ(new.popen.pid).get("PICKBUS_SWAP_MARK") == "two"
+    assert _environ(new.popen.pid).get("PICKBUS_LOG_LEVEL") == "debug"
     # the replacement was started before the old one was stopped (it was healthy first)
     started = next(i for i, e in enumerate(events) if "started as a replacement" in e)
     stopped = next(i for i, e in enumerate(events) if f"pid {old.popen.pid} stopped" in e)
@@ -90,7 +90,7 @@ def test_stop_first_replacement_starts_after_the_old_one_exited(stack: tuple[Sta
     end = time.monotonic() + 60.0
     while time.monotonic() < end and (st.find("kinematics") is None or st.find("kinematics").popen.poll() is not None):  # type: ignore[union-attr]
         time.sleep(0.2)
-    old, new = st.replace("kinematics", {"PICKBUS_SWAP_MARK": "three"}, stop_first=True)
+    old, new = st.replace("kinematics", {"PICKBUS_LOG_LEVEL": "info"}, stop_first=True)
     assert old.popen.poll() is not None  # gone before the new one was spawned
     _wait_running(cell, endpoint, "kinematics", new.popen.pid)
     assert st.find("kinematics") is new
@@ -104,6 +104,21 @@ def test_swap_refuses_with_one_line(stack: tuple[Stack, ControlServer, str, str]
         p = subprocess.run([*CLI, *argv], capture_output=True, text=True, timeout=60, env=os.environ)
         assert p.returncode == 1
         assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
+
+
+def test_a_swap_with_a_misspelt_setting_is_refused_and_the_service_keeps_running(
+        stack: tuple[Stack, ControlServer, str, str]) -> None:
+    st, _ctl, cell, endpoint = stack
+    old = st.find("kinematics")
+    assert old is not None
+    _wait_running(cell, endpoint, "kinematics", old.popen.pid)
+    p = subprocess.run([*CLI, "swap", "kinematics", "--set", "log_levle=debug", "--cell", cell, "--timeout", "60"],
+                       capture_output=True, text=True, timeout=180, env=os.environ)
+    assert p.returncode == 1, p.stdout
+    typo = "PICKBUS_LOG_" + "LEVLE"   # (spelt out, the table's test would take it for a name the code reads)
+    assert typo in p.stderr and "PICKBUS_LOG_LEVEL" in p.stderr, p.stderr  # the typo, and the fix
+    kept = st.find("kinematics")
+    assert kept is not None and kept.popen.pid == old.popen.pid and kept.popen.poll() is None
 
 
 def test_the_latch_keeps_a_strategy_state_after_its_publisher_is_gone(
