@@ -1,12 +1,14 @@
 """``pickbus docs``: write the generated pages of the docs site from the code, or check them.
 
-Three pages of ``docs/`` are generated, never edited by hand, and one block of a fourth:
+Four pages of ``docs/`` are generated, never edited by hand, and one block of a fourth:
 
 - ``docs/reference/cli.md``: ``pickbus <verb> --help`` of every verb in :data:`pickbus.cli.main.VERBS`
   (and of each sub-command: ``pickbus course run``, ``pickbus mcap recover``, every ``pickbus bench
   <what>`` of :data:`pickbus.cli.bench.BENCHES`), built in process from the same parsers the CLI runs;
 - ``docs/reference/keys.md``: the key table, :func:`pickbus.bus.keys.markdown_table` of
   :data:`pickbus.bus.keys.KEYS` (what ``pickbus keys --markdown`` prints);
+- ``docs/reference/bench-results.md``: the tables of the result files in ``bench/``
+  (:func:`pickbus.bench.report.report`, what ``pickbus bench report`` prints);
 - ``docs/reference/environment.md``: every ``PICKBUS_*`` variable, :data:`pickbus.environment.VARIABLES`
   (what ``pickbus config --variables`` prints);
 - the Mermaid graph of ``docs/design/architecture.md`` (between its ``graph:begin`` / ``graph:end``
@@ -39,6 +41,7 @@ REPO = Path(__file__).resolve().parents[2]
 CLI_PAGE = "docs/reference/cli.md"
 KEYS_PAGE = "docs/reference/keys.md"
 ENV_PAGE = "docs/reference/environment.md"
+BENCH_PAGE = "docs/reference/bench-results.md"
 ARCH_PAGE = "docs/design/architecture.md"
 #: the deployment of compose.yaml the architecture page draws
 ARCH_PROFILES = ("match",)
@@ -74,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
 
 def pages(root: Path = REPO) -> dict[str, str]:
     """Every generated page under ``root``: repository-relative path -> its text."""
-    return {CLI_PAGE: cli_page(), KEYS_PAGE: keys_page(), ENV_PAGE: environment_page(), ARCH_PAGE: architecture_page(root)}
+    return {CLI_PAGE: cli_page(), KEYS_PAGE: keys_page(), ENV_PAGE: environment_page(),
+            BENCH_PAGE: bench_page(root), ARCH_PAGE: architecture_page(root)}
 
 
 def write(root: Path = REPO) -> list[str]:
@@ -113,6 +117,12 @@ def keys_page() -> str:
         "<!-- keys:end -->",
         "",
     ])
+
+
+def bench_page(root: Path = REPO) -> str:
+    from pickbus.bench.report import report
+
+    return report(root / "bench")
 
 
 def environment_page() -> str:
