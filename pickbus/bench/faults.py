@@ -196,10 +196,10 @@ def _fuzz(seed: int = 0) -> dict[str, Any]:
     1-min load average at its start and end)."""
     t0, load0 = time.monotonic(), _load()
     try:
-        mod = importlib.import_module("pickbus.testing.fuzz")
+        mod = importlib.import_module("pickbus.testing.fuzz_run")
         fn = getattr(mod, "fuzz_counts", None)
         if fn is None:
-            return {"fuzz_inputs": None, "fuzz_crashes": None, "fuzz_note": "pickbus.testing.fuzz has no fuzz_counts()"}
+            return {"fuzz_inputs": None, "fuzz_crashes": None, "fuzz_note": "pickbus.testing.fuzz_run has no fuzz_counts()"}
         _progress("fuzz: 10,000 inputs on a fresh cell")
         c = fn(inputs=10_000, seed=seed)
         return {"fuzz_inputs": c.get("inputs"), "fuzz_crashes": c.get("crashes"),

@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def measure(inputs: int = 10_000, seed: int = 0, stress: bool = True) -> dict[str, Any]:
     """Start a fuzz cell, fuzz it, stress the bridge, stop it; the figures."""
-    from pickbus.testing.fuzz import FuzzCell, run_fuzz
+    from pickbus.testing.fuzz import FuzzCell
+    from pickbus.testing.fuzz_run import run_fuzz
     from pickbus.testing.fuzz_stress import flood, huge_trajectory, take_lease
 
     t0 = time.monotonic()

@@ -27,7 +27,7 @@ BENCHES: dict[str, str] = {
     "determinism": "pickbus.bench.determinism",
     "speed": "pickbus.bench.speed",
     "tournament": "pickbus.bench.tournament",
-    "report": "pickbus.bench.report",   # not a benchmark: the tables of the results in bench/*.json
+    "report": "pickbus.cli.bench_report",   # not a benchmark: the tables of the results in bench/*.json
 }
 
 

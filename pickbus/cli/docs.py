@@ -8,7 +8,7 @@ Four pages of ``docs/`` are generated, never edited by hand, and one block of a 
 - ``docs/reference/keys.md``: the key table, :func:`pickbus.bus.keys.markdown_table` of
   :data:`pickbus.bus.keys.KEYS` (what ``pickbus keys --markdown`` prints);
 - ``docs/reference/bench-results.md``: the tables of the result files in ``bench/``
-  (:func:`pickbus.bench.report.report`, what ``pickbus bench report`` prints);
+  (:func:`pickbus.cli.bench_report.report`, what ``pickbus bench report`` prints);
 - ``docs/reference/environment.md``: every ``PICKBUS_*`` variable, :data:`pickbus.environment.VARIABLES`
   (what ``pickbus config --variables`` prints);
 - the Mermaid graph of ``docs/design/architecture.md`` (between its ``graph:begin`` / ``graph:end``
@@ -120,7 +120,7 @@ def keys_page() -> str:
 
 
 def bench_page(root: Path = REPO) -> str:
-    from pickbus.bench.report import report
+    from pickbus.cli.bench_report import report
 
     return report(root / "bench")
 

@@ -18,7 +18,7 @@ import zenoh
 from pickbus.bus import keys
 from pickbus.bus.codec import encoding_for
 from pickbus.errors import BusError
-from pickbus.testing.fuzz import FUZZ_ATTACHMENT, FuzzCell, SafetyMonitor, _Results, _Statuses, trajectory_bytes
+from pickbus.testing.fuzz import FUZZ_ATTACHMENT, FuzzCell, SafetyMonitor, Results, Statuses, trajectory_bytes
 from pickbus.v1 import robot_pb2
 
 __all__ = ["StressResult", "huge_trajectory", "flood", "take_lease"]
@@ -79,8 +79,8 @@ def _run(cell: FuzzCell, name: str, payloads: list[tuple[int, bytes]], wait_s: f
     if node is None:
         raise BusError("the fuzz cell is closed")
     arm_status = f"robot/{cell.arm}"
-    statuses = _Statuses(node)
-    results = _Results(node, cell.arm)
+    statuses = Statuses(node)
+    results = Results(node, cell.arm)
     safety = SafetyMonitor(node, cell.arm, cell.model)
     try:
         before = statuses.counters_after([arm_status], time.monotonic() - 5.0, 10.0).get(arm_status, {})

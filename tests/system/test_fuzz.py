@@ -33,7 +33,8 @@ from hypothesis import HealthCheck, given, settings
 from pickbus.bridge import limits
 from pickbus.bridge.sim.robot import spec_from_world
 from pickbus.bus import keys
-from pickbus.testing.fuzz import FuzzCell, SafetyMonitor, _Results, run_fuzz, targets
+from pickbus.testing.fuzz import FuzzCell, Results, SafetyMonitor, targets
+from pickbus.testing.fuzz_run import run_fuzz
 from pickbus.testing.fuzz_payloads import joint_values
 from pickbus.testing.fuzz_stress import flood, huge_trajectory, take_lease
 from pickbus.v1 import robot_pb2
@@ -80,7 +81,7 @@ def test_every_input_is_fuzzed_and_no_service_crashes(cell: FuzzCell) -> None:
 def test_a_joint_target_of_any_shape_is_answered_as_the_limits_say(cell: FuzzCell) -> None:
     assert cell.node is not None
     lease = take_lease(cell)
-    results = _Results(cell.node, cell.arm)
+    results = Results(cell.node, cell.arm)
     safety = SafetyMonitor(cell.node, cell.arm, cell.model)
     pub = cell.node.publisher(keys.JOINT_TARGET, robot_pb2.JointTarget, arm=cell.arm)
     ids = iter(range(55_000_000, 56_000_000))
@@ -138,7 +139,7 @@ def test_oversized_and_flooding_commands_are_refused_with_a_reason(cell: FuzzCel
 
 def _answer(cell: FuzzCell, msg: robot_pb2.JointTarget) -> robot_pb2.CommandResult:
     assert cell.node is not None
-    results = _Results(cell.node, cell.arm)
+    results = Results(cell.node, cell.arm)
     pub = cell.node.publisher(keys.JOINT_TARGET, robot_pb2.JointTarget, arm=cell.arm)
     try:
         pub.put(msg)

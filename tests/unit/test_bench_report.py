@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from pickbus.bench.report import MAX_ROWS, report
+from pickbus.cli.bench_report import MAX_ROWS, report
 
 
 def test_a_result_file_becomes_tables(tmp_path: Path) -> None:
