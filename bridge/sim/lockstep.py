@@ -171,7 +171,7 @@ class LockstepCoordinator:
 
     def due(self, t_ns: int) -> bool:
         """Whether step ``t_ns`` needs a barrier (call after the step's publications)."""
-        sent = self.node.sent_keys or set()
+        sent = self.node.take_sent_keys()   # (a status or camera thread may put meanwhile)
         with self._cond:
             joining = any(not m.in_barrier and m.name not in self._gone and
                           (int(m.latest.run), int(m.latest.n)) != m.dropped_at for m in self._members.values())
@@ -180,7 +180,6 @@ class LockstepCoordinator:
             if hit:
                 self.why["join" if joining else self._next_why if t_ns >= self._next_ns else
                          f"sim sent {woke.rsplit('/', 1)[-1] if woke else ''}"] += 1
-        sent.clear()
         self.steps += 1
         return hit
 

@@ -91,6 +91,7 @@ class Node:
         self.lockstep: LockstepAgent | None = None
         #: keys put since the lockstep coordinator last cleared it (None: not tracked)
         self.sent_keys: set[str] | None = None
+        self._sent_lock = threading.Lock()
         if clock and clock_mode() == "lockstep" and service in participants_from_env():
             self.lockstep = LockstepAgent(self, self.clock.cond)
             self.clock.agent = self.lockstep
@@ -140,7 +141,16 @@ class Node:
         if self.lockstep is not None:
             self.lockstep.sent(key)
         elif self.sent_keys is not None:
-            self.sent_keys.add(key)
+            with self._sent_lock:   # any thread of the node may put; the coordinator takes the set
+                self.sent_keys.add(key)
+
+    def take_sent_keys(self) -> set[str]:
+        """The keys put since the previous call (the coordinator's, once per step), atomically."""
+        with self._sent_lock:
+            taken = self.sent_keys or set()
+            if self.sent_keys is not None:
+                self.sent_keys = set()
+        return taken
 
     def callback(self, fn: Callable[[zenoh.Sample], None]) -> Any:
         """A subscriber's handler. Under lockstep time it runs on Zenoh's receiving thread itself

@@ -63,3 +63,25 @@ def test_what_a_handler_publishes_during_delivery_is_stamped_with_the_released_t
                                 f"(first stamps {stamps[:4]}, ticks {TICKS_NS[:4]})")
     taken = [at for _, at in got]
     assert taken == [t + 2_000_000 for t in TICKS_NS], "each event must reach the listener at the next release"
+
+
+def test_the_coordinator_takes_the_sent_keys_while_other_threads_put(bus: BusConfig) -> None:
+    """The sim's status and camera threads put while its loop takes the keys sent in a step (a set
+    iterated as another thread added to it ended a course match: RuntimeError in ``due``)."""
+    with Node("sim", bus, clock=False) as sim:
+        sim.sent_keys = set()
+        want = {f"k/{t}/{i}" for t in range(4) for i in range(5000)}
+        def put(t: int) -> None:
+            for i in range(5000):
+                sim.note_sent(f"k/{t}/{i}")
+
+        threads = [threading.Thread(target=put, args=(t,)) for t in range(4)]
+        for th in threads:
+            th.start()
+        got: set[str] = set()
+        while any(th.is_alive() for th in threads):
+            got |= sim.take_sent_keys()
+        for th in threads:
+            th.join()
+        got |= sim.take_sent_keys()
+    assert got == want, f"{len(want - got)} keys lost"
