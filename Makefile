@@ -14,7 +14,7 @@ STAMP_ASSETS := $(VENV)/.assets-done
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test check bench proto proto-check typecheck lock clean franky-sim docs
+.PHONY: setup demo test check bench proto proto-check typecheck lock clean franky-sim toxiproxy docs
 
 # franky-sim (the libfranka protocol peer the gateway tests talk to) pulls in pinocchio (~700 MB):
 # it gets its own venv in the project's cache, never .venv (tests/system/test_gateway.py finds it there)
@@ -22,6 +22,12 @@ PICKBUS_CACHE ?= $(HOME)/.cache/pickbus
 FRANKY_SIM_VERSION := 1.0.4
 FRANKY_SIM_VENV := $(PICKBUS_CACHE)/franky-sim-venv
 STAMP_FRANKY := $(FRANKY_SIM_VENV)/.franky-sim-$(FRANKY_SIM_VERSION)-done
+# Toxiproxy (the fault-injection TCP proxy between the two hosts' routers in tests/system/test_link.py
+# and `pickbus bench link`), built from source with Go, pinned; pickbus.testing.toxiproxy finds it there
+GO ?= $(shell command -v go 2>/dev/null || echo /usr/local/go/bin/go)
+TOXIPROXY_VERSION := v2.11.0
+TOXIPROXY_DIR := $(PICKBUS_CACHE)/toxiproxy-$(TOXIPROXY_VERSION)
+STAMP_TOXIPROXY := $(TOXIPROXY_DIR)/.toxiproxy-done
 export PICKBUS_CACHE
 
 setup: $(STAMP_ASSETS)
@@ -61,8 +67,18 @@ $(STAMP_FRANKY):
 
 franky-sim: $(STAMP_FRANKY)
 
+# the module's cmd/server builds a binary named `server`: renamed toxiproxy-server (what upstream ships)
+$(STAMP_TOXIPROXY):
+	@[ -x "$(GO)" ] || { echo "Go is missing (needed to build Toxiproxy $(TOXIPROXY_VERSION)): install it from https://go.dev/dl/, e.g. curl -sSL https://go.dev/dl/go1.23.4.linux-amd64.tar.gz | sudo tar -C /usr/local -xz; then export PATH=$$PATH:/usr/local/go/bin"; exit 1; }
+	@mkdir -p $(TOXIPROXY_DIR)
+	cd $(TOXIPROXY_DIR) && GOBIN=$(TOXIPROXY_DIR) GOFLAGS=-buildvcs=false $(GO) install -ldflags "-X github.com/Shopify/toxiproxy/v2.Version=$(TOXIPROXY_VERSION)" github.com/Shopify/toxiproxy/v2/cmd/server@$(TOXIPROXY_VERSION)
+	mv -f $(TOXIPROXY_DIR)/server $(TOXIPROXY_DIR)/toxiproxy-server
+	@touch $@
+
+toxiproxy: $(STAMP_TOXIPROXY)
+
 # every tier: tests/unit, tests/bus and tests/system
-test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY)
+test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY) $(STAMP_TOXIPROXY)
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q --durations=20 tests
 
