@@ -1,0 +1,181 @@
+"""The two-host cell (``compose.two-host.yaml``) across a link that behaves like a real one.
+
+As in :mod:`tests.system.test_two_hosts`, the robot host's router (A) carries the sim and the
+gripper, the compute host's router (B) kinematics, perception, the strategy and the referee, both
+graphs read from the compose file by the local launcher; but the two routers reach each other
+only through Toxiproxy (:class:`pickbus.testing.link.RouterLink`: each router's ``PICKBUS_PEER``
+is a proxy to the other one), a real ``toxiproxy-server`` started by the test on 127.0.0.1 and
+driven through its HTTP API. The services talk to their own host's router directly.
+
+- A static-policy match across the ``wifi`` link (10 ms +- 5 ms each way, 50 Mbit/s) ends with
+  the referee's final score above zero.
+- A 5 s cut (both proxies disabled: the connections closed, new ones refused) while the arm
+  moves: on the robot host the arm comes to rest (joint velocities in the joint state, read from
+  router A), stays at rest through the cut, and when the link returns the match resumes (the
+  compute services are seen again from A, the arm moves again) without a restart and ends with a
+  final score above zero.
+
+The binary is built by ``make toxiproxy`` (``make test`` depends on it); without it the tests skip
+saying so.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterator, NamedTuple
+
+import pytest
+
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig, free_port
+from pickbus.bus.node import Node, Subscriber
+from pickbus.launch import Stack, load_graph
+from pickbus.testing.link import RouterLink
+from pickbus.testing.toxiproxy import MAKE_TARGET, VERSION, ToxiproxyServer, find_binary
+from pickbus.v1 import common_pb2, match_pb2, robot_pb2
+
+TWO_HOST = Path(__file__).resolve().parents[2] / "compose.two-host.yaml"
+CELL = "link"
+SEED = 3
+ROBOT = ["router", "sim", "gripper"]
+COMPUTE = ["router", "kinematics", "perception-blue", "strategy-blue", "referee"]
+COMPUTE_ALIVE = {"router-compute", "kinematics", "perception-blue", "strategy-blue", "referee"}
+AT_REST_RAD_S = 1e-3  #: every joint slower than this: the arm is at rest
+MOVING_RAD_S = 0.05  #: a joint faster than this: the arm moves
+CUT_S = 5.0
+
+pytestmark = pytest.mark.skipif(find_binary() is None,
+                                reason=f"toxiproxy-server {VERSION} is not built: run `{MAKE_TARGET}` "
+                                       f"(`make test` builds it)")
+
+
+def _env(names: list[str], duration: float) -> dict[str, dict[str, str]]:
+    env = {n: {"PICKBUS_CELL": CELL, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(duration)} for n in names}
+    if "sim" in env:
+        env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SIM_DURATION": str(duration + 5.0)})
+    if "strategy-blue" in env:
+        env["strategy-blue"]["PICKBUS_POLICY"] = "static"
+    if "referee" in env:
+        env["referee"]["PICKBUS_EXIT_ON_FINAL"] = "0"
+    return env
+
+
+class Cell(NamedTuple):
+    link: RouterLink
+    robot: Stack
+    compute: Stack
+    node: Node  # watching from the robot host (router A)
+    logs: Path
+
+
+@pytest.fixture
+def cell(request: pytest.FixtureRequest) -> Iterator[Cell]:
+    """Toxiproxy, the link with the preset ``request.param``, both hosts' stacks and a watcher on A."""
+    preset, duration = request.param
+    a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+    logs = Path(tempfile.mkdtemp(prefix="pickbus-link-"))
+    with ToxiproxyServer() as tp:
+        link = RouterLink(tp, robot=a, compute=b, preset=preset)
+        graphs = {role: load_graph(TWO_HOST, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
+                  for role, peer in (("robot", link.robot_peer), ("compute", link.compute_peer))}
+        robot, compute = Stack(a, logs / "robot", graphs["robot"]), Stack(b, logs / "compute", graphs["compute"])
+        robot.start(ROBOT, _env(ROBOT, duration))
+        compute.start(COMPUTE, _env(COMPUTE, duration))
+        node = Node("link-test", BusConfig(cell=CELL, connect=(a,)))
+        codes: dict[str, int] = {}
+        try:
+            yield Cell(link, robot, compute, node, logs)
+        finally:
+            node.close()
+            link.restore()
+            codes = {**compute.stop(), **{f"robot/{k}": v for k, v in robot.stop().items()}}
+    assert all(c == 0 for c in codes.values()), f"unclean shutdown (SIGTERM): {codes}; logs in {logs}"
+
+
+def _blue(score: match_pb2.MatchScore) -> match_pb2.TeamScore:
+    return next(t for t in score.teams if t.team == "blue")
+
+
+def _wait_alive(node: Node, want: set[str], timeout_s: float) -> list[str]:
+    deadline = time.monotonic() + timeout_s
+    live: list[str] = []
+    while time.monotonic() < deadline:
+        live = node.live_services()
+        if want <= set(live):
+            break
+        time.sleep(0.2)
+    return live
+
+
+def _final(score: Subscriber[match_pb2.MatchScore], logs: Path) -> match_pb2.MatchScore:
+    deadline = time.monotonic() + 600.0
+    while time.monotonic() < deadline:
+        s = score.recv(timeout_s=120.0)
+        if s.final:
+            return s
+    raise AssertionError(f"no final score; logs in {logs}")
+
+
+def _speed(js: robot_pb2.JointState) -> float:
+    return max((abs(v) for v in js.velocity), default=0.0)
+
+
+def _start(c: Cell) -> None:
+    assert c.node.clock.wait_for_sim(240.0), f"the match did not start; logs in {c.logs}"
+    live = _wait_alive(c.node, COMPUTE_ALIVE | {"router-robot", "sim", "gripper"}, 20.0)
+    assert COMPUTE_ALIVE <= set(live), f"the compute host is not seen through the link: {live}; logs in {c.logs}"
+
+
+@pytest.mark.parametrize("cell", [("wifi", 50.0)], indirect=True, ids=["wifi"])
+def test_a_static_match_across_a_wifi_link_scores(cell: Cell) -> None:
+    score = cell.node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=16)
+    t0 = time.monotonic()
+    _start(cell)
+    final = _final(score, cell.logs)
+    print(f"wifi match: {time.monotonic() - t0:.0f} wall s, final {final}")
+    assert _blue(final).score > 0, f"{final}; logs in {cell.logs}"
+    assert all(cell.compute.alive().values()) and all(cell.robot.alive().values())
+
+
+@pytest.mark.parametrize("cell", [("clean", 90.0)], indirect=True, ids=["clean"])
+def test_a_cut_link_stops_the_arm_and_the_match_resumes(cell: Cell) -> None:
+    c = cell
+    score = c.node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=16)
+    js = c.node.subscribe(keys.JOINT_STATE, robot_pb2.JointState, queue_size=1, arm="blue")
+    status = c.node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, queue_size=4, service="strategy-blue")
+    _start(c)
+    # the arm moving (the strategy's motion, commanded from the compute host)
+    deadline = time.monotonic() + 300.0
+    while _speed(js.recv(timeout_s=30.0)) < MOVING_RAD_S:
+        assert time.monotonic() < deadline, f"the arm never moved; logs in {c.logs}"
+    c.link.cut("disable")
+    t_cut = time.monotonic()
+    rest_ms = None
+    top = 0.0
+    while time.monotonic() < t_cut + CUT_S:
+        v = _speed(js.recv(timeout_s=10.0))
+        if rest_ms is None and v < AT_REST_RAD_S:
+            rest_ms = (time.monotonic() - t_cut) * 1e3
+        elif rest_ms is not None:
+            top = max(top, v)  # once at rest, nothing moves it on stale targets
+    print(f"cut: arm at rest {rest_ms} ms after the cut; fastest joint after that {top:.4f} rad/s")
+    assert rest_ms is not None, f"the arm did not come to rest within the {CUT_S} s cut; logs in {c.logs}"
+    assert top < MOVING_RAD_S, f"the arm moved again during the cut ({top} rad/s); logs in {c.logs}"
+    c.link.restore()
+    t_back = time.monotonic()
+    live = _wait_alive(c.node, COMPUTE_ALIVE, 60.0)
+    assert COMPUTE_ALIVE <= set(live), f"not reconnected after the cut: {live}; logs in {c.logs}"
+    status.drain()
+    st = status.recv(timeout_s=30.0)
+    print(f"link back: compute services seen from A after {time.monotonic() - t_back:.1f} s; strategy {st.state}")
+    deadline = time.monotonic() + 300.0
+    while _speed(js.recv(timeout_s=30.0)) < MOVING_RAD_S:
+        assert time.monotonic() < deadline, f"the arm never moved after the cut; logs in {c.logs}"
+    print(f"link back: the arm moves again {time.monotonic() - t_back:.1f} s after the link's return")
+    assert all(c.compute.alive().values()) and all(c.robot.alive().values()), "a service died"
+    final = _final(score, c.logs)
+    print(f"final after the cut: {final}")
+    assert _blue(final).score > 0, f"{final}; logs in {c.logs}"
