@@ -5,7 +5,11 @@ gossip scouting off (nothing leaves loopback unless configured). Environment: ``
 ``PICKBUS_ROUTER`` (comma-separated endpoints), ``PICKBUS_ZENOH_MODE`` (client | peer | router),
 ``PICKBUS_LISTEN`` (router/peer listen endpoints), ``PICKBUS_ROUTER_PEERS`` (a router's
 connect endpoints: the other routers of a cell spread over several hosts; Zenoh routes between
-them, and each side retries a lost peer forever).
+them, and each side retries a lost peer forever), ``PICKBUS_SHARED_MEMORY`` (``0``: no Zenoh shared
+memory; default on, Zenoh's default: a large payload between two sessions of one machine travels
+as a shared-memory reference, not over the link. Two hosts never share memory, so a two-host cell
+emulated on one machine, e.g. through Toxiproxy, sets it to ``0`` on one host's router, which keeps
+the router-to-router link carrying every byte).
 
 Security (the ``secure`` profile, :mod:`pickbus.security`): ``PICKBUS_SECRETS`` names a folder made
 by ``pickbus certs`` (mounted secrets, never in the repository). A session then authenticates as its
@@ -52,6 +56,8 @@ class BusConfig:
     secrets: a ``pickbus certs`` folder the other security fields are filled from by
         :meth:`for_identity` (default: ``PICKBUS_SECRETS``).
     identity: whose credentials to take from ``secrets`` (default: the node's, see ``for_identity``).
+    shared_memory: Zenoh's shared-memory transport (default: ``PICKBUS_SHARED_MEMORY``, on unless
+        ``0``/``off``/``false``/``no``); a link uses it only when both of its ends have it on.
     """
 
     cell: str = DEFAULT_CELL
@@ -68,6 +74,7 @@ class BusConfig:
     acl_file: str = ""
     secrets: str = dataclasses.field(default_factory=lambda: os.environ.get("PICKBUS_SECRETS", ""))
     identity: str = ""
+    shared_memory: bool = dataclasses.field(default_factory=lambda: _shared_memory_from_env())
 
     def __post_init__(self) -> None:
         if self.mode not in _MODES:
@@ -183,7 +190,14 @@ class BusConfig:
             conf["connect"]["timeout_ms"] = 10000
             conf["connect"]["exit_on_failure"] = True
         self._security(conf)
+        if not self.shared_memory:
+            conf.setdefault("transport", {})["shared_memory"] = {"enabled": False}
         return json.dumps(conf)
+
+
+def _shared_memory_from_env() -> bool:
+    """``PICKBUS_SHARED_MEMORY``: off for ``0``, ``off``, ``false``, ``no``; on otherwise (and unset)."""
+    return os.environ.get("PICKBUS_SHARED_MEMORY", "1").strip().lower() not in ("0", "off", "false", "no")
 
 
 def _password_from_env() -> str:

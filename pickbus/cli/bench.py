@@ -12,6 +12,7 @@ HELP = "Run a benchmark; --json prints a JSON object as the last line of stdout.
 BENCHES: dict[str, str] = {
     "bus": "pickbus.cli.bench_bus",
     "scale": "pickbus.cli.bench_scale",
+    "link": "pickbus.cli.bench_link",
     "sim": "pickbus.cli.bench_sim",
     "gateway": "pickbus.cli.bench_gateway",
     "ik": "pickbus.cli.bench_ik",

@@ -5,7 +5,11 @@ gripper, the compute host's router (B) kinematics, perception, the strategy and 
 graphs read from the compose file by the local launcher; but the two routers reach each other
 only through Toxiproxy (:class:`pickbus.testing.link.RouterLink`: each router's ``PICKBUS_PEER``
 is a proxy to the other one), a real ``toxiproxy-server`` started by the test on 127.0.0.1 and
-driven through its HTTP API. The services talk to their own host's router directly.
+driven through its HTTP API. The services talk to their own host's router directly. The compute
+host's router runs with ``PICKBUS_SHARED_MEMORY=0``: two hosts share no memory, and with it on, Zenoh
+passes every large payload (the camera images) between the two routers on one machine as a
+shared-memory reference, so the link would carry none of them (measured: 60 images/s, 65 MB/s
+"through" a 50 Mbit/s link; with it off, 6 images/s).
 
 - A static-policy match across the ``wifi`` link (10 ms +- 5 ms each way, 50 Mbit/s) ends with
   the referee's final score above zero.
@@ -52,8 +56,10 @@ pytestmark = pytest.mark.skipif(find_binary() is None,
                                        f"(`make test` builds it)")
 
 
-def _env(names: list[str], duration: float) -> dict[str, dict[str, str]]:
+def _env(names: list[str], duration: float, host: str) -> dict[str, dict[str, str]]:
     env = {n: {"PICKBUS_CELL": CELL, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(duration)} for n in names}
+    if host == "compute":
+        env["router"]["PICKBUS_SHARED_MEMORY"] = "0"  # the link between the hosts carries every byte
     if "sim" in env:
         env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SIM_DURATION": str(duration + 5.0)})
     if "strategy-blue" in env:
@@ -82,8 +88,8 @@ def cell(request: pytest.FixtureRequest) -> Iterator[Cell]:
         graphs = {role: load_graph(TWO_HOST, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
                   for role, peer in (("robot", link.robot_peer), ("compute", link.compute_peer))}
         robot, compute = Stack(a, logs / "robot", graphs["robot"]), Stack(b, logs / "compute", graphs["compute"])
-        robot.start(ROBOT, _env(ROBOT, duration))
-        compute.start(COMPUTE, _env(COMPUTE, duration))
+        robot.start(ROBOT, _env(ROBOT, duration, "robot"))
+        compute.start(COMPUTE, _env(COMPUTE, duration, "compute"))
         node = Node("link-test", BusConfig(cell=CELL, connect=(a,)))
         codes: dict[str, int] = {}
         try:
