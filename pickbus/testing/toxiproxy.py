@@ -59,7 +59,7 @@ def find_binary() -> Path | None:
 class Toxiproxy:
     """The HTTP API of a Toxiproxy server at ``host:port``."""
 
-    def __init__(self, host: str, port: int, timeout_s: float = 5.0) -> None:
+    def __init__(self, host: str, port: int, timeout_s: float = 30.0) -> None:
         self.host, self.port, self.timeout_s = host, port, timeout_s
 
     def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
@@ -128,8 +128,9 @@ class Proxy:
         return out
 
     def clear(self) -> None:
-        """Remove every toxic of this proxy."""
-        for t in self.toxics():
+        """Remove every toxic of this proxy, the last added first (removing a toxic waits for the chunk
+        it holds to move on: on a saturated link that takes a while, hence the client's long timeout)."""
+        for t in reversed(self.toxics()):
             self.remove_toxic(str(t["name"]))
 
     def listen_port(self) -> int:
