@@ -24,12 +24,13 @@ Scenarios (each ``--warmup-s`` then ``--measure-s`` wall s, in this order, the s
   connections closed; ``timeout`` = a timeout toxic holding every byte) in the middle of the window
   while the controller keeps sending.
 
-Per scenario: control round trip p50/p99 (ms, accepted results), targets sent and unanswered
-(no result within 2 s, outside the cut), joint states per s delivered to the consumer on B (target
+Per scenario: control round trip p50/p99 (ms, accepted results of the targets sent in the window),
+targets sent, late (no result 2 s after the window) and unanswered (none at the end of the run:
+lost; outside the cut), refusals by code, joint states per s delivered to the consumer on B (target
 1000: two arms at 500 Hz), images per s published (from the header sequence numbers), delivered and
 dropped (published - delivered) at the consumer (and at the slow consumer), peak RSS (``VmHWM`` of
 ``/proc/<pid>/status``, MB) of each process so far. For the cut: ms from the cut to the red arm at
-rest on A (every joint velocity below 1e-3 rad/s) and whether it moved again during the cut; s from
+rest on A (every joint velocity below 1e-3 rad/s from then to the end of the cut); s from
 the link's return to the first accepted command result of a target sent after it (the control
 path RUNNING again), and to the first joint state at the consumer.
 JSON keys: ``scenarios`` (the rows), ``control_p99_ratio_wifi_vs_clean``,
@@ -75,7 +76,8 @@ ARM = "red"  #: the arm the controller drives
 SCENARIOS = ("clean", "lan", "wifi", "slow_consumer", "cut_5s")
 CUT_S = 5.0
 AT_REST_RAD_S = 1e-3
-ANSWER_S = 2.0  #: a target without a result after this long is lost
+ANSWER_S = 2.0  #: a target without a result this long after its scenario's window is late
+LOST_AFTER_S = 5.0  #: ... and lost when it has none at the end of the run, this long after the last window
 _RESULT = "RESULT "
 
 
@@ -345,11 +347,10 @@ def _scenario(rig: _Rig, name: str, args: argparse.Namespace) -> dict[str, Any]:
         _drive(rig, time.monotonic() + half, period, t_next)
     w["t1"] = time.time()
     time.sleep(ANSWER_S)  # the last answers
-    w["rtts"] = [r for t, r, _ in list(rig.controller.results) if w["t0"] <= t <= w["t1"]]
-    w["sent"] = sum(1 for t in list(rig.controller.sent_at.values()) if w["t0"] <= t <= w["t1"])
-    skip = (w["t_cut"], w["t_resumed"] or w["t1"]) if name == "cut_5s" else None
-    w["lost"] = rig.controller.unanswered(w["t0"], w["t1"], skip)
-    w["lost_in_cut"] = rig.controller.unanswered(w["t0"], w["t1"]) - w["lost"]
+    sent_at = dict(rig.controller.sent_at)
+    w["rtts"] = [r for _, r, i in list(rig.controller.results) if w["t0"] <= sent_at.get(i, 0.0) <= w["t1"]]
+    w["sent"] = sum(1 for t in sent_at.values() if w["t0"] <= t <= w["t1"])
+    w["late"] = rig.controller.unanswered(w["t0"], w["t1"])  # no result ANSWER_S after the window
     w["refused"] = dict(rig.controller.refused)
     rig.controller.refused.clear()
     w["lease_failures"] = rig.controller.lease_failures
@@ -366,6 +367,19 @@ def _scenario(rig: _Rig, name: str, args: argparse.Namespace) -> dict[str, Any]:
     rig.watcher.speeds.clear()
     print(f"{name}: measured", flush=True)
     return w
+
+
+def at_rest_since(speeds: list[tuple[float, float]], below: float = AT_REST_RAD_S) -> float | None:
+    """The time of the first sample from which every later one of ``speeds`` ((t, fastest joint))
+    is below ``below``: the arm came to rest and stayed (a reversal passing through 0 does not
+    count); None when the last sample still moves."""
+    since = None
+    for t, v in speeds:
+        if v >= below:
+            since = None
+        elif since is None:
+            since = t
+    return since
 
 
 def _p(a: list[float], q: float) -> float | None:
@@ -385,7 +399,7 @@ def _row(w: dict[str, Any], seen: dict[str, Any], camera_hz: float) -> dict[str,
         "scenario": w["name"], "window_s": round(dur, 1),
         "control_p50_ms": _p(w["rtts"], 50), "control_p99_ms": _p(w["rtts"], 99),
         "control_max_ms": _p(w["rtts"], 100), "control_samples": len(w["rtts"]), "targets_sent": w["sent"],
-        "targets_unanswered": w["lost"], "refused": w["refused"], "lease_failures": w["lease_failures"],
+        "targets_late": w["late"], "targets_unanswered": w["lost"], "refused": w["refused"], "lease_failures": w["lease_failures"],
         "joint_states_per_s": round(joints / dur, 1), "joint_states_target_per_s": 500 * len(ARMS),
         "images_target_per_s": round(camera_hz * len(ARMS), 1),
         "images_published_per_s": round(published / dur, 1), "images_delivered_per_s": round(len(imgs) / dur, 1),
@@ -400,13 +414,12 @@ def _row(w: dict[str, Any], seen: dict[str, Any], camera_hz: float) -> dict[str,
     if w["name"] == "cut_5s":
         t_cut, t_back = w["t_cut"], w["t_back"]
         after = [(t, v) for t, v in w["speeds"] if t >= t_cut]
-        rest = next((t for t, v in after if v < AT_REST_RAD_S), None)
+        rest = at_rest_since(after)
         before = [v for t, v in w["speeds"] if t < t_cut]
         row["cut_mode"] = w.get("cut_mode", "")
         row["arm_speed_before_cut_rad_s"] = round(max(before), 4) if before else None
         row["stopped_after_cut_ms"] = round((rest - t_cut) * 1e3, 1) if rest is not None else None
-        row["moved_again_during_cut_rad_s"] = (round(max((v for t, v in after if t > rest), default=0.0), 4)
-                                               if rest is not None else None)
+        row["arm_speed_at_end_of_cut_rad_s"] = round(after[-1][1], 5) if after else None
         row["joint_states_on_robot_during_cut"] = len(after)
         row["resumed_after_cut_s"] = round(w["t_resumed"] - t_back, 3) if w["t_resumed"] else None
         js_back = next((t for t in seen["joints"] if t > t_back), None)
@@ -447,6 +460,11 @@ def run(args: argparse.Namespace) -> int:
             w = _scenario(rig, name, args)
             w["cut_mode"] = args.cut_mode
             windows.append(w)
+        time.sleep(LOST_AFTER_S)  # what is still unanswered now is lost, not late
+        for w in windows:
+            skip = (w["t_cut"], w["t_resumed"] or w["t1"]) if w["name"] == "cut_5s" else None
+            w["lost"] = rig.controller.unanswered(w["t0"], w["t1"], skip)
+            w["lost_in_cut"] = rig.controller.unanswered(w["t0"], w["t1"]) - w["lost"]
     finally:
         seen = rig.close()
     rows = {w["name"]: _row(w, seen, args.camera_hz) for w in windows}
