@@ -21,8 +21,9 @@ Scenarios (each ``--warmup-s`` then ``--measure-s`` wall s, in this order, the s
 - ``slow_consumer``: clean link plus one more process on B whose image subscriber
   (:meth:`pickbus.bus.node.Node.subscribe`, a callback) takes 1 s per image;
 - ``cut_5s``: clean link, cut for 5 s (``--cut-mode``: ``disable`` = both proxies disabled, their
-  connections closed; ``timeout`` = a timeout toxic holding every byte) in the middle of the window
-  while the controller keeps sending.
+  connections closed; ``timeout`` = a timeout toxic holding every byte) in the middle of the window,
+  at a moment the red arm moves (faster than 0.05 rad/s, waited for up to 3 s), while the
+  controller keeps sending.
 
 Per scenario: control round trip p50/p99 (ms, accepted results of the targets sent in the window),
 targets sent, late (no result 2 s after the window) and unanswered (none at the end of the run:
@@ -76,6 +77,7 @@ ARM = "red"  #: the arm the controller drives
 SCENARIOS = ("clean", "lan", "wifi", "slow_consumer", "cut_5s")
 CUT_S = 5.0
 AT_REST_RAD_S = 1e-3
+MOVING_RAD_S = 0.05  #: the cut waits (up to 3 s) for the arm to move faster than this
 ANSWER_S = 2.0  #: a target without a result this long after its scenario's window is late
 LOST_AFTER_S = 5.0  #: ... and lost when it has none at the end of the run, this long after the last window
 _RESULT = "RESULT "
@@ -327,6 +329,11 @@ def _scenario(rig: _Rig, name: str, args: argparse.Namespace) -> dict[str, Any]:
     else:
         half = max(1.0, (args.measure_s - CUT_S) / 2)
         t_next = _drive(rig, time.monotonic() + half, period, t_next)
+        # cut while the arm moves (up to 3 s more), so the stop is measured from motion
+        moving_by = time.monotonic() + 3.0
+        while not (rig.watcher.speeds and rig.watcher.speeds[-1][1] > MOVING_RAD_S) and time.monotonic() < moving_by:
+            t_next = _drive(rig, time.monotonic() + period, period, t_next)
+        w["speed_at_cut"] = rig.watcher.speeds[-1][1] if rig.watcher.speeds else None
         mode: CutMode = args.cut_mode
         rig.link.cut(mode)
         w["t_cut"] = time.time()
@@ -418,6 +425,7 @@ def _row(w: dict[str, Any], seen: dict[str, Any], camera_hz: float) -> dict[str,
         before = [v for t, v in w["speeds"] if t < t_cut]
         row["cut_mode"] = w.get("cut_mode", "")
         row["arm_speed_before_cut_rad_s"] = round(max(before), 4) if before else None
+        row["arm_speed_at_cut_rad_s"] = round(w["speed_at_cut"], 4) if w["speed_at_cut"] is not None else None
         row["stopped_after_cut_ms"] = round((rest - t_cut) * 1e3, 1) if rest is not None else None
         row["arm_speed_at_end_of_cut_rad_s"] = round(after[-1][1], 5) if after else None
         row["joint_states_on_robot_during_cut"] = len(after)
