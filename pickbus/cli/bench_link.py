@@ -14,7 +14,8 @@ sends a joint target every ``1/--rate`` s (two poses 0.05 rad apart alternating)
 the put to its ``command_result``. A watcher on A (this process) reads the red arm's joint state
 on the robot side.
 
-Scenarios (each ``--warmup-s`` then ``--measure-s`` wall s, in this order, the same processes):
+Scenarios (each ``--warmup-s`` then ``--measure-s`` wall s, in this order, each on a fresh cell: all
+the processes above started anew, so no backlog or broken session carries over):
 
 - ``clean``: no toxic; ``lan``: 1 ms latency, 1 Gbit/s; ``wifi``: 10 ms +- 5 ms jitter, 50 Mbit/s
   (each toxic on both streams of both proxies: paid each way);
@@ -26,11 +27,11 @@ Scenarios (each ``--warmup-s`` then ``--measure-s`` wall s, in this order, the s
   controller keeps sending.
 
 Per scenario: control round trip p50/p99 (ms, accepted results of the targets sent in the window),
-targets sent, late (no result 2 s after the window) and unanswered (none at the end of the run:
-lost; outside the cut), refusals by code, joint states per s delivered to the consumer on B (target
+targets sent, late (no result 2 s after the window) and unanswered (none 5 s later either: lost;
+outside the cut), refusals by code, joint states per s delivered to the consumer on B (target
 1000: two arms at 500 Hz), images per s published (from the header sequence numbers), delivered and
 dropped (published - delivered) at the consumer (and at the slow consumer), peak RSS (``VmHWM`` of
-``/proc/<pid>/status``, MB) of each process so far. For the cut: ms from the cut to the red arm at
+``/proc/<pid>/status``, MB) of each process over the scenario. For the cut: ms from the cut to the red arm at
 rest on A (every joint velocity below 1e-3 rad/s from then to the end of the cut); s from
 the link's return to the first accepted command result of a target sent after it (the control
 path RUNNING again), and to the first joint state at the consumer.
@@ -79,7 +80,7 @@ CUT_S = 5.0
 AT_REST_RAD_S = 1e-3
 MOVING_RAD_S = 0.05  #: the cut waits (up to 3 s) for the arm to move faster than this
 ANSWER_S = 2.0  #: a target without a result this long after its scenario's window is late
-LOST_AFTER_S = 5.0  #: ... and lost when it has none at the end of the run, this long after the last window
+LOST_AFTER_S = 5.0  #: ... and lost when it still has none this long after that
 _RESULT = "RESULT "
 
 
@@ -457,25 +458,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"unknown scenario(s) {bad}; valid: {', '.join(SCENARIOS)}", file=sys.stderr)
         return 2
     env = dict(os.environ, PICKBUS_LOG_LEVEL="warning", PICKBUS_LOG_FORMAT="json")
-    try:
-        rig = _Rig(args, env)
-    except ToxiproxyError as exc:
-        print(f"{exc} (`{MAKE_TARGET}`)", file=sys.stderr)
-        return 2
-    windows: list[dict[str, Any]] = []
-    try:
-        for name in names:
+    rows: dict[str, dict[str, Any]] = {}
+    for name in names:  # a fresh cell per scenario: no backlog or broken session carries over
+        try:
+            rig = _Rig(args, env)
+        except ToxiproxyError as exc:
+            print(f"{exc} (`{MAKE_TARGET}`)", file=sys.stderr)
+            return 2
+        try:
             w = _scenario(rig, name, args)
             w["cut_mode"] = args.cut_mode
-            windows.append(w)
-        time.sleep(LOST_AFTER_S)  # what is still unanswered now is lost, not late
-        for w in windows:
-            skip = (w["t_cut"], w["t_resumed"] or w["t1"]) if w["name"] == "cut_5s" else None
+            time.sleep(LOST_AFTER_S)  # what is still unanswered now is lost, not late
+            skip = (w["t_cut"], w["t_resumed"] or w["t1"]) if name == "cut_5s" else None
             w["lost"] = rig.controller.unanswered(w["t0"], w["t1"], skip)
             w["lost_in_cut"] = rig.controller.unanswered(w["t0"], w["t1"]) - w["lost"]
-    finally:
-        seen = rig.close()
-    rows = {w["name"]: _row(w, seen, args.camera_hz) for w in windows}
+        finally:
+            seen = rig.close()
+        rows[name] = _row(w, seen, args.camera_hz)
     for r in rows.values():
         print(f"{r['scenario']:<14} control p50 {r['control_p50_ms']} ms p99 {r['control_p99_ms']} ms "
               f"({r['control_samples']} of {r['targets_sent']} sent, {r['targets_unanswered']} unanswered); "
