@@ -15,6 +15,7 @@ HELP = "Run a benchmark; --json prints a JSON object as the last line of stdout.
 BENCHES: dict[str, str] = {
     "bus": "pickbus.bench.bus",
     "scale": "pickbus.bench.scale",
+    "link": "pickbus.bench.link",
     "sim": "pickbus.bench.sim",
     "gateway": "pickbus.bench.gateway",
     "ik": "pickbus.bench.ik",
