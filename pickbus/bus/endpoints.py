@@ -32,7 +32,7 @@ from pickbus.v1 import common_pb2
 if TYPE_CHECKING:
     from pickbus.bus.node import Node
 
-__all__ = ["Publisher", "Subscriber", "Queryable", "check_row", "zenoh_qos"]
+__all__ = ["Publisher", "Subscriber", "Queryable", "check_row", "zenoh_qos", "drops_when_congested", "DROP_CLASSES"]
 
 M = TypeVar("M", bound=Message)
 Req = TypeVar("Req", bound=Message)
@@ -73,6 +73,20 @@ def zenoh_qos(qos: str) -> tuple[zenoh.Priority, bool]:
         raise ValueError(f"unknown qos {qos!r}; valid: {', '.join(_ZENOH_QOS)}") from None
 
 
+#: traffic classes whose samples a congested link drops (the newest come anyway) rather than hold
+#: the publisher and every router on the way (``BLOCK`` there holds a router's forwarding, commands
+#: and results included, behind the frames a slow link cannot carry)
+DROP_CLASSES = ("bulk",)
+
+
+def drops_when_congested(qos: str) -> bool:
+    """Whether a publisher of traffic class ``qos`` uses ``CongestionControl.DROP``: the
+    :data:`DROP_CLASSES`, in realtime with the traffic classes on (``PICKBUS_QOS``). Under lockstep
+    every sample is kept (the barrier counts on each one arriving, and the bus is loopback)."""
+    on = os.environ.get("PICKBUS_QOS", "on").lower() not in ("off", "0", "false", "no")
+    return on and qos in DROP_CLASSES and clock_mode() != "lockstep"
+
+
 class Publisher(Generic[M]):
     """Publishes messages of one type on one key, stamping their ``header`` if they have one."""
 
@@ -83,7 +97,8 @@ class Publisher(Generic[M]):
         self._node = node
         self._seq = 0
         self._lock = threading.Lock()
-        cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
+        cc = (zenoh.CongestionControl.DROP if drop_when_congested or drops_when_congested(qos)
+              else zenoh.CongestionControl.BLOCK)
         priority, express = zenoh_qos(qos)
         self._pub = node.session.declare_publisher(key_expr, encoding=encoding_for(cls), congestion_control=cc,
                                                    priority=priority, express=express)

@@ -42,7 +42,8 @@ class KeySpec(NamedTuple):
     qos: the publisher's traffic class, one of :data:`QOS`: ``control`` (commands and their
         answers: highest data priority, express, never batched behind images), ``sensor`` (joint and
         gripper state, the clock), ``data`` (the default), ``bulk`` (images: lowest priority, so a
-        router's queues never hold a command behind a frame).
+        router's queues never hold a command behind a frame; in realtime their publishers drop on a
+        congested link instead of blocking it, :func:`pickbus.bus.endpoints.drops_when_congested`).
     """
 
     name: str
