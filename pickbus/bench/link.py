@@ -90,6 +90,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup-s", type=float, default=3.0, help="settling time before each window (wall s)")
     parser.add_argument("--rate", type=float, default=25.0, help="joint targets per second")
     parser.add_argument("--camera-hz", type=float, default=30.0, help="images per camera and second")
+    parser.add_argument("--jpeg-quality", type=int, default=0,
+                        help="the cameras send JPEG of this quality (1-100; 0: raw RGB8, the default)")
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated, of " + ",".join(SCENARIOS))
     parser.add_argument("--cut-mode", choices=("disable", "timeout"), default="disable",
                         help="how cut_5s cuts the link: proxies disabled, or a timeout toxic holding every byte")
@@ -103,7 +105,7 @@ def _cell(args: argparse.Namespace) -> int:
     cell: list[SyntheticCell] = []
     signal.signal(signal.SIGTERM, lambda *_: cell[0].stop.set() if cell else sys.exit(0))
     with Node("bridge-link", BusConfig(cell=CELL, connect=(args.router,)), clock=False) as node:
-        cell.append(SyntheticCell(node, ARMS, args.camera_hz))
+        cell.append(SyntheticCell(node, ARMS, args.camera_hz, jpeg_quality=args.jpeg_quality))
         cell[0].run()
     return 0
 
@@ -258,7 +260,7 @@ class _Rig:
             self.procs[name] = start_proc(name, [*CLI, "router", "--listen", ep, "--peers", peer, "--name", name,
                                                  "--cell", CELL], {**env, **shm})
         time.sleep(1.0)
-        role = [*CLI, "bench", "link", "--camera-hz", str(args.camera_hz)]
+        role = [*CLI, "bench", "link", "--camera-hz", str(args.camera_hz), "--jpeg-quality", str(args.jpeg_quality)]
         self.procs["bridge"] = start_proc("link-cell", [*role, "--role", "cell", "--router", self.a], env)
         self.procs["consumer"] = self._ready(start_proc("link-consumer", [*role, "--role", "consumer",
                                                                           "--router", self.b], env))
@@ -500,6 +502,6 @@ def run(args: argparse.Namespace) -> int:
             "resumed_after_cut_s": cut.get("resumed_after_cut_s"),
             "control_messages_lost": sum(r["targets_unanswered"] for r in rows.values()),
             "peak_rss_mb": peak, "recorder": "not run in this bench",
-            "measure_s": args.measure_s, "rate_hz": args.rate, "camera_hz": args.camera_hz,
+            "measure_s": args.measure_s, "rate_hz": args.rate, "camera_hz": args.camera_hz, "jpeg_quality": args.jpeg_quality,
             "load_average": [round(x, 2) for x in os.getloadavg()], "cores": os.cpu_count()}))
     return 0

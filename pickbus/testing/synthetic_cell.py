@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 
+import cv2
 import numpy as np
 
 from pickbus.bridge.arm_channel import ArmChannel
@@ -105,7 +106,7 @@ class SyntheticCell:
     until :attr:`stop` is set; :attr:`steps` and :attr:`images` count what was published."""
 
     def __init__(self, node: Node, arms: tuple[str, ...] = ("red", "blue"), camera_hz: float = 30.0,
-                 world: WorldConfig | None = None) -> None:
+                 world: WorldConfig | None = None, jpeg_quality: int = 0) -> None:
         world = world or load_world()
         spec = kinematic_spec(world)
         q0 = np.asarray(world.panda.neutral, float)
@@ -120,11 +121,20 @@ class SyntheticCell:
         self.steps = self.steps_skipped = self.images = 0
         self._cams = {a: node.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm=a) for a in arms}
         frames = make_frames(4)
-        self._frames = {a: [self._image(a, f) for f in frames] for a in arms}
+        #: 1-100: the frames go as JPEG of that quality (a camera stream that fits a slow link); 0: RGB8
+        self.jpeg_quality = int(jpeg_quality)
+        self._frames = {a: [self._image(a, f, self.jpeg_quality) for f in frames] for a in arms}
 
     @staticmethod
-    def _image(arm: str, data: bytes) -> camera_pb2.CameraImage:
+    def _image(arm: str, data: bytes, jpeg_quality: int = 0) -> camera_pb2.CameraImage:
         m = camera_pb2.CameraImage(width=W, height=H, step=W * 3, encoding=camera_pb2.CameraImage.RGB8, data=data)
+        if jpeg_quality > 0:
+            rgb = np.frombuffer(data, np.uint8).reshape(H, W, 3)
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+                                   [int(cv2.IMWRITE_JPEG_QUALITY), min(100, int(jpeg_quality))])
+            if not ok:
+                raise ValueError("JPEG encoding of a synthetic frame failed")
+            m.encoding, m.step, m.data = camera_pb2.CameraImage.JPEG, 0, buf.tobytes()
         m.intrinsics.width, m.intrinsics.height = W, H
         m.intrinsics.fx = m.intrinsics.fy = 600.0
         m.intrinsics.cx, m.intrinsics.cy = W / 2, H / 2
