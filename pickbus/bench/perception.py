@@ -85,6 +85,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realism", default="off", choices=("off", "typical", "harsh"),
                         help="the sim bridge's camera effects on every frame, the distortion in the intrinsics "
                              "(default %(default)s)")
+    parser.add_argument("--jpeg-quality", type=int, default=0,
+                        help="without realism: perception gets every frame as JPEG of this quality (1-100; 0: raw)")
     parser.add_argument("--save-images", default=None, help="folder to write the rendered views (PNG) into")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last stdout line")
 
@@ -120,8 +122,11 @@ class _Webcam:
     """What perception receives from the rig's camera at a realism level (the sim bridge's effects,
     JPEG decoded as perception decodes it; the published intrinsics with the lens distortion)."""
 
-    def __init__(self, rig: SimRig, level: str, seed: int) -> None:
+    def __init__(self, rig: SimRig, level: str, seed: int, jpeg_quality: int = 0) -> None:
         self.team = rig.team
+        #: realism off: 1-100 sends the frames as JPEG of that quality (a stream that fits a slow
+        #: link), decoded as perception decodes it; 0: raw
+        self.jpeg_quality = int(jpeg_quality)
         self.realism = SimRealism(rig.cell, rig.world, seed, level, (rig.team,))
         cam = self.realism.camera(rig.team)
         k = rig.K
@@ -129,6 +134,12 @@ class _Webcam:
 
     def grey(self, rgb: np.ndarray) -> np.ndarray:
         cam = self.realism.camera(self.team)
+        if cam is None and self.jpeg_quality > 0:
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+                                   [int(cv2.IMWRITE_JPEG_QUALITY), min(100, self.jpeg_quality)])
+            if not ok:
+                raise ValueError("JPEG encoding failed")
+            return np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), np.uint8)
         if cam is None:
             return to_grey(rgb)
         jpeg = cam.encode(self.realism.expose(self.team, rgb))
@@ -218,11 +229,11 @@ def _fps(views: list[View], pipe: PerceptionPipeline, n: int) -> dict[str, float
 
 
 def _tracking(world0: WorldConfig, team: str, speed: float, seed: int, seconds: float, rate: float,
-              log: list[str], perturb: bool = False, realism: str = "off") -> dict[str, Any]:
+              log: list[str], perturb: bool = False, realism: str = "off", jpeg_quality: int = 0) -> dict[str, Any]:
     del world0  # the tracking worlds differ from the detection world only in the turntable speed
     world = load_world(overrides={"turntable": {"speed": speed}})
     rig = SimRig(world, seed, team, perturb)
-    cam = _Webcam(rig, realism, seed)
+    cam = _Webcam(rig, realism, seed, jpeg_quality)
     try:
         pipe = PerceptionPipeline(world, team)
         c = pipe.fuser.turntable_centre_base
@@ -282,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"perception bench: seeds {args.seeds}, team {team}, realism {args.realism}", flush=True)
     for seed in args.seeds:
         rig = SimRig(world, seed, team, args.perturb)
-        cam = _Webcam(rig, args.realism, seed)
+        cam = _Webcam(rig, args.realism, seed, args.jpeg_quality)
         try:
             lines.clear()
             for category, label, T in _viewpoints(rig):
@@ -305,7 +316,7 @@ def run(args: argparse.Namespace) -> int:
     fps = _fps(views_all, pipe, args.fps_frames)
     track_lines: list[str] = []
     tracks = [_tracking(world, team, s, args.track_seed, args.track_seconds, args.track_rate, track_lines,
-                        args.perturb, args.realism)
+                        args.perturb, args.realism, args.jpeg_quality)
               for s in args.speeds]
 
     vis = sum(sc.visible.values())
@@ -326,6 +337,7 @@ def run(args: argparse.Namespace) -> int:
         "team": team,
         "perturb": bool(args.perturb),
         "realism": args.realism,
+        "jpeg_quality": args.jpeg_quality,
         "views": sc.views,
         "views_skipped": sc.skipped,
         "blocks_in_view": vis,
