@@ -77,6 +77,10 @@ services:
       PICKBUS_SPEED: ${PICKBUS_SPEED:-max}
       PICKBUS_PACE: perception
       PICKBUS_LEASE: "strategy-{arm}"
+      # the images cross the link between the hosts: JPEG (about 1/60 of raw RGB8's bytes at quality 80:
+      # two 30 Hz cameras fit a 10 Mbit/s link; perception's accuracy is unchanged, docs/results.md)
+      PICKBUS_CAMERA_ENCODING: ${PICKBUS_CAMERA_ENCODING:-jpeg}
+      PICKBUS_JPEG_QUALITY: ${PICKBUS_JPEG_QUALITY:-80}
       # sim time stays at 0 until the players on both hosts are alive (tokens cross the routers)
       PICKBUS_WAIT_FOR: "kinematics,gripper,referee,perception-{arm},strategy-{arm}"
     command: ["pickbus", "sim"]

@@ -118,7 +118,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "services like --perturb (env PICKBUS_REALISM, default %(default)s)")
     parser.add_argument("--no-camera", dest="camera", action="store_false", help="do not render arm cameras")
     parser.add_argument("--camera-rate", type=float, default=None, help="camera rate, Hz sim time (default: world config)")
-    parser.add_argument("--camera-encoding", choices=("rgb8", "jpeg", "png"), default="rgb8")
+    parser.add_argument("--camera-encoding", choices=("rgb8", "jpeg", "png"),
+                        default=env("PICKBUS_CAMERA_ENCODING", "rgb8") or "rgb8",
+                        help="the arm cameras' images: raw rgb8 (one host), or jpeg (a stream that fits a slow "
+                             "link between hosts: about 1/60 of the bytes at quality 80) or png "
+                             "(env PICKBUS_CAMERA_ENCODING, default %(default)s)")
+    parser.add_argument("--jpeg-quality", type=int, default=int(env("PICKBUS_JPEG_QUALITY", "80") or 80),
+                        help="JPEG quality of --camera-encoding jpeg, 1-100 (env PICKBUS_JPEG_QUALITY, default %(default)s)")
     parser.add_argument("--camera-demand", choices=DEMAND_MODES, default=env("PICKBUS_CAMERA_DEMAND", "auto") or "auto",
                         help="on: render an arm camera only while a consumer demands frames (camera_demand key); "
                              "off: whenever anyone subscribes; auto: on under lockstep time "
@@ -233,7 +239,8 @@ class SimBridge:
             msg.step = w * 3
             msg.data = np.ascontiguousarray(rgb).tobytes()
         else:
-            ok, buf = cv2.imencode(".jpg" if enc == "jpeg" else ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            params = [int(cv2.IMWRITE_JPEG_QUALITY), max(1, min(100, int(self.args.jpeg_quality)))] if enc == "jpeg" else []
+            ok, buf = cv2.imencode(".jpg" if enc == "jpeg" else ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
             msg.encoding = camera_pb2.CameraImage.JPEG if enc == "jpeg" else camera_pb2.CameraImage.PNG
             msg.data = buf.tobytes()
         msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy,
