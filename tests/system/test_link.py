@@ -39,6 +39,7 @@ from pickbus.bus.node import Node, Subscriber
 from pickbus.launch import Stack, load_graph
 from pickbus.testing.link import RouterLink
 from pickbus.testing.toxiproxy import MAKE_TARGET, VERSION, ToxiproxyServer, find_binary
+from pickbus.testing.two_hosts import static_match_env
 from pickbus.v1 import common_pb2, match_pb2, robot_pb2
 
 TWO_HOST = Path(__file__).resolve().parents[2] / "compose.two-host.yaml"
@@ -57,16 +58,8 @@ pytestmark = pytest.mark.skipif(find_binary() is None,
 
 
 def _env(names: list[str], duration: float, host: str) -> dict[str, dict[str, str]]:
-    env = {n: {"PICKBUS_CELL": CELL, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(duration)} for n in names}
-    if host == "compute":
-        env["router"]["PICKBUS_SHARED_MEMORY"] = "0"  # the link between the hosts carries every byte
-    if "sim" in env:
-        env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SIM_DURATION": str(duration + 5.0)})
-    if "strategy-blue" in env:
-        env["strategy-blue"]["PICKBUS_POLICY"] = "static"
-    if "referee" in env:
-        env["referee"]["PICKBUS_EXIT_ON_FINAL"] = "0"
-    return env
+    # the link between the hosts carries every byte: the compute router without shared memory
+    return static_match_env(names, cell=CELL, seed=SEED, duration_s=duration, shared_memory=host != "compute")
 
 
 class Cell(NamedTuple):

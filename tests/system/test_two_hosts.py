@@ -30,6 +30,7 @@ from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.errors import ConfigError
 from pickbus.launch import Stack, load_graph
+from pickbus.testing.two_hosts import static_match_env
 from pickbus.v1 import common_pb2, match_pb2
 
 TWO_HOST = Path(__file__).resolve().parents[2] / "compose.two-host.yaml"
@@ -48,14 +49,7 @@ def _host(role: str, own: str, peer: str, logs: Path) -> Stack:
 
 
 def _env(names: list[str]) -> dict[str, dict[str, str]]:
-    env = {n: {"PICKBUS_CELL": CELL, "PICKBUS_TEAMS": "blue", "PICKBUS_DURATION": str(DURATION)} for n in names}
-    if "sim" in env:
-        env["sim"].update({"PICKBUS_SEED": str(SEED), "PICKBUS_SIM_DURATION": str(DURATION + 5.0)})
-    if "strategy-blue" in env:
-        env["strategy-blue"]["PICKBUS_POLICY"] = "static"
-    if "referee" in env:
-        env["referee"]["PICKBUS_EXIT_ON_FINAL"] = "0"
-    return env
+    return static_match_env(names, cell=CELL, seed=SEED, duration_s=DURATION)
 
 
 def _kill(stack: Stack, name: str) -> None:
