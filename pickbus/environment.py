@@ -13,13 +13,14 @@ a variable read anywhere is listed here.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import os
-from typing import Mapping
+from typing import Iterator, Mapping
 
 from pickbus.errors import ConfigError
 
-__all__ = ["VARIABLES", "PREFIX", "unknown", "check"]
+__all__ = ["VARIABLES", "PREFIX", "unknown", "check", "replaced", "without_ours"]
 
 PREFIX = "PICKBUS_"
 
@@ -132,3 +133,24 @@ def check(environ: Mapping[str, str] | None = None) -> None:
         parts.append(f"{n}" + (f" (did you mean {' or '.join(close)}?)" if close else ""))
     raise ConfigError(f"unknown environment variable{'s' if len(bad) > 1 else ''} {', '.join(parts)}: pickbus "
                       f"reads none of them (the valid names: `pickbus config --variables`)")
+
+
+@contextlib.contextmanager
+def replaced(env: Mapping[str, str]) -> Iterator[None]:
+    """This process's environment is ``env`` meanwhile (e.g. to build a verb's parser, whose defaults
+    come from it), then what it was."""
+    saved = dict(os.environ)
+    os.environ.clear()
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+def without_ours(environ: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``environ`` (default: this process's) without its ``PICKBUS_*`` variables."""
+    env = os.environ if environ is None else environ
+    return {k: v for k, v in env.items() if not k.startswith(PREFIX)}
+

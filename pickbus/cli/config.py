@@ -14,10 +14,9 @@ pickbus reads (:data:`pickbus.environment.VARIABLES`).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-from typing import Any, Iterator
+from typing import Any
 
 from pickbus import environment
 from pickbus.bus.config import BusConfig
@@ -36,26 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object")
 
 
-@contextlib.contextmanager
-def _environ(env: dict[str, str]) -> Iterator[None]:
-    saved = dict(os.environ)
-    os.environ.clear()
-    os.environ.update(env)
-    try:
-        yield
-    finally:
-        os.environ.clear()
-        os.environ.update(saved)
-
-
 def _parse(verb: str, argv: list[str], env: dict[str, str]) -> tuple[dict[str, Any], dict[str, str]]:
     """(dest -> value, dest -> flag) of ``verb``'s parser built and run under ``env``."""
-    from pickbus.cli.main import OneLineParser, _load
+    from pickbus.cli.main import verb_parser
 
-    with _environ(env):
-        mod = _load(verb)
-        parser = OneLineParser(prog=f"pickbus {verb}", description=getattr(mod, "HELP", ""))
-        mod.add_arguments(parser)
+    with environment.replaced(env):
+        _mod, parser = verb_parser(verb)
         ns = parser.parse_args(argv)
     flags = {a.dest: (a.option_strings[-1] if a.option_strings else a.dest) for a in parser._actions}
     return {k: v for k, v in vars(ns).items() if k not in _SKIP}, flags
@@ -79,7 +64,7 @@ def settings(verb: str, argv: list[str], env: dict[str, str]) -> list[dict[str, 
 
 
 def _bus(env: dict[str, str]) -> dict[str, Any]:
-    with _environ(env):
+    with environment.replaced(env):
         cfg = BusConfig.from_env()
     return {"cell": cfg.cell, "router": list(cfg.connect), "mode": cfg.mode,
             "identity": env.get("PICKBUS_IDENTITY", ""), "secure": bool(env.get("PICKBUS_SECRETS"))}

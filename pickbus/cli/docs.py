@@ -26,11 +26,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import html
-import importlib
-import os
 import sys
 from pathlib import Path
 from typing import Iterator
+
+from pickbus import environment
 
 HELP = ("Write the generated pages of the docs site (the CLI reference, the key table, the architecture graph); "
         "--check compares.")
@@ -214,14 +214,9 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
 def _verb_parser(name: str, bench: bool = False) -> argparse.ArgumentParser:
     """The parser ``pickbus <name>`` (or ``pickbus bench <name>``) builds, as main() and bench.run() do."""
     from pickbus.cli.bench import bench_parser
-    from pickbus.cli.main import VERBS, OneLineParser
+    from pickbus.cli.main import verb_parser
 
-    if bench:
-        return bench_parser(name, formatter_class=_formatter)[1]
-    module = importlib.import_module(VERBS[name][0])
-    parser = OneLineParser(prog=f"pickbus {name}", description=getattr(module, "HELP", ""), formatter_class=_formatter)
-    module.add_arguments(parser)
-    return parser
+    return (bench_parser if bench else verb_parser)(name, formatter_class=_formatter)[1]
 
 
 def _subcommands(parser: argparse.ArgumentParser) -> list[tuple[str, argparse.ArgumentParser]]:
@@ -241,10 +236,5 @@ def _help_block(parser: argparse.ArgumentParser) -> list[str]:
 @contextlib.contextmanager
 def _no_pickbus_env() -> Iterator[None]:
     """Unset every ``PICKBUS_*`` variable meanwhile: the help's defaults are the code's, not this shell's."""
-    saved = {k: v for k, v in os.environ.items() if k.startswith("PICKBUS_")}
-    for k in saved:
-        del os.environ[k]
-    try:
+    with environment.replaced(environment.without_ours()):
         yield
-    finally:
-        os.environ.update(saved)

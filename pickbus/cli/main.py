@@ -10,11 +10,11 @@ import logging
 import os
 import sys
 from pathlib import Path
-from typing import NoReturn, Protocol, Sequence, cast
+from typing import Any, NoReturn, Protocol, Sequence, cast
 
 from pickbus.errors import PickbusError
 
-__all__ = ["main", "VERBS"]
+__all__ = ["main", "VERBS", "verb_parser"]
 
 
 class VerbModule(Protocol):
@@ -76,6 +76,15 @@ def _load(verb: str) -> VerbModule:
     return cast(VerbModule, importlib.import_module(module_name))
 
 
+def verb_parser(verb: str, **kwargs: Any) -> tuple[VerbModule, OneLineParser]:
+    """(the module of ``verb``, the parser ``pickbus <verb>`` runs with); ``kwargs`` go to the
+    parser (e.g. ``formatter_class``). What main(), ``pickbus docs`` and ``pickbus config`` build."""
+    mod = _load(verb)
+    parser = OneLineParser(prog=f"pickbus {verb}", description=getattr(mod, "HELP", ""), **kwargs)
+    mod.add_arguments(parser)
+    return mod, parser
+
+
 #: a folder: every verb's main thread runs under cProfile and writes ``<verb>-<pid>.prof`` there
 #: (where the wall time of a lockstep match goes: ``pickbus bench speed --profile``)
 PROFILE_ENV = "PICKBUS_PROFILE_DIR"
@@ -108,9 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         top.print_help()
         return 0 if argv else 2
     verb = argv[0]
-    mod = _load(verb)
-    parser = OneLineParser(prog=f"pickbus {verb}", description=mod.HELP)
-    mod.add_arguments(parser)
+    mod, parser = verb_parser(verb)
     # verbs with free positional lists (e.g. `send joints 0 -0.7 ...`) allow options anywhere
     args = parser.parse_intermixed_args(argv[1:]) if getattr(mod, "INTERMIXED", False) else parser.parse_args(argv[1:])
     try:
