@@ -61,9 +61,16 @@ _ZENOH_QOS = {
 }
 
 
+def _classes_apply() -> bool:
+    """The traffic classes act: in realtime, unless ``PICKBUS_QOS=off``. Under lockstep every key is
+    one class (see :func:`zenoh_qos`)."""
+    return (os.environ.get("PICKBUS_QOS", "on").lower() not in ("off", "0", "false", "no")
+            and clock_mode() != "lockstep")
+
+
 def zenoh_qos(qos: str) -> tuple[zenoh.Priority, bool]:
     """(priority, express) of a traffic class; ValueError lists the classes."""
-    if os.environ.get("PICKBUS_QOS", "on").lower() in ("off", "0", "false", "no") or clock_mode() == "lockstep":
+    if not _classes_apply():
         # lockstep: one priority, batched in order, so a participant's messages reach each receiver
         # before its Done marker (the barrier's FIFO argument, pickbus.bus.lockstep)
         return zenoh.Priority.DATA, False
@@ -83,8 +90,7 @@ def drops_when_congested(qos: str) -> bool:
     """Whether a publisher of traffic class ``qos`` uses ``CongestionControl.DROP``: the
     :data:`DROP_CLASSES`, in realtime with the traffic classes on (``PICKBUS_QOS``). Under lockstep
     every sample is kept (the barrier counts on each one arriving, and the bus is loopback)."""
-    on = os.environ.get("PICKBUS_QOS", "on").lower() not in ("off", "0", "false", "no")
-    return on and qos in DROP_CLASSES and clock_mode() != "lockstep"
+    return qos in DROP_CLASSES and _classes_apply()
 
 
 class Publisher(Generic[M]):
