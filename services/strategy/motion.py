@@ -78,11 +78,10 @@ class Motion:
         self.port = port
         self.model = PandaModel.from_world(world)
         self.ik: IKSolver = make_solver("production", self.model)
-        self.vel_limit = np.asarray(world.panda.velocity_limit, float)
-        self.acc_limit = np.asarray(world.panda.acceleration_limit, float)
-        self.lower = np.asarray(world.panda.joint_lower, float)
-        self.upper = np.asarray(world.panda.joint_upper, float)
-        self.bounds = JointBounds(self.lower, self.upper, self.vel_limit, self.acc_limit)
+        #: the joint limits every path keeps (rad, rad/s, rad/s^2)
+        self.bounds = JointBounds(np.asarray(world.panda.joint_lower, float), np.asarray(world.panda.joint_upper, float),
+                                  np.asarray(world.panda.velocity_limit, float),
+                                  np.asarray(world.panda.acceleration_limit, float))
 
     @property
     def counters(self) -> Counters:
@@ -168,7 +167,7 @@ class Motion:
     def joints(self, q: npt.ArrayLike, *, velocity_scale: float = 1.0, timeout_s: float = 20.0, wait: bool = True) -> int:
         """Joint move (time-optimal on the bridge), inside the joint limits."""
         self._check_stop()
-        qq = np.clip(np.asarray(q, float), self.lower + 1e-4, self.upper - 1e-4)
+        qq = np.clip(np.asarray(q, float), self.bounds.lower + 1e-4, self.bounds.upper - 1e-4)
         return self.port.move_joints(qq, velocity_scale=velocity_scale, timeout_s=timeout_s, wait=wait)
 
     def pose(self, T: npt.ArrayLike, *, velocity_scale: float = 1.0, seed: npt.ArrayLike | None = None,
