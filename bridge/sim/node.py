@@ -36,7 +36,6 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
@@ -53,6 +52,7 @@ from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402
 from pickbus.geometry import quat_xyzw_from_wxyz  # noqa: E402
 from pickbus.log import kv  # noqa: E402
 from pickbus.service import ServiceRuntime, add_bus_args  # noqa: E402
+from pickbus.image_codec import encode_rgb  # noqa: E402
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, sim_pb2  # noqa: E402
 from pickbus.world.config import REALISM_LEVELS, WorldConfig, load_world  # noqa: E402
 
@@ -234,15 +234,8 @@ class SimBridge:
         if fx_cam is not None:  # a webcam: JPEG at its quality, the lens distortion in the calibration
             msg.encoding = camera_pb2.CameraImage.JPEG
             msg.data = fx_cam.encode(rgb)
-        elif enc == "rgb8":
-            msg.encoding = camera_pb2.CameraImage.RGB8
-            msg.step = w * 3
-            msg.data = np.ascontiguousarray(rgb).tobytes()
         else:
-            params = [int(cv2.IMWRITE_JPEG_QUALITY), max(1, min(100, int(self.args.jpeg_quality)))] if enc == "jpeg" else []
-            ok, buf = cv2.imencode(".jpg" if enc == "jpeg" else ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
-            msg.encoding = camera_pb2.CameraImage.JPEG if enc == "jpeg" else camera_pb2.CameraImage.PNG
-            msg.data = buf.tobytes()
+            msg.encoding, msg.data, msg.step = encode_rgb(rgb, enc, self.args.jpeg_quality)
         msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy,
                                                             distortion=fx_cam.distortion if fx_cam else ()))
         # the nominal calibration, as a real robot's calibration file would say (perturbations stay hidden)

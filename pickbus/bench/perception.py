@@ -47,6 +47,7 @@ from pickbus.services.perception.service import PerceptionPipeline  # noqa: E402
 from pickbus.services.perception.state_buffer import JointStateBuffer  # noqa: E402
 from pickbus.services.perception.tracker import TurntableTracker  # noqa: E402
 from pickbus.testing.sim_rig import SimRig, View, grey as to_grey  # noqa: E402
+from pickbus.image_codec import jpeg_bytes  # noqa: E402
 from pickbus.v1 import camera_pb2  # noqa: E402
 from pickbus.world.config import WorldConfig, load_world  # noqa: E402
 
@@ -134,15 +135,12 @@ class _Webcam:
 
     def grey(self, rgb: np.ndarray) -> np.ndarray:
         cam = self.realism.camera(self.team)
-        if cam is None and self.jpeg_quality > 0:
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                                   [int(cv2.IMWRITE_JPEG_QUALITY), min(100, self.jpeg_quality)])
-            if not ok:
-                raise ValueError("JPEG encoding failed")
-            return np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), np.uint8)
-        if cam is None:
+        if cam is not None:
+            jpeg = cam.encode(self.realism.expose(self.team, rgb))
+        elif self.jpeg_quality > 0:
+            jpeg = jpeg_bytes(rgb, self.jpeg_quality)
+        else:
             return to_grey(rgb)
-        jpeg = cam.encode(self.realism.expose(self.team, rgb))
         return np.asarray(cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE), np.uint8)
 
 

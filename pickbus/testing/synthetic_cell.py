@@ -29,7 +29,6 @@ import sys
 import threading
 import time
 
-import cv2
 import numpy as np
 
 from pickbus.bridge.arm_channel import ArmChannel
@@ -37,6 +36,7 @@ from pickbus.bridge.interface import Action, Applied, InProcessRobot, Observatio
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.testing.traffic import H, W, make_frames
+from pickbus.image_codec import jpeg_bytes
 from pickbus.v1 import camera_pb2, robot_pb2
 from pickbus.world.config import WorldConfig, load_world
 from pickbus.kin.panda import PandaModel
@@ -130,11 +130,7 @@ class SyntheticCell:
         m = camera_pb2.CameraImage(width=W, height=H, step=W * 3, encoding=camera_pb2.CameraImage.RGB8, data=data)
         if jpeg_quality > 0:
             rgb = np.frombuffer(data, np.uint8).reshape(H, W, 3)
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                                   [int(cv2.IMWRITE_JPEG_QUALITY), min(100, int(jpeg_quality))])
-            if not ok:
-                raise ValueError("JPEG encoding of a synthetic frame failed")
-            m.encoding, m.step, m.data = camera_pb2.CameraImage.JPEG, 0, buf.tobytes()
+            m.encoding, m.step, m.data = camera_pb2.CameraImage.JPEG, 0, jpeg_bytes(rgb, jpeg_quality)
         m.intrinsics.width, m.intrinsics.height = W, H
         m.intrinsics.fx = m.intrinsics.fy = 600.0
         m.intrinsics.cx, m.intrinsics.cy = W / 2, H / 2

@@ -20,7 +20,6 @@ import argparse
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from pickbus.bus import keys
@@ -29,6 +28,7 @@ from pickbus.bus.transforms import pose_from_matrix
 from pickbus.errors import ConfigError
 from pickbus.log import kv
 from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.image_codec import ENCODINGS, encode_rgb
 from pickbus.v1 import camera_pb2, common_pb2
 from pickbus.world.config import load_world
 
@@ -40,7 +40,6 @@ HELP = "Run a real camera (OpenCV VideoCapture: device, file or URL) as an arm's
 __all__ = ["HELP", "add_arguments", "run", "CameraService", "image_message"]
 
 E = camera_pb2.CameraImage
-ENCODINGS = {"rgb8": E.RGB8, "jpeg": E.JPEG, "png": E.PNG}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -71,15 +70,10 @@ def image_message(g: Grabbed, cal: Intrinsics, T_ee_camera: np.ndarray, arm: str
     h, w = g.rgb.shape[:2]
     msg = E(width=w, height=h, encoding=ENCODINGS[encoding])
     msg.header.stamp_ns = g.stamp_ns
-    if encoding == "rgb8":
-        msg.step = w * 3
-        msg.data = g.rgb.tobytes()
-    else:
-        params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if encoding == "jpeg" else []
-        ok, buf = cv2.imencode(".jpg" if encoding == "jpeg" else ".png", cv2.cvtColor(g.rgb, cv2.COLOR_RGB2BGR), params)
-        if not ok:
-            raise SourceError(f"frame {g.index} did not encode as {encoding}")
-        msg.data = buf.tobytes()
+    try:
+        _enc, msg.data, msg.step = encode_rgb(g.rgb, encoding, jpeg_quality)
+    except ValueError:
+        raise SourceError(f"frame {g.index} did not encode as {encoding}") from None
     msg.intrinsics.CopyFrom(camera_pb2.CameraIntrinsics(width=cal.width, height=cal.height, fx=cal.fx, fy=cal.fy,
                                                         cx=cal.cx, cy=cal.cy, distortion=list(cal.distortion)))
     msg.extrinsics.parent_frame_id = f"{arm}/tcp"

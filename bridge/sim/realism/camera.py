@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pickbus.world.sections import CameraRealismConfig
+from pickbus.image_codec import jpeg_bytes
 
 __all__ = ["CameraEffects", "camera_image_motion"]
 
@@ -135,11 +136,7 @@ class CameraEffects:
 
     def encode(self, rgb: U8) -> bytes:
         """JPEG bytes of an RGB frame at the configured quality."""
-        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                               [int(cv2.IMWRITE_JPEG_QUALITY), int(self.cfg.jpeg_quality)])
-        if not ok:
-            raise ValueError("JPEG encoding failed")
-        return bytes(buf.tobytes())
+        return jpeg_bytes(rgb, self.cfg.jpeg_quality)
 
     def delivery_time(self, exposure_s: float) -> float | None:
         """When a frame exposed at ``exposure_s`` arrives (sim s), or None if it is dropped. Frames
