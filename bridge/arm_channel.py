@@ -135,6 +135,10 @@ class ArmChannel:
         self.recover_handler: Callable[[], limits.Verdict] | None = None
         #: called with every command the intake takes, in order (the sim's command digest)
         self.on_command: Callable[[Message], None] | None = None
+        #: called (from the enqueuing thread) when a stop is enqueued: the sim's pacer lets its held
+        #: frame go, so nothing stands between the stop and the next control step
+        self.on_stop: Callable[[], None] | None = None
+        self._holder_gone = ""   #: the lease holder whose token vanished, until it is back
         #: synchronous: no intake thread; the loop's owner calls :meth:`take_commands` (lockstep: a
         #: command is checked at the first step after it arrived, whatever the machine's load)
         self.synchronous = synchronous
@@ -177,13 +181,22 @@ class ArmChannel:
             if name != service:
                 return
             if alive:
+                self._holder_gone = ""
                 _log.info("lease held", extra=kv(arm=self.arm, holder=service))
             else:
+                self._holder_gone = service
                 self.counters.inc("lease_lost")
                 _log.warning("lease lost: stopping the arm", extra=kv(arm=self.arm, holder=service))
                 self._enqueue(R.StopCommand(command_id=0))
+            self.node.publish_status_now()   # DEGRADED (or back) at once, not at the next tick
 
         self._lease_watch = self.node.watch_alive(service, on_change)
+
+    def degraded_reason(self) -> str:
+        """Why this arm cannot do its work now ('' when it can): its lease holder (:meth:`hold_lease`)
+        was alive and is gone (a crash, a cut link); the arm holds until it is back."""
+        gone = self._holder_gone
+        return f"arm {self.arm} holds: its lease holder {gone} is gone" if gone else ""
 
     # -- inbox (Zenoh callback threads) ----------------------------------------------------------
     def _refuser(self, cls: type[Message]) -> Callable[[zenoh.ZBytes], None]:
@@ -212,6 +225,8 @@ class ArmChannel:
             self._inbox.append((self._seq, msg))  # type: ignore[arg-type]
             self._wake.notify()
         self.counters.inc("received")
+        if isinstance(msg, R.StopCommand) and self.on_stop is not None:
+            self.on_stop()
         if dropped is not None:  # a flood: the oldest waiting command is answered, never silently lost
             verdict = limits.OK if isinstance(dropped, R.StopCommand) else limits.Verdict(
                 R.PREEMPTED, f"dropped unchecked: the inbox of {self._inbox.maxlen} commands was full (newer ones came)")

@@ -148,9 +148,11 @@ class Gateway:
         """The gateway's service status: FAULT with the reason in a fault, the phase, bridge_kind real."""
         S = common_pb2.ServiceStatus
         extra = self.channel.counters.snapshot().items() if self.channel else ()
-        msg = self.rt.node.status_message(state=S.FAULT if self.fault else S.RUNNING, phase=self.phase,
+        held = self.channel.degraded_reason() if self.channel else ""
+        state = S.FAULT if self.fault else S.DEGRADED if held else S.RUNNING
+        msg = self.rt.node.status_message(state=state, phase=self.phase,
                                           last_error=self.fault or self.robot.last_error, extra=extra)
-        msg.state_reason = self.fault
+        msg.state_reason = "; ".join(r for r in (self.fault, held) if r)
         msg.bridge_kind = self.robot.kind
         return msg
 

@@ -217,6 +217,9 @@ class SimBridge:
                                                 until_ns=int(match_s * 1e9))
         self.pacer = (PerceptionPacer(node, self.teams, args.pace_timeout)
                       if args.pace == "perception" and self.lockstep is None else None)
+        if self.pacer is not None:
+            for ch in self.channels.values():
+                ch.on_stop = self.pacer.interrupt   # a brake waits for no camera frame
         self.rtf = 0.0
         #: wall seconds of the loop by part (``sim stopped`` logs them: pickbus bench speed): physics,
         #: arm-camera rendering, the lockstep barrier, and the whole loop (the rest is publishing)
@@ -465,8 +468,8 @@ class SimBridge:
         for ch in self.channels.values():
             ch.close()
         snap = self.rt.node.counters.snapshot()
-        counted: tuple[str, ...] = ("pace_waits", "pace_timeouts", "camera_unwatched", "camera_undemanded",
-                                    "camera_dropped")
+        counted: tuple[str, ...] = ("pace_waits", "pace_timeouts", "pace_interrupts", "camera_unwatched",
+                                    "camera_undemanded", "camera_dropped")
         if self.pub_mid is not None:
             counted += ("mid_camera_rgb", "mid_camera_depth", "mid_camera_unwatched")
         if lock is not None:
@@ -482,15 +485,20 @@ class SimBridge:
 def run(args: argparse.Namespace) -> int:
     world = load_world(args.world) if args.world else load_world()
     runtime: list[ServiceRuntime] = []
+    bridge: list[SimBridge] = []
 
     def status() -> common_pb2.ServiceStatus:  # the service's own status says which bridge this is
+        S = common_pb2.ServiceStatus
         if not runtime:  # a status asked for before the runtime is up
-            return common_pb2.ServiceStatus(service="sim", state=common_pb2.ServiceStatus.STARTING, bridge_kind="sim")
-        msg = runtime[0].node.status_message()
+            return S(service="sim", state=S.STARTING, bridge_kind="sim")
+        held = "; ".join(r for ch in (bridge[0].channels.values() if bridge else ()) if (r := ch.degraded_reason()))
+        msg = runtime[0].node.status_message(state=S.DEGRADED if held else S.RUNNING)
+        msg.state_reason = held
         msg.bridge_kind = "sim"
         return msg
 
     with ServiceRuntime("sim", args, clock=False, status_fn=status) as rt:
         runtime.append(rt)
-        SimBridge(rt, world, args).run()
+        bridge.append(SimBridge(rt, world, args))
+        bridge[0].run()
     return 0

@@ -8,7 +8,13 @@ header stamp = the image stamp), waiting at most ``timeout_s`` wall seconds. Pac
 with its first detections and pauses after ``MAX_MISSES`` timeouts in a row (perception gone or
 rejecting frames) until detections arrive again, so a sim without perception never crawls.
 
-Counters (the sim's status): ``pace_waits`` (frames that had to wait), ``pace_timeouts``.
+A stop never waits behind a frame: :meth:`PerceptionPacer.interrupt` (the sim calls it when an arm
+is told to stop: a ``stop`` command, its lease holder gone) lets the frame being held go at once, so
+the loop runs the brake on its next control step instead of up to ``timeout_s`` later (a cut link
+takes perception and the strategy away together: the wait would otherwise run out first).
+
+Counters (the sim's status): ``pace_waits`` (frames that had to wait), ``pace_timeouts``,
+``pace_interrupts`` (waits cut short by a stop).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ class PerceptionPacer:
         self._sent_ns: dict[str, int | None] = {t: None for t in teams}
         self._active = {t: False for t in teams}
         self._misses = {t: 0 for t in teams}
+        self._interrupts = 0
         for t in teams:
             node.subscribe(keys.DETECTIONS, perception_pb2.BlockDetections,
                            self._callback(t), arm=t)
@@ -63,7 +70,11 @@ class PerceptionPacer:
                 return False
             self.node.counters.inc("pace_waits")
             deadline = time.monotonic() + self.timeout_s
+            interrupts = self._interrupts
             while self._det_ns[team] < sent and not stop.is_set():
+                if self._interrupts != interrupts:
+                    self.node.counters.inc("pace_interrupts")
+                    break
                 left = deadline - time.monotonic()
                 if left <= 0:
                     self.node.counters.inc("pace_timeouts")
@@ -73,6 +84,12 @@ class PerceptionPacer:
                     break
                 self._cond.wait(min(left, 0.01))
             return True
+
+    def interrupt(self) -> None:
+        """An arm must stop: the frame being held (if any) goes now, so the brake runs next step."""
+        with self._cond:
+            self._interrupts += 1
+            self._cond.notify_all()
 
     def frame_sent(self, team: str, stamp_ns: int) -> None:
         with self._cond:

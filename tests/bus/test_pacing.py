@@ -1,0 +1,83 @@
+"""Realtime pacing (``pickbus sim --pace perception``, :class:`pickbus.bridge.sim.pacing.PerceptionPacer`),
+over a real router: a frame waits for the detections of the previous one, and a stop cuts the wait
+short (``interrupt``, counted ``pace_interrupts``): a brake never waits behind a camera frame, as
+when a cut link takes perception and the strategy away together.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from pickbus.bridge.sim.pacing import PerceptionPacer
+from pickbus.bus import keys
+from pickbus.bus.config import BusConfig
+from pickbus.bus.node import Node
+from pickbus.v1 import perception_pb2
+
+TEAM = "blue"
+LONG_S = 30.0  #: the pace timeout: a wait that ends well before it ended for another reason
+
+
+def _pacer(bus: BusConfig) -> tuple[Node, Node, PerceptionPacer]:
+    sim, perception = Node("sim", bus), Node("perception-blue", bus)
+    pacer = PerceptionPacer(sim, (TEAM,), timeout_s=LONG_S)
+    pub = perception.publisher(keys.DETECTIONS, perception_pb2.BlockDetections, arm=TEAM)
+    # pacing starts with a team's first detections (of frame 1)
+    pacer.frame_sent(TEAM, 1)
+    seen = threading.Event()
+    sim.subscribe(keys.DETECTIONS, perception_pb2.BlockDetections, lambda _m: seen.set(), arm=TEAM)
+    while not seen.is_set():
+        msg = perception_pb2.BlockDetections()
+        msg.header.stamp_ns = 1
+        pub.put(msg)
+        seen.wait(0.2)
+    return sim, perception, pacer
+
+
+def _wait_in_thread(pacer: PerceptionPacer, stop: threading.Event) -> tuple[threading.Thread, list[bool]]:
+    """``before_frame`` on a thread, returned once it waits (``pace_waits`` is counted under the
+    pacer's lock, in the same hold as the wait begins)."""
+    waited: list[bool] = []
+    t = threading.Thread(target=lambda: waited.append(pacer.before_frame(TEAM, stop)), daemon=True)
+    before = pacer.node.counters.get("pace_waits")
+    t.start()
+    while pacer.node.counters.get("pace_waits") == before and t.is_alive():
+        t.join(0.01)
+    return t, waited
+
+
+def test_a_stop_lets_the_held_frame_go(bus: BusConfig) -> None:
+    sim, perception, pacer = _pacer(bus)
+    try:
+        pacer.frame_sent(TEAM, 2)   # frame 2 out, its detections never come
+        t, waited = _wait_in_thread(pacer, threading.Event())
+        assert t.is_alive(), "the next frame did not wait for the previous frame's detections"
+        pacer.interrupt()
+        t.join(LONG_S / 2)
+        assert not t.is_alive(), "a stop did not cut the pace wait short"
+        assert waited == [True]
+        assert sim.counters.get("pace_interrupts") == 1
+        assert sim.counters.get("pace_timeouts") == 0
+    finally:
+        sim.close()
+        perception.close()
+
+
+def test_detections_end_the_wait_without_an_interrupt(bus: BusConfig) -> None:
+    sim, perception, pacer = _pacer(bus)
+    try:
+        pacer.interrupt()   # an old stop does not release a later wait
+        pacer.frame_sent(TEAM, 2)
+        t, _ = _wait_in_thread(pacer, threading.Event())
+        t.join(0.5)
+        assert t.is_alive(), "a stop from before the wait released it"
+        pub = perception.publisher(keys.DETECTIONS, perception_pb2.BlockDetections, arm=TEAM)
+        msg = perception_pb2.BlockDetections()
+        msg.header.stamp_ns = 2
+        pub.put(msg)
+        t.join(LONG_S / 2)
+        assert not t.is_alive(), "frame 2's detections did not end the wait"
+        assert sim.counters.get("pace_interrupts") == 0
+    finally:
+        sim.close()
+        perception.close()
