@@ -60,6 +60,9 @@ services:
       PICKBUS_NAME: router-${PICKBUS_HOST:?set PICKBUS_HOST to robot or compute}
       PICKBUS_LISTEN: ${PICKBUS_ROUTER_LISTEN:-tcp/0.0.0.0:7447}
       PICKBUS_ROUTER_PEERS: ${PICKBUS_PEER:?set PICKBUS_PEER to the other host's router, tcp/HOST:7447}
+      # a link that stalls (TCP still open, nothing arrives) is closed after 1 s, not Zenoh's 10 s:
+      # the far host's tokens vanish with it, so the arm's lease holder is gone and the arm brakes
+      PICKBUS_LINK_LEASE_MS: ${PICKBUS_LINK_LEASE_MS:-1000}
     command: ["pickbus", "router"]
     healthcheck:
       <<: *health

@@ -38,7 +38,13 @@ path RUNNING again), and to the first joint state at the consumer.
 JSON keys: ``scenarios`` (the rows), ``control_p99_ratio_wifi_vs_clean``,
 ``control_p99_ratio_slow_consumer_vs_clean``, ``stopped_after_cut_ms``, ``resumed_after_cut_s``,
 ``control_messages_lost`` (unanswered targets of every scenario outside the cut),
-``peak_rss_mb``, ``load_average``. No recorder runs in this bench (its RSS is not measured here).
+``peak_rss_mb``, ``load_average``.
+
+A recorder (``pickbus record``, wall-timed, its Foxglove channels on) records the whole cell on B
+in every scenario, as the compute host's recorder would (``--no-recorder``: none): its peak RSS is
+in the rows, and each row's ``recording`` says what its file holds (MB, messages, the gaps it
+marked: ``recorder/gap``, a RecordingGap per service it lost sight of and how long, read back from
+the file with the ``mcap`` library).
 """
 
 from __future__ import annotations
@@ -46,8 +52,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -61,11 +69,11 @@ from pickbus.bus.node import Node
 from pickbus.bus.wire import read_header
 from pickbus.client.lease import Lease
 from pickbus.errors import PickbusError
-from pickbus.testing.link import PRESETS, CutMode, RouterLink
+from pickbus.testing.link import PRESETS, CutMode, RouterLink, deployment_router_env
 from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.synthetic_cell import SyntheticCell
 from pickbus.testing.toxiproxy import MAKE_TARGET, ToxiproxyError, ToxiproxyServer
-from pickbus.v1 import camera_pb2, robot_pb2
+from pickbus.v1 import camera_pb2, common_pb2, robot_pb2
 from pickbus.world.config import load_world
 
 HELP = "A two-router cell through Toxiproxy (clean, lan, wifi, slow consumer, 5 s cut): control round trip, " \
@@ -95,6 +103,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated, of " + ",".join(SCENARIOS))
     parser.add_argument("--cut-mode", choices=("disable", "timeout"), default="disable",
                         help="how cut_5s cuts the link: proxies disabled, or a timeout toxic holding every byte")
+    parser.add_argument("--no-recorder", action="store_true", help="no recorder on the compute host")
     parser.add_argument("--role", choices=("cell", "consumer", "slow"), default=None, help=argparse.SUPPRESS)
     parser.add_argument("--router", default=None, help=argparse.SUPPRESS)
 
@@ -258,12 +267,17 @@ class _Rig:
             # two routers as a shared-memory reference and the link would carry none of the images
             shm = {"PICKBUS_SHARED_MEMORY": "0"} if name == "router-compute" else {}
             self.procs[name] = start_proc(name, [*CLI, "router", "--listen", ep, "--peers", peer, "--name", name,
-                                                 "--cell", CELL], {**env, **shm})
+                                                 "--cell", CELL], {**env, **deployment_router_env(), **shm})
         time.sleep(1.0)
         role = [*CLI, "bench", "link", "--camera-hz", str(args.camera_hz), "--jpeg-quality", str(args.jpeg_quality)]
         self.procs["bridge"] = start_proc("link-cell", [*role, "--role", "cell", "--router", self.a], env)
         self.procs["consumer"] = self._ready(start_proc("link-consumer", [*role, "--role", "consumer",
                                                                           "--router", self.b], env))
+        self.rec_dir = Path(tempfile.mkdtemp(prefix="pickbus-link-rec-"))
+        if not args.no_recorder:
+            self.procs["recorder"] = start_proc("link-recorder", [
+                *CLI, "record", "-o", f"{self.rec_dir}/", "--cell", CELL, "--router", self.b, "--name", "recorder",
+                "--time-source", "wall"], env)
         self.watcher = _Watcher(self.a)
         self.controller = _Controller(self.b)
         deadline = time.monotonic() + 60.0
@@ -300,11 +314,36 @@ class _Rig:
         line = next((ln for ln in cons.log().splitlines() if ln.startswith(_RESULT)), None)
         if line:
             seen = json.loads(line[len(_RESULT):])
+        if "recorder" in self.procs:
+            self.procs["recorder"].stop(60.0)
+            seen["recording"] = read_recording(self.rec_dir)
         for name in ("slow_consumer", "bridge", "router-compute", "router-robot"):
             if name in self.procs and self.procs[name].alive():
                 self.procs[name].stop()
         self.tp.stop()
+        shutil.rmtree(self.rec_dir, ignore_errors=True)
         return seen
+
+
+def read_recording(folder: Path) -> dict[str, Any]:
+    """What the recorder's file in ``folder`` holds: MB, messages, and its gaps (closed RecordingGaps:
+    service, wall s), read with the ``mcap`` library."""
+    from mcap.reader import make_reader
+
+    files = sorted(folder.glob("*.mcap"))
+    if not files:
+        return {"files": 0}
+    gap_key = keys.RECORDING_GAP.expr(CELL)
+    gaps: list[dict[str, Any]] = []
+    with files[0].open("rb") as f:
+        reader = make_reader(f)
+        stats = reader.get_summary().statistics  # type: ignore[union-attr]
+        for _schema, channel, message in reader.iter_messages(topics=[gap_key]):
+            g = common_pb2.RecordingGap.FromString(message.data)
+            if g.end_ns:
+                gaps.append({"service": g.service, "wall_s": round(g.wall_s, 2)})
+    return {"files": len(files), "mb": round(sum(p.stat().st_size for p in files) / 1e6, 1),
+            "messages": int(stats.message_count) if stats else None, "gaps": gaps}
 
 
 def _drive(rig: _Rig, until: float, period: float, t_next: float,
@@ -418,6 +457,8 @@ def _row(w: dict[str, Any], seen: dict[str, Any], camera_hz: float) -> dict[str,
         "rss_now_mb": {n: r.get("VmRSS") for n, r in w["rss"].items()},
         "load_average_1min": round(w["load"], 2),
     }
+    if "recording" in seen:
+        row["recording"] = seen["recording"]
     if "slow_images" in w:
         got = [(t, s) for t, s in w["slow_images"] if t0 <= t <= t1]
         row["slow_consumer_images_per_s"] = round(len(got) / dur, 2)
@@ -486,7 +527,8 @@ def run(args: argparse.Namespace) -> int:
     cut = rows.get("cut_5s", {})
     if cut:
         print(f"cut ({args.cut_mode}): arm at rest {cut['stopped_after_cut_ms']} ms after the cut; control "
-              f"RUNNING {cut['resumed_after_cut_s']} s after the link's return")
+              f"RUNNING {cut['resumed_after_cut_s']} s after the link's return; gaps the recorder marked: "
+              f"{cut.get('recording', {}).get('gaps', 'no recorder')}")
     peak: dict[str, float] = {}
     for r in rows.values():
         for n, v in r["peak_rss_mb"].items():
@@ -501,7 +543,7 @@ def run(args: argparse.Namespace) -> int:
             "stopped_after_cut_ms": cut.get("stopped_after_cut_ms"),
             "resumed_after_cut_s": cut.get("resumed_after_cut_s"),
             "control_messages_lost": sum(r["targets_unanswered"] for r in rows.values()),
-            "peak_rss_mb": peak, "recorder": "not run in this bench",
+            "peak_rss_mb": peak,
             "measure_s": args.measure_s, "rate_hz": args.rate, "camera_hz": args.camera_hz, "jpeg_quality": args.jpeg_quality,
             "load_average": [round(x, 2) for x in os.getloadavg()], "cores": os.cpu_count()}))
     return 0

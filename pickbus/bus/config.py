@@ -9,7 +9,11 @@ them, and each side retries a lost peer forever), ``PICKBUS_SHARED_MEMORY`` (``0
 memory; default on, Zenoh's default: a large payload between two sessions of one machine travels
 as a shared-memory reference, not over the link. Two hosts never share memory, so a two-host cell
 emulated on one machine, e.g. through Toxiproxy, sets it to ``0`` on one host's router, which keeps
-the router-to-router link carrying every byte).
+the router-to-router link carrying every byte), ``PICKBUS_LINK_LEASE_MS`` (the session's Zenoh
+transport lease: a link from which nothing, not even a keep-alive, arrived for this long is closed,
+and the tokens of whoever was behind it vanish; default Zenoh's 10,000 ms. A link that stalls with
+its TCP connection open, as a Wi-Fi link out of range does, is noticed only then; the two-host
+deployment's routers set 1,000).
 
 Security (the ``secure`` profile, :mod:`pickbus.security`): ``PICKBUS_SECRETS`` names a folder made
 by ``pickbus certs`` (mounted secrets, never in the repository). A session then authenticates as its
@@ -58,6 +62,8 @@ class BusConfig:
     identity: whose credentials to take from ``secrets`` (default: the node's, see ``for_identity``).
     shared_memory: Zenoh's shared-memory transport (default: ``PICKBUS_SHARED_MEMORY``, on unless
         ``0``/``off``/``false``/``no``); a link uses it only when both of its ends have it on.
+    lease_ms: the transport lease (ms; 0: Zenoh's default, 10,000; default: ``PICKBUS_LINK_LEASE_MS``):
+        a silent link is closed after it, keep-alives go every quarter of it.
     """
 
     cell: str = DEFAULT_CELL
@@ -75,12 +81,15 @@ class BusConfig:
     secrets: str = dataclasses.field(default_factory=lambda: os.environ.get("PICKBUS_SECRETS", ""))
     identity: str = ""
     shared_memory: bool = dataclasses.field(default_factory=lambda: _shared_memory_from_env())
+    lease_ms: int = dataclasses.field(default_factory=lambda: _lease_ms_from_env())
 
     def __post_init__(self) -> None:
         if self.mode not in _MODES:
             raise ConfigError(f"zenoh mode {self.mode!r} is not one of {', '.join(_MODES)}")
         if not self.cell or "/" in self.cell or "*" in self.cell or "@" in self.cell:
             raise ConfigError(f"cell name {self.cell!r} must be one non-empty key chunk without / * @")
+        if self.lease_ms < 0 or 0 < self.lease_ms < 100:
+            raise ConfigError(f"transport lease {self.lease_ms} ms: 0 (Zenoh's default) or at least 100 ms")
 
     @classmethod
     def from_env(cls, **overrides: Any) -> "BusConfig":
@@ -192,12 +201,23 @@ class BusConfig:
         self._security(conf)
         if not self.shared_memory:
             conf.setdefault("transport", {})["shared_memory"] = {"enabled": False}
+        if self.lease_ms:
+            conf.setdefault("transport", {})["link"] = {"tx": {"lease": self.lease_ms, "keep_alive": 4}}
         return json.dumps(conf)
 
 
 def _shared_memory_from_env() -> bool:
     """``PICKBUS_SHARED_MEMORY``: off for ``0``, ``off``, ``false``, ``no``; on otherwise (and unset)."""
     return os.environ.get("PICKBUS_SHARED_MEMORY", "1").strip().lower() not in ("0", "off", "false", "no")
+
+
+def _lease_ms_from_env() -> int:
+    """``PICKBUS_LINK_LEASE_MS`` (an integer; unset or empty: 0, Zenoh's default)."""
+    raw = os.environ.get("PICKBUS_LINK_LEASE_MS", "").strip()
+    try:
+        return int(raw) if raw else 0
+    except ValueError:
+        raise ConfigError(f"PICKBUS_LINK_LEASE_MS={raw!r}: not an integer (ms)") from None
 
 
 def _password_from_env() -> str:

@@ -220,6 +220,9 @@ LOCKSTEP_DONE = _row("lockstep_done", "pickbus/{cell}/lockstep/done/{service}", 
 LOCKSTEP_STATE = _row("lockstep_state", "pickbus/{cell}/lockstep/state", "pickbus.v1.LockstepState", "pub",
                       (1.0, "wall", "lockstep clock only"), "sim", "ns, s",
                       "Lockstep time: the barrier's participants and what each holds the clock for")
+RECORDING_GAP = _row("recording_gap", "pickbus/{cell}/recorder/gap", "pickbus.v1.RecordingGap", "pub",
+                     (None, "", "when a service's token vanishes, and when it returns"), "recorder", "ns, s",
+                     "A service the recording lost sight of (a crash, a cut link) and when it came back")
 SERVICE_STATUS = _row("service_status", "pickbus/{cell}/{service}/status", "pickbus.v1.ServiceStatus", "pub",
                       (1.0, "wall", ""), "every service", "-", "Health, phase and counters of a service")
 ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "token", (None, "", "-"),
@@ -230,7 +233,7 @@ KEYS: tuple[KeySpec, ...] = (
     JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
     STRATEGY_TF, STRATEGY_ROS, SIM_TRUTH, OVERVIEW_IMAGE, MID_IMAGE, MID_DEPTH, FK, JACOBIAN, IK, PLAN,
     GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, DETECTION_DEMAND, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
-    LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, SERVICE_STATUS, ALIVE,
+    LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, RECORDING_GAP, SERVICE_STATUS, ALIVE,
 )
 
 _BY_NAME = {k.name: k for k in KEYS}

@@ -100,7 +100,7 @@ ACCESS: dict[str, Access] = {
     **{f"camera-{a}": Access(pub=(K.CAMERA_IMAGE,), arm=a) for a in keys.ARMS},
     **{f"strategy-{a}": _strategy(a) for a in keys.ARMS},
     "referee": Access(pub=(K.SCORE, K.MATCH_EVENTS, K.MATCH_START), sub=(K.SIM_TRUTH, K.MATCH_START), lockstep=True),
-    "recorder": Access(read_all=True, any_status=True),
+    "recorder": Access(pub=(K.RECORDING_GAP,), read_all=True, any_status=True),
     "view": Access(sub=(K.JOINT_STATE, K.CAMERA_IMAGE, K.COMMAND_RESULT, K.ROBOT_STATUS, K.DETECTIONS, K.DEBUG_IMAGE,
                         K.STRATEGY_TF, K.SCORE, K.MATCH_EVENTS), any_status=True),
     "match": Access(sub=(K.SCORE, K.MATCH_EVENTS, K.OVERVIEW_IMAGE, K.LEASE_STATE, *_LATCHED), serve=_LATCHED,

@@ -20,15 +20,30 @@ the connections stay open), :meth:`RouterLink.restore` brings it back with the p
 
 Inputs: the two routers' ``tcp/127.0.0.1:<port>`` endpoints, a :class:`ToxiproxyServer`.
 Outputs: the peer endpoints to give the routers; the toxics, logged by the Toxiproxy client.
+:func:`deployment_router_env` is the link settings the two-host deployment gives its routers (its
+compose file's, e.g. the transport lease), for a rig that starts routers of its own.
 """
 
 from __future__ import annotations
 
 from typing import Literal, NamedTuple
 
+from pickbus.launch.graph import find_compose, load_graph
 from pickbus.testing.toxiproxy import Proxy, Stream, ToxiproxyServer
 
-__all__ = ["Toxic", "PRESETS", "CutMode", "RouterLink", "host_port", "kbytes_per_s"]
+__all__ = ["Toxic", "PRESETS", "CutMode", "RouterLink", "host_port", "kbytes_per_s", "deployment_router_env",
+           "TWO_HOST_COMPOSE"]
+
+TWO_HOST_COMPOSE = "compose.two-host.yaml"
+#: the variables of the deployment's router that shape its link (not its names or endpoints)
+LINK_VARIABLES = ("PICKBUS_LINK_LEASE_MS", "PICKBUS_SHARED_MEMORY")
+
+
+def deployment_router_env() -> dict[str, str]:
+    """The link settings (:data:`LINK_VARIABLES`) ``compose.two-host.yaml`` gives its routers."""
+    graph = load_graph(find_compose(TWO_HOST_COMPOSE), {"PICKBUS_HOST": "robot", "PICKBUS_PEER": "tcp/127.0.0.1:1"})
+    env = graph["router"].environment
+    return {k: env[k] for k in LINK_VARIABLES if k in env}
 
 CutMode = Literal["disable", "timeout"]
 

@@ -314,3 +314,45 @@ class ServiceStatus(_message.Message):
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___ServiceStatus: _TypeAlias = ServiceStatus  # noqa: Y015
+
+@_typing.final
+class RecordingGap(_message.Message):
+    """A service the recording lost sight of: its liveliness token vanished (a crash, a cut link between
+    hosts) and, in the closing message, came back. Published by the recorder on recorder/gap (so it
+    is in the file beside the streams that stopped, and seen live) twice per gap: when the token
+    vanishes (end_ns 0) and when it returns.
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    SERVICE_FIELD_NUMBER: _builtins.int
+    START_NS_FIELD_NUMBER: _builtins.int
+    END_NS_FIELD_NUMBER: _builtins.int
+    WALL_S_FIELD_NUMBER: _builtins.int
+    service: _builtins.str
+    """whose token vanished"""
+    start_ns: _builtins.int
+    """recording time (the recorder's bus clock) it vanished"""
+    end_ns: _builtins.int
+    """recording time it came back; 0: still gone"""
+    wall_s: _builtins.float
+    """wall seconds it was gone (0 while still gone); the bus clock may stop meanwhile"""
+    @_builtins.property
+    def header(self) -> Global___Header: ...
+    def __init__(
+        self,
+        *,
+        header: Global___Header | None = ...,
+        service: _builtins.str = ...,
+        start_ns: _builtins.int = ...,
+        end_ns: _builtins.int = ...,
+        wall_s: _builtins.float = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["end_ns", b"end_ns", "header", b"header", "service", b"service", "start_ns", b"start_ns", "wall_s", b"wall_s"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___RecordingGap: _TypeAlias = RecordingGap  # noqa: Y015

@@ -1,7 +1,8 @@
 """``pickbus record``: record the bus to an indexed, zstd-chunked MCAP file (the CLI verb).
 
 What the recording holds and how (queue, times, sequence gaps, derived channels):
-:mod:`.recorder`. Flags fall back to ``PICKBUS_RECORD_*`` environment variables.
+:mod:`.recorder`; the services it lost sight of (``recorder/gap``, counted ``gaps`` in its status):
+:mod:`.gaps`. Flags fall back to ``PICKBUS_RECORD_*`` environment variables.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pickbus.log import kv
 from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.mcap.writer import OutputError
 from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.services.recorder.gaps import GapMarker
 from pickbus.services.recorder.options import RecorderOptions
 from pickbus.services.recorder.recorder import Recorder
 from pickbus.services.recorder.recv_clock import RecvClock
@@ -137,14 +139,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     phase = ["starting"]
     holder: list[ServiceRuntime] = []
+    marker: list[GapMarker] = []
 
     def status() -> common_pb2.ServiceStatus:
         st = common_pb2.ServiceStatus.RUNNING if rec.failed is None else common_pb2.ServiceStatus.FAULT
         ph = phase[0]
         if ph == "recording" and clock.mode == "pending":
             ph = "waiting_for_clock"  # samples are held until the time source is known
+        extra = {**rec.stats(), "gaps": marker[0].gaps if marker else 0}
         return holder[0].node.status_message(state=st, phase=ph, last_error=str(rec.failed or ""),
-                                             extra=rec.stats().items())
+                                             extra=extra.items())
 
     try:
         rt = ServiceRuntime("recorder", args, clock=False, status_fn=status)
@@ -166,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
 
         rec.start()
         sub = rt.node.session.declare_subscriber(opts.key_expr, feed_node_clock)
+        marker.append(GapMarker(rt.node, clock.now_ns))   # after the subscriber: its puts are recorded
         phase[0] = "recording"
         rt.log.info("recording", extra=kv(file=str(rec.writer.path), keys=opts.key_expr, time_source=clock.source,
                                           foxglove=rec.deriver is not None))
@@ -185,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
                                                  queue_mb=round(s["queue_bytes"] / 1e6, 1),
                                                  mb_written=round(s["bytes_written"] / 1e6, 1)))
         phase[0] = "stopping"
+        marker[0].close()
         sub.undeclare()
         stats = rec.close()
         if rec.failed is not None:
