@@ -71,7 +71,6 @@ from pickbus.client.lease import Lease
 from pickbus.errors import PickbusError
 from pickbus.testing.link import PRESETS, CutMode, RouterLink, deployment_router_env
 from pickbus.testing.procs import Proc, start_proc
-from pickbus.testing.synthetic_cell import SyntheticCell
 from pickbus.testing.toxiproxy import MAKE_TARGET, ToxiproxyError, ToxiproxyServer
 from pickbus.v1 import camera_pb2, common_pb2, robot_pb2
 from pickbus.world.config import load_world
@@ -104,21 +103,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cut-mode", choices=("disable", "timeout"), default="disable",
                         help="how cut_5s cuts the link: proxies disabled, or a timeout toxic holding every byte")
     parser.add_argument("--no-recorder", action="store_true", help="no recorder on the compute host")
-    parser.add_argument("--role", choices=("cell", "consumer", "slow"), default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--role", choices=("consumer", "slow"), default=None, help=argparse.SUPPRESS)
     parser.add_argument("--router", default=None, help=argparse.SUPPRESS)
 
 
 # ------------------------------------------------------------------------------------- helper roles
-def _cell(args: argparse.Namespace) -> int:
-    """The synthetic cell on router A until SIGTERM."""
-    cell: list[SyntheticCell] = []
-    signal.signal(signal.SIGTERM, lambda *_: cell[0].stop.set() if cell else sys.exit(0))
-    with Node("bridge-link", BusConfig(cell=CELL, connect=(args.router,)), clock=False) as node:
-        cell.append(SyntheticCell(node, ARMS, args.camera_hz, jpeg_quality=args.jpeg_quality))
-        cell[0].run()
-    return 0
-
-
 def _consumer(args: argparse.Namespace) -> int:
     """Every image and joint state of the cell on router B; at SIGTERM one RESULT line: images as
     (wall s, key, header seq), joint states as wall s of arrival."""
@@ -270,7 +259,9 @@ class _Rig:
                                                  "--cell", CELL], {**env, **deployment_router_env(), **shm})
         time.sleep(1.0)
         role = [*CLI, "bench", "link", "--camera-hz", str(args.camera_hz), "--jpeg-quality", str(args.jpeg_quality)]
-        self.procs["bridge"] = start_proc("link-cell", [*role, "--role", "cell", "--router", self.a], env)
+        self.procs["bridge"] = start_proc("link-cell", [
+            sys.executable, "-m", "pickbus.testing.synthetic_cell", "--router", self.a, "--cell", CELL,
+            "--camera-hz", str(args.camera_hz), "--jpeg-quality", str(args.jpeg_quality)], env)
         self.procs["consumer"] = self._ready(start_proc("link-consumer", [*role, "--role", "consumer",
                                                                           "--router", self.b], env))
         self.rec_dir = Path(tempfile.mkdtemp(prefix="pickbus-link-rec-"))
@@ -489,8 +480,6 @@ def _ratio(rows: dict[str, dict[str, Any]], a: str, b: str) -> float | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.role == "cell":
-        return _cell(args)
     if args.role == "consumer":
         return _consumer(args)
     if args.role == "slow":

@@ -21,10 +21,16 @@ on the node's clock like the sim does. A step that is late by more than
 :data:`MAX_LAG_STEPS` periods (a starved process) is not caught up in a burst: the schedule
 restarts from now and the skipped steps are counted (``steps_skipped``), as a robot's real-time
 loop would miss them. Production code never imports this module (tests and benches only).
+
+As a process (the robot host of a link rig): ``python -m pickbus.testing.synthetic_cell --router
+ENDPOINT --cell CELL [--camera-hz HZ] [--jpeg-quality Q]``, both arms until SIGTERM, its node
+called ``bridge-<cell>``.
 """
 
 from __future__ import annotations
 
+import argparse
+import signal
 import sys
 import threading
 import time
@@ -41,7 +47,7 @@ from pickbus.v1 import camera_pb2, robot_pb2
 from pickbus.world.config import WorldConfig, load_world
 from pickbus.kin.panda import PandaModel
 
-__all__ = ["KinematicRobot", "SyntheticCell", "CONTROL_PERIOD_S", "MAX_LAG_STEPS", "kinematic_spec"]
+__all__ = ["KinematicRobot", "SyntheticCell", "CONTROL_PERIOD_S", "MAX_LAG_STEPS", "kinematic_spec", "main"]
 
 #: control period of the synthetic cell, s (the sim's physics step: joint state at 500 Hz)
 CONTROL_PERIOD_S = 0.002
@@ -202,3 +208,25 @@ class SyntheticCell:
                 cam.join(timeout=5.0)
             for ch in chans:
                 ch.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Both arms of a synthetic cell on ``--router`` until SIGTERM."""
+    from pickbus.bus.config import BusConfig
+
+    ap = argparse.ArgumentParser(prog="python -m pickbus.testing.synthetic_cell", description=__doc__.split("\n")[0])
+    ap.add_argument("--router", required=True, help="the router endpoint, e.g. tcp/127.0.0.1:7447")
+    ap.add_argument("--cell", required=True, help="the cell name")
+    ap.add_argument("--camera-hz", type=float, default=30.0, help="images per camera and second")
+    ap.add_argument("--jpeg-quality", type=int, default=0, help="JPEG of this quality (1-100; 0: raw RGB8)")
+    args = ap.parse_args(argv)
+    cell: list[SyntheticCell] = []
+    signal.signal(signal.SIGTERM, lambda *_: cell[0].stop.set() if cell else sys.exit(0))
+    with Node(f"bridge-{args.cell}", BusConfig(cell=args.cell, connect=(args.router,)), clock=False) as node:
+        cell.append(SyntheticCell(node, ("red", "blue"), args.camera_hz, jpeg_quality=args.jpeg_quality))
+        cell[0].run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
