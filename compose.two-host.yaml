@@ -137,6 +137,9 @@ services:
       <<: *env
       PICKBUS_POLICY: ${PICKBUS_POLICY_BLUE:-predictive}
       PICKBUS_DURATION: ${PICKBUS_DURATION:-240}
+      # across the link its lease heartbeats every 50 ms: the robot host brakes the arm 150 ms after
+      # they stop, when a link stalls with its connection open (the transport lease takes 1 s)
+      PICKBUS_LEASE_HEARTBEAT_MS: ${PICKBUS_LEASE_HEARTBEAT_MS:-50}
     command: ["pickbus", "strategy", "--team", "blue"]
     healthcheck:
       <<: *health

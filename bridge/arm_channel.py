@@ -194,9 +194,12 @@ class ArmChannel:
 
     def degraded_reason(self) -> str:
         """Why this arm cannot do its work now ('' when it can): its lease holder (:meth:`hold_lease`)
-        was alive and is gone (a crash, a cut link); the arm holds until it is back."""
-        gone = self._holder_gone
-        return f"arm {self.arm} holds: its lease holder {gone} is gone" if gone else ""
+        was alive and is gone (a crash, a cut link), or its heartbeat stopped (a stalled link:
+        :attr:`ArmLease.silent`); the arm holds until it is back."""
+        gone, silent = self._holder_gone, self.lease.silent
+        if gone:
+            return f"arm {self.arm} holds: its lease holder {gone} is gone"
+        return f"arm {self.arm} holds: its lease holder {silent} stopped its heartbeat" if silent else ""
 
     # -- inbox (Zenoh callback threads) ----------------------------------------------------------
     def _refuser(self, cls: type[Message]) -> Callable[[zenoh.ZBytes], None]:

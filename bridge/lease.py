@@ -11,6 +11,14 @@ LeaseReply) and publishes ``.../lease_state`` (LeaseState) on every change and a
   restart is told apart from a released one.
 - renewal: the holder's liveliness token. When it vanishes (a crash, a lost connection) the lease is
   released and the arm brakes and holds.
+- heartbeat (optional, per lease): an ACQUIRE or TAKEOVER with ``heartbeat_ms`` > 0 promises a
+  LeaseHeartbeat (``.../lease_heartbeat``, the lease id) at least that often. From its first
+  heartbeat (a holder's thread starts a moment after the grant), after :data:`HEARTBEAT_MISSES`
+  periods without one (wall time on this host: a network's silence) the
+  lease is released (``holder X: no heartbeat for N ms``, counted ``lease_heartbeat_lost``) and the
+  arm brakes: a link that stalls with its connection open (Wi-Fi out of range) keeps the holder's
+  token until the transport lease runs out, the heartbeat notices within a few of its periods.
+  :attr:`ArmLease.silent` names that holder until it acquires the lease again.
 - RELEASE: only by the holder. TAKEOVER: deliberate; the arm brakes (the old holder's motion is not
   the new holder's), the old holder sees ``takeover by X`` on ``lease_state``, ``takeovers`` counts.
 - QUERY: who holds it, changes nothing.
@@ -33,6 +41,7 @@ import logging
 import re
 import secrets
 import threading
+import time
 from typing import Callable
 
 from google.protobuf.message import Message
@@ -44,7 +53,10 @@ from pickbus.bus.node import Node
 from pickbus.log import kv
 from pickbus.v1 import robot_pb2 as R
 
-__all__ = ["ArmLease"]
+__all__ = ["ArmLease", "HEARTBEAT_MISSES"]
+
+#: heartbeat periods without one after which a heartbeating lease is released
+HEARTBEAT_MISSES = 3
 
 _log = logging.getLogger("pickbus.bridge")
 #: The form of a lease id: this bridge run's epoch, a dot, the random part.
@@ -65,6 +77,12 @@ class ArmLease:
         self._counters = counters
         self._on_lost = on_lost
         self._lock = threading.Lock()
+        self._beat = threading.Condition(self._lock)   # the heartbeat watchdog's wake-up
+        self._closed = False
+        self._heartbeat_ms = 0      # the holder's promised period (0: no heartbeat)
+        self._beat_deadline = 0.0   # wall monotonic s by which the next heartbeat must come
+        self._beating = False       # the holder's first heartbeat came: its deadline is watched
+        self.silent = ""            # the holder whose heartbeat stopped, until it acquires again
         self.holder = ""
         self._id = ""
         self._since_ns = 0
@@ -76,6 +94,9 @@ class ArmLease:
         self._pub = node.publisher(keys.LEASE_STATE, R.LeaseState, arm=arm)
         self._watch = node.watch_alive("*", self._on_alive)
         self._q = node.queryable(keys.LEASE, R.LeaseRequest, R.LeaseReply, self.handle, workers=1, arm=arm)
+        self._hb = node.subscribe(keys.LEASE_HEARTBEAT, R.LeaseHeartbeat, self._on_heartbeat, queue_size=4, arm=arm)
+        self._watchdog = threading.Thread(target=self._watch_heartbeat, name=f"lease-heartbeat-{arm}", daemon=True)
+        self._watchdog.start()
 
     def reserve(self, service: str) -> None:
         """Only ``service`` may hold this lease from now on (``--lease``)."""
@@ -97,6 +118,39 @@ class ArmLease:
             self._on_lost()
             self.publish()
 
+    # -- heartbeat -------------------------------------------------------------------------------
+    def _on_heartbeat(self, hb: R.LeaseHeartbeat) -> None:
+        with self._lock:
+            if self._heartbeat_ms and self._id and hb.lease_id == self._id:
+                self._beat_deadline = time.monotonic() + HEARTBEAT_MISSES * self._heartbeat_ms / 1e3
+                if not self._beating:
+                    self._beating = True
+                    self._beat.notify_all()
+
+    def _arm_heartbeat(self, heartbeat_ms: int) -> None:
+        """The new holder's promise (lock held): from now, a heartbeat every ``heartbeat_ms``."""
+        self._heartbeat_ms = max(0, int(heartbeat_ms))
+        self._beating = False   # watched from its first heartbeat on
+
+    def _watch_heartbeat(self) -> None:
+        """Release a heartbeating lease whose heartbeats stopped (waits on its deadline, or for one)."""
+        while True:
+            with self._lock:
+                while not self._closed and not (self._beating and self.holder
+                                                and time.monotonic() >= self._beat_deadline):
+                    self._beat.wait(max(0.001, self._beat_deadline - time.monotonic())
+                                    if self._beating and self.holder else None)
+                if self._closed:
+                    return
+                who, ms = self.holder, HEARTBEAT_MISSES * self._heartbeat_ms
+                self._set("", f"holder {who}: no heartbeat for {ms} ms")
+                self.silent = who
+            self._counters.inc("lease_heartbeat_lost")
+            _log.warning("lease holder silent: stopping the arm", extra=kv(arm=self.arm, holder=who, silent_ms=ms))
+            self._on_lost()
+            self.publish()
+            self.node.publish_status_now()
+
     def _is_alive(self, name: str) -> bool:
         with self._lock:
             if name in self._alive:
@@ -108,6 +162,8 @@ class ArmLease:
         self._previous = self.holder
         self.holder = holder
         self._id = f"{self.epoch}.{secrets.token_hex(12)}" if holder else ""
+        self._heartbeat_ms = 0   # a new holder says whether it heartbeats (_arm_heartbeat)
+        self._beating = False
         self._since_ns = self.node.clock.now_ns() if holder else 0
         self._reason = reason
 
@@ -144,6 +200,9 @@ class ArmLease:
                 if self.holder != who:
                     self._set(who, "acquired")
                     self._counters.inc("lease_acquired")
+                self._arm_heartbeat(req.heartbeat_ms)
+                if self.silent == who:
+                    self.silent = ""
                 r = self._reply(True, f"arm {self.arm} leased to {who}", lease_id=self._id)
             elif req.action == L.RELEASE:
                 if self.holder != who:
@@ -153,13 +212,17 @@ class ArmLease:
                 r = self._reply(True, f"arm {self.arm} released")
             else:
                 old = self.holder
+                if self.silent == who:
+                    self.silent = ""
                 if old == who:
+                    self._arm_heartbeat(req.heartbeat_ms)
                     r = self._reply(True, f"arm {self.arm} already leased to {who}", lease_id=self._id)
                 else:
                     self._set(who, f"takeover by {who}" + (f" from {old}" if old else ""))
                     self._takeovers += 1 if old else 0
                     self._counters.inc("lease_takeover")
                     lost = bool(old)
+                    self._arm_heartbeat(req.heartbeat_ms)
                     r = self._reply(True, f"arm {self.arm} taken over by {who}" + (f" from {old}" if old else ""),
                                     lease_id=self._id)
         _log.info("lease", extra=kv(arm=self.arm, action=L.Action.Name(req.action), holder=self.holder,
@@ -208,7 +271,10 @@ class ArmLease:
         self._pub.put(msg)
 
     def close(self) -> None:
-        for h in (self._q, self._watch):
+        with self._lock:
+            self._closed = True
+            self._beat.notify_all()
+        for h in (self._q, self._watch, self._hb):
             try:
                 h.undeclare()  # type: ignore[attr-defined]
             except Exception:

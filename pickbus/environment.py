@@ -94,6 +94,7 @@ VARIABLES: Mapping[str, str] = {
     "PICKBUS_RUN_DIR": "the launcher's control sockets (default /tmp/pickbus-<uid>)",
     "PICKBUS_SECRETS": "the secure profile's folder of certificates and passwords",
     "PICKBUS_SEED": "the world seed",
+    "PICKBUS_LEASE_HEARTBEAT_MS": "a lease holder's heartbeat period (ms; 0: none, the default); the bridge brakes after 3 missed (the two-host strategy: 50)",
     "PICKBUS_LINK_LEASE_MS": "the Zenoh transport lease (ms): a link silent this long is closed (default Zenoh's 10000; the two-host routers: 1000)",
     "PICKBUS_SHARED_MEMORY": "0: Zenoh's shared-memory transport off (on by default: on one machine it carries large samples past the network, a link proxy included)",
     "PICKBUS_SIM_DURATION": "the sim stops after this much sim time, s",

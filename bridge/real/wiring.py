@@ -13,7 +13,7 @@ from pickbus.bus.wiring import Wiring
 
 WIRING = Wiring(
     optional=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.GRIPPER_COMMAND, K.RECOVER,
-              K.MATCH_START),
+              K.MATCH_START, K.LEASE_HEARTBEAT),
     outputs=(K.JOINT_STATE, K.GRIPPER_STATE, K.MOTION_STATE, K.COMMAND_RESULT, K.ROBOT_STATUS, K.LEASE,
              K.LEASE_STATE),
 )

@@ -10,8 +10,9 @@ rejecting frames) until detections arrive again, so a sim without perception nev
 
 A stop never waits behind a frame: :meth:`PerceptionPacer.interrupt` (the sim calls it when an arm
 is told to stop: a ``stop`` command, its lease holder gone) lets the frame being held go at once, so
-the loop runs the brake on its next control step instead of up to ``timeout_s`` later (a cut link
-takes perception and the strategy away together: the wait would otherwise run out first).
+the loop runs the brake on its next control step instead of up to ``timeout_s`` later, and pauses
+pacing until detections come again (a cut link takes perception and the strategy away together:
+each of the next frames would otherwise wait out its timeout, and the brake with it).
 
 Counters (the sim's status): ``pace_waits`` (frames that had to wait), ``pace_timeouts``,
 ``pace_interrupts`` (waits cut short by a stop).
@@ -86,9 +87,12 @@ class PerceptionPacer:
             return True
 
     def interrupt(self) -> None:
-        """An arm must stop: the frame being held (if any) goes now, so the brake runs next step."""
+        """An arm must stop: the frame being held (if any) goes now, so the brake runs next step, and
+        pacing pauses for every team until its next detections (a cut link holds them all)."""
         with self._cond:
             self._interrupts += 1
+            for t in self._active:
+                self._active[t] = False
             self._cond.notify_all()
 
     def frame_sent(self, team: str, stamp_ns: int) -> None:

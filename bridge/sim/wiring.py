@@ -14,7 +14,7 @@ WIRING = Wiring(
     # commands are followed when sent; detections pace the camera (PICKBUS_PACE=perception), the
     # demand renders frames on request, the done markers advance lockstep time
     optional=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.JOINT_STREAM, K.STOP, K.GRIPPER_COMMAND, K.RECOVER, K.DETECTIONS,
-              K.MATCH_START, K.CAMERA_DEMAND, K.LOCKSTEP_DONE),
+              K.MATCH_START, K.CAMERA_DEMAND, K.LOCKSTEP_DONE, K.LEASE_HEARTBEAT),
     outputs=(K.CLOCK, K.JOINT_STATE, K.GRIPPER_STATE, K.CAMERA_IMAGE, K.MOTION_STATE, K.COMMAND_RESULT,
              K.ROBOT_STATUS, K.LEASE, K.LEASE_STATE, K.SIM_TRUTH, K.OVERVIEW_IMAGE, K.MID_IMAGE, K.MID_DEPTH,
              K.LOCKSTEP_RELEASE, K.LOCKSTEP_STATE),

@@ -12,8 +12,8 @@ sigstop             SIGSTOP kinematics for 3 s, then SIGCONT
 lossy-camera        perception swapped (``pickbus swap``) for one that drops 1 camera frame in 5 and
                     handles the others 100 ms late for 600 frames (20 s at 30 Hz; fault point
                     ``perception.lossy_camera``)
-mesh-cut            a match across two meshed routers (``compose.two-host.yaml``), each router's link to
-                    the other through a TCP relay; both links cut for 5 s (its own match, no recording)
+mesh-cut            a match across two meshed routers (``compose.two-host.yaml``), their link through
+                    Toxiproxy; cut for 5 s, both proxies disabled (its own match, no recording)
 ==================  =====================================================================================
 
 Per fault the checks are: the arm never leaves its joint limits; while the strategy is gone the
@@ -36,7 +36,7 @@ The rigs it stands on, shared with the fault-tolerance tests: the fault registry
 :func:`~pickbus.testing.fault_injection.inject` (:mod:`pickbus.testing.fault_injection`), the
 :class:`~pickbus.testing.observer.Observer`, the match process
 (:class:`~pickbus.testing.match_runner.MatchProcess`) and the routers' link
-(:class:`~pickbus.testing.link_proxy.LinkProxy`); this module is the scenarios and the report.
+(Toxiproxy: :class:`~pickbus.testing.link.RouterLink`); this module is the scenarios and the report.
 """
 
 from __future__ import annotations
@@ -54,7 +54,8 @@ from typing import Any
 from pickbus.bus.config import free_port
 from pickbus.errors import BusTimeout
 from pickbus.testing.fault_injection import BUS_NAME, FAULTS, FaultResult, fault_visible, inject, recorded_statuses
-from pickbus.testing.link_proxy import LinkProxy
+from pickbus.testing.link import RouterLink
+from pickbus.testing.toxiproxy import ToxiproxyError, ToxiproxyServer
 from pickbus.testing.match_runner import MatchProcess, MatchRunner
 from pickbus.testing.observer import TEAM, Observer
 
@@ -247,23 +248,28 @@ _COMPUTE_SIDE = ["router", "kinematics", f"perception-{TEAM}", f"strategy-{TEAM}
 def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> FaultResult:
     """A match across two meshed routers (``compose.two-host.yaml``: robot host A with the sim and the
     gripper, compute host B with the rest), each router's link to the other through a
-    :class:`LinkProxy`; at ``--first-at`` both links are cut for ``cut_s`` s. Recovery: from the cut
-    to every compute service seen alive again from A."""
+    Toxiproxy :class:`~pickbus.testing.link.RouterLink`; at ``--first-at`` the link is cut (both
+    proxies disabled) for ``cut_s`` s. Recovery: from the cut to every compute service seen alive
+    again from A."""
     from pickbus.launch import Stack, find_compose, load_graph
 
     two_host = find_compose(TWO_HOST)
     res = FaultResult("mesh-cut")
-    port_a, port_b = free_port(), free_port()
-    a, b = f"tcp/127.0.0.1:{port_a}", f"tcp/127.0.0.1:{port_b}"
-    to_b, to_a = LinkProxy(port_b), LinkProxy(port_a)
+    a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+    try:
+        server = ToxiproxyServer()
+    except ToxiproxyError as exc:
+        res.note = f"{exc}"
+        return res
+    link = RouterLink(server, robot=a, compute=b)
     logs = workdir / "mesh-cut"
     cell = f"mesh{args.seed}"
     stacks = []
     obs_a: Observer | None = None
     obs_b: Observer | None = None
     try:
-        for role, own, peer, names in (("robot", a, to_b.endpoint, _ROBOT_SIDE),
-                                       ("compute", b, to_a.endpoint, _COMPUTE_SIDE)):
+        for role, own, peer, names in (("robot", a, link.robot_peer, _ROBOT_SIDE),
+                                       ("compute", b, link.compute_peer, _COMPUTE_SIDE)):
             graph = load_graph(two_host, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
             st = Stack(own, logs / role, graph, supervise=True, restart={"sim": "no"})
             env = {n: {"PICKBUS_CELL": cell, "PICKBUS_TEAMS": TEAM, "PICKBUS_DURATION": str(args.duration),
@@ -283,12 +289,13 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
         v0 = obs_a.limit_violations
         obs_a.speed_window(True, until_alive=f"strategy-{TEAM}", after_bus_s=1.0)
         t0 = time.monotonic()
-        to_b.cut(cut_s)
-        to_a.cut(cut_s)
+        link.cut("disable")
         back = None
         end = t0 + 120.0
         while time.monotonic() < end:
-            if obs_a.all_alive(compute) and time.monotonic() > t0 + cut_s:
+            if link.cut_mode is not None and time.monotonic() >= t0 + cut_s:
+                link.restore()
+            if obs_a.all_alive(compute) and link.cut_mode is None:
                 back = time.monotonic() - t0
                 break
             time.sleep(0.1)
@@ -301,7 +308,13 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
                               set(obs_b.degraded_between(t0, time.monotonic(), "")))
         final = None
         end = time.monotonic() + 300.0 + args.duration * 30.0
+        sim_done: float | None = None
         while final is None and time.monotonic() < end:
+            if sim_done is None and stacks[0].finished("sim"):
+                sim_done = time.monotonic()
+            if sim_done is not None and time.monotonic() > sim_done + 30.0:
+                res.note = "the sim ended and no final score reached the compute host within 30 s"
+                break
             try:
                 s = obs_b.score.recv(timeout_s=5.0)
             except BusTimeout:
@@ -313,7 +326,7 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
         alive_all = all(all(st.alive().values()) for st in stacks)
         res.survived = bool(res.rejoined and final is not None and res.limit_violations == 0 and res.brake_held
                             and alive_all)
-        res.note = f"no recording in this layout; services all up at the end: {alive_all}"
+        res.note = res.note or f"no recording in this layout; services all up at the end: {alive_all}"
         return res
     finally:
         for o in (obs_a, obs_b):
@@ -321,5 +334,4 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
                 o.close()
         for st in reversed(stacks):
             st.stop()
-        to_b.close()
-        to_a.close()
+        server.stop()

@@ -3,13 +3,16 @@ trip, sensor delivery, a 5 s cut and memory, measured with the code as it is.
 
 The cell (all on 127.0.0.1): router A (``router-robot``) and router B (``router-compute``) as
 ``pickbus router`` processes, meshed only through a real ``toxiproxy-server``
-(:class:`pickbus.testing.link.RouterLink`: each router's peer is a proxy to the other one). On A,
+(:class:`pickbus.testing.link.RouterLink`: each router's peer is a proxy to the other one), with the
+two-host deployment's link settings (its transport lease:
+:func:`~pickbus.testing.link.deployment_router_env`). On A,
 the robot host: one synthetic cell process (:class:`pickbus.testing.synthetic_cell.SyntheticCell`:
 both arms behind the REAL bridge arm channel, lease and limits checks, ``command_result``, the
 ruckig tracker, on kinematic robots; joint state of both arms at 500 Hz, two 800x448 RGB8 cameras at
 ``--camera-hz``: full sensor traffic, about 64 MB/s at 30 Hz). On B, the compute host: a consumer
 process subscribing every image and joint state (as perception and the strategy would) and this
-process's controller, which holds the red arm's lease (:class:`pickbus.client.lease.Lease`) and
+process's controller, which holds the red arm's lease (:class:`pickbus.client.lease.Lease`, with the
+deployment's strategy's heartbeat) and
 sends a joint target every ``1/--rate`` s (two poses 0.05 rad apart alternating), each timed from
 the put to its ``command_result``. A watcher on A (this process) reads the red arm's joint state
 on the robot side.
@@ -69,7 +72,7 @@ from pickbus.bus.node import Node
 from pickbus.bus.wire import read_header
 from pickbus.client.lease import Lease
 from pickbus.errors import PickbusError
-from pickbus.testing.link import PRESETS, CutMode, RouterLink, deployment_router_env
+from pickbus.testing.link import PRESETS, CutMode, RouterLink, deployment_heartbeat_ms, deployment_router_env
 from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.toxiproxy import MAKE_TARGET, ToxiproxyError, ToxiproxyServer
 from pickbus.v1 import camera_pb2, common_pb2, robot_pb2
@@ -174,7 +177,8 @@ class _Controller:
         self.node = Node("link-control", BusConfig(cell=CELL, connect=(router,)), clock=False)
         q0 = np.asarray(load_world().panda.neutral, dtype=float)
         self.poses = [q0, q0 + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])]
-        self.lease = Lease(self.node, ARM, timeout_s=1.0)
+        # the deployment's strategy's lease heartbeat: a stalled link brakes the arm as it would there
+        self.lease = Lease(self.node, ARM, timeout_s=1.0, heartbeat_ms=deployment_heartbeat_ms())
         self.pub = self.node.publisher(keys.JOINT_TARGET, robot_pb2.JointTarget, arm=ARM)
         self.sent: dict[int, tuple[float, str]] = {}  # id -> (perf s, lease id)
         self.sent_at: dict[int, float] = {}  # id -> wall s, every target ever sent

@@ -153,6 +153,10 @@ LEASE = _row("lease", f"{_ROBOT}/lease", "pickbus.v1.LeaseRequest", "query", (No
              "-", "Acquire, release, take over or query the arm's exclusive lease", "pickbus.v1.LeaseReply")
 LEASE_STATE = _row("lease_state", f"{_ROBOT}/lease_state", "pickbus.v1.LeaseState", "pub", (1.0, "bus", "and on change"),
                    _ROBOT_SIDE, "-", "Who holds the arm's lease, since when, takeovers", qos="control")
+LEASE_HEARTBEAT = _row("lease_heartbeat", f"{_ROBOT}/lease_heartbeat", "pickbus.v1.LeaseHeartbeat", "pub",
+                       (20.0, "wall", "while a lease that asked for it is held (PICKBUS_LEASE_HEARTBEAT_MS)"),
+                       "the lease holder", "-", "The holder is still there: without it for 3 periods the arm brakes",
+                       qos="control")
 MATCH_START = _row("match_start", "pickbus/{cell}/match/start", "pickbus.v1.MatchStart", "pub",
                    (1.0, "bus", "from the start, latched"), "referee | operator", "ns, s",
                    "When the match started on the bus clock and how long it lasts (a real cell has no sim t = 0)")
@@ -230,7 +234,7 @@ ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "t
 
 KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, CAMERA_DEMAND, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,
-    JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, MATCH_START, STRATEGY_STATE,
+    JOINT_TRAJECTORY, JOINT_STREAM, STOP, GRIPPER_COMMAND, RECOVER, LEASE, LEASE_STATE, LEASE_HEARTBEAT, MATCH_START, STRATEGY_STATE,
     STRATEGY_TF, STRATEGY_ROS, SIM_TRUTH, OVERVIEW_IMAGE, MID_IMAGE, MID_DEPTH, FK, JACOBIAN, IK, PLAN,
     GRIPPER_ACTION, GRIPPER_EVENTS, DETECTIONS, DETECTION_DEMAND, TURNTABLE, PREDICT, DEBUG_IMAGE, SCORE, MATCH_EVENTS,
     LOCKSTEP_RELEASE, LOCKSTEP_DONE, LOCKSTEP_STATE, RECORDING_GAP, SERVICE_STATUS, ALIVE,

@@ -14,22 +14,31 @@ from this bridge run"). A free ``lease_state`` while holding an id is checked wi
 state put just before our grant may arrive after it); when the bridge confirms that this node does
 not hold the lease, the id is dropped (``lost_reason`` says why) and the next command acquires it
 again.
+
+Heartbeat (``heartbeat_ms``, default ``PICKBUS_LEASE_HEARTBEAT_MS``, 0: none): the lease is asked
+for with that period and, while this node holds it, a thread puts a LeaseHeartbeat every period
+(wall time: it tells the bridge's host that the network still carries this node); the bridge
+releases a lease whose heartbeats stopped for 3 periods and brakes the arm (``bridge/lease.py``).
+The two-host deployment's strategy sets it. Never under lockstep time (``PICKBUS_CLOCK=lockstep``:
+one machine, whose clock pauses at every barrier, so a wall-timed message would change the match).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 import weakref
 
 from pickbus.bus import keys
+from pickbus.bus.lockstep import clock_mode
 from pickbus.bus.node import Node
-from pickbus.errors import CodedError, PickbusError
+from pickbus.errors import CodedError, ConfigError, PickbusError
 from pickbus.log import kv
 from pickbus.v1 import robot_pb2 as R
 
-__all__ = ["Lease", "LeaseError", "lease_for"]
+__all__ = ["Lease", "LeaseError", "lease_for", "heartbeat_from_env"]
 
 _log = logging.getLogger("pickbus.client")
 L = R.LeaseRequest
@@ -43,10 +52,15 @@ class LeaseError(CodedError):
 class Lease:
     """The exclusive lease of ``arm`` for ``node`` (holder: ``node.service``)."""
 
-    def __init__(self, node: Node, arm: str, *, timeout_s: float = 5.0) -> None:
+    def __init__(self, node: Node, arm: str, *, timeout_s: float = 5.0, heartbeat_ms: int | None = None) -> None:
         self.node = node
         self.arm = arm
         self.timeout_s = timeout_s
+        self.heartbeat_ms = heartbeat_from_env() if heartbeat_ms is None else max(0, int(heartbeat_ms))
+        if self.heartbeat_ms and clock_mode() == "lockstep":
+            self.heartbeat_ms = 0   # lockstep: one machine, its time paused at barriers (module docstring)
+        self._beats: threading.Thread | None = None
+        self._beat_stop = threading.Event()
         self._lock = threading.Lock()      # one request at a time (acquire, release)
         self._id_lock = threading.Lock()   # the id and lost_reason; never held while asking the bridge
         self._id = ""
@@ -99,8 +113,9 @@ class Lease:
         _log.warning("arm lease lost", extra=kv(arm=self.arm, holder=r.holder, reason=self.lost_reason))
 
     def _ask(self, action: "R.LeaseRequest.Action.ValueType", timeout_s: float | None = None) -> R.LeaseReply:
-        r = self.node.query(keys.LEASE, R.LeaseRequest(action=action, holder=self.node.service), R.LeaseReply,
-                            arm=self.arm, timeout_s=self.timeout_s if timeout_s is None else timeout_s)
+        beat = self.heartbeat_ms if action in (L.ACQUIRE, L.TAKEOVER) else 0
+        r = self.node.query(keys.LEASE, R.LeaseRequest(action=action, holder=self.node.service, heartbeat_ms=beat),
+                            R.LeaseReply, arm=self.arm, timeout_s=self.timeout_s if timeout_s is None else timeout_s)
         self.holder = r.holder
         return r
 
@@ -120,8 +135,29 @@ class Lease:
             with self._id_lock:
                 self._id = r.lease_id
                 self.lost_reason = ""
-        _log.info("arm lease held", extra=kv(arm=self.arm, holder=self.node.service, takeover=takeover))
+            if self.heartbeat_ms and self._beats is None:
+                self._beats = threading.Thread(target=self._beat_loop, name=f"lease-heartbeat-{self.arm}", daemon=True)
+                self._beats.start()
+        _log.info("arm lease held", extra=kv(arm=self.arm, holder=self.node.service, takeover=takeover,
+                                             heartbeat_ms=self.heartbeat_ms))
         return r.lease_id
+
+    def _beat_loop(self) -> None:
+        """A LeaseHeartbeat every ``heartbeat_ms`` (wall) while this node holds the lease."""
+        pub = self.node.publisher(keys.LEASE_HEARTBEAT, R.LeaseHeartbeat, arm=self.arm)
+        period = self.heartbeat_ms / 1e3
+        while not self._beat_stop.wait(period):
+            lease_id = self._id
+            if not lease_id:
+                continue
+            try:
+                pub.put(R.LeaseHeartbeat(lease_id=lease_id))
+            except Exception:   # the node closed
+                return
+
+    def close(self) -> None:
+        """Stop the heartbeat (the lease itself is released by :meth:`release` or the node's exit)."""
+        self._beat_stop.set()
 
     def refused(self, lease_id: str, reason: str) -> None:
         """A command sent under ``lease_id`` was refused NOT_LEASE_HOLDER: the id is dead (a
@@ -152,6 +188,18 @@ class Lease:
     def query(self) -> R.LeaseReply:
         """Who holds the lease (``holder``, ``""`` = free) and the bridge's text."""
         return self._ask(L.QUERY)
+
+
+def heartbeat_from_env() -> int:
+    """``PICKBUS_LEASE_HEARTBEAT_MS`` (unset or empty: 0, no heartbeat); ConfigError naming it otherwise."""
+    raw = os.environ.get("PICKBUS_LEASE_HEARTBEAT_MS", "").strip()
+    try:
+        ms = int(raw) if raw else 0
+    except ValueError:
+        raise ConfigError(f"PICKBUS_LEASE_HEARTBEAT_MS={raw!r}: not an integer (ms)") from None
+    if ms < 0:
+        raise ConfigError(f"PICKBUS_LEASE_HEARTBEAT_MS={ms}: must be >= 0")
+    return ms
 
 
 _LEASES: "weakref.WeakKeyDictionary[Node, dict[str, Lease]]" = weakref.WeakKeyDictionary()

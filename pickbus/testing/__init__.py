@@ -17,7 +17,7 @@ The benchmarks (:mod:`pickbus.bench`) and the tests import from here; production
   background (:class:`~.match_runner.MatchProcess`).
 - :mod:`.fault_injection`: the faults a match survives (:data:`~.fault_injection.FAULTS`,
   :func:`~.fault_injection.inject`) and what its recording shows of them; :mod:`.observer`: the
-  bus observer that judges them; :mod:`.link_proxy`: the cable between two routers, to cut.
+  bus observer that judges them; :mod:`.link`: the cable between two routers (Toxiproxy), to shape or cut.
 - :mod:`.replay`: a recorded sim match replayed onto a gateway (:mod:`.replay_outcomes`: what
   became of each motion); :mod:`.burners`: CPU burners beside a match; :mod:`.match_stats`:
   figures over match results.

@@ -21,7 +21,8 @@ the connections stay open), :meth:`RouterLink.restore` brings it back with the p
 Inputs: the two routers' ``tcp/127.0.0.1:<port>`` endpoints, a :class:`ToxiproxyServer`.
 Outputs: the peer endpoints to give the routers; the toxics, logged by the Toxiproxy client.
 :func:`deployment_router_env` is the link settings the two-host deployment gives its routers (its
-compose file's, e.g. the transport lease), for a rig that starts routers of its own.
+compose file's, e.g. the transport lease), for a rig that starts routers of its own;
+:func:`deployment_heartbeat_ms` the lease heartbeat its strategy holds the arm with.
 """
 
 from __future__ import annotations
@@ -32,18 +33,27 @@ from pickbus.launch.graph import find_compose, load_graph
 from pickbus.testing.toxiproxy import Proxy, Stream, ToxiproxyServer
 
 __all__ = ["Toxic", "PRESETS", "CutMode", "RouterLink", "host_port", "kbytes_per_s", "deployment_router_env",
-           "TWO_HOST_COMPOSE"]
+           "deployment_heartbeat_ms", "TWO_HOST_COMPOSE"]
 
 TWO_HOST_COMPOSE = "compose.two-host.yaml"
 #: the variables of the deployment's router that shape its link (not its names or endpoints)
 LINK_VARIABLES = ("PICKBUS_LINK_LEASE_MS", "PICKBUS_SHARED_MEMORY")
 
 
+def _deployment_env(service: str) -> dict[str, str]:
+    graph = load_graph(find_compose(TWO_HOST_COMPOSE), {"PICKBUS_HOST": "robot", "PICKBUS_PEER": "tcp/127.0.0.1:1"})
+    return dict(graph[service].environment)
+
+
 def deployment_router_env() -> dict[str, str]:
     """The link settings (:data:`LINK_VARIABLES`) ``compose.two-host.yaml`` gives its routers."""
-    graph = load_graph(find_compose(TWO_HOST_COMPOSE), {"PICKBUS_HOST": "robot", "PICKBUS_PEER": "tcp/127.0.0.1:1"})
-    env = graph["router"].environment
+    env = _deployment_env("router")
     return {k: env[k] for k in LINK_VARIABLES if k in env}
+
+
+def deployment_heartbeat_ms() -> int:
+    """The lease heartbeat (ms) of ``compose.two-host.yaml``'s strategy (0: none)."""
+    return int(_deployment_env("strategy-blue").get("PICKBUS_LEASE_HEARTBEAT_MS", "0") or 0)
 
 CutMode = Literal["disable", "timeout"]
 

@@ -566,9 +566,15 @@ class LeaseRequest(_message.Message):
     HEADER_FIELD_NUMBER: _builtins.int
     ACTION_FIELD_NUMBER: _builtins.int
     HOLDER_FIELD_NUMBER: _builtins.int
+    HEARTBEAT_MS_FIELD_NUMBER: _builtins.int
     action: Global___LeaseRequest.Action.ValueType
     holder: _builtins.str
     """the asking service's name (its liveliness token name)"""
+    heartbeat_ms: _builtins.int
+    """ACQUIRE / TAKEOVER: the holder promises a LeaseHeartbeat at least every heartbeat_ms wall ms
+    while it holds the lease; after 3 such periods without one the bridge releases the lease and the
+    arm brakes (a link that stalls with its connection open). 0: none, the token alone renews it.
+    """
     @_builtins.property
     def header(self) -> _common_pb2.Header: ...
     def __init__(
@@ -577,14 +583,42 @@ class LeaseRequest(_message.Message):
         header: _common_pb2.Header | None = ...,
         action: Global___LeaseRequest.Action.ValueType = ...,
         holder: _builtins.str = ...,
+        heartbeat_ms: _builtins.int = ...,
     ) -> None: ...
     _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
     def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
-    _ClearFieldArgType: _TypeAlias = _typing.Literal["action", b"action", "header", b"header", "holder", b"holder"]  # noqa: Y015
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["action", b"action", "header", b"header", "heartbeat_ms", b"heartbeat_ms", "holder", b"holder"]  # noqa: Y015
     def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
     def WhichOneof(self, oneof_group: _Never) -> None: ...
 
 Global___LeaseRequest: _TypeAlias = LeaseRequest  # noqa: Y015
+
+@_typing.final
+class LeaseHeartbeat(_message.Message):
+    """The lease holder's heartbeat (pickbus/<cell>/robot/<arm>/lease_heartbeat), when its lease asked
+    for one (LeaseRequest.heartbeat_ms).
+    """
+
+    DESCRIPTOR: _descriptor.Descriptor
+
+    HEADER_FIELD_NUMBER: _builtins.int
+    LEASE_ID_FIELD_NUMBER: _builtins.int
+    lease_id: _builtins.str
+    @_builtins.property
+    def header(self) -> _common_pb2.Header: ...
+    def __init__(
+        self,
+        *,
+        header: _common_pb2.Header | None = ...,
+        lease_id: _builtins.str = ...,
+    ) -> None: ...
+    _HasFieldArgType: _TypeAlias = _typing.Literal["header", b"header"]  # noqa: Y015
+    def HasField(self, field_name: _HasFieldArgType) -> _builtins.bool: ...
+    _ClearFieldArgType: _TypeAlias = _typing.Literal["header", b"header", "lease_id", b"lease_id"]  # noqa: Y015
+    def ClearField(self, field_name: _ClearFieldArgType) -> None: ...
+    def WhichOneof(self, oneof_group: _Never) -> None: ...
+
+Global___LeaseHeartbeat: _TypeAlias = LeaseHeartbeat  # noqa: Y015
 
 @_typing.final
 class LeaseReply(_message.Message):

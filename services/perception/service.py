@@ -519,10 +519,16 @@ def run(args: argparse.Namespace) -> int:
     holder: dict[str, Any] = {}
 
     def status() -> common_pb2.ServiceStatus:
-        svc = holder.get("svc")
-        st: common_pb2.ServiceStatus = svc.status() if svc is not None else holder["rt"].node.status_message(
-            state=common_pb2.ServiceStatus.STARTING, phase="starting")
-        return st
+        svc, rt = holder.get("svc"), holder.get("rt")
+        if svc is not None:
+            st: common_pb2.ServiceStatus = svc.status()
+            return st
+        if rt is None:  # the runtime's first status, published while it is still being made
+            return common_pb2.ServiceStatus(service=f"perception-{args.arm}", state=common_pb2.ServiceStatus.STARTING,
+                                            phase="starting")
+        msg: common_pb2.ServiceStatus = rt.node.status_message(state=common_pb2.ServiceStatus.STARTING,
+                                                               phase="starting")
+        return msg
 
     # instance name: --name, else PICKBUS_NAME (the launcher's), else perception-<arm>
     with ServiceRuntime(f"perception-{args.arm}", args, status_fn=status, needs=[ROBOT]) as rt:

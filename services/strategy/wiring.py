@@ -16,5 +16,6 @@ WIRING = Wiring(
             K.GRIPPER_ACTION, K.DETECTIONS, K.TURNTABLE, K.PREDICT, K.PLAN),
     # a successor resumes from the latched state; the match start, when one was published
     optional=(K.MATCH_START, K.STRATEGY_STATE, K.LEASE_STATE, K.JACOBIAN, K.IK, K.FK),
-    outputs=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.STOP, K.RECOVER, K.STRATEGY_STATE, K.DETECTION_DEMAND),
+    outputs=(K.JOINT_TARGET, K.JOINT_TRAJECTORY, K.STOP, K.RECOVER, K.STRATEGY_STATE, K.DETECTION_DEMAND,
+             K.LEASE_HEARTBEAT),
 )

@@ -2,8 +2,9 @@
 
 Real router, real sim process, real clients: a holder's commands run, anyone else's are refused
 NOT_LEASE_HOLDER with the holder named (a stop is accepted from anyone), a deliberate takeover is
-seen by the old holder, the lease goes with its holder's liveliness token, ``pickbus send`` fails
-naming the holder, a reserved lease (``--lease``) is only for its service, and a lease from before
+seen by the old holder, the lease goes with its holder's liveliness token, a heartbeating lease
+whose heartbeats stop is released and its motion braked while the holder's token stays (the sim
+DEGRADED naming it until it acquires again), ``pickbus send`` fails naming the holder, a reserved lease (``--lease``) is only for its service, and a lease from before
 a bridge restart is refused saying so and acquired again.
 """
 
@@ -22,6 +23,7 @@ import pytest
 from pickbus.bus import keys
 from pickbus.bus.node import Node, Subscriber
 from pickbus.client import Arm, LeaseError, lease_for
+from pickbus.client.lease import Lease
 from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.security import TestBus
 from pickbus.v1 import common_pb2, robot_pb2 as R
@@ -114,6 +116,44 @@ def test_only_the_holder_commands_the_arm_and_a_takeover_is_seen(stack: Stack) -
         assert arm_a.lease.id
     st = _watch_free(tb)
     assert "ctl-a gone" in st.reason
+
+
+HEARTBEAT_MS = 200  #: generous: a loaded machine may hold a thread for tens of ms
+
+
+def test_a_lease_whose_heartbeats_stop_is_released_and_its_motion_braked(stack: Stack) -> None:
+    tb = stack.tb
+    with Node("ctl-hb", tb.config("tests")) as a:
+        seen = a.subscribe(keys.LEASE_STATE, R.LeaseState, queue_size=16, arm=ARM)
+        motion = a.subscribe(keys.MOTION_STATE, R.MotionState, queue_size=256, arm=ARM)
+        status = a.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, queue_size=16, service="sim")
+        lease = Lease(a, ARM, heartbeat_ms=HEARTBEAT_MS)
+        lid = lease.acquire()
+        q0 = Arm(a, ARM).state().q
+        time.sleep(10 * HEARTBEAT_MS / 1e3)   # ten periods: the heartbeats keep it
+        assert lease.query().holder == "ctl-hb" and lease.id == lid
+        # a slow motion under the lease, then the heartbeats stop (the node and its token stay)
+        a.publisher(keys.JOINT_TARGET, R.JointTarget, arm=ARM).put(
+            R.JointTarget(command_id=7101, position=list(q0 + np.array([0.6, 0, 0, 0, 0, 0, 0])), velocity_scale=0.05,
+                          lease=lid))
+        motion.wait_latest(20.0, lambda m: m.command_id == 7101 and m.phase == R.MotionState.MOVING)
+        lease.close()
+        st = _wait_state(seen, lambda s: s.holder == "" and "no heartbeat" in s.reason)
+        assert "ctl-hb" in st.reason, st
+        motion.wait_latest(20.0, lambda m: m.phase == R.MotionState.STOPPED)
+        deg = status.wait_latest(20.0, lambda m: m.state == common_pb2.ServiceStatus.DEGRADED)
+        assert "ctl-hb" in deg.state_reason and "heartbeat" in deg.state_reason, deg.state_reason
+        arm_status = a.subscribe(keys.ROBOT_STATUS, common_pb2.ServiceStatus, queue_size=4, arm=ARM)
+        counted = arm_status.wait_latest(20.0, lambda m: any(c.name == "lease_heartbeat_lost" for c in m.counters))
+        assert dict((c.name, c.value) for c in counted.counters)["lease_heartbeat_lost"] >= 1
+        # its next command is refused; acquiring again (without a heartbeat) clears the DEGRADED state
+        res = a.subscribe(keys.COMMAND_RESULT, R.CommandResult, queue_size=64, arm=ARM)
+        a.publisher(keys.JOINT_TARGET, R.JointTarget, arm=ARM).put(
+            R.JointTarget(command_id=7102, position=list(q0), lease=lid))
+        r = _result(res, 7102)
+        assert not r.accepted and r.code == R.NOT_LEASE_HOLDER
+        Lease(a, ARM, heartbeat_ms=0).acquire()
+        status.wait_latest(20.0, lambda m: m.state == common_pb2.ServiceStatus.RUNNING)
 
 
 def _watch_free(tb: TestBus) -> R.LeaseState:
