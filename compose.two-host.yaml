@@ -162,7 +162,7 @@ services:
   recorder:
     <<: *pickbus
     profiles: ["compute"]
-    user: ${PICKBUS_USER:-pickbus}        # compose.yaml's recorder: the same paths and user
+    user: ${PICKBUS_RUN_AS:-pickbus}      # compose.yaml's recorder: the same paths and user
     environment:
       <<: *env
       PICKBUS_SEED: ${PICKBUS_SEED:-0}

@@ -246,9 +246,9 @@ services:
   recorder:
     <<: *pickbus
     profiles: ["record"]
-    # in docker the image's user (uid 10001) writes the files; PICKBUS_USER=$(id -u):$(id -g) makes
+    # in docker the image's user (uid 10001) writes the files; PICKBUS_RUN_AS=$(id -u):$(id -g) makes
     # them yours (locally they are the launching user's)
-    user: ${PICKBUS_USER:-pickbus}
+    user: ${PICKBUS_RUN_AS:-pickbus}
     environment:
       <<: *env
       PICKBUS_SEED: ${PICKBUS_SEED:-0}

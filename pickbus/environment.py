@@ -96,6 +96,7 @@ VARIABLES: Mapping[str, str] = {
     "PICKBUS_SEED": "the world seed",
     "PICKBUS_LEASE_HEARTBEAT_MS": "a lease holder's heartbeat period (ms; 0: none, the default); the bridge brakes after 3 missed (the two-host strategy: 50)",
     "PICKBUS_LINK_LEASE_MS": "the Zenoh transport lease (ms): a link silent this long is closed (default Zenoh's 10000; the two-host routers: 1000)",
+    "PICKBUS_RUN_AS": "compose: the uid:gid the recorder's container runs as, e.g. $(id -u):$(id -g) (default the image's user)",
     "PICKBUS_SHARED_MEMORY": "0: Zenoh's shared-memory transport off (on by default: on one machine it carries large samples past the network, a link proxy included)",
     "PICKBUS_SIM_DURATION": "the sim stops after this much sim time, s",
     "PICKBUS_SPEED": "the sim's realtime speed: a factor, or max",
