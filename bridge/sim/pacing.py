@@ -86,6 +86,11 @@ class PerceptionPacer:
                 self._cond.wait(min(left, 0.01))
             return True
 
+    def pacing(self, team: str) -> bool:
+        """Whether ``team``'s frames wait for its detections now (from its first ones, until a pause)."""
+        with self._cond:
+            return self._active[team]
+
     def interrupt(self) -> None:
         """An arm must stop: the frame being held (if any) goes now, so the brake runs next step, and
         pacing pauses for every team until its next detections (a cut link holds them all)."""

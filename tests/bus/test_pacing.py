@@ -1,12 +1,15 @@
 """Realtime pacing (``pickbus sim --pace perception``, :class:`pickbus.bridge.sim.pacing.PerceptionPacer`),
 over a real router: a frame waits for the detections of the previous one, and a stop cuts the wait
-short (``interrupt``, counted ``pace_interrupts``): a brake never waits behind a camera frame, as
-when a cut link takes perception and the strategy away together.
+short (``interrupt``, counted ``pace_interrupts``) and pauses pacing until detections come again:
+a brake never waits behind a camera frame, as when a cut link takes perception and the strategy
+away together.
 """
 
 from __future__ import annotations
 
 import threading
+import time
+from typing import Any
 
 from pickbus.bridge.sim.pacing import PerceptionPacer
 from pickbus.bus import keys
@@ -63,20 +66,31 @@ def test_a_stop_lets_the_held_frame_go(bus: BusConfig) -> None:
         perception.close()
 
 
-def test_detections_end_the_wait_without_an_interrupt(bus: BusConfig) -> None:
+def _detections(pub: Any, stamp_ns: int) -> None:
+    msg = perception_pb2.BlockDetections()
+    msg.header.stamp_ns = stamp_ns
+    pub.put(msg)
+
+
+def test_a_stop_pauses_pacing_until_detections_and_does_not_release_a_later_wait(bus: BusConfig) -> None:
     sim, perception, pacer = _pacer(bus)
     try:
-        pacer.interrupt()   # an old stop does not release a later wait
+        pub = perception.publisher(keys.DETECTIONS, perception_pb2.BlockDetections, arm=TEAM)
+        pacer.interrupt()   # a stop: pacing pauses (a cut link holds every detection)
         pacer.frame_sent(TEAM, 2)
+        assert pacer.before_frame(TEAM, threading.Event()) is False, "pacing went on after a stop"
+        # detections come again (of frame 2): pacing resumes, and the old stop releases no later wait
+        assert not pacer.pacing(TEAM)
+        _detections(pub, 2)
+        while not pacer.pacing(TEAM):
+            time.sleep(0.01)
+        pacer.frame_sent(TEAM, 3)
         t, _ = _wait_in_thread(pacer, threading.Event())
         t.join(0.5)
         assert t.is_alive(), "a stop from before the wait released it"
-        pub = perception.publisher(keys.DETECTIONS, perception_pb2.BlockDetections, arm=TEAM)
-        msg = perception_pb2.BlockDetections()
-        msg.header.stamp_ns = 2
-        pub.put(msg)
+        _detections(pub, 3)
         t.join(LONG_S / 2)
-        assert not t.is_alive(), "frame 2's detections did not end the wait"
+        assert not t.is_alive(), "frame 3's detections did not end the wait"
         assert sim.counters.get("pace_interrupts") == 0
     finally:
         sim.close()
