@@ -108,8 +108,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep-grace", type=float, default=float(env("PICKBUS_LOCKSTEP_GRACE", str(GRACE_S))),
                         help="wall s a silent participant holds the clock before it is dropped from the barrier "
                              "(env PICKBUS_LOCKSTEP_GRACE, default %(default)s)")
-    parser.add_argument("--lockstep-heartbeat", type=float, default=HEARTBEAT_S,
-                        help="sim s between barrier steps when no participant asks for one sooner")
+    parser.add_argument("--lockstep-heartbeat", type=float,
+                        default=float(env("PICKBUS_LOCKSTEP_HEARTBEAT", str(HEARTBEAT_S))),
+                        help="sim s between barrier steps when no participant asks for one sooner "
+                             "(env PICKBUS_LOCKSTEP_HEARTBEAT, default %(default)s)")
     parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
     parser.add_argument("--perturb", action="store_true", help="apply the hidden calibration perturbations")
     parser.add_argument("--realism", default=env("PICKBUS_REALISM", "off") or "off", choices=REALISM_LEVELS,
