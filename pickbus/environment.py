@@ -20,7 +20,7 @@ from typing import Iterator, Mapping
 
 from pickbus.errors import ConfigError
 
-__all__ = ["VARIABLES", "PREFIX", "unknown", "check", "replaced", "without_ours"]
+__all__ = ["VARIABLES", "PREFIX", "unknown", "check", "replaced", "without_ours", "milliseconds"]
 
 PREFIX = "PICKBUS_"
 
@@ -158,3 +158,15 @@ def without_ours(environ: Mapping[str, str] | None = None) -> dict[str, str]:
     env = os.environ if environ is None else environ
     return {k: v for k, v in env.items() if not k.startswith(PREFIX)}
 
+
+def milliseconds(name: str, environ: Mapping[str, str] | None = None) -> int:
+    """The variable ``name`` as a whole number of milliseconds >= 0 (unset or empty: 0);
+    ConfigError naming it otherwise."""
+    raw = (os.environ if environ is None else environ).get(name, "").strip()
+    try:
+        ms = int(raw) if raw else 0
+    except ValueError:
+        raise ConfigError(f"{name}={raw!r}: not an integer (ms)") from None
+    if ms < 0:
+        raise ConfigError(f"{name}={ms}: must be >= 0")
+    return ms

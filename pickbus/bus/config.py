@@ -34,6 +34,7 @@ import socket
 from pathlib import Path
 from typing import Any
 
+from pickbus import environment
 from pickbus.errors import ConfigError
 
 __all__ = ["BusConfig", "free_port", "DEFAULT_ROUTER", "DEFAULT_CELL"]
@@ -81,7 +82,7 @@ class BusConfig:
     secrets: str = dataclasses.field(default_factory=lambda: os.environ.get("PICKBUS_SECRETS", ""))
     identity: str = ""
     shared_memory: bool = dataclasses.field(default_factory=lambda: _shared_memory_from_env())
-    lease_ms: int = dataclasses.field(default_factory=lambda: _lease_ms_from_env())
+    lease_ms: int = dataclasses.field(default_factory=lambda: environment.milliseconds("PICKBUS_LINK_LEASE_MS"))
 
     def __post_init__(self) -> None:
         if self.mode not in _MODES:
@@ -209,15 +210,6 @@ class BusConfig:
 def _shared_memory_from_env() -> bool:
     """``PICKBUS_SHARED_MEMORY``: off for ``0``, ``off``, ``false``, ``no``; on otherwise (and unset)."""
     return os.environ.get("PICKBUS_SHARED_MEMORY", "1").strip().lower() not in ("0", "off", "false", "no")
-
-
-def _lease_ms_from_env() -> int:
-    """``PICKBUS_LINK_LEASE_MS`` (an integer; unset or empty: 0, Zenoh's default)."""
-    raw = os.environ.get("PICKBUS_LINK_LEASE_MS", "").strip()
-    try:
-        return int(raw) if raw else 0
-    except ValueError:
-        raise ConfigError(f"PICKBUS_LINK_LEASE_MS={raw!r}: not an integer (ms)") from None
 
 
 def _password_from_env() -> str:

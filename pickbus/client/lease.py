@@ -26,7 +26,6 @@ one machine, whose clock pauses at every barrier, so a wall-timed message would 
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 import weakref
@@ -34,11 +33,12 @@ import weakref
 from pickbus.bus import keys
 from pickbus.bus.lockstep import clock_mode
 from pickbus.bus.node import Node
-from pickbus.errors import CodedError, ConfigError, PickbusError
+from pickbus import environment
+from pickbus.errors import CodedError, PickbusError
 from pickbus.log import kv
 from pickbus.v1 import robot_pb2 as R
 
-__all__ = ["Lease", "LeaseError", "lease_for", "heartbeat_from_env"]
+__all__ = ["Lease", "LeaseError", "lease_for"]
 
 _log = logging.getLogger("pickbus.client")
 L = R.LeaseRequest
@@ -56,7 +56,8 @@ class Lease:
         self.node = node
         self.arm = arm
         self.timeout_s = timeout_s
-        self.heartbeat_ms = heartbeat_from_env() if heartbeat_ms is None else max(0, int(heartbeat_ms))
+        self.heartbeat_ms = (environment.milliseconds("PICKBUS_LEASE_HEARTBEAT_MS") if heartbeat_ms is None
+                             else max(0, int(heartbeat_ms)))
         if self.heartbeat_ms and clock_mode() == "lockstep":
             self.heartbeat_ms = 0   # lockstep: one machine, its time paused at barriers (module docstring)
         self._beats: threading.Thread | None = None
@@ -188,18 +189,6 @@ class Lease:
     def query(self) -> R.LeaseReply:
         """Who holds the lease (``holder``, ``""`` = free) and the bridge's text."""
         return self._ask(L.QUERY)
-
-
-def heartbeat_from_env() -> int:
-    """``PICKBUS_LEASE_HEARTBEAT_MS`` (unset or empty: 0, no heartbeat); ConfigError naming it otherwise."""
-    raw = os.environ.get("PICKBUS_LEASE_HEARTBEAT_MS", "").strip()
-    try:
-        ms = int(raw) if raw else 0
-    except ValueError:
-        raise ConfigError(f"PICKBUS_LEASE_HEARTBEAT_MS={raw!r}: not an integer (ms)") from None
-    if ms < 0:
-        raise ConfigError(f"PICKBUS_LEASE_HEARTBEAT_MS={ms}: must be >= 0")
-    return ms
 
 
 _LEASES: "weakref.WeakKeyDictionary[Node, dict[str, Lease]]" = weakref.WeakKeyDictionary()
