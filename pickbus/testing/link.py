@@ -27,13 +27,15 @@ compose file's, e.g. the transport lease), for a rig that starts routers of its 
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+import sys
+from typing import Literal, Mapping, NamedTuple
 
 from pickbus.launch.graph import find_compose, load_graph
+from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.toxiproxy import Proxy, Stream, ToxiproxyServer
 
 __all__ = ["Toxic", "PRESETS", "CutMode", "RouterLink", "host_port", "kbytes_per_s", "deployment_router_env",
-           "deployment_heartbeat_ms", "TWO_HOST_COMPOSE"]
+           "deployment_heartbeat_ms", "start_routers", "TWO_HOST_COMPOSE"]
 
 TWO_HOST_COMPOSE = "compose.two-host.yaml"
 #: the variables of the deployment's router that shape its link (not its names or endpoints)
@@ -139,3 +141,20 @@ class RouterLink:
                 for stream in STREAMS:
                     p.remove_toxic(f"{CUT_TOXIC}-{stream}")
         self.cut_mode = None
+
+
+def start_routers(link: RouterLink, robot: str, compute: str, cell: str,
+                  env: Mapping[str, str]) -> dict[str, Proc]:
+    """``router-robot`` on ``robot`` and ``router-compute`` on ``compute`` (``pickbus router``
+    processes, each peering only through ``link``), with the deployment's link settings
+    (:func:`deployment_router_env`) over ``env``. The compute router runs without shared memory: two
+    hosts share none, and with it Zenoh would pass every large payload between the two routers as a
+    shared-memory reference, so the link would carry none of the images."""
+    base = {**env, **deployment_router_env()}
+    cli = [sys.executable, "-m", "pickbus.cli.main", "router"]
+    procs: dict[str, Proc] = {}
+    for name, ep, peer in (("router-robot", robot, link.robot_peer), ("router-compute", compute, link.compute_peer)):
+        shm = {"PICKBUS_SHARED_MEMORY": "0"} if name == "router-compute" else {}
+        procs[name] = start_proc(name, [*cli, "--listen", ep, "--peers", peer, "--name", name, "--cell", cell],
+                                 {**base, **shm})
+    return procs

@@ -47,7 +47,8 @@ from pickbus.v1 import camera_pb2, robot_pb2
 from pickbus.world.config import WorldConfig, load_world
 from pickbus.kin.panda import PandaModel
 
-__all__ = ["KinematicRobot", "SyntheticCell", "CONTROL_PERIOD_S", "MAX_LAG_STEPS", "kinematic_spec", "main"]
+__all__ = ["KinematicRobot", "SyntheticCell", "CONTROL_PERIOD_S", "MAX_LAG_STEPS", "kinematic_spec", "main",
+           "process_argv"]
 
 #: control period of the synthetic cell, s (the sim's physics step: joint state at 500 Hz)
 CONTROL_PERIOD_S = 0.002
@@ -208,6 +209,12 @@ class SyntheticCell:
                 cam.join(timeout=5.0)
             for ch in chans:
                 ch.close()
+
+
+def process_argv(router: str, cell: str, camera_hz: float = 30.0, jpeg_quality: int = 0) -> list[str]:
+    """The command line of a synthetic cell process (:func:`main`) on ``router``."""
+    return [sys.executable, "-m", "pickbus.testing.synthetic_cell", "--router", router, "--cell", cell,
+            "--camera-hz", str(camera_hz), "--jpeg-quality", str(jpeg_quality)]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,9 +4,9 @@ Two routers meshed only through a real ``toxiproxy-server`` (:class:`pickbus.tes
 the ``clean`` link, the deployment's link settings; the compute router without shared memory, as
 two hosts have none). On the robot host's router A: a synthetic cell process (both arms behind the
 real bridge arm channel, joint state at 500 Hz, two cameras at 30 Hz of raw RGB8, 1 MB an image, so
-the queue towards a stalled reader fills within a second). On the compute host's router B: a badly behaved image consumer, a raw Zenoh subscriber
-that sleeps 1 s in its own callback for every image (so its session stops reading and the router's
-queue towards it fills), and this test's controller, which holds the red arm's lease and sends
+the queue towards a stalled reader fills within a second). On the compute host's router B: a badly
+behaved image consumer, a raw Zenoh subscriber that sleeps 1 s in its own callback for every image
+(so its session stops reading and the router's queue towards it fills), and this test's controller, which holds the red arm's lease and sends
 joint targets one at a time, each timed from the put to its ``command_result``.
 
 Every target is answered, accepted, and none waits for the slow consumer: each round trip stays
@@ -19,7 +19,6 @@ control path stalls within the run: measured, target 67 of 80 never answered.)
 from __future__ import annotations
 
 import os
-import sys
 import threading
 import time
 from typing import Iterator, NamedTuple
@@ -32,8 +31,9 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.client.lease import Lease
-from pickbus.testing.link import RouterLink, deployment_router_env
+from pickbus.testing.link import RouterLink, start_routers
 from pickbus.testing.procs import Proc, start_proc
+from pickbus.testing.synthetic_cell import process_argv
 from pickbus.testing.toxiproxy import MAKE_TARGET, VERSION, ToxiproxyServer, find_binary
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world
@@ -48,7 +48,6 @@ JPEG_QUALITY = 0   #: raw RGB8, 1 MB an image: the queue towards the slow consum
 pytestmark = pytest.mark.skipif(find_binary() is None,
                                 reason=f"toxiproxy-server {VERSION} is not built: run `{MAKE_TARGET}` "
                                        f"(`make test` builds it)")
-CLI = [sys.executable, "-m", "pickbus.cli.main"]
 
 
 class Rig(NamedTuple):
@@ -63,15 +62,10 @@ def rig() -> Iterator[Rig]:
     procs: dict[str, Proc] = {}
     with ToxiproxyServer() as tp:
         link = RouterLink(tp, robot=a, compute=b)
-        env = {**os.environ, "PICKBUS_LOG_FORMAT": "json", **deployment_router_env()}
+        env = {**os.environ, "PICKBUS_LOG_FORMAT": "json"}
         try:
-            for name, ep, peer in (("router-robot", a, link.robot_peer), ("router-compute", b, link.compute_peer)):
-                shm = {"PICKBUS_SHARED_MEMORY": "0"} if name == "router-compute" else {}
-                procs[name] = start_proc(name, [*CLI, "router", "--listen", ep, "--peers", peer, "--name", name,
-                                                "--cell", CELL], {**env, **shm})
-            procs["cell"] = start_proc("slowlink-cell", [
-                sys.executable, "-m", "pickbus.testing.synthetic_cell", "--router", a, "--cell", CELL,
-                "--jpeg-quality", str(JPEG_QUALITY)], env)
+            procs.update(start_routers(link, a, b, CELL, env))
+            procs["cell"] = start_proc("slowlink-cell", process_argv(a, CELL, jpeg_quality=JPEG_QUALITY), env)
             yield Rig(a, b, procs)
         finally:
             for p in procs.values():
