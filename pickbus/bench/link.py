@@ -4,8 +4,8 @@ trip, sensor delivery, a 5 s cut and memory, measured with the code as it is.
 The cell (all on 127.0.0.1): router A (``router-robot``) and router B (``router-compute``) as
 ``pickbus router`` processes, meshed only through a real ``toxiproxy-server``
 (:class:`pickbus.testing.link.RouterLink`: each router's peer is a proxy to the other one), with the
-two-host deployment's link settings (its transport lease:
-:func:`~pickbus.testing.link.deployment_router_env`). On A,
+two-host deployment's link settings (its transport lease: :func:`~pickbus.testing.link.start_routers`).
+On A,
 the robot host: one synthetic cell process (:class:`pickbus.testing.synthetic_cell.SyntheticCell`:
 both arms behind the REAL bridge arm channel, lease and limits checks, ``command_result``, the
 ruckig tracker, on kinematic robots; joint state of both arms at 500 Hz, two 800x448 RGB8 cameras at
@@ -72,8 +72,10 @@ from pickbus.bus.node import Node
 from pickbus.bus.wire import read_header
 from pickbus.client.lease import Lease
 from pickbus.errors import PickbusError
-from pickbus.testing.link import PRESETS, CutMode, RouterLink, deployment_heartbeat_ms, deployment_router_env
+from pickbus.mcap.reader import Recording
+from pickbus.testing.link import PRESETS, CutMode, RouterLink, deployment_heartbeat_ms, start_routers
 from pickbus.testing.procs import Proc, start_proc
+from pickbus.testing.synthetic_cell import process_argv
 from pickbus.testing.toxiproxy import MAKE_TARGET, ToxiproxyError, ToxiproxyServer
 from pickbus.v1 import camera_pb2, common_pb2, robot_pb2
 from pickbus.world.config import load_world
@@ -253,19 +255,11 @@ class _Rig:
         self.tp = ToxiproxyServer()
         self.a, self.b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
         self.link = RouterLink(self.tp, self.a, self.b)
-        self.procs: dict[str, Proc] = {}
-        for name, ep, peer in (("router-robot", self.a, self.link.robot_peer),
-                               ("router-compute", self.b, self.link.compute_peer)):
-            # two hosts share no memory: without this, Zenoh would pass every large payload between the
-            # two routers as a shared-memory reference and the link would carry none of the images
-            shm = {"PICKBUS_SHARED_MEMORY": "0"} if name == "router-compute" else {}
-            self.procs[name] = start_proc(name, [*CLI, "router", "--listen", ep, "--peers", peer, "--name", name,
-                                                 "--cell", CELL], {**env, **deployment_router_env(), **shm})
+        self.procs: dict[str, Proc] = start_routers(self.link, self.a, self.b, CELL, env)
         time.sleep(1.0)
         role = [*CLI, "bench", "link", "--camera-hz", str(args.camera_hz), "--jpeg-quality", str(args.jpeg_quality)]
-        self.procs["bridge"] = start_proc("link-cell", [
-            sys.executable, "-m", "pickbus.testing.synthetic_cell", "--router", self.a, "--cell", CELL,
-            "--camera-hz", str(args.camera_hz), "--jpeg-quality", str(args.jpeg_quality)], env)
+        self.procs["bridge"] = start_proc("link-cell", process_argv(self.a, CELL, args.camera_hz, args.jpeg_quality),
+                                          env)
         self.procs["consumer"] = self._ready(start_proc("link-consumer", [*role, "--role", "consumer",
                                                                           "--router", self.b], env))
         self.rec_dir = Path(tempfile.mkdtemp(prefix="pickbus-link-rec-"))
@@ -322,23 +316,21 @@ class _Rig:
 
 def read_recording(folder: Path) -> dict[str, Any]:
     """What the recorder's file in ``folder`` holds: MB, messages, and its gaps (closed RecordingGaps:
-    service, wall s), read with the ``mcap`` library."""
-    from mcap.reader import make_reader
-
+    service, wall s), read as ``pickbus play`` reads a file (:class:`pickbus.mcap.reader.Recording`)."""
     files = sorted(folder.glob("*.mcap"))
     if not files:
         return {"files": 0}
-    gap_key = keys.RECORDING_GAP.expr(CELL)
-    gaps: list[dict[str, Any]] = []
-    with files[0].open("rb") as f:
-        reader = make_reader(f)
-        stats = reader.get_summary().statistics  # type: ignore[union-attr]
-        for _schema, channel, message in reader.iter_messages(topics=[gap_key]):
-            g = common_pb2.RecordingGap.FromString(message.data)
-            if g.end_ns:
-                gaps.append({"service": g.service, "wall_s": round(g.wall_s, 2)})
-    return {"files": len(files), "mb": round(sum(p.stat().st_size for p in files) / 1e6, 1),
-            "messages": int(stats.message_count) if stats else None, "gaps": gaps}
+    rec = Recording(files[0])
+    try:
+        gap_key = keys.RECORDING_GAP.expr(CELL)
+        cids = [cid for cid, ch in rec.channels.items() if ch.topic == gap_key]
+        closed = (common_pb2.RecordingGap.FromString(data) for _cid, _t, data in rec.messages(0, 2**63 - 1, cids))
+        gaps = [{"service": g.service, "wall_s": round(g.wall_s, 2)} for g in closed if g.end_ns]
+        messages = int(rec.statistics.message_count)
+    finally:
+        rec.close()
+    return {"files": len(files), "mb": round(sum(p.stat().st_size for p in files) / 1e6, 1), "messages": messages,
+            "gaps": gaps}
 
 
 def _drive(rig: _Rig, until: float, period: float, t_next: float,
