@@ -4,7 +4,8 @@ Real router, real sim process, real clients: a holder's commands run, anyone els
 NOT_LEASE_HOLDER with the holder named (a stop is accepted from anyone), a deliberate takeover is
 seen by the old holder, the lease goes with its holder's liveliness token, a heartbeating lease
 whose heartbeats stop is released and its motion braked while the holder's token stays (the sim
-DEGRADED naming it until it acquires again), ``pickbus send`` fails naming the holder, a reserved lease (``--lease``) is only for its service, and a lease from before
+DEGRADED naming it until it acquires again), ``pickbus send`` fails naming the holder, a reserved
+lease (``--lease``) is only for its service, and a lease from before
 a bridge restart is refused saying so and acquired again.
 """
 

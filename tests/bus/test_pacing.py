@@ -21,6 +21,13 @@ TEAM = "blue"
 LONG_S = 30.0  #: the pace timeout: a wait that ends well before it ended for another reason
 
 
+def _detections(pub: Any, stamp_ns: int) -> None:
+    """Perception's detections of the frame stamped ``stamp_ns``."""
+    msg = perception_pb2.BlockDetections()
+    msg.header.stamp_ns = stamp_ns
+    pub.put(msg)
+
+
 def _pacer(bus: BusConfig) -> tuple[Node, Node, PerceptionPacer]:
     sim, perception = Node("sim", bus), Node("perception-blue", bus)
     pacer = PerceptionPacer(sim, (TEAM,), timeout_s=LONG_S)
@@ -30,9 +37,7 @@ def _pacer(bus: BusConfig) -> tuple[Node, Node, PerceptionPacer]:
     seen = threading.Event()
     sim.subscribe(keys.DETECTIONS, perception_pb2.BlockDetections, lambda _m: seen.set(), arm=TEAM)
     while not seen.is_set():
-        msg = perception_pb2.BlockDetections()
-        msg.header.stamp_ns = 1
-        pub.put(msg)
+        _detections(pub, 1)
         seen.wait(0.2)
     return sim, perception, pacer
 
@@ -64,12 +69,6 @@ def test_a_stop_lets_the_held_frame_go(bus: BusConfig) -> None:
     finally:
         sim.close()
         perception.close()
-
-
-def _detections(pub: Any, stamp_ns: int) -> None:
-    msg = perception_pb2.BlockDetections()
-    msg.header.stamp_ns = stamp_ns
-    pub.put(msg)
 
 
 def test_a_stop_pauses_pacing_until_detections_and_does_not_release_a_later_wait(bus: BusConfig) -> None:
