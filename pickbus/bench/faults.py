@@ -261,13 +261,13 @@ def mesh_cut(workdir: Path, args: argparse.Namespace, cut_s: float = 5.0) -> Fau
     except ToxiproxyError as exc:
         res.note = f"{exc}"
         return res
-    link = RouterLink(server, robot=a, compute=b)
     logs = workdir / "mesh-cut"
     cell = f"mesh{args.seed}"
     stacks = []
     obs_a: Observer | None = None
     obs_b: Observer | None = None
     try:
+        link = RouterLink(server, robot=a, compute=b)   # inside: the server is stopped if its proxies fail
         for role, own, peer, names in (("robot", a, link.robot_peer, _ROBOT_SIDE),
                                        ("compute", b, link.compute_peer, _COMPUTE_SIDE)):
             graph = load_graph(two_host, {**os.environ, "PICKBUS_HOST": role, "PICKBUS_PEER": peer})
