@@ -49,3 +49,20 @@ def typical_static_match() -> MatchRun:
     typical-realism bench, so the score does not hang on where the end falls in a placement."""
     args = ["--seed", "2", "--strategy", "static", "--duration", "90", "--realism", "typical", "--perturb"]
     return MatchRun(args, run_match(args, env=plain_env()))
+
+
+# -- the parallel pass (`make test`: pytest -n 2 --dist loadgroup -m "not realtime") -------------------
+#: files that share a session fixture, so one worker plays it once for both (typical_static_match)
+_SHARED = {"test_realism_match.py": "typical_static_match", "test_security.py": "typical_static_match"}
+_TIER_ORDER = {"system": 0, "bus": 1, "unit": 2}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under xdist (``-n``), a file is one unit of work (its module fixtures are set up once), and the
+    system tier is handed out first, so the longest files start first and the short ones fill the end.
+    (The workers collect: xdist gives each a ``workerinput``; a plain run is left as it is.)"""
+    if not hasattr(config, "workerinput"):
+        return
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_SHARED.get(item.path.name, item.nodeid.split("::")[0])))
+    items.sort(key=lambda it: _TIER_ORDER.get(it.path.parent.name, 3))

@@ -60,10 +60,20 @@ def run_cli(*argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess[st
     return subprocess.run([*CLI, *argv], capture_output=True, text=True, timeout=timeout)
 
 
+def _wait_matched(t: SimTraffic, timeout_s: float = 20.0) -> None:
+    """Until every stream's publisher knows of a subscriber (the recorder's, through the router):
+    a put before that is dropped at the publisher, and the test counts every message."""
+    deadline = time.monotonic() + timeout_s
+    while not all(p.has_subscribers() for p in t.pubs.values()):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no subscriber for {[k for k, p in t.pubs.items() if not p.has_subscribers()]}")
+        time.sleep(0.01)
+
+
 def _traffic(bus: BusConfig, seconds: float, **kw: Any) -> dict[str, int]:
     with Node("simtraffic", bus, clock=False) as node:
         t = SimTraffic(node, **kw)
-        time.sleep(0.3)
+        _wait_matched(t)
         counts = t.run(seconds)
         time.sleep(0.3)
     return counts
@@ -119,6 +129,7 @@ def decode_alone(path: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # end-to-end recording
 # --------------------------------------------------------------------------------------------
+@pytest.mark.realtime  # wall-clock traffic, and no sample may be dropped: run alone
 def test_session_decodes_from_file_descriptors_alone(bus: BusConfig, tmp_path: Path) -> None:
     out = tmp_path / "session.mcap"
     rec = start_recorder(bus, out, "--time-source", "wall", "--seed", "42", "--strategy", "greedy",

@@ -45,9 +45,10 @@ TARGETS = 80
 BOUND_S = SLOW_S / 2
 JPEG_QUALITY = 0   #: raw RGB8, 1 MB an image: the queue towards the slow consumer fills in a second
 
-pytestmark = pytest.mark.skipif(find_binary() is None,
-                                reason=f"toxiproxy-server {VERSION} is not built: run `{MAKE_TARGET}` "
-                                       f"(`make test` builds it)")
+pytestmark = [pytest.mark.realtime,
+              pytest.mark.skipif(find_binary() is None,
+                                 reason=f"toxiproxy-server {VERSION} is not built: run `{MAKE_TARGET}` "
+                                        f"(`make test` builds it)")]
 
 
 class Rig(NamedTuple):

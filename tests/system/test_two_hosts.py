@@ -76,6 +76,7 @@ def _blue(score: match_pb2.MatchScore) -> match_pb2.TeamScore:
     return next(t for t in score.teams if t.team == "blue")
 
 
+@pytest.mark.realtime  # a realtime two-host match, leases and heartbeats in wall time
 def test_a_match_across_two_meshed_routers_survives_a_router_restart() -> None:
     a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
     logs = Path(tempfile.mkdtemp(prefix="pickbus-two-hosts-"))
