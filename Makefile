@@ -46,7 +46,7 @@ $(STAMP_APT_TEST): $(STAMP_APT)
 	@$(call apt_install,$(TEST_APT_PKGS))
 	@touch $@
 
-$(STAMP_PIP): $(STAMP_APT) pyproject.toml constraints.txt
+$(STAMP_PIP): $(STAMP_APT) pyproject.toml setup.py constraints.txt
 	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade -c constraints.txt pip setuptools wheel
 	$(BIN)/pip install -q -c constraints.txt -e '.[dev,real,course,docs]'

@@ -1,7 +1,8 @@
 """Package discovery and the wheel's copies of checkout files (metadata is in pyproject.toml).
 
-The repository keeps ``services/`` and ``bridge/`` at the top level, but installs them under the
-``pickbus`` namespace (``pickbus.services``, ``pickbus.bridge``): never a bare ``services`` module.
+Three top-level packages, each a folder of the checkout as it is (no links, no remapping, so the
+interpreter, mypy and an import graph see one tree): ``pickbus`` (the library), ``services`` (one
+folder a service, on the library) and ``bridge`` (the robot side: sim and gateway, on the library).
 
 The deployment description stays one file at the top level (``compose.yaml``, where docker compose
 wants it); the build copies it, with ``compose.two-host.yaml`` and the ``.env`` beside them, into
@@ -14,21 +15,14 @@ import os
 from setuptools import find_packages, setup
 from setuptools.command.build_py import build_py
 
-ROOTS = {"pickbus": "pickbus", "pickbus.services": "services", "pickbus.bridge": "bridge"}
+ROOTS = ("pickbus", "services", "bridge")
 HERE = os.path.dirname(os.path.abspath(__file__))
 #: checkout files the wheel carries as data of pickbus.launch (copied at build time, never committed twice)
 LAUNCH_DATA = ("compose.yaml", "compose.two-host.yaml", ".env")
 
 
 def _packages() -> list[str]:
-    found: list[str] = []
-    for name, folder in ROOTS.items():
-        found.append(name)
-        # pickbus/services and pickbus/bridge are links to the top-level folders (so that type
-        # checkers and plain imports see one tree); the mapping below installs those folders.
-        subs = find_packages(where=folder, exclude=("services", "services.*", "bridge", "bridge.*"))
-        found += [f"{name}.{sub}" for sub in subs]
-    return found
+    return find_packages(where=HERE, include=[f"{root}{tail}" for root in ROOTS for tail in ("", ".*")])
 
 
 class BuildPy(build_py):
@@ -53,4 +47,4 @@ class BuildPy(build_py):
         return list(super().get_outputs(include_bytecode)) + extra
 
 
-setup(packages=_packages(), package_dir=ROOTS, cmdclass={"build_py": BuildPy})
+setup(packages=_packages(), cmdclass={"build_py": BuildPy})

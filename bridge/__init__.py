@@ -1,5 +1,5 @@
-"""Robot bridges (installed as ``pickbus.bridge``): the bus on one side, a robot on the other.
+"""Robot bridges (package ``bridge``): the bus on one side, a robot on the other.
 
-:mod:`pickbus.bridge.interface` is the hardware interface every bridge implements;
-:mod:`pickbus.bridge.sim` drives the MuJoCo challenge world through it.
+:mod:`bridge.interface` is the hardware interface every bridge implements;
+:mod:`bridge.sim` drives the MuJoCo challenge world through it.
 """

@@ -11,12 +11,12 @@ Three places, so that neither bus latency nor the size of a command ever reaches
   also goes straight to the loop (no wait behind a command being checked) and preempts every
   motion received before it.
 - The intake thread checks each command against the robot's limits (refusals: a RefusalCode and
-  text; trajectories above :data:`~pickbus.bridge.limits.MAX_TRAJECTORY_POINTS` are TOO_LARGE),
-  prepares trajectories (:func:`~pickbus.bridge.tracker.prepare_trajectory`), puts the
+  text; trajectories above :data:`~bridge.limits.MAX_TRAJECTORY_POINTS` are TOO_LARGE),
+  prepares trajectories (:func:`~bridge.tracker.prepare_trajectory`), puts the
   ``CommandResult`` on the bus and hands the loop a ready :class:`Goal`.
 - :meth:`ArmChannel.control_step`, once per control period, does only the control step: observe,
   take ready goals (cheap), watchdog the stream, check a guarded trajectory's contact
-  (:mod:`pickbus.bridge.guard`), tick the ruckig tracker, send the reference.
+  (:mod:`bridge.guard`), tick the ruckig tracker, send the reference.
 
 Gripper commands of a blocking hand (``RobotInterface.gripper_blocks``, libfranka's Gripper) run
 on a gripper worker thread; a non-blocking hand (the sim's) is commanded from the control step.
@@ -40,11 +40,11 @@ import numpy as np
 import zenoh
 from google.protobuf.message import Message
 
-from pickbus.bridge import limits
-from pickbus.bridge.guard import GuardSpec
-from pickbus.bridge.interface import Action, Observation, RobotInterface, Vec
-from pickbus.bridge.lease import ArmLease
-from pickbus.bridge.tracker import TrajectoryTracker, prepare_trajectory
+from bridge import limits
+from bridge.guard import GuardSpec
+from bridge.interface import Action, Observation, RobotInterface, Vec
+from bridge.lease import ArmLease
+from bridge.tracker import TrajectoryTracker, prepare_trajectory
 from pickbus.bus import keys
 from pickbus.bus.counters import Counters
 from pickbus.bus.node import Node
@@ -69,7 +69,7 @@ class Goal(NamedTuple):
 
     kind: ``target`` | ``trajectory`` | ``stop`` | ``stream_position`` | ``stream_velocity`` | ``gripper``.
     values: the goal configuration (rad) or stream velocity (rad/s), (7,). points: a prepared trajectory.
-    guard: a trajectory's checked contact guard (:mod:`pickbus.bridge.guard`), or None.
+    guard: a trajectory's checked contact guard (:mod:`bridge.guard`), or None.
     """
 
     kind: str

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pickbus.bridge.interface import Vec
+from bridge.interface import Vec
 from pickbus.kin.contact import tcp_force, tcp_lag_z
 from pickbus.kin.panda import PandaModel
 from pickbus.v1 import robot_pb2

@@ -73,8 +73,8 @@ class Applied(NamedTuple):
 
 
 class RobotInterface(abc.ABC):
-    """One arm with its hand. Implementations: :class:`pickbus.bridge.sim.robot.SimRobot`,
-    :class:`pickbus.bridge.real.robot.FrankaRobot` (libfranka)."""
+    """One arm with its hand. Implementations: :class:`bridge.sim.robot.SimRobot`,
+    :class:`bridge.real.robot.FrankaRobot` (libfranka)."""
 
     name: str
     #: ``sim`` or ``real`` (reported as the bridge kind)

@@ -46,7 +46,7 @@ from typing import Callable
 
 from google.protobuf.message import Message
 
-from pickbus.bridge import limits
+from bridge import limits
 from pickbus.bus import keys
 from pickbus.bus.counters import Counters
 from pickbus.bus.node import Node

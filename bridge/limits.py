@@ -1,6 +1,6 @@
 """Command validation: every refusal is a :class:`RefusalCode` with human text.
 
-Checks are made against the :class:`~pickbus.bridge.interface.RobotSpec` before anything moves;
+Checks are made against the :class:`~bridge.interface.RobotSpec` before anything moves;
 a refused command changes nothing. Tolerances are relative (``slack``) to absorb rounding in
 trajectories that were planned right at the limits.
 """
@@ -12,11 +12,11 @@ from typing import NamedTuple, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from pickbus.bridge.guard import GuardSpec
-from pickbus.bridge.interface import RobotSpec, Vec
+from bridge.guard import GuardSpec
+from bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
-__all__ = ["Verdict", "check_positions", "clamp_positions", "POSITION_TOLERANCE_RAD", "CLAMP_MARGIN_RAD", "check_target", "check_trajectory", "check_guard", "check_stream", "check_gripper", "OK",
+__all__ = ["Verdict", "check_positions", "POSITION_TOLERANCE_RAD", "check_target", "check_trajectory", "check_guard", "check_stream", "check_gripper", "OK",
            "MAX_TRAJECTORY_POINTS", "MAX_COMMAND_BYTES", "GUARD_FORCE_UNAVAILABLE", "command_id_of"]
 
 R = robot_pb2
@@ -44,11 +44,6 @@ GUARD_FORCE_UNAVAILABLE = "guard_force_unavailable"
 #: how far outside a position limit a commanded position may be and still be accepted (rounding in
 #: trajectories planned right at the limits), rad
 POSITION_TOLERANCE_RAD = 1e-6
-#: how far inside the position limits a client keeps a goal it clamps, rad. A goal at the limit
-#: itself is accepted, but the arm that arrives there reads beyond it (the encoders' noise, the
-#: servo's overshoot: 1e-4 rad and more against the 1e-6 tolerance), so the next trajectory, which
-#: starts from that reading, would be refused POSITION_LIMIT. 5 mrad (0.3 deg) is far beyond both.
-CLAMP_MARGIN_RAD = 0.005
 _POS_EPS = POSITION_TOLERANCE_RAD
 
 
@@ -108,21 +103,6 @@ def check_positions(spec: RobotSpec, q: Sequence[float], what: str = "position")
         return Verdict(R.POSITION_LIMIT, f"{what}: joint {i + 1} = {arr[i]:.4f} rad outside "
                        f"[{spec.lower[i]:.4f}, {spec.upper[i]:.4f}]"), arr
     return OK, arr
-
-
-def clamp_positions(lower: Vec, upper: Vec, q: npt.ArrayLike, margin_rad: float = CLAMP_MARGIN_RAD) -> Vec:
-    """``q`` (rad) clamped into ``[lower + margin_rad, upper - margin_rad]`` (each joint's range
-    shrunk by the margin, at most to its middle): a position :func:`check_positions` accepts, and
-    one the arm can reach and leave again (see :data:`CLAMP_MARGIN_RAD`). ``margin_rad=0`` clamps to
-    the limits themselves. Raises ValueError when the sizes differ or a value is not finite."""
-    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
-    arr = np.asarray(q, dtype=float).reshape(-1)
-    if arr.shape != lo.shape or lo.shape != hi.shape:
-        raise ValueError(f"clamp_positions: {arr.size} values for {lo.size} joints")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"clamp_positions: values not finite: {arr.tolist()!r}")
-    m = np.minimum(max(0.0, float(margin_rad)), (hi - lo) / 2)
-    return np.asarray(np.clip(arr, lo + m, hi - m))
 
 
 def check_target(spec: RobotSpec, msg: robot_pb2.JointTarget) -> tuple[Verdict, Vec]:

@@ -7,7 +7,7 @@ position controller follows. Goals:
 - a trajectory: pass through its points at their times (ruckig with ``minimum_duration`` per
   segment, so it is synchronised to the schedule where the limits allow and late otherwise);
 - stop: brake to zero velocity within limits (velocity interface), then hold;
-- a guarded trajectory (:mod:`pickbus.bridge.guard`): :meth:`TrajectoryTracker.check_contact`, each
+- a guarded trajectory (:mod:`bridge.guard`): :meth:`TrajectoryTracker.check_contact`, each
   control period before :meth:`~TrajectoryTracker.tick`, brakes it the period contact is seen, and
   :meth:`~TrajectoryTracker.state` says why it stopped.
 
@@ -21,8 +21,8 @@ from typing import NamedTuple
 import numpy as np
 import ruckig
 
-from pickbus.bridge.guard import ContactGuard, GuardSpec, Trip
-from pickbus.bridge.interface import RobotSpec, Vec
+from bridge.guard import ContactGuard, GuardSpec, Trip
+from bridge.interface import RobotSpec, Vec
 from pickbus.v1 import robot_pb2
 
 __all__ = ["TrajectoryTracker", "TrackerState", "prepare_trajectory"]

@@ -1,1 +1,1 @@
-"""pickbus services (installed as ``pickbus.services``): one folder per service."""
+"""pickbus services (package ``services``): one folder per service."""

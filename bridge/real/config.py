@@ -16,7 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from pickbus.bridge.interface import RobotSpec
+from bridge.interface import RobotSpec
 from pickbus.errors import ConfigError  # the one root's (re-exported: callers import it from here too)
 from pickbus.world.config import WorldConfig
 from pickbus.kin.panda import PandaModel

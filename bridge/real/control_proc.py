@@ -5,7 +5,7 @@ the gateway (Zenoh callbacks, checks, 500 Hz publishing) needs the GIL too: in o
 delays the other. Here the loop runs in a child process (``spawn``) that owns the libfranka
 connection, the jerk-limited tracker and the goals it has been given; each cycle it does only the
 control step: read the state, take goals from its pipe (non-blocking), watchdog a stream, check a
-guarded trajectory's contact (:mod:`pickbus.bridge.guard`), tick the tracker, write the reference,
+guarded trajectory's contact (:mod:`bridge.guard`), tick the tracker, write the reference,
 and put the state into shared memory.
 
 Between the processes:
@@ -40,11 +40,11 @@ from typing import Any
 import numpy as np
 
 from pickbus import faults
-from pickbus.bridge.arm_channel import STREAM_TIMEOUT_NS, Goal
-from pickbus.bridge.interface import Action, RobotSpec, Vec
-from pickbus.bridge.real.config import GatewayConfig
+from bridge.arm_channel import STREAM_TIMEOUT_NS, Goal
+from bridge.interface import Action, RobotSpec, Vec
+from bridge.real.config import GatewayConfig
 from pickbus.sched import raise_priority
-from pickbus.bridge.tracker import TrackerState, TrajectoryTracker
+from bridge.tracker import TrackerState, TrajectoryTracker
 
 __all__ = ["ControlProcess", "control_main", "SharedState", "REFLEX"]
 
@@ -130,7 +130,7 @@ def _apply(tracker: TrajectoryTracker, g: Goal) -> None:
 def control_main(cfg: GatewayConfig, spec: RobotSpec, conn: Connection, ints: Any, dbls: Any,
                  wake: Connection | None = None) -> None:
     """The child: connect, then control cycles, faults, recovery and reconnection until ``quit``."""
-    from pickbus.bridge.real.robot import FrankaRobot, RobotFault
+    from bridge.real.robot import FrankaRobot, RobotFault
 
     sched = raise_priority(cfg.rt_priority)
     wake_fd = -1

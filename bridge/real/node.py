@@ -1,6 +1,6 @@
 """``pickbus gateway``: one real Panda / FR3 (libfranka) on the bus, speaking what the sim speaks.
 
-The same :class:`~pickbus.bridge.arm_channel.ArmChannel` as the sim: the same keys, checks,
+The same :class:`~bridge.arm_channel.ArmChannel` as the sim: the same keys, checks,
 refusals and lease. Neither the bus nor the gripper reaches the 1 kHz loop:
 
 - ``--control process`` (the default): the loop runs in its own process
@@ -45,13 +45,13 @@ import time
 from pathlib import Path
 
 from pickbus import faults
-from pickbus.bridge import limits
-from pickbus.bridge.arm_channel import ArmChannel
-from pickbus.bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
-from pickbus.bridge.real.control_proc import REFLEX
+from bridge import limits
+from bridge.arm_channel import ArmChannel
+from bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
+from bridge.real.control_proc import REFLEX
 from pickbus.sched import raise_priority
-from pickbus.bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
-from pickbus.bridge.real.robot import FrankaRobot, RobotFault
+from bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
+from bridge.real.robot import FrankaRobot, RobotFault
 from pickbus.bus import keys
 from pickbus.bus.lockstep import refuse_lockstep
 from pickbus.errors import PickbusError

@@ -1,6 +1,6 @@
 """The gateway's robot when the control loop runs in its own process (:mod:`.control_proc`).
 
-:class:`ProcessRobot` is what the bus side (:class:`~pickbus.bridge.arm_channel.ArmChannel`) sees:
+:class:`ProcessRobot` is what the bus side (:class:`~bridge.arm_channel.ArmChannel`) sees:
 observations from the control process's shared memory (with the hand's state, whose own process the
 bus side keeps), readiness from the phases the control process reports, blocking hand commands.
 :class:`TrackerProxy` stands in for the channel's tracker: the reference and motion state the
@@ -13,21 +13,21 @@ import threading
 
 import numpy as np
 
-from pickbus.bridge.arm_channel import Goal
+from bridge.arm_channel import Goal
 
-from pickbus.bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec, Vec
-from pickbus.bridge.real.config import GatewayConfig
-from pickbus.bridge.real.control_proc import ControlProcess
-from pickbus.bridge.real.robot import RobotFault, _Hand
-from pickbus.bridge.tracker import TrackerState, TrajectoryTracker
+from bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec, Vec
+from bridge.real.config import GatewayConfig
+from bridge.real.control_proc import ControlProcess
+from bridge.real.robot import RobotFault, _Hand
+from bridge.tracker import TrackerState, TrajectoryTracker
 from pickbus.v1 import robot_pb2
 
 __all__ = ["ProcessRobot", "TrackerProxy", "GoalPipe"]
 
 
 class GoalPipe:
-    """The channel's :class:`~pickbus.bridge.arm_channel.GoalQueue` in process mode (see
-    :meth:`~pickbus.bridge.arm_channel.ArmChannel.delegate_control`): a checked goal appended by the
+    """The channel's :class:`~bridge.arm_channel.GoalQueue` in process mode (see
+    :meth:`~bridge.arm_channel.ArmChannel.delegate_control`): a checked goal appended by the
     intake thread (or a stop by a Zenoh callback) goes to the control process at once, with no relay."""
 
     def __init__(self, ctl: ControlProcess) -> None:

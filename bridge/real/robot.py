@@ -24,8 +24,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from pickbus.bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec
-from pickbus.bridge.real.config import GatewayConfig
+from bridge.interface import Action, Applied, Observation, RobotInterface, RobotSpec
+from bridge.real.config import GatewayConfig
 from pickbus.errors import PickbusError
 from pickbus.v1 import robot_pb2
 

@@ -14,7 +14,7 @@ course's depth camera at world (0.8, 0, 0.5)) on ``sim/mid/image`` (640x480 RGB8
 time; ``--mid-rate``), each rendered only while a subscriber matches it (else counted
 ``mid_camera_unwatched``); a sensor like the arm cameras (no realism effects), not truth.
 Accepts ``joint_target``, ``joint_trajectory``, ``stop``, ``gripper_command`` (see
-:mod:`pickbus.bridge.arm_channel`).
+:mod:`bridge.arm_channel`).
 
 Realism (``--realism typical|harsh``, :mod:`.realism`): the camera frames as a webcam driver gives
 them (noise, motion blur, light level, lens distortion in the published intrinsics, JPEG, arrival
@@ -38,14 +38,14 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
 
-from pickbus.bridge.arm_channel import ArmChannel  # noqa: E402
-from pickbus.bridge.sim.digest import CommandDigest  # noqa: E402
-from pickbus.bridge.sim.demand import DEMAND_MODES, CameraDemands, demand_on  # noqa: E402
-from pickbus.bridge.sim.lockstep import GRACE_S, HEARTBEAT_S, LockstepCoordinator  # noqa: E402
-from pickbus.bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
-from pickbus.bridge.sim.physics import SimCell  # noqa: E402
-from pickbus.bridge.sim.realism.sim import SimRealism  # noqa: E402
-from pickbus.bridge.sim.robot import SimRobot  # noqa: E402
+from bridge.arm_channel import ArmChannel  # noqa: E402
+from bridge.sim.digest import CommandDigest  # noqa: E402
+from bridge.sim.demand import DEMAND_MODES, CameraDemands, demand_on  # noqa: E402
+from bridge.sim.lockstep import GRACE_S, HEARTBEAT_S, LockstepCoordinator  # noqa: E402
+from bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
+from bridge.sim.physics import SimCell  # noqa: E402
+from bridge.sim.realism.sim import SimRealism  # noqa: E402
+from bridge.sim.robot import SimRobot  # noqa: E402
 from pickbus.bus import keys  # noqa: E402
 from pickbus.bus.lockstep import CLOCK_MODES, clock_mode  # noqa: E402
 from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402

@@ -423,7 +423,7 @@ class SimCell:
             except mujoco.FatalError as e:
                 raise ConfigError(
                     f"offscreen rendering unavailable ({e}); set MUJOCO_GL=egl (or osmesa) in the environment, "
-                    f"or import pickbus.bridge.sim.physics before mujoco (MUJOCO_GL is now {os.environ.get('MUJOCO_GL')!r})"
+                    f"or import bridge.sim.physics before mujoco (MUJOCO_GL is now {os.environ.get('MUJOCO_GL')!r})"
                 ) from e
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                          mujoco.mjtRndFlag.mjRND_SKYBOX):

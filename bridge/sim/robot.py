@@ -1,13 +1,13 @@
-"""SimRobot: one simulated Panda arm + hand behind :class:`~pickbus.bridge.interface.RobotInterface`."""
+"""SimRobot: one simulated Panda arm + hand behind :class:`~bridge.interface.RobotInterface`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from pickbus.bridge.interface import Action, Applied, InProcessRobot, Observation, RobotSpec
-from pickbus.bridge.sim.hand import HandState, SimHand
-from pickbus.bridge.sim.physics import SimCell
-from pickbus.bridge.sim.realism.robot import RobotNoise
+from bridge.interface import Action, Applied, InProcessRobot, Observation, RobotSpec
+from bridge.sim.hand import HandState, SimHand
+from bridge.sim.physics import SimCell
+from bridge.sim.realism.robot import RobotNoise
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import WorldConfig
 from pickbus.kin.panda import PandaModel

@@ -6,7 +6,7 @@ for the difference.
 Per clock mode the JSON has ``runs``, ``scores`` (list), ``identical_scores`` (all equal to the
 point), ``identical_events`` (the referee's event list: kinds, blocks and sim times), ``command_hash``
 (the sim's digest of every arm and gripper command, in order, with the sim time it was taken at;
-ids, leases and wall-clock fields left out: :mod:`pickbus.bridge.sim.digest`; the first run's),
+ids, leases and wall-clock fields left out: :mod:`bridge.sim.digest`; the first run's),
 ``identical_commands`` and ``wall_s`` (list). The lockstep keys are also at the top level.
 """
 

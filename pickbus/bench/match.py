@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pickbus.services.strategy.policies import POLICIES
+from services.strategy.policies import POLICIES
 from pickbus.testing.match_runner import MatchRunner, NoJsonResult
 from pickbus.testing.match_stats import aggregate, median, parse_seeds, read_summary, t_fourth_static
 

@@ -4,7 +4,7 @@ Detection: for each seed, the arm is driven (IK, then the sim's servos settle) t
 strategy uses: the spotting pose above its static platform, hover poses above each static block
 (the TCP 15 cm above the block centre as in the report, and the camera centred 10 cm above it),
 and views of the near side of the turntable. Each rendered 800x448 image is processed by the same
-:class:`~pickbus.services.perception.service.PerceptionPipeline` as the service, with ``q`` read
+:class:`~services.perception.service.PerceptionPipeline` as the service, with ``q`` read
 from the simulated arm. Truth decides which blocks count as "in view": the tag on the block's true
 up face projects fully inside the image, faces the camera, and is unoccluded (a segmentation
 render: >= 95 % of its sample points show the block).
@@ -16,7 +16,7 @@ velocity error after 1, 3, 10 s at 0.03, 0.0523, 0.08 rad/s with its 2 s-ahead p
 Human lines first; with ``--json`` one JSON object is the last line of stdout.
 
 ``--realism typical|harsh``: every rendered frame goes through the sim bridge's camera effects
-(:mod:`pickbus.bridge.sim.realism`: noise, motion blur, light level, lens distortion, JPEG) and
+(:mod:`bridge.sim.realism`: noise, motion blur, light level, lens distortion, JPEG) and
 perception gets the published intrinsics with the distortion, as from ``pickbus sim --realism``; the
 world varies too (block friction and mass, turntable drift). The JSON gains ``realism``.
 """
@@ -40,12 +40,12 @@ import cv2  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pickbus.bridge.sim.realism.sim import SimRealism  # noqa: E402
+from bridge.sim.realism.sim import SimRealism  # noqa: E402
 from pickbus.geometry import FloatArray, grasp_yaw, up_face, yaw_error_mod90  # noqa: E402
-from pickbus.services.perception.detector import Intrinsics  # noqa: E402
-from pickbus.services.perception.service import PerceptionPipeline  # noqa: E402
-from pickbus.services.perception.state_buffer import JointStateBuffer  # noqa: E402
-from pickbus.services.perception.tracker import TurntableTracker  # noqa: E402
+from services.perception.detector import Intrinsics  # noqa: E402
+from services.perception.service import PerceptionPipeline  # noqa: E402
+from services.perception.state_buffer import JointStateBuffer  # noqa: E402
+from services.perception.tracker import TurntableTracker  # noqa: E402
 from pickbus.testing.sim_rig import SimRig, View, grey as to_grey  # noqa: E402
 from pickbus.image_codec import jpeg_bytes  # noqa: E402
 from pickbus.v1 import camera_pb2  # noqa: E402

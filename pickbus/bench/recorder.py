@@ -145,9 +145,9 @@ def phase_writer(tmp: Path, seconds: float, frames: list[bytes]) -> dict[str, fl
     """The recorder's writer path in-process, fed as fast as it drains."""
     from pickbus.v1 import camera_pb2, robot_pb2
 
-    from pickbus.services.recorder.options import RecorderOptions
-    from pickbus.services.recorder.recorder import Recorder
-    from pickbus.services.recorder.recv_clock import RecvClock
+    from services.recorder.options import RecorderOptions
+    from services.recorder.recorder import Recorder
+    from services.recorder.recv_clock import RecvClock
 
     rec = Recorder(RecorderOptions(output=tmp / "writer.mcap", cell="bench", block_s=3600.0,
                                    queue_bytes=256 * 1024 * 1024), RecvClock("wall"))

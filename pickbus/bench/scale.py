@@ -5,7 +5,7 @@ What a cell is (``--cell``, JSON ``cell_kind``):
 
 - ``synthetic`` (default): one light process per cell ``scale<i>``
   (:class:`pickbus.testing.synthetic_cell.SyntheticCell`): both arms behind the REAL bridge
-  :class:`~pickbus.bridge.arm_channel.ArmChannel` (inbox, intake thread, limits and lease checks,
+  :class:`~bridge.arm_channel.ArmChannel` (inbox, intake thread, limits and lease checks,
   ``command_result`` on the bus, the ruckig tracker) on kinematic robots (the joints are where the
   reference is; no physics), joint state of both arms at 500 Hz, gripper and motion state at 50 Hz,
   status at 1 Hz, and both arms' 800x448 RGB8 images at ``--camera-hz`` (30 Hz).

@@ -1,6 +1,6 @@
 """Lockstep time, a participant's side: this process is done with the present, and says so.
 
-With ``PICKBUS_CLOCK=lockstep`` the sim (the coordinator, :mod:`pickbus.bridge.sim.lockstep`)
+With ``PICKBUS_CLOCK=lockstep`` the sim (the coordinator, :mod:`bridge.sim.lockstep`)
 advances sim time only when every participant of the match graph is done with the present tick.
 A participant (a :class:`~pickbus.bus.node.Node` whose service is listed in
 ``PICKBUS_LOCKSTEP_PARTICIPANTS``) runs this agent:

@@ -46,7 +46,7 @@ from pickbus.launch import Stack, interrupt_on_term, load_graph
 from pickbus.launch.control import ControlServer
 from pickbus.launch.latch import Latch
 from pickbus.cli.watch import Video, WatchHooks, Watched, progress, watch_match
-from pickbus.services.strategy.policies import POLICIES
+from services.strategy.policies import POLICIES
 from pickbus.v1 import common_pb2, match_pb2
 
 HELP = "Play one match (router, sim, kinematics, gripper, perception, strategy, referee) and print a JSON result."
@@ -233,7 +233,7 @@ def result(args: argparse.Namespace, policy: dict[str, str], seen: Watched, fina
 
 
 def sim_summary(log: Path) -> dict[str, Any]:
-    """From the sim's last log line: ``clock``, ``command_hash`` (:mod:`pickbus.bridge.sim.digest`),
+    """From the sim's last log line: ``clock``, ``command_hash`` (:mod:`bridge.sim.digest`),
     ``commands``, and under lockstep ``lockstep`` (releases, steps, dropped participants)."""
     out: dict[str, Any] = {}
     try:

@@ -6,7 +6,7 @@ opening). Times are bus (sim) seconds. What each call does on pickbus:
 - ``safe_move_to_position(q, timeout, threshold, test)``: the course's table check
   (:mod:`pickbus.course.safety`; refused with a printed warning, nothing sent), out-of-range joints
   clamped with the course's warning ("Constraining within range": :func:`clamp_to_limits`, to
-  :data:`pickbus.bridge.limits.CLAMP_MARGIN_RAD` inside the limits, so the robot accepts the move
+  :data:`pickbus.kin.joint_limits.CLAMP_MARGIN_RAD` inside the limits, so the robot accepts the move
   and the moves after it), then one ``joint_trajectory`` whose duration is the course's formula
   (:mod:`pickbus.course.moves`); blocks until the bridge reports the motion arrived, every joint is
   within ``threshold``, ``test()`` returns True (the arm is stopped) or ``timeout`` passed (the
@@ -35,7 +35,7 @@ from typing import Any, Callable, Sequence, Union
 import numpy as np
 
 
-from pickbus.bridge.limits import CLAMP_MARGIN_RAD, clamp_positions
+from pickbus.kin.joint_limits import CLAMP_MARGIN_RAD, clamp_positions
 from pickbus.bus import keys
 from pickbus.bus.compute_cost import charge
 from pickbus.client import MotionError
@@ -79,7 +79,7 @@ def clamp_to_limits(q: Joints, lower: FloatArray, upper: FloatArray,
                     warn: Callable[[str], None] = note) -> FloatArray:
     """``q`` (7 values, rad; more are ignored) as the robot accepts it: each joint beyond its limit
     gets the course's warning ("... Constraining within range.") through ``warn``, and every joint
-    is clamped to :data:`~pickbus.bridge.limits.CLAMP_MARGIN_RAD` inside the limits (the course
+    is clamped to :data:`~pickbus.kin.joint_limits.CLAMP_MARGIN_RAD` inside the limits (the course
     clamped to the limit itself, which the bridge accepts once but refuses the next move from).
     Raises ValueError unless 7 finite values are given."""
     arr = np.array(list(q)[:7], dtype=np.float64)

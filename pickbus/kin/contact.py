@@ -1,8 +1,8 @@
 """Contact readings of the arm, from what a Panda reports: the TCP force estimated from the
 external joint torques, and how far a blocked descent holds the TCP above its reference.
 
-Used by a client that watches a guarded move (:mod:`pickbus.services.strategy.motion`) and by the
-bridge's contact guard (:mod:`pickbus.bridge.guard`), so both read contact the same way. Base frame
+Used by a client that watches a guarded move (:mod:`services.strategy.motion`) and by the
+bridge's contact guard (:mod:`bridge.guard`), so both read contact the same way. Base frame
 (``panda_link0``), SI units.
 """
 

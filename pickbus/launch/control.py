@@ -14,7 +14,7 @@ waits until it is healthy (its own liveliness token and a RUNNING ServiceStatus 
 process's pid: the old one's status does not count), then stops the old one. A service that commands
 an arm (``strategy-*``, :data:`STOP_FIRST`) is stopped first, so two never command the arm; while
 none runs the bridge brakes and holds (the lease), and the successor resumes the match (see
-:mod:`pickbus.services.strategy.resume`). A replacement that never becomes healthy is stopped and
+:mod:`services.strategy.resume`). A replacement that never becomes healthy is stopped and
 the old one kept (for a stop-first swap the replacement stays, under its restart policy).
 """
 

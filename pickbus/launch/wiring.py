@@ -21,22 +21,22 @@ from typing import Any, Mapping
 
 import yaml
 
-from pickbus.bridge.real import wiring as gateway
-from pickbus.bridge.sim import wiring as sim
+from bridge.real import wiring as gateway
+from bridge.sim import wiring as sim
 from pickbus.bus import keys
 from pickbus.bus.keys import KeySpec
 from pickbus.bus.wiring import Wiring
 from pickbus.cli import certs, router
 from pickbus.errors import ConfigError
 from pickbus.launch.graph import ServiceDef, load_graph, select
-from pickbus.services.camera import wiring as camera
-from pickbus.services.gripper import wiring as gripper
-from pickbus.services.kinematics import wiring as kinematics
-from pickbus.services.perception import wiring as perception
-from pickbus.services.recorder import wiring as recorder
-from pickbus.services.referee import wiring as referee
-from pickbus.services.strategy import wiring as strategy
-from pickbus.services.viewer import wiring as viewer
+from services.camera import wiring as camera
+from services.gripper import wiring as gripper
+from services.kinematics import wiring as kinematics
+from services.perception import wiring as perception
+from services.recorder import wiring as recorder
+from services.referee import wiring as referee
+from services.strategy import wiring as strategy
+from services.viewer import wiring as viewer
 
 __all__ = ["REGISTRY", "Deployment", "Instance", "Link", "Missing", "Wired", "deployments", "instances", "link", "wire",
            "DEFAULT_ARM"]

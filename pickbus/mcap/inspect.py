@@ -1,5 +1,5 @@
 """What a recording holds: :func:`summarize` reads an MCAP file into a JSON-ready dict,
-:func:`format_text` renders it for ``pickbus inspect`` (the verb: :mod:`pickbus.services.recorder.inspect`).
+:func:`format_text` renders it for ``pickbus inspect`` (the verb: :mod:`services.recorder.inspect`).
 
 Input: a path to an MCAP file (indexed or not). Output: the summary dict (duration, size,
 compression, channels, sequence gaps, metadata) or its text.

@@ -12,8 +12,8 @@ import os
 import time
 from pathlib import Path
 
-from pickbus.bridge.interface import RobotSpec
-from pickbus.bridge.real.config import load_config, spec_for
+from bridge.interface import RobotSpec
+from bridge.real.config import load_config, spec_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Subscriber
 from pickbus.testing.match_runner import CLI

@@ -54,8 +54,8 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
-from pickbus.bridge import limits
-from pickbus.bridge.interface import RobotSpec
+from bridge import limits
+from bridge.interface import RobotSpec
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node

@@ -1,6 +1,6 @@
-"""The strategy's :class:`~pickbus.services.strategy.motion.Motion` run in-process on a :class:`SimCell`.
+"""The strategy's :class:`~services.strategy.motion.Motion` run in-process on a :class:`SimCell`.
 
-:class:`SimArmPort` is the motion layer's arm port (:class:`~pickbus.services.strategy.arm_port.ArmPort`)
+:class:`SimArmPort` is the motion layer's arm port (:class:`~services.strategy.arm_port.ArmPort`)
 on an arm of the sim cell, and :class:`SimMotion` the ``Motion`` built on it: every planning part
 of ``Motion`` (local IK, straight TCP lines by damped least squares, their minimum-jerk timing, the
 force estimate from external joint torques, the lag check) runs as on the cell, and only the port
@@ -24,13 +24,13 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from pickbus.bridge.sim.physics import SimCell
+from bridge.sim.physics import SimCell
 from pickbus.bus.counters import Counters
 from pickbus.geometry import FloatArray as F64
 from pickbus.kin.ik import make_solver
 from pickbus.kin.panda import PandaModel
-from pickbus.services.strategy.arm_port import ArmPort, GuardCheck, GuardStop, JointReadings, MotionFailed
-from pickbus.services.strategy.motion import Motion
+from services.strategy.arm_port import ArmPort, GuardCheck, GuardStop, JointReadings, MotionFailed
+from services.strategy.motion import Motion
 from pickbus.v1 import robot_pb2 as R
 from pickbus.world.config import WorldConfig
 

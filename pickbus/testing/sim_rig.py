@@ -17,12 +17,12 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
 
-from pickbus.bridge.sim.physics import SimCell  # noqa: E402
+from bridge.sim.physics import SimCell  # noqa: E402
 from pickbus.kin.ik import make_solver  # noqa: E402
 from pickbus.kin.panda import PandaModel  # noqa: E402
 from pickbus.kin.poses import top_down_pose  # noqa: E402
 from pickbus.geometry import FloatArray, up_face  # noqa: E402
-from pickbus.services.perception.detector import Intrinsics  # noqa: E402
+from services.perception.detector import Intrinsics  # noqa: E402
 from pickbus.world.config import FACES, WorldConfig  # noqa: E402
 from pickbus.world.tags import T_block_tag, tag_object_points  # noqa: E402
 

@@ -1,12 +1,12 @@
 """A synthetic cell for ``pickbus bench scale``: full-rate sensor traffic of one cell from one light
 process, with the real bridge command path and no physics.
 
-:class:`KinematicRobot` is a :class:`~pickbus.bridge.interface.RobotInterface` whose joints are
+:class:`KinematicRobot` is a :class:`~bridge.interface.RobotInterface` whose joints are
 exactly where the reference puts them (perfect tracking: ``q`` is the last reference sent, ``dq``
 its difference over the control period; the hand goes to a commanded width at once). It is not a
 sim: no dynamics, no contacts, no gravity.
 
-:class:`SyntheticCell` runs both arms behind the REAL :class:`~pickbus.bridge.arm_channel.ArmChannel`
+:class:`SyntheticCell` runs both arms behind the REAL :class:`~bridge.arm_channel.ArmChannel`
 (inbox, intake thread, limits checks, lease check, ``command_result`` on the bus, the ruckig
 tracker) driven by the kinematic robots, in one cell ``pickbus/<cell>/...``:
 
@@ -37,8 +37,8 @@ import time
 
 import numpy as np
 
-from pickbus.bridge.arm_channel import ArmChannel
-from pickbus.bridge.interface import Action, Applied, InProcessRobot, Observation, RobotSpec, Vec
+from bridge.arm_channel import ArmChannel
+from bridge.interface import Action, Applied, InProcessRobot, Observation, RobotSpec, Vec
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.testing.traffic import H, W, make_frames

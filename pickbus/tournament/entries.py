@@ -18,7 +18,7 @@ from pickbus.errors import ConfigError
 
 __all__ = ["Entry", "EntryError", "BUILTINS", "parse_entry", "parse_entries"]
 
-#: the built-in strategies an entry may name (pickbus.services.strategy.policies)
+#: the built-in strategies an entry may name (services.strategy.policies)
 BUILTINS = ("predictive", "periodic", "static")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
 

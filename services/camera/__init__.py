@@ -1,4 +1,4 @@
-"""A real camera (installed as ``pickbus.services.camera``): ``pickbus camera --source 0|FILE|URL
+"""A real camera (package ``services.camera``): ``pickbus camera --source 0|FILE|URL
 --calibration FILE`` publishes an arm's eye-in-hand images from OpenCV ``VideoCapture`` as the sim
 does, so perception consumes them unchanged.
 

@@ -1,4 +1,4 @@
-"""Gripper service (installed as ``pickbus.services.gripper``): the Franka Hand as blocking operations.
+"""Gripper service (package ``services.gripper``): the Franka Hand as blocking operations.
 
 Inputs: ``pickbus/<cell>/robot/<arm>/gripper_state`` and ``command_result`` (from the bridge).
 Outputs: queryable ``pickbus/<cell>/gripper/<arm>/command`` (GripperCommand -> GripperResult,
@@ -7,6 +7,6 @@ answered when the fingers stop, timed in bus/sim seconds); events on
 collapses during transport); commands go to ``pickbus/<cell>/robot/<arm>/gripper_command``.
 """
 
-from pickbus.services.gripper.hand import GripperService
+from services.gripper.hand import GripperService
 
 __all__ = ["GripperService"]

@@ -1,4 +1,4 @@
-"""``pickbus gripper``: the gripper service for one or more arms (see :mod:`pickbus.services.gripper`)."""
+"""``pickbus gripper``: the gripper service for one or more arms (see :mod:`services.gripper`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import os
 
 from pickbus.bus.deps import ROBOT
 from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.services.gripper.hand import GripperService
+from services.gripper.hand import GripperService
 
 HELP = "Run the gripper service: blocking Franka Hand operations and held-object events."
 

@@ -1,4 +1,4 @@
-"""Perception (installed as ``pickbus.services.perception``): blocks from an arm's camera images,
+"""Perception (package ``services.perception``): blocks from an arm's camera images,
 and the turntable's motion. Never reads ``sim/truth`` (only the benchmark and tests do, to score).
 
 Inputs (per arm ``<arm>`` = red | blue, cell ``<cell>``):

@@ -27,16 +27,16 @@ Outputs
     timing.
 
 Modules (the services on the MCAP library :mod:`pickbus.mcap`: writer, reader, recover, inspect,
-check, channel metadata, sequence gaps): recording: :mod:`pickbus.services.recorder.service`
-(``pickbus record``), :mod:`pickbus.services.recorder.recorder` (queue -> writer thread -> files),
-:mod:`pickbus.services.recorder.recv_clock` (receive times), :mod:`pickbus.services.recorder.byte_queue`,
-:mod:`pickbus.services.recorder.options`, :mod:`pickbus.services.recorder.provenance` (git revision);
-derived channels: :mod:`pickbus.viz.foxglove`; playback: :mod:`pickbus.services.recorder.play`
-(``pickbus play``), :mod:`pickbus.services.recorder.player`, :mod:`pickbus.services.recorder.play_reader`
-(read-ahead child process), :mod:`pickbus.services.recorder.play_timing`,
-:mod:`pickbus.services.recorder.play_lease`, :mod:`pickbus.services.recorder.play_follow`,
-:mod:`pickbus.services.recorder.progress`; file verbs: :mod:`pickbus.services.recorder.inspect`
-(``pickbus inspect``), :mod:`pickbus.services.recorder.mcap_cli` (``pickbus mcap``);
+check, channel metadata, sequence gaps): recording: :mod:`services.recorder.service`
+(``pickbus record``), :mod:`services.recorder.recorder` (queue -> writer thread -> files),
+:mod:`services.recorder.recv_clock` (receive times), :mod:`services.recorder.byte_queue`,
+:mod:`services.recorder.options`, :mod:`services.recorder.provenance` (git revision);
+derived channels: :mod:`pickbus.viz.foxglove`; playback: :mod:`services.recorder.play`
+(``pickbus play``), :mod:`services.recorder.player`, :mod:`services.recorder.play_reader`
+(read-ahead child process), :mod:`services.recorder.play_timing`,
+:mod:`services.recorder.play_lease`, :mod:`services.recorder.play_follow`,
+:mod:`services.recorder.progress`; file verbs: :mod:`services.recorder.inspect`
+(``pickbus inspect``), :mod:`services.recorder.mcap_cli` (``pickbus mcap``);
 its benchmark is :mod:`pickbus.bench.recorder`. Types, encodings and headers come from
 :mod:`pickbus.bus.wire`; the bench's traffic from :mod:`pickbus.testing.traffic`.
 """

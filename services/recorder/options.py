@@ -1,5 +1,5 @@
 """What a recording is asked to be: :class:`RecorderOptions` (built from the flags by
-:func:`pickbus.services.recorder.service.options_from_args`) and the names of rotated files
+:func:`services.recorder.service.options_from_args`) and the names of rotated files
 (:func:`split_path`). Input: the settings; output: the options the recorder runs on.
 """
 
@@ -22,7 +22,7 @@ def split_path(base: Path, index: int, rotating: bool) -> Path:
 
 @dataclass
 class RecorderOptions:
-    """Everything the recorder needs (built from flags by :func:`pickbus.services.recorder.service.options_from_args`)."""
+    """Everything the recorder needs (built from flags by :func:`services.recorder.service.options_from_args`)."""
 
     output: Path
     cell: str = "default"

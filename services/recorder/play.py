@@ -23,11 +23,11 @@ from pathlib import Path
 from pickbus.log import kv
 from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.services.recorder.play_follow import NoClockError
-from pickbus.services.recorder.play_lease import ReplayLeaseError
-from pickbus.services.recorder.player import Player, PlayOptions, PlayStats
-from pickbus.services.recorder.play_timing import set_timer_slack
-from pickbus.services.recorder.progress import Progress
+from services.recorder.play_follow import NoClockError
+from services.recorder.play_lease import ReplayLeaseError
+from services.recorder.player import Player, PlayOptions, PlayStats
+from services.recorder.play_timing import set_timer_slack
+from services.recorder.progress import Progress
 from pickbus.v1 import common_pb2
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "run", "parse_rate", "summary"]

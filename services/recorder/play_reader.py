@@ -56,7 +56,7 @@ def read_ahead(file: Path, lo: int, hi: int, cids: list[int], q: collections.deq
     """Feed ``q`` with ``(channel id, log time, data)`` of channels ``cids`` in ``[lo, hi]`` from a
     reader child, keeping at most :data:`QUEUE_BYTES` (``budget[0]``) and :data:`QUEUE_ITEMS`
     queued; ``None`` marks the end. Returns when the file is done or ``stop`` is set."""
-    argv = [sys.executable, "-c", "import sys; from pickbus.services.recorder.play_reader import reader_child; "
+    argv = [sys.executable, "-c", "import sys; from services.recorder.play_reader import reader_child; "
             "sys.exit(reader_child(sys.argv[1:]))", str(file), str(lo), str(hi), ",".join(str(c) for c in sorted(cids))]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
     if proc.stdout is None:  # (cannot happen with stdout=PIPE)

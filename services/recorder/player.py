@@ -54,11 +54,11 @@ from pickbus.bus import keys
 from pickbus.bus.wire import parse_encoding
 from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, matches_any
 from pickbus.mcap.reader import Recording
-from pickbus.services.recorder.play_follow import ClockFollower
-from pickbus.services.recorder.play_lease import LeaseStats, ReplayLease
-from pickbus.services.recorder.play_reader import read_ahead
-from pickbus.services.recorder.play_timing import SPIN_NS, realtime_thread
-from pickbus.services.recorder.progress import Progress
+from services.recorder.play_follow import ClockFollower
+from services.recorder.play_lease import LeaseStats, ReplayLease
+from services.recorder.play_reader import read_ahead
+from services.recorder.play_timing import SPIN_NS, realtime_thread
+from services.recorder.progress import Progress
 from pickbus.v1 import common_pb2
 
 __all__ = ["Player", "PlayOptions", "PlayStats", "glob_match"]

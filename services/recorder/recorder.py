@@ -51,10 +51,10 @@ from pickbus.log import kv
 from pickbus.mcap.channels import channel_metadata, matches_any, message_encoding
 from pickbus.mcap.seq_stats import SeqStats, gaps_record
 from pickbus.mcap.writer import McapWriter, OutputError, WriteFailed, mcap_library_version
-from pickbus.services.recorder.byte_queue import ByteQueue
-from pickbus.services.recorder.options import RecorderOptions, split_path
-from pickbus.services.recorder.provenance import git_revision
-from pickbus.services.recorder.recv_clock import RecvClock
+from services.recorder.byte_queue import ByteQueue
+from services.recorder.options import RecorderOptions, split_path
+from services.recorder.provenance import git_revision
+from services.recorder.recv_clock import RecvClock
 from pickbus.v1 import common_pb2
 from pickbus.viz.foxglove import FoxgloveDeriver, default_world_path, load_world
 

@@ -22,10 +22,10 @@ from pickbus.log import kv
 from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.mcap.writer import OutputError
 from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.services.recorder.gaps import GapMarker
-from pickbus.services.recorder.options import RecorderOptions
-from pickbus.services.recorder.recorder import Recorder
-from pickbus.services.recorder.recv_clock import RecvClock
+from services.recorder.gaps import GapMarker
+from services.recorder.options import RecorderOptions
+from services.recorder.recorder import Recorder
+from services.recorder.recv_clock import RecvClock
 from pickbus.v1 import common_pb2
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "output_path", "run"]

@@ -1,4 +1,4 @@
-"""Referee (installed as ``pickbus.services.referee``; sim only): scores the match from ground truth.
+"""Referee (package ``services.referee``; sim only): scores the match from ground truth.
 
 Inputs: ``pickbus/<cell>/sim/truth`` (the only service besides tests allowed to read it) and the
 bus clock. Outputs: ``pickbus/<cell>/referee/score`` (MatchScore, 1 Hz sim time, then the final
@@ -10,6 +10,6 @@ robot at the final time (the sim's MuJoCo contacts, ``BlockTruth.touching``) is 
 in the final score's ``TeamScore.excluded`` with the reason (an ``excluded`` event too).
 """
 
-from pickbus.services.referee.scoring import StackedBlock, score_stack
+from services.referee.scoring import StackedBlock, score_stack
 
 __all__ = ["StackedBlock", "score_stack"]

@@ -12,7 +12,7 @@ from pickbus.bus import keys
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.log import kv
 from pickbus.service import ServiceRuntime, add_bus_args
-from pickbus.services.referee.scoring import BlockPose, Excluded, StackedBlock, released_only, score_stack
+from services.referee.scoring import BlockPose, Excluded, StackedBlock, released_only, score_stack
 from pickbus.v1 import match_pb2, perception_pb2, sim_pb2
 from pickbus.world.config import load_world
 

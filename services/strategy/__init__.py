@@ -1,4 +1,4 @@
-"""Strategy (installed as ``pickbus.services.strategy``): one team's match, as a bus service.
+"""Strategy (package ``services.strategy``): one team's match, as a bus service.
 
 ``pickbus strategy --team blue|red --policy static|periodic|predictive [--duration S]`` plays the
 Pick and Place Challenge for one robot: the four static blocks first (the report's two-stage

@@ -4,7 +4,7 @@
 guarded moves, the force estimate: :mod:`.motion`) and one arm with its hand. :class:`BusArmPort`
 is the cell's: every command goes over the bus to the robot bridge through
 :class:`pickbus.client.Arm` and :class:`pickbus.client.Gripper`, every wait is on the bus clock.
-The in-process rig's port steps a :class:`~pickbus.bridge.sim.physics.SimCell` directly
+The in-process rig's port steps a :class:`~bridge.sim.physics.SimCell` directly
 (:class:`pickbus.testing.sim_motion.SimArmPort`), so stacking routines run on physics without a bus.
 
 Units: rad, rad/s, N m for the arm; m, m/s, N for the hand; bus s for every time and timeout.

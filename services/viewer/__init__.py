@@ -1,4 +1,4 @@
-"""Live view (installed as ``pickbus.services.viewer``): ``pickbus view`` serves the live bus to the
+"""Live view (package ``services.viewer``): ``pickbus view`` serves the live bus to the
 Foxglove app over Foxglove's WebSocket protocol (``foxglove-sdk``), default ``ws://127.0.0.1:8765``.
 
 Inputs (subscribed, never ``sim/truth``): ``pickbus/<cell>/robot/<arm>/joint_state``,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Callable
 
@@ -98,12 +99,19 @@ def test_query_typed_and_errors(bus: BusConfig) -> None:
 def test_liveliness_lists_services(bus: BusConfig) -> None:
     with Node("alpha", bus) as watcher:
         seen: list[tuple[str, bool]] = []
-        watcher.watch_alive("*", lambda name, alive: seen.append((name, alive)))
+        events = {True: threading.Event(), False: threading.Event()}
+
+        def on(name: str, alive: bool) -> None:
+            seen.append((name, alive))
+            if name == "beta":
+                events[alive].set()
+
+        watcher.watch_alive("*", on)
         beta = Node("beta", bus)
-        _settle()
+        assert events[True].wait(20.0), f"beta's token never seen: {seen}"
         assert "beta" in watcher.live_services()
         beta.close()
-        _settle()
+        assert events[False].wait(20.0), f"beta's token never seen to vanish: {seen}"
         assert "beta" not in watcher.live_services()
         assert ("beta", True) in seen and ("beta", False) in seen
 
@@ -118,7 +126,6 @@ def test_bus_clock_follows_sim_time(bus: BusConfig) -> None:
         time.sleep(0.1)
         assert svc.clock.source == "sim" and svc.clock.now() == pytest.approx(5.0)
         # sleeping 1 s of bus time ends only when sim time advances, however fast
-        import threading
         done = threading.Event()
 
         def sleep_then_set() -> None:

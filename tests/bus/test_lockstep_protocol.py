@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from pickbus.bridge.sim.lockstep import LockstepCoordinator
+from bridge.sim.lockstep import LockstepCoordinator
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node

@@ -23,9 +23,9 @@ from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
 from pickbus.kin.poses import top_down_pose
-from pickbus.services.strategy.arm_port import BusArmPort
-from pickbus.services.strategy.geometry import TeamGeometry
-from pickbus.services.strategy.motion import Motion, lag_threshold
+from services.strategy.arm_port import BusArmPort
+from services.strategy.geometry import TeamGeometry
+from services.strategy.motion import Motion, lag_threshold
 from pickbus.v1 import common_pb2
 from pickbus.world.config import load_world
 from pickbus.testing.procs import proc_env, start_proc

@@ -1,4 +1,4 @@
-"""Realtime pacing (``pickbus sim --pace perception``, :class:`pickbus.bridge.sim.pacing.PerceptionPacer`),
+"""Realtime pacing (``pickbus sim --pace perception``, :class:`bridge.sim.pacing.PerceptionPacer`),
 over a real router: a frame waits for the detections of the previous one, and a stop cuts the wait
 short (``interrupt``, counted ``pace_interrupts``) and pauses pacing until detections come again:
 a brake never waits behind a camera frame, as when a cut link takes perception and the strategy
@@ -11,7 +11,7 @@ import threading
 import time
 from typing import Any
 
-from pickbus.bridge.sim.pacing import PerceptionPacer
+from bridge.sim.pacing import PerceptionPacer
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node

@@ -20,9 +20,9 @@ from pickbus.bus.node import Node, Subscriber
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.errors import BusTimeout
 from pickbus.geometry import grasp_yaw, up_face, yaw_error_mod90
-from pickbus.services.perception.detector import REJECT_REASONS, ImageRejected, Intrinsics, decode_image
-from pickbus.services.perception.service import PerceptionPipeline
-from pickbus.services.perception.state_buffer import JointStateBuffer
+from services.perception.detector import REJECT_REASONS, ImageRejected, Intrinsics, decode_image
+from services.perception.service import PerceptionPipeline
+from services.perception.state_buffer import JointStateBuffer
 from pickbus.testing.procs import proc_env, start_proc
 from pickbus.testing.sim_rig import SimRig, View
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2
@@ -287,7 +287,7 @@ def _status(sub: Subscriber[common_pb2.ServiceStatus], want: dict[str, int], tim
 def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: tuple[SimRig, View],
                                                     world: WorldConfig) -> None:
     _, view = spot_view
-    proc = start_proc("perception", [sys.executable, "-m", "pickbus.services.perception.service", "--arm", TEAM,
+    proc = start_proc("perception", [sys.executable, "-m", "services.perception.service", "--arm", TEAM,
                                      "--debug-rate", "100"], env=proc_env(bus))
     try:
         with Node("perception-test", bus, clock=False) as node:

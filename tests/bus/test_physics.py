@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
 import pytest  # noqa: E402
 
-from pickbus.bridge.sim.physics import SimArm, SimCell  # noqa: E402
+from bridge.sim.physics import SimArm, SimCell  # noqa: E402
 from pickbus.geometry import FloatArray  # noqa: E402
 from pickbus.world import FACES, WorldConfig, load_world  # noqa: E402
 from pickbus.world.tags import T_block_tag, block_texture_paths, tag_dictionary, tag_object_points  # noqa: E402

@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pickbus.bridge.sim.physics import SimCell
-from pickbus.bridge.sim.realism.sim import SimRealism
+from bridge.sim.physics import SimCell
+from bridge.sim.realism.sim import SimRealism
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node

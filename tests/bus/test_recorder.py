@@ -25,7 +25,7 @@ from pickbus.bus import keys
 from pickbus.bus.codec import encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
-from pickbus.services.recorder.recv_clock import RecvClock
+from services.recorder.recv_clock import RecvClock
 from pickbus.testing.match_runner import last_json
 from pickbus.testing.procs import Proc, proc_env, start_proc
 from pickbus.testing.traffic import SimTraffic
@@ -364,8 +364,8 @@ def test_rotation_by_size(bus: BusConfig, tmp_path: Path) -> None:
 
 def test_rotation_by_duration_in_process(tmp_path: Path) -> None:
     """The writer path without a bus: rotation every 0.5 s of log time, counts kept across files."""
-    from pickbus.services.recorder.options import RecorderOptions
-    from pickbus.services.recorder.recorder import Recorder
+    from services.recorder.options import RecorderOptions
+    from services.recorder.recorder import Recorder
 
     rec = Recorder(RecorderOptions(output=tmp_path / "dur.mcap", cell="c", split_s=0.5, foxglove=False),
                    RecvClock("wall"))

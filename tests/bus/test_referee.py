@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from pickbus.services.referee.scoring import BlockPose, score_stack
+from services.referee.scoring import BlockPose, score_stack
 from tests.unit.test_referee import EDGE, GOAL, TOP, _T
 
 
@@ -86,9 +86,9 @@ def test_a_block_held_on_the_stack_at_the_end_is_excluded_and_counts_once_releas
     hand opens and lifts clear the same block counts."""
     import math
 
-    from pickbus.bridge.sim.physics import SimCell
-    from pickbus.services.referee.scoring import released_only
-    from pickbus.services.strategy.geometry import TeamGeometry, hand_pose
+    from bridge.sim.physics import SimCell
+    from services.referee.scoring import released_only
+    from services.strategy.geometry import TeamGeometry, hand_pose
     from pickbus.testing.sim_motion import SimMotion, build_stack, hold_block
     from pickbus.world.config import load_world
 

@@ -231,7 +231,7 @@ def _joint_state_gaps(client: Client, send: Callable[[], object], watch_s: float
 def test_huge_trajectory_refused_and_checks_never_stall_the_loop(client: Client) -> None:
     """Beyond MAX_TRAJECTORY_POINTS a trajectory is refused TOO_LARGE with a reason; one at the bound is
     checked off the control loop: the joint-state stream (and with it the loop) keeps going meanwhile."""
-    from pickbus.bridge.limits import MAX_TRAJECTORY_POINTS
+    from bridge.limits import MAX_TRAJECTORY_POINTS
 
     q0 = client.q()
 

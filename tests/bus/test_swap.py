@@ -25,7 +25,7 @@ from pickbus.bus.node import Node
 from pickbus.launch import Stack, load_graph
 from pickbus.launch.control import ControlServer, launchers, request
 from pickbus.launch.latch import Latch
-from pickbus.services.strategy.state_msg import read_state
+from services.strategy.state_msg import read_state
 from pickbus.v1 import common_pb2, match_pb2
 
 CLI = [sys.executable, "-m", "pickbus.cli.main"]

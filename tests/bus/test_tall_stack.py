@@ -21,9 +21,9 @@ from typing import Iterator
 import numpy as np
 import pytest
 
-from pickbus.bridge.sim.physics import SimCell
-from pickbus.services.strategy.geometry import TeamGeometry, hand_pose
-from pickbus.services.strategy.stacking import HeldBlock, PlacedBlock, StackModel, place_block, place_tilt
+from bridge.sim.physics import SimCell
+from services.strategy.geometry import TeamGeometry, hand_pose
+from services.strategy.stacking import HeldBlock, PlacedBlock, StackModel, place_block, place_tilt
 from pickbus.testing.sim_motion import SimMotion, block_pose_base, build_stack, hold_block
 from pickbus.world.config import load_world
 

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from pickbus.services.perception.service import PerceptionPipeline
-from pickbus.services.perception.tracker import TurntableTracker
+from services.perception.service import PerceptionPipeline
+from services.perception.tracker import TurntableTracker
 from pickbus.testing.sim_rig import SimRig, grey
 from pickbus.world.config import load_world
 

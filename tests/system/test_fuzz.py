@@ -30,8 +30,8 @@ from typing import Iterator
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from pickbus.bridge import limits
-from pickbus.bridge.sim.robot import spec_from_world
+from bridge import limits
+from bridge.sim.robot import spec_from_world
 from pickbus.bus import keys
 from pickbus.testing.fuzz import FuzzCell, Results, SafetyMonitor, targets
 from pickbus.testing.fuzz_run import run_fuzz

@@ -22,7 +22,7 @@ from typing import Iterator
 import numpy as np
 import pytest
 
-from pickbus.bridge.real.config import FR3_LIMITS
+from bridge.real.config import FR3_LIMITS
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node

@@ -24,7 +24,7 @@ from typing import Any, Iterator
 
 import pytest
 
-from pickbus.bridge.real.config import load_config, spec_for
+from bridge.real.config import load_config, spec_for
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.testing.arm_client import ArmClient

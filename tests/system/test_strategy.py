@@ -29,7 +29,7 @@ from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.launch import Stack, load_graph
-from pickbus.services.referee.scoring import BlockPose, score_stack
+from services.referee.scoring import BlockPose, score_stack
 from pickbus.testing.faults import fault_env
 from pickbus.v1 import common_pb2, match_pb2, perception_pb2, sim_pb2
 from pickbus.world.config import load_world

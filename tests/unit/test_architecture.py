@@ -7,8 +7,8 @@ are imported only by the rigs themselves and the benchmarks (``pickbus.bench``),
 code; the benchmarks are not production code (they stand on the rigs and may measure a service's
 internals) and nothing in the package imports them (``pickbus bench`` finds them by name). The
 tests use the rigs, never a bench, and no service folder holds a bench. The repository folders
-``services/`` and ``bridge/`` are installed as ``pickbus.services`` / ``pickbus.bridge``
-(setup.py); imports inside function bodies count too. No module imports itself back through others
+``services/`` and ``bridge/`` are the top-level packages ``services`` / ``bridge``, as
+checked out (setup.py: no links, no remapping); imports inside function bodies count too. No module imports itself back through others
 (no circle of imports between files; imports under ``if TYPE_CHECKING:`` never run and are not counted).
 """
 
@@ -22,7 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 #: repository folder -> installed package name
-PACKAGES = {"pickbus": "pickbus", "services": "pickbus.services", "bridge": "pickbus.bridge"}
+PACKAGES = {"pickbus": "pickbus", "services": "services", "bridge": "bridge"}
 
 class Import(NamedTuple):
     path: str  # repository-relative file
@@ -71,7 +71,7 @@ def _imports(path: Path) -> list[Import]:
             else:
                 target = node.module or ""
             out.append(Import(rel, module, target, node.lineno, t))
-            # "from pickbus.services import perception" imports the subpackage
+            # "from services import perception" imports the subpackage
             out += [Import(rel, module, f"{target}.{a.name}", node.lineno, t) for a in node.names if a.name != "*"]
     return out
 
@@ -90,9 +90,9 @@ def _under(module: str, package: str) -> bool:
 
 
 def _service_of(module: str) -> str | None:
-    """``pickbus.services.<name>`` of a module inside a service package, else None."""
+    """``services.<name>`` of a module inside a service package, else None."""
     parts = module.split(".")
-    return ".".join(parts[:3]) if len(parts) >= 3 and parts[:2] == ["pickbus", "services"] else None
+    return ".".join(parts[:2]) if len(parts) >= 2 and parts[0] == "services" else None
 
 
 def _report(bad: list[Import]) -> str:
@@ -107,10 +107,10 @@ def _violations(rule: Callable[[Import], bool]) -> list[Import]:
 def test_the_scan_sees_the_code_base() -> None:
     """Guard against a vacuous pass: the scan finds the known layers and their imports."""
     modules = {i.module for i in IMPORTS}
-    assert {"pickbus.kin.ik.production", "pickbus.services.kinematics.service", "pickbus.bridge.sim.node",
-            "pickbus.mcap.writer", "pickbus.services.recorder.recorder"} <= modules
-    assert any(i.module == "pickbus.services.kinematics.service" and i.target == "pickbus.kin" for i in IMPORTS)
-    assert any(i.module == "pickbus.services.recorder.recorder" and i.target == "pickbus.mcap.writer" for i in IMPORTS)
+    assert {"pickbus.kin.ik.production", "services.kinematics.service", "bridge.sim.node",
+            "pickbus.mcap.writer", "services.recorder.recorder"} <= modules
+    assert any(i.module == "services.kinematics.service" and i.target == "pickbus.kin" for i in IMPORTS)
+    assert any(i.module == "services.recorder.recorder" and i.target == "pickbus.mcap.writer" for i in IMPORTS)
     relative = [i for i in IMPORTS if i.module == "pickbus.kin.ik.production" and i.target == "pickbus.kin.ik.base"]
     assert relative, "relative imports are resolved to absolute module names"
 
@@ -122,19 +122,30 @@ def test_services_never_import_each_other() -> None:
 
 
 def _library(module: str) -> bool:
-    """Library code: pickbus/ without the CLI, the launcher, the test rigs, the benchmarks and the
-    bridge/services."""
+    """Library code: pickbus/ without the CLI, the launcher, the test rigs and the benchmarks."""
     return (_under(module, "pickbus") and not any(_under(module, p) for p in (
-        "pickbus.services", "pickbus.bridge", "pickbus.cli", "pickbus.launch", "pickbus.testing", "pickbus.bench")))
+        "pickbus.cli", "pickbus.launch", "pickbus.testing", "pickbus.bench")))
 
 
 def test_the_library_never_imports_a_service() -> None:
-    bad = _violations(lambda i: _library(i.module) and _under(i.target, "pickbus.services"))
+    bad = _violations(lambda i: _library(i.module) and _under(i.target, "services"))
     assert not bad, "library code imports a service:\n" + _report(bad)
 
 
+def test_the_library_never_imports_the_bridge() -> None:
+    bad = _violations(lambda i: _library(i.module) and _under(i.target, "bridge"))
+    assert not bad, "library code imports the bridge:\n" + _report(bad)
+
+
+def test_the_tree_has_no_links() -> None:
+    """Every package is a folder as checked out (a link would show a tool half the tree, or one
+    module under two names)."""
+    links = [str(p.relative_to(ROOT)) for folder in PACKAGES for p in (ROOT / folder).rglob("*") if p.is_symlink()]
+    assert not links, "links in the package tree: " + ", ".join(links)
+
+
 def test_the_bridge_never_imports_a_service() -> None:
-    bad = _violations(lambda i: _under(i.module, "pickbus.bridge") and _under(i.target, "pickbus.services"))
+    bad = _violations(lambda i: _under(i.module, "bridge") and _under(i.target, "services"))
     assert not bad, "the bridge imports a service:\n" + _report(bad)
 
 

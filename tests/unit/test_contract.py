@@ -44,18 +44,14 @@ def test_key_table_rates_are_numbers_on_a_time_basis() -> None:
     assert keys.CAMERA_IMAGE.rate_hz == load_world().camera.rate_hz
 
 
-def test_installed_names_are_namespaced() -> None:
-    import importlib.util
+def test_the_packages_are_the_checkout_folders() -> None:
+    """pickbus, services and bridge import from this checkout's folders of those names (setup.py:
+    no links, no remapping), not from a copy somewhere else."""
+    import importlib
 
-    for bare in ("services", "bridge"):
-        spec = importlib.util.find_spec(bare)
-        assert spec is None or Path(spec.origin or "").parent.parent == REPO, f"bare {bare!r} importable from site-packages"
-    import pickbus.bridge.sim
-    import pickbus.services
-
-    # (imported through the links pickbus/bridge and pickbus/services, or the editable mapping)
-    assert Path(pickbus.bridge.sim.__file__).resolve().parent == REPO / "bridge" / "sim"
-    assert Path(pickbus.services.__file__).resolve().parent == REPO / "services"
+    for name in ("pickbus", "services", "bridge", "bridge.sim"):
+        mod = importlib.import_module(name)
+        assert Path(mod.__file__ or "").resolve().parent == REPO.joinpath(*name.split(".")), (name, mod.__file__)
 
 
 def test_every_bench_exists() -> None:

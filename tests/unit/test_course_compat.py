@@ -18,8 +18,9 @@ import math
 import numpy as np
 import pytest
 
-from pickbus.bridge.limits import CLAMP_MARGIN_RAD, check_positions, check_trajectory
-from pickbus.bridge.sim.robot import spec_from_world
+from bridge.limits import check_positions, check_trajectory
+from pickbus.kin.joint_limits import CLAMP_MARGIN_RAD
+from bridge.sim.robot import spec_from_world
 from pickbus.course import UnsupportedCall, ros_msgs, tf_api
 from pickbus.course import tf_transformations as tft
 from pickbus.course.arm import COURSE_NEUTRAL, clamp_to_limits, move_trajectory

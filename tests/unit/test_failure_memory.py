@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from pickbus.services.strategy.escalate import PLACE_LADDER
-from pickbus.services.strategy.failures import FailureMemory, Option
+from services.strategy.escalate import PLACE_LADDER
+from services.strategy.failures import FailureMemory, Option
 
 
 def _walk(mem: FailureMemory, base: tuple[int, str], fail: int) -> list[str]:

@@ -1,5 +1,5 @@
 """Fuzzed in process (no cell): every command type, of any content the fuzzer makes, has its
-``command_id`` read back from its raw bytes (:func:`pickbus.bridge.limits.command_id_of`), so the
+``command_id`` read back from its raw bytes (:func:`bridge.limits.command_id_of`), so the
 bridge answers a payload it will not decode under its own id. Hypothesis on fixed seeds
 (``derandomize``). Bad input on a real cell: tests/system/test_fuzz.py."""
 
@@ -9,7 +9,7 @@ from google.protobuf.message import Message
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pickbus.bridge import limits
+from bridge import limits
 from pickbus.testing.fuzz_payloads import message_strategy
 from pickbus.v1 import robot_pb2
 

@@ -12,7 +12,7 @@ import pytest
 
 def test_config_refuses_unknown_keys_and_only_narrows_limits(tmp_path: Path) -> None:
     from pickbus import errors
-    from pickbus.bridge.real.config import ConfigError, load_config, spec_for
+    from bridge.real.config import ConfigError, load_config, spec_for
     from pickbus.world.config import load_world
 
     assert ConfigError is errors.ConfigError   # the one error root's, not a gateway copy

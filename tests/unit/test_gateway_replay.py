@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from pickbus.bridge.real.config import ConfigError, load_config, spec_for
+from bridge.real.config import ConfigError, load_config, spec_for
 from pickbus.sched import raise_priority
 from pickbus.testing.replay import Recording, split_points, would
 from pickbus.v1 import robot_pb2

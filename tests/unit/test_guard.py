@@ -12,10 +12,10 @@ import dataclasses
 
 import numpy as np
 
-from pickbus.bridge import limits
-from pickbus.bridge.guard import GuardSpec
-from pickbus.bridge.sim.robot import spec_from_world
-from pickbus.bridge.tracker import TrajectoryTracker, prepare_trajectory
+from bridge import limits
+from bridge.guard import GuardSpec
+from bridge.sim.robot import spec_from_world
+from bridge.tracker import TrajectoryTracker, prepare_trajectory
 from pickbus.kin.contact import tcp_force
 from pickbus.kin.fk import jacobian
 from pickbus.kin.panda import NEUTRAL_Q, PandaModel

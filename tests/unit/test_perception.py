@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from pickbus.geometry import grasp_yaw, snap_upright, tilt_rad, up_face, yaw_error_mod90
-from pickbus.services.perception.service import CameraCalibration
-from pickbus.services.perception.state_buffer import JointStateBuffer
+from services.perception.service import CameraCalibration
+from services.perception.state_buffer import JointStateBuffer
 from pickbus.world.config import WorldConfig, load_world
 
 PKG = Path(__file__).resolve().parents[2] / "services" / "perception"

@@ -12,10 +12,10 @@ import cv2
 import numpy as np
 import pytest
 
-from pickbus.bridge.sim.physics import SimCell
-from pickbus.bridge.sim.realism import rng_for, scaled
-from pickbus.bridge.sim.realism.camera import CameraEffects
-from pickbus.bridge.sim.realism.sim import SimRealism
+from bridge.sim.physics import SimCell
+from bridge.sim.realism import rng_for, scaled
+from bridge.sim.realism.camera import CameraEffects
+from bridge.sim.realism.sim import SimRealism
 from pickbus.world.config import load_world
 
 WORLD = load_world()

@@ -18,7 +18,7 @@ from pickbus.bus.wire import read_header
 from pickbus.errors import PickbusError
 from pickbus.geometry import quat_from_matrix
 from pickbus.mcap.seq_stats import SeqStats
-from pickbus.services.recorder.recv_clock import RecvClock
+from services.recorder.recv_clock import RecvClock
 from pickbus.testing.traffic import make_frames
 from pickbus.v1 import camera_pb2, common_pb2, match_pb2, perception_pb2, robot_pb2, sim_pb2
 from pickbus.viz import foxglove as fg

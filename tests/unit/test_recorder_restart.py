@@ -1,5 +1,5 @@
 """A recorder given a folder writes a new file per start
-(:func:`pickbus.services.recorder.service.output_path`): a new timestamped name per start, a
+(:func:`services.recorder.service.output_path`): a new timestamped name per start, a
 numbered one when that name is taken, a file name kept as it is. Two real starts into one folder:
 tests/bus/test_recorder_restart.py."""
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from pathlib import Path
 
-from pickbus.services.recorder.service import output_path
+from services.recorder.service import output_path
 
 
 def test_a_folder_gets_a_new_name_per_start_and_a_file_name_is_kept(tmp_path: Path) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pickbus.services.referee.scoring import BlockPose, score_stack
+from services.referee.scoring import BlockPose, score_stack
 
 EDGE = 0.0508
 TOP = 0.2
@@ -50,7 +50,7 @@ def test_blocks_not_resting_on_the_stack_do_not_count() -> None:
 
 
 def test_released_only_excludes_a_block_touching_a_robot() -> None:
-    from pickbus.services.referee.scoring import released_only
+    from services.referee.scoring import released_only
 
     blocks = [BlockPose(f"b{i}", 10, _T(GOAL[0], GOAL[1], TOP + EDGE / 2 + i * EDGE)) for i in range(3)]
     stack = score_stack(blocks, GOAL, (0.25, 0.25), EDGE)

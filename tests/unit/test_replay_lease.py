@@ -1,4 +1,4 @@
-"""Which recorded keys get the player's lease (:mod:`pickbus.services.recorder.play_lease`): the
+"""Which recorded keys get the player's lease (:mod:`services.recorder.play_lease`): the
 arm's command keys, whose types carry ``lease``, and nothing else. A recorded match replayed onto
 live bridges: tests/system/test_replay_lease.py."""
 
@@ -10,7 +10,7 @@ from pickbus.v1 import robot_pb2 as R
 
 def test_the_player_relays_its_lease_on_every_arm_command_key_and_nothing_else() -> None:
     """Which recorded keys get the player's lease: the arm's command keys (their types carry ``lease``)."""
-    from pickbus.services.recorder.play_lease import command_arm
+    from services.recorder.play_lease import command_arm
 
     for row, cls in ((keys.JOINT_TARGET, R.JointTarget), (keys.JOINT_TRAJECTORY, R.JointTrajectory),
                      (keys.JOINT_STREAM, R.JointStreamTarget), (keys.STOP, R.StopCommand),

@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 
-from pickbus.services.strategy.geometry import TeamGeometry
-from pickbus.services.strategy.observe import stack_from_views
-from pickbus.services.strategy.rebuild import free_site, rebuild_scores_more
-from pickbus.services.strategy.static import StaticTarget
+from services.strategy.geometry import TeamGeometry
+from services.strategy.observe import stack_from_views
+from services.strategy.rebuild import free_site, rebuild_scores_more
+from services.strategy.static import StaticTarget
 from pickbus.world.config import load_world
 
 WORLD = load_world()

@@ -13,10 +13,10 @@ import pytest
 from pickbus.client.detections import Block, Frame
 from pickbus.kin.poses import top_down_pose
 from pickbus.testing.match_stats import aggregate, parse_seeds
-from pickbus.services.strategy.calibration import CameraCorrection, delta_transform
-from pickbus.services.strategy.geometry import TeamGeometry, hand_pose
-from pickbus.services.strategy.observe import fuse
-from pickbus.services.strategy.turntable import DiskBlock, TurntableModel
+from services.strategy.calibration import CameraCorrection, delta_transform
+from services.strategy.geometry import TeamGeometry, hand_pose
+from services.strategy.observe import fuse
+from services.strategy.turntable import DiskBlock, TurntableModel
 from pickbus.world.config import load_world
 
 WORLD = load_world()

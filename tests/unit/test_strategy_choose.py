@@ -12,10 +12,10 @@ from typing import Iterator
 import numpy as np
 import pytest
 
-from pickbus.bridge.sim.physics import SimCell
-from pickbus.services.strategy import predictive
-from pickbus.services.strategy.geometry import TeamGeometry
-from pickbus.services.strategy.turntable import DiskBlock, TurntableModel
+from bridge.sim.physics import SimCell
+from services.strategy import predictive
+from services.strategy.geometry import TeamGeometry
+from services.strategy.turntable import DiskBlock, TurntableModel
 from pickbus.testing.sim_motion import SimMotion
 from pickbus.world.config import load_world
 

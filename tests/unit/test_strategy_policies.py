@@ -12,9 +12,9 @@ import pytest
 from pickbus.cli import match as match_cli
 from pickbus.cli.bench import bench_parser
 from pickbus.errors import ConfigError
-from pickbus.services.strategy import service
-from pickbus.services.strategy.policies import POLICIES, make_policy
-from pickbus.services.strategy.states import State
+from services.strategy import service
+from services.strategy.policies import POLICIES, make_policy
+from services.strategy.states import State
 
 
 def _choices(add_arguments: Callable[[argparse.ArgumentParser], None], dest: str) -> list[str]:

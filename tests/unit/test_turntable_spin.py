@@ -11,11 +11,11 @@ import math
 import numpy as np
 
 from pickbus.client.detections import Block, Frame
-from pickbus.services.perception.blocks import BlockEstimate
-from pickbus.services.perception.tracker import TurntableTracker
-from pickbus.services.strategy.calibration import CameraCorrection
-from pickbus.services.strategy.spin import OwnSpin, agree, pooled_slope
-from pickbus.services.strategy.turntable import TurntableModel
+from services.perception.blocks import BlockEstimate
+from services.perception.tracker import TurntableTracker
+from services.strategy.calibration import CameraCorrection
+from services.strategy.spin import OwnSpin, agree, pooled_slope
+from services.strategy.turntable import TurntableModel
 from pickbus.v1 import perception_pb2 as P
 
 W = 0.0523  # rad/s, the disk

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from pickbus.services.perception.blocks import BlockEstimate
-from pickbus.services.perception.tracker import TurntableTracker
+from services.perception.blocks import BlockEstimate
+from services.perception.tracker import TurntableTracker
 from pickbus.world.config import BlockKind
 
 EDGE = 0.0508

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pickbus.bridge.interface import Observation
+from bridge.interface import Observation
 from pickbus.world.sections import RobotRealismConfig
 
 __all__ = ["RobotNoise"]

@@ -12,11 +12,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from pickbus.bridge.sim.physics import SimCell
-from pickbus.bridge.sim.realism import factor, rng_for, scaled
-from pickbus.bridge.sim.realism.camera import CameraEffects, camera_image_motion
-from pickbus.bridge.sim.realism.robot import RobotNoise
-from pickbus.bridge.sim.realism.world import TurntableDrift, harsh_light, vary_blocks
+from bridge.sim.physics import SimCell
+from bridge.sim.realism import factor, rng_for, scaled
+from bridge.sim.realism.camera import CameraEffects, camera_image_motion
+from bridge.sim.realism.robot import RobotNoise
+from bridge.sim.realism.world import TurntableDrift, harsh_light, vary_blocks
 from pickbus.world.config import WorldConfig
 
 __all__ = ["SimRealism"]

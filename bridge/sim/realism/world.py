@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from pickbus.bridge.sim.physics import SimCell
+from bridge.sim.physics import SimCell
 from pickbus.world.sections import WorldRealismConfig
 
 __all__ = ["TurntableDrift", "vary_blocks", "harsh_light"]
