@@ -15,6 +15,7 @@ import textwrap
 import threading
 import time
 from pathlib import Path
+from unittest import mock
 from typing import Any
 
 import pytest
@@ -71,7 +72,11 @@ def _wait_matched(t: SimTraffic, timeout_s: float = 20.0) -> None:
 
 
 def _traffic(bus: BusConfig, seconds: float, **kw: Any) -> dict[str, int]:
-    with Node("simtraffic", bus, clock=False) as node:
+    """Publish :class:`SimTraffic` for ``seconds``; the counts published per key. The traffic classes
+    are off for its publishers (``PICKBUS_QOS=off``): in realtime a bulk sample (a camera image) is
+    dropped by design when the way to the router is congested (pickbus.bus.endpoints.DROP_CLASSES;
+    tests/system/test_link_slow_consumer.py), and these tests count every message into the file."""
+    with mock.patch.dict(os.environ, {"PICKBUS_QOS": "off"}), Node("simtraffic", bus, clock=False) as node:
         t = SimTraffic(node, **kw)
         _wait_matched(t)
         counts = t.run(seconds)
