@@ -114,6 +114,7 @@ def test_a_joint_target_of_any_shape_is_answered_as_the_limits_say(cell: FuzzCel
         pub.undeclare()
 
 
+@pytest.mark.realtime  # 10,000 targets paced in wall time at a realtime sim: alone, not beside another worker
 def test_oversized_and_flooding_commands_are_refused_with_a_reason(cell: FuzzCell) -> None:
     lease = take_lease(cell)
     big = huge_trajectory(cell, points=1_000_000, lease=lease, command_id=77_000_001)
