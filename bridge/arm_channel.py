@@ -426,21 +426,22 @@ class ArmChannel:
         since the last one published (the sim under lockstep: a change at once, the rest slower)."""
         o = self._last_obs
         now = (o.gripper_command_id, o.gripper_moving, o.is_grasped)
-        if on_change and now == self._gripper_sent:
+        changed = now != self._gripper_sent
+        if on_change and not changed:
             return
         self._gripper_sent = now
         msg = R.GripperState(width=o.gripper_width, max_width=self.spec.gripper_max_width, speed=o.gripper_speed,
                              force=o.gripper_force, is_grasped=o.is_grasped, is_moving=o.gripper_moving,
                              command_id=o.gripper_command_id)
         msg.header.stamp_ns = stamp_ns
-        self.pub_gripper.put(msg, frame_id=f"{self.arm}/hand")
+        self.pub_gripper.put(msg, frame_id=f"{self.arm}/hand", wake=changed)  # periodic: no barrier step
 
     def publish_motion_state(self, stamp_ns: int, *, on_change: bool = False) -> None:
         """Publish the motion state; ``on_change``: only if its command or phase changed since the
         last one published (the sim under lockstep: an arrival at once, the progress slower)."""
-        st = self.tracker.state(self._last_obs.q)
-        if on_change and (st.command_id, st.phase) == self._motion_sent:
+        if on_change and self.tracker.phase_now(self._last_obs.q) == self._motion_sent:
             return
+        st = self.tracker.state(self._last_obs.q)
         self._motion_sent = (st.command_id, st.phase)
         msg = R.MotionState(command_id=st.command_id, phase=st.phase, progress=st.progress,
                             time_remaining_s=st.time_remaining_s,
@@ -448,6 +449,8 @@ class ArmChannel:
                             stop_cause=st.stop_cause, contact_force_z_n=st.contact_force_z_n,
                             contact_lag_m=st.contact_lag_m, contact_stamp_ns=st.contact_stamp_ns)
         msg.header.stamp_ns = stamp_ns
+        # every one wakes: a poll of the strategy (pickbus.strategy's arm port) reads the arm at each
+        # (without, the seed-1 match's commands differed; the periodic gripper state does not wake)
         self.pub_motion.put(msg)
         if st.phase != self._last_phase:
             _log.info("motion phase", extra=kv(arm=self.arm, command_id=st.command_id,

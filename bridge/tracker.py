@@ -227,6 +227,14 @@ class TrajectoryTracker:
         ahead = self.pos + brake
         return bool(np.any(ahead > self.spec.upper - 0.02) or np.any(ahead < self.spec.lower + 0.02))
 
+    def phase_now(self, q_measured: Vec) -> tuple[int, int]:
+        """``(command_id, phase)`` as :meth:`state` would report them (an arrival is taken the same
+        way), without the rest: the control loop's per-period check for a change."""
+        if self._phase == MS.MOVING and not self._active and \
+                float(np.max(np.abs(q_measured - self._goal))) <= self.arrive_tol:
+            self._phase = MS.ARRIVED
+        return self._command_id, self._phase
+
     def state(self, q_measured: Vec) -> TrackerState:
         err = float(np.max(np.abs(q_measured - self._goal)))
         phase = self._phase

@@ -62,7 +62,7 @@ VARIABLES: Mapping[str, str] = {
     "PICKBUS_LAUNCHER_PID": "launcher: its pid (a service stops when its launcher is gone)",
     "PICKBUS_LEASE": "the service that holds an arm's lease (sim, gateway)",
     "PICKBUS_LISTEN": "the endpoints a router or peer listens on",
-    "PICKBUS_LOCKSTEP_HEARTBEAT": "lockstep: sim s between barrier steps when no participant asks for one sooner (default 0.1)",
+    "PICKBUS_LOCKSTEP_HEARTBEAT": "lockstep: sim s between barrier steps when no participant asks for one sooner (default 1.0)",
     "PICKBUS_LOCKSTEP_GRACE": "wall s a silent lockstep participant holds the clock before it is dropped",
     "PICKBUS_LOCKSTEP_PARTICIPANTS": "the lockstep barrier's participants ({arm} for each arm)",
     "PICKBUS_LOCKSTEP_TRACE": "a file prefix: each participant traces its releases and markers (debugging)",

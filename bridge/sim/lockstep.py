@@ -38,7 +38,7 @@ __all__ = ["LockstepCoordinator", "GRACE_S", "HEARTBEAT_S"]
 
 _log = logging.getLogger("pickbus.sim.lockstep")
 GRACE_S = 5.0
-HEARTBEAT_S = 0.1
+HEARTBEAT_S = 1.0
 #: wall seconds a participant that keeps saying it is computing may hold one tick before it is
 #: dropped (a silent one goes after the grace; one that computes is waited for, up to this)
 BUSY_GRACE_S = 120.0
@@ -80,6 +80,10 @@ class LockstepCoordinator:
         #: why each release was due: a participant's deadline, a key the sim or a participant sent
         #: that wakes a waiting thread, the heartbeat, a join (``lockstep summary``: pickbus bench speed)
         self.why: collections.Counter[str] = collections.Counter()
+        #: wall seconds the barrier held per why (``lockstep summary``: where the barrier's time goes)
+        self.why_s: collections.defaultdict[str, float] = collections.defaultdict(float)
+        self._why_now = "start"
+        self._t_rel = 0.0   # wall time of the last release's publication
         self._wake_on: set[str] = set()
         self._any = False
         self._matches: dict[tuple[str, str], bool] = {}
@@ -178,13 +182,21 @@ class LockstepCoordinator:
             woke = next((k for k in sent if self._wakes(k)), None)
             hit = t_ns >= self._next_ns or joining or woke is not None
             if hit:
-                self.why["join" if joining else self._next_why if t_ns >= self._next_ns else
-                         f"sim sent {woke.rsplit('/', 1)[-1] if woke else ''}"] += 1
+                self._why_now = ("join" if joining else self._next_why if t_ns >= self._next_ns else
+                                 f"sim sent {woke.rsplit('/', 1)[-1] if woke else ''}")
+                self.why[self._why_now] += 1
         self.steps += 1
         return hit
 
     def release(self, t_ns: int, stop: threading.Event) -> None:
         """Release tick ``t_ns`` and wait until the barrier is done with it (or drops who is silent)."""
+        self.open(t_ns)
+        self.wait(t_ns, stop)
+
+    def open(self, t_ns: int) -> None:
+        """Publish the release of tick ``t_ns`` (then :meth:`wait`). Between the two the sim may do
+        what does not depend on the participants' answers: the physics step from t, whose controls
+        were set before the release (a command sent at t is taken at the next step)."""
         with self._cond:
             for m in self._members.values():  # joiners and the dropped who spoke again
                 if (not m.in_barrier and m.name not in self._gone
@@ -203,6 +215,11 @@ class LockstepCoordinator:
                 m.last_heard = max(m.last_heard, t_rel)
         self._pub.put(rel)
         self.releases += 1
+        self._t_rel = t_rel
+
+    def wait(self, t_ns: int, stop: threading.Event) -> None:
+        """Wait until the barrier is done with the opened tick ``t_ns`` (or drops who is silent)."""
+        t_rel = self._t_rel
         with self._cond:
             while not stop.is_set():
                 waiting = self._waiting_for(t_ns)
@@ -219,6 +236,7 @@ class LockstepCoordinator:
                 self._publish_state()
                 self._cond.wait(0.05)
             self._holding_for = {}
+            self.why_s[self._why_now] += time.monotonic() - t_rel
             self._plan_next(t_ns)
         self._publish_state()
 
@@ -270,4 +288,5 @@ class LockstepCoordinator:
     def summary(self) -> dict[str, object]:
         with self._cond:
             return {"releases": self.releases, "steps": self.steps, "why": dict(self.why.most_common()),
+                    "why_s": {k: round(v, 2) for k, v in sorted(self.why_s.items(), key=lambda kv: -kv[1])},
                     "dropped": {m.name: m.dropped for m in self._members.values() if m.dropped}}

@@ -223,6 +223,7 @@ class SimBridge:
             for ch in self.channels.values():
                 ch.on_stop = self.pacer.interrupt   # a brake waits for no camera frame
         self.rtf = 0.0
+        self._fixtures: sim_pb2.SimTruth | None = None   # the truth's fixed part (_truth_fixtures)
         #: wall seconds of the loop by part (``sim stopped`` logs them: pickbus bench speed): physics,
         #: arm-camera rendering, the lockstep barrier, and the whole loop (the rest is publishing)
         self.timing = {"physics_s": 0.0, "render_s": 0.0, "barrier_s": 0.0, "loop_s": 0.0, "frames": 0.0}
@@ -316,15 +317,24 @@ class SimBridge:
             counters.inc("mid_camera_depth")
             pub_depth.put(self._mid_msg(stamp_ns, np.ascontiguousarray(depth, dtype="<f4").tobytes(), depth=True))
 
+    def _truth_fixtures(self) -> sim_pb2.SimTruth:
+        """The part of the truth that never moves (the seed, the platforms, the turntable's place)."""
+        if self._fixtures is None:
+            msg = sim_pb2.SimTruth(seed=self.args.seed, perturbed=self.cell.layout.perturbed)
+            for pl in self.cell.layout.platforms.values():
+                f = msg.fixtures.add(name=pl.name, pose=pose_from_pq(pl.centre, (0.0, 0.0, 0.0, 1.0)))
+                f.size.x, f.size.y = pl.size
+            tt = msg.fixtures.add(name="turntable",
+                                  pose=pose_from_pq(self.cell.layout.turntable_centre, (0.0, 0.0, 0.0, 1.0)))
+            tt.size.x = tt.size.y = 2 * self.world.turntable.radius
+            self._fixtures = msg
+        return self._fixtures
+
     def _truth_msg(self, stamp_ns: int) -> sim_pb2.SimTruth:
-        msg = sim_pb2.SimTruth(turntable_angle_rad=self.cell.turntable_angle(),
-                               turntable_speed_rad_s=self.cell.turntable_speed(), seed=self.args.seed,
-                               perturbed=self.cell.layout.perturbed)
-        for pl in self.cell.layout.platforms.values():
-            f = msg.fixtures.add(name=pl.name, pose=pose_from_pq(pl.centre, (0.0, 0.0, 0.0, 1.0)))
-            f.size.x, f.size.y = pl.size
-        tt = msg.fixtures.add(name="turntable", pose=pose_from_pq(self.cell.layout.turntable_centre, (0.0, 0.0, 0.0, 1.0)))
-        tt.size.x = tt.size.y = 2 * self.world.turntable.radius
+        msg = sim_pb2.SimTruth()
+        msg.CopyFrom(self._truth_fixtures())
+        msg.turntable_angle_rad = self.cell.turntable_angle()
+        msg.turntable_speed_rad_s = self.cell.turntable_speed()
         msg.header.stamp_ns = stamp_ns
         msg.header.frame_id = "world"
         touching = self.cell.robot_contacts()
@@ -447,19 +457,22 @@ class SimBridge:
                 rtf_wall, rtf_sim = now, cell.time
                 for ch in self.channels.values():
                     ch.publish_status(phase="running")
-            t_pub = time.perf_counter()
-            if lock is not None and lock.due(stamp_ns):
-                lock.release(stamp_ns, self.rt.stop)
+            released = lock is not None and lock.due(stamp_ns)
+            if lock is not None and released:   # the step from t runs while the participants handle t:
+                lock.open(stamp_ns)   # its controls are set (the commands they send at t are taken next step)
             t_bar = time.perf_counter()
             for r in self.robots.values():
                 r.step_hand(dt)
             self.realism.step()
             cell.step()
             t_phys = time.perf_counter()
+            if lock is not None and released:
+                lock.wait(stamp_ns, self.rt.stop)
+            t_end = time.perf_counter()
             self.timing["physics_s"] += t_phys - t_bar
-            self.timing["barrier_s"] += t_bar - t_pub
-            self.timing["loop_s"] += t_phys - t_loop
-            t_loop = t_phys
+            self.timing["barrier_s"] += t_end - t_phys
+            self.timing["loop_s"] += t_end - t_loop
+            t_loop = t_end
             step += 1
             if args.duration and cell.time - sim0 >= args.duration:
                 break
@@ -480,6 +493,7 @@ class SimBridge:
                                           command_hash=self.digest.hexdigest(), commands=self.digest.commands,
                                           cpu_s=round(time.process_time(), 2),
                                           **{k: round(v, 2) for k, v in self.timing.items()},
+                                          physics_parts={k: round(v, 2) for k, v in cell.physics_parts().items()},
                                           wall=round(time.monotonic() - wall0, 3),
                                           **{k: snap.get(k, 0) for k in counted}))
 

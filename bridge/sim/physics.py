@@ -82,8 +82,16 @@ def _finite(x: npt.ArrayLike, n: int, what: str) -> FloatArray:
     a = np.asarray(x, dtype=np.float64).reshape(-1)
     if a.shape != (n,):
         raise ConfigError(f"{what}: need {n} values, got {a.size}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ConfigError(f"{what}: values must be finite, got {a.tolist()}")
+    return a
+
+
+def _run(adr: npt.ArrayLike) -> slice | npt.NDArray[np.int64]:
+    """``adr`` as ``slice(a, a + n)`` when it is ``a, a + 1, ...``, else the index array itself."""
+    a = np.asarray(adr, dtype=np.int64).reshape(-1)
+    if a.size and bool(np.all(np.diff(a) == 1)):
+        return slice(int(a[0]), int(a[0]) + int(a.size))
     return a
 
 
@@ -93,6 +101,10 @@ class SimArm:
     def __init__(self, cell: SimCell, index: ArmIndex) -> None:
         self._cell = cell
         self._ix = index
+        # a run of consecutive addresses as a slice: a view, not a gather (the control loop reads
+        # these every step)
+        self._qpos, self._dof = _run(index.qpos_adr), _run(index.dof_adr)
+        self._ctrl, self._fingers = _run(index.actuator_ids), _run(index.finger_qpos_adr)
         pd = cell.world.panda
         self._lower = pd.lower
         self._upper = pd.upper
@@ -118,11 +130,11 @@ class SimArm:
 
     def q(self) -> FloatArray:
         """(7,) joint positions, rad."""
-        return np.array(self._cell.data.qpos[self._ix.qpos_adr])
+        return np.array(self._cell.data.qpos[self._qpos])
 
     def dq(self) -> FloatArray:
         """(7,) joint velocities, rad/s."""
-        return np.array(self._cell.data.qvel[self._ix.dof_adr])
+        return np.array(self._cell.data.qvel[self._dof])
 
     def tau(self) -> FloatArray:
         """(7,) joint torques the servos apply, N m (gravity compensation not included)."""
@@ -135,7 +147,8 @@ class SimArm:
         E.g. a 0.1 kg block held in the hand gives J^T [0, 0, -0.98 N] (its weight) at the TCP.
         """
         d = self._cell.data
-        return np.array(d.qfrc_constraint[self._ix.dof_adr] + d.qfrc_applied[self._ix.dof_adr])
+        tau: FloatArray = d.qfrc_constraint[self._dof] + d.qfrc_applied[self._dof]
+        return tau
 
     def position_target(self) -> FloatArray:
         """(7,) the references the joint servos are tracking, rad."""
@@ -143,15 +156,15 @@ class SimArm:
 
     def set_position_target(self, q: npt.ArrayLike) -> FloatArray:
         """Set the 7 joint servo references (rad), clipped to the joint limits; returns what was applied."""
-        a = np.clip(_finite(q, 7, "set_position_target"), self._lower, self._upper)
-        self._cell.data.ctrl[self._ix.actuator_ids] = a
+        a = np.minimum(np.maximum(_finite(q, 7, "set_position_target"), self._lower), self._upper)  # np.clip
+        self._cell.data.ctrl[self._ctrl] = a
         return a
 
     # -- gripper
 
     def gripper_width(self) -> float:
         """Measured opening, sum of both finger slides, m (0..0.08)."""
-        return float(np.sum(self._cell.data.qpos[self._ix.finger_qpos_adr]))
+        return float(np.sum(self._cell.data.qpos[self._fingers]))
 
     def gripper_speed(self) -> float:
         """Measured opening rate, m/s (negative while closing)."""
@@ -243,6 +256,7 @@ class SimCell:
         self.model, self.index = build_model(world, self.layout, self.teams, camera=camera, timestep=timestep)
         self.model_index: ModelIndex = self.index
         self.data = mujoco.MjData(self.model)
+        self._contacts = 0   # contacts summed over steps (physics_parts)
         self._arms = {t: SimArm(self, self.index.arms[t]) for t in self.teams}
         self._robot_body = {int(b): str(self.model.body(int(b)).name) for a in self._arms.values()
                             for b in a.index.body_ids}  #: body id -> name, every arm body (contacts)
@@ -292,6 +306,19 @@ class SimCell:
         """Physics step, s."""
         return float(self.model.opt.timestep)
 
+    #: MuJoCo's stage timers reported by :meth:`physics_parts` (its own ``mjData.timer``)
+    PHYSICS_PARTS = {"collision_s": "mjTIMER_POS_COLLISION", "make_s": "mjTIMER_POS_MAKE",
+                     "solver_s": "mjTIMER_CONSTRAINT", "step_s": "mjTIMER_STEP"}
+
+    def physics_parts(self) -> dict[str, float]:
+        """Seconds MuJoCo spent so far per stage (collision, making the constraints, the solver, the
+        whole step), from its own timers, plus ``contacts_mean`` (contacts per step)."""
+        d = self.data
+        out = {k: float(d.timer[int(getattr(mujoco.mjtTimer, name))].duration) for k, name in self.PHYSICS_PARTS.items()}
+        n = int(d.timer[int(mujoco.mjtTimer.mjTIMER_STEP)].number)
+        out["contacts_mean"] = self._contacts / n if n else 0.0
+        return out
+
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps (``n * timestep`` s of sim time)."""
         if n < 0:
@@ -310,6 +337,7 @@ class SimCell:
                 mujoco.mj_step(m, d, nstep=k)
                 left -= k
         self._kinematics_stale = n > 0
+        self._contacts += int(d.ncon) * n
 
     def forward(self) -> None:
         """Recompute all derived quantities (``mj_forward``); call after editing ``data`` directly."""

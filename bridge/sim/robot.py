@@ -58,8 +58,8 @@ class SimRobot(InProcessRobot):
 
     def send_action(self, action: Action) -> Applied:
         q = np.asarray(action.q_ref, float)
-        safe = np.clip(q, self._spec.lower, self._spec.upper)
-        clipped = bool(np.any(safe != q))
+        safe = np.minimum(np.maximum(q, self._spec.lower), self._spec.upper)  # np.clip, at a third of its cost
+        clipped = not np.array_equal(safe, q)
         self._arm.set_position_target(safe)
         return Applied(q_ref=safe, clipped=clipped)
 

@@ -67,7 +67,8 @@ def service_cpu(logs: Path) -> tuple[dict[str, float], dict[str, float]]:
                 continue
             cpu[f.stem] = float(rec.get("cpu_s", 0.0))
             if rec.get("msg") == "sim stopped":
-                sim = {k: rec[k] for k in ("physics_s", "render_s", "barrier_s", "loop_s", "frames", "wall", "steps")
+                sim = {k: rec[k] for k in ("physics_s", "render_s", "barrier_s", "loop_s", "frames", "wall", "steps",
+                                                       "physics_parts")
                        if k in rec}
                 if "loop_s" in sim:
                     sim["other_s"] = round(float(sim["loop_s"]) - sum(float(sim.get(k, 0.0)) for k in
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if args.profile:
         out["profile"] = top_functions(Path(args.profile))
     print(f"lockstep: {lock['wall_s']} s wall, RTF {lock['real_time_factor']}, score {lock['score']}", flush=True)
-    out.update({k: lock[k] for k in ("wall_s", "real_time_factor", "cpu_s", "sim", "score")})
+    out.update({k: lock[k] for k in ("wall_s", "real_time_factor", "cpu_s", "sim", "score", "lockstep")})
     if args.realtime:
         rt = _one(args, "realtime")
         print(f"realtime: {rt['wall_s']} s wall, RTF {rt['real_time_factor']}, score {rt['score']}", flush=True)

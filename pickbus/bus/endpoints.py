@@ -111,8 +111,12 @@ class Publisher(Generic[M]):
         self._has_header = "header" in cls.DESCRIPTOR.fields_by_name
         self._tracked = not key_expr.startswith(f"{keys.ROOT}/{node.cell}/lockstep/")
 
-    def put(self, msg: M, *, frame_id: str | None = None) -> int:
-        """Publish ``msg``; returns its sequence number. A header's ``stamp_ns`` left 0 gets bus time."""
+    def put(self, msg: M, *, frame_id: str | None = None, wake: bool = True) -> int:
+        """Publish ``msg``; returns its sequence number. A header's ``stamp_ns`` left 0 gets bus time.
+
+        ``wake=False``, under lockstep: this sample calls for no barrier step of its own (a periodic
+        one that says nothing new: what a wait on it waits for goes out again at once, with
+        ``wake``); receivers take it at the next step. No effect in realtime."""
         if not isinstance(msg, self.cls):
             raise KeyTypeError(f"{self.key} carries {type_name(self.cls)}, not {type(msg).__name__}")
         with self._lock:
@@ -131,7 +135,7 @@ class Publisher(Generic[M]):
                 sender.put(self._pub, msg.SerializeToString())
             else:
                 self._pub.put(msg.SerializeToString())
-        if self._tracked:
+        if self._tracked and wake:
             self._node.note_sent(self.key)
         self._node.counters.inc("published")
         return seq
@@ -255,11 +259,17 @@ class Subscriber(Generic[M]):
             return {}
         return {"timeout_s": timeout_s} if self._node.clock.lockstep else {"wall_timeout_s": timeout_s}
 
-    def recv(self, timeout_s: float | None = None) -> M:
+    def recv(self, timeout_s: float | None = None, *, wake: bool = True) -> M:
         """Next queued message (oldest first); raises BusTimeout after ``timeout_s`` seconds (wall
-        seconds; bus seconds under lockstep)."""
+        seconds; bus seconds under lockstep).
+
+        ``wake=False``, under lockstep: a message on this key does not call for a barrier step of
+        its own; the wait ends at the next step that delivers one (another participant's, or the
+        timeout's). For a consumer that handles each message as a function of its content alone (the
+        referee scores each truth by its stamp), so handling it a little later changes nothing."""
         with self._cond:
-            if not self._node.clock.wait(lambda: bool(self._queue), on=(self.key,), **self._timeouts(timeout_s)):
+            on = (self.key,) if wake else ()
+            if not self._node.clock.wait(lambda: bool(self._queue), on=on, **self._timeouts(timeout_s)):
                 raise BusTimeout(f"no {self.cls.DESCRIPTOR.full_name} on {self.key} within {timeout_s} s")
             return self._queue.popleft()
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Mapping, Sequence
 
+from pickbus import environment
 from pickbus.errors import ConfigError
 from pickbus.launch.graph import ServiceDef, start_order
 from pickbus.launch.health import Interrupted, LaunchError, wait_healthy
@@ -161,6 +162,8 @@ class Stack:
             svc = self.graph[n]
             self._wait_conditions(svc, overrides or {})
             env = self._environment(svc, overrides or {})
+            # a misspelt PICKBUS_* name would stop the service at its start, again at each restart
+            environment.check(env)
             argv = list(svc.command)
             if argv[0] == "pickbus":
                 argv = [sys.executable, "-m", "pickbus.cli.main", *argv[1:]]

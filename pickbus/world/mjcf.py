@@ -142,6 +142,8 @@ def build_spec(
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if sim.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
     opt.impratio = sim.impratio
+    if sim.sleep:
+        opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     vis = spec.visual
     vis.global_.offwidth = max(world.camera.width, world.overview_camera.width, world.mid_camera.width, 1920)
     vis.global_.offheight = max(world.camera.height, world.overview_camera.height, world.mid_camera.height, 1080)

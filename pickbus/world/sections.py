@@ -292,6 +292,7 @@ class SimConfig:
     overview_low_poly_arms: bool  #: the overview camera's renders (the video) do so too
     render_samples: int  #: offscreen multisampling samples (0 = off)
     block_clearance: float  #: m above the support at spawn
+    sleep: bool  #: MuJoCo island sleeping: bodies at rest are not simulated until something touches them
 
 
 # ----------------------------------------------------------------------------- derived views

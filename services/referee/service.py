@@ -31,6 +31,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_args(parser)
 
 
+#: truths the referee keeps unhandled at most (6.4 s of sim truth at 10 Hz; under lockstep
+#: its 0.5 s wait bounds the backlog to 5)
+TRUTH_QUEUE = 64
+
+
 class Referee:
     def __init__(self, rt: ServiceRuntime, args: argparse.Namespace) -> None:
         self.rt = rt
@@ -42,20 +47,25 @@ class Referee:
         # the match start, latched (1 Hz bus): a strategy that joins mid-match reads its time left from it
         self.pub_start = rt.node.publisher(keys.MATCH_START, match_pb2.MatchStart)
         self.next_start_pub = 0.0
-        self.truth = rt.node.subscribe(keys.SIM_TRUTH, sim_pb2.SimTruth, queue_size=1)
+        # every truth, in order (a stack is scored as it grows and falls; a late one is still scored)
+        self.truth = rt.node.subscribe(keys.SIM_TRUTH, sim_pb2.SimTruth, queue_size=TRUTH_QUEUE)
         self.prev: dict[str, dict[str, StackedBlock]] = {t: {} for t in self.teams}
         self.final: match_pb2.MatchScore | None = None
         self.exit_on_final = bool(args.exit_on_final)
 
-    def _event(self, team: str, kind: str, block: str, msg: str) -> None:
-        self.pub_event.put(match_pb2.MatchEvent(team=team, kind=kind, block_id=block, message=msg))
+    def _event(self, team: str, kind: str, block: str, msg: str, stamp_ns: int) -> None:
+        ev = match_pb2.MatchEvent(team=team, kind=kind, block_id=block, message=msg)
+        ev.header.stamp_ns = max(1, stamp_ns)   # the truth's time, whenever it is handled
+        self.pub_event.put(ev)
         self.rt.log.info("match event", extra=kv(team=team, kind=kind, block=block, detail=msg))
 
     def score(self, truth: sim_pb2.SimTruth, final: bool = False) -> match_pb2.MatchScore:
         """The score of ``truth``; with ``final`` only released blocks count (the rest are listed
         in ``TeamScore.excluded`` with the robot bodies they touch)."""
-        t = truth.header.stamp_ns * 1e-9
+        stamp = truth.header.stamp_ns
+        t = stamp * 1e-9
         msg = match_pb2.MatchScore(match_time_s=min(t, self.duration), duration_s=self.duration)
+        msg.header.stamp_ns = max(1, stamp)
         fixtures = {f.name: f for f in truth.fixtures}
         poses = [BlockPose(b.block_id, self.world.match.dynamic_value if b.kind == perception_pb2.DYNAMIC
                            else self.world.match.static_value, matrix_from_pose(b.pose)) for b in truth.blocks]
@@ -73,7 +83,7 @@ class Referee:
             ts = msg.teams.add(team=team, score=sum(s.points for s in stack))
             for x in excluded:
                 ts.excluded.add(block_id=x.block_id, reason=x.reason, altitude_mm=x.altitude_mm)
-                self._event(team, "excluded", x.block_id, x.reason)
+                self._event(team, "excluded", x.block_id, x.reason, stamp)
             for s in stack:
                 ts.blocks.add(block_id=s.block_id, altitude_mm=s.altitude_mm, value=s.value, points=s.points)
                 if s.value == self.world.match.dynamic_value:
@@ -81,13 +91,13 @@ class Referee:
                 else:
                     ts.static_stacked += 1
             for bid in now.keys() - self.prev[team].keys():
-                self._event(team, "stacked", bid, f"altitude {now[bid].altitude_mm:.0f} mm")
+                self._event(team, "stacked", bid, f"altitude {now[bid].altitude_mm:.0f} mm", stamp)
             lost = self.prev[team].keys() - now.keys()
             if len(lost) >= 2 or any(self.prev[team][b].altitude_mm > self.world.blocks.edge * 1500 for b in lost):
                 ts.toppled = True
-                self._event(team, "toppled", ",".join(sorted(lost)), f"{len(lost)} block(s) left the stack")
+                self._event(team, "toppled", ",".join(sorted(lost)), f"{len(lost)} block(s) left the stack", stamp)
             for bid in lost if not ts.toppled else ():
-                self._event(team, "removed", bid, "block left the stack")
+                self._event(team, "removed", bid, "block left the stack", stamp)
             self.prev[team] = now
         return msg
 
@@ -99,7 +109,9 @@ class Referee:
             if self.final is not None and self.exit_on_final and time.monotonic() >= final_wall + 2.0:
                 return
             try:
-                truth = self.truth.recv(timeout_s=0.5)
+                # under lockstep a truth calls for no barrier step of its own (10 a second, a tenth
+                # of a 240 s match's wall time): each is scored by its stamp at the next step
+                truth = self.truth.recv(timeout_s=0.5, wake=False)
             except Exception:
                 if self.final is not None:
                     self.pub_score.put(self.final)  # latched: late subscribers get the final score
@@ -116,7 +128,8 @@ class Referee:
                 self.final = final
                 final_wall = time.monotonic()
                 self.pub_score.put(final)
-                self._event("", "final", "", " ".join(f"{s.team}={s.score:.0f}" for s in final.teams))
+                self._event("", "final", "", " ".join(f"{s.team}={s.score:.0f}" for s in final.teams),
+                            truth.header.stamp_ns)
                 self.rt.log.info("final score", extra=kv(
                     **{s.team: round(s.score, 1) for s in final.teams},
                     excluded={s.team: [f"{x.block_id}: {x.reason}" for x in s.excluded] for s in final.teams}))

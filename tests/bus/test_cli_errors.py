@@ -113,3 +113,17 @@ def test_a_good_file_passes_and_a_cut_one_is_recovered(files: Path) -> None:
 ])
 def test_bad_config_seed_team_or_flag_is_one_line(files: Path, argv: list[str], words: list[str]) -> None:
     _one_clear_line(_run(*argv, cwd=files), *words)
+
+
+@pytest.mark.parametrize("verb", [["match", "--duration", "5"], ["up", "--profile", "sim"]])
+def test_a_launcher_refuses_a_misspelt_variable_before_it_starts_a_service(files: Path, verb: list[str]) -> None:
+    """Every service refuses an unknown PICKBUS_* name at its start, so a launcher that started one
+    would restart it by its policy forever: the launcher refuses the name itself, in one line."""
+    typo = "PICKBUS_" + "SPEEED"   # (spelt apart: the table test reads every PICKBUS_ name in the code)
+    env = {**os.environ, "PICKBUS_ROUTER": f"tcp/127.0.0.1:{free_port()}", "PICKBUS_LOG_FORMAT": "text", typo: "4"}
+    env.pop("PICKBUS_TRACEBACK", None)
+    r = subprocess.run([*CLI, *verb], cwd=files, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0, (r.stdout[-500:], r.stderr[-500:])
+    assert "Traceback" not in r.stderr + r.stdout, r.stderr
+    assert f"{typo} (did you mean PICKBUS_SPEED" in r.stderr, r.stderr[-800:]
+    assert "started (pid" not in r.stdout + r.stderr, "a service was started"

@@ -85,3 +85,16 @@ def test_the_coordinator_takes_the_sent_keys_while_other_threads_put(bus: BusCon
             th.join()
         got |= sim.take_sent_keys()
     assert got == want, f"{len(want - got)} keys lost"
+
+
+def test_a_sample_put_without_wake_calls_for_no_barrier_step(bus: BusConfig) -> None:
+    """The sim's periodic gripper state (``put(wake=False)``: nothing in it changed) is not among
+    the keys a step sent, so a wait on the key makes no barrier step for it; a change (``wake``, the
+    default) is."""
+    with Node("sim", bus, clock=False) as sim:
+        sim.sent_keys = set()
+        state = sim.publisher(keys.GRIPPER_STATE, robot_pb2.GripperState, arm=ARM)
+        state.put(robot_pb2.GripperState(width=0.04), wake=False)
+        assert sim.take_sent_keys() == set()
+        state.put(robot_pb2.GripperState(width=0.04, is_grasped=True))
+        assert sim.take_sent_keys() == {state.key}

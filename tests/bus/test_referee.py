@@ -58,8 +58,11 @@ def test_referee_process_reports_a_toppled_stack_and_the_final_score(router: str
                 truth.put(world(t, fallen=False))
                 time.sleep(0.05)
                 got += scores.drain()
+            first_fallen_ns = 0
             while time.monotonic() < deadline and not any(s.final for s in got):
                 truth.put(world(t, fallen=t >= 3.0))
+                if t >= 3.0 and not first_fallen_ns:
+                    first_fallen_ns = int(t * 1e9)
                 t += 0.1
                 time.sleep(0.02)
                 seen += events.drain()
@@ -68,6 +71,10 @@ def test_referee_process_reports_a_toppled_stack_and_the_final_score(router: str
             kinds = [e.kind for e in seen]
             assert kinds.count("stacked") == 3
             assert "toppled" in kinds, kinds
+            # an event carries the time of the truth it was seen in, whenever the referee handled it
+            # (under lockstep a truth calls for no barrier step: it is scored at the next one)
+            toppled = next(e for e in seen if e.kind == "toppled")
+            assert toppled.header.stamp_ns == first_fallen_ns
             before = [s.teams[0].score for s in got if s.match_time_s < 3.0 and s.teams]
             final = [s for s in got if s.final]
             assert before and max(before) == pytest.approx(10 * (25.4 + 76.2 + 127.0), rel=1e-3)

@@ -242,3 +242,28 @@ def test_perturbation(world: WorldConfig) -> None:
         ref_a = nominal.turntable_centre if a.support == "turntable" else nominal.platforms[a.support].centre
         ref_b = pert.turntable_centre if b.support == "turntable" else pert.platforms[b.support].centre
         assert np.allclose(a.pos - ref_a, b.pos - ref_b)
+
+
+def test_island_sleeping_is_a_world_choice_that_lets_resting_blocks_skip_the_physics() -> None:
+    """``sim.sleep`` (off in the challenge world: it is other physics) puts the blocks that rest
+    on their platforms to sleep: far fewer contacts a step, and the blocks stay where they lay."""
+    import dataclasses
+
+    import mujoco
+
+    from bridge.sim.physics import SimCell
+
+    world = load_world()
+    assert world.sim.sleep is False
+    contacts = {}
+    for sleep in (False, True):
+        w = dataclasses.replace(world, sim=dataclasses.replace(world.sim, sleep=sleep))
+        cell = SimCell(w, seed=1, teams=("blue",), camera=False)
+        assert bool(cell.model.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_SLEEP)) is sleep
+        cell.step(1500)
+        before = [b.pos.copy() for b in cell.truth()]
+        cell.step(500)
+        contacts[sleep] = int(cell.data.ncon)
+        moved = max(float(np.abs(b.pos - p).max()) for b, p in zip(cell.truth(), before) if b.kind == "static")
+        assert moved < 1e-4, f"sleep={sleep}: a static block moved {moved} m at rest"
+    assert contacts[True] < contacts[False] * 0.75, contacts
