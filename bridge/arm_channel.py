@@ -442,6 +442,7 @@ class ArmChannel:
         if on_change and self.tracker.phase_now(self._last_obs.q) == self._motion_sent:
             return
         st = self.tracker.state(self._last_obs.q)
+        changed = (st.command_id, st.phase) != self._motion_sent
         self._motion_sent = (st.command_id, st.phase)
         msg = R.MotionState(command_id=st.command_id, phase=st.phase, progress=st.progress,
                             time_remaining_s=st.time_remaining_s,
@@ -449,9 +450,7 @@ class ArmChannel:
                             stop_cause=st.stop_cause, contact_force_z_n=st.contact_force_z_n,
                             contact_lag_m=st.contact_lag_m, contact_stamp_ns=st.contact_stamp_ns)
         msg.header.stamp_ns = stamp_ns
-        # every one wakes: a poll of the strategy (pickbus.strategy's arm port) reads the arm at each
-        # (without, the seed-1 match's commands differed; the periodic gripper state does not wake)
-        self.pub_motion.put(msg)
+        self.pub_motion.put(msg, wake=changed)   # the progress alone calls for no barrier step
         if st.phase != self._last_phase:
             _log.info("motion phase", extra=kv(arm=self.arm, command_id=st.command_id,
                                                phase=R.MotionState.Phase.Name(st.phase)))

@@ -47,6 +47,7 @@ from bridge.sim.physics import SimCell  # noqa: E402
 from bridge.sim.realism.sim import SimRealism  # noqa: E402
 from bridge.sim.robot import SimRobot  # noqa: E402
 from pickbus.bus import keys  # noqa: E402
+from pickbus.bus import lockstep as lockstep_clock  # noqa: E402
 from pickbus.bus.lockstep import CLOCK_MODES, clock_mode  # noqa: E402
 from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402
 from pickbus.geometry import quat_xyzw_from_wxyz  # noqa: E402
@@ -156,7 +157,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 #: lockstep: the periodic rate of gripper and motion state (Hz sim time), besides every change
-LOCKSTEP_STATE_HZ = 10.0
+LOCKSTEP_STATE_HZ = lockstep_clock.STATE_HZ
 #: lockstep: the rate of the clock key (Hz sim time; the key table's 250 Hz in realtime). The
 #: participants' clocks are set by the releases; the clock key is for those who only listen (the
 #: recorder's receive times, ``pickbus status``, the match's watcher), and at 250 Hz its puts were

@@ -68,15 +68,18 @@ class BusClock:
         return self.now_ns() * 1e-9
 
     def wait(self, pred: Callable[[], bool] = _true, *, timeout_s: float | None = None,
-             wall_timeout_s: float | None = None, on: tuple[str, ...] = (), awaiting: str = "") -> bool:
+             wall_timeout_s: float | None = None, on: tuple[str, ...] = (), awaiting: str = "",
+             until_ns: int | None = None) -> bool:
         """Wait until ``pred()`` (True), ``timeout_s`` of bus time or ``wall_timeout_s`` of wall time
-        passed, or the clock closed (False). ``pred`` is evaluated holding :attr:`cond`, after every
-        message of this node and every clock tick.
+        passed, bus time ``until_ns`` came, or the clock closed (False). ``pred`` is evaluated
+        holding :attr:`cond`, after every message of this node and every clock tick.
 
         on: the key expressions whose messages may make ``pred`` true (a lockstep hint: the barrier
         releases a tick that carries one); empty with no deadline means any message.
         """
         deadline = None if timeout_s is None else self.now_ns() + int(max(0.0, timeout_s) * 1e9)
+        if until_ns is not None:
+            deadline = until_ns if deadline is None else min(deadline, until_ns)
         return self._wait(pred, deadline, wall_timeout_s, on, awaiting)
 
     def _wait(self, pred: Callable[[], bool], deadline_ns: int | None, wall_timeout_s: float | None,

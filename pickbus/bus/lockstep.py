@@ -49,18 +49,29 @@ from pickbus.v1 import lockstep_pb2
 if TYPE_CHECKING:
     from pickbus.bus.node import Node, Subscriber
 
-__all__ = ["LockstepAgent", "parse", "clock_mode", "participants_from_env", "refuse_lockstep", "CLOCK_MODES", "ANY"]
+__all__ = ["LockstepAgent", "parse", "clock_mode", "participants_from_env", "refuse_lockstep", "next_state_ns",
+           "CLOCK_MODES", "ANY", "STATE_HZ"]
 
 _log = logging.getLogger("pickbus.lockstep")
 
 CLOCK_MODES = ("realtime", "lockstep")
 #: wake_on entry meaning "any message"
 ANY = "**"
+#: Hz of sim time of the sim's periodic gripper and motion state under lockstep (besides each
+#: change, at once): on the grid k / STATE_HZ s, calling for no barrier step of their own; a wait
+#: that reads them as they come waits for the grid's next point too (:func:`next_state_ns`)
+STATE_HZ = 10.0
 #: wall seconds a release waits for the Done markers it names before delivering anyway
 MARK_WAIT_S = 5.0
 #: wall seconds between the keep-alives of a participant whose threads compute (a marker with
 #: ``busy`` set and its number unchanged): the coordinator drops the silent, not the busy
 KEEPALIVE_S = 1.0
+
+
+def next_state_ns(now_ns: int) -> int:
+    """The first point of the periodic state's grid (:data:`STATE_HZ`) after bus time ``now_ns``."""
+    grid = int(round(1e9 / STATE_HZ))
+    return (now_ns // grid + 1) * grid
 
 
 def clock_mode() -> str:

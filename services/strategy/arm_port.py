@@ -24,6 +24,7 @@ import numpy as np
 
 from pickbus.bus import keys
 from pickbus.bus.counters import Counters
+from pickbus.bus.lockstep import next_state_ns
 from pickbus.bus.node import Node
 from pickbus.client import Arm, Gripper, MotionError
 from pickbus.errors import BusTimeout, CodedError, PickbusError
@@ -191,9 +192,12 @@ class BusArmPort(ArmPort):
         if left < 1e-6:  # within a microsecond of the end (float seconds): the end, not a zero wait
             return False
         ms0 = ms.latest()
+        # under lockstep the bridge's periodic motion state (its grid, pickbus.bus.lockstep.STATE_HZ)
+        # calls for no barrier step: a wait it would end ends at the grid's next point instead
+        grid = next_state_ns(clock.now_ns()) if clock.lockstep else None
         clock.wait(lambda: ms.latest() is not ms0 or self.stop_event.is_set(),
                    timeout_s=left if poll_s is None else min(poll_s, left), on=(ms.key,),
-                   wall_timeout_s=None if clock.lockstep else 0.05)
+                   wall_timeout_s=None if clock.lockstep else 0.05, until_ns=grid)
         return not (clock.closed or self.stop_event.is_set()) and t_end - clock.now() >= 1e-6
 
     def poll(self, dur_s: float, read: Callable[[], T | None]) -> list[T]:

@@ -88,7 +88,7 @@ def test_the_coordinator_takes_the_sent_keys_while_other_threads_put(bus: BusCon
 
 
 def test_a_sample_put_without_wake_calls_for_no_barrier_step(bus: BusConfig) -> None:
-    """The sim's periodic gripper state (``put(wake=False)``: nothing in it changed) is not among
+    """The sim's periodic gripper and motion state (``put(wake=False)``: nothing in it changed) is not among
     the keys a step sent, so a wait on the key makes no barrier step for it; a change (``wake``, the
     default) is."""
     with Node("sim", bus, clock=False) as sim:
@@ -98,3 +98,14 @@ def test_a_sample_put_without_wake_calls_for_no_barrier_step(bus: BusConfig) -> 
         assert sim.take_sent_keys() == set()
         state.put(robot_pb2.GripperState(width=0.04, is_grasped=True))
         assert sim.take_sent_keys() == {state.key}
+
+
+def test_the_periodic_state_grid_point_after_a_time() -> None:
+    """A poll that read the arm at each periodic motion state ends its wait at the grid's next point."""
+    from pickbus.bus.lockstep import STATE_HZ, next_state_ns
+
+    grid = int(round(1e9 / STATE_HZ))
+    assert next_state_ns(0) == grid
+    assert next_state_ns(grid - 1) == grid
+    assert next_state_ns(grid) == 2 * grid   # on a point: the next one (its own state is in hand)
+    assert next_state_ns(7 * grid + 2_000_000) == 8 * grid
