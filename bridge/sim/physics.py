@@ -164,7 +164,8 @@ class SimArm:
 
     def gripper_width(self) -> float:
         """Measured opening, sum of both finger slides, m (0..0.08)."""
-        return float(np.sum(self._cell.data.qpos[self._fingers]))
+        q = self._cell.data.qpos[self._fingers]
+        return float(q[0] + q[1])   # np.sum of the two, without its dispatch (the hand reads it every step)
 
     def gripper_speed(self) -> float:
         """Measured opening rate, m/s (negative while closing)."""

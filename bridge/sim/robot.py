@@ -59,7 +59,7 @@ class SimRobot(InProcessRobot):
     def send_action(self, action: Action) -> Applied:
         q = np.asarray(action.q_ref, float)
         safe = np.minimum(np.maximum(q, self._spec.lower), self._spec.upper)  # np.clip, at a third of its cost
-        clipped = not np.array_equal(safe, q)
+        clipped = bool((safe != q).any())
         self._arm.set_position_target(safe)
         return Applied(q_ref=safe, clipped=clipped)
 

@@ -5,7 +5,10 @@ perception`` in the same run. Keys: ``wall_s`` and ``real_time_factor`` (sim s p
 lockstep match, ``realtime_wall_s`` and ``realtime_real_time_factor``, ``ratio_vs_realtime``
 (realtime wall / lockstep wall), ``cpu_s`` per service (each service's ``stopped`` log line:
 ``time.process_time()``), and ``sim``: inside the sim loop, wall seconds in physics, arm-camera
-rendering (and frames rendered), the lockstep barrier, and the rest (publishing, the arms' control).
+rendering (and frames rendered), the lockstep barrier, and the rest (publishing, the arms' control),
+with ``physics_parts`` (MuJoCo's own stage timers: collision, making the constraints, the solver,
+the whole step, and the mean contacts a step); ``lockstep``: the barrier's releases, why each was
+due (``why``) and the wall seconds it held per reason (``why_s``).
 ``--profile DIR`` runs the lockstep match's services under cProfile (``profile``: the top functions
 by own time per service; profiling slows them, so its wall figures are not the match's).
 """
