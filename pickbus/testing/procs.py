@@ -32,8 +32,10 @@ class Proc:
     def alive(self) -> bool:
         return self.popen.poll() is None
 
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM, wait up to ``timeout_s`` s, then SIGKILL; returns the exit code."""
+    def stop(self, timeout_s: float = 20.0) -> int:
+        """SIGTERM, wait up to ``timeout_s`` s, then SIGKILL; returns the exit code. (A service's
+        clean stop joins its threads and closes its Zenoh session: beside a second test worker's
+        match that once took perception over 10 s, and the kill failed the test.)"""
         return terminate(self.popen, timeout_s)
 
 
