@@ -458,17 +458,19 @@ class SimBridge:
                 rtf_wall, rtf_sim = now, cell.time
                 for ch in self.channels.values():
                     ch.publish_status(phase="running")
-            released = lock is not None and lock.due(stamp_ns)
-            if lock is not None and released:   # the step from t runs while the participants handle t:
-                lock.open(stamp_ns)   # its controls are set (the commands they send at t are taken next step)
+            # the step from t runs while the participants handle t: its controls are set (the
+            # commands they send at t are taken at the next step)
+            released = lock if lock is not None and lock.due(stamp_ns) else None
+            if released is not None:
+                released.open(stamp_ns)
             t_bar = time.perf_counter()
             for r in self.robots.values():
                 r.step_hand(dt)
             self.realism.step()
             cell.step()
             t_phys = time.perf_counter()
-            if lock is not None and released:
-                lock.wait(stamp_ns, self.rt.stop)
+            if released is not None:
+                released.wait(stamp_ns, self.rt.stop)
             t_end = time.perf_counter()
             self.timing["physics_s"] += t_phys - t_bar
             self.timing["barrier_s"] += t_end - t_phys
