@@ -5,21 +5,21 @@ gone), and a clean stop on SIGTERM/SIGINT.
 A service's ``main`` looks like::
 
     def run(args):
-        with ServiceRuntime("kinematics", args) as rt:
+        cfg = ServiceSettings.from_args(args)    # flags, then PICKBUS_* variables, read once
+        with ServiceRuntime("kinematics", cfg) as rt:
             ...declare endpoints on rt.node...
             rt.wait()          # until SIGTERM / SIGINT
         return 0
 
 Every status it publishes (the service's own ``status_fn``, or a plain RUNNING one) is completed
 here: ``restarts`` and, after a restart, ``last_error`` from the launcher (``PICKBUS_RESTARTS``,
-``PICKBUS_LAST_EXIT``), the message rates in and out over the last period, and, while a service in
+``PICKBUS_LAST_EXIT``, read into :class:`pickbus.settings.ServiceSettings`), the message rates in and out over the last period, and, while a service in
 ``needs`` has no liveliness token, state DEGRADED with ``state_reason`` naming it (republished at
 once when a need goes or returns).
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import signal
@@ -28,28 +28,31 @@ import time
 import types
 from typing import Callable, Sequence
 
-from pickbus import environment
 from pickbus.bus.config import BusConfig
-from pickbus.bus.deps import Dependencies, needs_from_env
+from pickbus.bus.deps import Dependencies
 from pickbus.bus.node import Node
 from pickbus.log import kv, setup_logging
+from pickbus.settings import ServiceSettings
 from pickbus.v1 import common_pb2
 
-__all__ = ["add_bus_args", "ServiceRuntime", "watch_launcher"]
+__all__ = ["ServiceRuntime", "watch_launcher"]
 
 
-def watch_launcher(on_gone: Callable[[], None], period_s: float = 0.5) -> threading.Thread | None:
+def watch_launcher(on_gone: Callable[[], None], launcher_pid: int | None = None,
+                   period_s: float = 0.5) -> threading.Thread | None:
     """Call ``on_gone`` once if the launcher that started this process dies (even by SIGKILL).
 
     The launcher (:mod:`pickbus.launch`) runs each service in its own process group, so a signal to
     the launcher's group does not reach it; it passes its pid in ``PICKBUS_LAUNCHER_PID`` and the
     service stops itself when it is no longer that process's child (reparented). None when not
-    started by a launcher.
+    started by a launcher. ``launcher_pid``: the settings' (default: read from the variable now).
     """
-    raw = os.environ.get("PICKBUS_LAUNCHER_PID", "")
-    if not raw.isdigit():
+    if launcher_pid is None:
+        raw = os.environ.get("PICKBUS_LAUNCHER_PID", "")
+        launcher_pid = int(raw) if raw.isdigit() else 0
+    if not launcher_pid:
         return None
-    launcher = int(raw)
+    launcher = launcher_pid
 
     def watch() -> None:
         while os.getppid() == launcher:
@@ -62,33 +65,23 @@ def watch_launcher(on_gone: Callable[[], None], period_s: float = 0.5) -> thread
     return t
 
 
-def add_bus_args(parser: argparse.ArgumentParser) -> None:
-    """Flags every service takes; each falls back to a PICKBUS_* environment variable."""
-    g = parser.add_argument_group("bus")
-    g.add_argument("--cell", default=None, help="cell name (env PICKBUS_CELL, default 'default')")
-    g.add_argument("--router", default=None,
-                   help="router endpoint(s), comma-separated (env PICKBUS_ROUTER, default tcp/127.0.0.1:7447)")
-    g.add_argument("--name", default=None, help="service instance name (liveliness token, status key)")
-    g.add_argument("--log-level", default=None, help="debug|info|warning|error (env PICKBUS_LOG_LEVEL)")
-    g.add_argument("--log-format", default=None, choices=("json", "text"), help="env PICKBUS_LOG_FORMAT")
-
-
 class ServiceRuntime:
     """Logging + Node + signal handling + dependency watch for one service process.
 
-    needs: the services it depends on (names or ``a|b`` alternatives, see :mod:`pickbus.bus.deps`);
-    ``PICKBUS_NEEDS`` replaces them when set.
+    settings: the service's, read by ``XSettings.from_args`` (which refused an unknown ``PICKBUS_*``
+    name); its bus fields are used here. needs: the services it depends on (names or ``a|b``
+    alternatives, see :mod:`pickbus.bus.deps`); ``settings.needs`` (``PICKBUS_NEEDS``) replaces them.
     """
 
-    def __init__(self, default_name: str, args: argparse.Namespace, *, clock: bool = True,
+    def __init__(self, default_name: str, settings: ServiceSettings, *, clock: bool = True,
                  status_fn: Callable[[], common_pb2.ServiceStatus] | None = None,
                  needs: Sequence[str] = ()) -> None:
-        self.name = getattr(args, "name", None) or os.environ.get("PICKBUS_NAME") or default_name
-        setup_logging(self.name, getattr(args, "log_level", None), getattr(args, "log_format", None))
+        self.settings = settings
+        self.name = settings.name or default_name
+        setup_logging(self.name, settings.log_level, settings.log_format)
         self.log = logging.getLogger(f"pickbus.{self.name}")
-        environment.check()   # a PICKBUS_* name pickbus does not read (a typo) stops the service here
         self.stop = threading.Event()
-        self.config = BusConfig.from_env(cell=getattr(args, "cell", None), connect=getattr(args, "router", None))
+        self.config = BusConfig.from_env(cell=settings.cell, connect=settings.router)
         self.node = Node(self.name, self.config, clock=clock)
         if self.node.lockstep is not None:  # the main thread sets the service up: the barrier waits for it
             self.node.lockstep.register("main")
@@ -96,12 +89,12 @@ class ServiceRuntime:
         for sig in (signal.SIGTERM, signal.SIGINT):
             self._prev[sig] = signal.signal(sig, self._on_signal)
         self._status_fn = status_fn or self.node.status_message
-        self.restarts = int(os.environ.get("PICKBUS_RESTARTS", "0") or 0)
-        self._last_exit = os.environ.get("PICKBUS_LAST_EXIT", "")
+        self.restarts = settings.restarts
+        self._last_exit = settings.last_exit
         self._rate_mark = (time.monotonic(), 0, 0)
-        self.deps = Dependencies(self.node, needs_from_env(needs), lambda _missing: self.node.publish_status_now())
+        self.deps = Dependencies(self.node, settings.needs_or(needs), lambda _missing: self.node.publish_status_now())
         self.node.start_status(self._status)
-        watch_launcher(self._stop_now)
+        watch_launcher(self._stop_now, settings.launcher_pid)
         self.log.info("started", extra=kv(cell=self.node.cell, router=",".join(self.config.connect)))
 
     def _status(self) -> common_pb2.ServiceStatus:

@@ -38,7 +38,6 @@ wall time at which the robot's state was read.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import threading
 import time
@@ -47,7 +46,8 @@ from pathlib import Path
 from pickbus import faults
 from bridge import limits
 from bridge.arm_channel import ArmChannel
-from bridge.real.config import CONTROL_MODES, MODELS, ConfigError, GatewayConfig, load_config, spec_for
+from bridge.real.config import ConfigError, GatewayConfig, load_config, spec_for
+from bridge.real.settings import GatewaySettings
 from bridge.real.control_proc import REFLEX
 from pickbus.sched import raise_priority
 from bridge.real.proc_robot import GoalPipe, ProcessRobot, TrackerProxy
@@ -56,7 +56,7 @@ from pickbus.bus import keys
 from pickbus.bus.lockstep import refuse_lockstep
 from pickbus.errors import PickbusError
 from pickbus.log import kv
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from pickbus.v1 import common_pb2, robot_pb2
 from pickbus.world.config import load_world
 
@@ -67,37 +67,14 @@ __all__ = ["Gateway", "add_arguments", "run", "HELP", "PHASES"]
 PHASES = ("connecting", "idle", "running", "fault", "recovering", "stopped")
 #: wall seconds a ``recover`` command waits for the control thread's recovery
 RECOVER_TIMEOUT_S = 30.0
-CONTROL = ("process", "thread")
+
+
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = GatewaySettings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    env = os.environ.get
-    parser.add_argument("--config", default=env("PICKBUS_GATEWAY_CONFIG"),
-                        help="gateway YAML (robot_ip, model, control_mode, realtime_ignore, gripper, limit_scale, "
-                             "limits, rt_priority, external_torque); the options below override it (env PICKBUS_GATEWAY_CONFIG)")
-    parser.add_argument("--robot-ip", default=env("PICKBUS_ROBOT_IP"), help="the robot's address (env PICKBUS_ROBOT_IP)")
-    parser.add_argument("--model", choices=MODELS, default=env("PICKBUS_ROBOT_MODEL"),
-                        help="robot model: joint names and limits (env PICKBUS_ROBOT_MODEL, default panda)")
-    parser.add_argument("--control-mode", choices=CONTROL_MODES, default=None)
-    parser.add_argument("--realtime-ignore", action="store_true", default=None,
-                        help="libfranka RealtimeConfig.kIgnore: for kernels without real-time scheduling")
-    parser.add_argument("--no-gripper", dest="gripper", action="store_false", default=None)
-    parser.add_argument("--no-external-torque", dest="external_torque", action="store_false", default=None,
-                        help="the robot's tau_ext_hat_filtered is no external torque estimate (franky-sim reports "
-                             "the measured joint torques there): no effort_ext, contact guards by lag only")
-    parser.add_argument("--arm", default=(env("PICKBUS_TEAMS") or "blue").split(",")[0].strip(),
-                        choices=keys.ARMS, help="which arm of the cell this robot is (env PICKBUS_TEAMS' first)")
-    parser.add_argument("--lease", default=env("PICKBUS_LEASE", ""),
-                        help="service holding the arm's lease, {arm} for the arm: the arm brakes when it vanishes")
-    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (the Panda's limits)")
-    parser.add_argument("--rt-priority", type=int, default=None,
-                        help="SCHED_FIFO priority of the control loop, 1-99 (the bus side gets half; 0 = default "
-                             "scheduling; falls back to nice or the default where not permitted; env "
-                             "PICKBUS_GATEWAY_RT_PRIORITY, default 80)")
-    parser.add_argument("--control", choices=CONTROL, default=env("PICKBUS_GATEWAY_CONTROL", "process") or "process",
-                        help="where the 1 kHz loop runs: its own process (default; no GIL shared with the bus side) "
-                             "or a thread of the gateway (env PICKBUS_GATEWAY_CONTROL)")
-    add_bus_args(parser)
+    GatewaySettings.add_arguments(parser)
 
 
 class Gateway:
@@ -368,14 +345,13 @@ class Gateway:
         self._to("stopped", "asked to stop")
 
 
-def run(args: argparse.Namespace) -> int:
+def run(ns: argparse.Namespace) -> int:
     refuse_lockstep("pickbus gateway")
     try:
-        rt_env = os.environ.get("PICKBUS_GATEWAY_RT_PRIORITY")
+        args = GatewaySettings.from_args(ns)
         cfg = load_config(args.config, robot_ip=args.robot_ip, model=args.model, control_mode=args.control_mode,
                           realtime_ignore=args.realtime_ignore, gripper=args.gripper,
-                          external_torque=args.external_torque, rt_priority=args.rt_priority if args.rt_priority is not None
-                          else (int(rt_env) if rt_env else None))
+                          external_torque=args.external_torque, rt_priority=args.rt_priority)
     except (ConfigError, OSError) as e:
         raise SystemExit(f"pickbus gateway: {e}")
     holder: list[Gateway] = []

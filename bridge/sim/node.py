@@ -32,6 +32,7 @@ import argparse
 import collections
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -40,120 +41,34 @@ import numpy as np  # noqa: E402
 
 from bridge.arm_channel import ArmChannel  # noqa: E402
 from bridge.sim.digest import CommandDigest  # noqa: E402
-from bridge.sim.demand import DEMAND_MODES, CameraDemands, demand_on  # noqa: E402
-from bridge.sim.lockstep import GRACE_S, HEARTBEAT_S, LockstepCoordinator  # noqa: E402
-from bridge.sim.pacing import PACE_MODES, PerceptionPacer  # noqa: E402
+from bridge.sim.demand import CameraDemands, demand_on  # noqa: E402
+from bridge.sim.lockstep import LockstepCoordinator  # noqa: E402
+from bridge.sim.pacing import PerceptionPacer  # noqa: E402
 from bridge.sim.physics import SimCell  # noqa: E402
 from bridge.sim.realism.sim import SimRealism  # noqa: E402
 from bridge.sim.robot import SimRobot  # noqa: E402
+from bridge.sim.settings import SimSettings  # noqa: E402
 from pickbus.bus import keys  # noqa: E402
 from pickbus.bus import lockstep as lockstep_clock  # noqa: E402
-from pickbus.bus.lockstep import CLOCK_MODES, clock_mode  # noqa: E402
 from pickbus.bus.transforms import pose_from_matrix, pose_from_pq  # noqa: E402
 from pickbus.geometry import quat_xyzw_from_wxyz  # noqa: E402
 from pickbus.log import kv  # noqa: E402
-from pickbus.service import ServiceRuntime, add_bus_args  # noqa: E402
+from pickbus.service import ServiceRuntime  # noqa: E402
 from pickbus.image_codec import encode_rgb  # noqa: E402
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, sim_pb2  # noqa: E402
-from pickbus.world.config import REALISM_LEVELS, WorldConfig, load_world  # noqa: E402
+from pickbus.world.config import WorldConfig, load_world  # noqa: E402
 
 HELP = "Run the MuJoCo challenge world and bridge it onto the bus (joint state, gripper, cameras, clock)."
 
 __all__ = ["SimBridge", "add_arguments", "run", "HELP"]
 
 
-def _speed(text: str) -> float:
-    if text in ("max", "0", "inf"):
-        return 0.0
-    v = float(text)
-    if not v > 0:
-        raise argparse.ArgumentTypeError("speed must be > 0 or 'max'")
-    return v
-
-
-def _rate(text: str) -> float:
-    """A frame rate: Hz > 0, finite (a usage error otherwise)."""
-    v = float(text)
-    if not 0 < v < float("inf"):
-        raise argparse.ArgumentTypeError(f"rate must be a positive number of Hz, got {text!r}")
-    return v
-
-
-def _teams(text: str) -> str:
-    """``blue``, ``red`` or ``red,blue``: refused before anything starts (a usage error), not on the bus."""
-    teams = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [t for t in teams if t not in keys.ARMS]
-    if bad or not teams:
-        raise argparse.ArgumentTypeError(f"unknown team(s) {', '.join(bad) or repr(text)}; valid: {', '.join(keys.ARMS)}")
-    return text
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = SimSettings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    env = os.environ.get
-    parser.add_argument("--teams", type=_teams, default=env("PICKBUS_TEAMS", "blue"),
-                        help="arms to simulate: blue, red or red,blue (env PICKBUS_TEAMS, default %(default)s)")
-    parser.add_argument("--seed", type=int, default=int(env("PICKBUS_SEED", "0")), help="world seed (env PICKBUS_SEED)")
-    parser.add_argument("--speed", type=_speed, default=_speed(env("PICKBUS_SPEED", "1")),
-                        help="pacing: 1 = real time, 4 = 4x, max = as fast as possible (env PICKBUS_SPEED)")
-    parser.add_argument("--pace", default=env("PICKBUS_PACE", "none") or "none", choices=PACE_MODES,
-                        help="perception: hold sim time before a camera frame until the previous one's detections "
-                             "are out, so results do not depend on the machine's load (env PICKBUS_PACE)")
-    parser.add_argument("--pace-timeout", type=float, default=0.25, help="wall s to wait per frame when pacing")
-    parser.add_argument("--clock", default=clock_mode(), choices=CLOCK_MODES,
-                        help="lockstep: sim time advances only when every participant is done with the present "
-                             "(a match is a function of its seed; --speed and --pace do not apply); realtime: "
-                             "--speed/--pace pacing (env PICKBUS_CLOCK, default %(default)s)")
-    parser.add_argument("--lockstep-participants", default=env("PICKBUS_LOCKSTEP_PARTICIPANTS", ""),
-                        help="comma-separated services the lockstep barrier waits for, {arm} standing for each arm "
-                             "(env PICKBUS_LOCKSTEP_PARTICIPANTS)")
-    parser.add_argument("--lockstep-grace", type=float, default=float(env("PICKBUS_LOCKSTEP_GRACE", str(GRACE_S))),
-                        help="wall s a silent participant holds the clock before it is dropped from the barrier "
-                             "(env PICKBUS_LOCKSTEP_GRACE, default %(default)s)")
-    parser.add_argument("--lockstep-heartbeat", type=float,
-                        default=float(env("PICKBUS_LOCKSTEP_HEARTBEAT", str(HEARTBEAT_S))),
-                        help="sim s between barrier steps when no participant asks for one sooner "
-                             "(env PICKBUS_LOCKSTEP_HEARTBEAT, default %(default)s)")
-    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
-    parser.add_argument("--perturb", action="store_true", help="apply the hidden calibration perturbations")
-    parser.add_argument("--realism", default=env("PICKBUS_REALISM", "off") or "off", choices=REALISM_LEVELS,
-                        help="sim-to-real effects (camera noise, blur, light, distortion, JPEG, latency, drops; "
-                             "robot reading noise; block friction and mass, turntable drift), hidden from the "
-                             "services like --perturb (env PICKBUS_REALISM, default %(default)s)")
-    parser.add_argument("--no-camera", dest="camera", action="store_false", help="do not render arm cameras")
-    parser.add_argument("--camera-rate", type=float, default=None, help="camera rate, Hz sim time (default: world config)")
-    parser.add_argument("--camera-encoding", choices=("rgb8", "jpeg", "png"),
-                        default=env("PICKBUS_CAMERA_ENCODING", "rgb8") or "rgb8",
-                        help="the arm cameras' images: raw rgb8 (one host), or jpeg (a stream that fits a slow "
-                             "link between hosts: about 1/60 of the bytes at quality 80) or png "
-                             "(env PICKBUS_CAMERA_ENCODING, default %(default)s)")
-    parser.add_argument("--jpeg-quality", type=int, default=int(env("PICKBUS_JPEG_QUALITY", "80") or 80),
-                        help="JPEG quality of --camera-encoding jpeg, 1-100 (env PICKBUS_JPEG_QUALITY, default %(default)s)")
-    parser.add_argument("--camera-demand", choices=DEMAND_MODES, default=env("PICKBUS_CAMERA_DEMAND", "auto") or "auto",
-                        help="on: render an arm camera only while a consumer demands frames (camera_demand key); "
-                             "off: whenever anyone subscribes; auto: on under lockstep time "
-                             "(env PICKBUS_CAMERA_DEMAND, default %(default)s)")
-    parser.add_argument("--overview-rate", type=float, default=0.0, help="overview camera rate, Hz (0 = off)")
-    parser.add_argument("--mid-camera", action="store_true", default=env("PICKBUS_MID_CAMERA", "0") == "1",
-                        help="publish the fixed middle camera (RGB on sim/mid/image, depth on sim/mid/depth), each "
-                             "rendered only while someone subscribes (env PICKBUS_MID_CAMERA=1)")
-    parser.add_argument("--mid-rate", type=_rate, default=None,
-                        help="middle camera rate, Hz sim time (implies --mid-camera; default: the world's "
-                             "mid_camera.rate_hz)")
-    parser.add_argument("--state-decimation", type=int, default=int(env("PICKBUS_STATE_DECIMATION", "1") or 1),
-                        help="publish joint state every N physics steps (env PICKBUS_STATE_DECIMATION, default "
-                             "%(default)s: every step, 500 Hz; pickbus match under lockstep uses 5, 100 Hz)")
-    parser.add_argument("--timestep", type=float, default=None, help="physics step, s (default: world config)")
-    parser.add_argument("--duration", type=float, default=float(env("PICKBUS_SIM_DURATION", "0")),
-                        help="stop after this many sim seconds (0 = run; env PICKBUS_SIM_DURATION)")
-    parser.add_argument("--wait-for", default=env("PICKBUS_WAIT_FOR", ""),
-                        help="comma-separated services whose liveliness tokens must be present before sim time "
-                             "starts, {arm} standing for each simulated arm, e.g. 'referee,strategy-{arm}' (a "
-                             "match starts with every player ready; env PICKBUS_WAIT_FOR)")
-    parser.add_argument("--wait-timeout", type=float, default=180.0, help="wall seconds to wait for them")
-    parser.add_argument("--lease", default=env("PICKBUS_LEASE", ""),
-                        help="service holding each arm's lease, with {arm} for the arm (e.g. 'strategy-{arm}'): "
-                             "when its liveliness token vanishes the arm stops smoothly (env PICKBUS_LEASE)")
-    add_bus_args(parser)
+    SimSettings.add_arguments(parser)
 
 
 #: lockstep: the periodic rate of gripper and motion state (Hz sim time), besides every change
@@ -168,11 +83,11 @@ LOCKSTEP_CLOCK_HZ = 50.0
 class SimBridge:
     """The sim loop: step physics, run each arm's channel, publish at the configured rates."""
 
-    def __init__(self, rt: ServiceRuntime, world: WorldConfig, args: argparse.Namespace) -> None:
+    def __init__(self, rt: ServiceRuntime, world: WorldConfig, args: SimSettings) -> None:
         self.rt = rt
         self.world = world
         self.args = args
-        self.teams = tuple(t.strip() for t in args.teams.split(",") if t.strip())
+        self.teams = args.teams
         for t in self.teams:
             if t not in keys.ARMS:
                 raise SystemExit(f"unknown team {t!r}; valid: {', '.join(keys.ARMS)}")
@@ -182,18 +97,17 @@ class SimBridge:
         # the loop's puts go out from a thread of their own, in order (pickbus.bus.sender): through
         # the router each costs 0.07-0.2 ms, which the physics would otherwise wait for
         node.defer_puts()
-        self.realism = SimRealism(self.cell, world, args.seed, getattr(args, "realism", "off"), self.teams)
+        self.realism = SimRealism(self.cell, world, args.seed, args.realism, self.teams)
         #: realism: frames exposed, waiting for their arrival time (ns sim time), per arm, in order
         self._pending: dict[str, collections.deque[tuple[int, camera_pb2.CameraImage]]] = {
             t: collections.deque() for t in self.teams}
         self.robots = {t: SimRobot(self.cell, t, world, self.realism.robot(t)) for t in self.teams}
         for r in self.robots.values():
             r.connect()
-        lockstep = getattr(args, "clock", "realtime") == "lockstep"
+        lockstep = args.clock == "lockstep"
         self.channels = {t: ArmChannel(node, r, t, synchronous=lockstep) for t, r in self.robots.items()}
-        match_s = float(os.environ.get("PICKBUS_DURATION", "0") or 0)
-        self.digest = CommandDigest(lambda: int(round(self.cell.time * 1e9)), os.environ.get("PICKBUS_COMMAND_LOG", ""),
-                                    until_ns=int(match_s * 1e9))
+        self.digest = CommandDigest(lambda: int(round(self.cell.time * 1e9)), args.command_log,
+                                    until_ns=int(args.match_duration * 1e9))
         for t, ch in self.channels.items():
             ch.on_command = self.digest.taker(t)
         if args.lease:
@@ -202,22 +116,21 @@ class SimBridge:
         self.pub_clock = node.publisher(keys.CLOCK, common_pb2.Clock)
         self.pub_truth = node.publisher(keys.SIM_TRUTH, sim_pb2.SimTruth)
         self.pub_overview = node.publisher(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage)
-        mid_rate = getattr(args, "mid_rate", None)   # Hz sim time; 0: no middle camera
-        mid_on = bool(getattr(args, "mid_camera", False) or mid_rate)
+        mid_rate = args.mid_rate   # Hz sim time; 0: no middle camera
+        mid_on = bool(args.mid_camera or mid_rate)
         self.mid_rate: float = (mid_rate or world.mid_camera.rate_hz) if mid_on else 0.0
         self.pub_mid = (node.publisher(keys.MID_IMAGE, camera_pb2.CameraImage),
                         node.publisher(keys.MID_DEPTH, camera_pb2.CameraImage)) if self.mid_rate > 0 else None
         self.pub_cam = {t: node.publisher(keys.CAMERA_IMAGE, camera_pb2.CameraImage, arm=t)
                         for t in self.teams}
         self.cam_rate = args.camera_rate or world.camera.rate_hz
-        self.demands = CameraDemands(node, self.teams, demand_on(getattr(args, "camera_demand", "off"),
-                                                                 getattr(args, "clock", "realtime")))
+        self.demands = CameraDemands(node, self.teams, demand_on(args.camera_demand, args.clock))
         self.lockstep: LockstepCoordinator | None = None
         if lockstep:
             declared = tuple(dict.fromkeys(p.strip().format(arm=t) for p in args.lockstep_participants.split(",")
                                            if p.strip() for t in self.teams))
             self.lockstep = LockstepCoordinator(node, declared, args.lockstep_grace, args.lockstep_heartbeat,
-                                                until_ns=int(match_s * 1e9))
+                                                until_ns=int(args.match_duration * 1e9))
         self.pacer = (PerceptionPacer(node, self.teams, args.pace_timeout)
                       if args.pace == "perception" and self.lockstep is None else None)
         if self.pacer is not None:
@@ -501,8 +414,9 @@ class SimBridge:
                                           **{k: snap.get(k, 0) for k in counted}))
 
 
-def run(args: argparse.Namespace) -> int:
-    world = load_world(args.world) if args.world else load_world()
+def run(ns: argparse.Namespace) -> int:
+    args = SimSettings.from_args(ns)
+    world = load_world(Path(args.world)) if args.world else load_world()
     runtime: list[ServiceRuntime] = []
     bridge: list[SimBridge] = []
 

@@ -1,11 +1,12 @@
 """``pickbus config VERB [ARGS...]``: a verb's effective settings, and where each came from.
 
-Every setting of a service is a flag of its verb whose default, where it has one, comes from a
-``PICKBUS_*`` environment variable (``pickbus VERB --help`` names it). This verb builds the verb's
-parser as the service would, with the environment it is run in, and reports for each setting its
-value and its source: ``flag`` (given in ARGS), ``env NAME`` (from that variable) or ``default``.
-The sources are found by parsing again: without ARGS, then without each ``PICKBUS_*`` variable in
-turn, so no table of flags and variables needs to be kept beside the code. The bus settings every
+A service's settings are a typed dataclass (:mod:`pickbus.settings`; its verb module's
+``SETTINGS``): each field a flag, most with a ``PICKBUS_*`` variable (``pickbus VERB --help`` names
+it). This verb reads them exactly as the service would at its start, with ARGS and the environment
+it is run in, and reports for each setting its value and its source: ``flag`` (given in ARGS),
+``env NAME`` (from that variable) or ``default``; an invalid value is the service's own error. For
+the other verbs (match, demo, bench, ...), whose flag defaults may come from variables, the sources
+are found by parsing again: without ARGS, then without each ``PICKBUS_*`` variable in turn. The bus settings every
 service resolves at its start (cell, router, identity) follow, and an unknown ``PICKBUS_*`` name (a
 typo, which every service refuses at its start) is reported. ``--variables`` lists every variable
 pickbus reads (:data:`pickbus.environment.VARIABLES`).
@@ -21,6 +22,7 @@ from typing import Any
 from pickbus import environment
 from pickbus.bus.config import BusConfig
 from pickbus.errors import ConfigError
+from pickbus.settings import Settings
 
 HELP = "Show a verb's effective settings and where each came from (flag, environment, default)."
 
@@ -47,7 +49,15 @@ def _parse(verb: str, argv: list[str], env: dict[str, str]) -> tuple[dict[str, A
 
 
 def settings(verb: str, argv: list[str], env: dict[str, str]) -> list[dict[str, Any]]:
-    """Each setting of ``verb``: ``name`` (its flag), ``value`` and ``source`` (see the module doc)."""
+    """Each setting of ``verb``: ``name`` (its flag), ``value`` and ``source`` (see the module doc).
+    A service's (its module's ``SETTINGS``, a :class:`pickbus.settings.Settings`) are read exactly as
+    the service reads them, ConfigError on an invalid one."""
+    from pickbus.cli.main import verb_parser
+
+    mod, parser = verb_parser(verb)
+    typed: type[Settings] | None = getattr(mod, "SETTINGS", None)
+    if typed is not None:
+        return typed.from_args(parser.parse_args(argv), env).rows()
     given, flags = _parse(verb, argv, env)
     plain, _ = _parse(verb, [], env) if argv else (given, flags)
     ours = sorted(n for n in env if n.startswith(environment.PREFIX))

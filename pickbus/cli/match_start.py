@@ -17,13 +17,14 @@ and on SIGTERM / Ctrl-C. It is a service: liveliness token, status (phase ``wait
 from __future__ import annotations
 
 import argparse
-import os
+import dataclasses
 
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout
 from pickbus.log import kv
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
+from pickbus.settings import ServiceSettings, setting
 from pickbus.v1 import common_pb2, match_pb2
 
 HELP = "Start a match on a wall-clock cell: publish MatchStart (latched, 1 Hz) with its start time and duration."
@@ -31,16 +32,24 @@ HELP = "Start a match on a wall-clock cell: publish MatchStart (latched, 1 Hz) w
 __all__ = ["HELP", "add_arguments", "run", "start_message", "phase_at"]
 
 
+@dataclasses.dataclass(frozen=True)
+class MatchStartSettings(ServiceSettings):
+    """duration: the match length, s. delay: s from now (bus clock) to the start. by: started_by."""
+
+    duration: float = setting(240.0, "match length, s", env="PICKBUS_DURATION", low=0.0)
+    delay: float = setting(0.0, "start S seconds from now (bus clock; default at once)", flag="--in", metavar="S",
+                           low=0.0)
+    by: str = setting("operator", "started_by in the message")
+    force: bool = setting(False, "start even if a MatchStart is already on the bus")
+    hold: bool = setting(False, "keep publishing after the match's end, until stopped")
+
+
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = MatchStartSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    env = os.environ.get
-    parser.add_argument("--duration", type=float, default=float(env("PICKBUS_DURATION", "240")),
-                        help="match length, s (env PICKBUS_DURATION, default %(default)s)")
-    parser.add_argument("--in", dest="delay", type=float, default=0.0, metavar="S",
-                        help="start S seconds from now (bus clock; default at once)")
-    parser.add_argument("--by", default="operator", help="started_by in the message (default %(default)s)")
-    parser.add_argument("--force", action="store_true", help="start even if a MatchStart is already on the bus")
-    parser.add_argument("--hold", action="store_true", help="keep publishing after the match's end, until stopped")
-    add_bus_args(parser)
+    MatchStartSettings.add_arguments(parser)
 
 
 def start_message(start_ns: int, duration_s: float, by: str) -> match_pb2.MatchStart:
@@ -64,11 +73,10 @@ def _already_started(node: Node, wait_s: float = 1.5) -> match_pb2.MatchStart | 
         return None
 
 
-def run(args: argparse.Namespace) -> int:
+def run(ns: argparse.Namespace) -> int:
+    args = MatchStartSettings.from_args(ns)
     if not args.duration > 0:
         raise SystemExit("pickbus match-start: --duration must be > 0 s")
-    if args.delay < 0:
-        raise SystemExit("pickbus match-start: --in must be >= 0 s")
     phase_now = ["starting"]
     runtime: list[ServiceRuntime] = []
 

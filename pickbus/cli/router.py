@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
-import os
 import signal
 import threading
 
 from pickbus.bus.config import DEFAULT_CELL, DEFAULT_ROUTER
-from pickbus import environment
 from pickbus.bus.router import Router
 from pickbus.bus.wiring import Wiring
 from pickbus.log import kv, setup_logging
 from pickbus.service import watch_launcher
+from pickbus.settings import ServiceSettings, setting
 
 HELP = "Run the embedded Zenoh router that every pickbus process connects to."
 
@@ -21,33 +21,40 @@ HELP = "Run the embedded Zenoh router that every pickbus process connects to."
 WIRING = Wiring()
 
 
+@dataclasses.dataclass(frozen=True)
+class RouterSettings(ServiceSettings):
+    """listen: the endpoints it listens on; peers: the other routers of a cell spread over hosts."""
+
+    OMIT = ("router", "needs")   # it is the router, and needs no one
+
+    listen: tuple[str, ...] = setting((DEFAULT_ROUTER,), "endpoint(s) to listen on, comma-separated",
+                                      env="PICKBUS_LISTEN")
+    peers: tuple[str, ...] = setting((), "other routers to connect to, comma-separated: a cell across hosts, one "
+                                     "router each (default none)", env="PICKBUS_ROUTER_PEERS")
+
+
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = RouterSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--listen", default=os.environ.get("PICKBUS_LISTEN", DEFAULT_ROUTER),
-                        help="endpoint(s) to listen on, comma-separated (env PICKBUS_LISTEN, default %(default)s)")
-    parser.add_argument("--peers", default=os.environ.get("PICKBUS_ROUTER_PEERS", ""),
-                        help="other routers to connect to, comma-separated: a cell across hosts, one router each "
-                             "(env PICKBUS_ROUTER_PEERS, default none)")
-    parser.add_argument("--cell", default=os.environ.get("PICKBUS_CELL", DEFAULT_CELL),
-                        help="cell its liveliness token and status are in (env PICKBUS_CELL, default %(default)s)")
-    parser.add_argument("--name", default=os.environ.get("PICKBUS_NAME") or "router",
-                        help="its service name: liveliness token and status key (env PICKBUS_NAME, default router)")
-    parser.add_argument("--log-level", default=None)
-    parser.add_argument("--log-format", default=None, choices=("json", "text"))
+    RouterSettings.add_arguments(parser)
 
 
-def run(args: argparse.Namespace) -> int:
-    setup_logging(args.name, args.log_level, args.log_format)
+def run(ns: argparse.Namespace) -> int:
+    args = RouterSettings.from_args(ns)   # a PICKBUS_* name pickbus does not read (a typo): refused at once
+    name, cell = args.name or "router", args.cell or DEFAULT_CELL
+    setup_logging(name, args.log_level, args.log_format)
     log = logging.getLogger("pickbus.router")
-    environment.check()   # a PICKBUS_* name pickbus does not read (a typo): refused at once
-    endpoints = tuple(e for e in args.listen.split(",") if e)
+    endpoints = args.listen
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    watch_launcher(stop.set)  # a launcher killed outright takes its router with it
-    peers = tuple(e for e in args.peers.split(",") if e)
-    with Router(endpoints, cell=args.cell, peers=peers, name=args.name) as router:
+    watch_launcher(stop.set, args.launcher_pid)  # a launcher killed outright takes its router with it
+    peers = args.peers
+    with Router(endpoints, cell=cell, peers=peers, name=name) as router:
         # secure: user/password + mutual TLS (tcp/ endpoints served as tls/) + the ACL (PICKBUS_SECRETS)
-        log.info("router listening", extra=kv(endpoints=list(router.listening), peers=list(peers), cell=args.cell,
+        log.info("router listening", extra=kv(endpoints=list(router.listening), peers=list(peers), cell=cell,
                                               secure=router.secure, acl=router.acl))
         stop.wait()
     log.info("router stopped")

@@ -17,7 +17,6 @@ size differs from the calibration's are not published (``size_mismatch``). Count
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +26,13 @@ from pickbus.bus.lockstep import refuse_lockstep
 from pickbus.bus.transforms import pose_from_matrix
 from pickbus.errors import ConfigError
 from pickbus.log import kv
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from pickbus.image_codec import ENCODINGS, encode_rgb
 from pickbus.v1 import camera_pb2, common_pb2
 from pickbus.world.config import load_world
 
 from pickbus.calibration import Intrinsics, read_calibration
+from .settings import CameraSettings
 from .source import Grabbed, SourceError, VideoSource, source_kind
 
 HELP = "Run a real camera (OpenCV VideoCapture: device, file or URL) as an arm's camera/image with its calibration."
@@ -42,26 +42,12 @@ __all__ = ["HELP", "add_arguments", "run", "CameraService", "image_message"]
 E = camera_pb2.CameraImage
 
 
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = CameraSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    env = os.environ.get
-    parser.add_argument("--source", default=env("PICKBUS_CAMERA_SOURCE"),
-                        help="a device index (0), a video file or a stream URL (rtsp://, http://; env "
-                             "PICKBUS_CAMERA_SOURCE)")
-    parser.add_argument("--calibration", default=env("PICKBUS_CAMERA_CALIBRATION"),
-                        help="calibration YAML/JSON: width, height, camera_matrix, dist_coeffs, T_ee_camera "
-                             "(or an OpenCV FileStorage file; env PICKBUS_CAMERA_CALIBRATION)")
-    parser.add_argument("--arm", default=env("PICKBUS_ARM", "blue"), choices=keys.ARMS,
-                        help="whose eye-in-hand camera this is (env PICKBUS_ARM, default %(default)s)")
-    parser.add_argument("--fps", type=float, default=0.0,
-                        help="a file's pacing on the bus clock, or the rate asked of a device (0 = the source's own)")
-    parser.add_argument("--latency-ms", type=float, default=0.0,
-                        help="exposure to grab latency, subtracted from the stamp (ms)")
-    parser.add_argument("--encoding", choices=sorted(ENCODINGS), default="rgb8", help="wire encoding of the images")
-    parser.add_argument("--jpeg-quality", type=int, default=90)
-    parser.add_argument("--loop", action="store_true", help="a file: start again at its end (else exit 0)")
-    parser.add_argument("--world", default=env("PICKBUS_WORLD"),
-                        help="world config YAML: the nominal T_ee_camera when the calibration has none")
-    add_bus_args(parser)
+    CameraSettings.add_arguments(parser)
 
 
 def image_message(g: Grabbed, cal: Intrinsics, T_ee_camera: np.ndarray, arm: str, encoding: str,
@@ -85,7 +71,7 @@ def image_message(g: Grabbed, cal: Intrinsics, T_ee_camera: np.ndarray, arm: str
 class CameraService:
     """The grab -> stamp -> publish loop with its phases (see the module docstring)."""
 
-    def __init__(self, rt: ServiceRuntime, args: argparse.Namespace, cal: Intrinsics,
+    def __init__(self, rt: ServiceRuntime, args: CameraSettings, cal: Intrinsics,
                  T_ee_camera: np.ndarray) -> None:
         self.rt = rt
         self.args = args
@@ -115,7 +101,7 @@ class CameraService:
         a = self.args
         while not self.rt.stop.is_set():
             try:
-                src = VideoSource(a.source, self.rt.node.clock.now_ns, fps=a.fps,
+                src = VideoSource(a.source or "", self.rt.node.clock.now_ns, fps=a.fps,
                                   latency_ns=int(round(a.latency_ms * 1e6)), width=self.cal.width,
                                   height=self.cal.height)
             except SourceError as e:
@@ -167,7 +153,8 @@ class CameraService:
         self.counters.inc("frames")
 
 
-def run(args: argparse.Namespace) -> int:
+def run(ns: argparse.Namespace) -> int:
+    args = CameraSettings.from_args(ns)
     refuse_lockstep("pickbus camera")
     if not args.source:
         raise SystemExit("pickbus camera: --source is required (a device index, a video file or a URL)")
@@ -188,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
         world = load_world(Path(args.world)) if args.world else load_world()
         T = world.T_ee_camera
     holder: list[CameraService] = []
-    name = args.name or os.environ.get("PICKBUS_NAME") or f"camera-{args.arm}"
+    name = args.name or f"camera-{args.arm}"
 
     def status() -> common_pb2.ServiceStatus:
         if not holder:  # asked before the service exists

@@ -3,25 +3,36 @@
 from __future__ import annotations
 
 import argparse
-import os
+import dataclasses
 
 from pickbus.bus.deps import ROBOT
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
+from pickbus.settings import ServiceSettings, arms_setting, setting
 from services.gripper.hand import GripperService
 
 HELP = "Run the gripper service: blocking Franka Hand operations and held-object events."
 
 
+@dataclasses.dataclass(frozen=True)
+class GripperSettings(ServiceSettings):
+    """arms: the arms served. timeout: an operation's timeout, bus s."""
+
+    arms: tuple[str, ...] = arms_setting("arms to serve, comma-separated")
+    timeout: float = setting(5.0, "operation timeout, bus seconds", low=0.0)
+
+
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = GripperSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--arms", default=os.environ.get("PICKBUS_TEAMS", "blue"),
-                        help="arms to serve, comma-separated (env PICKBUS_TEAMS, default %(default)s)")
-    parser.add_argument("--timeout", type=float, default=5.0, help="operation timeout, bus seconds")
-    add_bus_args(parser)
+    GripperSettings.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    with ServiceRuntime("gripper", args, needs=[ROBOT]) as rt:
-        services = [GripperService(rt.node, a.strip(), args.timeout) for a in args.arms.split(",") if a.strip()]
+    cfg = GripperSettings.from_args(args)
+    with ServiceRuntime("gripper", cfg, needs=[ROBOT]) as rt:
+        services = [GripperService(rt.node, a, cfg.timeout) for a in cfg.arms]
         rt.log.info("serving", extra={"fields": {"arms": [s.arm for s in services]}})
         rt.wait()
     return 0

@@ -26,7 +26,8 @@ from pickbus.bus import keys
 from pickbus.bus.transforms import pose_from_matrix
 from pickbus.geometry import FloatArray, matrix_from_quat
 from pickbus.kin import FRAME_NAMES, SOLVERS, IKCode, IKSolver, PandaModel, fk_frames, jacobian, make_solver
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
+from pickbus.settings import ServiceSettings
 from pickbus.v1 import kinematics_pb2 as K
 
 from .plan_service import plan_request
@@ -134,13 +135,18 @@ class KinematicsHandlers:
         return plan_request(req, self)
 
 
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = ServiceSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_bus_args(parser)
+    ServiceSettings.add_arguments(parser)   # the bus settings only
 
 
 def run(args: argparse.Namespace) -> int:
+    cfg = ServiceSettings.from_args(args)
     handlers = KinematicsHandlers()
-    with ServiceRuntime("kinematics", args) as rt:
+    with ServiceRuntime("kinematics", cfg) as rt:
         rt.node.queryable(keys.FK, K.FKRequest, K.FKResponse, handlers.fk)
         rt.node.queryable(keys.JACOBIAN, K.JacobianRequest, K.JacobianResponse, handlers.jacobian)
         rt.node.queryable(keys.IK, K.IKRequest, K.IKResponse, handlers.ik)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +42,7 @@ from pickbus.geometry import FloatArray
 from pickbus.log import kv
 from pickbus.bus.demand import MAX_REQUESTER_CHARS, MAX_REQUESTERS
 from pickbus.bus.deps import ROBOT
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from pickbus.kin.fk import fk_tcp
 from pickbus.kin.panda import PandaModel
 from pickbus.v1 import camera_pb2, common_pb2, perception_pb2, robot_pb2
@@ -53,6 +52,7 @@ from .blocks import BlockEstimate, BlockFuser
 from pickbus.calibration import Intrinsics, read_calibration
 
 from .detector import ImageRejected, TagDetection, TagDetector, decode_image, image_bgr
+from .settings import PerceptionSettings
 from .state_buffer import JointStateBuffer
 from .tracker import Prediction, TrackState, TurntableTracker
 
@@ -494,27 +494,19 @@ class PerceptionService:
                 _log.exception("image processing failed", extra=kv(error=repr(exc)))
 
 
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = PerceptionSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    env = os.environ.get
-    parser.add_argument("--arm", default=env("PICKBUS_ARM", "blue"), choices=keys.ARMS,
-                        help="whose camera and joint state (env PICKBUS_ARM, default %(default)s)")
-    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
-    parser.add_argument("--calibration", default=env("PICKBUS_CAMERA_CALIBRATION"),
-                        help="camera calibration YAML (intrinsics and/or T_ee_camera); default: the sim's "
-                             "nominal T_ee_camera and the intrinsics carried by each image")
-    parser.add_argument("--any-size", action="store_true", help="accept image sizes other than the configured camera's")
-    parser.add_argument("--debug-rate", type=float, default=5.0, help="debug image rate, Hz bus time (0 = off)")
-    parser.add_argument("--track-rate", type=float, default=10.0, help="turntable track rate, Hz bus time (0 = off)")
-    parser.add_argument("--jpeg-quality", type=int, default=80, help="debug image JPEG quality (1-100)")
-    parser.add_argument("--state-wait", type=float, default=0.2,
-                        help="wall seconds to wait for the joint state covering an image's stamp")
-    add_bus_args(parser)
+    PerceptionSettings.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    world = load_world(Path(args.world)) if args.world else load_world()
-    check = not args.any_size
-    calib = (CameraCalibration.from_file(Path(args.calibration), world, check_size=check) if args.calibration
+    cfg = PerceptionSettings.from_args(args)
+    world = load_world(Path(cfg.world)) if cfg.world else load_world()
+    check = not cfg.any_size
+    calib = (CameraCalibration.from_file(Path(cfg.calibration), world, check_size=check) if cfg.calibration
              else CameraCalibration.from_world(world, check_size=check))
     holder: dict[str, Any] = {}
 
@@ -524,21 +516,21 @@ def run(args: argparse.Namespace) -> int:
             st: common_pb2.ServiceStatus = svc.status()
             return st
         if rt is None:  # the runtime's first status, published while it is still being made
-            return common_pb2.ServiceStatus(service=f"perception-{args.arm}", state=common_pb2.ServiceStatus.STARTING,
+            return common_pb2.ServiceStatus(service=f"perception-{cfg.arm}", state=common_pb2.ServiceStatus.STARTING,
                                             phase="starting")
         msg: common_pb2.ServiceStatus = rt.node.status_message(state=common_pb2.ServiceStatus.STARTING,
                                                                phase="starting")
         return msg
 
-    # instance name: --name, else PICKBUS_NAME (the launcher's), else perception-<arm>
-    with ServiceRuntime(f"perception-{args.arm}", args, status_fn=status, needs=[ROBOT]) as rt:
+    # instance name: --name or PICKBUS_NAME (the launcher's), else perception-<arm>
+    with ServiceRuntime(f"perception-{cfg.arm}", cfg, status_fn=status, needs=[ROBOT]) as rt:
         holder["rt"] = rt
-        svc = PerceptionService(rt, world, args.arm, calib, debug_rate_hz=args.debug_rate,
-                                track_rate_hz=args.track_rate, state_wait_s=args.state_wait,
-                                jpeg_quality=args.jpeg_quality)
+        svc = PerceptionService(rt, world, cfg.arm, calib, debug_rate_hz=cfg.debug_rate,
+                                track_rate_hz=cfg.track_rate, state_wait_s=cfg.state_wait,
+                                jpeg_quality=cfg.jpeg_quality)
         holder["svc"] = svc
         rt.log.info("perception running", extra=kv(
-            arm=args.arm, intrinsics="calibration" if calib.intrinsics else "image",
+            arm=cfg.arm, intrinsics="calibration" if calib.intrinsics else "image",
             expected_size=list(calib.expected_size) if calib.expected_size else None,
             detections=svc.pub_det.key, turntable=svc.pub_track.key, predict=svc.q_predict.key,
             debug_image=svc.pub_debug.key))

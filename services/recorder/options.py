@@ -29,6 +29,7 @@ class RecorderOptions:
     key_expr: str = ""
     exclude: tuple[str, ...] = ()
     latched: tuple[str, ...] = DEFAULT_LATCHED
+    git_revision: str = ""          # the revision the metadata names ("" = read it from git)
     chunk_size: int = 4 * 1024 * 1024
     chunk_interval_s: float = 1.0
     compression: str = "zstd"

@@ -13,21 +13,21 @@ A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import os
 import sys
 import threading
 import time
 from pathlib import Path
 
 from pickbus.log import kv
-from pickbus.mcap.channels import DEFAULT_LATCHED
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from services.recorder.play_follow import NoClockError
 from services.recorder.play_lease import ReplayLeaseError
 from services.recorder.player import Player, PlayOptions, PlayStats
 from services.recorder.play_timing import set_timer_slack
 from services.recorder.progress import Progress
+from services.recorder.settings import PlaySettings, parse_rate
 from pickbus.v1 import common_pb2
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "run", "parse_rate", "summary"]
@@ -35,61 +35,21 @@ __all__ = ["HELP", "add_arguments", "options_from_args", "run", "parse_rate", "s
 HELP = "Replay an MCAP recording onto the bus (original timing x --rate, --clock, --replace SERVICE)."
 
 
-def parse_rate(text: str) -> float:
-    """``"1"`` -> 1.0; ``"max"`` or ``"0"`` -> 0.0 (as fast as possible)."""
-    if str(text).lower() in ("max", "inf", "0", "0.0"):
-        return 0.0
-    r = float(text)
-    if r < 0:
-        raise argparse.ArgumentTypeError("rate must be >= 0 (0 or 'max' = as fast as possible)")
-    return r
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = PlaySettings
 
 
-# ---------------------------------------------------------------------------------------------
-# CLI
-# ---------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="the MCAP recording")
-    parser.add_argument("--rate", type=parse_rate, default=1.0,
-                        help="speed factor of the recorded timing (0 or 'max' = as fast as possible)")
-    parser.add_argument("--loop", action="store_true", help="start again at the end, until stopped")
-    parser.add_argument("--topics", nargs="+", default=[], metavar="GLOB", help="only these keys (globs)")
-    parser.add_argument("--start", type=float, default=0.0, help="start S seconds after the first message")
-    parser.add_argument("--end", type=float, default=None, help="end E seconds after the first message")
-    parser.add_argument("--clock", action="store_true", help="publish the bus clock from the recording")
-    parser.add_argument("--clock-hz", type=float, default=100.0, help="rate of a synthesised clock (no clock channel)")
-    parser.add_argument("--replace", nargs="+", default=[], metavar="SERVICE",
-                        help="do not replay the keys of these services (pickbus/<cell>/<service>/... and "
-                             "pickbus/<cell>/<service>-<instance>/...)")
-    parser.add_argument("--latched", nargs="*", default=list(DEFAULT_LATCHED), metavar="GLOB",
-                        help="keys treated as latched, besides those the recorder marked (default: %(default)s)")
-    parser.add_argument("--latch-period", type=float, default=1.0,
-                        help="re-publish latched keys every S wall seconds (0 = never; queries still answered)")
-    parser.add_argument("--delay", type=float, default=0.5,
-                        help="seconds between declaring the publishers and the first message")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar / progress log lines")
-    parser.add_argument("--progress-bar", action="store_true", help="draw the bar even if stderr is not a terminal")
-    parser.add_argument("--realtime", action="store_true",
-                        help="publish from a SCHED_FIFO thread (needs CAP_SYS_NICE; tighter timing on a busy machine)")
-    parser.add_argument("--no-lease", dest="lease", action="store_false",
-                        help="play arm commands exactly as recorded, with the recorded lease (default: take each "
-                             "commanded arm's lease as the player and put it in every command played)")
-    parser.add_argument("--drain", type=float, default=5.0,
-                        help="at the end, wall seconds to wait for the bridge's answers before releasing the lease")
-    parser.add_argument("--follow-clock", action="store_true",
-                        help="time the replay on the live bus clock (a sim's) instead of the wall clock")
-    parser.add_argument("--json", action="store_true", help="print a JSON summary of the replay at the end")
-    parser.add_argument("--dry-run", action="store_true", help="print what would be replayed and exit")
-    add_bus_args(parser)
+    PlaySettings.add_arguments(parser)
 
 
-def options_from_args(args: argparse.Namespace) -> PlayOptions:
+def options_from_args(args: PlaySettings) -> PlayOptions:
     return PlayOptions(
         file=Path(args.file), rate=args.rate, loop=args.loop, topics=tuple(args.topics), start_s=args.start,
         end_s=args.end, clock=args.clock, clock_hz=args.clock_hz, replace=tuple(args.replace),
         latched=tuple(args.latched), latch_period_s=args.latch_period,
         progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
-        cell=args.cell or os.environ.get("PICKBUS_CELL") or None, realtime=args.realtime, lease=args.lease,
+        cell=args.cell or None, realtime=args.realtime, lease=args.lease,
         drain_s=args.drain, follow_clock=args.follow_clock)
 
 
@@ -101,9 +61,10 @@ def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
     return out
 
 
-def run(args: argparse.Namespace) -> int:
+def run(ns: argparse.Namespace) -> int:
     from pickbus.log import setup_logging
 
+    args = PlaySettings.from_args(ns)
     setup_logging("player", args.log_level, args.log_format)
     opts = options_from_args(args)
     import logging
@@ -125,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         if not player.selected:
             print("pickbus play: error: nothing to replay (check --topics / --replace)", file=sys.stderr)
             return 2
-        args.cell = player.cell
+        args = dataclasses.replace(args, cell=player.cell)
         sys.setswitchinterval(0.0005)
         set_timer_slack()
         replaced = sorted(t for t, why in player.skipped.items() if why.startswith("replaced"))

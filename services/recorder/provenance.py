@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 from pathlib import Path
 
@@ -11,13 +10,13 @@ import pickbus
 __all__ = ["git_revision"]
 
 
-def git_revision() -> tuple[str, str]:
-    """(revision, dirty) of the source tree pickbus runs from; env PICKBUS_GIT_REVISION wins.
+def git_revision(given: str = "") -> tuple[str, str]:
+    """(revision, dirty) of the source tree pickbus runs from; ``given`` (the recorder's
+    ``--git-revision``, ``PICKBUS_GIT_REVISION``) wins.
     ``unknown`` unless pickbus runs from a git checkout of its own (an installed wheel: its
     site-packages may lie inside some other repository, whose revision is not pickbus's)."""
-    env = os.environ.get("PICKBUS_GIT_REVISION")
-    if env:
-        return env, "unknown"
+    if given:
+        return given, "unknown"
     root = Path(pickbus.__file__).resolve().parent.parent
     if not (root / "pyproject.toml").is_file() or not (root / ".git").exists():
         return "unknown", "unknown"

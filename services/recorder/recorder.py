@@ -122,7 +122,7 @@ class Recorder:
             self.deriver = FoxgloveDeriver(fg_world, image_format=opts.image_format,
                                            jpeg_quality=opts.jpeg_quality, image_hz=opts.image_hz,
                                            tf_hz=opts.tf_hz)
-        self.git_rev, self.git_dirty = git_revision()
+        self.git_rev, self.git_dirty = git_revision(opts.git_revision)
         self.writer = self._open(0)
         self._created = time.monotonic()
         self._writer_thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)

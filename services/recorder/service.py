@@ -19,13 +19,13 @@ import zenoh
 
 from pickbus.bus import keys
 from pickbus.log import kv
-from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.mcap.writer import OutputError
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from services.recorder.gaps import GapMarker
 from services.recorder.options import RecorderOptions
 from services.recorder.recorder import Recorder
 from services.recorder.recv_clock import RecvClock
+from services.recorder.settings import RecordSettings
 from pickbus.v1 import common_pb2
 
 __all__ = ["HELP", "add_arguments", "options_from_args", "output_path", "run"]
@@ -38,57 +38,12 @@ _log = logging.getLogger("pickbus.recorder")
 # ---------------------------------------------------------------------------------------------
 # CLI
 # ---------------------------------------------------------------------------------------------
-def _env(name: str, default: str = "") -> str:
-    return os.environ.get(name, default)
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = RecordSettings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_bus_args(parser)
-    g = parser.add_argument_group("recording")
-    g.add_argument("-o", "--output", default=_env("PICKBUS_RECORD_OUTPUT") or None,
-                   help="MCAP file to create (never overwritten), or a folder (an existing one, or a path ending "
-                        "in /) where each start writes a new <cell>-<UTC time>[-N].mcap, so a restarted recorder "
-                        "never fails on its own output (env PICKBUS_RECORD_OUTPUT; default recordings/)")
-    g.add_argument("--keys", default=_env("PICKBUS_RECORD_KEYS") or None,
-                   help="key expression to record (default pickbus/<cell>/**)")
-    g.add_argument("--exclude", nargs="*", default=[], metavar="GLOB", help="keys not to record (globs)")
-    g.add_argument("--latched", nargs="*", default=list(DEFAULT_LATCHED), metavar="GLOB",
-                   help="keys marked latched for the player (default: %(default)s)")
-    g.add_argument("--duration", type=float, default=0.0, help="stop after this many wall seconds (0 = until SIGTERM)")
-    g.add_argument("--world", default=_env("PICKBUS_WORLD") or None,
-                   help="world config YAML stored in the 'world' metadata record (env PICKBUS_WORLD)")
-    g.add_argument("--seed", default=_env("PICKBUS_SEED"), help="match seed for the metadata (env PICKBUS_SEED)")
-    g.add_argument("--strategy", default=_env("PICKBUS_STRATEGY"),
-                   help="strategy name for the metadata (env PICKBUS_STRATEGY)")
-    g.add_argument("--meta", nargs="*", default=[], metavar="K=V", help="extra key=value pairs for the metadata")
-    g.add_argument("--time-source", choices=("auto", "sim", "wall"), default=_env("PICKBUS_RECORD_TIME", "auto"),
-                   help="log-time clock. auto (default): hold samples until the bus clock appears, then sim "
-                        "time; wall time if none within --clock-wait s (or once held samples fill a quarter "
-                        "of the queue). sim: always wait for the clock. wall: wall clock (env PICKBUS_RECORD_TIME)")
-    g.add_argument("--clock-wait", type=float, default=30.0,
-                   help="auto: wall seconds to wait for a bus clock before settling on wall time")
-    g.add_argument("--clock-extrapolate-ms", type=float, default=50.0,
-                   help="max extrapolation of the sim clock between ticks (ms)")
-    f = parser.add_argument_group("file")
-    f.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    f.add_argument("--zstd-level", type=int, default=1,
-                   help="zstd level (1 = fast: noisy 800x448 images at 60 Hz need > 60 MB/s on one core)")
-    f.add_argument("--chunk-mb", type=float, default=4.0, help="uncompressed chunk size (MB)")
-    f.add_argument("--chunk-s", type=float, default=1.0,
-                   help="close a chunk after this many wall seconds (bounds what SIGKILL loses)")
-    f.add_argument("--split-mb", type=float, default=0.0, help="rotate to a new file after this many MB (0 = off)")
-    f.add_argument("--split-s", type=float, default=0.0,
-                   help="rotate to a new file after this many seconds of log time (0 = off)")
-    f.add_argument("--queue-mb", type=float, default=float(_env("PICKBUS_RECORD_QUEUE_MB", "1024")),
-                   help="byte budget of the receive queue (env PICKBUS_RECORD_QUEUE_MB)")
-    f.add_argument("--block-s", type=float, default=2.0,
-                   help="how long a full queue holds back the bus before a sample is dropped")
-    x = parser.add_argument_group("foxglove (derived channels)")
-    x.add_argument("--no-foxglove", action="store_true", help="do not add derived foxglove.* channels")
-    x.add_argument("--fg-images", choices=("jpeg", "png", "raw", "off"), default="jpeg")
-    x.add_argument("--fg-jpeg-quality", type=int, default=80)
-    x.add_argument("--fg-image-hz", type=float, default=0.0, help="derived image rate per camera (0 = every image)")
-    x.add_argument("--fg-tf-hz", type=float, default=50.0, help="arm link frames rate per arm (0 = every state)")
+    RecordSettings.add_arguments(parser)
 
 
 def output_path(output: str | None, cell: str, now: datetime | None = None) -> Path:
@@ -106,7 +61,7 @@ def output_path(output: str | None, cell: str, now: datetime | None = None) -> P
     return path
 
 
-def options_from_args(args: argparse.Namespace, cell: str) -> RecorderOptions:
+def options_from_args(args: RecordSettings, cell: str) -> RecorderOptions:
     out = output_path(args.output, cell)
     extra = {}
     for kvp in args.meta:
@@ -120,13 +75,14 @@ def options_from_args(args: argparse.Namespace, cell: str) -> RecorderOptions:
         foxglove=not args.no_foxglove, image_format=args.fg_images, jpeg_quality=args.fg_jpeg_quality,
         image_hz=args.fg_image_hz, tf_hz=args.fg_tf_hz, world_path=Path(args.world) if args.world else None,
         seed=args.seed, strategy=args.strategy, time_source=args.time_source, clock_wait_s=args.clock_wait,
-        extra_metadata=extra)
+        git_revision=args.git_revision, extra_metadata=extra)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(ns: argparse.Namespace) -> int:
     from pickbus.bus.config import BusConfig
     from pickbus.log import setup_logging
 
+    args = RecordSettings.from_args(ns)
     setup_logging("recorder", args.log_level, args.log_format)
     cell = BusConfig.from_env(cell=args.cell).cell
     opts = options_from_args(args, cell)

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import os
 import time
+from pathlib import Path
 
 import numpy as np
 
 from pickbus.bus import keys
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.log import kv
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
+from services.referee.settings import RefereeSettings
 from services.referee.scoring import BlockPose, Excluded, StackedBlock, released_only, score_stack
 from pickbus.v1 import match_pb2, perception_pb2, sim_pb2
 from pickbus.world.config import load_world
@@ -19,16 +20,12 @@ from pickbus.world.config import load_world
 HELP = "Run the referee: score the match from sim truth (value x altitude), detect toppled stacks."
 
 
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = RefereeSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=float(os.environ.get("PICKBUS_DURATION", "240")),
-                        help="match length, sim seconds from sim time 0 (env PICKBUS_DURATION)")
-    parser.add_argument("--teams", default=os.environ.get("PICKBUS_TEAMS", "blue"), help="teams to score")
-    parser.add_argument("--world", default=os.environ.get("PICKBUS_WORLD"))
-    parser.add_argument("--exit-on-final", action="store_true",
-                        default=os.environ.get("PICKBUS_EXIT_ON_FINAL", "") not in ("", "0"),
-                        help="exit 0 a few wall s after the final score (compose's match: `up --exit-code-from "
-                             "referee` ends with it; env PICKBUS_EXIT_ON_FINAL=1)")
-    add_bus_args(parser)
+    RefereeSettings.add_arguments(parser)
 
 
 #: truths the referee keeps unhandled at most (6.4 s of sim truth at 10 Hz; under lockstep
@@ -37,11 +34,11 @@ TRUTH_QUEUE = 64
 
 
 class Referee:
-    def __init__(self, rt: ServiceRuntime, args: argparse.Namespace) -> None:
+    def __init__(self, rt: ServiceRuntime, cfg: RefereeSettings) -> None:
         self.rt = rt
-        self.world = load_world(args.world) if args.world else load_world()
-        self.teams = [t.strip() for t in args.teams.split(",") if t.strip()]
-        self.duration = args.duration
+        self.world = load_world(Path(cfg.world)) if cfg.world else load_world()
+        self.teams = list(cfg.teams)
+        self.duration = cfg.duration
         self.pub_score = rt.node.publisher(keys.SCORE, match_pb2.MatchScore)
         self.pub_event = rt.node.publisher(keys.MATCH_EVENTS, match_pb2.MatchEvent)
         # the match start, latched (1 Hz bus): a strategy that joins mid-match reads its time left from it
@@ -51,7 +48,7 @@ class Referee:
         self.truth = rt.node.subscribe(keys.SIM_TRUTH, sim_pb2.SimTruth, queue_size=TRUTH_QUEUE)
         self.prev: dict[str, dict[str, StackedBlock]] = {t: {} for t in self.teams}
         self.final: match_pb2.MatchScore | None = None
-        self.exit_on_final = bool(args.exit_on_final)
+        self.exit_on_final = cfg.exit_on_final
 
     def _event(self, team: str, kind: str, block: str, msg: str, stamp_ns: int) -> None:
         ev = match_pb2.MatchEvent(team=team, kind=kind, block_id=block, message=msg)
@@ -140,6 +137,7 @@ class Referee:
 
 
 def run(args: argparse.Namespace) -> int:
-    with ServiceRuntime("referee", args, needs=["sim"]) as rt:  # the sim's truth
-        Referee(rt, args).run()
+    cfg = RefereeSettings.from_args(args)
+    with ServiceRuntime("referee", cfg, needs=["sim"]) as rt:  # the sim's truth
+        Referee(rt, cfg).run()
     return 0

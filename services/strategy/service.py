@@ -1,7 +1,7 @@
 """``pickbus strategy``: one team's match strategy as a bus service (see the package docstring).
 
-Flags: ``--team blue|red``, ``--policy static|periodic|predictive`` (env ``PICKBUS_POLICY``,
-default predictive), ``--duration`` (env ``PICKBUS_DURATION``, default 240 sim s), plus the common
+Settings: :class:`.settings.StrategySettings` (``--team blue|red``, ``--policy
+static|periodic|predictive``, ``--duration``, each with its ``PICKBUS_*`` variable), plus the common
 bus flags. The instance is named ``strategy-<team>``. It waits for the sim clock, plays the match
 (:class:`.match_fsm.MatchFsm`), then idles (its status stays up) until SIGTERM.
 
@@ -18,7 +18,6 @@ static grasp 4 cm too high; an unknown ``strategy.*`` name is refused at start.
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import Any
 
@@ -28,12 +27,13 @@ from pickbus.bus.node import Node
 from pickbus.errors import ConfigError
 from pickbus.log import kv
 from pickbus.bus.deps import ROBOT
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from pickbus.v1 import common_pb2
 from pickbus.world.config import load_world
 
 from .match_fsm import MatchFsm
 from .policies import POLICIES
+from .settings import StrategySettings
 from .resume import RESUME_AFTER_S
 from .state_msg import MatchWindow, read_state
 
@@ -42,31 +42,22 @@ __all__ = ["HELP", "add_arguments", "run"]
 HELP = f"Run one team's match strategy ({' | '.join(POLICIES)}) over the bus."
 
 
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = StrategySettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    env = os.environ.get
-    parser.add_argument("--team", default=env("PICKBUS_TEAM", "blue"), choices=keys.ARMS,
-                        help="which robot to play (env PICKBUS_TEAM, default %(default)s)")
-    parser.add_argument("--policy", default=env("PICKBUS_POLICY", "predictive") or "predictive",
-                        choices=list(POLICIES),
-                        help="turntable policy after the static blocks (env PICKBUS_POLICY, default %(default)s)")
-    parser.add_argument("--duration", type=float, default=float(env("PICKBUS_DURATION", "240") or 240),
-                        help="match length, sim seconds from sim time 0 (env PICKBUS_DURATION)")
-    parser.add_argument("--world", default=env("PICKBUS_WORLD"), help="world config YAML (default: the packaged one)")
-    parser.add_argument("--start-timeout", type=float, default=300.0,
-                        help="wall seconds to wait for the sim clock before giving up")
-    add_bus_args(parser)
+    StrategySettings.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.policy not in POLICIES:
-        raise SystemExit(f"unknown policy {args.policy!r}; valid: {', '.join(POLICIES)}")
+    cfg = StrategySettings.from_args(args)
     try:
         faults.check("strategy.")
     except ConfigError as exc:
         raise SystemExit(str(exc)) from None
-    world = load_world(Path(args.world)) if args.world else load_world()
-    name = getattr(args, "name", None) or os.environ.get("PICKBUS_NAME") or f"strategy-{args.team}"
-    args.name = name
+    world = load_world(Path(cfg.world)) if cfg.world else load_world()
+    name = cfg.name or f"strategy-{cfg.team}"
     holder: dict[str, Any] = {}
 
     def status() -> common_pb2.ServiceStatus:
@@ -78,23 +69,23 @@ def run(args: argparse.Namespace) -> int:
             return node.status_message(state=common_pb2.ServiceStatus.STARTING, phase="starting")
         return node.status_message(phase=fsm.m.state.value, extra=[("stack", fsm.m.stack.count)])
 
-    needs = [f"perception-{args.team}", "kinematics", "gripper", ROBOT]
-    with ServiceRuntime(name, args, status_fn=status, needs=needs) as rt:
+    needs = [f"perception-{cfg.team}", "kinematics", "gripper", ROBOT]
+    with ServiceRuntime(name, cfg, status_fn=status, needs=needs) as rt:
         holder["rt"] = rt
-        rt.log.info("strategy starting", extra=kv(team=args.team, policy=args.policy, duration=args.duration))
-        if not rt.node.clock.wait_for_sim(args.start_timeout):
-            rt.log.error("no sim clock", extra=kv(timeout_s=args.start_timeout))
+        rt.log.info("strategy starting", extra=kv(team=cfg.team, policy=cfg.policy, duration=cfg.duration))
+        if not rt.node.clock.wait_for_sim(cfg.start_timeout):
+            rt.log.error("no sim clock", extra=kv(timeout_s=cfg.start_timeout))
             return 1
-        window = MatchWindow(rt.node, args.duration)
+        window = MatchWindow(rt.node, cfg.duration)
         t0 = rt.node.clock.now()  # bus s when this strategy joined (the sim keeps running meanwhile)
         if t0 > RESUME_AFTER_S:
             window.wait(1.5)  # latched at 1 Hz: there within a second once the referee runs
         late = t0 - window.start_s > RESUME_AFTER_S
-        prior = read_state(rt.node, args.team, 2.0) if late else None
+        prior = read_state(rt.node, cfg.team, 2.0) if late else None
         rt.log.info("match window", extra=kv(start_s=window.start_s, duration_s=window.duration_s,
                                              from_bus=window.seen.is_set(), resuming=late,
                                              prior_state=None if prior is None else prior.phase))
-        fsm = MatchFsm(rt.node, world, args.team, args.policy, args.duration, rt.stop, window=window,
+        fsm = MatchFsm(rt.node, world, cfg.team, cfg.policy, cfg.duration, rt.stop, window=window,
                        resuming=late, prior=prior)
         fsm.publisher.start()
         holder["fsm"] = fsm

@@ -1,13 +1,12 @@
 """``pickbus view``: the live bus in the Foxglove app (see the package docstring).
 
-Flags fall back to ``PICKBUS_VIEW_*`` environment variables. The server binds 127.0.0.1 unless
+Settings: :class:`.settings.ViewSettings` (flags, else ``PICKBUS_VIEW_*`` variables). The server binds 127.0.0.1 unless
 ``--host`` says otherwise (it has no authentication: expose it through an SSH tunnel, not a LAN).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import threading
 import time
@@ -17,30 +16,24 @@ from foxglove.websocket import Capability, ChannelView, Client, ServerListener
 
 from pickbus.bus import keys
 from pickbus.log import kv
-from pickbus.service import ServiceRuntime, add_bus_args
+from pickbus.service import ServiceRuntime
 from pickbus.v1 import common_pb2
 from pickbus.viz.foxglove import FoxgloveDeriver, default_world_path, load_world
 
 from .live import LiveView
+from .settings import ViewSettings
 
 __all__ = ["HELP", "add_arguments", "run", "subscriptions"]
 
 HELP = "Serve the live bus to the Foxglove app (WebSocket, foxglove-sdk): arm TF, cameras, detections, score, logs."
 
 
+#: the settings this verb reads (``pickbus config``)
+SETTINGS = ViewSettings
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_bus_args(parser)
-    g = parser.add_argument_group("view")
-    g.add_argument("--port", type=int, default=int(os.environ.get("PICKBUS_VIEW_PORT", "8765")),
-                   help="WebSocket port (env PICKBUS_VIEW_PORT, default %(default)s)")
-    g.add_argument("--host", default=os.environ.get("PICKBUS_VIEW_HOST", "127.0.0.1"),
-                   help="address to bind (env PICKBUS_VIEW_HOST, default %(default)s: this machine only)")
-    g.add_argument("--world", default=os.environ.get("PICKBUS_WORLD") or None,
-                   help="world config YAML (robot bases, block size; default the packaged challenge world)")
-    g.add_argument("--image-hz", type=float, default=float(os.environ.get("PICKBUS_VIEW_IMAGE_HZ", "10")),
-                   help="camera images per camera and bus second (0 = every image; env PICKBUS_VIEW_IMAGE_HZ)")
-    g.add_argument("--tf-hz", type=float, default=30.0, help="arm link frames per arm and bus second (0 = all)")
-    g.add_argument("--jpeg-quality", type=int, default=70)
+    ViewSettings.add_arguments(parser)
 
 
 def subscriptions(cell: str) -> list[str]:
@@ -67,7 +60,8 @@ class _Clients(ServerListener):
             self.subscriptions = max(0, self.subscriptions - 1)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(ns: argparse.Namespace) -> int:
+    args = ViewSettings.from_args(ns)
     world = load_world(args.world) if args.world else load_world(default_world_path())
     deriver = FoxgloveDeriver(world, image_format="jpeg", jpeg_quality=args.jpeg_quality,
                               image_hz=args.image_hz, tf_hz=args.tf_hz)
