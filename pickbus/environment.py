@@ -1,8 +1,8 @@
 """Every ``PICKBUS_*`` environment variable pickbus reads, in one table, and the check against typos.
 
 :data:`VARIABLES` names each variable with what it sets and who reads it. A service reads the
-environment once, at its start (most variables are the defaults of its flags: ``pickbus VERB
---help`` names them); :func:`check` refuses a ``PICKBUS_*`` name that is not in the table (a typo
+environment once, at its start, into its typed settings (:mod:`pickbus.settings`: most variables
+set a flag's value when the flag is not given; ``pickbus VERB --help`` names them); :func:`check` refuses a ``PICKBUS_*`` name that is not in the table (a typo
 such as ``PICKBUS_POLCY`` would otherwise be ignored silently) with the closest valid names, so
 every service and the router fail at once with a clear error instead. ``pickbus config VERB``
 prints a verb's effective settings and where each came from (:mod:`pickbus.cli.config`).
