@@ -100,6 +100,10 @@ class Node:
         self._status_stop = threading.Event()
         self._status_kick = threading.Event()
         self._status_thread: threading.Thread | None = None
+        #: the status publisher and its message, once started; the lock keeps each status's build and
+        #: put together, so a later phase is never overtaken on the bus by an earlier one
+        self._status_out: tuple[Publisher[common_pb2.ServiceStatus], Callable[[], common_pb2.ServiceStatus]] | None = None
+        self._status_lock = threading.Lock()
 
     def defer_puts(self) -> OrderedSender:
         """From now on every publisher of this node puts through one ordered sender thread
@@ -318,23 +322,39 @@ class Node:
         period_s = keys.SERVICE_STATUS.period_s
         fn = status_fn or self.status_message
 
+        self._status_out = (pub, fn)
+
         def loop() -> None:
             while True:
                 self._status_kick.wait(period_s)
                 self._status_kick.clear()
                 if self._status_stop.is_set():
                     return
-                try:
-                    pub.put(fn())
-                except Exception as exc:
-                    self.ratelog.warning("status", "status publish failed", error=repr(exc))
+                self._put_status()
 
         self._status_thread = threading.Thread(target=loop, name=f"{self.service}-status", daemon=True)
         self._status_thread.start()
 
+    def _put_status(self) -> None:
+        out = self._status_out
+        if out is None or self._status_stop.is_set():
+            return
+        with self._status_lock:
+            try:
+                out[0].put(out[1]())
+            except Exception as exc:
+                self.ratelog.warning("status", "status publish failed", error=repr(exc))
+
     def publish_status_now(self) -> None:
-        """Publish the status at once (a state change), not only at the next period."""
+        """Publish the status at once (a state change), not only at the next period: from the status
+        thread, woken (what a Zenoh callback calls: it must not block; changes close together go out
+        as one status, the latest)."""
         self._status_kick.set()
+
+    def publish_status_here(self) -> None:
+        """Publish the status now, from the calling thread, before returning: a phase change that every
+        status consumer sees however short it is (the strategy's transitions). Not from a Zenoh callback."""
+        self._put_status()
 
     # -- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:

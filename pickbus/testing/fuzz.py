@@ -294,6 +294,11 @@ class Results:
         with self._lock:
             return list(self.by_id.get(cid, ()))
 
+    def ids(self) -> list[int]:
+        """Every command id answered since this was made."""
+        with self._lock:
+            return list(self.by_id)
+
     def close(self) -> None:
         self._sub.undeclare()
 

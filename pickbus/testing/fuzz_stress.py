@@ -33,8 +33,16 @@ class StressResult(NamedTuple):
     ``accepted``) -> count; messages: a few refusal texts; unanswered: commands without a result;
     delivered: the bridge received it at all (its ``received`` counter moved); alive: the bridge
     process is still running; rss_before_mb / rss_after_mb: its VmHWM; counters: the deltas of its
-    arm status counters; violations: values outside the limits seen meanwhile; wall_s: how long
-    the input took to send and be answered.
+    arm status counters, between a status published after the results were first listened to and
+    one after the last answer; other_answers: the first answer's code (or ``accepted``) -> count of
+    the commands besides these that the bridge answered meanwhile (another client's, such as a
+    strategy whose lease was taken over); violations: values outside the limits seen meanwhile;
+    wall_s: how long the input took to send and be answered.
+
+    Every command the bridge received in the counters' window was answered after the results were
+    listened to, so ``counters["received"] - sent <= sum(other_answers.values())`` and
+    ``counters["dropped"] <= answers["PREEMPTED"] + other_answers["PREEMPTED"]``, exactly, whatever
+    else runs.
     """
 
     name: str
@@ -48,6 +56,7 @@ class StressResult(NamedTuple):
     rss_before_mb: float
     rss_after_mb: float
     counters: dict[str, int]
+    other_answers: dict[str, int]
     violations: list[str]
     wall_s: float
 
@@ -83,7 +92,8 @@ def _run(cell: FuzzCell, name: str, payloads: list[tuple[int, bytes]], wait_s: f
     results = Results(node, cell.arm)
     safety = SafetyMonitor(node, cell.arm, cell.model)
     try:
-        before = statuses.counters_after([arm_status], time.monotonic() - 5.0, 10.0).get(arm_status, {})
+        # a status made after the results were listened to: whatever it has not counted yet is answered to us
+        before = statuses.counters_after([arm_status], time.monotonic(), 10.0).get(arm_status, {})
         rss0 = cell.peak_rss_mb("sim")
         t0 = time.monotonic()
         enc = encoding_for(robot_pb2.JointTrajectory if name.endswith("trajectory") else robot_pb2.JointTarget)
@@ -105,24 +115,34 @@ def _run(cell: FuzzCell, name: str, payloads: list[tuple[int, bytes]], wait_s: f
         answers: dict[str, int] = {}
         messages: list[str] = []
         unanswered = 0
-        for cid, _ in payloads:
+        ours = {cid for cid, _ in payloads}
+        for cid in ours:
             got = results.get(cid)
             if not got:
                 unanswered += 1
             for r in got[:1]:
-                code = "accepted" if r.accepted else robot_pb2.RefusalCode.Name(r.code)
+                code = _code(r)
                 answers[code] = answers.get(code, 0) + 1
                 if not r.accepted and len(messages) < 3 and r.message not in messages:
                     messages.append(r.message)
+        others: dict[str, int] = {}
+        for cid in results.ids():
+            if cid not in ours:
+                code = _code(results.get(cid)[0])
+                others[code] = others.get(code, 0) + 1
         delta = {k: v - before.get(k, 0) for k, v in after.items() if v != before.get(k, 0)}
         return StressResult(name, len(payloads), round(max(len(d) for _, d in payloads) / 1e6, 1), answers, messages,
                             unanswered, delta.get("received", 0) > 0 or bool(answers),
                             bool(cell.alive().get("sim", False)), round(rss0, 1), round(cell.peak_rss_mb("sim"), 1),
-                            delta, list(safety.violations), round(time.monotonic() - t0, 2))
+                            delta, others, list(safety.violations), round(time.monotonic() - t0, 2))
     finally:
         safety.close()
         results.close()
         statuses.close()
+
+
+def _code(r: robot_pb2.CommandResult) -> str:
+    return "accepted" if r.accepted else robot_pb2.RefusalCode.Name(r.code)
 
 
 def huge_trajectory(cell: FuzzCell, *, points: int = 1_000_000, payload_mb: float | None = None,

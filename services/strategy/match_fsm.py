@@ -153,7 +153,7 @@ class MatchFsm:
         self.m.state = to
         self._state_t0 = t
         self.publisher.changed()
-        self.node.publish_status_now()
+        self.node.publish_status_here()   # each phase on the bus, however short (a swap's RESUME -> ...)
 
     def run(self) -> MatchStats:
         """Play until DONE (match over) or stop; returns the stats."""

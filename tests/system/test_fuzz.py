@@ -130,12 +130,12 @@ def test_oversized_and_flooding_commands_are_refused_with_a_reason(cell: FuzzCel
     # Zenoh's default max message size is 1 GiB: 100 MB reaches the bridge, which refuses it by size
     assert huge.delivered and huge.answers == {"TOO_LARGE": 1}, huge
     assert many.unanswered == 0 and set(many.answers) <= {"accepted", "PREEMPTED"}, many
-    # the counters are the bridge's status deltas over a window that may hold commands besides the
-    # flood's (received 10,001 and 10,012 of 10,000 sent in two CI runs): at most that many of its
-    # drops may be answered to someone else; each of the flood's own is answered PREEMPTED
+    # the counters' window holds the commands of others too (the strategy whose lease was taken over):
+    # every command received is the flood's or answered to someone else, every drop answered PREEMPTED
     others = many.counters.get("received", 0) - many.sent
-    assert 0 <= others <= many.sent // 100, many
-    assert many.answers.get("PREEMPTED", 0) + others >= many.counters.get("dropped", 0) > 0, many
+    assert 0 <= others <= sum(many.other_answers.values()), many
+    preempted = many.answers.get("PREEMPTED", 0) + many.other_answers.get("PREEMPTED", 0)
+    assert preempted >= many.counters.get("dropped", 0) > 0, many
     # after all that the arm still takes a plain command
     q = [0.1, -0.6, 0.0, -2.2, 0.0, 1.6, 0.8]
     after = _answer(cell, robot_pb2.JointTarget(command_id=77_100_000, position=q, lease=lease))
