@@ -25,7 +25,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from collections.abc import Sequence  # noqa: E402
+from collections.abc import Mapping, Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -381,6 +381,26 @@ class SimCell:
             out.append(BlockTruth(spec.block_id, spec.kind, spec.team, np.array(q[adr:adr + 3]),
                                   quat / np.linalg.norm(quat)))
         return out
+
+    def pose_scene(self, blocks: Mapping[int, tuple[npt.ArrayLike, npt.ArrayLike]], turntable_rad: float,
+                   arms: Mapping[str, tuple[npt.ArrayLike, float]]) -> None:
+        """Place the scene as given, with no physics (to draw it: :mod:`bridge.sim.scene`).
+
+        blocks: block id -> (position (3,) m, quaternion (4,) wxyz) of T_world_block; the turntable
+        at ``turntable_rad``; arms: team -> (7 joint angles rad, gripper width m). Others stay put.
+        """
+        d, ix = self.data, self.index
+        for bid, (pos, quat) in blocks.items():
+            adr = ix.block_qpos_adr[bid]
+            d.qpos[adr:adr + 3] = pos
+            d.qpos[adr + 3:adr + 7] = quat
+        d.qpos[ix.turntable_qpos_adr] = turntable_rad
+        for team, (q, width) in arms.items():
+            if team in self._arms:
+                a = self._arms[team].index
+                d.qpos[a.qpos_adr] = q
+                d.qpos[a.finger_qpos_adr] = width / 2
+        self._kinematics_stale = True
 
     def robot_contacts(self, max_dist: float = 1e-4) -> dict[int, list[str]]:
         """Block id -> sorted names of the robot bodies touching it now (``"blue/left_finger"``).

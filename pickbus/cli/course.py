@@ -47,7 +47,7 @@ from pickbus.bus.node import Node
 from pickbus.cli.match import (Plan, add_camera_demand_argument, add_compute_cost_argument, environment,
                                result as match_result, sim_summary)
 from pickbus.bus.lockstep import CLOCK_MODES
-from pickbus.cli.watch import Video, WatchHooks, progress, watch_match
+from pickbus.cli.watch import WatchHooks, match_video, progress, watch_match
 from pickbus.course.host import COMPAT_DIR, TIME_ENV, find_root
 from pickbus.launch import Stack, interrupt_on_term, load_graph
 from pickbus.launch.graph import ServiceDef
@@ -243,7 +243,7 @@ def _run(args: argparse.Namespace) -> int:
               f"{pacing}, the script's time calls on the {time_calls} clock; logs in {logs} (the script's output: "
               f"{strat}.log)")
     t_wall = time.monotonic()
-    video = Video(args.video, args.video_fps) if args.video else None
+    video = match_video(args.video, args.video_fps, args.seed, [team], args.perturb)
     timing = _Timing()
 
     def on_event(text: str) -> None:

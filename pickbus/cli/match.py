@@ -45,7 +45,7 @@ from pickbus.bus.node import Node
 from pickbus.launch import Stack, interrupt_on_term, load_graph
 from pickbus.launch.control import ControlServer
 from pickbus.launch.latch import Latch
-from pickbus.cli.watch import Video, WatchHooks, Watched, progress, watch_match
+from pickbus.cli.watch import WatchHooks, Watched, match_video, progress, watch_match
 from services.strategy.policies import POLICIES
 from pickbus.v1 import common_pb2, match_pb2
 
@@ -100,8 +100,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", default=None, metavar="FILE.mcap",
                         help="record the session (a folder, or a path ending in /: a new file per recorder start)")
     parser.add_argument("--video", default=None, metavar="FILE.mp4",
-                        help="MP4 from the fixed overview camera (with --record its frames go to the video only)")
-    parser.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second")
+                        help="MP4 of the fixed overview camera, drawn from the bus by this process off the sim's critical "
+                             "path (bridge.sim.scene)")
+    parser.add_argument("--video-fps", type=float, default=5.0, help="overview frames per sim second (at most 10, the truth's rate)")
     parser.add_argument("--logs", default=None, help="folder for the service logs (default: a temp folder)")
     parser.add_argument("--wall-timeout", type=float, default=0.0, help="give up after this many wall s (0 = auto)")
     parser.add_argument("--no-fast-finish", dest="fast_finish", action="store_false",
@@ -165,13 +166,8 @@ def environment(args: argparse.Namespace, teams: list[str], policy: dict[str, st
     for t in teams:
         env[f"strategy-{t}"]["PICKBUS_POLICY"] = policy[t]
     sim_args = ["--perturb"] if args.perturb else []
-    if args.video:
-        sim_args += ["--overview-rate", str(args.video_fps)]
-    extra: dict[str, list[str]] = {"sim-match": sim_args}
+    extra: dict[str, list[str]] = {"sim-match": sim_args}   # the video is drawn here, not by the sim
     if args.record:  # in place of compose's folder (PICKBUS_RECORD_OUTPUT: /runs/, i.e. ./runs/)
-        if args.video:  # the overview frames are the video's: 2.8 MB each, 70 % of a demo's bytes,
-            # compressed by the recorder on the machine's other core (pickbus demo: 20 s of its wall time)
-            extra["recorder"] = ["--exclude", "pickbus/*/sim/overview/**"]
         rec = Path(args.record).resolve()
         if args.record.endswith("/") or rec.is_dir():  # a folder: a new file per recorder start (restarts)
             rec.mkdir(parents=True, exist_ok=True)
@@ -265,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
     plan = environment(args, teams, policy, cell)
     graph = load_graph()
     t_wall = time.monotonic()
-    video = Video(args.video, args.video_fps) if args.video else None
+    video = match_video(args.video, args.video_fps, args.seed, teams, args.perturb)
     def on_event(text: str) -> None:
         if " exited " in text or " restarted " in text:
             progress(text)

@@ -5,28 +5,35 @@ course run`` share.
 exited for good (a final score already on its way still counts for 5 s), or until the wall limit;
 it prints progress every 10 match s and collects the match events. What a caller adds goes through
 :class:`WatchHooks`: a reason to stop before each wait, a look at each score, a progress suffix.
-:class:`Video` writes the overview camera to an MP4.
+:class:`bridge.sim.scene.SceneVideo` writes the overview camera to an MP4, drawn from the bus.
 """
 
 from __future__ import annotations
 
+import os
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-import cv2
-import numpy as np
-
+from bridge.sim.scene import SceneVideo
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout
 from pickbus.launch import Stack
-from pickbus.v1 import camera_pb2, match_pb2
+from pickbus.v1 import match_pb2
+from pickbus.world.config import load_world
 
-__all__ = ["Video", "Watched", "WatchHooks", "watch_match", "progress"]
+__all__ = ["Watched", "WatchHooks", "watch_match", "progress", "match_video"]
+
+def match_video(path: str | None, fps: float, seed: int, teams: list[str], perturb: bool) -> SceneVideo | None:
+    """The overview MP4 of a match (``--video``), drawn from the bus in this process (the world of
+    ``PICKBUS_WORLD``, else the packaged one); None without a path."""
+    if not path:
+        return None
+    w = os.environ.get("PICKBUS_WORLD")
+    return SceneVideo(path, fps, load_world(Path(w)) if w else load_world(), seed, tuple(teams), perturb)
+
 
 #: Services whose exit for good ends the match (the sim is never restarted; the referee scores).
 MATCH_ENDERS = ("sim-match", "referee")
@@ -35,30 +42,6 @@ MATCH_ENDERS = ("sim-match", "referee")
 def progress(msg: str) -> None:
     """One progress line on stderr (stdout keeps the JSON result)."""
     print(msg, file=sys.stderr, flush=True)
-
-
-class Video:
-    """MP4 of the overview camera, opened at the first frame (its size); ``fps`` frames per sim second."""
-
-    def __init__(self, path: str, fps: float) -> None:
-        self.path = path
-        self.fps = fps
-        self._lock = threading.Lock()
-        self._writer: Any = None
-
-    def on_frame(self, m: camera_pb2.CameraImage) -> None:
-        img = np.frombuffer(m.data, np.uint8).reshape(m.height, m.width, 3)
-        with self._lock:
-            if self._writer is None:
-                Path(self.path).parent.mkdir(parents=True, exist_ok=True)
-                self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"mp4v"), self.fps,
-                                               (m.width, m.height))
-            self._writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-
-    def close(self) -> None:
-        with self._lock:
-            if self._writer is not None:
-                self._writer.release()
 
 
 @dataclass
@@ -91,14 +74,14 @@ class WatchHooks:
 
 
 def watch_match(stack: Stack, node: Node, *, limit_s: float, t_wall: float, logs: Path,
-                video: Video | None = None, hooks: WatchHooks | None = None) -> tuple[Watched, str]:
+                video: SceneVideo | None = None, hooks: WatchHooks | None = None) -> tuple[Watched, str]:
     """Follow the match (see the module doc) from wall monotonic ``t_wall`` for at most ``limit_s``
     wall s. Returns what was seen and why watching ended early ("" when the final score came)."""
     h = hooks or WatchHooks()
     score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=4)
     events = node.subscribe(keys.MATCH_EVENTS, match_pb2.MatchEvent, queue_size=1024)
     if video is not None:
-        node.subscribe(keys.OVERVIEW_IMAGE, camera_pb2.CameraImage, video.on_frame)
+        video.attach(node)
     seen = Watched()
     last_print = -10.0
     why = ""
