@@ -4,6 +4,10 @@ The core library: bus (typed Zenoh sessions, keys, clock), world config, errors,
 Services live in :mod:`services`, robot bridges in :mod:`bridge`.
 """
 
+from pickbus import numerics as _numerics
+
+_numerics.pin()   # before numpy is imported: the same kernels, so the same matches, on every CPU
+
 __version__ = "0.1.0"
 
 __all__ = ["__version__"]
