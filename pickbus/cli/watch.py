@@ -15,14 +15,17 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from bridge.sim.scene import SceneVideo
 from pickbus.bus import keys
 from pickbus.bus.node import Node
 from pickbus.errors import BusTimeout
 from pickbus.launch import Stack
 from pickbus.v1 import match_pb2
 from pickbus.world.config import load_world
+
+if TYPE_CHECKING:   # MuJoCo and OpenGL load only for a match with a video
+    from bridge.sim.scene import SceneVideo
 
 __all__ = ["Watched", "WatchHooks", "watch_match", "progress", "match_video"]
 
@@ -31,6 +34,8 @@ def match_video(path: str | None, fps: float, seed: int, teams: list[str], pertu
     ``PICKBUS_WORLD``, else the packaged one); None without a path."""
     if not path:
         return None
+    from bridge.sim.scene import SceneVideo
+
     w = os.environ.get("PICKBUS_WORLD")
     return SceneVideo(path, fps, load_world(Path(w)) if w else load_world(), seed, tuple(teams), perturb)
 

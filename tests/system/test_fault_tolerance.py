@@ -32,7 +32,9 @@ from pickbus.v1 import common_pb2, match_pb2
 pytestmark = pytest.mark.slow
 
 SEED = 1
-DURATION = 120.0
+#: the faults take a wall-dependent share of it (a router restart frees the lease: a placement is
+#: redone); the swap comes after them, at 70-105 s, and its predictive successor must reach the disk
+DURATION = 160.0
 FAULTS = ("kill-strategy", "kill-perception", "sigstop", "router")
 PREDICTIVE_PHASES = {"OBSERVE_TURNTABLE", "CHOOSE_TARGET", "INTERCEPT"}
 
