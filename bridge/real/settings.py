@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 from bridge.real.config import CONTROL_MODES, MODELS
+from pickbus.bus.keys import ARMS
 from pickbus.settings import ServiceSettings, parse_list, setting
 
 __all__ = ["GatewaySettings", "CONTROL"]
@@ -42,7 +43,7 @@ class GatewaySettings(ServiceSettings):
                                            "(franky-sim reports the measured joint torques there): no effort_ext, "
                                            "contact guards by lag only", flag="--no-external-torque", const=False)
     arm: str = setting("blue", "which arm of the cell this robot is (the first of PICKBUS_TEAMS)", env="PICKBUS_TEAMS",
-                       parse=_first_arm, choices=("red", "blue"))
+                       parse=_first_arm, choices=ARMS)
     lease: str = setting("", "service holding the arm's lease, {arm} for the arm: the arm brakes when it vanishes",
                          env="PICKBUS_LEASE")
     world: str | None = setting(None, "world config YAML (the Panda's limits)", env="PICKBUS_WORLD")

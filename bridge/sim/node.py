@@ -87,10 +87,7 @@ class SimBridge:
         self.rt = rt
         self.world = world
         self.args = args
-        self.teams = args.teams
-        for t in self.teams:
-            if t not in keys.ARMS:
-                raise SystemExit(f"unknown team {t!r}; valid: {', '.join(keys.ARMS)}")
+        self.teams = args.teams   # checked by SimSettings: one or more of keys.ARMS
         self.cell = SimCell(world, seed=args.seed, teams=self.teams, camera=args.camera, perturb=args.perturb,
                             timestep=args.timestep or world.sim.timestep)
         node = rt.node
@@ -127,8 +124,7 @@ class SimBridge:
         self.demands = CameraDemands(node, self.teams, demand_on(args.camera_demand, args.clock))
         self.lockstep: LockstepCoordinator | None = None
         if lockstep:
-            declared = tuple(dict.fromkeys(p.strip().format(arm=t) for p in args.lockstep_participants.split(",")
-                                           if p.strip() for t in self.teams))
+            declared = lockstep_clock.for_arms(args.lockstep_participants, self.teams)
             self.lockstep = LockstepCoordinator(node, declared, args.lockstep_grace, args.lockstep_heartbeat,
                                                 until_ns=int(args.match_duration * 1e9))
         self.pacer = (PerceptionPacer(node, self.teams, args.pace_timeout)
@@ -261,7 +257,7 @@ class SimBridge:
 
     def wait_for_services(self) -> bool:
         """Hold sim time at its start (publishing the clock and state) until the listed services are alive."""
-        want = {w.strip().format(arm=t) for w in self.args.wait_for.split(",") if w.strip() for t in self.teams}
+        want = set(lockstep_clock.for_arms(self.args.wait_for, self.teams))
         if not want:
             return True
         end = time.monotonic() + self.args.wait_timeout

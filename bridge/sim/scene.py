@@ -24,7 +24,7 @@ import os
 import queue
 import threading
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Mapping, NamedTuple
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -54,10 +54,10 @@ class SceneState(NamedTuple):
     arms: dict[str, tuple[tuple[float, ...], float]]
 
 
-def scene_state(world: WorldConfig, truth: sim_pb2.SimTruth,
+def scene_state(ids: Mapping[str, int], truth: sim_pb2.SimTruth,
                 arms: dict[str, tuple[tuple[float, ...], float]]) -> SceneState:
-    """The :class:`SceneState` of a truth message and the arms' latest joint angles and widths."""
-    ids = {spec.name: spec.block_id for spec in world.block_specs}
+    """The :class:`SceneState` of a truth message and the arms' latest joint angles and widths;
+    ``ids``: block name (the truth's ``block_id``) -> block id."""
     blocks = {}
     for b in truth.blocks:
         bid = ids.get(b.block_id)
@@ -76,6 +76,7 @@ class SceneVideo:
         self.path = Path(path)
         self.fps = min(float(fps), 10.0)
         self.world, self.seed, self.teams, self.perturb = world, seed, tuple(teams), perturb
+        self._ids = {spec.name: spec.block_id for spec in world.block_specs}
         self.frames = 0
         self._period_ns = int(round(1e9 / self.fps)) if self.fps > 0 else 0
         self._next_ns = 0
@@ -114,7 +115,7 @@ class SceneVideo:
         self._next_ns = (stamp // self._period_ns + 1) * self._period_ns
         with self._lock:
             arms = dict(self._arms)
-        self._queue.put(scene_state(self.world, m, arms))
+        self._queue.put(scene_state(self._ids, m, arms))
 
     def _draw(self) -> None:
         writer: Any = None

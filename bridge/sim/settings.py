@@ -64,7 +64,7 @@ class SimSettings(ServiceSettings):
                            "drops; robot reading noise; block friction and mass, turntable drift), hidden from the "
                            "services like --perturb", env="PICKBUS_REALISM", choices=REALISM_LEVELS)
     camera: bool = setting(True, "do not render arm cameras", flag="--no-camera")
-    camera_rate: float | None = setting(None, "camera rate, Hz sim time (default: world config)", parse=parse_rate)
+    camera_rate: float | None = setting(None, "camera rate, Hz sim time (none or 0: the world config's)", low=0.0)
     camera_encoding: str = setting("rgb8", "the arm cameras' images: raw rgb8 (one host), or jpeg (a stream that "
                                    "fits a slow link between hosts: about 1/60 of the bytes at quality 80) or png",
                                    env="PICKBUS_CAMERA_ENCODING", choices=("rgb8", "jpeg", "png"))

@@ -17,7 +17,6 @@ with the new list of missing needs, so a status can be republished at once.
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 from typing import Callable, Sequence
@@ -25,21 +24,12 @@ from typing import Callable, Sequence
 from pickbus.bus.node import Node
 from pickbus.log import kv
 
-__all__ = ["Dependencies", "ROBOT", "needs_from_env"]
+__all__ = ["Dependencies", "ROBOT"]
 
 #: the robot of an arm: the sim bridge or the libfranka gateway, whichever the deployment runs
 ROBOT = "sim|gateway"
 
 _log = logging.getLogger("pickbus.deps")
-
-
-def needs_from_env(default: Sequence[str]) -> tuple[str, ...]:
-    """``PICKBUS_NEEDS`` (comma-separated, ``-`` for none) when set, else ``default``: a deployment
-    whose instance names differ from the defaults says what each service needs."""
-    raw = os.environ.get("PICKBUS_NEEDS")
-    if raw is None:
-        return tuple(default)
-    return tuple(n.strip() for n in raw.split(",") if n.strip() and n.strip() != "-")
 
 
 class Dependencies:

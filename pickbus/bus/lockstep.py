@@ -38,7 +38,7 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Sequence, TypeVar
 
 from google.protobuf.message import Message
 
@@ -49,7 +49,7 @@ from pickbus.v1 import lockstep_pb2
 if TYPE_CHECKING:
     from pickbus.bus.node import Node, Subscriber
 
-__all__ = ["LockstepAgent", "parse", "clock_mode", "participants_from_env", "refuse_lockstep", "next_state_ns",
+__all__ = ["LockstepAgent", "parse", "clock_mode", "participants_from_env", "for_arms", "refuse_lockstep", "next_state_ns",
            "CLOCK_MODES", "ANY", "STATE_HZ"]
 
 _log = logging.getLogger("pickbus.lockstep")
@@ -89,12 +89,17 @@ def refuse_lockstep(what: str) -> None:
                          f"wait for a barrier; run the cell with PICKBUS_CLOCK=realtime (lockstep is for the sim)")
 
 
-def participants_from_env(arms: tuple[str, ...] = keys.ARMS) -> tuple[str, ...]:
-    """``PICKBUS_LOCKSTEP_PARTICIPANTS``: comma-separated service instance names, ``{arm}``
-    standing for each of ``arms`` (compose.yaml declares them once for the match graph)."""
-    raw = os.environ.get("PICKBUS_LOCKSTEP_PARTICIPANTS", "")
+def for_arms(raw: str, arms: Sequence[str]) -> tuple[str, ...]:
+    """Comma-separated service instance names, ``{arm}`` standing for each of ``arms``, in order,
+    each once (``"referee,strategy-{arm}"`` -> referee, strategy-red, strategy-blue)."""
     names = (p.strip() for p in raw.split(",") if p.strip())
     return tuple(dict.fromkeys(n.format(arm=a) for n in names for a in arms))
+
+
+def participants_from_env(arms: tuple[str, ...] = keys.ARMS) -> tuple[str, ...]:
+    """``PICKBUS_LOCKSTEP_PARTICIPANTS`` (:func:`for_arms`; compose.yaml declares them once for the
+    match graph)."""
+    return for_arms(os.environ.get("PICKBUS_LOCKSTEP_PARTICIPANTS", ""), arms)
 
 
 M = TypeVar("M", bound=Message)
