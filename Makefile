@@ -80,13 +80,16 @@ toxiproxy: $(STAMP_TOXIPROXY)
 # every tier: tests/unit, tests/bus and tests/system, in two passes. First every test but the realtime ones,
 # TEST_WORKERS at a time (pytest-xdist; a file is one unit of work): lockstep matches are a function of their
 # seed whatever runs beside them. Then the realtime ones (`-m realtime`: against a wall-clock peer, or
-# asserting wall-clock latencies) alone. Both passes run, and the target fails if either failed.
+# asserting wall-clock latencies) without other tests, mypy beside them (they leave a core mostly idle
+# waiting on wall time, and pass beside two CPU burners). Every pass runs; the target fails if one failed.
 TEST_WORKERS ?= 2
 test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY) $(STAMP_TOXIPROXY)
-	$(BIN)/mypy
 	rc=0; \
 	$(BIN)/python -m pytest -q --durations=20 -n $(TEST_WORKERS) --dist loadgroup -m "not realtime" tests || rc=$$?; \
+	$(BIN)/mypy > $(VENV)/mypy.log 2>&1 & mypy=$$!; \
 	$(BIN)/python -m pytest -q --durations=10 -m realtime tests || rc=$$?; \
+	wait $$mypy || rc=$$?; \
+	echo "== mypy"; cat $(VENV)/mypy.log; \
 	exit $$rc
 
 # the fast tier alone (under a minute): tests/unit starts no process, router or sim process, so it needs

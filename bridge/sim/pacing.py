@@ -86,6 +86,12 @@ class PerceptionPacer:
                 self._cond.wait(min(left, 0.01))
             return True
 
+    def wait_pacing(self, team: str, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` wall seconds until ``team``'s frames are paced (its detections
+        came); whether they are."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._active[team], timeout_s)
+
     def pacing(self, team: str) -> bool:
         """Whether ``team``'s frames wait for its detections now (from its first ones, until a pause)."""
         with self._cond:

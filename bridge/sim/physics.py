@@ -341,8 +341,22 @@ class SimCell:
         self._contacts += int(d.ncon) * n
 
     def forward(self) -> None:
-        """Recompute all derived quantities (``mj_forward``); call after editing ``data`` directly."""
-        mujoco.mj_forward(self.model, self.data)
+        """Recompute all derived quantities (``mj_forward``); call after editing ``data`` directly.
+
+        Under island sleeping (``world.sim.sleep``) it wakes every body too: MuJoCo keeps a sleeping
+        body where it slept, so a block moved by hand would otherwise hang where it was put. (A
+        forward pass with sleeping disabled marks every tree awake; they fall asleep again at rest.)
+        """
+        m = self.model
+        flag = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        sleeping = bool(m.opt.enableflags & flag)
+        if sleeping:
+            m.opt.enableflags &= ~flag
+        try:
+            mujoco.mj_forward(m, self.data)
+        finally:
+            if sleeping:
+                m.opt.enableflags |= flag
         self._kinematics_stale = False
 
     def _fresh_kinematics(self) -> None:

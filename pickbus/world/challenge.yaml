@@ -213,6 +213,7 @@ sim:                              # simulation choices (not challenge facts)
                                   # 1280 x 720 frame on the CPU, 20 s of a demo's 240 s match
   render_samples: 0               # offscreen multisampling (MSAA); 0 is ~2x faster in software GL
   block_clearance: 0.0005         # blocks start this far above their support
-  sleep: false                    # MuJoCo island sleeping (bodies at rest skip the physics until touched):
-                                  # the seed-1 match's physics 33.8 -> 21.7 s (contacts 92 -> 25 a step),
-                                  # but it is other physics: that match scored 69,006.2, not 69,006.0
+  sleep: true                     # MuJoCo island sleeping: a block at rest skips the physics until something
+                                  # awake touches it (an arm, a falling block; arms and the turntable never sleep):
+                                  # a seed-1 match's physics 30 -> 20 s (contacts 92 -> 25 a step); another
+                                  # physics than without it, so other command hashes (SimCell.forward wakes all)

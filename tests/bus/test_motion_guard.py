@@ -22,6 +22,7 @@ import pytest
 from pickbus.bus import keys
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
+from pickbus.errors import BusTimeout
 from pickbus.kin.poses import top_down_pose
 from services.strategy.arm_port import BusArmPort
 from services.strategy.geometry import TeamGeometry
@@ -65,7 +66,13 @@ def test_a_blocked_descent_stops_on_tracking_lag(motion: Motion) -> None:
     node = motion.port.node if isinstance(motion.port, BusArmPort) else None
     assert node is not None
     status = node.subscribe(keys.ROBOT_STATUS, common_pb2.ServiceStatus, queue_size=1, arm=TEAM)
-    braked = status.wait_latest(10.0, lambda s: any(c.name == "guard_stop_lag" for c in s.counters))
+    # the sim runs in wall time (speed 2, a 1 Hz status): beside CPU burners its status can be seconds late
+    try:
+        braked = status.wait_latest(30.0, lambda s: any(c.name == "guard_stop_lag" for c in s.counters))
+    except BusTimeout:
+        last = status.latest()
+        raise AssertionError("the bridge's guard did not count a lag stop; its last status counters: "
+                             f"{ {c.name: c.value for c in last.counters} if last else None }") from None
     assert {c.name: c.value for c in braked.counters}["guard_stop_lag"] == 1   # the bridge braked, once
     z = float(g.T_tcp[2, 3])
     assert top - 0.008 < z < top + 0.02, f"stopped at {z - top:+.4f} m from the platform top"

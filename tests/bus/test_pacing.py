@@ -32,13 +32,12 @@ def _pacer(bus: BusConfig) -> tuple[Node, Node, PerceptionPacer]:
     sim, perception = Node("sim", bus), Node("perception-blue", bus)
     pacer = PerceptionPacer(sim, (TEAM,), timeout_s=LONG_S)
     pub = perception.publisher(keys.DETECTIONS, perception_pb2.BlockDetections, arm=TEAM)
-    # pacing starts with a team's first detections (of frame 1)
+    # pacing starts with a team's first detections (of frame 1): waited for on the pacer itself (another
+    # subscriber of the sim's node may see them first: beside CPU burners, before_frame then found the
+    # team not yet paced)
     pacer.frame_sent(TEAM, 1)
-    seen = threading.Event()
-    sim.subscribe(keys.DETECTIONS, perception_pb2.BlockDetections, lambda _m: seen.set(), arm=TEAM)
-    while not seen.is_set():
+    while not pacer.wait_pacing(TEAM, 0.2):
         _detections(pub, 1)
-        seen.wait(0.2)
     return sim, perception, pacer
 
 

@@ -10,7 +10,6 @@ import time
 from typing import Any, Callable, Iterator
 
 import cv2
-import mujoco
 import numpy as np
 import pytest
 
@@ -131,7 +130,7 @@ def test_any_face_up_is_found_and_reported(world: WorldConfig) -> None:
             cell.data.qpos[adr + 3:adr + 7] = quat_from_rpy(*rpy)
             dof = int(cell.index.block_dof_adr[spec.block_id])
             cell.data.qvel[dof:dof + 6] = 0.0
-        mujoco.mj_forward(cell.model, cell.data)
+        cell.forward()   # wakes the blocks too
         assert rig.move(_spot_pose(rig, world))
         view = rig.capture("spot", "faces")
         for spec in (b for b in world.block_specs if b.team == TEAM):

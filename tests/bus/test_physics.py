@@ -133,6 +133,27 @@ def test_blocks_settle_on_their_supports(world: WorldConfig, settled: tuple[SimC
         assert np.max(np.abs(b.T_world_block[2, :3])) > 0.999, b
 
 
+def test_blocks_at_rest_sleep_and_a_moved_block_wakes_and_falls(world: WorldConfig) -> None:
+    """Island sleeping (``world.sim.sleep``): the static blocks sleep once at rest (the turntable's
+    ride on and stay awake), and a block lifted by hand is woken by ``forward`` and falls back."""
+    assert world.sim.sleep
+    cell = SimCell(world, seed=11, teams=("blue",), camera=False)
+    cell.step(round(3.0 / cell.timestep))
+    m, d = cell.model, cell.data
+    static = [p.block_id for p in cell.layout.blocks if p.kind == "static"]
+    dynamic = [p.block_id for p in cell.layout.blocks if p.kind != "static"]
+    tree = {bid: int(m.body_treeid[m.body(f"block_{bid}").id]) for bid in static + dynamic}
+    assert all(d.tree_awake[tree[b]] == 0 for b in static), "static blocks at rest sleep"
+    assert all(d.tree_awake[tree[b]] == 1 for b in dynamic), "blocks on the turning disk stay awake"
+    bid = static[0]
+    adr = int(cell.index.block_qpos_adr[bid])
+    z0 = float(d.qpos[adr + 2])
+    d.qpos[adr + 2] = z0 + 0.1
+    cell.forward()
+    cell.step(round(0.5 / cell.timestep))
+    assert abs(float(d.qpos[adr + 2]) - z0) < 2e-3, "the lifted block fell back onto its platform"
+
+
 def test_turntable_turns_at_configured_speed(settled: tuple[SimCell, list[Any], float]) -> None:
     cell, truth, a0 = settled
     omega = (cell.turntable_angle() - a0) / cell.time

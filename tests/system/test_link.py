@@ -144,7 +144,7 @@ def _start(c: Cell) -> None:
     assert COMPUTE_ALIVE <= set(live), f"the compute host is not seen through the link: {live}; logs in {c.logs}"
 
 
-@pytest.mark.parametrize("cell", [("wifi", 50.0)], indirect=True, ids=["wifi"])
+@pytest.mark.parametrize("cell", [("wifi", 30.0)], indirect=True, ids=["wifi"])
 def test_a_static_match_across_a_wifi_link_scores(cell: Cell) -> None:
     score = cell.node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=16)
     t0 = time.monotonic()

@@ -44,10 +44,11 @@ MOTIONS = ("joint_target", "joint_trajectory")
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Recording]:
-    """A 35 s static match of seed 0, recorded once for every replay here."""
+    """A 20 s static match of seed 0 (26 commands: 9 targets, 9 trajectories, 8 gripper commands; guarded
+    moves braked on contact), recorded once for every replay here."""
     out = tmp_path_factory.mktemp("replay-lease")
     path = out / "match.mcap"
-    run_match(["--seed", "0", "--strategy", "static", "--duration", "35", "--speed", "max", "--record", str(path),
+    run_match(["--seed", "0", "--strategy", "static", "--duration", "20", "--record", str(path),
                "--logs", str(out / "logs")])
     rec = read_recording(path, ARM)
     assert any(k in MOTIONS for _, k, _ in rec.commands)
