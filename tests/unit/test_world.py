@@ -245,8 +245,8 @@ def test_perturbation(world: WorldConfig) -> None:
 
 
 def test_island_sleeping_is_a_world_choice_that_lets_resting_blocks_skip_the_physics() -> None:
-    """``sim.sleep`` (off in the challenge world: it is other physics) puts the blocks that rest
-    on their platforms to sleep: far fewer contacts a step, and the blocks stay where they lay."""
+    """``sim.sleep`` (on in the challenge world since session 18) puts the blocks that rest on their
+    platforms to sleep: far fewer contacts a step, and the blocks stay where they lay."""
     import dataclasses
 
     import mujoco
@@ -254,7 +254,7 @@ def test_island_sleeping_is_a_world_choice_that_lets_resting_blocks_skip_the_phy
     from bridge.sim.physics import SimCell
 
     world = load_world()
-    assert world.sim.sleep is False
+    assert world.sim.sleep is True
     contacts = {}
     for sleep in (False, True):
         w = dataclasses.replace(world, sim=dataclasses.replace(world.sim, sleep=sleep))
