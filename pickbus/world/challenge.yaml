@@ -215,5 +215,5 @@ sim:                              # simulation choices (not challenge facts)
   block_clearance: 0.0005         # blocks start this far above their support
   sleep: true                     # MuJoCo island sleeping: a block at rest skips the physics until something
                                   # awake touches it (an arm, a falling block; arms and the turntable never sleep):
-                                  # a seed-1 match's physics 30 -> 20 s (contacts 92 -> 25 a step); another
+                                  # a seed-1 match's physics 28.6 -> 14.0 s (contacts 92 -> 25 a step); other
                                   # physics than without it, so other command hashes (SimCell.forward wakes all)
