@@ -14,6 +14,7 @@ from typing import Callable, Iterator
 import cv2
 import numpy as np
 import pytest
+import zenoh
 
 from pickbus.bus import keys
 from pickbus.bus.codec import encoding_for
@@ -228,6 +229,7 @@ def _joint_state_gaps(client: Client, send: Callable[[], object], watch_s: float
     return max(b - a for a, b in zip(arrivals, arrivals[1:]))
 
 
+@pytest.mark.realtime  # asserts wall-clock gaps of a sim at --speed max: the realtime pass, without other tests
 def test_huge_trajectory_refused_and_checks_never_stall_the_loop(client: Client) -> None:
     """Beyond MAX_TRAJECTORY_POINTS a trajectory is refused TOO_LARGE with a reason; one at the bound is
     checked off the control loop: the joint-state stream (and with it the loop) keeps going meanwhile."""
@@ -242,13 +244,21 @@ def test_huge_trajectory_refused_and_checks_never_stall_the_loop(client: Client)
             tr.points.add(position=list(q0 + np.array([0.2, 0, 0, 0, 0, 0, 0]) * ramp), time_from_start_s=i * 1e-3)
         return tr
 
+    def serialized(tr: R.JointTrajectory) -> Callable[[], object]:
+        """A send of ``tr``, serialized now: this process's own megabytes of serializing (its GIL held)
+        stay outside the watched window, which is about the sim's loop."""
+        tr.header.stamp_ns = client.node.clock.now_ns()
+        data = tr.SerializeToString()
+        return lambda: client.node.session.put(client.pub_traj.key, data, encoding=encoding_for(R.JointTrajectory),
+                                               congestion_control=zenoh.CongestionControl.BLOCK)
+
     huge = trajectory(301, 100_000)
-    gap = _joint_state_gaps(client, lambda: client.pub_traj.put(huge), 1.0)
+    gap = _joint_state_gaps(client, serialized(huge), 1.0)
     r = client.result(301)
     assert not r.accepted and r.code == R.TOO_LARGE and str(MAX_TRAJECTORY_POINTS) in r.message
     assert gap < 0.5, f"joint state stalled {gap:.2f} s while a 100,000-point trajectory was refused"
     big = trajectory(302, MAX_TRAJECTORY_POINTS)
-    gap = _joint_state_gaps(client, lambda: client.pub_traj.put(big), 1.5)
+    gap = _joint_state_gaps(client, serialized(big), 1.5)
     assert client.result(302).accepted
     assert gap < 0.5, f"joint state stalled {gap:.2f} s while a {MAX_TRAJECTORY_POINTS}-point trajectory was checked"
     client.ms.wait_latest(30.0, lambda m: m.command_id == 302 and m.phase == R.MotionState.MOVING)
