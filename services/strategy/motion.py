@@ -42,7 +42,8 @@ from pickbus.world.config import WorldConfig
 
 from .arm_port import GUARD_POLL_S, ArmPort, MotionFailed
 
-__all__ = ["Motion", "MotionFailed", "GuardResult", "F64", "lag_threshold", "GUARD_POLL_S", "LAG_MARGIN_M", "LAG_TIME_S"]
+__all__ = ["Motion", "MotionFailed", "GuardResult", "F64", "lag_threshold", "GUARD_POLL_S", "LAG_MARGIN_M", "LAG_TIME_S",
+           "LOCAL_LAG_SLACK_M"]
 
 
 _log = logging.getLogger("pickbus.strategy.motion")
@@ -51,6 +52,13 @@ _log = logging.getLogger("pickbus.strategy.motion")
 #: free vertical move was 2.6-3.1 mm at 0.03 m/s, i.e. ~0.09 s x speed, plus a margin).
 LAG_MARGIN_M = 0.0025
 LAG_TIME_S = 0.095
+#: The client's own lag check (the second line in realtime, see
+#: :meth:`.arm_port.ArmPort.follow_guarded`) trips only this far (m) past the threshold. A joint state
+#: pairs the measured q with the reference sent in the same period, one period ahead of the reference
+#: the bridge's guard compares with; at the threshold the client would see a trip a period before
+#: the bridge and its halt could race the bridge's brake (seen once in CI, on a loaded machine). A
+#: blocked descent at 0.03 m/s covers the slack in ~17 ms, so a bridge without the guard is still caught.
+LOCAL_LAG_SLACK_M = 0.0005
 
 
 def lag_threshold(max_speed: float) -> float:
@@ -235,7 +243,8 @@ class Motion:
         times, qs = self.plan_line(T_goal, velocity_scale=0.5, max_speed=max_speed)
         guard = R.ContactGuard(force_threshold_n=threshold_n, force_baseline_z_n=float(f0[2]),
                                lag_threshold_m=max(lag_m, 0.0), lag_baseline_m=lag0)
-        stop = self.port.follow_guarded(times, qs, guard, lambda: self.guard_check(f0, threshold_n, lag0, lag_m),
+        local_lag = lag_m + LOCAL_LAG_SLACK_M if lag_m > 0 else 0.0   # the bridge's guard trips first
+        stop = self.port.follow_guarded(times, qs, guard, lambda: self.guard_check(f0, threshold_n, lag0, local_lag),
                                         timeout_s)
         T = self.tcp()
         _log.debug("guarded line", extra=kv(contact=stop.contact, by=stop.by, dF_z=round(stop.dfz, 2),
