@@ -225,6 +225,8 @@ class ArmChannel:
             if len(self._inbox) == self._inbox.maxlen:
                 self.counters.inc("dropped")
                 dropped = self._inbox[0][1]
+                if isinstance(dropped, R.StopCommand):   # its brake is with the loop already: answered OK
+                    self.counters.inc("dropped_stops")
             self._inbox.append((self._seq, msg))  # type: ignore[arg-type]
             self._wake.notify()
         self.counters.inc("received")

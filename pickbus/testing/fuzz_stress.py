@@ -41,8 +41,9 @@ class StressResult(NamedTuple):
 
     Every command the bridge received in the counters' window was answered after the results were
     listened to, so ``counters["received"] - sent <= sum(other_answers.values())`` and
-    ``counters["dropped"] <= answers["PREEMPTED"] + other_answers["PREEMPTED"]``, exactly, whatever
-    else runs.
+    ``counters["dropped"] - counters["dropped_stops"] <= answers["PREEMPTED"] + other_answers["PREEMPTED"]``,
+    exactly, whatever else runs (a stop dropped from the inbox, such as another client's brake, is
+    answered accepted: its brake went straight to the control loop).
     """
 
     name: str

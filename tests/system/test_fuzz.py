@@ -132,10 +132,14 @@ def test_oversized_and_flooding_commands_are_refused_with_a_reason(cell: FuzzCel
     assert many.unanswered == 0 and set(many.answers) <= {"accepted", "PREEMPTED"}, many
     # the counters' window holds the commands of others too (the strategy whose lease was taken over):
     # every command received is the flood's or answered to someone else, every drop answered PREEMPTED
+    # but a dropped stop (another client's brake during the flood), answered accepted: its brake went
+    # straight to the loop (seen once: 6,520 drops, 6,519 PREEMPTED)
     others = many.counters.get("received", 0) - many.sent
     assert 0 <= others <= sum(many.other_answers.values()), many
     preempted = many.answers.get("PREEMPTED", 0) + many.other_answers.get("PREEMPTED", 0)
-    assert preempted >= many.counters.get("dropped", 0) > 0, many
+    dropped_stops = many.counters.get("dropped_stops", 0)
+    assert dropped_stops <= many.other_answers.get("accepted", 0), many
+    assert preempted >= many.counters.get("dropped", 0) - dropped_stops > 0, many
     # after all that the arm still takes a plain command
     q = [0.1, -0.6, 0.0, -2.2, 0.0, 1.6, 0.8]
     after = _answer(cell, robot_pb2.JointTarget(command_id=77_100_000, position=q, lease=lease))
