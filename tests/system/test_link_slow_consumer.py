@@ -75,15 +75,17 @@ def rig() -> Iterator[Rig]:
         {n: (p.popen.returncode, str(p.log_path)) for n, p in procs.items()}
 
 
-def _slow_consumer(router: str) -> tuple[zenoh.Session, list[float]]:
-    """A raw Zenoh subscriber on ``router`` sleeping SLOW_S in its callback per image."""
+def _slow_consumer(router: str, done: threading.Event) -> tuple[zenoh.Session, list[float]]:
+    """A raw Zenoh subscriber on ``router`` sleeping SLOW_S in its callback per image until ``done``
+    (then it takes the backlog at once: closing its session waits for every queued callback, a
+    second each, which kept the test's process alive for 4 min after it passed)."""
     conf = BusConfig(cell=CELL, connect=(router,), shared_memory=False)
     session = zenoh.open(zenoh.Config.from_json5(conf.zenoh_json()))
     got: list[float] = []
 
     def on_image(_sample: zenoh.Sample) -> None:
         got.append(time.monotonic())
-        time.sleep(SLOW_S)
+        done.wait(SLOW_S)
 
     session.declare_subscriber(keys.CAMERA_IMAGE.expr(CELL, arm="*"), on_image)
     return session, got
@@ -102,7 +104,8 @@ def test_a_slow_consumer_delays_no_command_result(rig: Rig) -> None:
     control.subscribe(keys.COMMAND_RESULT, robot_pb2.CommandResult, on_result, arm=ARM)
     pub = control.publisher(keys.JOINT_TARGET, robot_pb2.JointTarget, arm=ARM)
     q0 = np.asarray(load_world().panda.neutral, dtype=float)
-    session, got = _slow_consumer(rig.compute)
+    done = threading.Event()
+    session, got = _slow_consumer(rig.compute, done)
     try:
         lease = Lease(control, ARM, timeout_s=2.0)
         deadline = time.monotonic() + 60.0
@@ -134,5 +137,6 @@ def test_a_slow_consumer_delays_no_command_result(rig: Rig) -> None:
         assert max(rtts) < BOUND_S, f"a command result waited behind the slow consumer: {max(rtts):.3f} s"
         assert rate < 2.0 / SLOW_S, f"the consumer was not slow ({rate:.2f} images/s)"
     finally:
+        done.set()
         session.close()
         control.close()
