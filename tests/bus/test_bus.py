@@ -109,10 +109,11 @@ def test_liveliness_lists_services(bus: BusConfig) -> None:
         watcher.watch_alive("*", on)
         beta = Node("beta", bus)
         assert events[True].wait(20.0), f"beta's token never seen: {seen}"
-        assert "beta" in watcher.live_services()
+        # the query ends at the router's final reply: a long timeout costs nothing but covers a starved router
+        assert "beta" in watcher.live_services(timeout_s=10.0)
         beta.close()
         assert events[False].wait(20.0), f"beta's token never seen to vanish: {seen}"
-        assert "beta" not in watcher.live_services()
+        assert "beta" not in watcher.live_services(timeout_s=10.0)
         assert ("beta", True) in seen and ("beta", False) in seen
 
 
