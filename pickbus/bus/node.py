@@ -220,14 +220,18 @@ class Node:
     def query(self, spec: KeySpec, request: Message, resp_cls: type[Resp], *, arm: str | None = None,
               timeout_s: float = 2.0) -> Resp:
         """Send ``request`` to the queryable of row ``spec``; the first typed reply, or raise
-        (KeyTypeError before sending if the row's types differ)."""
+        (KeyTypeError before sending if the row's types differ; BusTimeout without a reply; BusError
+        for an error reply, or if this node's session is closed, even under a waiting thread)."""
         key_expr = spec.expr(self.cell, arm)
         check_row(spec, key_expr, ("query",), (spec.msg_type, type(request)), (spec.reply_type, resp_cls))
         if self.lockstep is not None:
             replies = self._lockstep_get(key_expr, request, timeout_s)
         else:
-            replies = list(self.session.get(key_expr, payload=request.SerializeToString(),
-                                            encoding=encoding_for(type(request)), timeout=timeout_s))
+            try:
+                replies = list(self.session.get(key_expr, payload=request.SerializeToString(),
+                                                encoding=encoding_for(type(request)), timeout=timeout_s))
+            except zenoh.ZError as exc:   # the session closed under a waiting thread (a node shutting down)
+                raise BusError(f"{key_expr}: {exc}") from None
         errors: list[str] = []
         for reply in replies:
             if reply.ok is not None:

@@ -13,7 +13,7 @@ from pickbus.bus import keys
 from pickbus.bus.codec import encoding_for
 from pickbus.bus.config import BusConfig
 from pickbus.bus.node import Node
-from pickbus.errors import BusTimeout, KeyTypeError
+from pickbus.errors import BusError, BusTimeout, KeyTypeError
 from pickbus.v1 import camera_pb2, common_pb2, kinematics_pb2, robot_pb2
 
 
@@ -194,3 +194,14 @@ def test_traffic_classes_reach_the_wire_as_zenoh_priorities(bus: BusConfig) -> N
     assert got["joint_target"].priority == zenoh.Priority.INTERACTIVE_HIGH and got["joint_target"].express
     assert got["joint_state"].priority == zenoh.Priority.DATA_HIGH
     assert got["camera_image"].priority == zenoh.Priority.DATA_LOW
+
+
+def test_a_query_on_a_closed_session_is_a_bus_error(bus: BusConfig) -> None:
+    """A thread still asking when its node closes (a lease check at shutdown) gets the library's
+    BusError, never zenoh's own exception escaping its thread."""
+    node = Node("closing", bus)
+    node.session.close()
+    with pytest.raises(BusError, match="closed"):
+        node.query(keys.LEASE, robot_pb2.LeaseRequest(action=robot_pb2.LeaseRequest.QUERY), robot_pb2.LeaseReply,
+                   arm="red", timeout_s=1.0)
+    node.close()
