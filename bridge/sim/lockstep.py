@@ -173,6 +173,13 @@ class LockstepCoordinator:
                 return True
         return False
 
+    @property
+    def next_due_ns(self) -> int:
+        """The tick the participants' markers of the last release ask for next (a deadline, the
+        heartbeat; the next nanosecond when one sent a key that wakes another)."""
+        with self._cond:
+            return self._next_ns
+
     def due(self, t_ns: int) -> bool:
         """Whether step ``t_ns`` needs a barrier (call after the step's publications)."""
         sent = self.node.take_sent_keys()   # (a status or camera thread may put meanwhile)

@@ -23,6 +23,7 @@ from pathlib import Path
 from pickbus.log import kv
 from pickbus.service import ServiceRuntime
 from services.recorder.play_follow import NoClockError
+from services.recorder.play_lockstep import LockstepJoinError
 from services.recorder.play_lease import ReplayLeaseError
 from services.recorder.player import Player, PlayOptions, PlayStats
 from services.recorder.play_timing import set_timer_slack
@@ -50,7 +51,8 @@ def options_from_args(args: PlaySettings) -> PlayOptions:
         latched=tuple(args.latched), latch_period_s=args.latch_period,
         progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
         cell=args.cell or None, realtime=args.realtime, lease=args.lease,
-        drain_s=args.drain, follow_clock=args.follow_clock)
+        drain_s=args.drain, follow_clock=args.follow_clock, lockstep=tuple(args.lockstep),
+        lockstep_grace_s=args.lockstep_grace)
 
 
 def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
@@ -58,6 +60,8 @@ def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
     out: dict[str, object] = {"published": st.published, "loops": st.loops, "wall_s": round(wall_s, 2),
                               "late_p99_ms": round(st.lateness_ms(99), 3)}
     out.update(st.lease.as_dict() if st.lease is not None else {"replay_relayed_lease": 0})
+    if st.lockstep is not None:
+        out["lockstep"] = st.lockstep
     return out
 
 
@@ -120,7 +124,7 @@ def run(ns: argparse.Namespace) -> int:
                 rt.log.error("replay lease refused", extra=kv(code=exc.code, reason=exc.message))
                 print(f"pickbus play: error: no lease: {exc}", file=sys.stderr)
                 return 3
-            except NoClockError as exc:
+            except (NoClockError, LockstepJoinError) as exc:
                 print(f"pickbus play: error: {exc}", file=sys.stderr)
                 return 2
             wall = time.monotonic() - t0

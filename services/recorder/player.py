@@ -33,6 +33,9 @@ publishing thread sleeps until each deadline (timer slack 1 us, a short spin for
   the end (:mod:`.play_lease`). ``--no-lease``: the commands go out exactly as recorded.
 * ``--follow-clock``: deadlines on the live bus clock (a sim's time) instead of the wall clock, so a
   sim that runs slower than the replay's pace gets no command early (:mod:`.play_follow`).
+* ``--lockstep SERVICE...``: the player coordinates lockstep time for these services (a re-run
+  against the recording): bus time is the recorded stamps, and each message waits until they are
+  done with it (:mod:`.play_lockstep`).
 
 A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
 """
@@ -54,7 +57,9 @@ from pickbus.bus import keys
 from pickbus.bus.wire import parse_encoding
 from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, matches_any
 from pickbus.mcap.reader import Recording
+from bridge.sim.lockstep import GRACE_S
 from services.recorder.play_follow import ClockFollower
+from services.recorder.play_lockstep import LockstepJoinError, LockstepPlay
 from services.recorder.play_lease import LeaseStats, ReplayLease
 from services.recorder.play_reader import read_ahead
 from services.recorder.play_timing import SPIN_NS, realtime_thread
@@ -97,6 +102,9 @@ class PlayOptions:
     lease: bool = True        # take the arms' leases and relay them in the commands (see .play_lease)
     drain_s: float = 5.0      # at the end, wall s to wait for the bridge's answers before releasing
     follow_clock: bool = False   # deadlines on the live bus clock (a sim's), not the wall (see .play_follow)
+    lockstep: tuple[str, ...] = ()   # the player coordinates lockstep time for these services (see .play_lockstep)
+    lockstep_grace_s: float = GRACE_S   # wall s a silent participant holds the replay before it is dropped
+    lockstep_join_s: float = 60.0       # wall s the participants have to join before the first message
 
 
 @dataclass
@@ -111,6 +119,7 @@ class PlayStats:
     late_ns: collections.deque[int] = field(default_factory=lambda: collections.deque(maxlen=200_000))
     per_topic: collections.Counter[str] = field(default_factory=collections.Counter)
     lease: LeaseStats | None = None   # the player's own lease, when it commanded an arm
+    lockstep: dict[str, object] | None = None   # the barrier's summary, under --lockstep
 
     def lateness_ms(self, p: float) -> float:
         if not self.late_ns:
@@ -125,6 +134,7 @@ class _Out:
     encoding: str
     pub: Any            # zenoh.Publisher
     latched: bool
+    type_name: str = ""   # full protobuf type name (from the encoding)
 
 
 class Player:
@@ -162,6 +172,13 @@ class Player:
         self._stop = threading.Event()
         self.relay: ReplayLease | None = None
         self.follow: ClockFollower | None = None
+        self.lock: LockstepPlay | None = None
+        if opts.lockstep:
+            clash = [f for f, on in (("--clock", opts.clock), ("--follow-clock", opts.follow_clock),
+                                     ("--loop", opts.loop)) if on]
+            if clash:
+                raise ValueError(f"--lockstep sets the bus time from the recorded stamps, once through: "
+                                 f"drop {', '.join(clash)}")
 
     # -- planning ----------------------------------------------------------------------------------
     def _is_clock(self, topic: str) -> bool:
@@ -205,7 +222,7 @@ class Player:
             pub = session.declare_publisher(topic, encoding=zenoh.Encoding(enc),
                                             congestion_control=zenoh.CongestionControl.BLOCK,
                                             express=True)  # no batching delay: timing first
-            out = _Out(topic, enc, pub, self._is_latched(ch))
+            out = _Out(topic, enc, pub, self._is_latched(ch), parse_encoding(enc)[1])
             self.outs[cid] = out
             if out.latched:
                 self._queryables.append(session.declare_queryable(topic, self._answer(cid)))
@@ -294,6 +311,7 @@ class Player:
         outs = self.outs
         relay = self.relay
         follow = self.follow
+        lock = self.lock
         perf = time.perf_counter_ns
         try:
             # prefill: let the reader get ahead (1 s of log time, 96 MB or the end) before the clock starts
@@ -319,7 +337,10 @@ class Player:
                 cid, t, data = item
                 if relay is not None and relay.handles(cid):
                     data = relay.rewrite(cid, data)   # the player's lease, not the recorded one
-                if follow is not None and rate > 0:   # --follow-clock: deadlines on the live bus clock
+                out = outs[cid]
+                if lock is not None:   # lockstep: bus time is the message's stamp; no wall pacing
+                    lock.before(lock.stamp_of(out.type_name, data), self._stop)
+                elif follow is not None and rate > 0:   # --follow-clock: deadlines on the live bus clock
                     if not wall0:
                         wall0 = 1
                         follow.anchor()
@@ -338,8 +359,9 @@ class Player:
                                 if self._stop.wait(min((d - SPIN_NS) / 1e9, 0.2)):
                                     return False
                         stats.late_ns.append(perf() - target)
-                out = outs[cid]
                 out.pub.put(data)
+                if lock is not None:
+                    lock.after(out.topic, self._stop)
                 cursor[0] = t
                 if out.latched:
                     self.latest[cid] = data
@@ -396,6 +418,13 @@ class Player:
         clock_pub = None
         if self.synth_clock:
             clock_pub = node.publisher(keys.CLOCK, common_pb2.Clock)  # (the node is in the target cell)
+        if self.opts.lockstep:
+            self.lock = LockstepPlay(node, self.opts.lockstep, self.opts.lockstep_grace_s)
+            if not self.lock.join(self._stop, self.opts.lockstep_join_s):
+                self.undeclare()
+                raise LockstepJoinError(f"--lockstep: the participants never joined within {self.opts.lockstep_join_s:g} "
+                                   f"wall s: {', '.join(self.opts.lockstep)} (each with PICKBUS_CLOCK=lockstep and "
+                                   f"its name in PICKBUS_LOCKSTEP_PARTICIPANTS)")
         latch = None
         if any(o.latched for o in self.outs.values()) and self.opts.latch_period_s > 0:
             latch = threading.Thread(target=self._latch_loop, name="play-latch", daemon=True)
@@ -415,6 +444,8 @@ class Player:
                 self.stats.loops += 1
                 if not self.opts.loop:
                     break
+            if self.lock is not None:
+                self.stats.lockstep = self.lock.finish(self._stop)
         finally:
             self._stop.set()
             if self.follow is not None:

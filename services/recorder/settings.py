@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+from bridge.sim.lockstep import GRACE_S
 from pickbus.mcap.channels import DEFAULT_LATCHED
 from pickbus.settings import ServiceSettings, setting
 
@@ -107,5 +108,11 @@ class PlaySettings(ServiceSettings):
     drain: float = setting(5.0, "at the end, wall seconds to wait for the bridge's answers before releasing the lease",
                            low=0.0)
     follow_clock: bool = setting(False, "time the replay on the live bus clock (a sim's) instead of the wall clock")
+    lockstep: tuple[str, ...] = setting((), "coordinate lockstep time for these services (run with PICKBUS_CLOCK="
+                                        "lockstep and their names in PICKBUS_LOCKSTEP_PARTICIPANTS): bus time is "
+                                        "the recorded stamps, each message waits until they are done with it; "
+                                        "--rate does not apply", nargs="+", metavar="SERVICE")
+    lockstep_grace: float = setting(GRACE_S, "under --lockstep, wall s a silent participant holds the replay before "
+                                    "it is dropped", low=0.001)
     json: bool = setting(False, "print a JSON summary of the replay at the end")
     dry_run: bool = setting(False, "print what would be replayed and exit")

@@ -349,32 +349,39 @@ def _replace_with_real_perception(bus: BusConfig, tmp_path: Path) -> None:
                                      for b in d.detections}
     with_blocks = sum(1 for v in recorded.values() if v)
     assert len(recorded) >= 30 and with_blocks >= 10, f"perception saw blocks in {with_blocks} images only"
-    perc2 = start_proc("perception2", [*CLI, "perception", "--arm", "red", "--name", "perception-red"], env)
+    # the re-run on lockstep time, the player its coordinator: every replayed image waits until the live
+    # instance is done with it, whatever the machine's load (paced in wall time instead, perception keeps
+    # only the latest image when it falls behind, by design: at a quarter of the rate it kept 103 of 116
+    # on a starved machine)
+    lock_env = {**env, "PICKBUS_CLOCK": "lockstep", "PICKBUS_LOCKSTEP_PARTICIPANTS": "perception-red"}
+    perc2 = start_proc("perception2", [*CLI, "perception", "--arm", "red", "--name", "perception-red"], lock_env)
     try:
         wait_alive("perception-red")
         with Node("rx", bus, clock=False) as node:
             dets: list[perception_pb2.BlockDetections] = []
             node.subscribe(keys.DETECTIONS, perception_pb2.BlockDetections, lambda m: dets.append(m), arm="red")
             time.sleep(0.3)
-            # a quarter of the rate: the live instance keeps every frame even on a 2-core machine busy
-            # with other jobs (perception keeps only the latest image when it falls behind, by design;
-            # at half the rate it kept 114 of 148 at load 14)
-            play(bus, out, "--rate", "0.25", "--clock", "--replace", "perception")
+            player = play(bus, out, "--lockstep", "perception-red", "--replace", "perception", "--json")
+            summary = next(json.loads(line) for line in reversed(player.log().splitlines())
+                           if line.startswith("{") and '"loops"' in line)   # the --json line, among the logs
             deadline = time.monotonic() + 10
             while len(dets) < len(recorded) and time.monotonic() < deadline:
                 time.sleep(0.1)
     finally:
         perc2.stop()
+    assert summary["lockstep"]["releases"] >= len(recorded) and not summary["lockstep"]["dropped"], summary
     live = {d.image_seq: {b.block_id: (b.pose.position.x, b.pose.position.y, b.pose.position.z)
                           for b in d.detections} for d in dets}
     assert len(dets) == len(live)                      # one output per replayed image, none replayed twice
     common = sorted(set(live) & set(recorded))
-    assert len(common) >= 0.9 * len(recorded), (len(common), len(recorded))
+    assert len(common) == len(recorded), (len(common), len(recorded))   # every recorded frame, none skipped
     same = 0
     for seq in common:
         if set(live[seq]) == set(recorded[seq]) and all(
                 np.allclose(live[seq][b], recorded[seq][b], atol=2e-3) for b in recorded[seq]):
             same += 1
+    print(f"lockstep re-run: {len(common)} of {len(recorded)} recorded frames, {same} with the recorded detections; "
+          f"barrier {summary['lockstep']}")
     assert same >= 0.9 * len(common), (same, len(common))
 
 
@@ -443,3 +450,14 @@ def test_replace_service_with_a_live_instance(bus: BusConfig, tmp_path: Path, in
     for seq, (x, y, z, _) in recorded.items():
         q = live[seq]
         assert (q.x, q.y, q.z) == pytest.approx((x, y, z), abs=1e-9)
+
+
+def test_lockstep_refuses_a_clock_of_its_own(bus: BusConfig, tmp_path: Path) -> None:
+    """Under --lockstep the player sets bus time from the recorded stamps: --clock, --follow-clock and
+    --loop would contradict it, and are refused with the reason before anything is published."""
+    f = tmp_path / "a.mcap"
+    make_recording(f, seconds=0.5)
+    for flag in ("--clock", "--follow-clock", "--loop"):
+        p = subprocess.run([*CLI, "play", str(f), "--no-progress", "--lockstep", "perception-red", flag],
+                           env=proc_env(bus), capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2 and f"drop {flag}" in p.stderr, (flag, p.returncode, p.stderr[-2000:])
