@@ -4,8 +4,12 @@ A service re-run against a recording (``--replace perception`` with a live perce
 replayed message, whatever the machine's load, when both run on lockstep time: the player plays the
 part the sim plays in a match (:mod:`bridge.sim.lockstep`, the coordinator; the participants run
 :mod:`pickbus.bus.lockstep`, ``PICKBUS_CLOCK=lockstep`` with their names in
-``PICKBUS_LOCKSTEP_PARTICIPANTS``). Bus time is the recording's: each message's header stamp
-(ns of the recorded bus clock; a message without a header takes the previous tick).
+``PICKBUS_LOCKSTEP_PARTICIPANTS``). Bus time is the recording's: a message's tick is its log time
+(the recorder's bus clock when it took the message), or its header stamp where that is later by
+less than :data:`MAX_AHEAD_NS` (a sim's image stamped as it was rendered, taken a moment later by
+a recorder whose clock lagged); a stamp further ahead is of another clock (a status stamped in wall
+time before sim time started) and is not used. The recorded lockstep protocol itself
+(``pickbus/<cell>/lockstep/**``) is not replayed: the player is the coordinator now.
 
 Per message, in log order: the ticks a participant's deadline (or the coordinator's heartbeat)
 asks for before the message's stamp are released first; then the message is published, and if it
@@ -30,9 +34,18 @@ from pickbus.bus.wire import has_header, message_class
 from pickbus.errors import PickbusError
 from pickbus.log import kv
 
-__all__ = ["LockstepPlay", "LockstepJoinError", "header_stamp_ns"]
+__all__ = ["LockstepPlay", "LockstepJoinError", "header_stamp_ns", "tick_for", "MAX_AHEAD_NS"]
+
+#: a header stamp later than its message's log time by more than this (ns) is not bus time
+MAX_AHEAD_NS = 1_000_000_000
 
 _log = logging.getLogger("pickbus.player")
+
+
+def tick_for(log_ns: int, stamp_ns: int) -> int:
+    """The bus time (ns) of a message logged at ``log_ns`` with header stamp ``stamp_ns`` (0: none):
+    the later of the two, unless the stamp is more than :data:`MAX_AHEAD_NS` ahead (another clock's)."""
+    return max(log_ns, stamp_ns) if stamp_ns - log_ns <= MAX_AHEAD_NS else log_ns
 
 
 class LockstepJoinError(PickbusError):
@@ -70,13 +83,14 @@ class LockstepPlay:
             self._classes[type_name] = message_class(type_name) if has_header(type_name) else None
         return header_stamp_ns(self._classes[type_name], data)
 
-    def before(self, stamp_ns: int, stop: threading.Event) -> None:
-        """Release the ticks that come due before a message stamped ``stamp_ns`` (a participant's
-        deadline, the heartbeat), then set the bus time for its publication."""
+    def before(self, log_ns: int, stamp_ns: int, stop: threading.Event) -> None:
+        """Release the ticks that come due before a message logged at ``log_ns`` with header stamp
+        ``stamp_ns`` (a participant's deadline, the heartbeat), then set the bus time for its publication."""
+        t = tick_for(log_ns, stamp_ns)
         c = self.coordinator
-        while not stop.is_set() and self.tick_ns < c.next_due_ns < stamp_ns:
+        while not stop.is_set() and self.tick_ns < c.next_due_ns < t:
             self._release(c.next_due_ns, stop)
-        self.tick_ns = max(stamp_ns, self.tick_ns + 1)
+        self.tick_ns = max(t, self.tick_ns + 1)
         self.node.clock.update(self.tick_ns)
 
     def after(self, key: str, stop: threading.Event) -> None:

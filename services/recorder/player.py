@@ -198,6 +198,8 @@ class Player:
         if self._is_clock(ch.topic):
             return "" if self.opts.clock else "clock (use --clock)"
         svc = p.service
+        if self.opts.lockstep and svc == "lockstep":
+            return "lockstep protocol (under --lockstep the player coordinates)"
         for r in self.opts.replace:
             if svc == r or svc.startswith(r + "-"):  # perception, and instances perception-red, ...
                 return f"replaced ({svc})"
@@ -338,8 +340,8 @@ class Player:
                 if relay is not None and relay.handles(cid):
                     data = relay.rewrite(cid, data)   # the player's lease, not the recorded one
                 out = outs[cid]
-                if lock is not None:   # lockstep: bus time is the message's stamp; no wall pacing
-                    lock.before(lock.stamp_of(out.type_name, data), self._stop)
+                if lock is not None:   # lockstep: bus time is the recorded one; no wall pacing
+                    lock.before(t, lock.stamp_of(out.type_name, data), self._stop)
                 elif follow is not None and rate > 0:   # --follow-clock: deadlines on the live bus clock
                     if not wall0:
                         wall0 = 1
