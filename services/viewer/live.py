@@ -15,7 +15,7 @@ from __future__ import annotations
 import collections
 import logging
 import threading
-from typing import Callable
+from typing import Callable, Iterable
 
 import foxglove
 import zenoh
@@ -132,18 +132,33 @@ class LiveView:
     def _log_msg(self, topic: str, msg: Message, t: int) -> None:
         self._log_raw(topic, str(msg.DESCRIPTOR.full_name), t, msg.SerializeToString(), derived=True)
 
-    def _log_raw(self, topic: str, type_name: str, t: int, data: bytes, derived: bool = False) -> None:
+    def prepare(self, channels: Iterable[tuple[str, str]]) -> None:
+        """Make the derived channels (topic, full type name) known ahead, before a client connects:
+        foxglove-sdk 0.30.3 refuses a client's subscription to a channel made while that client is
+        connected a moment after advertising it to it ("attempted to subscribe to unknown channel"),
+        and the client then gets none of its messages (seen for the camera image, 2 of 4 loaded runs)."""
+        for topic, type_name in channels:
+            self._channel(topic, type_name, derived=True)
+
+    def _channel(self, topic: str, type_name: str, derived: bool) -> "foxglove.Channel | None":
+        """The channel of ``topic``, made on first use (None: a type without a descriptor)."""
         ch = self._channels.get(topic)
         if ch is None:
             desc = descriptor_for(type_name)
             if desc is None:
-                self.counts["unknown_type"] += 1
-                return
+                return None
             schema = foxglove.Schema(name=type_name, encoding="protobuf", data=file_descriptor_set(desc))
             ch = self._channels[topic] = foxglove.Channel(
                 topic, schema=schema, message_encoding="protobuf", context=self.context,
                 metadata={"derived": "true" if derived else "false"})
             _log.info("channel", extra=kv(topic=topic, type=type_name))
+        return ch
+
+    def _log_raw(self, topic: str, type_name: str, t: int, data: bytes, derived: bool = False) -> None:
+        ch = self._channel(topic, type_name, derived)
+        if ch is None:
+            self.counts["unknown_type"] += 1
+            return
         ch.log(data, log_time=max(0, t))
         self.counts["published"] += 1
 

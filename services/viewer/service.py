@@ -44,6 +44,22 @@ def subscriptions(cell: str) -> list[str]:
             + [keys.SCORE.expr(cell), keys.MATCH_EVENTS.expr(cell), keys.SERVICE_STATUS.expr(cell, service="*")])
 
 
+def derived_channels(cell: str, deriver: FoxgloveDeriver, arms: tuple[str, ...] = keys.ARMS) -> list[tuple[str, str]]:
+    """The derived channels (topic, full type name) every arm of ``cell`` gets: made before the
+    server serves (:meth:`.live.LiveView.prepare`)."""
+    out: list[tuple[str, str]] = [("foxglove/log", "foxglove.Log")]
+    for arm in arms:
+        img = deriver.rel(keys.CAMERA_IMAGE.expr(cell, arm=arm))
+        dets = deriver.rel(keys.DETECTIONS.expr(cell, arm=arm))
+        out += [(f"foxglove/image/{img}", "foxglove.CompressedImage"),
+                (f"foxglove/calibration/{img}", "foxglove.CameraCalibration"),
+                (f"foxglove/tf/{img}", "foxglove.FrameTransforms"),
+                (f"foxglove/tf/{deriver.rel(keys.JOINT_STATE.expr(cell, arm=arm))}", "foxglove.FrameTransforms"),
+                (f"foxglove/tf/{dets}", "foxglove.FrameTransforms"),
+                (f"foxglove/scene/{dets}", "foxglove.SceneUpdate")]
+    return out
+
+
 class _Clients(ServerListener):
     """The server listener: counts subscriptions (the ``subscriptions`` status counter)."""
 
@@ -77,14 +93,16 @@ def run(ns: argparse.Namespace) -> int:
     with ServiceRuntime("view", args, status_fn=status) as rt:
         holder.append(rt)
         ctx = foxglove.Context()
+        live = LiveView(deriver, ctx, rt.node.clock.now_ns)
+        live.prepare(derived_channels(rt.node.cell, deriver))   # before any client can connect
         try:
             server = foxglove.start_server(name=f"pickbus {rt.node.cell}", host=args.host, port=args.port,
                                            capabilities=[Capability.Time], server_listener=clients, context=ctx)
         except Exception as exc:  # the port is taken, the address is not ours, ...
             rt.log.error("cannot serve", extra=kv(host=args.host, port=args.port, error=str(exc)))
             print(f"pickbus view: error: cannot listen on {args.host}:{args.port}: {exc}", file=sys.stderr)
+            live.close()
             return 2
-        live = LiveView(deriver, ctx, rt.node.clock.now_ns)
         last_tick = [0.0]
 
         def tick(bus_ns: int) -> None:
