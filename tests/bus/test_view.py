@@ -137,7 +137,7 @@ def received(cell_view: dict[str, Any]) -> dict[str, Any]:
         # foxglove-sdk 0.30.3 refuses a subscription to a channel made while the client is connected
         # ("attempted to subscribe to unknown channel"): the view now makes every arm's derived
         # channels before it serves (services/viewer/service.py, derived_channels), which ended it
-        # here (before: 2 of 13 runs beside two CPU burners waited out these 90 s; after: 0 of 13). A
+        # here (before: 2 of 13 runs beside two CPU burners waited out these 90 s; after: 0 of 10). A
         # second session, the user's reconnect, stays as the defence; the first one's other channels count.
         proto, again, advertised2 = asyncio.run(_session(cell_view["port"], publish, 60.0))
         got = {t: got[t] + again[t] for t in got}
