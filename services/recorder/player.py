@@ -34,7 +34,7 @@ publishing thread sleeps until each deadline (timer slack 1 us, a short spin for
 * ``--follow-clock``: deadlines on the live bus clock (a sim's time) instead of the wall clock, so a
   sim that runs slower than the replay's pace gets no command early (:mod:`.play_follow`).
 * ``--lockstep SERVICE...``: the player coordinates lockstep time for these services (a re-run
-  against the recording): bus time is the recorded stamps, and each message waits until they are
+  against the recording): bus time is the recording's, and each message waits until they are
   done with it (:mod:`.play_lockstep`).
 
 A progress bar goes to stderr when it is a terminal (else a log line every 5 s).
@@ -177,7 +177,7 @@ class Player:
             clash = [f for f, on in (("--clock", opts.clock), ("--follow-clock", opts.follow_clock),
                                      ("--loop", opts.loop)) if on]
             if clash:
-                raise ValueError(f"--lockstep sets the bus time from the recorded stamps, once through: "
+                raise ValueError(f"--lockstep sets the bus time from the recording, once through: "
                                  f"drop {', '.join(clash)}")
 
     # -- planning ----------------------------------------------------------------------------------

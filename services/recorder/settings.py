@@ -110,7 +110,7 @@ class PlaySettings(ServiceSettings):
     follow_clock: bool = setting(False, "time the replay on the live bus clock (a sim's) instead of the wall clock")
     lockstep: tuple[str, ...] = setting((), "coordinate lockstep time for these services (run with PICKBUS_CLOCK="
                                         "lockstep and their names in PICKBUS_LOCKSTEP_PARTICIPANTS): bus time is "
-                                        "the recorded stamps, each message waits until they are done with it; "
+                                        "the recording's, each message waits until they are done with it; "
                                         "--rate does not apply", nargs="+", metavar="SERVICE")
     lockstep_grace: float = setting(GRACE_S, "under --lockstep, wall s a silent participant holds the replay before "
                                     "it is dropped", low=0.001)
