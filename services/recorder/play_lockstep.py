@@ -26,11 +26,10 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Any
 
 from bridge.sim.lockstep import LockstepCoordinator
 from pickbus.bus.node import Node
-from pickbus.bus.wire import has_header, message_class
+from pickbus.bus.wire import has_header, read_header
 from pickbus.errors import PickbusError
 from pickbus.log import kv
 
@@ -52,15 +51,11 @@ class LockstepJoinError(PickbusError):
     """The participants named with ``--lockstep`` did not all join in time (their names listed)."""
 
 
-def header_stamp_ns(cls: Any, data: bytes) -> int:
-    """The ``header.stamp_ns`` of serialized ``cls`` ``data`` (0 if it has none or does not decode)."""
-    if cls is None:
-        return 0
-    try:
-        msg = cls.FromString(data)
-    except Exception:   # a recorded payload that does not decode: played, not timed
-        return 0
-    return int(msg.header.stamp_ns)
+def header_stamp_ns(type_name: str, data: bytes) -> int:
+    """The ``header.stamp_ns`` of serialized ``data`` of full type ``type_name``, read without decoding
+    the rest (a megabyte image is not parsed to be timed); 0 if the type has no header or the bytes
+    are malformed."""
+    return read_header(data)[1] if has_header(type_name) else 0
 
 
 class LockstepPlay:
@@ -68,20 +63,12 @@ class LockstepPlay:
 
     def __init__(self, node: Node, participants: tuple[str, ...], grace_s: float) -> None:
         self.node = node
-        self.participants = participants
         self.coordinator = LockstepCoordinator(node, participants, grace_s=grace_s)
         self.tick_ns = 0
-        self._classes: dict[str, Any] = {}
 
     def join(self, stop: threading.Event, timeout_s: float) -> bool:
         """Wait (wall ``timeout_s``) until every participant has said it is here."""
         return self.coordinator.wait_joined(stop, timeout_s)
-
-    def stamp_of(self, type_name: str, data: bytes) -> int:
-        """The bus time of a recorded message of full type ``type_name``: its header's stamp."""
-        if type_name not in self._classes:
-            self._classes[type_name] = message_class(type_name) if has_header(type_name) else None
-        return header_stamp_ns(self._classes[type_name], data)
 
     def before(self, log_ns: int, stamp_ns: int, stop: threading.Event) -> None:
         """Release the ticks that come due before a message logged at ``log_ns`` with header stamp

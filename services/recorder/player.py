@@ -59,7 +59,7 @@ from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, match
 from pickbus.mcap.reader import Recording
 from bridge.sim.lockstep import GRACE_S
 from services.recorder.play_follow import ClockFollower
-from services.recorder.play_lockstep import LockstepJoinError, LockstepPlay
+from services.recorder.play_lockstep import LockstepJoinError, LockstepPlay, header_stamp_ns
 from services.recorder.play_lease import LeaseStats, ReplayLease
 from services.recorder.play_reader import read_ahead
 from services.recorder.play_timing import SPIN_NS, realtime_thread
@@ -341,7 +341,7 @@ class Player:
                     data = relay.rewrite(cid, data)   # the player's lease, not the recorded one
                 out = outs[cid]
                 if lock is not None:   # lockstep: bus time is the recorded one; no wall pacing
-                    lock.before(t, lock.stamp_of(out.type_name, data), self._stop)
+                    lock.before(t, header_stamp_ns(out.type_name, data), self._stop)
                 elif follow is not None and rate > 0:   # --follow-clock: deadlines on the live bus clock
                     if not wall0:
                         wall0 = 1

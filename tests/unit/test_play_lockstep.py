@@ -19,6 +19,7 @@ def test_a_message_is_timed_by_its_log_time_or_a_slightly_later_stamp() -> None:
 
 def test_the_header_stamp_is_read_from_the_recorded_bytes() -> None:
     img = camera_pb2.CameraImage(header=common_pb2.Header(stamp_ns=1_234_000_000), width=2)
-    assert header_stamp_ns(camera_pb2.CameraImage, img.SerializeToString()) == 1_234_000_000
-    assert header_stamp_ns(camera_pb2.CameraImage, b"\xff\xff not protobuf") == 0
-    assert header_stamp_ns(None, img.SerializeToString()) == 0
+    name = img.DESCRIPTOR.full_name
+    assert header_stamp_ns(name, img.SerializeToString()) == 1_234_000_000
+    assert header_stamp_ns(name, b"\xff\xff not protobuf") == 0
+    assert header_stamp_ns("pickbus.v1.Pose", img.SerializeToString()) == 0   # a type without a header
