@@ -460,6 +460,26 @@ class FoxgloveDeriver:
         p = keys.split_key(key)
         return p.rel if p is not None else key
 
+    def channels(self, key: str, type_name: str) -> list[tuple[str, str]]:
+        """The derived (topic, full type name) pairs samples of ``key`` can give (:meth:`derive`),
+        for a consumer that makes its channels ahead. Not the image of ``raw``: a camera's JPEG or
+        PNG frames pass through as CompressedImage, others become RawImage, so its type waits for
+        the first frame."""
+        rel = self.rel(key)
+        tf, scene, log = FrameTransforms.DESCRIPTOR.full_name, SceneUpdate.DESCRIPTOR.full_name, Log.DESCRIPTOR.full_name
+        if type_name == _IMAGE:
+            out = [] if self.image_format in ("off", "raw") else [(f"foxglove/image/{rel}",
+                                                                   CompressedImage.DESCRIPTOR.full_name)]
+            return out + [(f"foxglove/calibration/{rel}", CameraCalibration.DESCRIPTOR.full_name),
+                          (f"foxglove/tf/{rel}", tf)]
+        if type_name == _JOINTS:
+            return [(f"foxglove/tf/{rel}", tf)]
+        if type_name in (_DETS, _TRUTH):
+            return [(f"foxglove/tf/{rel}", tf), (f"foxglove/scene/{rel}", scene)]
+        if type_name in (_SCORE, _EVENT, _RESULT, _STATUS):
+            return [("foxglove/log", log)]
+        return []
+
     def derive(self, key: str, type_name: str, log_ns: int, data: bytes,
                with_image: bool = True) -> list[tuple[str, Message]]:
         """Derived (topic, message) pairs for one recorded sample (may be empty). Decimation is

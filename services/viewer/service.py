@@ -45,19 +45,12 @@ def subscriptions(cell: str) -> list[str]:
 
 
 def derived_channels(cell: str, deriver: FoxgloveDeriver, arms: tuple[str, ...] = keys.ARMS) -> list[tuple[str, str]]:
-    """The derived channels (topic, full type name) every arm of ``cell`` gets: made before the
-    server serves (:meth:`.live.LiveView.prepare`)."""
-    out: list[tuple[str, str]] = [("foxglove/log", "foxglove.Log")]
-    for arm in arms:
-        img = deriver.rel(keys.CAMERA_IMAGE.expr(cell, arm=arm))
-        dets = deriver.rel(keys.DETECTIONS.expr(cell, arm=arm))
-        out += [(f"foxglove/image/{img}", "foxglove.CompressedImage"),
-                (f"foxglove/calibration/{img}", "foxglove.CameraCalibration"),
-                (f"foxglove/tf/{img}", "foxglove.FrameTransforms"),
-                (f"foxglove/tf/{deriver.rel(keys.JOINT_STATE.expr(cell, arm=arm))}", "foxglove.FrameTransforms"),
-                (f"foxglove/tf/{dets}", "foxglove.FrameTransforms"),
-                (f"foxglove/scene/{dets}", "foxglove.SceneUpdate")]
-    return out
+    """The derived channels (topic, full type name) every arm of ``cell`` gets, and the log: made
+    before the server serves (:meth:`.live.LiveView.prepare`)."""
+    samples = [(row.expr(cell, arm=arm), row.msg_type) for arm in arms
+               for row in (keys.CAMERA_IMAGE, keys.JOINT_STATE, keys.DETECTIONS)]
+    samples.append((keys.SCORE.expr(cell), keys.SCORE.msg_type))
+    return [c for key, type_name in samples for c in deriver.channels(key, type_name)]
 
 
 class _Clients(ServerListener):

@@ -152,3 +152,28 @@ def test_foxglove_converters() -> None:
     assert sum(plans) == 10
     out = d.derive(key, "pickbus.v1.JointState", 0, js.SerializeToString())
     assert [t for t, _ in out] == ["foxglove/tf/robot/blue/joint_state"]
+
+
+def test_the_channels_made_ahead_are_the_ones_derive_gives() -> None:
+    """``FoxgloveDeriver.channels`` (what the live view makes before it serves) names the very topics
+    and types ``derive`` then logs, so a prepared channel never gets another type's messages."""
+    frames = make_frames(1, 64, 48, noise=0)
+    img = camera_pb2.CameraImage(encoding=camera_pb2.CameraImage.RGB8, width=64, height=48, step=192, data=frames[0])
+    img.header.frame_id = "blue/camera_optical"
+    img.intrinsics.fx = img.intrinsics.fy = 50.0
+    img.extrinsics.pose.orientation.w = 1.0
+    js = robot_pb2.JointState(position=[0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+    dets = perception_pb2.BlockDetections()
+    dets.detections.add(block_id="static_blue_1").pose.orientation.w = 1.0
+    score = match_pb2.MatchScore(match_time_s=1.0, duration_s=240.0)
+    samples = [("pickbus/c/robot/blue/camera/image", img), ("pickbus/c/robot/blue/joint_state", js),
+               ("pickbus/c/perception/blue/detections", dets), ("pickbus/c/referee/score", score)]
+    d = fg.FoxgloveDeriver(fg.load_world(WORLD), image_format="jpeg")
+    for key, msg in samples:
+        type_name = msg.DESCRIPTOR.full_name
+        derived = {(topic, m.DESCRIPTOR.full_name) for topic, m in d.derive(key, type_name, 0, msg.SerializeToString())}
+        assert derived and derived == set(d.channels(key, type_name)), (key, derived, d.channels(key, type_name))
+    # raw: the image's type waits for its first frame (a camera's JPEG passes through as CompressedImage)
+    raw = fg.FoxgloveDeriver(None, image_format="raw")
+    assert [t for t, _ in raw.channels("pickbus/c/robot/blue/camera/image", img.DESCRIPTOR.full_name)] == [
+        "foxglove/calibration/robot/blue/camera/image", "foxglove/tf/robot/blue/camera/image"]
