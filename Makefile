@@ -77,17 +77,25 @@ $(STAMP_TOXIPROXY):
 
 toxiproxy: $(STAMP_TOXIPROXY)
 
-# every tier: tests/unit, tests/bus and tests/system, in two passes. First every test but the realtime ones,
-# TEST_WORKERS at a time (pytest-xdist; a file is one unit of work): lockstep matches are a function of their
-# seed whatever runs beside them. Then the realtime ones (`-m realtime`: against a wall-clock peer, or
-# asserting wall-clock latencies) without other tests, mypy beside them (they leave a core mostly idle
-# waiting on wall time, and pass beside two CPU burners). Every pass runs; the target fails if one failed.
-TEST_WORKERS ?= 2
+# every tier: tests/unit, tests/bus and tests/system, in two passes, each with pytest-xdist (a file is one
+# unit of work, the longest handed out first: tests/conftest.py). First every test but the realtime ones,
+# TEST_WORKERS at a time: lockstep matches are a function of their seed whatever runs beside them, and
+# three workers on two cores fill the time a worker spends waiting (a process starting, a wall-clock
+# grace). Then the realtime ones (`-m realtime`: against a wall-clock peer, or asserting wall-clock
+# latencies), REALTIME_WORKERS at a time, with no lockstep test beside them (beside the first pass, even
+# at nice 19, their wall-clock peers ran late and fell behind), and mypy beside them. Every pass runs;
+# the target fails if one failed. First the sources are compiled to bytecode: the suite starts some
+# 500 Python processes, and where PYTHONDONTWRITEBYTECODE is set (CI's machines) each would compile
+# every pickbus module it imports again (0.05-0.15 s of CPU a process; Python still reads .pyc files).
+TEST_WORKERS ?= 3
+REALTIME_WORKERS ?= 2
+XDIST := --dist loadgroup --no-loadscope-reorder
 test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY) $(STAMP_TOXIPROXY)
+	$(BIN)/python -m compileall -q -j 0 pickbus services bridge > /dev/null
 	rc=0; \
-	$(BIN)/python -m pytest -q --durations=20 -n $(TEST_WORKERS) --dist loadgroup -m "not realtime" tests || rc=$$?; \
+	$(BIN)/python -m pytest -q --durations=20 -n $(TEST_WORKERS) $(XDIST) -m "not realtime" tests || rc=$$?; \
 	$(BIN)/mypy > $(VENV)/mypy.log 2>&1 & mypy=$$!; \
-	$(BIN)/python -m pytest -q --durations=10 -m realtime tests || rc=$$?; \
+	$(BIN)/python -m pytest -q --durations=10 -n $(REALTIME_WORKERS) $(XDIST) -m realtime tests || rc=$$?; \
 	wait $$mypy || rc=$$?; \
 	echo "== mypy"; cat $(VENV)/mypy.log; \
 	exit $$rc

@@ -51,7 +51,7 @@ def typical_static_match() -> MatchRun:
     return MatchRun(args, run_match(args, env=plain_env()))
 
 
-# -- the parallel pass (`make test`: pytest -n 2 --dist loadgroup -m "not realtime") -------------------
+# -- the parallel passes (`make test`: pytest -n N --dist loadgroup --no-loadscope-reorder) ------------
 #: files that share a session fixture, so one worker plays it once for both (typical_static_match)
 _SHARED = {"test_realism_match.py": "typical_static_match", "test_security.py": "typical_static_match"}
 _TIER_ORDER = {"system": 0, "bus": 1, "unit": 2}
@@ -59,10 +59,15 @@ _TIER_ORDER = {"system": 0, "bus": 1, "unit": 2}
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under xdist (``-n``), a file is one unit of work (its module fixtures are set up once), and the
-    system tier is handed out first, so the longest files start first and the short ones fill the end.
+    units are handed out longest first: the files marked ``slow`` (a file-level ``pytestmark``, or one
+    test of it), then the system tier, the bus tier and the unit tier, so the short ones fill the end
+    of the pass. xdist keeps this order only under ``--no-loadscope-reorder`` (by default it hands out
+    the files with the most tests first, unit files of 30 fast tests ahead of a 100 s match).
     (The workers collect: xdist gives each a ``workerinput``; a plain run is left as it is.)"""
     if not hasattr(config, "workerinput"):
         return
+    group = {item.nodeid: _SHARED.get(item.path.name, item.nodeid.split("::")[0]) for item in items}
+    slow = {group[item.nodeid] for item in items if item.get_closest_marker("slow") is not None}
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(_SHARED.get(item.path.name, item.nodeid.split("::")[0])))
-    items.sort(key=lambda it: _TIER_ORDER.get(it.path.parent.name, 3))
+        item.add_marker(pytest.mark.xdist_group(group[item.nodeid]))
+    items.sort(key=lambda it: (group[it.nodeid] not in slow, _TIER_ORDER.get(it.path.parent.name, 3)))

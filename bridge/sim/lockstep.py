@@ -13,7 +13,9 @@ barrier: nobody would do anything at them, so skipping them changes nothing but 
 
 A participant silent for ``grace_s`` wall seconds while the clock waits for it, or whose liveliness
 token vanishes, is dropped from the barrier (logged, counted ``lockstep_dropped``, shown in
-``pickbus status``); it rejoins with its next marker (a restarted process is a new run).
+``pickbus status``); it rejoins with its next marker (a restarted process is a new run). Markers of a
+process whose token is gone are ignored until its token is back: a closing process does not rejoin,
+and one that outlived a router restart (every token vanished, then came back) does.
 The declared participants (``--lockstep-participants``, ``{arm}`` standing for each arm: from the
 match graph in ``compose.yaml``) must all join before sim time starts.
 """
@@ -124,6 +126,11 @@ class LockstepCoordinator:
 
     def _on_alive(self, service: str, alive: bool) -> None:
         if alive:
+            # its token is (back) on the bus: after a router restart every token vanished and comes
+            # back, and the process (the same run) is readmitted by its next marker
+            with self._cond:
+                self._gone.discard(service)
+                self._cond.notify_all()
             return
         with self._cond:
             m = self._members.get(service)
@@ -172,6 +179,12 @@ class LockstepCoordinator:
             if hit:
                 return True
         return False
+
+    @property
+    def barrier(self) -> list[str]:
+        """The participants in the barrier now (sorted): the clock waits for each of them."""
+        with self._cond:
+            return sorted(m.name for m in self._members.values() if m.in_barrier)
 
     @property
     def next_due_ns(self) -> int:

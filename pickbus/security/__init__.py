@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from pickbus.security.acl import acl
-from pickbus.security.certs import write_secrets
 from pickbus.security.identities import SERVICES
 
 __all__ = ["make_secrets", "SUBJECTS"]
@@ -23,6 +22,10 @@ def make_secrets(out: Path, cell: str, services: Iterable[str] = SERVICES, *, su
                  days: int = 365) -> dict[str, Any]:
     """Write (or complete) the secrets folder ``out`` for ``services`` and the ACL of ``cell``
     (``out/router/acl.json``, every identity of the folder); returns a summary without secrets."""
+    # imported here: every service imports this package (its identities), few write certificates, and
+    # the x509 library costs every process 40 ms of start-up
+    from pickbus.security.certs import write_secrets
+
     names = write_secrets(out, services, days=days)
     if not (out / "router" / "password").exists():
         write_secrets(out, ["router"], days=days)

@@ -19,9 +19,11 @@ mapping (255 = 0.04 m per finger) but gets a stiff, force-limited servo (``sim.g
 from __future__ import annotations
 
 import math
+import sys
 import types
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -30,8 +32,13 @@ import numpy.typing as npt
 from pickbus.assets import panda_model_dir
 from pickbus.errors import ConfigError
 from pickbus.geometry import FloatArray
+from pickbus.world import config as world_config
+from pickbus.world import layout as world_layout
+from pickbus.world import sections as world_sections
+from pickbus.world import tags as world_tags
 from pickbus.world.config import TEAMS, WorldConfig
 from pickbus.world.layout import Layout
+from pickbus.world.model_cache import cached_model, model_key
 from pickbus.world.tags import block_texture_paths
 
 __all__ = [
@@ -175,11 +182,31 @@ def build_model(
 
     ``camera`` adds the eye-in-hand cameras; ``timestep`` (s) overrides ``world.sim.timestep``.
     The blocks' free joints start at their layout poses (``model.qpos0``); arms at qpos 0 (the
-    simulator sets the neutral pose).
+    simulator sets the neutral pose). A model compiled before from the same inputs is read back from
+    the disk instead (:mod:`pickbus.world.model_cache`): the same model, without 0.85 s of compiling.
     """
-    spec = build_spec(world, layout, teams, camera, timestep)
-    model = spec.compile()
+    def build() -> mujoco.MjModel:
+        return build_spec(world, layout, teams, camera, timestep).compile()
+
+    try:
+        key = model_key((world, layout, tuple(teams), camera, timestep), _files_read(world, layout),
+                        _BUILD_SOURCES)
+    except (TypeError, OSError):   # a config it cannot name exactly: compile, uncached
+        model = build()
+    else:
+        model = cached_model(key, build)
     return model, _index(model, world, teams, camera)
+
+
+#: the modules whose code decides the compiled model (their bytes are part of its cache key)
+_BUILD_SOURCES = tuple(Path(m.__file__) for m in (sys.modules[__name__], world_config, world_layout, world_tags,
+                                                 world_sections) if m.__file__)
+
+
+def _files_read(world: WorldConfig, layout: Layout) -> list[Path]:
+    """Every file the compile opens: the Menagerie Panda (its XML and meshes) and the block textures."""
+    panda = [f for f in panda_model_dir().rglob("*") if f.is_file()]
+    return panda + [t for b in layout.blocks for t in block_texture_paths(world, b.block_id)]
 
 
 # ----------------------------------------------------------------------------- static scenery

@@ -23,6 +23,8 @@ from pickbus.testing.synthetic_cell import SyntheticCell
 from pickbus.v1 import robot_pb2
 from pickbus.world.config import load_world
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 
 @pytest.fixture()
 def synthetic(bus: BusConfig) -> Iterator[SyntheticCell]:

@@ -29,6 +29,8 @@ from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.security import TestBus
 from pickbus.v1 import common_pb2, robot_pb2 as R
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 ARM = "blue"
 
 

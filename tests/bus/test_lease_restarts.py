@@ -33,6 +33,8 @@ from pickbus.testing.procs import Proc, start_proc
 from pickbus.testing.security import TestBus, wait_port
 from pickbus.v1 import robot_pb2 as R
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 ARM = "blue"
 SIM = [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--speed", "1", "--teams", ARM]
 

@@ -11,15 +11,18 @@ wall time of the hop: a tournament's reruns differed by that.)
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
+from typing import Callable
 
 import pytest
 
 from bridge.sim.lockstep import LockstepCoordinator
 from pickbus.bus import keys
-from pickbus.bus.config import BusConfig
+from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
+from pickbus.testing.procs import Proc, start_proc
 from pickbus.v1 import gripper_pb2, robot_pb2
 
 ARM = "blue"
@@ -63,6 +66,58 @@ def test_what_a_handler_publishes_during_delivery_is_stamped_with_the_released_t
                                 f"(first stamps {stamps[:4]}, ticks {TICKS_NS[:4]})")
     taken = [at for _, at in got]
     assert taken == [t + 2_000_000 for t in TICKS_NS], "each event must reach the listener at the next release"
+
+
+def _router(endpoint: str) -> Proc:
+    return start_proc("router-lockstep", [sys.executable, "-m", "pickbus.cli.main", "router", "--listen", endpoint])
+
+
+def _until(what: str, ok: Callable[[], bool], timeout_s: float, step: Callable[[], None]) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not ok():
+        if time.monotonic() > deadline:
+            pytest.fail(f"{what} within {timeout_s} s")
+        step()
+
+
+def test_a_participant_that_outlives_a_router_restart_rejoins_the_barrier(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A router restart makes every token vanish and come back: the coordinator drops the participant
+    (its token vanished) and must take it back when its token returns and it answers a release. (It
+    ignored the markers of a process whose token had once vanished: after the fault bench's router
+    restart the match went on without perception, the referee and the gripper in the barrier, and a
+    strategy awaiting the gripper's answer was dropped after the grace, again and again.)"""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    monkeypatch.setenv("PICKBUS_CLOCK", "lockstep")
+    monkeypatch.setenv("PICKBUS_LOCKSTEP_PARTICIPANTS", "p")
+    bus = BusConfig(cell="lockstep-router-restart", connect=(endpoint,))
+    router = _router(endpoint)
+    try:
+        with Node("sim", bus, clock=False) as sim, Node("p", bus) as p:
+            if p.lockstep is None:
+                pytest.fail("PICKBUS_CLOCK=lockstep with p listed must make p a participant")
+            coord = LockstepCoordinator(sim, ("p",), grace_s=60.0)
+            stop = threading.Event()
+            if not coord.wait_joined(stop, 30.0):
+                pytest.fail("p never sent its first Done marker")
+            tick = iter(range(2_000_000, 10**12, 2_000_000))
+
+            def release() -> None:
+                t = next(tick)
+                sim.clock.update(t)
+                coord.release(t, stop)
+                time.sleep(0.05)
+
+            release()
+            assert coord.barrier == ["p"]
+            assert router.stop() == 0
+            _until("p dropped when its token vanished", lambda: coord.barrier == [], 30.0, lambda: time.sleep(0.1))
+            router = _router(endpoint)
+            _until("p back in the barrier after the router restart", lambda: coord.barrier == ["p"], 60.0, release)
+            release()   # and the clock waits for it again: this release returns once p is done with it
+            assert coord.barrier == ["p"] and coord.summary()["dropped"] == {"p": 1}
+            stop.set()
+    finally:
+        router.stop()
 
 
 def test_the_coordinator_takes_the_sent_keys_while_other_threads_put(bus: BusConfig) -> None:

@@ -29,6 +29,8 @@ from pickbus.kin.poses import top_down_pose
 from pickbus.testing.arm_client import ArmClient
 from pickbus.testing.procs import Proc, proc_env, start_proc
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 ARM = "blue"
 WORLD = load_world()
 NEUTRAL = np.asarray(WORLD.panda.neutral)

@@ -19,6 +19,8 @@ import pytest
 from pickbus.testing.burners import burners
 from pickbus.testing.match_runner import last_json, run_match
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 STATIC_12S = ["--seed", "1", "--strategy", "static", "--duration", "12", "--clock", "lockstep"]
 
 

@@ -37,7 +37,8 @@ from pickbus.testing.security import TestBus
 from pickbus.v1 import common_pb2, robot_pb2 as R
 from pickbus.world.config import load_world
 
-pytestmark = pytest.mark.realtime  #: against a wall-clock peer: run alone (`make test`'s second pass)
+#: against a wall-clock peer (`make test`'s second pass); one of its longest files: handed out first under xdist
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 ARM = "blue"
 MOTIONS = ("joint_target", "joint_trajectory")
 

@@ -34,6 +34,8 @@ from pickbus.testing.faults import fault_env
 from pickbus.v1 import common_pb2, match_pb2, perception_pb2, sim_pb2
 from pickbus.world.config import load_world
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 WORLD = load_world()
 
 

@@ -15,8 +15,12 @@ import os
 import tempfile
 from pathlib import Path
 
+import pytest
+
 from pickbus.testing.faults import fault_env
 from pickbus.testing.match_runner import run_match
+
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
 
 DURATION = 140.0  # room for the rebuild to retry: one fallen pick may fail (a block lying against the platform)
 

@@ -39,6 +39,8 @@ from pickbus.tournament.limits import Limits, limit_reason, wrap
 from pickbus.tournament.pairing import MatchSpec, match_id
 from pickbus.tournament.play import Settings, play_match
 
+pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[2]
 ENTRIES = ROOT / "tests" / "tournament_entries"
 SOLUTION = ROOT / "tests" / "course_solution" / "labs" / "final" / "final.py"
