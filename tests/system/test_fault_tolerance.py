@@ -24,10 +24,11 @@ from typing import Any, Iterator
 import pytest
 
 from pickbus.bus import keys
+from pickbus.errors import BusTimeout
 from pickbus.testing.fault_injection import FaultResult, fault_visible, inject, recorded_statuses
 from pickbus.testing.match_runner import MatchProcess, MatchRunner
 from pickbus.testing.observer import Observer
-from pickbus.v1 import common_pb2, match_pb2
+from pickbus.v1 import common_pb2, lockstep_pb2, match_pb2
 
 pytestmark = pytest.mark.slow
 
@@ -37,6 +38,7 @@ SEED = 1
 DURATION = 160.0
 FAULTS = ("kill-strategy", "kill-perception", "sigstop", "router")
 PREDICTIVE_PHASES = {"OBSERVE_TURNTABLE", "CHOOSE_TARGET", "INTERCEPT"}
+PARTICIPANTS = {"gripper", "perception-blue", "referee", "strategy-blue"}  #: the match's lockstep barrier
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +59,7 @@ def faulted() -> Iterator[dict[str, Any]]:
 
         obs.node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, on_status, service="strategy-blue")
         obs.node.subscribe(keys.STRATEGY_STATE, match_pb2.StrategyState, states.append, arm="blue", queue_size=1)
+        lock = obs.node.subscribe(keys.LOCKSTEP_STATE, lockstep_pb2.LockstepState, queue_size=1)
         results: list[FaultResult] = []
         t_next = 20.0
         for name in FAULTS:
@@ -64,6 +67,13 @@ def faulted() -> Iterator[dict[str, Any]]:
             results.append(inject(name, m, obs))
             t_next = obs.match_time() + 6.0
         assert obs.wait_time(max(t_next, 70.0), m.alive), f"the match ended early; see {m.dir}"
+        back: lockstep_pb2.LockstepState | None
+        try:   # the barrier after the faults (the router's last): every participant back in it
+            back = lock.wait_latest(60.0, lambda s: PARTICIPANTS <= {p.participant for p in s.participants
+                                                                     if p.in_barrier})
+        except BusTimeout:
+            back = lock.latest()
+        out["barrier_after_faults"] = sorted(p.participant for p in back.participants if p.in_barrier) if back else []
         p = MatchRunner(timeout_s=300.0).run(["swap", "strategy-blue", "--set", "policy=predictive",
                                               "--launcher", str(m.proc.pid)])
         out["swap"] = p.result or {"stderr": p.stderr}
@@ -101,6 +111,12 @@ def test_every_faulted_service_rejoins(faulted: dict[str, Any]) -> None:
 def test_the_bridge_brakes_and_holds_while_the_strategy_is_gone(faulted: dict[str, Any]) -> None:
     r = _by_name(faulted)["kill-strategy"]
     assert r.brake_held, f"the arm moved at {r.brake_max_speed} rad/s with no strategy; see {faulted['dir']}"
+
+
+def test_every_participant_is_back_in_the_lockstep_barrier_after_the_faults(faulted: dict[str, Any]) -> None:
+    """Killed, restarted or cut off by the router's restart, each participant rejoins the barrier, so
+    the clock waits for it again (the sim once ignored a process whose token had vanished for good)."""
+    assert faulted["barrier_after_faults"] == sorted(PARTICIPANTS), f"{faulted['barrier_after_faults']}; see {faulted['dir']}"
 
 
 def test_a_service_whose_dependency_is_missing_reports_degraded(faulted: dict[str, Any]) -> None:
