@@ -134,7 +134,7 @@ def decode_alone(path: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # end-to-end recording
 # --------------------------------------------------------------------------------------------
-@pytest.mark.realtime  # wall-clock traffic, and no sample may be dropped: the realtime pass
+@pytest.mark.realtime  # wall-clock traffic, and no sample may be dropped: run alone
 def test_session_decodes_from_file_descriptors_alone(bus: BusConfig, tmp_path: Path) -> None:
     out = tmp_path / "session.mcap"
     rec = start_recorder(bus, out, "--time-source", "wall", "--seed", "42", "--strategy", "greedy",

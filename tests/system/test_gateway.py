@@ -32,7 +32,7 @@ from pickbus.testing.franky import FRANKY_SIM, start_franky_sim
 from pickbus.testing.procs import Proc, proc_env, start_proc
 from pickbus.v1 import common_pb2, robot_pb2
 
-pytestmark = pytest.mark.realtime  #: against a wall-clock peer (`make test`'s realtime pass)
+pytestmark = pytest.mark.realtime  #: against a wall-clock peer: one at a time (`make test`'s second pass)
 R = robot_pb2
 ARM = "blue"
 LOWER = np.asarray(FR3_LIMITS["joint_lower"])

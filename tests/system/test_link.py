@@ -61,7 +61,7 @@ MOVING_RAD_S = 0.05  #: a joint faster than this: the arm moves
 CUT_S = 5.0
 LEASE_S = float(deployment_router_env()["PICKBUS_LINK_LEASE_MS"]) / 1e3  #: the routers' transport lease
 
-pytestmark = [pytest.mark.realtime, pytest.mark.slow,  # slow: handed out first under xdist
+pytestmark = [pytest.mark.realtime,
               pytest.mark.skipif(find_binary() is None,
                                  reason=f"toxiproxy-server {VERSION} is not built: run `{MAKE_TARGET}` "
                                         f"(`make test` builds it)")]

@@ -37,8 +37,7 @@ from pickbus.testing.security import TestBus
 from pickbus.v1 import common_pb2, robot_pb2 as R
 from pickbus.world.config import load_world
 
-#: against a wall-clock peer (`make test`'s second pass); one of its longest files: handed out first under xdist
-pytestmark = [pytest.mark.realtime, pytest.mark.slow]
+pytestmark = pytest.mark.realtime  #: against a wall-clock peer: one at a time (`make test`'s second pass)
 ARM = "blue"
 MOTIONS = ("joint_target", "joint_trajectory")
 
@@ -122,8 +121,10 @@ def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple
                                                                 tmp_path: Path) -> None:
     path, rec = recording
     with TestBus(tmp_path, cell="replaysim", secure=True) as tb:
+        # at twice real time: both plays follow the sim's clock (--follow-clock), so the speed changes
+        # the wall time of the replay, not what arrives when in sim time
         sim = start_proc("sim-replay", [sys.executable, "-m", "pickbus.cli.main", "sim", "--no-camera", "--seed", "0",
-                                        "--speed", "1", "--teams", ARM], env=tb.env())
+                                        "--speed", "2", "--teams", ARM], env=tb.env())
         try:
             bus = tb.config("tests")
             with Node("tests", bus) as node:

@@ -33,8 +33,6 @@ from pickbus.launch import Stack, load_graph
 from pickbus.testing.two_hosts import static_match_env
 from pickbus.v1 import common_pb2, match_pb2
 
-pytestmark = pytest.mark.slow  #: one of the longest files: handed out first under xdist (tests/conftest.py)
-
 TWO_HOST = Path(__file__).resolve().parents[2] / "compose.two-host.yaml"
 CELL = "twohosts"
 SEED = 3
