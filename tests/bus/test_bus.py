@@ -96,6 +96,10 @@ def test_query_typed_and_errors(bus: BusConfig) -> None:
         assert svc.counters.get("wrong_type") == 1
 
 
+def _listed(node: Node, ok: Callable[[list[str]], bool], tries: int = 5) -> bool:
+    return any(ok(node.live_services(timeout_s=10.0)) for _ in range(tries))
+
+
 def test_liveliness_lists_services(bus: BusConfig) -> None:
     with Node("alpha", bus) as watcher:
         seen: list[tuple[str, bool]] = []
@@ -109,11 +113,13 @@ def test_liveliness_lists_services(bus: BusConfig) -> None:
         watcher.watch_alive("*", on)
         beta = Node("beta", bus)
         assert events[True].wait(20.0), f"beta's token never seen: {seen}"
-        # the query ends at the router's final reply: a long timeout costs nothing but covers a starved router
-        assert "beta" in watcher.live_services(timeout_s=10.0)
+        # the query ends at the router's final reply: a long timeout costs nothing but covers a starved
+        # router; asked again while it does not list beta yet (under three test workers one answer, once,
+        # listed no token though the token had been seen)
+        assert _listed(watcher, lambda names: "beta" in names), "beta's token never listed"
         beta.close()
         assert events[False].wait(20.0), f"beta's token never seen to vanish: {seen}"
-        assert "beta" not in watcher.live_services(timeout_s=10.0)
+        assert _listed(watcher, lambda names: "beta" not in names), "beta's token still listed"
         assert ("beta", True) in seen and ("beta", False) in seen
 
 

@@ -51,8 +51,10 @@ class Cell:
                                                                          queue_size=1024, arm=ARM)
         self.wait_sim()
 
-    def wait_sim(self) -> None:
-        self.watch.subscribe(keys.JOINT_STATE, R.JointState, queue_size=1, arm=ARM).recv(timeout_s=120.0)
+    def wait_sim(self) -> int:
+        """Wait for a joint state (the sim is up and this watcher connected); returns its stamp (ns)."""
+        js = self.watch.subscribe(keys.JOINT_STATE, R.JointState, queue_size=1, arm=ARM).recv(timeout_s=120.0)
+        return int(js.header.stamp_ns)
 
     def restart_sim(self) -> None:
         if self.sim.stop() != 0:
@@ -150,7 +152,9 @@ def test_arm_motions_across_a_router_restart(cell: Cell) -> None:
         goals = [q0 + np.array([d, 0, 0, 0, 0, 0, 0]) for d in (0.06, 0.0, 0.06)]
         arm.move_to_joints(goals[0], timeout_s=30.0)
         cell.restart_router()
-        cell.wait_sim()
+        # the arm's own session back too (each session reconnects in its own time; a command put before
+        # its subscriptions were back at the router had its result lost, under three test workers)
+        arm.state(timeout_s=60.0, newer_than_ns=cell.wait_sim())
         refusals: list[str] = []
         done = 0
         deadline = time.monotonic() + 120.0
