@@ -5,7 +5,7 @@ their bounding-volume trees: about 0.85 s of CPU, every time a sim starts. A tes
 dozens of sims on a few seeds. :func:`cached_model` keeps each compiled model as a MuJoCo binary
 (``.mjb``, ``mj_saveModel``) under ``<cache>/models/`` and loads it back (``MjModel.from_binary_path``,
 about 0.07 s): the loaded model is the compiled one, byte for byte, so the physics and the renders are
-those of a fresh compile (``tests/unit/test_world.py`` steps both and compares).
+those of a fresh compile (``tests/unit/test_model_cache.py`` steps both and compares).
 
 The file's name is a SHA-256 over everything the compile reads (:func:`model_key`): MuJoCo's version,
 the source of the modules that build the spec, the build's arguments (world config, layout, teams,
