@@ -79,9 +79,10 @@ toxiproxy: $(STAMP_TOXIPROXY)
 
 # every tier: tests/unit, tests/bus and tests/system, in two passes. First every test but the realtime
 # ones, TEST_WORKERS at a time (pytest-xdist; a file is one unit of work, the longest handed out first:
-# tests/conftest.py): lockstep matches are a function of their seed whatever runs beside them, and
-# three workers on two cores fill the time a worker spends waiting (a process starting, a wall-clock
-# grace). Then the realtime ones (`-m realtime`: against a wall-clock peer, or asserting wall-clock
+# tests/conftest.py): lockstep matches are a function of their seed whatever runs beside them. (Three
+# workers on two cores filled more of the time a worker waits, CPU idle 22 % -> 10 %, but showed three
+# tests of this pass that still depend on load; two were fixed, and CI then found a third: two until
+# the pass is clean at three, see docs/results.md.) Then the realtime ones (`-m realtime`: against a wall-clock peer, or asserting wall-clock
 # latencies) one at a time, with no other test beside them and mypy beside them: beside the first pass,
 # even at nice 19, their wall-clock peers ran late (the pass 289 -> 460 s, lockstep-pass tests with a
 # sim at --speed 1 failed), and two at a time they stretched each other (175 s, plus 117 s for the
@@ -89,7 +90,7 @@ toxiproxy: $(STAMP_TOXIPROXY)
 # runs; the target fails if one failed. First the sources are compiled to bytecode: the suite starts
 # some 500 Python processes, and where PYTHONDONTWRITEBYTECODE is set (CI's machines) each would
 # compile every pickbus module it imports again (0.05-0.15 s of CPU a process; Python still reads .pyc).
-TEST_WORKERS ?= 3
+TEST_WORKERS ?= 2
 XDIST := --dist loadgroup --no-loadscope-reorder
 test: setup $(STAMP_APT_TEST) $(STAMP_FRANKY) $(STAMP_TOXIPROXY)
 	$(BIN)/python -m compileall -q -j 0 pickbus services bridge > /dev/null

@@ -337,14 +337,17 @@ def test_service_end_to_end_and_survives_bad_images(bus: BusConfig, spot_view: t
             assert dbg.format == "jpeg" and cv2.imdecode(np.frombuffer(dbg.data, np.uint8), cv2.IMREAD_COLOR) is not None
 
             # garbage: every rejection reason, plus bytes that are not a CameraImage at all
+            # each once the previous one was counted: the service keeps only the latest image when it
+            # is behind, and a loaded machine (three test workers) once dropped one sent 0.15 s after another
             for i, (reason, msg) in enumerate(_bad_images(_good_msg(spot_view)).items()):
                 msg.header.stamp_ns = stamp + (i + 1) * 10_000_000
                 pub_img.put(msg)
-                time.sleep(0.15)
+                _status(sub_status, {f"rejected_{reason}": 1}, timeout_s=30.0)
             raw.put(b"\x00\x01garbage", encoding="application/protobuf;pickbus.v1.CameraImage")
             raw.put(b"not even protobuf", encoding="text/plain")
-            want = {f"rejected_{r}": 1 for r in REJECT_REASONS}
-            counts = _status(sub_status, want)
+            # the two raw puts: bytes that do not decode as a CameraImage, and a foreign encoding
+            want = {**{f"rejected_{r}": 1 for r in REJECT_REASONS}, "decode_error": 1, "bad_encoding": 1}
+            counts = _status(sub_status, want, timeout_s=30.0)
             assert counts["rejected"] >= len(REJECT_REASONS)
             assert counts.get("decode_error", 0) + counts.get("bad_encoding", 0) >= 2
             last = sub_status.latest()
