@@ -123,6 +123,7 @@ def test_jpeg_and_the_published_distortion(typical: Received, off: Received) -> 
     assert list(o.intrinsics.distortion) == []
 
 
+@pytest.mark.realtime   # arrival read on the sim's clock as it reaches this process: wall-clock delivery
 def test_latency_between_exposure_and_arrival(typical: Received, off: Received) -> None:
     """Image stamps are the exposure time; the sim time when a frame arrives is later by 30-80 ms
     (clock published every 4 ms: measured to within one clock period)."""
