@@ -162,14 +162,14 @@ class Detections:
 
     def collect(self, frames: int, *, after_s: float, timeout_s: float) -> list[Frame]:
         """Wait for ``frames`` frames stamped at or after ``after_s`` (bus s), at most until bus time
-        ``after_s + timeout_s`` (and a wall-time guard against a stalled clock); returns what there
-        is then, possibly fewer or none."""
+        ``after_s + timeout_s`` (and a wall-time guard against a stalled clock); returns the first
+        ``frames`` of them (several may arrive at once), or fewer or none at the timeout."""
         t_end = after_s + timeout_s
         clock = self.node.clock
         self.demand(frames, after_s=after_s, until_s=t_end)
         clock.wait(lambda: len(self.frames_since(after_s)) >= frames, timeout_s=max(0.0, t_end - clock.now()),
                    wall_timeout_s=None if clock.lockstep else 10.0 + timeout_s * 20, on=(self._frames.key,))
-        return self.frames_since(after_s)
+        return self.frames_since(after_s)[:frames]
 
     def turntable(self, max_age_s: float | None = None) -> P.TurntableTrack | None:
         """The tracker's newest estimate (omega, centre, tracked blocks); None before tracking, if

@@ -83,7 +83,7 @@ def test_a_silent_participant_is_dropped_after_the_grace_and_the_match_ends() ->
             if sim_log.is_file() and "every participant joined" in sim_log.read_text(errors="replace"):
                 break
             time.sleep(0.5)
-        time.sleep(3.0)
+        # at once: the 15 s match plays in about 3 s of wall time (a 3 s wait found it over)
         pid = _children(match.pid).get("perception")
         if pid is not None:
             os.kill(pid, signal.SIGSTOP)
