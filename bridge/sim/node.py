@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import collections
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -264,6 +265,15 @@ class SimBridge:
         stamp_ns = int(round(self.cell.time * 1e9))
         self.rt.node.clock.update(stamp_ns)
         missing = want
+        alive: set[str] = set()
+        all_here = threading.Event()  # set by the liveliness watch: no wait for the next 0.2 s round
+
+        def on_alive(name: str, up: bool) -> None:
+            (alive.add if up else alive.discard)(name)
+            if want <= alive:
+                all_here.set()
+
+        self.rt.node.watch_alive("*", on_alive)  # declared for the node's life, as the lease's and the barrier's
         while not self.rt.stop.is_set() and time.monotonic() < end:
             for ch in self.channels.values():  # state as it is; commands wait in the inbox until time runs
                 ch.publish_joint_state(stamp_ns)
@@ -274,7 +284,7 @@ class SimBridge:
             if not missing:
                 self.rt.log.info("all services alive: sim time starts", extra=kv(services=sorted(want)))
                 return True
-            time.sleep(0.2)
+            all_here.wait(0.2)
         self.rt.log.error("services not alive, giving up", extra=kv(missing=sorted(missing)))
         return False
 

@@ -17,7 +17,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["KeySpec", "KeyParts", "KEYS", "key", "cell_keys", "split_key", "in_cell", "spec", "markdown_table",
-           "ARMS", "ROOT", "BASES", "QOS", "from_bridge"]
+           "ARMS", "ROOT", "BASES", "QOS", "from_bridge", "STATUS_STARTUP_S", "STATUS_STARTUP_PERIOD_S",
+           "status_period_s"]
 
 ROOT = "pickbus"
 ARMS = ("red", "blue")
@@ -228,9 +229,21 @@ RECORDING_GAP = _row("recording_gap", "pickbus/{cell}/recorder/gap", "pickbus.v1
                      (None, "", "when a service's token vanishes, and when it returns"), "recorder", "ns, s",
                      "A service the recording lost sight of (a crash, a cut link) and when it came back")
 SERVICE_STATUS = _row("service_status", "pickbus/{cell}/{service}/status", "pickbus.v1.ServiceStatus", "pub",
-                      (1.0, "wall", ""), "every service", "-", "Health, phase and counters of a service")
+                      (1.0, "wall", "10 Hz in a service's first 3 s: a start-up probe waits 0.1 s, not 1"),
+                      "every service", "-", "Health, phase and counters of a service")
 ALIVE = _row("alive", "pickbus/{cell}/alive/{service}", "(liveliness token)", "token", (None, "", "-"),
              "every service", "-", "Present while the service runs; listed by `pickbus services`")
+
+#: a service's status in its first STATUS_STARTUP_S wall s goes out every STATUS_STARTUP_PERIOD_S: whoever waits
+#: for it to be RUNNING (a launcher's ``pickbus health`` probe, a test) waits 0.1 s, not up to the 1 s period
+STATUS_STARTUP_S = 3.0
+STATUS_STARTUP_PERIOD_S = 0.1
+
+
+def status_period_s(uptime_s: float) -> float:
+    """Wall s to the next ServiceStatus of a service up ``uptime_s`` wall s (the key table's period after start-up)."""
+    return STATUS_STARTUP_PERIOD_S if uptime_s < STATUS_STARTUP_S else SERVICE_STATUS.period_s
+
 
 KEYS: tuple[KeySpec, ...] = (
     CLOCK, JOINT_STATE, GRIPPER_STATE, CAMERA_IMAGE, CAMERA_DEMAND, MOTION_STATE, COMMAND_RESULT, ROBOT_STATUS, JOINT_TARGET,

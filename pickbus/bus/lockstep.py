@@ -66,6 +66,10 @@ MARK_WAIT_S = 5.0
 #: wall seconds between the keep-alives of a participant whose threads compute (a marker with
 #: ``busy`` set and its number unchanged): the coordinator drops the silent, not the busy
 KEEPALIVE_S = 1.0
+#: wall seconds between a participant's join markers until the sim's first release reaches it (the
+#: sim holds time at its start until every declared participant has joined: a marker sent before the
+#: sim subscribed is lost, and the next one decides how long the start waits)
+JOIN_RETRY_S = 0.1
 
 
 def next_state_ns(now_ns: int) -> int:
@@ -297,11 +301,11 @@ class LockstepAgent:
                         break
                     if self._settled() and self._dirty and self._tick_ns >= 0:
                         break
-                    if self._tick_ns < 0 and time.monotonic() - last_join >= 0.5:
+                    if self._tick_ns < 0 and time.monotonic() - last_join >= JOIN_RETRY_S:
                         break
                     if self._keepalive_due():
                         break
-                    self.cond.wait(0.5)
+                    self.cond.wait(JOIN_RETRY_S if self._tick_ns < 0 else 0.5)
                 if self._closed:
                     return
                 rel = self._release

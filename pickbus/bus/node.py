@@ -321,16 +321,16 @@ class Node:
         return msg
 
     def start_status(self, status_fn: Callable[[], common_pb2.ServiceStatus] | None = None) -> None:
-        """Publish ServiceStatus on ``pickbus/<cell>/<service>/status`` at the key table's rate (wall time)."""
+        """Publish ServiceStatus on ``pickbus/<cell>/<service>/status`` at the key table's rate (wall time;
+        10 Hz in the node's first 3 s, :func:`pickbus.bus.keys.status_period_s`)."""
         pub = self.publisher(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service=self.service)
-        period_s = keys.SERVICE_STATUS.period_s
         fn = status_fn or self.status_message
 
         self._status_out = (pub, fn)
 
         def loop() -> None:
             while True:
-                self._status_kick.wait(period_s)
+                self._status_kick.wait(keys.status_period_s(time.monotonic() - self._started_wall))
                 self._status_kick.clear()
                 if self._status_stop.is_set():
                     return

@@ -63,7 +63,7 @@ class Router:
 
     def _status_loop(self) -> None:
         seq = 0
-        while not self._stop.wait(keys.SERVICE_STATUS.period_s):
+        while not self._stop.wait(keys.status_period_s(time.monotonic() - self._started)):
             seq += 1
             msg = common_pb2.ServiceStatus(service=self.name, state=common_pb2.ServiceStatus.RUNNING, phase="routing",
                                            version=__version__, uptime_s=time.monotonic() - self._started,
