@@ -15,6 +15,7 @@ checked out (setup.py: no links, no remapping); imports inside function bodies c
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -82,7 +83,11 @@ def _all_imports() -> list[Import]:
     return [imp for p in files for imp in _imports(p)]
 
 
-IMPORTS = _all_imports()
+@functools.cache
+def imports() -> list[Import]:
+    """Every import of the code base, scanned once, by the first test that asks (not at collection:
+    parsing 300 files took 2.5 s of every pytest process that collected this file)."""
+    return _all_imports()
 
 
 def _under(module: str, package: str) -> bool:
@@ -101,17 +106,17 @@ def _report(bad: list[Import]) -> str:
 
 def _violations(rule: Callable[[Import], bool]) -> list[Import]:
     """The imports ``rule`` refuses (no exceptions: the layering has no known violation)."""
-    return [i for i in IMPORTS if rule(i)]
+    return [i for i in imports() if rule(i)]
 
 
 def test_the_scan_sees_the_code_base() -> None:
     """Guard against a vacuous pass: the scan finds the known layers and their imports."""
-    modules = {i.module for i in IMPORTS}
+    modules = {i.module for i in imports()}
     assert {"pickbus.kin.ik.production", "services.kinematics.service", "bridge.sim.node",
             "pickbus.mcap.writer", "services.recorder.recorder"} <= modules
-    assert any(i.module == "services.kinematics.service" and i.target == "pickbus.kin" for i in IMPORTS)
-    assert any(i.module == "services.recorder.recorder" and i.target == "pickbus.mcap.writer" for i in IMPORTS)
-    relative = [i for i in IMPORTS if i.module == "pickbus.kin.ik.production" and i.target == "pickbus.kin.ik.base"]
+    assert any(i.module == "services.kinematics.service" and i.target == "pickbus.kin" for i in imports())
+    assert any(i.module == "services.recorder.recorder" and i.target == "pickbus.mcap.writer" for i in imports())
+    relative = [i for i in imports() if i.module == "pickbus.kin.ik.production" and i.target == "pickbus.kin.ik.base"]
     assert relative, "relative imports are resolved to absolute module names"
 
 
@@ -202,12 +207,12 @@ def _runtime_graph() -> dict[str, set[str]]:
     """module -> the modules of the tree it imports when it runs (function bodies included, type-only
     imports not; ``from pkg import submodule`` is an edge to the submodule only: the package's
     ``__init__`` runs first whatever imports it)."""
-    modules = {i.module for i in IMPORTS}
+    modules = {i.module for i in imports()}
     by_stmt: dict[tuple[str, int], list[Import]] = {}
-    for i in IMPORTS:
+    for i in imports():
         by_stmt.setdefault((i.path, i.line), []).append(i)
     graph: dict[str, set[str]] = {}
-    for i in IMPORTS:
+    for i in imports():
         if i.typing_only or i.target not in modules or i.target == i.module:
             continue
         names = [j.target for j in by_stmt[(i.path, i.line)] if j.target.startswith(i.target + ".")]
