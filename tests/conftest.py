@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 from typing import Iterator
 
 import pytest
@@ -16,6 +15,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 from pickbus.bus.config import BusConfig, free_port  # noqa: E402
 from pickbus.testing.match_runner import MatchRun, run_match  # noqa: E402
 from pickbus.testing.procs import plain_env, start_proc  # noqa: E402
+from pickbus.testing.security import wait_port  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def router() -> Iterator[str]:
     """A `pickbus router` process on a free loopback port; yields its endpoint."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = start_proc("router", [sys.executable, "-m", "pickbus.cli.main", "router", "--listen", endpoint])
-    time.sleep(0.5)
+    wait_port(endpoint)  # listening 0.1 s after the start (it slept 0.5 s)
     yield endpoint
     proc.stop()
 
