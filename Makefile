@@ -47,12 +47,15 @@ $(STAMP_APT_TEST): $(STAMP_APT)
 	@touch $@
 
 # the pinned set is installed with uv (pinned too, from PyPI): the same versions as pip installs from
-# constraints.txt, 4 s instead of pip's 30 s from a warm cache (`make setup` in a fresh clone: 34 s)
+# constraints.txt, in a fraction of pip's time (`make setup` in a fresh clone, warm caches: 34 s with pip).
+# --compile-bytecode as pip does: where PYTHONDONTWRITEBYTECODE is set (CI's machines) a package
+# installed without its .pyc is compiled again by every process that imports it (the lockstep pass
+# 390 -> 463 s)
 $(STAMP_PIP): $(STAMP_APT) pyproject.toml setup.py constraints.txt
 	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --disable-pip-version-check -c constraints.txt uv
 	$(BIN)/uv pip install -q --python $(BIN)/python -c constraints.txt setuptools wheel
-	$(BIN)/uv pip install -q --python $(BIN)/python -c constraints.txt -e '.[dev,real,course,docs]'
+	$(BIN)/uv pip install -q --compile-bytecode --python $(BIN)/python -c constraints.txt -e '.[dev,real,course,docs]'
 	@touch $@
 
 $(STAMP_ASSETS): $(STAMP_PIP)
