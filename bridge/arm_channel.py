@@ -128,7 +128,7 @@ class ArmChannel:
         self._motion_sent: tuple[int, int] = (-1, -1)
         self._gripper_sent: tuple[int, bool, bool] = (-1, False, False)
         self.frame_id = f"{arm}/panda_link0"
-        self._lease_watch: object | None = None
+        self._lease_watch: zenoh.Subscriber[None] | None = None
         # the exclusive lease (bridge/lease.py): commands from anyone but its holder are refused
         self.lease = ArmLease(node, arm, self.counters, lambda: self._enqueue(R.StopCommand(command_id=0)))
         #: runs a ``recover`` command (intake thread) and says how it went; None: ``robot.recover()``

@@ -276,6 +276,6 @@ class ArmLease:
             self._beat.notify_all()
         for h in (self._q, self._watch, self._hb):
             try:
-                h.undeclare()  # type: ignore[attr-defined]
+                h.undeclare()
             except Exception:
                 pass

@@ -264,27 +264,33 @@ class SimBridge:
         end = time.monotonic() + self.args.wait_timeout
         stamp_ns = int(round(self.cell.time * 1e9))
         self.rt.node.clock.update(stamp_ns)
-        missing = want
-        alive: set[str] = set()
-        all_here = threading.Event()  # set by the liveliness watch: no wait for the next 0.2 s round
+        alive: set[str] = set()  # the liveliness watch's view (with history: the tokens already there too)
+        lock = threading.Lock()
+        changed = threading.Event()  # a token came or went: look again at once, not at the next 0.2 s round
 
         def on_alive(name: str, up: bool) -> None:
-            (alive.add if up else alive.discard)(name)
-            if want <= alive:
-                all_here.set()
+            with lock:
+                (alive.add if up else alive.discard)(name)
+            changed.set()
 
-        self.rt.node.watch_alive("*", on_alive)  # declared for the node's life, as the lease's and the barrier's
-        while not self.rt.stop.is_set() and time.monotonic() < end:
-            for ch in self.channels.values():  # state as it is; commands wait in the inbox until time runs
-                ch.publish_joint_state(stamp_ns)
-                ch.publish_gripper_state(stamp_ns)
-            self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns), sim_time_ns=stamp_ns,
-                                                paused=True))
-            missing = want - set(self.rt.node.live_services(0.2))
-            if not missing:
-                self.rt.log.info("all services alive: sim time starts", extra=kv(services=sorted(want)))
-                return True
-            all_here.wait(0.2)
+        watch = self.rt.node.watch_alive("*", on_alive)
+        missing = want
+        try:
+            while not self.rt.stop.is_set() and time.monotonic() < end:
+                for ch in self.channels.values():  # state as it is; commands wait in the inbox until time runs
+                    ch.publish_joint_state(stamp_ns)
+                    ch.publish_gripper_state(stamp_ns)
+                self.pub_clock.put(common_pb2.Clock(header=common_pb2.Header(stamp_ns=stamp_ns), sim_time_ns=stamp_ns,
+                                                    paused=True))
+                changed.clear()
+                with lock:
+                    missing = want - alive
+                if not missing:
+                    self.rt.log.info("all services alive: sim time starts", extra=kv(services=sorted(want)))
+                    return True
+                changed.wait(0.2)
+        finally:
+            watch.undeclare()
         self.rt.log.error("services not alive, giving up", extra=kv(missing=sorted(missing)))
         return False
 

@@ -21,6 +21,8 @@ import threading
 import time
 from typing import Callable, Sequence
 
+import zenoh
+
 from pickbus.bus.node import Node
 from pickbus.log import kv
 
@@ -49,7 +51,7 @@ class Dependencies:
         self._gone_at: dict[str, float] = {}  # need -> when it went missing (after having been there)
         self._missing = list(self.needs)
         self._node = node
-        self._watch: object | None = node.watch_alive("*", self._on_token) if self.needs else None
+        self._watch: zenoh.Subscriber[None] | None = node.watch_alive("*", self._on_token) if self.needs else None
 
     def _compute(self) -> list[str]:
         return [n for n in self.needs if not any(a in self._alive for a in n.split("|"))]
@@ -105,10 +107,9 @@ class Dependencies:
         return True
 
     def close(self) -> None:
-        undeclare = getattr(self._watch, "undeclare", None)
-        self._watch = None
-        if undeclare is not None:
+        watch, self._watch = self._watch, None
+        if watch is not None:
             try:
-                undeclare()
+                watch.undeclare()
             except Exception as exc:  # a closing session
                 _log.debug("undeclare: %r", exc)

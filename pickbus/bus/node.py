@@ -293,8 +293,9 @@ class Node:
                 names.append(str(reply.ok.key_expr)[len(prefix):])
         return sorted(set(names))
 
-    def watch_alive(self, service_glob: str, callback: Callable[[str, bool], None]) -> object:
-        """Call ``callback(service, alive)`` when a matching token appears or vanishes (with history)."""
+    def watch_alive(self, service_glob: str, callback: Callable[[str, bool], None]) -> zenoh.Subscriber[None]:
+        """Call ``callback(service, alive)`` when a matching token appears or vanishes (with history)
+        until the returned subscriber is undeclared (or the node closes)."""
         prefix = keys.ALIVE.expr(self.cell, service="*")[:-1]
 
         def on(sample: zenoh.Sample) -> None:

@@ -71,6 +71,6 @@ class GapMarker:
 
     def close(self) -> None:
         try:
-            self._watch.undeclare()  # type: ignore[attr-defined]
+            self._watch.undeclare()
         except Exception:
             pass
