@@ -97,15 +97,6 @@ class Dependencies:
                      for n in self._missing]
         return f"needs {', '.join(parts)}" if parts else ""
 
-    def wait(self, timeout_s: float) -> bool:
-        """Block until every need is alive (True) or ``timeout_s`` wall seconds pass (False)."""
-        deadline = time.monotonic() + timeout_s
-        while self.missing():
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.05)
-        return True
-
     def close(self) -> None:
         watch, self._watch = self._watch, None
         if watch is not None:
