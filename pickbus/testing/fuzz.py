@@ -47,6 +47,7 @@ from pickbus.bus.node import Node
 from pickbus.errors import BusError, ConfigError
 from pickbus.kin.panda import PandaModel
 from pickbus.launch import Stack, load_graph
+from pickbus.testing.alive import wait_alive
 from pickbus.v1 import common_pb2, robot_pb2
 from pickbus.world.config import load_world
 
@@ -343,12 +344,9 @@ class FuzzCell:
             if not self.node.clock.wait_for_sim(start_timeout_s):
                 raise BusError(f"the sim did not start; logs in {self.log_dir}")
             want = set(self.players)
-            end = time.monotonic() + start_timeout_s
-            while not want <= set(self.node.live_services()):
-                if time.monotonic() > end:
-                    raise BusError(f"not alive: {sorted(want - set(self.node.live_services()))}; "
-                                       f"logs in {self.log_dir}")
-                time.sleep(0.3)
+            live = wait_alive(self.node, want, timeout_s=start_timeout_s)
+            if not want <= set(live):
+                raise BusError(f"not alive: {sorted(want - set(live))}; logs in {self.log_dir}")
         except BaseException:
             self.close()
             raise

@@ -4,7 +4,6 @@ each service its own process, started by the local launcher."""
 from __future__ import annotations
 
 import tempfile
-import time
 from pathlib import Path
 from typing import Iterator
 
@@ -17,6 +16,7 @@ from pickbus.bus.node import Node
 from pickbus.bus.transforms import matrix_from_pose
 from pickbus.client import Arm, Gripper, KinematicsError, MotionError
 from pickbus.launch import Stack, load_graph
+from pickbus.testing.alive import wait_alive
 from pickbus.geometry import wrap_grasp_yaw
 from pickbus.kin.poses import pose_error, top_down_pose
 from pickbus.v1 import gripper_pb2, sim_pb2
@@ -40,11 +40,9 @@ def stack() -> Iterator[tuple[Node, Stack]]:
     try:
         if not node.clock.wait_for_sim(90.0):
             raise AssertionError("sim did not start: " + (logs / "sim.log").read_text()[-2000:])
-        deadline = time.monotonic() + 30
-        while not {"sim", "kinematics", "gripper"} <= set(node.live_services()):
-            if time.monotonic() > deadline:
-                raise AssertionError(f"services not alive: {node.live_services()}")
-            time.sleep(0.2)
+        live = wait_alive(node, {"sim", "kinematics", "gripper"}, timeout_s=30.0)
+        if not {"sim", "kinematics", "gripper"} <= set(live):
+            raise AssertionError(f"services not alive: {live}")
         yield node, st
     finally:
         node.close()

@@ -19,7 +19,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 from typing import Iterator
 
@@ -32,6 +31,7 @@ from pickbus.course.arm import ArmController
 from pickbus.course.safety import lowest_point
 from pickbus.course.session import CourseSession, install
 from pickbus.launch import Stack, load_graph
+from pickbus.testing.alive import wait_alive
 from pickbus.testing.match_runner import run_course
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -99,11 +99,8 @@ def course() -> Iterator[CourseSession]:
         s = CourseSession(TEAM, BusConfig(cell=cell, connect=(endpoint,)))
         if not s.node.clock.wait_for_sim(90.0):
             raise AssertionError("sim did not start: " + (logs / "sim.log").read_text()[-2000:])
-        deadline = time.monotonic() + 60
-        while "gripper" not in s.node.live_services():
-            if time.monotonic() > deadline:
-                raise AssertionError("the gripper service did not come up: " + (logs / "gripper.log").read_text()[-2000:])
-            time.sleep(0.2)
+        if "gripper" not in wait_alive(s.node, {"gripper"}, timeout_s=60.0):
+            raise AssertionError("the gripper service did not come up: " + (logs / "gripper.log").read_text()[-2000:])
         s.start()   # ENTER: the lease (the sim runs already: no barrier here)
         install(s)
         yield s

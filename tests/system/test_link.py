@@ -45,6 +45,7 @@ from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node, Subscriber
 from pickbus.bus.wire import read_header
 from pickbus.launch import Stack, load_graph
+from pickbus.testing.alive import wait_alive
 from pickbus.testing.link import RouterLink, deployment_router_env
 from pickbus.testing.toxiproxy import MAKE_TARGET, VERSION, ToxiproxyServer, find_binary
 from pickbus.testing.two_hosts import static_match_env
@@ -114,17 +115,6 @@ def _blue(score: match_pb2.MatchScore) -> match_pb2.TeamScore:
     return next(t for t in score.teams if t.team == "blue")
 
 
-def _wait_alive(node: Node, want: set[str], timeout_s: float) -> list[str]:
-    deadline = time.monotonic() + timeout_s
-    live: list[str] = []
-    while time.monotonic() < deadline:
-        live = node.live_services()
-        if want <= set(live):
-            break
-        time.sleep(0.2)
-    return live
-
-
 def _final(score: Subscriber[match_pb2.MatchScore], logs: Path) -> match_pb2.MatchScore:
     deadline = time.monotonic() + 600.0
     while time.monotonic() < deadline:
@@ -140,7 +130,7 @@ def _speed(js: robot_pb2.JointState) -> float:
 
 def _start(c: Cell) -> None:
     assert c.node.clock.wait_for_sim(240.0), f"the match did not start; logs in {c.logs}"
-    live = _wait_alive(c.node, COMPUTE_ALIVE | {"router-robot", "sim", "gripper"}, 20.0)
+    live = wait_alive(c.node, COMPUTE_ALIVE | {"router-robot", "sim", "gripper"}, timeout_s=20.0)
     assert COMPUTE_ALIVE <= set(live), f"the compute host is not seen through the link: {live}; logs in {c.logs}"
 
 
@@ -227,7 +217,7 @@ def test_a_cut_link_stops_the_arm_and_the_match_resumes(cell: Cell) -> None:
     assert any("sim" in r for r in lost), \
         f"the strategy did not report DEGRADED naming the robot during the cut: {lost}; logs in {c.logs}"
     print(f"cut: sim DEGRADED ({held[0]}), strategy DEGRADED ({lost[0]})")
-    live = _wait_alive(c.node, COMPUTE_ALIVE, 60.0)
+    live = wait_alive(c.node, COMPUTE_ALIVE, timeout_s=60.0)
     assert COMPUTE_ALIVE <= set(live), f"not reconnected after the cut: {live}; logs in {c.logs}"
     status.drain()
     st = status.recv(timeout_s=30.0)

@@ -30,6 +30,7 @@ from pickbus.bus.config import BusConfig, free_port
 from pickbus.bus.node import Node
 from pickbus.errors import ConfigError
 from pickbus.launch import Stack, load_graph
+from pickbus.testing.alive import AliveWatch
 from pickbus.testing.two_hosts import static_match_env
 from pickbus.v1 import common_pb2, match_pb2
 
@@ -60,18 +61,6 @@ def _kill(stack: Stack, name: str) -> None:
     stack.running.remove(run)
 
 
-def _wait_alive(node: Node, want: set[str], present: bool, timeout_s: float) -> list[str]:
-    """Wait (wall s) until all of ``want`` are alive (``present``) or none is; the last listing."""
-    deadline = time.monotonic() + timeout_s
-    live: list[str] = []
-    while time.monotonic() < deadline:
-        live = node.live_services()
-        if (want <= set(live)) if present else not (want & set(live)):
-            break
-        time.sleep(0.3)
-    return live
-
-
 def _blue(score: match_pb2.MatchScore) -> match_pb2.TeamScore:
     return next(t for t in score.teams if t.team == "blue")
 
@@ -86,10 +75,11 @@ def test_a_match_across_two_meshed_routers_survives_a_router_restart() -> None:
     compute.start(COMPUTE, envs)
     node = Node("two-hosts-test", BusConfig(cell=CELL, connect=(a,)))  # watching from the robot host
     try:
+        watch = AliveWatch(node)  # one watch throughout: it sees the tokens come, go and come back
         score = node.subscribe(keys.SCORE, match_pb2.MatchScore, queue_size=16)
         status = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, queue_size=4, service="strategy-blue")
         assert node.clock.wait_for_sim(180.0), f"the match did not start; logs in {logs}"
-        before = _wait_alive(node, COMPUTE_ALIVE | {"router-robot", "sim", "gripper"}, True, 10.0)
+        before = watch.wait(COMPUTE_ALIVE | {"router-robot", "sim", "gripper"}, timeout_s=10.0)
         assert COMPUTE_ALIVE <= set(before), before
         # play until the first block is on the stack and the strategy has let go of it
         deadline = time.monotonic() + 300.0
@@ -101,10 +91,10 @@ def test_a_match_across_two_meshed_routers_survives_a_router_restart() -> None:
         assert done >= 1 and _blue(first).score > 0 and not first.final, f"no block stacked; logs in {logs}"
 
         _kill(compute, "router")
-        gone = _wait_alive(node, COMPUTE_ALIVE, False, 15.0)
+        gone = watch.wait(COMPUTE_ALIVE, present=False, timeout_s=15.0)
         assert not (COMPUTE_ALIVE & set(gone)), f"the compute services are still seen from A: {gone}"
         compute.start(["router"], envs)
-        back = _wait_alive(node, COMPUTE_ALIVE, True, 60.0)
+        back = watch.wait(COMPUTE_ALIVE, timeout_s=60.0)
         assert COMPUTE_ALIVE <= set(back), f"not reconnected: {back}; logs in {logs}"
         assert all(compute.alive().values()), f"a compute service died: {compute.alive()}; logs in {logs}"
         status.drain()
