@@ -7,7 +7,7 @@ kinematics service.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Iterator
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -244,8 +244,10 @@ def test_scripted_grasp_lifts_a_static_block(world: WorldConfig) -> None:
 
 
 @pytest.fixture(scope="module")
-def looking_down(world: WorldConfig) -> SimCell:
-    """A cell whose blue camera looks straight down at the blue static platform from ~0.35 m."""
+def looking_down(world: WorldConfig) -> Iterator[SimCell]:
+    """A cell whose blue camera looks straight down at the blue static platform from ~0.35 m (its
+    renderers closed after the module's tests: one left to the garbage collector frees its EGL
+    context on whatever thread runs it, an unraisable EGL_BAD_ACCESS)."""
     cell = SimCell(world, seed=3, teams=("blue",), camera=True)
     plat = cell.layout.platforms["blue/static"].centre
     T_ee_cam = cell.T_ee_camera("blue")
@@ -255,7 +257,8 @@ def looking_down(world: WorldConfig) -> SimCell:
     T_goal[:3, 3] = plat + np.array([0, 0, 0.35]) - cam_offset
     q = ik(cell, "blue", T_goal, world.panda.q_neutral)
     move_to(cell, cell.arm("blue"), q, duration=1.5, settle=0.5)
-    return cell
+    with cell:
+        yield cell
 
 
 def test_camera_image_and_intrinsics(world: WorldConfig, looking_down: SimCell) -> None:
@@ -369,14 +372,14 @@ def test_cube_texture_mapping_all_faces(world: WorldConfig) -> None:
 
 
 def test_two_teams_build_and_step(world: WorldConfig) -> None:
-    cell = SimCell(world, seed=1, teams=("red", "blue"), camera=True, perturb=True)
-    cell.step(50)
-    for team in ("red", "blue"):
-        arm = cell.arm(team)
-        assert np.max(np.abs(arm.q() - world.panda.q_neutral)) < 1e-3
-        base = world.robot(team).base_pos_world
-        T_base_tcp = np.linalg.inv(world.robot(team).T_world_base) @ cell.hand_pose_world(team)
-        assert np.linalg.norm(T_base_tcp[:3, 3] - dh_tcp(world, arm.q())[:3, 3]) < 1e-4, base
-        assert not np.allclose(cell.T_ee_camera(team), world.T_ee_camera)  # perturbed extrinsics
-        assert cell.render_camera(team).shape == (448, 800, 3)
-    assert cell.layout.turntable_speed != world.turntable.speed
+    with SimCell(world, seed=1, teams=("red", "blue"), camera=True, perturb=True) as cell:
+        cell.step(50)
+        for team in ("red", "blue"):
+            arm = cell.arm(team)
+            assert np.max(np.abs(arm.q() - world.panda.q_neutral)) < 1e-3
+            base = world.robot(team).base_pos_world
+            T_base_tcp = np.linalg.inv(world.robot(team).T_world_base) @ cell.hand_pose_world(team)
+            assert np.linalg.norm(T_base_tcp[:3, 3] - dh_tcp(world, arm.q())[:3, 3]) < 1e-4, base
+            assert not np.allclose(cell.T_ee_camera(team), world.T_ee_camera)  # perturbed extrinsics
+            assert cell.render_camera(team).shape == (448, 800, 3)
+        assert cell.layout.turntable_speed != world.turntable.speed
