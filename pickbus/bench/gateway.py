@@ -67,6 +67,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pickbus play --rate of the replay (0 = auto: 0.8 x the peer's measured real-time "
                              "factor, its control cycles per wall second / 1000; franky-sim runs slower than real "
                              "time on a loaded machine)")
+    parser.add_argument("--after-arrivals", action="store_true",
+                        help="pickbus play --after-arrivals: each replayed motion waits for the previous one's end "
+                             "on the gateway (then the recorded delay), so the auto rate is the peer's factor "
+                             "itself, without the 0.8 margin")
     parser.add_argument("--no-replay-panda", dest="replay_panda", action="store_false",
                         help="skip the second replay through a gateway configured as a Panda (the sim's limits)")
     parser.add_argument("--control", default="thread,process",
@@ -191,11 +195,13 @@ def run(args: argparse.Namespace) -> int:
             if rec_path is not None and gw is not None:
                 rec = read_recording(rec_path, ARM)
                 rtf = peer_rtf(svc, gw.popen.pid)
-                rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
+                margin = 1.0 if args.after_arrivals else 0.8
+                rate = args.replay_rate or round(min(1.0, margin * rtf), 3)
                 replay = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, gateway_spec("fr3"),
-                                                 args.realign, lease=args.lease), gateway_spec("fr3"))
+                                                 args.realign, lease=args.lease, after_arrivals=args.after_arrivals),
+                                 gateway_spec("fr3"))
                 replay.update(replay_file=str(rec_path), replay_rate=rate, replay_peer_rtf=round(rtf, 3),
-                              replay_realign=args.realign)
+                              replay_realign=args.realign, replay_after_arrivals=args.after_arrivals)
                 if args.replay_panda:
                     gw.stop()   # the same peer behind a gateway configured as a Panda (the sim's limits)
                     gw = start_gateway(bus, "panda", modes[-1])
@@ -203,9 +209,10 @@ def run(args: argparse.Namespace) -> int:
                     pid = gw.popen.pid
                     svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
                     rtf = peer_rtf(svc, pid)
-                    rate = args.replay_rate or round(min(1.0, 0.8 * rtf), 3)
+                    rate = args.replay_rate or round(min(1.0, margin * rtf), 3)
                     pd = compare(rec, run_replay(rec_path, rec, bus, node, cl, ARM, rate, gateway_spec("panda"),
-                                                 args.realign, lease=args.lease), gateway_spec("panda"))
+                                                 args.realign, lease=args.lease, after_arrivals=args.after_arrivals),
+                                 gateway_spec("panda"))
                     pd.update(replay_rate=rate, replay_peer_rtf=round(rtf, 3))
                     replay["replay_panda_limits"] = {k.removeprefix("replay_"): v for k, v in pd.items()}
     finally:

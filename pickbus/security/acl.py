@@ -117,8 +117,9 @@ ACCESS: dict[str, Access] = {
                        any_status=True),
     # pickbus play: a replay publishes whichever recorded keys it is given (a replaced service's
     # inputs, an arm's commands), asks for the lease of the arms it commands (it plays them under its
-    # own lease, services/recorder/play_lease.py) and watches their lease and answers; no truth
-    "player": Access(pub=_ANY_PUB, sub=(K.LEASE_STATE, K.COMMAND_RESULT),
+    # own lease, services/recorder/play_lease.py) and watches their lease and answers (and, under
+    # --after-arrivals, their motion states: services/recorder/play_arrivals.py); no truth
+    "player": Access(pub=_ANY_PUB, sub=(K.LEASE_STATE, K.COMMAND_RESULT, K.MOTION_STATE),
                      query=(K.LEASE,)),
     "tests": Access(pub=_ANY_PUB, query=_QUERIES,
                     serve=tuple(k for k in keys.KEYS if k.kind != "token"), read_all=True, any_status=True),

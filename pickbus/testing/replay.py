@@ -218,14 +218,15 @@ class Watch:
 
 def play(rec_path: Path, rec: Recording, bus: BusConfig, arm: str, rate: float, lo_ns: int | None,
           hi_ns: int | None, env: dict[str, str] | None = None, lease: bool = True,
-          follow_clock: bool = False) -> dict[str, Any]:
+          follow_clock: bool = False, after_arrivals: bool = False) -> dict[str, Any]:
     """``pickbus play`` of the arm's command keys from log time ``lo_ns`` to ``hi_ns`` (None: the ends);
     its ``--json`` summary. ``env``: the player's environment (default: ``bus``'s router and cell);
-    ``follow_clock``: timed on the target's bus clock (a sim's, ``--follow-clock``)."""
+    ``follow_clock``: timed on the target's bus clock (a sim's, ``--follow-clock``); ``after_arrivals``:
+    each motion after the previous one's live end (``--after-arrivals``)."""
     topics = [f"pickbus/*/robot/{arm}/{k}" for k in COMMAND_KEYS]
     cmd = ["play", str(rec_path), "--topics", *topics, "--cell", bus.cell,
            "--rate", str(rate), "--no-progress", "--json", "--latched", *([] if lease else ["--no-lease"]),
-           *(["--follow-clock"] if follow_clock else [])]
+           *(["--follow-clock"] if follow_clock else []), *(["--after-arrivals"] if after_arrivals else [])]
     if lo_ns is not None:
         cmd += ["--start", f"{(lo_ns - rec.t_first) * 1e-9:.9f}"]
     if hi_ns is not None:
@@ -284,12 +285,14 @@ def _realign(rec: Recording, watch: Watch, cl: ArmClient, spec: RobotSpec, split
 
 def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmClient, arm: str = "blue",
            rate: float = 1.0, spec: RobotSpec | None = None, realign: bool = True, *,
-           env: dict[str, str] | None = None, lease: bool = True, follow_clock: bool = False) -> Watch:
+           env: dict[str, str] | None = None, lease: bool = True, follow_clock: bool = False,
+           after_arrivals: bool = False) -> Watch:
     """Move the arm to the recording's first configuration, then ``pickbus play`` its commands onto
     ``bus``: in segments, realigned after recorded stops (``spec``: the gateway's limits, for what it
     would have answered; see the module docstring), or in one piece (``realign=False``). ``env``:
     the player's environment (a ``secure`` bus's secrets); ``lease=False``: ``--no-lease``;
-    ``follow_clock``: ``--follow-clock`` (a sim target: timed on its clock, not the wall)."""
+    ``follow_clock``: ``--follow-clock`` (a sim target: timed on its clock, not the wall);
+    ``after_arrivals``: ``--after-arrivals`` (a wall-clock target: each motion after the last one's end)."""
     cl.move(rec.q_start, timeout_s=120.0)
     watch = Watch(node, arm)
     splits = split_points(rec) if realign and spec is not None else []
@@ -297,7 +300,7 @@ def replay(rec_path: Path, rec: Recording, bus: BusConfig, node: Node, cl: ArmCl
     for i, (lo, hi) in enumerate(zip(bounds, bounds[1:])):
         if i > 0 and spec is not None:
             _realign(rec, watch, cl, spec, splits[i - 1])
-        watch.played.append(play(rec_path, rec, bus, arm, rate, lo, hi, env, lease, follow_clock))
+        watch.played.append(play(rec_path, rec, bus, arm, rate, lo, hi, env, lease, follow_clock, after_arrivals))
         watch.segments += 1
     deadline = time.monotonic() + 30.0   # the last motion's end
     while time.monotonic() < deadline:
@@ -378,6 +381,9 @@ def compare(rec: Recording, watch: Watch, spec: RobotSpec) -> dict[str, Any]:
         "replay_motions_sim_completed": len(sim_done),
         "replay_motions_completed": len(gw_done),
         "replay_relayed_lease": sum(int(p.get("replay_relayed_lease", 0)) for p in watch.played),
+        # --after-arrivals: commands held for the previous motion's end on the target, and waits timed out
+        "replay_arrival_waits": sum(int(p.get("arrival_waits", 0)) for p in watch.played),
+        "replay_arrival_timeouts": sum(int(p.get("arrival_timeouts", 0)) for p in watch.played),
         "replay_motions": n_motions,
         "replay_motions_accepted": len(ends),
         "replay_motions_accepted_completed": sum(1 for e in ends if e["outcome"] in COMPLETED),

@@ -51,8 +51,8 @@ def options_from_args(args: PlaySettings) -> PlayOptions:
         latched=tuple(args.latched), latch_period_s=args.latch_period,
         progress="none" if args.no_progress else ("bar" if args.progress_bar else "auto"), delay_s=args.delay,
         cell=args.cell or None, realtime=args.realtime, lease=args.lease,
-        drain_s=args.drain, follow_clock=args.follow_clock, lockstep=tuple(args.lockstep),
-        lockstep_grace_s=args.lockstep_grace)
+        drain_s=args.drain, follow_clock=args.follow_clock, after_arrivals=args.after_arrivals,
+        arrival_timeout_s=args.arrival_timeout, lockstep=tuple(args.lockstep), lockstep_grace_s=args.lockstep_grace)
 
 
 def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
@@ -62,6 +62,8 @@ def summary(st: PlayStats, wall_s: float) -> dict[str, object]:
     out.update(st.lease.as_dict() if st.lease is not None else {"replay_relayed_lease": 0})
     if st.lockstep is not None:
         out["lockstep"] = st.lockstep
+    if st.arrivals is not None:
+        out.update(st.arrivals)
     return out
 
 

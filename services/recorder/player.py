@@ -33,6 +33,8 @@ publishing thread sleeps until each deadline (timer slack 1 us, a short spin for
   the end (:mod:`.play_lease`). ``--no-lease``: the commands go out exactly as recorded.
 * ``--follow-clock``: deadlines on the live bus clock (a sim's time) instead of the wall clock, so a
   sim that runs slower than the replay's pace gets no command early (:mod:`.play_follow`).
+* ``--after-arrivals``: an arm's next motion waits until the one before it has ended on the live
+  bridge, as the recorded client waited; then it keeps its recorded delay (:mod:`.play_arrivals`).
 * ``--lockstep SERVICE...``: the player coordinates lockstep time for these services (a re-run
   against the recording): bus time is the recording's, and each message waits until they are
   done with it (:mod:`.play_lockstep`).
@@ -58,6 +60,7 @@ from pickbus.bus.wire import parse_encoding
 from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, matches_any
 from pickbus.mcap.reader import Recording
 from bridge.sim.lockstep import GRACE_S
+from services.recorder.play_arrivals import ArrivalGate, ArrivalPlan, plan_arrivals
 from services.recorder.play_follow import ClockFollower
 from services.recorder.play_lockstep import LockstepJoinError, LockstepPlay, header_stamp_ns
 from services.recorder.play_lease import LeaseStats, ReplayLease
@@ -102,6 +105,8 @@ class PlayOptions:
     lease: bool = True        # take the arms' leases and relay them in the commands (see .play_lease)
     drain_s: float = 5.0      # at the end, wall s to wait for the bridge's answers before releasing
     follow_clock: bool = False   # deadlines on the live bus clock (a sim's), not the wall (see .play_follow)
+    after_arrivals: bool = False   # a motion waits for its predecessor's live end (see .play_arrivals)
+    arrival_timeout_s: float = 30.0   # wall s a motion waits for that end at most
     lockstep: tuple[str, ...] = ()   # the player coordinates lockstep time for these services (see .play_lockstep)
     lockstep_grace_s: float = GRACE_S   # wall s a silent participant holds the replay before it is dropped
     lockstep_join_s: float = 60.0       # wall s the participants have to join before the first message
@@ -120,6 +125,7 @@ class PlayStats:
     per_topic: collections.Counter[str] = field(default_factory=collections.Counter)
     lease: LeaseStats | None = None   # the player's own lease, when it commanded an arm
     lockstep: dict[str, object] | None = None   # the barrier's summary, under --lockstep
+    arrivals: dict[str, object] | None = None   # the waits for live arrivals, under --after-arrivals
 
     def lateness_ms(self, p: float) -> float:
         if not self.late_ns:
@@ -173,6 +179,11 @@ class Player:
         self.relay: ReplayLease | None = None
         self.follow: ClockFollower | None = None
         self.lock: LockstepPlay | None = None
+        self.plan: ArrivalPlan | None = None
+        self.gate: ArrivalGate | None = None
+        if opts.after_arrivals and (opts.lockstep or opts.follow_clock):
+            raise ValueError("--after-arrivals paces a wall-clock replay; under --lockstep or --follow-clock "
+                             "bus time orders it already: drop one")
         if opts.lockstep:
             clash = [f for f, on in (("--clock", opts.clock), ("--follow-clock", opts.follow_clock),
                                      ("--loop", opts.loop)) if on]
@@ -291,6 +302,19 @@ class Player:
 
     def stop(self) -> None:
         self._stop.set()
+        if self.gate is not None:
+            self.gate.interrupt()
+
+    def _hold(self, cid: int, t: int) -> tuple[int, int] | None:
+        """Under --after-arrivals, for a motion that waits for its predecessor: wait for its live
+        end; (perf ns of that end, the recorded delay after it in log ns). Else None."""
+        if self.gate is None or self.plan is None:
+            return None
+        h = self.plan.holds.get((cid, t))
+        if h is None:
+            return None
+        end = self.gate.wait(h)
+        return None if end is None else (end, h.delay_ns)
 
     def run_once(self, progress: "Progress | None", clock_pub: Any = None) -> bool:
         """One pass over the window; False if stopped."""
@@ -349,8 +373,15 @@ class Player:
                     if not follow.wait_until(int((t - lo) / rate), self._stop):
                         return False
                 else:
+                    held = self._hold(cid, t)
                     if not wall0:
                         wall0 = perf() - int(max(0, t - lo) / rate if rate > 0 else 0)
+                    if held is not None and rate > 0 and self.gate is not None:
+                        # the recorded delay after the live end, if that is later than the recorded time
+                        late = held[0] + int(held[1] / rate) - (wall0 + int((t - lo) / rate))
+                        if late > 0:
+                            wall0 += late
+                            self.gate.held_ns += late
                     if rate > 0:
                         target = wall0 + int((t - lo) / rate)
                         while True:
@@ -362,6 +393,8 @@ class Player:
                                     return False
                         stats.late_ns.append(perf() - target)
                 out.pub.put(data)
+                if self.plan is not None and self.gate is not None and (cid, t) in self.plan.motions:
+                    self.gate.played(*self.plan.motions[(cid, t)])
                 if lock is not None:
                     lock.after(out.topic, self._stop)
                 cursor[0] = t
@@ -417,6 +450,10 @@ class Player:
                     raise
             else:
                 relay.close()
+        if self.opts.after_arrivals:
+            self.plan = plan_arrivals(self.recording, list(self.outs), self.lo, self.hi)
+            if self.plan.motions:
+                self.gate = ArrivalGate(node, self.plan.arms, self.opts.arrival_timeout_s)
         clock_pub = None
         if self.synth_clock:
             clock_pub = node.publisher(keys.CLOCK, common_pb2.Clock)  # (the node is in the target cell)
@@ -452,6 +489,9 @@ class Player:
             self._stop.set()
             if self.follow is not None:
                 self.follow.close()
+            if self.gate is not None:
+                self.stats.arrivals = self.gate.stats()
+                self.gate.close()
             if self.relay is not None:
                 self.relay.drain()
                 self.relay.release()

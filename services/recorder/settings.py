@@ -108,6 +108,11 @@ class PlaySettings(ServiceSettings):
     drain: float = setting(5.0, "at the end, wall seconds to wait for the bridge's answers before releasing the lease",
                            low=0.0)
     follow_clock: bool = setting(False, "time the replay on the live bus clock (a sim's) instead of the wall clock")
+    after_arrivals: bool = setting(False, "hold each arm motion the recorded client sent after its previous motion "
+                                   "ended until that motion has ended on the live bridge, then keep the recorded "
+                                   "delay (a slower arm gets no motion early)")
+    arrival_timeout: float = setting(30.0, "under --after-arrivals, wall seconds a motion waits for its predecessor's "
+                                     "end at most", low=0.001)
     lockstep: tuple[str, ...] = setting((), "coordinate lockstep time for these services (run with PICKBUS_CLOCK="
                                         "lockstep and their names in PICKBUS_LOCKSTEP_PARTICIPANTS): bus time is "
                                         "the recording's, each message waits until they are done with it; "

@@ -110,6 +110,7 @@ def test_a_good_file_passes_and_a_cut_one_is_recovered(files: Path) -> None:
     (["bench", "fuzz", "--examples", "many"], ["--examples"]),
     (["nosuchverb"], ["nosuchverb"]),
     (["mcap", "recover", "only-one.mcap"], ["OUT"]),
+    (["play", "good.mcap", "--after-arrivals", "--follow-clock"], ["--after-arrivals", "--follow-clock"]),
 ])
 def test_bad_config_seed_team_or_flag_is_one_line(files: Path, argv: list[str], words: list[str]) -> None:
     _one_clear_line(_run(*argv, cwd=files), *words)

@@ -27,15 +27,17 @@ import pytest
 from bridge.real.config import load_config, spec_for
 from pickbus.bus import keys
 from pickbus.bus.node import Node
+from pickbus.mcap.reader import Recording as McapRecording
 from pickbus.testing.arm_client import ArmClient
 from pickbus.testing.franky import FRANKY_SIM, peer_rtf, start_franky_sim, start_gateway
 from pickbus.testing.match_runner import run_match
 from pickbus.testing.procs import start_proc
-from pickbus.testing.replay import Recording, compare, play, read_recording, replay
+from pickbus.testing.replay import COMMAND_KEYS, Recording, compare, play, read_recording, replay
 from pickbus.testing.replay_outcomes import COMPLETED
 from pickbus.testing.security import TestBus
 from pickbus.v1 import common_pb2, robot_pb2 as R
 from pickbus.world.config import load_world
+from services.recorder.play_arrivals import plan_arrivals
 
 pytestmark = pytest.mark.realtime  #: against a wall-clock peer: one at a time (`make test`'s second pass)
 ARM = "blue"
@@ -153,6 +155,36 @@ def test_replay_onto_a_fresh_sim_accepts_every_recorded_command(recording: tuple
             assert sim.stop() == 0
 
 
+def test_the_arrival_plan_holds_each_command_for_the_end_of_the_motion_before(
+        recording: tuple[Path, Recording]) -> None:
+    """``pickbus play --after-arrivals`` reads the recorded motion states: each motion the static
+    strategy sent once its last one had ended waits for that one (a sim-recorded end before it); the
+    only others are the first and those sent on a contact, while the guard braked the one before
+    (a preemption keeps its recorded time); gripper commands after a motion's end wait too."""
+    path, rec = recording
+    mcap = McapRecording(path)
+    try:
+        cids = [cid for cid, ch in mcap.channels.items()
+                if any(ch.topic.endswith(f"/robot/{ARM}/{k}") for k in COMMAND_KEYS)]
+        plan = plan_arrivals(mcap, cids, mcap.statistics.message_start_time, mcap.statistics.message_end_time)
+    finally:
+        mcap.close()
+    seq = list(plan.motions.items())   # in recorded order
+    assert [i for _, (_, i) in seq] == [c[1] for _, k, c in rec.commands if k in MOTIONS]
+    ended = {R.MotionState.ARRIVED, R.MotionState.STOPPED}
+    for n, (k, (arm, _)) in enumerate(seq):
+        prev = seq[n - 1][1][1] if n else None
+        if k in plan.holds:
+            h = plan.holds[k]
+            assert (h.arm, h.after_id) == (arm, prev) and h.delay_ns >= 0, h
+            assert rec.sim_phases[h.after_id] & ended, h
+        else:
+            assert prev is None or prev in rec.sim_guard_stopped, (k, prev)
+    held = sum(1 for k, _ in seq if k in plan.holds)
+    assert held >= len(seq) - 1 - len(rec.sim_guard_stopped), plan.holds
+    assert len(plan.holds) > held, "gripper commands after a motion's end are held too"
+
+
 @pytest.fixture()
 def gateway_bus(tmp_path: Path) -> Iterator[tuple[TestBus, int]]:
     if not FRANKY_SIM.exists():
@@ -178,12 +210,15 @@ def test_replay_onto_the_gateway_accepts_every_recorded_command(recording: tuple
         svc = node.subscribe(keys.SERVICE_STATUS, common_pb2.ServiceStatus, service="gateway")
         svc.wait_latest(90.0, lambda m: m.pid == pid and m.phase == "running")
         cl = ArmClient(node, ARM, truth=False)
-        # open loop: the peer runs slower than real time, and slower still when the machine gets busier
-        # during the replay (at 0.6 of the peer's start-up factor a CI run at load 10 sent one motion early)
-        rate = round(min(1.0, 0.4 * peer_rtf(svc, pid)), 3)
+        # the peer runs slower than real time, and slower still when the machine gets busier during the
+        # replay: each motion waits for the last one's end on the gateway (--after-arrivals; open loop at
+        # 0.6 of the peer's start-up factor a CI run at load 10 once sent one motion early, and at 0.4,
+        # the margin kept until then, the replay took 65 s), the recorded delays at the peer's pace
+        rate = round(min(1.0, peer_rtf(svc, pid)), 3)
         intruder = _Intruder(node, _recorded_lease(rec))
         spec = spec_for(load_config(None, model="fr3"), load_world())
-        fig = compare(rec, replay(path, rec, bus, node, cl, ARM, rate, spec), spec)
+        fig = compare(rec, replay(path, rec, bus, node, cl, ARM, rate, spec, after_arrivals=True), spec)
         print({k: v for k, v in fig.items() if k != "replay_realigned"})
+        assert fig["replay_arrival_waits"] > 0 and fig["replay_arrival_timeouts"] == 0, fig
         _check_intruder(intruder)
         _check_counts(fig, rec)
