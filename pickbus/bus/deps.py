@@ -47,6 +47,10 @@ class Dependencies:
         self._names = {a for n in self.needs for a in n.split("|")}
         self._on_change = on_change
         self._lock = threading.Lock()
+        # held from a token's update through its on_change: changes reach on_change in the order they
+        # happened, whichever Zenoh threads deliver the tokens (``_lock`` alone is free meanwhile, so
+        # on_change may read missing() and reason())
+        self._deliver = threading.Lock()
         self._alive: set[str] = set()
         self._gone_at: dict[str, float] = {}  # need -> when it went missing (after having been there)
         self._missing = list(self.needs)
@@ -59,6 +63,10 @@ class Dependencies:
     def _on_token(self, name: str, alive: bool) -> None:
         if name not in self._names:
             return
+        with self._deliver:
+            self._update(name, alive)
+
+    def _update(self, name: str, alive: bool) -> None:
         with self._lock:
             if alive:
                 self._alive.add(name)

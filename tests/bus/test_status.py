@@ -126,7 +126,8 @@ def test_dependencies_follow_liveliness_tokens(stack: tuple[BusConfig, dict[str,
                 assert _until(lambda: deps.missing() == ["dep-a"]), deps.missing()
                 assert deps.reason().startswith("needs dep-a (gone ") and deps.reason().endswith(" s ago)")
             assert _until(lambda: deps.missing() == ["dep-a", "dep-x|dep-b"]), deps.missing()
-            assert changes[-1] == ["dep-a", "dep-x|dep-b"] and [] in changes, changes
+            # on_change runs on the Zenoh thread after missing() has changed: wait for its last call
+            assert _until(lambda: changes[-1] == ["dep-a", "dep-x|dep-b"]) and [] in changes, changes
             assert watcher.counters.get("dependency_lost") >= 2
         finally:
             deps.close()
