@@ -49,6 +49,7 @@ from google.protobuf.message import Message
 from bridge import limits
 from pickbus.bus import keys
 from pickbus.bus.counters import Counters
+from pickbus.bus.endpoints import undeclare_all
 from pickbus.bus.node import Node
 from pickbus.log import kv
 from pickbus.v1 import robot_pb2 as R
@@ -274,8 +275,4 @@ class ArmLease:
         with self._lock:
             self._closed = True
             self._beat.notify_all()
-        for h in (self._q, self._watch, self._hb):
-            try:
-                h.undeclare()
-            except Exception:
-                pass
+        undeclare_all((self._q, self._watch, self._hb))

@@ -16,7 +16,7 @@ import concurrent.futures
 import os
 import threading
 import time
-from typing import TYPE_CHECKING, Any, Callable, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Generic, Iterable, Protocol, TypeVar
 
 import zenoh
 from google.protobuf.message import Message
@@ -32,7 +32,8 @@ from pickbus.v1 import common_pb2
 if TYPE_CHECKING:
     from pickbus.bus.node import Node
 
-__all__ = ["Publisher", "Subscriber", "Queryable", "check_row", "zenoh_qos", "drops_when_congested", "DROP_CLASSES"]
+__all__ = ["Publisher", "Subscriber", "Queryable", "check_row", "zenoh_qos", "drops_when_congested", "DROP_CLASSES",
+           "undeclare_all"]
 
 M = TypeVar("M", bound=Message)
 Req = TypeVar("Req", bound=Message)
@@ -325,6 +326,20 @@ class Subscriber(Generic[M]):
 
     def undeclare(self) -> None:
         self._sub.undeclare()
+
+
+class Undeclarable(Protocol):
+    def undeclare(self) -> None: ...
+
+
+def undeclare_all(endpoints: Iterable[Undeclarable]) -> None:
+    """Undeclare each of ``endpoints`` (typed or raw Zenoh ones), going on past any that fails (a
+    session closing under them)."""
+    for e in endpoints:
+        try:
+            e.undeclare()
+        except Exception:
+            pass
 
 
 class Queryable(Generic[Req, Resp]):

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterable, NamedTuple
 
 from pickbus.bus import keys
+from pickbus.bus.endpoints import undeclare_all
 from pickbus.bus.node import Node, Subscriber
 from pickbus.mcap.reader import Recording
 from pickbus.v1 import robot_pb2 as R
@@ -182,8 +183,4 @@ class ArrivalGate:
                 "arrival_timeouts": self.timeouts}
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._subs)

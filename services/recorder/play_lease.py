@@ -40,6 +40,7 @@ from typing import Any
 from google.protobuf.message import Message
 
 from pickbus.bus import keys
+from pickbus.bus.endpoints import undeclare_all
 from pickbus.bus.node import Node
 from pickbus.bus.wire import message_class
 from pickbus.client.lease import Lease, LeaseError, lease_for
@@ -203,8 +204,4 @@ class ReplayLease:
         self.leases.clear()
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._subs)

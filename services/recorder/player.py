@@ -56,6 +56,7 @@ import zenoh
 from mcap.records import Channel
 
 from pickbus.bus import keys
+from pickbus.bus.endpoints import undeclare_all
 from pickbus.bus.wire import parse_encoding
 from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, matches_any
 from pickbus.mcap.reader import Recording
@@ -249,16 +250,8 @@ class Player:
         return on_query
 
     def undeclare(self) -> None:
-        for q in self._queryables:
-            try:
-                q.undeclare()
-            except Exception:
-                pass
-        for o in self.outs.values():
-            try:
-                o.pub.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._queryables)
+        undeclare_all(o.pub for o in self.outs.values())
 
     def close(self) -> None:
         self.recording.close()
