@@ -15,8 +15,9 @@ motion state; a refusal on ``command_result`` ends it too: nothing moves), then 
 recorded delay after that end (scaled by ``--rate``); the messages after it keep their recorded
 spacing from there. A command recorded while the previous motion still ran (a preemption, a stop)
 keeps its recorded time, and so does every other message. Only motions this run played are
-waited for (the first motion of a ``--start`` window waits for nothing), and a wait ends after
-``--arrival-timeout`` wall seconds (counted) rather than holding the replay forever.
+waited for (the first motion of a ``--start`` window, or of each ``--loop`` pass, waits for
+nothing), and a wait ends after ``--arrival-timeout`` wall seconds (counted) rather than holding
+the replay forever.
 
 Counted on the ``--json`` line: ``arrival_waits`` (motions held for their predecessor's end),
 ``arrival_held_s`` (wall seconds they waited beyond their recorded time, in all) and
@@ -149,6 +150,13 @@ class ArrivalGate:
             if not r.accepted:   # refused: that motion never runs, so it has ended
                 self._end(arm, int(r.command_id))
         return on
+
+    def new_pass(self) -> None:
+        """A pass over the window begins (``--loop``): the same recorded ids are played again, so
+        the motions played and ended so far are forgotten."""
+        with self._cond:
+            self._played.clear()
+            self._ended.clear()
 
     def played(self, arm: str, command_id: int) -> None:
         """This run published that motion (only those are waited for)."""

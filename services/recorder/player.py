@@ -314,6 +314,8 @@ class Player:
         q: collections.deque[tuple[int, int, bytes] | None] = collections.deque()
         cond = threading.Condition()
         budget = [0]
+        if self.gate is not None:
+            self.gate.new_pass()
         reader = threading.Thread(target=self._reader, args=(q, cond, budget), name="play-reader", daemon=True)
         reader.start()
         cursor = [self.lo]
