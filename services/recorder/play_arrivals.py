@@ -73,10 +73,9 @@ class ArrivalPlan:
 def _arm_key(topic: str) -> tuple[str, str] | None:
     """(arm, key) of ``pickbus/<cell>/robot/<arm>/<key>``, else None."""
     p = keys.split_key(topic)
-    if p is None or p.service != "robot" or p.topic.count("/") != 1:
+    if p is None or p.service != "robot" or not p.arm:
         return None
-    arm, key = p.topic.split("/")
-    return arm, key
+    return p.arm, p.topic[len(p.arm) + 1:]
 
 
 def plan_arrivals(recording: Recording, played: Iterable[int], lo: int, hi: int) -> ArrivalPlan:
@@ -117,10 +116,12 @@ def plan_arrivals(recording: Recording, played: Iterable[int], lo: int, hi: int)
 
 
 class ArrivalGate:
-    """The live ends of the motions this run played (motion states and refusals on the target
-    cell's bridges), and the waits for them."""
+    """``plan`` played at ``rate`` (0: as fast as the bus takes it): the live ends of the motions
+    this run played (motion states and refusals on the target cell's bridges), and the holds."""
 
-    def __init__(self, node: Node, arms: Iterable[str], timeout_s: float) -> None:
+    def __init__(self, node: Node, plan: ArrivalPlan, timeout_s: float, rate: float) -> None:
+        self.plan = plan
+        self.rate = float(rate)
         self.timeout_s = float(timeout_s)
         self._cond = threading.Condition()
         self._ended: dict[tuple[str, int], int] = {}   # (arm, command id) -> perf ns its end was seen
@@ -130,7 +131,7 @@ class ArrivalGate:
         self.held_ns = 0
         self.timeouts = 0
         self._subs: list[Subscriber[Any]] = []
-        for arm in arms:
+        for arm in plan.arms:
             self._subs.append(node.subscribe(keys.MOTION_STATE, R.MotionState, self._on_state(arm), arm=arm))
             self._subs.append(node.subscribe(keys.COMMAND_RESULT, R.CommandResult, self._on_result(arm), arm=arm))
 
@@ -158,10 +159,27 @@ class ArrivalGate:
             self._played.clear()
             self._ended.clear()
 
-    def played(self, arm: str, command_id: int) -> None:
-        """This run published that motion (only those are waited for)."""
-        with self._cond:
-            self._played.add((arm, command_id))
+    def sent(self, cid: int, t: int) -> None:
+        """This run published the message of channel ``cid`` at log time ``t`` (of its motions,
+        only those are waited for)."""
+        motion = self.plan.motions.get((cid, t))
+        if motion is not None:
+            with self._cond:
+                self._played.add(motion)
+
+    def hold(self, cid: int, t: int, due_ns: int | None) -> int:
+        """Before the message of channel ``cid`` at log time ``t`` goes out at perf ns ``due_ns``
+        (its recorded time; None: no deadline, ``--rate max``): if it waits for a motion this run
+        played, block until that motion has ended (see :meth:`_wait`). The ns it must go out later
+        than ``due_ns`` to keep the recorded delay after that end (0: not later, not held, or no
+        deadline), counted in ``arrival_held_s``."""
+        h = self.plan.holds.get((cid, t))
+        end = self._wait(h) if h is not None else None
+        if h is None or end is None or due_ns is None or self.rate <= 0:
+            return 0
+        late = max(0, end + int(h.delay_ns / self.rate) - due_ns)
+        self.held_ns += late
+        return late
 
     def interrupt(self) -> None:
         """The replay stops: a wait in progress ends now (and every later one at once)."""
@@ -169,7 +187,7 @@ class ArrivalGate:
             self._interrupted = True
             self._cond.notify_all()
 
-    def wait(self, hold: Hold) -> int | None:
+    def _wait(self, hold: Hold) -> int | None:
         """Block until ``hold``'s predecessor has ended (or the timeout, or :meth:`interrupt`); the
         perf ns of its end (now, after a timeout), or None when this run did not play it (no wait)."""
         key = (hold.arm, hold.after_id)

@@ -61,7 +61,7 @@ from pickbus.bus.wire import parse_encoding
 from pickbus.mcap.channels import DEFAULT_LATCHED, is_derived, is_latched, matches_any
 from pickbus.mcap.reader import Recording
 from bridge.sim.lockstep import GRACE_S
-from services.recorder.play_arrivals import ArrivalGate, ArrivalPlan, plan_arrivals
+from services.recorder.play_arrivals import ArrivalGate, plan_arrivals
 from services.recorder.play_follow import ClockFollower
 from services.recorder.play_lockstep import LockstepJoinError, LockstepPlay, header_stamp_ns
 from services.recorder.play_lease import LeaseStats, ReplayLease
@@ -180,7 +180,6 @@ class Player:
         self.relay: ReplayLease | None = None
         self.follow: ClockFollower | None = None
         self.lock: LockstepPlay | None = None
-        self.plan: ArrivalPlan | None = None
         self.gate: ArrivalGate | None = None
         if opts.after_arrivals and (opts.lockstep or opts.follow_clock):
             raise ValueError("--after-arrivals paces a wall-clock replay; under --lockstep or --follow-clock "
@@ -298,17 +297,6 @@ class Player:
         if self.gate is not None:
             self.gate.interrupt()
 
-    def _hold(self, cid: int, t: int) -> tuple[int, int] | None:
-        """Under --after-arrivals, for a motion that waits for its predecessor: wait for its live
-        end; (perf ns of that end, the recorded delay after it in log ns). Else None."""
-        if self.gate is None or self.plan is None:
-            return None
-        h = self.plan.holds.get((cid, t))
-        if h is None:
-            return None
-        end = self.gate.wait(h)
-        return None if end is None else (end, h.delay_ns)
-
     def run_once(self, progress: "Progress | None", clock_pub: Any = None) -> bool:
         """One pass over the window; False if stopped."""
         q: collections.deque[tuple[int, int, bytes] | None] = collections.deque()
@@ -368,15 +356,10 @@ class Player:
                     if not follow.wait_until(int((t - lo) / rate), self._stop):
                         return False
                 else:
-                    held = self._hold(cid, t)
                     if not wall0:
                         wall0 = perf() - int(max(0, t - lo) / rate if rate > 0 else 0)
-                    if held is not None and rate > 0 and self.gate is not None:
-                        # the recorded delay after the live end, if that is later than the recorded time
-                        late = held[0] + int(held[1] / rate) - (wall0 + int((t - lo) / rate))
-                        if late > 0:
-                            wall0 += late
-                            self.gate.held_ns += late
+                    if self.gate is not None:   # --after-arrivals: later if the motion before ended late
+                        wall0 += self.gate.hold(cid, t, wall0 + int((t - lo) / rate) if rate > 0 else None)
                     if rate > 0:
                         target = wall0 + int((t - lo) / rate)
                         while True:
@@ -388,8 +371,8 @@ class Player:
                                     return False
                         stats.late_ns.append(perf() - target)
                 out.pub.put(data)
-                if self.plan is not None and self.gate is not None and (cid, t) in self.plan.motions:
-                    self.gate.played(*self.plan.motions[(cid, t)])
+                if self.gate is not None:
+                    self.gate.sent(cid, t)
                 if lock is not None:
                     lock.after(out.topic, self._stop)
                 cursor[0] = t
@@ -446,9 +429,9 @@ class Player:
             else:
                 relay.close()
         if self.opts.after_arrivals:
-            self.plan = plan_arrivals(self.recording, list(self.outs), self.lo, self.hi)
-            if self.plan.motions:
-                self.gate = ArrivalGate(node, self.plan.arms, self.opts.arrival_timeout_s)
+            plan = plan_arrivals(self.recording, list(self.outs), self.lo, self.hi)
+            if plan.motions:
+                self.gate = ArrivalGate(node, plan, self.opts.arrival_timeout_s, self.opts.rate)
         clock_pub = None
         if self.synth_clock:
             clock_pub = node.publisher(keys.CLOCK, common_pb2.Clock)  # (the node is in the target cell)
